@@ -6,6 +6,7 @@ from numpy.testing import assert_allclose
 
 from pushbroom import Sensor, theory
 from pushbroom import _fourier as F
+from pushbroom import _folding, _sampling, _spectrum
 
 #: Direct sums and FFT-based evaluation agree to rounding in float64; the
 #: sums here have < 1e3 terms of order one, so 1e-11 relative leaves margin.
@@ -221,13 +222,19 @@ def test_fold_method_errors():
         F.folded_grid_series(spec, s, origin=(0, 0), out_shape=(8, 8), method="fast")
 
 
+def _set_block_elements(monkeypatch, n):
+    """Set the block size in every module that reads it (the façade's name is only a re-export)."""
+    for mod in (_spectrum, _sampling, _folding):
+        monkeypatch.setattr(mod, "_BLOCK_ELEMENTS", n)
+
+
 def test_small_blocks_give_the_same_results(monkeypatch):
     """Every row/column-block loop (bounded memory) against one-block runs."""
     s = Sensor(4.0, 3.0, 3.0, 1.0, 3.0, 4.0 / np.sin(np.radians(60)), scan_angle=60)
     img = np.random.default_rng(12).normal(size=(24, 28))
     outs = []
-    for block in (F._BLOCK_ELEMENTS, 53):
-        monkeypatch.setattr(F, "_BLOCK_ELEMENTS", block)
+    for block in (_spectrum._BLOCK_ELEMENTS, 53):
+        _set_block_elements(monkeypatch, block)
         res = []
         for boundary in ("periodic", "reflect"):
             spec = F.apply_transfer(F.half_spectrum(img, boundary=boundary), s, guard=False)
@@ -247,7 +254,7 @@ def test_small_blocks_give_the_same_results(monkeypatch):
     [(0, 60, 4.0, 4.0), (90, 30, 2.0, 4.0), (180, 120, 4.0, 2.0), (60, 30, 4.0, 1.5)],
 )
 def test_streamed_guard_off_run_equals_the_spectrum_run(alpha, theta, pitch, spacing, boundary, dtype, tol, monkeypatch):
-    monkeypatch.setattr(F, "_BLOCK_ELEMENTS", 211)      # several column blocks
+    _set_block_elements(monkeypatch, 211)      # several column blocks
     vT = spacing / abs(np.sin(np.radians(theta)))
     s = Sensor(pitch, 0.8 * pitch, 0.7 * pitch, 1.0, 0.75 * vT, vT, scan_angle=theta, array_angle=alpha)
     img = np.random.default_rng(13).normal(size=(24, 36)).astype(dtype)

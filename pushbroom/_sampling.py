@@ -1,0 +1,243 @@
+"""Evaluation of a half-plane series exactly at the pushbroom sampling lattice.
+
+Part of the spectral machinery of the exact simulator (the stable contract
+is stated in `pushbroom._fourier`).  This module holds:
+
+- :func:`sample_series`: the real series of a `HalfSpectrum` at the lattice
+  points ``r_mn = r0 + m r1 + n r2`` of eq. (1), by two separable chirp-z
+  passes when a lattice vector lies along an image axis, else by finufft
+  type 2;
+- :func:`czt`: the batched Bluestein chirp-z transform underneath (one FFT
+  of length ``|P|`` when the points divide the period evenly);
+- ``NUFFT_OPTS``: the finufft settings per coefficient dtype.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.fft as sfft
+
+from ._spectrum import (
+    _BLOCK_ELEMENTS,
+    WORKERS,
+    HalfSpectrum,
+    _axis_aligned,
+    _cis,
+    _frac,
+    _real_dtype,
+    _wrap_rows,
+)
+
+__all__ = ["czt", "sample_series", "NUFFT_OPTS"]
+
+#: finufft settings per coefficient dtype: ``(eps, upsampfac)``.  finufft
+#: always runs in double precision: in single precision the points carry a
+#: rounding of ~1e-7 rad that multiplies the mode index (errors grow with the
+#: image size), and single precision with upsampfac 1.25 reaches only ~2e-5.
+#: float64 data: eps 1e-12 (the 1e-9 target with margin), upsampfac 2.
+#: float32 data: eps 1e-7 with upsampfac 1.25 (measured 7e-8 relative RMS;
+#: the fine grid is 1.56x the modes instead of 4x).
+NUFFT_OPTS = {np.dtype(np.complex128): (1e-12, 2.0), np.dtype(np.complex64): (1e-7, 1.25)}
+
+
+# ---------------------------------------------------------------------------- chirp-z
+
+def czt(f, *, axis: int, k0: int, t0: float, step: float, period: float, n_out: int):
+    """Batched Bluestein chirp-z: a 1-D band-limited series at uniformly spaced points.
+
+    ``g[n] = sum_j f[j] exp(i 2 pi (k0 + j) (t0 + n step) / period)`` for
+    ``n = 0 .. n_out-1`` along `axis`, for every index of the other axis.
+
+    Parameters
+    ----------
+    f : (K, B) or (B, K) ndarray of complex64 or complex128
+        Coefficients along `axis` (0 or 1); the dtype is kept.
+    axis : {0, 1}
+    k0 : int
+        Frequency index of ``f[0]``.
+    t0, step, period : float
+        First point, spacing and period, one length unit (any real step).
+    n_out : int
+        Number of output points.
+
+    Returns
+    -------
+    ndarray
+        Same dtype as `f`, with `n_out` points along `axis`.
+
+    Notes
+    -----
+    ``j n = (j^2 + n^2 - (n - j)^2) / 2`` turns the sum into a convolution
+    with the chirp ``exp(-i pi beta l^2)``, ``beta = step / period``, done by
+    FFTs of length ``next_fast_len(K + n_out - 1)``.  Chirp phases are reduced
+    modulo one cycle in float64 before ``exp``.  When ``period / step`` is an
+    integer ``P`` (the points divide the period evenly) the modes are folded
+    modulo ``|P|`` and one FFT of that length does it.
+
+    Examples
+    --------
+    >>> f = np.array([[1.0], [0.5j]])
+    >>> g = czt(f, axis=0, k0=0, t0=0.0, step=0.25, period=1.0, n_out=3)
+    >>> np.allclose(g[:, 0], [1 + 0.5j, 1 - 0.5, 1 - 0.5j])
+    True
+    """
+    f = np.asarray(f)
+    cdtype = f.dtype
+    if axis == 1:
+        return czt(f.T, axis=0, k0=k0, t0=t0, step=step, period=period, n_out=n_out).T
+    K = f.shape[0]
+    beta = step / period
+    Pb = period / step
+    if abs(Pb - round(Pb)) <= 1e-12 * abs(Pb) and abs(round(Pb)) >= 1:
+        return _czt_commensurate(f, k0=k0, t0=t0, period=period, P=int(round(Pb)), n_out=n_out)
+    j = np.arange(K, dtype=np.int64)
+    n = np.arange(n_out, dtype=np.int64)
+    pre = _cis((k0 + j) * (t0 / period) + 0.5 * beta * (j * j).astype(np.float64), cdtype)
+    post = _cis(0.5 * beta * (n * n).astype(np.float64) + k0 * beta * n.astype(np.float64), cdtype)
+    L = sfft.next_fast_len(K + n_out - 1)
+    lpos = np.arange(n_out, dtype=np.int64)
+    lneg = np.arange(1, K, dtype=np.int64)
+    h = np.zeros(L, cdtype)
+    h[:n_out] = _cis(-0.5 * beta * (lpos * lpos).astype(np.float64), cdtype)
+    if K > 1:
+        h[L - lneg] = _cis(-0.5 * beta * (lneg * lneg).astype(np.float64), cdtype)
+    Hf = sfft.fft(h, workers=WORKERS)[:, None]
+    B = f.shape[1] if f.ndim > 1 else 1
+    f2 = f.reshape(K, B)
+    out = np.empty((n_out, B), cdtype)
+    step_b = max(1, _BLOCK_ELEMENTS // L)
+    for b0 in range(0, B, step_b):
+        b1 = min(B, b0 + step_b)
+        a = np.zeros((L, b1 - b0), cdtype)
+        a[:K] = f2[:, b0:b1] * pre[:, None]
+        a = sfft.fft(a, axis=0, overwrite_x=True, workers=WORKERS)
+        a *= Hf
+        a = sfft.ifft(a, axis=0, overwrite_x=True, workers=WORKERS)
+        out[:, b0:b1] = a[:n_out] * post[:, None]
+    return out.reshape((n_out,) + f.shape[1:])
+
+
+def _czt_commensurate(f, *, k0, t0, period, P, n_out):
+    """`czt` when ``period / step = P`` is an integer: fold the modes modulo |P|, one FFT.
+
+    ``exp(i 2 pi k n / P)`` depends on ``k mod |P|`` only, so the sum is a
+    DFT of length ``|P|`` of the folded, pre-phased coefficients; outputs
+    repeat with period ``|P|``.  Exact.
+    """
+    cdtype = f.dtype
+    K = f.shape[0]
+    B = f.shape[1] if f.ndim > 1 else 1
+    f2 = f.reshape(K, B)
+    Pa = abs(P)
+    pre = _cis((k0 + np.arange(K, dtype=np.int64)) * (t0 / period), cdtype)[:, None]
+    A = _wrap_rows(f2 * pre, k0, Pa)
+    if P > 0:
+        g = sfft.ifft(A, axis=0, norm="forward", overwrite_x=True, workers=WORKERS)
+    else:
+        g = sfft.fft(A, axis=0, overwrite_x=True, workers=WORKERS)
+    rows = np.arange(n_out) % Pa
+    out = g[rows] if n_out > Pa else g[:n_out]
+    return np.ascontiguousarray(out).reshape((n_out,) + f.shape[1:])
+
+
+def sample_series(spec: HalfSpectrum, *, origin, r1, r2, lines: int, detectors: int, method: str = "auto"):
+    """The real series of `spec` at the lattice points ``r_mn = origin + m r1 + n r2``.
+
+    Parameters
+    ----------
+    spec : HalfSpectrum
+        Coefficients (any block); complex64 gives float32 samples.
+    origin, r1, r2 : array_like, shape (2,)
+        ``r0`` and the lattice vectors of eq. (1), image (x, y), length unit.
+    lines, detectors : int
+        ``n = 0 .. lines-1``, ``m = 0 .. detectors-1``.
+    method : {"auto", "czt", "nufft"}
+        ``"czt"``: two separable chirp-z passes, possible when r1 or r2 lies
+        along an image axis (an axis-aligned array, or a scan along an axis);
+        ``"nufft"``: finufft type 2 (any lattice); ``"auto"`` picks chirp-z
+        when possible.
+
+    Returns
+    -------
+    (lines, detectors) ndarray of float32 or float64
+
+    Raises
+    ------
+    ValueError
+        If ``method="czt"`` and neither lattice vector lies along an axis.
+
+    Notes
+    -----
+    Chirp-z path, with ``a`` the axis-aligned vector along axis A and ``b``
+    the other one: a chirp-z along the other axis B (index of ``b``,
+    spacing ``b_B``), the phase ``exp(i 2 pi k_A n_b b_A / (P_A p))``, then a
+    chirp-z along A (spacing ``a_A``).  NUFFT path: ``nufft2d2`` with
+    ``isign=+1`` and centred modes; the index offset of the block is a phase
+    factor per point.  Points are reduced modulo the period (the series is
+    periodic), so a periodic scene may be sampled outside the frame.
+
+    Examples
+    --------
+    >>> from pushbroom._spectrum import half_spectrum
+    >>> s = half_spectrum(np.full((8, 8), 3.0))
+    >>> q = sample_series(s, origin=(0.5, 0.5), r1=(2.0, 0.0), r2=(1.0, 2.0), lines=2, detectors=3)
+    >>> np.allclose(q, 3.0)
+    True
+    """
+    r0 = np.asarray(origin, dtype=float)
+    r1 = np.asarray(r1, dtype=float)
+    r2 = np.asarray(r2, dtype=float)
+    S = spec.coeffs
+    rdtype = _real_dtype(S.dtype)
+    if S.size == 0:
+        return np.zeros((lines, detectors), rdtype)
+    Py, Px = spec.period_shape
+    p = spec.pixel_size
+    periods = (Px * p, Py * p)  # along x (axis 0 of a vector), along y
+    k0s = (spec.kx0, spec.ky0)
+    choice = None
+    if method in ("auto", "czt"):
+        for vec_a, vec_b, a_is_r1 in ((r1, r2, True), (r2, r1, False)):
+            ax = _axis_aligned(vec_a)
+            if ax is not None:
+                choice = (vec_a, vec_b, a_is_r1, ax)
+                break
+        if choice is None and method == "czt":
+            raise ValueError("method='czt' needs r1 or r2 along an image axis")
+    if choice is not None:
+        vec_a, vec_b, a_is_r1, A = choice
+        B = 1 - A
+        na, nb = (detectors, lines) if a_is_r1 else (lines, detectors)
+        # axis 0 of C: frequencies along B; S has ky (y) on axis 0, kx (x) on axis 1
+        C = S if B == 1 else S.T
+        G = czt(C, axis=0, k0=k0s[B], t0=r0[B], step=vec_b[B], period=periods[B], n_out=nb)
+        kA = k0s[A] + np.arange(C.shape[1])
+        nbv = np.arange(nb)
+        G *= _cis(np.outer(nbv * vec_b[A] / periods[A], kA), S.dtype)
+        Q = czt(G, axis=1, k0=k0s[A], t0=r0[A], step=vec_a[A], period=periods[A], n_out=na).real
+        Q = Q if a_is_r1 else Q.T
+        return np.ascontiguousarray(Q, dtype=rdtype)
+    return _sample_nufft(spec, r0, r1, r2, lines, detectors)
+
+
+def _sample_nufft(spec: HalfSpectrum, r0, r1, r2, lines, detectors):
+    import finufft
+
+    S = spec.coeffs
+    rdtype = _real_dtype(S.dtype)
+    ny, nx = S.shape
+    Py, Px = spec.period_shape
+    p = spec.pixel_size
+    m = np.arange(detectors)
+    n = np.arange(lines)[:, None]
+    ty = _frac((r0[1] + m * r1[1] + n * r2[1]) / (Py * p)).ravel()
+    tx = _frac((r0[0] + m * r1[0] + n * r2[0]) / (Px * p)).ravel()
+    sy = spec.ky0 + ny // 2
+    sx = spec.kx0 + nx // 2
+    shift = _cis(sy * ty + sx * tx, S.dtype)
+    # centred finufft modes: first axis of f pairs with the first coordinate
+    eps, up = NUFFT_OPTS[np.dtype(S.dtype)]
+    f = np.ascontiguousarray(S, dtype=np.complex128)
+    c = finufft.nufft2d2(2 * np.pi * ty, 2 * np.pi * tx, f, eps=eps, isign=1, modeord=0, upsampfac=up)
+    del f
+    return np.ascontiguousarray((c * shift).real.reshape(lines, detectors), dtype=rdtype)
