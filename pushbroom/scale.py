@@ -47,6 +47,18 @@ import numpy as np
 
 from . import _fourier as fr
 from . import theory
+from ._lattice import (
+    SimulationResult,
+    _check_block_fits,
+    _check_count,
+    _check_fine_enough,
+    _check_flag,
+    _check_origin,
+    _check_pixel_size,
+    _check_sensor,
+    _extent,
+    default_block,
+)
 from .sensor import Sensor
 
 __all__ = [
@@ -708,8 +720,6 @@ class ChunkedSimulation:
             numpy arrays; the whole charge and restored image must fit in
             memory (use `to_zarr` otherwise).
         """
-        from .simulator import SimulationResult
-
         charge, positions, restored = compute(self.charge, self.positions, self.restored,
                                               progress=progress, scheduler=scheduler)
         return SimulationResult(
@@ -724,8 +734,6 @@ class ChunkedSimulation:
         What `pushbroom.simulate` returns for a dask array or a path: the
         in-memory result type, computed when asked (``dask.compute``).
         """
-        from .simulator import SimulationResult
-
         return SimulationResult(
             charge=self.charge, positions=self.positions, restored=self.restored, sensor=self.sensor,
             pixel_size=self.pixel_size, guard=self.guard, boundary=self.boundary,
@@ -918,8 +926,6 @@ def _aliased(band, *, sensor, p, blk, frame, boundary, rdtype, margin, line_size
     import dask
     import dask.array as da
 
-    from . import simulator as sim
-
     r1, r2 = sensor.lattice_vectors
     reach = _kernel_reach(sensor, p)  # (x, y) pixels
     pad_x, pad_y = int(reach[0]) + margin, int(reach[1]) + margin
@@ -928,7 +934,7 @@ def _aliased(band, *, sensor, p, blk, frame, boundary, rdtype, margin, line_size
         qrow, m0 = [], 0
         for nd in det_sizes:
             o = blk.origin + m0 * r1 + n0 * r2
-            lo, hi = sim._extent(r1, r2, nd, nl)
+            lo, hi = _extent(r1, r2, nd, nl)
             xlo = int(math.floor((o[0] + lo[0]) / p)) - pad_x
             xhi = int(math.ceil((o[0] + hi[0]) / p)) + pad_x + 1
             ylo = int(math.floor((o[1] + lo[1]) / p)) - pad_y
@@ -1050,18 +1056,13 @@ def simulate_chunked(
     import dask
     import dask.array as da
 
-    from . import simulator as sim
-
-    if not isinstance(sensor, Sensor):
-        raise ValueError(f"sensor must be a pushbroom.Sensor, got {type(sensor).__name__}")
+    _check_sensor(sensor)
     _check_boundary(boundary)
-    if not isinstance(guard, (bool, np.bool_)):
-        raise ValueError(f"guard must be True or False, got {guard!r}")
-    guard = bool(guard)
-    p = sim._check_pixel_size(pixel_size)
-    detectors = sim._check_count("detectors", detectors)
-    lines = sim._check_count("lines", lines)
-    r0 = sim._check_origin(origin)
+    guard = _check_flag("guard", guard)
+    p = _check_pixel_size(pixel_size)
+    detectors = _check_count("detectors", detectors)
+    lines = _check_count("lines", lines)
+    r0 = _check_origin(origin)
     pair = _check_chunks(chunks)
     if margin is not None:
         if guard:
@@ -1077,31 +1078,16 @@ def simulate_chunked(
         img = img.astype(np.float32)
     elif img.dtype not in (np.float32, np.float64):
         img = img.astype(np.float64)
-    pmax = sim.max_pixel_size(sensor)
-    if p > pmax * (1 + 1e-12):
-        ex, ey = fr.guard_extent(sensor)
-        raise ValueError(
-            f"pixel_size {pixel_size!r} is too coarse for this sensor: its guard cell reaches "
-            f"{max(ex, ey):.6g} cycles per unit, beyond the input's Nyquist frequency {0.5 / p:.6g}; "
-            f"use pixel_size <= {pmax:.6g} (a finer input)")
+    _check_fine_enough(sensor, p, pixel_size)
     H, W = (int(n) for n in img.shape[:2])
-    blk = sim.default_block(sensor, (H, W), pixel_size=p, lines=lines, detectors=detectors, origin=r0)
+    blk = default_block(sensor, (H, W), pixel_size=p, lines=lines, detectors=detectors, origin=r0)
     if blk.lines < 2 or blk.detectors < 2:
         raise ValueError(
             f"fewer than 2 x 2 samples fit in the {H} x {W} frame at pixel_size {p!r}: "
             f"got {blk.lines} line(s) x {blk.detectors} detector(s); use a larger image or a finer sensor")
     r1, r2 = sensor.lattice_vectors
     if boundary == "reflect":
-        lo, hi = sim._extent(r1, r2, blk.detectors, blk.lines)
-        lo, hi = blk.origin + lo, blk.origin + hi
-        L = np.array([(W - 1) * p, (H - 1) * p])
-        slack = sim._FIT_TOL * max(L.max(), np.abs(r1).max(), np.abs(r2).max())
-        if np.any(lo < -slack) or np.any(hi > L + slack):
-            raise ValueError(
-                f"the block of {blk.lines} lines x {blk.detectors} detectors at origin "
-                f"({blk.origin[0]:.6g}, {blk.origin[1]:.6g}) spans x in [{lo[0]:.6g}, {hi[0]:.6g}], "
-                f"y in [{lo[1]:.6g}, {hi[1]:.6g}], outside the frame [0, {L[0]:.6g}] x [0, {L[1]:.6g}]; "
-                f"use fewer lines/detectors, another origin, or boundary='periodic'")
+        _check_block_fits(blk, r1, r2, (H, W), p)
     period = fr.period_shape_for((H, W), boundary)
     bands = [img] if img.ndim == 2 else [img[:, :, k] for k in range(img.shape[2])]
     rdtype = np.dtype(img.dtype)

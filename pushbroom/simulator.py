@@ -15,90 +15,41 @@ Conventions: pixel ``(row, col)`` has its centre at ``x = col p``,
 
 from __future__ import annotations
 
-import math
-import numbers
-from dataclasses import dataclass
-
 import numpy as np
 
 from . import _fourier
-from ._checks import positive
 from ._fourier import IndexBox
+
+# the block, the result type and the checks shared with pushbroom.scale,
+# re-exported under their old names (pushbroom.simulator.SimulationResult, ...)
+from ._lattice import (
+    _FIT_TOL,
+    LatticeBlock,
+    SimulationResult,
+    _check_block_fits,
+    _check_count,
+    _check_fine_enough,
+    _check_flag,
+    _check_origin,
+    _check_pixel_size,
+    _check_sensor,
+    _extent,
+    _max_counts,
+    default_block,
+    lattice_positions,
+    max_pixel_size,
+)
 from .sensor import Sensor
 
 __all__ = ["simulate", "reconstruct", "SimulationResult", "default_block", "LatticeBlock"]
 
 _BOUNDARIES = ("reflect", "periodic")
 
-#: Relative slack when testing whether a lattice point lies inside the frame
-#: (points computed as r0 + m r1 + n r2 carry rounding of ~1e-15 relative).
-_FIT_TOL = 1e-9
-
 #: Relative slack when checking that positions form a lattice in `reconstruct`.
 _LATTICE_TOL = 1e-7
 
 
-@dataclass(frozen=True)
-class LatticeBlock:
-    """A block of lattice points ``r0 + m r1 + n r2``, ``m < detectors``, ``n < lines``."""
-
-    origin: np.ndarray   # r0, (2,), image (x, y), length unit
-    lines: int
-    detectors: int
-
-
-@dataclass(frozen=True)
-class SimulationResult:
-    """What `simulate` returns.
-
-    Attributes
-    ----------
-    charge : (lines, detectors[, bands]) ndarray
-        ``q(r_mn)``, eqs. (4)-(6): the sample of photosite ``m`` in line ``n``,
-        in the input's units of radiance (a flat field L gives L).
-    positions : (lines, detectors, 2) ndarray of float64
-        ``(x, y)`` of each ``r_mn``, length unit (the unit of `pixel_size`).
-    restored : (H, W[, bands]) ndarray
-        The augmented system's output on the input grid: with the guard
-        filter eq. (14), ``G H F`` transformed back; without it the aliased
-        image (components at their folded frequencies, phases referred to
-        the lattice origin).
-    sensor : Sensor
-    pixel_size : float
-        ``p``: length unit per input pixel.
-    guard : bool
-        Whether the guard filter of eq. (13) was applied before sampling.
-    boundary : str
-        ``"reflect"`` or ``"periodic"``.
-    origin : (2,) ndarray of float64
-        ``r0``, the position of ``r_00``.
-    lines, detectors : int
-        The block's size.
-    lattice_vectors : (2, 2) ndarray of float64
-        Rows ``r1`` and ``r2`` (eq. (1)), length unit.
-    period_shape : (int, int)
-        The period of the scene in pixels: ``(H, W)`` periodic, ``(2H, 2W)`` reflect.
-    """
-
-    charge: np.ndarray
-    positions: np.ndarray
-    restored: np.ndarray
-    sensor: Sensor
-    pixel_size: float
-    guard: bool
-    boundary: str
-    origin: np.ndarray
-    lines: int
-    detectors: int
-    lattice_vectors: np.ndarray
-    period_shape: tuple
-
-
 # ---------------------------------------------------------------------------- checks
-
-def _check_pixel_size(pixel_size) -> float:
-    return positive("pixel_size", pixel_size)
-
 
 def _check_image(image) -> np.ndarray:
     img = np.asarray(image)
@@ -122,156 +73,6 @@ def _check_image(image) -> np.ndarray:
         first = tuple(int(i) for i in np.argwhere(bad)[0])
         raise ValueError(f"image must be finite, got {k} NaN/Inf pixel(s) (first at {first})")
     return out
-
-
-def _check_count(name, value):
-    if value is None:
-        return None
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise ValueError(f"{name} must be an integer >= 2, got {value!r}")
-    if value < 2:
-        raise ValueError(f"{name} must be an integer >= 2 (at least 2x2 samples), got {value!r}")
-    return int(value)
-
-
-def _check_origin(origin):
-    if origin is None:
-        return None
-    try:
-        r0 = np.asarray(origin, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"origin must be a pair of finite numbers (x, y), got {origin!r}") from None
-    if r0.shape != (2,) or not np.all(np.isfinite(r0)):
-        raise ValueError(f"origin must be a pair of finite numbers (x, y), got {origin!r}")
-    return r0
-
-
-def max_pixel_size(sensor: Sensor) -> float:
-    """Largest input pixel size whose Nyquist square contains the open guard cell.
-
-    ``0.5 / max(|wx|, |wy|)`` over the cell's corners (THEORY.md sec. 6), in
-    the sensor's length unit.
-
-    Examples
-    --------
-    >>> max_pixel_size(Sensor(4.0, 4.0, 4.0, 1.0, 4.0, 4.0))   # pitch 4, vT 4
-    4.0
-    """
-    ex, ey = _fourier.guard_extent(sensor)
-    return 0.5 / max(ex, ey)
-
-
-# ---------------------------------------------------------------------------- the block
-
-def _max_counts(cons, lines, detectors):
-    """Largest ``(M, N)`` with ``(M-1) al + (N-1) be <= ga`` for every constraint.
-
-    Maximises ``M N`` (ties: more detectors); fixed counts are respected.
-    Returns ``(M, N)``, possibly below 2 when nothing fits.
-    """
-    def n_for(M):
-        best = None
-        for al, be, ga in cons:
-            rest = ga - (M - 1) * al
-            if rest < 0:
-                return 0
-            if be > 0:
-                k = int(math.floor(rest / be + 1e-9)) + 1
-                best = k if best is None else min(best, k)
-        return best if best is not None else 1 << 30
-
-    def m_max():
-        best = None
-        for al, be, ga in cons:
-            if al > 0:
-                rest = ga - (0 if lines is None else (lines - 1) * be)
-                k = int(math.floor(max(rest, -al) / al + 1e-9)) + 1
-                best = k if best is None else min(best, k)
-        return best if best is not None else 1 << 30
-
-    if detectors is not None:
-        N = n_for(detectors) if lines is None else lines
-        return detectors, N
-    Mtop = m_max()
-    if lines is not None:
-        return Mtop, lines
-    best = (0, 0)
-    for M in range(1, min(Mtop, 1 << 20) + 1):
-        N = n_for(M)
-        if N < 1:
-            break
-        if M * N >= best[0] * best[1]:
-            best = (M, N)
-    return best
-
-
-def default_block(sensor: Sensor, shape, *, pixel_size: float = 1.0, lines=None, detectors=None, origin=None) -> LatticeBlock:
-    """The block of lattice points `simulate` uses when some of its size or origin is not given.
-
-    Parameters
-    ----------
-    sensor : Sensor
-    shape : (int, int)
-        ``(H, W)`` of the input; the frame is ``[0, (W-1) p] x [0, (H-1) p]``
-        (pixel centres).
-    pixel_size : float
-        ``p``, length unit.
-    lines, detectors : int, optional
-        Fixed sizes; the missing ones are made as large as fits.
-    origin : (2,) array_like, optional
-        Fixed ``r0``; otherwise the block is centred in the frame.
-
-    Returns
-    -------
-    LatticeBlock
-
-    Notes
-    -----
-    The points of ``m < M, n < N`` span the parallelogram with corners
-    ``r0 + {0, (M-1) r1} + {0, (N-1) r2}``; it fits when its bounding box
-    does.  With the origin free, the rule is: maximise the number of samples
-    ``M N`` (ties to more detectors), then centre the bounding box in the
-    frame.  With the origin fixed, the same maximisation from that origin.
-    The result may not fit (when sizes are fixed); `simulate` checks that.
-
-    Examples
-    --------
-    >>> s = Sensor(4.0, 4.0, 4.0, 1.0, 4.0, 4.0)
-    >>> b = default_block(s, (64, 64))
-    >>> b.lines, b.detectors, b.origin.round(9).tolist()
-    (16, 16, [1.5, 1.5])
-    """
-    H, W = shape[:2]
-    p = pixel_size
-    r1, r2 = sensor.lattice_vectors
-    L = np.array([(W - 1) * p, (H - 1) * p])
-    slack = _FIT_TOL * max(L.max(), np.abs(r1).max(), np.abs(r2).max())
-    if origin is None:
-        cons = [(abs(r1[d]), abs(r2[d]), L[d] + slack) for d in range(2)]
-    else:
-        cons = []
-        for d in range(2):
-            cons.append((max(r1[d], 0.0), max(r2[d], 0.0), L[d] - origin[d] + slack))
-            cons.append((max(-r1[d], 0.0), max(-r2[d], 0.0), origin[d] + slack))
-    M, N = _max_counts(cons, lines, detectors)
-    if origin is None:
-        lo, hi = _extent(r1, r2, max(M, 1), max(N, 1))
-        r0 = (L - (hi - lo)) / 2 - lo
-    else:
-        r0 = np.asarray(origin, dtype=float)
-    return LatticeBlock(np.asarray(r0, dtype=float), int(N), int(M))
-
-
-def _extent(r1, r2, M, N):
-    e = np.array([(M - 1) * np.asarray(r1), (N - 1) * np.asarray(r2)])
-    return np.minimum(e, 0).sum(0), np.maximum(e, 0).sum(0)
-
-
-def lattice_positions(origin, r1, r2, lines: int, detectors: int) -> np.ndarray:
-    """``(lines, detectors, 2)`` array of ``r0 + m r1 + n r2``."""
-    m = np.arange(detectors)[None, :, None]
-    n = np.arange(lines)[:, None, None]
-    return np.asarray(origin, float) + m * np.asarray(r1, float) + n * np.asarray(r2, float)
 
 
 # ---------------------------------------------------------------------------- simulate
@@ -364,26 +165,16 @@ def simulate(
 
         return simulate_chunked(image, sensor, pixel_size=pixel_size, guard=guard, boundary=boundary,
                                 detectors=detectors, lines=lines, origin=origin).lazy()
-    if not isinstance(sensor, Sensor):
-        raise ValueError(f"sensor must be a pushbroom.Sensor, got {type(sensor).__name__}")
+    _check_sensor(sensor)
     if boundary not in _BOUNDARIES:
         raise ValueError(f"boundary must be one of {', '.join(map(repr, _BOUNDARIES))}, got {boundary!r}")
-    if not isinstance(guard, (bool, np.bool_)):
-        raise ValueError(f"guard must be True or False, got {guard!r}")
-    guard = bool(guard)
+    guard = _check_flag("guard", guard)
     p = _check_pixel_size(pixel_size)
     detectors = _check_count("detectors", detectors)
     lines = _check_count("lines", lines)
     r0 = _check_origin(origin)
     img = _check_image(image)
-    pmax = max_pixel_size(sensor)
-    if p > pmax * (1 + 1e-12):
-        ex, ey = _fourier.guard_extent(sensor)
-        raise ValueError(
-            f"pixel_size {pixel_size!r} is too coarse for this sensor: its guard cell reaches "
-            f"{max(ex, ey):.6g} cycles per unit, beyond the input's Nyquist frequency {0.5 / p:.6g}; "
-            f"use pixel_size <= {pmax:.6g} (a finer input)"
-        )
+    _check_fine_enough(sensor, p, pixel_size)
     H, W = img.shape[:2]
     periodic = boundary == "periodic"
     blk = default_block(sensor, (H, W), pixel_size=p, lines=lines, detectors=detectors, origin=r0)
@@ -395,17 +186,7 @@ def simulate(
     r1, r2 = sensor.lattice_vectors
     positions = lattice_positions(blk.origin, r1, r2, blk.lines, blk.detectors)
     if not periodic:
-        lo = positions.reshape(-1, 2).min(0)
-        hi = positions.reshape(-1, 2).max(0)
-        L = np.array([(W - 1) * p, (H - 1) * p])
-        slack = _FIT_TOL * max(L.max(), np.abs(r1).max(), np.abs(r2).max())
-        if np.any(lo < -slack) or np.any(hi > L + slack):
-            raise ValueError(
-                f"the block of {blk.lines} lines x {blk.detectors} detectors at origin "
-                f"({blk.origin[0]:.6g}, {blk.origin[1]:.6g}) does not fit: it spans x in [{lo[0]:.6g}, {hi[0]:.6g}], "
-                f"y in [{lo[1]:.6g}, {hi[1]:.6g}], outside the frame [0, {L[0]:.6g}] x [0, {L[1]:.6g}]; "
-                f"use fewer lines/detectors, another origin, or boundary='periodic'"
-            )
+        _check_block_fits(blk, r1, r2, (H, W), p)
     period = _fourier.period_shape_for((H, W), boundary)
     box = _fourier.guard_box(sensor, period, p) if guard else None
     bands = [img] if img.ndim == 2 else [img[:, :, k] for k in range(img.shape[2])]

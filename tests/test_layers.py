@@ -79,3 +79,55 @@ def test_checker_sees_module_level_and_lazy_imports():
     tree = ast.parse("import numpy\nfrom . import x\ndef f():\n    import scipy\n    from .chain import y\n")
     assert sorted(_imports(tree)) == [("", True, True), ("chain", True, False), ("numpy", False, True),
                                       ("scipy", False, False)]
+
+
+def _package_modules_imported(tree: ast.AST):
+    """Names of the package's modules a module imports, at any level, in any form.
+
+    ``from . import simulator``, ``from .simulator import x``, ``import
+    pushbroom.simulator``, ``from pushbroom import simulator`` and
+    ``importlib.import_module(".simulator", ...)`` all give ``"simulator"``.
+    """
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                parts = alias.name.split(".")
+                if parts[0] == "pushbroom" and len(parts) > 1:
+                    yield parts[1]
+        elif isinstance(node, ast.ImportFrom):
+            module = node.module or ""
+            if node.level == 0:
+                if module.split(".")[0] != "pushbroom":
+                    continue
+                module = module.partition(".")[2]
+            if module:
+                yield module.split(".")[0]
+            else:   # from . import a, b  /  from pushbroom import a, b
+                yield from (alias.name for alias in node.names)
+        elif isinstance(node, ast.Call) and getattr(node.func, "attr", getattr(node.func, "id", "")) in (
+            "import_module",
+            "__import__",
+        ):
+            if node.args and isinstance(node.args[0], ast.Constant) and isinstance(node.args[0].value, str):
+                name = node.args[0].value.lstrip(".")
+                name = name.partition(".")[2] if name.startswith("pushbroom.") else name
+                yield name.split(".")[0]
+
+
+@pytest.mark.parametrize("name", ["scale.py", "_lattice.py"])
+def test_scale_never_imports_the_in_memory_simulator(name):
+    """simulator.py dispatches to scale.py (lazily); the way back would be a circle.
+
+    What both need (the block, the result type, the shared checks) lives in
+    _lattice.py, which imports neither.
+    """
+    imported = set(_package_modules_imported(_parse(PACKAGE / name)))
+    forbidden = {"simulator"} | ({"scale"} if name == "_lattice.py" else set())
+    assert not imported & forbidden, f"{name} imports {sorted(imported & forbidden)}"
+
+
+def test_package_import_checker_sees_every_form():
+    tree = ast.parse("from . import simulator as sim\nfrom .simulator import x\nimport pushbroom.simulator\n"
+                     "from pushbroom import scale\ndef f():\n    import importlib\n"
+                     "    importlib.import_module('.geo', 'pushbroom')\nimport numpy\n")
+    assert sorted(_package_modules_imported(tree)) == ["geo", "scale", "simulator", "simulator", "simulator"]
