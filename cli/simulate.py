@@ -3,9 +3,11 @@
 Writes into OUTDIR the charge image (one sample per photosite and line,
 ``charge.<ext>``), the restored image on the input grid (``restored.<ext>``),
 the sample positions (``positions.npy``, (lines, detectors, 2): x, y in the
-sensor's length unit) and ``metadata.json``. Everything is written into a
-temporary folder next to OUTDIR first and moved into place at the end, so a
-failed run leaves OUTDIR as it was.
+sensor's length unit) and ``metadata.json``; with ``--charge-only`` no
+restored image (faster: without the guard filter the aliased restored image
+is most of the cost). Everything is written into a temporary folder next to
+OUTDIR first and moved into place at the end, so a failed run leaves OUTDIR
+as it was.
 """
 
 from __future__ import annotations
@@ -56,8 +58,8 @@ def register(sub) -> None:
         help="image INPUT through a pushbroom sensor: charge, restored image, positions, metadata",
         description="Simulate what a pushbroom sensor sees of INPUT (exact frequency-domain "
         "imaging on the oblique sampling lattice, Gu 1982) and write charge.<ext>, "
-        "restored.<ext>, positions.npy and metadata.json into OUTDIR. 8-bit PNG/JPEG/TIFF "
-        "input is taken as sRGB and linearised; 16-bit and float input as linear.",
+        "restored.<ext> (not with --charge-only), positions.npy and metadata.json into OUTDIR. "
+        "8-bit PNG/JPEG/TIFF input is taken as sRGB and linearised; 16-bit and float input as linear.",
     )
     p.add_argument("input", metavar="INPUT", help="image: .png .jpg .tif .exr .npy")
     p.add_argument("-o", "--output", dest="outdir", metavar="OUTDIR", required=True, help="output folder")
@@ -68,6 +70,11 @@ def register(sub) -> None:
         "with --preset, the preset's default_pixel_size, see 'pushbroom presets')",
     )
     p.add_argument("--no-guard", action="store_true", help="no guard filter: a real, aliasing sensor")
+    p.add_argument(
+        "--charge-only", action="store_true",
+        help="write the charge, positions and metadata but no restored image: faster (with --no-guard the "
+        "aliased restored image is most of the cost)",
+    )
     p.add_argument("--boundary", default="reflect", metavar="MODE", help="reflect (default) or periodic")
     p.add_argument(
         "--format", default=None, metavar="FMT",
@@ -137,7 +144,7 @@ def _command(args: argparse.Namespace) -> str:
         if value is not None:
             cmd += ["--" + name.replace("_", "-"), repr(value)]
     cmd += ["--pixel-size", str(args.pixel_size), "--boundary", args.boundary, "--format", args.format]
-    for flag in ("no_guard", "linear", "overwrite", "quiet"):
+    for flag in ("no_guard", "charge_only", "linear", "overwrite", "quiet"):
         if getattr(args, flag):
             cmd.append("--" + flag.replace("_", "-"))
     for opt in ("detectors", "lines", "origin"):
@@ -239,7 +246,7 @@ def run(args: argparse.Namespace) -> int:
 
         progress.stage("simulate")
         options = dict(pixel_size=pixel_size, guard=not args.no_guard, boundary=args.boundary,
-                       detectors=detectors, lines=lines, origin=origin)
+                       detectors=detectors, lines=lines, origin=origin, restored=not args.charge_only)
         try:
             result = _simulate(data, sensor, **options)
         except ValueError as exc:
@@ -252,12 +259,14 @@ def run(args: argparse.Namespace) -> int:
 
         progress.stage("write")
         charge = np.asarray(result.charge)
-        restored = np.asarray(result.restored)
+        restored = None if result.restored is None else np.asarray(result.restored)
         positions = np.asarray(result.positions, dtype=np.float64)
         ext = FORMATS.get(fmt, ".tif")
         tmpdir = Path(tempfile.mkdtemp(prefix=f".{outdir.name}.tmp-", dir=outdir.parent))
-        files = {"charge": f"charge{ext}", "restored": f"restored{ext}", "positions": "positions.npy",
-                 "metadata": "metadata.json"}
+        files = {"charge": f"charge{ext}"}
+        if restored is not None:
+            files["restored"] = f"restored{ext}"
+        files.update(positions="positions.npy", metadata="metadata.json")
         dn = None
         if radiometry is not None:
             dn, negative = apply_radiometry(charge, radiometry, sensor=sensor, args=args)
@@ -267,13 +276,15 @@ def run(args: argparse.Namespace) -> int:
 
             transform, crs = input_georeference(input_path)
             geo.write_charge_geotiff(tmpdir / files["charge"], result, input_transform=transform, crs=crs)
-            geo.write_restored_geotiff(tmpdir / files["restored"], restored, input_transform=transform, crs=crs)
+            if restored is not None:
+                geo.write_restored_geotiff(tmpdir / files["restored"], restored, input_transform=transform, crs=crs)
             if dn is not None:
                 geo.write_geotiff(tmpdir / files["charge_dn"], dn.dn, crs=crs, transform=geo.charge_transform(
                     positions, input_transform=transform, pixel_size=pixel_size))
         else:
             write_image(tmpdir / files["charge"], charge, format=fmt, encoding="linear")
-            write_image(tmpdir / files["restored"], restored, format=fmt, encoding="linear")
+            if restored is not None:
+                write_image(tmpdir / files["restored"], restored, format=fmt, encoding="linear")
             if dn is not None:
                 with open(tmpdir / files["charge_dn"], "wb") as f:
                     np.save(f, dn.dn, allow_pickle=False)
@@ -303,10 +314,14 @@ def run(args: argparse.Namespace) -> int:
 
     if not args.quiet:
         lines_, dets = charge.shape[:2]
-        print(
-            f"wrote {outdir}/: {files['charge']} ({lines_} lines x {dets} detectors), "
-            f"{files['restored']} {restored.shape[:2][0]}x{restored.shape[:2][1]}, positions.npy, metadata.json"
-        )
+        written = [f"{files['charge']} ({lines_} lines x {dets} detectors)"]
+        if restored is not None:
+            written.append(f"{files['restored']} {restored.shape[0]}x{restored.shape[1]}")
+        if "charge_dn" in files:
+            written.append(files["charge_dn"])
+        written += ["positions.npy", "metadata.json"]
+        note = " (no restored image: --charge-only)" if restored is None else ""
+        print(f"wrote {outdir}/: {', '.join(written)}{note}")
     return 0
 
 
@@ -331,7 +346,8 @@ def _run_chunked(args, sensor, *, radiometry, **block) -> int:
 
             source = read_image(args.input, linear=args.linear).data
         result = scale.simulate_chunked(source, sensor, pixel_size=block.pop("pixel_size"),
-                                        guard=not args.no_guard, boundary=args.boundary, chunks=chunks, **block)
+                                        guard=not args.no_guard, boundary=args.boundary, chunks=chunks,
+                                        restored=not args.charge_only, **block)
     except ValueError as exc:
         raise UserError(f"{_one_line(exc)}") from None
     client = None
@@ -354,8 +370,10 @@ def _run_chunked(args, sensor, *, radiometry, **block) -> int:
         if created and not store.exists():
             shutil.rmtree(outdir, ignore_errors=True)
     if not args.quiet:
-        print(f"wrote {store}: charge ({result.lines} lines x {result.detectors} detectors), "
-              f"restored {result.restored.shape[0]}x{result.restored.shape[1]}, positions")
+        rest = ("" if result.restored is None
+                else f"restored {result.restored.shape[0]}x{result.restored.shape[1]}, ")
+        note = " (no restored image: --charge-only)" if result.restored is None else ""
+        print(f"wrote {store}: charge ({result.lines} lines x {result.detectors} detectors), {rest}positions{note}")
     return 0
 
 
@@ -398,7 +416,8 @@ def _metadata(args, sensor, result, image, channels, dropped, checksum, files, f
     w1, w2 = sensor.reciprocal_vectors
     clipped = None
     if fmt == "png16":
-        clipped = {k: float(np.mean((v < 0) | (v > 1))) for k, v in (("charge", charge), ("restored", restored))}
+        clipped = {k: None if v is None else float(np.mean((v < 0) | (v > 1)))
+                   for k, v in (("charge", charge), ("restored", restored))}
     return {
         "pushbroom_version": pushbroom.__version__,
         "version": pushbroom.__version__,
@@ -438,24 +457,28 @@ def _metadata(args, sensor, result, image, channels, dropped, checksum, files, f
         ),
         "guard": bool(getattr(result, "guard", not args.no_guard)),
         "boundary": str(getattr(result, "boundary", args.boundary)),
+        "restored": restored is not None,
         "format": fmt,
         "files": files,
         "shapes": {
             "input": list(image.shape),
             "charge": list(charge.shape),
-            "restored": list(restored.shape),
+            "restored": None if restored is None else list(restored.shape),
             "positions": list(positions.shape),
         },
         "axes": {
             "charge": "(lines, detectors[, bands]): line n, photosite m",
             "positions": "(lines, detectors, 2): x, y of sample r_mn = origin + m r1 + n r2",
         },
-        "dtype": {"charge": str(charge.dtype), "restored": str(restored.dtype), "stored": (
-            "float32" if fmt in ("exr", "tiff") else "uint16, value = round(65535 clip(x, 0, 1))"
-            if fmt == "png16" else str(charge.dtype))},
+        "dtype": {
+            "charge": str(charge.dtype),
+            "restored": None if restored is None else str(restored.dtype),
+            "stored": ("float32" if fmt in ("exr", "tiff") else "uint16, value = round(65535 clip(x, 0, 1))"
+                       if fmt == "png16" else str(charge.dtype)),
+        },
         "value_range": {
             "charge": [float(np.min(charge)), float(np.max(charge))],
-            "restored": [float(np.min(restored)), float(np.max(restored))],
+            "restored": None if restored is None else [float(np.min(restored)), float(np.max(restored))],
         },
         "clipped_fraction": clipped,
     }

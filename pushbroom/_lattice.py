@@ -53,11 +53,12 @@ class SimulationResult:
         in the input's units of radiance (a flat field L gives L).
     positions : (lines, detectors, 2) ndarray of float64
         ``(x, y)`` of each ``r_mn``, length unit (the unit of `pixel_size`).
-    restored : (H, W[, bands]) ndarray
+    restored : (H, W[, bands]) ndarray or None
         The augmented system's output on the input grid: with the guard
         filter eq. (14), ``G H F`` transformed back; without it the aliased
         image (components at their folded frequencies, phases referred to
-        the lattice origin).
+        the lattice origin).  None when simulated with ``restored=False``
+        (charge and positions only).
     sensor : Sensor
     pixel_size : float
         ``p``: length unit per input pixel.
@@ -77,7 +78,7 @@ class SimulationResult:
 
     charge: np.ndarray
     positions: np.ndarray
-    restored: np.ndarray
+    restored: np.ndarray | None
     sensor: Sensor
     pixel_size: float
     guard: bool

@@ -363,7 +363,11 @@ def write_restored_geotiff(path, restored, *, input_transform, crs, overwrite: b
     Raises
     ------
     ValueError
-        As in `write_charge_geotiff`.
+        As in `write_charge_geotiff`; if there is no image (a result
+        simulated with ``restored=False``, or None).
     """
     data = getattr(restored, "restored", restored)
+    if data is None:
+        raise ValueError("restored is None: the result has no restored image (simulated with restored=False); "
+                         "simulate with restored=True to write it")
     _write(path, np.asarray(data), input_transform, crs, overwrite=overwrite)

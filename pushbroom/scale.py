@@ -666,9 +666,10 @@ class ChunkedSimulation:
         ``q(r_mn)``, eqs. (4)-(6), chunked by blocks of lines.
     positions : dask array of float64, (lines, detectors, 2)
         ``(x, y)`` of each ``r_mn``, length unit.
-    restored : dask array, (H, W[, bands])
+    restored : dask array, (H, W[, bands]), or None
         The augmented system's output on the input grid (eq. (14) with the
-        guard filter; the aliased image without it).
+        guard filter; the aliased image without it).  None with
+        ``restored=False`` (charge and positions only).
     sensor : Sensor
     pixel_size : float
         ``p``, length unit per input pixel.
@@ -686,6 +687,8 @@ class ChunkedSimulation:
         None with the guard filter (exact, no tiles).
     band : pushbroom._fourier.IndexBox or None
         Guard on: the index box of the spectrum that is kept.
+    input_shape : tuple of int or None
+        ``(H, W[, bands])`` of the input.
     """
 
     charge: object
@@ -702,6 +705,7 @@ class ChunkedSimulation:
     period_shape: tuple
     margin: int | None
     band: object
+    input_shape: tuple | None = None
 
     def compute(self, *, progress: bool = False, scheduler=None):
         """Compute everything (the shared spectrum once) into a `SimulationResult`.
@@ -718,10 +722,12 @@ class ChunkedSimulation:
         -------
         pushbroom.simulator.SimulationResult
             numpy arrays; the whole charge and restored image must fit in
-            memory (use `to_zarr` otherwise).
+            memory (use `to_zarr` otherwise).  ``restored`` is None when
+            `restored` is.
         """
-        charge, positions, restored = compute(self.charge, self.positions, self.restored,
-                                              progress=progress, scheduler=scheduler)
+        arrays = (self.charge, self.positions) + (() if self.restored is None else (self.restored,))
+        charge, positions, *rest = compute(*arrays, progress=progress, scheduler=scheduler)
+        restored = rest[0] if rest else None
         return SimulationResult(
             charge=charge, positions=positions, restored=restored, sensor=self.sensor,
             pixel_size=self.pixel_size, guard=self.guard, boundary=self.boundary,
@@ -746,6 +752,8 @@ class ChunkedSimulation:
         The group is written into a temporary folder beside `path` and moved
         into place at the end, so a failed run leaves no partial store. Its
         attributes hold the sensor, lattice, origin, pixel size and modes.
+        Without a restored image (``restored=False``) the group has no
+        "restored" array (its attribute ``"restored"`` is false).
 
         Parameters
         ----------
@@ -779,6 +787,8 @@ class ChunkedSimulation:
             targets, sources = [], []
             for name in ("charge", "restored", "positions"):
                 arr = getattr(self, name)
+                if arr is None:
+                    continue
                 chunks = tuple(c[0] for c in arr.chunks)
                 z = group.create_array(name, shape=arr.shape, dtype=arr.dtype, chunks=chunks)
                 targets.append(z)
@@ -810,7 +820,8 @@ class ChunkedSimulation:
             "lattice_vectors": [[float(v) for v in r1], [float(v) for v in r2]],
             "period_shape": list(self.period_shape),
             "margin": self.margin,
-            "input_shape": list(self.restored.shape),
+            "input_shape": list(self.input_shape if self.input_shape is not None else self.restored.shape),
+            "restored": self.restored is not None,
             "units": "lengths in the sensor's unit; pixel (row, col) centred at (col p, row p)",
             "method": "guard on: exact band of the frame's DFT" if self.guard
             else f"guard off: tiles with a margin of {self.margin} px (docs/scale.md)",
@@ -894,8 +905,8 @@ def _check_chunks(chunks):
 
 
 
-def _guarded(band, *, sensor, p, blk, frame, boundary, rdtype, box, row_sizes, line_sizes):
-    """Exact charge and restored image of the spectrum inside the guard cell (dask)."""
+def _guarded(band, *, sensor, p, blk, frame, boundary, rdtype, box, row_sizes, line_sizes, restored=True):
+    """Exact charge and restored image of the spectrum inside the guard cell (dask; image None without `restored`)."""
     import dask
     import dask.array as da
 
@@ -912,6 +923,8 @@ def _guarded(band, *, sensor, p, blk, frame, boundary, rdtype, box, row_sizes, l
             r1=r1, r2=r2, lines=nl, detectors=blk.detectors)
         qs.append(da.from_delayed(task, (nl, blk.detectors), dtype=rdtype))
         n0 += nl
+    if not restored:
+        return da.concatenate(qs, axis=0), None
     rs, y0 = [], 0
     for nr in row_sizes:
         task = dask.delayed(_rows_of_series, pure=True)(
@@ -921,8 +934,9 @@ def _guarded(band, *, sensor, p, blk, frame, boundary, rdtype, box, row_sizes, l
     return da.concatenate(qs, axis=0), da.concatenate(rs, axis=0)
 
 
-def _aliased(band, *, sensor, p, blk, frame, boundary, rdtype, margin, line_sizes, det_sizes, row_sizes, col_sizes):
-    """Guard off, by tiles: the whole charge, and the aliased part of the restored image."""
+def _aliased(band, *, sensor, p, blk, frame, boundary, rdtype, margin, line_sizes, det_sizes, row_sizes, col_sizes,
+             restored=True):
+    """Guard off, by tiles: the whole charge, and the aliased part of the restored image (None without `restored`)."""
     import dask
     import dask.array as da
 
@@ -947,6 +961,8 @@ def _aliased(band, *, sensor, p, blk, frame, boundary, rdtype, margin, line_size
             m0 += nd
         qrows.append(da.concatenate(qrow, axis=1))
         n0 += nl
+    if not restored:
+        return da.concatenate(qrows, axis=0), None
     pad = max(pad_x, pad_y)
     rrows, y0 = [], 0
     for nr in row_sizes:
@@ -975,6 +991,7 @@ def simulate_chunked(
     detectors: int | None = None,
     lines: int | None = None,
     origin=None,
+    restored: bool = True,
 ) -> ChunkedSimulation:
     """`pushbroom.simulate` for images beyond memory: lazy charge and restored images.
 
@@ -1003,6 +1020,11 @@ def simulate_chunked(
     detectors, lines, origin
         The block of lattice points, as in `pushbroom.simulate` (by default
         the largest block in the frame, centred).
+    restored : bool, default True
+        Also compute the restored image. ``restored=False``: charge and
+        positions only, faster (without the guard filter the restored image
+        needs the guarded band as well as every tile's aliased part); the
+        result's ``restored`` is then None.
 
     Returns
     -------
@@ -1014,8 +1036,8 @@ def simulate_chunked(
     ------
     ValueError
         As `pushbroom.simulate` for the sensor, pixel size, boundary, guard,
-        block and counts; if `chunks` or `margin` are invalid, or `margin` is
-        given with the guard filter on. A NaN/Inf pixel raises at compute
+        restored, block and counts; if `chunks` or `margin` are invalid, or
+        `margin` is given with the guard filter on. A NaN/Inf pixel raises at compute
         time (the image is not read before).
 
     Notes
@@ -1059,6 +1081,7 @@ def simulate_chunked(
     _check_sensor(sensor)
     _check_boundary(boundary)
     guard = _check_flag("guard", guard)
+    want_restored = _check_flag("restored", restored)
     p = _check_pixel_size(pixel_size)
     detectors = _check_count("detectors", detectors)
     lines = _check_count("lines", lines)
@@ -1107,7 +1130,8 @@ def simulate_chunked(
         # of lines (their temporaries are ~16 bytes per sample)
         n_line_chunks = max(1, -(-blk.lines * blk.detectors * 16 // _MAX_BLOCK_BYTES))
         line_sizes = _chunk_sizes(blk.lines, -(-blk.lines // n_line_chunks))
-        parts = [_guarded(band, box=box, row_sizes=row_sizes, line_sizes=line_sizes, **geo) for band in bands]
+        parts = [_guarded(band, box=box, row_sizes=row_sizes, line_sizes=line_sizes, restored=want_restored, **geo)
+                 for band in bands]
         used_margin, band_box = None, box
     else:
         used_margin = DEFAULT_MARGIN if margin is None else int(margin)
@@ -1122,17 +1146,21 @@ def simulate_chunked(
         col_sizes = _chunk_sizes(W, tw)
         parts = []
         for band in bands:
-            _, r_in = _guarded(band, box=box, row_sizes=row_sizes, line_sizes=line_sizes, **geo)
             q_al, r_al = _aliased(band, margin=used_margin, line_sizes=line_sizes, det_sizes=det_sizes,
-                                  row_sizes=row_sizes, col_sizes=col_sizes, **geo)
+                                  row_sizes=row_sizes, col_sizes=col_sizes, restored=want_restored, **geo)
+            if not want_restored:
+                parts.append((q_al, None))
+                continue
+            _, r_in = _guarded(band, box=box, row_sizes=row_sizes, line_sizes=line_sizes, **geo)
             parts.append((q_al, r_in.rechunk(r_al.chunks) + r_al))
         band_box = box
     charges = [q for q, _ in parts]
     restoreds = [r for _, r in parts]
     if img.ndim == 2:
-        charge, restored = charges[0], restoreds[0]
+        charge, rest_image = charges[0], restoreds[0]
     else:
-        charge, restored = da.stack(charges, axis=-1), da.stack(restoreds, axis=-1)
+        charge = da.stack(charges, axis=-1)
+        rest_image = da.stack(restoreds, axis=-1) if want_restored else None
     ps, n0 = [], 0
     for nl in _chunk_sizes(blk.lines, charge.chunks[0][0]):
         task = dask.delayed(_positions_task, pure=True)(
@@ -1141,7 +1169,7 @@ def simulate_chunked(
         n0 += nl
     positions = da.concatenate(ps, axis=0)
     return ChunkedSimulation(
-        charge=charge, positions=positions, restored=restored, sensor=sensor, pixel_size=p,
+        charge=charge, positions=positions, restored=rest_image, sensor=sensor, pixel_size=p,
         guard=guard, boundary=boundary, origin=np.array(blk.origin, dtype=float),
         lines=blk.lines, detectors=blk.detectors, lattice_vectors=np.array([r1, r2], dtype=float),
-        period_shape=period, margin=used_margin, band=band_box)
+        period_shape=period, margin=used_margin, band=band_box, input_shape=tuple(int(n) for n in img.shape))

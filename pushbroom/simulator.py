@@ -87,6 +87,7 @@ def simulate(
     detectors: int | None = None,
     lines: int | None = None,
     origin=None,
+    restored: bool = True,
 ) -> SimulationResult:
     """Image `image` with the pushbroom `sensor`: charge at the lattice, restored image.
 
@@ -119,6 +120,11 @@ def simulate(
     origin : (2,) array_like, optional
         ``r0 = r_00`` in image coordinates (length unit); by default the block
         is centred in the frame.
+    restored : bool, default True
+        Also compute the restored image on the input grid.
+        ``restored=False``: charge and positions only, faster (the guard-off
+        aliased restored image is most of the cost); the result's
+        ``restored`` is then None.
 
     Returns
     -------
@@ -131,10 +137,10 @@ def simulate(
         NaN/Inf; if `sensor` is not a `Sensor`; if `pixel_size` is not
         positive and finite or the input is too coarse (the guard cell must
         lie inside the input's Nyquist square; the message gives the largest
-        pixel size that would do); if `boundary` or `guard` is invalid; if
-        `detectors`/`lines` are not integers >= 2 or `origin` is not a finite
-        pair; if fewer than 2x2 samples fit; if the block leaves the frame
-        with ``boundary="reflect"``.
+        pixel size that would do); if `boundary`, `guard` or `restored` is
+        invalid; if `detectors`/`lines` are not integers >= 2 or `origin` is
+        not a finite pair; if fewer than 2x2 samples fit; if the block leaves
+        the frame with ``boundary="reflect"``.
 
     Notes
     -----
@@ -164,11 +170,12 @@ def simulate(
         from .scale import simulate_chunked  # out of core: a dask array, a zarr store, a tiled TIFF
 
         return simulate_chunked(image, sensor, pixel_size=pixel_size, guard=guard, boundary=boundary,
-                                detectors=detectors, lines=lines, origin=origin).lazy()
+                                detectors=detectors, lines=lines, origin=origin, restored=restored).lazy()
     _check_sensor(sensor)
     if boundary not in _BOUNDARIES:
         raise ValueError(f"boundary must be one of {', '.join(map(repr, _BOUNDARIES))}, got {boundary!r}")
     guard = _check_flag("guard", guard)
+    want_restored = _check_flag("restored", restored)
     p = _check_pixel_size(pixel_size)
     detectors = _check_count("detectors", detectors)
     lines = _check_count("lines", lines)
@@ -192,17 +199,19 @@ def simulate(
     bands = [img] if img.ndim == 2 else [img[:, :, k] for k in range(img.shape[2])]
     charges, restoreds = [], []
     for band in bands:
-        q, rest = _simulate_band(np.ascontiguousarray(band), sensor, p, guard, boundary, box, blk, r1, r2)
+        q, rest = _simulate_band(np.ascontiguousarray(band), sensor, p, guard, boundary, box, blk, r1, r2,
+                                 want_restored)
         charges.append(q)
         restoreds.append(rest)
     if img.ndim == 2:
-        charge, restored = charges[0], restoreds[0]
+        charge, rest_image = charges[0], restoreds[0]
     else:
-        charge, restored = np.stack(charges, axis=-1), np.stack(restoreds, axis=-1)
+        charge = np.stack(charges, axis=-1)
+        rest_image = np.stack(restoreds, axis=-1) if want_restored else None
     return SimulationResult(
         charge=charge,
         positions=positions,
-        restored=restored,
+        restored=rest_image,
         sensor=sensor,
         pixel_size=p,
         guard=guard,
@@ -215,8 +224,10 @@ def simulate(
     )
 
 
-def _simulate_band(band, sensor, p, guard, boundary, box: IndexBox | None, blk: LatticeBlock, r1, r2):
-    if not guard:
+def _simulate_band(band, sensor, p, guard, boundary, box: IndexBox | None, blk: LatticeBlock, r1, r2,
+                   restored: bool = True):
+    """``(charge, restored)`` of one band; ``(charge, None)`` with ``restored=False``."""
+    if not guard and restored:
         # stream the spectrum when the exact shift fold applies (memory: the
         # transform of the image, not its weighted, multiplied copy as well)
         out = _fourier.guard_off_streamed(band, sensor, boundary=boundary, pixel_size=p, origin=blk.origin,
@@ -226,6 +237,8 @@ def _simulate_band(band, sensor, p, guard, boundary, box: IndexBox | None, blk: 
     spec = _fourier.half_spectrum(band, boundary=boundary, pixel_size=p, box=box)
     _fourier.apply_transfer(spec, sensor, guard=guard)
     q = _fourier.sample_series(spec, origin=blk.origin, r1=r1, r2=r2, lines=blk.lines, detectors=blk.detectors)
+    if not restored:
+        return q, None
     if guard:
         rest = _fourier.grid_series(spec, band.shape)
     else:

@@ -444,6 +444,8 @@ def run(sensor: Sensor, *, directions=None, size=None, sigma: float = 1.0, pixel
     for src in sources:
         if src not in ("charge", "restored"):
             raise ValueError(f"sources must be 'charge' and/or 'restored', got {src!r}")
+    # the restored image only when measured on (without the guard it is most of the cost)
+    need_restored = "restored" in sources
     if directions is None:
         used, skipped = default_directions(sensor)
     else:
@@ -473,7 +475,7 @@ def run(sensor: Sensor, *, directions=None, size=None, sigma: float = 1.0, pixel
         img = targets.edge(n, normal=nang, sigma=sg * p, offset=offset * p, pixel_size=p)
         wc = float(theory.cutoff(sensor, phi))
         for guard in guards:
-            sim = simulate(img, sensor, pixel_size=p, guard=bool(guard))
+            sim = simulate(img, sensor, pixel_size=p, guard=bool(guard), restored=need_restored)
             hi = GUARD_ON_BEYOND[1] if guard else GUARD_OFF_RANGE
             f = np.linspace(0.0, hi * wc, _FREQS)
             for src in sources:

@@ -32,7 +32,7 @@ F32_ROUND = 6e-8
 class _Result:
     charge: np.ndarray
     positions: np.ndarray
-    restored: np.ndarray
+    restored: np.ndarray | None
     sensor: object
     pixel_size: float
     guard: bool
@@ -46,9 +46,10 @@ class _FakeSimulate:
     def __init__(self):
         self.calls = []
 
-    def __call__(self, image, sensor, *, pixel_size, guard, boundary, detectors, lines, origin):
+    def __call__(self, image, sensor, *, pixel_size, guard, boundary, detectors, lines, origin, restored=True):
         self.calls.append(dict(image=image, sensor=sensor, pixel_size=pixel_size, guard=guard,
-                               boundary=boundary, detectors=detectors, lines=lines, origin=origin))
+                               boundary=boundary, detectors=detectors, lines=lines, origin=origin,
+                               restored=restored))
         r1, r2 = sensor.lattice_vectors
         o = np.array([0.0, 0.0] if origin is None else origin)
         m = np.arange(detectors or 3)
@@ -56,7 +57,8 @@ class _FakeSimulate:
         pos = o + m[None, :, None] * r1 + n[:, None, None] * r2
         col = np.clip(np.rint(pos[..., 0] / pixel_size).astype(int), 0, image.shape[1] - 1)
         row = np.clip(np.rint(pos[..., 1] / pixel_size).astype(int), 0, image.shape[0] - 1)
-        return _Result(image[row, col], pos, image.copy(), sensor, pixel_size, guard, o, boundary)
+        return _Result(image[row, col], pos, image.copy() if restored else None, sensor, pixel_size, guard, o,
+                       boundary)
 
 
 @pytest.fixture
@@ -140,6 +142,37 @@ def test_metadata_records_the_run(tmp_path, fake, scene):
     call = fake.calls[0]
     assert (call["guard"], call["boundary"], call["pixel_size"]) == (False, "periodic", 0.5)
     assert (call["detectors"], call["lines"], call["origin"]) == (4, 3, (1.5, 2.0))
+
+
+@pytest.mark.parametrize("fmt, ext", [("exr", ".exr"), ("npy", ".npy"), ("png16", ".png")])
+def test_charge_only_writes_no_restored_image(tmp_path, fake, scene, capsys, fmt, ext):
+    src, _ = scene
+    out = tmp_path / "out"
+    assert main(["simulate", str(src), "-o", str(out), "--charge-only", "--format", fmt]) == 0
+    assert sorted(os.listdir(out)) == sorted([f"charge{ext}", "positions.npy", "metadata.json"])
+    assert fake.calls[0]["restored"] is False
+    meta = json.loads((out / "metadata.json").read_text())
+    assert meta["restored"] is False
+    assert "restored" not in meta["files"]
+    assert meta["shapes"]["restored"] is None and meta["dtype"]["restored"] is None
+    assert meta["value_range"]["restored"] is None
+    assert "--charge-only" in meta["command"]
+    summary = capsys.readouterr().out
+    assert f"charge{ext} (2 lines x 3 detectors)" in summary and "positions.npy, metadata.json" in summary
+    assert f"restored{ext}" not in summary and "no restored image" in summary
+    # without the option the restored image is asked for, written and recorded
+    assert main(["simulate", str(src), "-o", str(tmp_path / "full"), "--quiet", "--format", fmt]) == 0
+    assert fake.calls[1]["restored"] is True
+    assert json.loads((tmp_path / "full" / "metadata.json").read_text())["restored"] is True
+
+
+def test_charge_only_overwrite_removes_an_old_restored_image(tmp_path, fake, scene):
+    src, _ = scene
+    out = tmp_path / "out"
+    assert main(["simulate", str(src), "-o", str(out), "--quiet"]) == 0
+    assert (out / "restored.exr").exists()
+    assert main(["simulate", str(src), "-o", str(out), "--quiet", "--charge-only", "--overwrite"]) == 0
+    assert sorted(os.listdir(out)) == ["charge.exr", "metadata.json", "positions.npy"]
 
 
 def test_default_sensor_is_the_bundled_file(tmp_path, fake, scene):
@@ -365,6 +398,25 @@ def test_end_to_end_matches_the_library(tmp_path, guard):
     meta = json.loads((out / "metadata.json").read_text())
     assert_allclose(meta["origin"], np.asarray(r.origin, float))
     assert meta["guard"] is guard
+
+
+@pytest.mark.parametrize("guard", [True, False])
+def test_end_to_end_charge_only_matches_the_library(tmp_path, guard):
+    _real_simulator()
+    from pushbroom import load_sensor, simulate
+
+    x = _band_limited(96, 112)
+    src = tmp_path / "in.npy"
+    np.save(src, x)
+    out = tmp_path / "out"
+    argv = ["simulate", str(src), "-o", str(out), "--quiet", "--format", "npy", "--charge-only"]
+    assert main(argv + ([] if guard else ["--no-guard"])) == 0
+    assert sorted(os.listdir(out)) == ["charge.npy", "metadata.json", "positions.npy"]
+    r = simulate(x, load_sensor(ROOT / "samples" / "sensor.toml"), guard=guard, restored=False)
+    assert_array_equal(np.load(out / "charge.npy"), r.charge)
+    assert_array_equal(np.load(out / "positions.npy"), r.positions)
+    meta = json.loads((out / "metadata.json").read_text())
+    assert meta["restored"] is False and meta["guard"] is guard
 
 
 def test_end_to_end_physics_flat_field(tmp_path):

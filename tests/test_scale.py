@@ -215,6 +215,46 @@ def test_unguarded_single_tile_with_wrap_is_the_in_memory_result():
     assert rel_rms(got.charge, ref.charge) < 0.2
 
 
+# --------------------------------------------------------------------------- charge only
+
+@pytest.mark.parametrize("guard", [True, False])
+@pytest.mark.parametrize("boundary", ["periodic", "reflect"])
+def test_charge_only_is_the_same_charge_without_a_restored_image(noise, guard, boundary):
+    s = SENSORS["oblique"]
+    img = np.stack([noise[:128, :160], noise[128:, 96:]], axis=-1)     # two bands, not square
+    full = simulate_chunked(img, s, guard=guard, boundary=boundary, chunks=64)
+    only = simulate_chunked(img, s, guard=guard, boundary=boundary, chunks=64, restored=False)
+    assert only.restored is None and only.input_shape == (128, 160, 2)
+    assert only.metadata()["input_shape"] == [128, 160, 2] == full.metadata()["input_shape"]
+    assert only.metadata()["restored"] is False and full.metadata()["restored"] is True
+    got, ref = only.compute(), full.compute()
+    assert got.restored is None and ref.restored is not None
+    np.testing.assert_allclose(got.charge, ref.charge, rtol=0, atol=1e-12 * np.abs(ref.charge).max())
+    np.testing.assert_array_equal(got.positions, ref.positions)
+    lazy = only.lazy()
+    assert lazy.restored is None and isinstance(lazy.charge, da.Array)
+
+
+def test_charge_only_zarr_has_no_restored_array(tmp_path, noise):
+    import zarr
+
+    s = SENSORS["rotated"]
+    r = simulate_chunked(noise, s, guard=False, chunks=128, restored=False)
+    out = r.to_zarr(tmp_path / "out.zarr")
+    g = zarr.open_group(str(out), mode="r")
+    assert sorted(g.array_keys()) == ["charge", "positions"]
+    assert g.attrs["restored"] is False and g.attrs["input_shape"] == [256, 256]
+    ref = simulate_chunked(noise, s, guard=False, chunks=128).compute()
+    np.testing.assert_allclose(g["charge"][...], ref.charge, rtol=0, atol=1e-12 * np.abs(ref.charge).max())
+
+
+def test_simulate_dispatches_charge_only(noise):
+    lazy = simulate(da.from_array(noise, chunks=64), SENSORS["oblique"], restored=False)
+    assert lazy.restored is None
+    ref = simulate(noise, SENSORS["oblique"], restored=False)
+    assert rel_rms(lazy.charge.compute(), ref.charge) <= EXACT_RTOL
+
+
 # --------------------------------------------------------------------------- virtual reads
 
 @pytest.mark.parametrize("boundary, mode", [("periodic", "wrap"), ("reflect", "symmetric")])
@@ -352,6 +392,8 @@ def test_local_cluster_with_processes(noise, tmp_path):
     [
         (dict(boundary="wrap"), r"boundary must be one of 'periodic', 'reflect', got 'wrap'"),
         (dict(guard="yes"), r"guard must be True or False, got 'yes'"),
+        (dict(restored="no"), r"restored must be True or False, got 'no'"),
+        (dict(restored=1), r"restored must be True or False, got 1"),
         (dict(chunks=0), r"chunks must be positive, got 0"),
         (dict(chunks=(8, 8, 8)), r"chunks must be a positive integer or a pair"),
         (dict(chunks="big"), r"chunks must be a positive integer or a pair"),
@@ -446,6 +488,22 @@ def test_cli_chunks_writes_a_zarr_store(tmp_path, noise, capsys):
     assert "exists; pass --overwrite" in capsys.readouterr().err
     assert main(["simulate", str(src), "-o", str(out), "--chunks", "64", "--overwrite", *sensor]) == 0
     assert "wrote" in capsys.readouterr().out
+
+
+def test_cli_chunks_charge_only(tmp_path, noise, capsys):
+    import zarr
+    from pushbroom_cli.main import main
+
+    src = tmp_path / "a.npy"
+    np.save(src, noise)
+    out = tmp_path / "out"
+    assert main(["simulate", str(src), "-o", str(out), "--chunks", "64", "--charge-only",
+                 "--sensor", str(SAMPLE_SENSOR)]) == 0
+    summary = capsys.readouterr().out
+    assert "charge (" in summary and "restored" not in summary.split("(no restored image")[0]
+    assert "no restored image: --charge-only" in summary
+    g = zarr.open_group(str(out / "simulation.zarr"), mode="r")
+    assert sorted(g.array_keys()) == ["charge", "positions"] and g.attrs["restored"] is False
 
 
 @pytest.mark.parametrize(

@@ -320,6 +320,77 @@ def test_periodic_block_may_leave_the_frame():
     assert _rel_rms(r.charge, ref) < TOL64
 
 
+# ---------------------------------------------------------------------------- restored=False
+
+#: restored=False may take another (equally exact) route to the charge than
+#: restored=True: without the guard, on a lattice commensurate with the period,
+#: restored=True streams the spectrum in blocks while restored=False uses the
+#: whole half plane, which rounds differently.  Relative to max |charge|:
+#: float64 to 1e-12; float32 to a few float32 ulps.
+CHARGE_ONLY_RTOL = {np.float64: 1e-12, np.float32: 8 * float(np.finfo(np.float32).eps)}
+
+CHARGE_ONLY_GEOMETRIES = {
+    # array along x, pitch 3 px on a 48 px wide frame; the line spacing
+    # 3.5 px does not divide the 40 (or 80, reflect) px period
+    "axis-aligned": (dict(theta=60, alpha=0, pitch=3.0, spacing=3.5), (40, 48)),
+    "rotated": (dict(theta=60, alpha=20, pitch=3.0, spacing=3.5), (40, 48)),
+    # pitch and line spacing divide the period: the guard-off run streams
+    "commensurate": (dict(theta=60, alpha=0, pitch=4.0, spacing=4.0), (48, 48)),
+}
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.parametrize("boundary", ["periodic", "reflect"])
+@pytest.mark.parametrize("guard", [True, False])
+@pytest.mark.parametrize("geometry", list(CHARGE_ONLY_GEOMETRIES))
+def test_charge_only_gives_the_same_charge_and_positions(geometry, guard, boundary, dtype):
+    kw, shape = CHARGE_ONLY_GEOMETRIES[geometry]
+    s = _sensor(kw["theta"], kw["alpha"], pitch=kw["pitch"], spacing=kw["spacing"])
+    img = np.random.default_rng(21).normal(size=shape).astype(dtype)
+    full = simulate(img, s, guard=guard, boundary=boundary)
+    only = simulate(img, s, guard=guard, boundary=boundary, restored=False)
+    assert only.restored is None and full.restored is not None
+    assert only.charge.dtype == full.charge.dtype == dtype
+    np.testing.assert_array_equal(only.positions, full.positions)
+    assert_allclose(only.charge, full.charge, rtol=0, atol=CHARGE_ONLY_RTOL[dtype] * np.abs(full.charge).max())
+    for name in ("guard", "boundary", "lines", "detectors", "period_shape", "pixel_size"):
+        assert getattr(only, name) == getattr(full, name)
+    np.testing.assert_array_equal(only.origin, full.origin)
+
+
+def test_charge_only_with_bands_and_numpy_bool():
+    s = _sensor(60, 20)
+    img = np.random.default_rng(22).normal(size=(24, 30, 2))
+    full = simulate(img, s, guard=False)
+    only = simulate(img, s, guard=False, restored=np.False_)
+    assert only.restored is None and only.charge.shape == full.charge.shape
+    assert_allclose(only.charge, full.charge, rtol=0, atol=1e-12 * np.abs(full.charge).max())
+    assert simulate(img, s, restored=np.True_).restored.shape == img.shape
+
+
+def test_readers_of_restored_handle_a_charge_only_result(tmp_path, monkeypatch):
+    import pushbroom.simulator as mod
+    from pushbroom import geo, verify
+
+    s = Sensor.from_fill_factors(4.0, fill_factor=0.9, duty_cycle=0.8)
+    r = simulate(np.ones((32, 32)), s, restored=False)
+    with pytest.raises(ValueError, match="restored is None.*restored=False"):
+        geo.write_restored_geotiff(tmp_path / "r.tif", r, input_transform=(1, 0, 0, 0, -1, 0), crs=None)
+    assert not (tmp_path / "r.tif").exists()
+    # verify asks for the restored image only when it measures on it
+    asked = []
+    real = mod.simulate
+
+    def spy(*a, **k):
+        asked.append(k["restored"])
+        return real(*a, **k)
+
+    monkeypatch.setattr(mod, "simulate", spy)
+    verify.run(s, directions=[30.0], size=128, guards=(False,), sources=("charge",))
+    verify.run(s, directions=[30.0], size=128, guards=(False,), sources=("restored",))
+    assert asked == [False, True]
+
+
 # ---------------------------------------------------------------------------- validation
 
 class TestValidation:
@@ -357,6 +428,8 @@ class TestValidation:
             (dict(pixel_size=0.0), "pixel_size must be a positive finite number, got 0.0"),
             (dict(pixel_size="a"), "pixel_size must be a positive finite number, got 'a'"),
             (dict(guard="yes"), "guard must be True or False, got 'yes'"),
+            (dict(restored="no"), "restored must be True or False, got 'no'"),
+            (dict(restored=1), "restored must be True or False, got 1"),
             (dict(detectors=1), r"detectors must be an integer >= 2 \(at least 2x2 samples\), got 1"),
             (dict(lines=2.5), "lines must be an integer >= 2, got 2.5"),
             (dict(lines=True), "lines must be an integer >= 2, got True"),
