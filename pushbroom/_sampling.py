@@ -14,6 +14,8 @@ is stated in `pushbroom._fourier`).  This module holds:
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import scipy.fft as sfft
 
@@ -90,10 +92,29 @@ def czt(f, *, axis: int, k0: int, t0: float, step: float, period: float, n_out: 
     Pb = period / step
     if abs(Pb - round(Pb)) <= 1e-12 * abs(Pb) and abs(round(Pb)) >= 1:
         return _czt_commensurate(f, k0=k0, t0=t0, period=period, P=int(round(Pb)), n_out=n_out)
+    L, pre, post, Hf = _chirps(K, n_out, int(k0), float(t0), float(beta), float(period), np.dtype(cdtype))
+    B = f.shape[1] if f.ndim > 1 else 1
+    f2 = f.reshape(K, B)
+    out = np.empty((n_out, B), cdtype)
+    step_b = max(1, _BLOCK_ELEMENTS // L)
+    for b0 in range(0, B, step_b):
+        b1 = min(B, b0 + step_b)
+        a = np.zeros((L, b1 - b0), cdtype)
+        np.multiply(f2[:, b0:b1], pre, out=a[:K])
+        a = sfft.fft(a, axis=0, overwrite_x=True, workers=WORKERS)
+        a *= Hf
+        a = sfft.ifft(a, axis=0, overwrite_x=True, workers=WORKERS)
+        np.multiply(a[:n_out], post, out=out[:, b0:b1])
+    return out.reshape((n_out,) + f.shape[1:])
+
+
+@functools.lru_cache(maxsize=8)
+def _chirps(K, n_out, k0, t0, beta, period, cdtype):
+    """Length, pre- and post-chirps and the chirp's transform of one `czt` (cached: blocks reuse them)."""
     j = np.arange(K, dtype=np.int64)
     n = np.arange(n_out, dtype=np.int64)
-    pre = _cis((k0 + j) * (t0 / period) + 0.5 * beta * (j * j).astype(np.float64), cdtype)
-    post = _cis(0.5 * beta * (n * n).astype(np.float64) + k0 * beta * n.astype(np.float64), cdtype)
+    pre = _cis((k0 + j) * (t0 / period) + 0.5 * beta * (j * j).astype(np.float64), cdtype)[:, None]
+    post = _cis(0.5 * beta * (n * n).astype(np.float64) + k0 * beta * n.astype(np.float64), cdtype)[:, None]
     L = sfft.next_fast_len(K + n_out - 1)
     lpos = np.arange(n_out, dtype=np.int64)
     lneg = np.arange(1, K, dtype=np.int64)
@@ -102,19 +123,9 @@ def czt(f, *, axis: int, k0: int, t0: float, step: float, period: float, n_out: 
     if K > 1:
         h[L - lneg] = _cis(-0.5 * beta * (lneg * lneg).astype(np.float64), cdtype)
     Hf = sfft.fft(h, workers=WORKERS)[:, None]
-    B = f.shape[1] if f.ndim > 1 else 1
-    f2 = f.reshape(K, B)
-    out = np.empty((n_out, B), cdtype)
-    step_b = max(1, _BLOCK_ELEMENTS // L)
-    for b0 in range(0, B, step_b):
-        b1 = min(B, b0 + step_b)
-        a = np.zeros((L, b1 - b0), cdtype)
-        a[:K] = f2[:, b0:b1] * pre[:, None]
-        a = sfft.fft(a, axis=0, overwrite_x=True, workers=WORKERS)
-        a *= Hf
-        a = sfft.ifft(a, axis=0, overwrite_x=True, workers=WORKERS)
-        out[:, b0:b1] = a[:n_out] * post[:, None]
-    return out.reshape((n_out,) + f.shape[1:])
+    for a in (pre, post, Hf):
+        a.setflags(write=False)
+    return L, pre, post, Hf
 
 
 def _czt_commensurate(f, *, k0, t0, period, P, n_out):

@@ -427,8 +427,20 @@ def _frac(x):
 
 
 def _cis(cycles, cdtype):
-    """exp(i 2 pi cycles), computed in float64 from reduced cycles, cast to `cdtype`."""
-    return np.exp(2j * np.pi * _frac(cycles)).astype(cdtype, copy=False)
+    """exp(i 2 pi cycles) from cycles reduced modulo 1 in float64.
+
+    complex128: the exponential in float64.  complex64: the reduced angle in
+    [0, 2 pi) rounded to float32 (an error below 4e-7 rad, within the
+    float32 result's own rounding budget) and cos, sin in float32.
+    """
+    t = _frac(cycles)
+    if np.dtype(cdtype) != np.complex64:
+        return np.exp(2j * np.pi * t).astype(cdtype, copy=False)
+    t = (2 * np.pi * t).astype(np.float32)
+    out = np.empty(t.shape, np.complex64)
+    np.cos(t, out=out.real)
+    np.sin(t, out=out.imag)
+    return out
 
 
 def _axis_aligned(r):
