@@ -1,291 +1,94 @@
-"""The guard-off (aliased) restored image and the streamed guard-off run.
+"""The guard-off (aliased) restored image: every component moved to its alias in the cell.
 
 Part of the spectral machinery of the exact simulator (the stable contract
 is stated in `pushbroom._fourier`).  Without the guard filter a real sensor
-aliases: every component of the scene moves to its alias inside the guard
-cell (``theory.fold``, eq. (13), docs/theory.md).  This module holds:
+aliases: a component of the scene at ``w`` is sampled as its alias
+``w' = w - p w1 - q w2`` inside the guard cell (``theory.fold``, eq. (13),
+docs/theory.md sec. 6).  The restored image of that case is
 
-- :func:`folded_grid_series`: on the input grid, the series with each
-  component moved to its alias, phases referred to the lattice origin; the
-  exact shift path (whole-bin folds and two FFT passes, for a lattice
-  commensurate with the period along the axes) or finufft type 1;
-- :func:`guard_off_streamed`: the guard-off charge and restored image from
-  block-wise coefficients (no full copy of the H-multiplied spectrum) where
-  the shift fold applies.
+    R(r) = Re sum_k c_k exp(i 2 pi w_k . r0) exp(i 2 pi w'_k . (r - r0))
+
+on the input grid.  This module evaluates it exactly:
+
+- :class:`AliasFold`: the exact evaluation for any lattice, fed with the
+  H-multiplied half-plane coefficients line by line (so that a caller can
+  stream the spectrum, see `pushbroom._guard_off`);
+- :func:`folded_grid_series`: the same from a whole `HalfSpectrum`, or by
+  finufft type 1 (``method="nufft"``, an independent reference).
+
+The method (``AliasFold``)
+--------------------------
+The alias orders ``(p, q)`` cut the half plane into *zones*; inside a zone
+every component moves by the same reciprocal-lattice vector
+``g = p w1 + q w2``, so the zone's part of ``R`` is the inverse DFT of the
+zone's coefficients times the plane wave ``exp(-i 2 pi g . (r - r0))``, which
+is separable: ``exp(-i 2 pi g_A (t_A - r0_A)) exp(-i 2 pi g_B (t_B - r0_B))``.
+
+Pass 1, along axis B, per line of constant ``k_A``: each zone's stretch of
+the line is placed in a zero line of the period's length, one batched
+inverse FFT per zone gives it on the output grid along B, and the B factor
+of the plane wave multiplies it exactly (a 1-D vector per zone).
+
+Pass 2, along axis A: a zone's lines land at ``k_A - n`` with ``n`` the
+integer part of ``g_A P_A p`` (in bins); the rest ``phi`` (``|phi| <= 1/2``)
+is the sub-bin modulation ``exp(-i 2 pi phi j / P_A)`` along A.  Zones of one
+``phi`` (a *class*) share a buffer; for a lattice vector along axis A the
+classes are the few fold orders of that vector (``g_A`` depends on ``p``
+alone), and each class costs one real inverse FFT (``phi = 0``) or two (the
+real and imaginary parts, then ``cos`` and ``sin`` of the modulation).  A
+rotated array has a class per zone; its modulations are then expanded in a
+real basis ``b_l(j)`` from the SVD of the set (``L`` terms, ``L`` fixed by the
+tolerance, 1e-8 for complex64 and 1e-15 for complex128 relative to the
+largest singular value), and each term costs one real inverse FFT:
+``R = sum_l b_l(j) Re IDFT_A(sum_z a_zl Z_z)``.
+
+Zones are found per line from the exact ``theory.fold`` arithmetic: the
+first index of each new fold order by bisection (the order is monotone along
+a line), entry by entry on lines where ``w.r`` is nearly constant at a
+half-integer.  A component on a cell edge (``w.r_l = k + 1/2`` exactly) and
+its mirror fold onto the same edge, so the real series is not conjugate
+symmetric there: the half-plane coefficient is split into the part of index
+``k`` (at ``fold(w)``) and the part of ``-k`` (at ``-fold(-w)``), which gives
+``Re`` of the full-plane sum over numpy ``fftfreq`` indices.
 """
 
 from __future__ import annotations
 
+import math
+from collections import defaultdict
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.fft as sfft
+from scipy.linalg import blas as _blas
 
 from . import theory
-from ._sampling import NUFFT_OPTS, czt
+from ._sampling import NUFFT_OPTS
 from ._spectrum import (
     _BLOCK_ELEMENTS,
     WORKERS,
     HalfSpectrum,
-    _apply_periodic_weights,
     _axis_aligned,
     _cis,
-    _complex_dtype,
     _frac,
     _real_dtype,
-    _real_pass_rows,
-    _transfer_factors,
-    full_box,
-    period_shape_for,
 )
 from .sensor import Sensor
 
-__all__ = ["folded_grid_series", "guard_off_streamed"]
+__all__ = ["AliasFold", "folded_grid_series", "fold_axis"]
 
+#: Relative tolerance of the low-rank expansion of the sub-bin modulations
+#: (rotated arrays), per coefficient dtype: singular values below this
+#: fraction of the largest are dropped.  1e-8 keeps the complex64 result
+#: within its own rounding (~1e-7); 1e-15 is at float64 rounding.
+LOWRANK_TOL = {np.dtype(np.complex64): 1e-8, np.dtype(np.complex128): 1e-15}
 
-def _commensurate_geometry(spec: HalfSpectrum, sensor: Sensor):
-    """Axes and integer bin shifts of the shift path, or None when it does not apply."""
-    Py, Px = spec.period_shape
-    p = spec.pixel_size
-    P = (Px, Py)
-    r1, r2 = sensor.lattice_vectors
-    w1, w2 = sensor.reciprocal_vectors
-    for ra, rb, wa, a_is_r1 in ((r1, r2, w1, True), (r2, r1, w2, False)):
-        A = _axis_aligned(ra)
-        if A is None:
-            continue
-        B = 1 - A
-        DA = P[A] * p / ra[A]
-        DB = P[B] * p / rb[B]
-        if abs(DA - round(DA)) <= 1e-9 * abs(DA) and abs(DB - round(DB)) <= 1e-9 * abs(DB):
-            return dict(ra=ra, rb=rb, wa=wa, A=A, B=B, DA=int(round(DA)), DB=int(round(DB)))
-    return None
+#: Classes of sub-bin modulation above which the low-rank expansion replaces
+#: the exact per-class pass (each class costs up to two real inverse FFTs,
+#: the expansion about ten for complex64 whatever the count).
+_MAX_EXACT_CLASSES = 6
 
-
-def _folded_by_shifts(spec, sensor, g, r0, out_shape, *, get_block=None, on_block=None, dtype=None):
-    """The shift path of `folded_grid_series`.
-
-    `spec` gives the index ranges, period and pixel size; the coefficients
-    come from ``spec.coeffs`` or, if `get_block` is given, from
-    ``get_block(a0, a1)``: the block ``C[:, a0:a1]`` of the (B, A)-ordered
-    coefficients (H applied), so that a caller can stream the spectrum.
-    ``on_block(a0, a1, block)`` sees each block once (the charge is computed
-    from the same blocks).
-    """
-    cdt = np.dtype(dtype) if dtype is not None else spec.coeffs.dtype
-    rdtype = _real_dtype(cdt)
-    H, W = out_shape
-    Py, Px = spec.period_shape
-    p = spec.pixel_size
-    A, B, DA, DB, ra, rb, wa = g["A"], g["B"], g["DA"], g["DB"], g["ra"], g["rb"], g["wa"]
-    wy, wx = spec.frequencies()
-    ky = spec.ky0 + np.arange(wy.size)
-    kx = spec.kx0 + np.arange(wx.size)
-    # C[b, a]: axis 0 along B, axis 1 along A
-    if B == 1:
-        kB, kA, wB, wA = ky, kx, wy, wx
-    else:
-        kB, kA, wB, wA = kx, ky, wx, wy
-    if get_block is None:
-        C = spec.coeffs if B == 1 else spec.coeffs.T
-        get_block = lambda a0, a1: C[:, a0:a1]  # noqa: E731
-    PB = Py if B == 1 else Px
-    PA = Px if A == 0 else Py
-    nB_out = H if B == 1 else W
-    nA_out = W if A == 0 else H
-    nb, na = kB.size, kA.size
-    # Fold indices with the arithmetic of theory.fold (u = wx r[0] + wy r[1],
-    # p = floor(u + 1/2)); the mirror -k folds to -ceil(u - 1/2).  Own and
-    # mirror differ only on a cell edge.  A column whose u_a sits on a
-    # half-integer (a commensurate lattice has many) may see either of two
-    # p_a values (rounding of the other component decides), so it gets two
-    # virtual columns, one per value.
-    ua1 = wA * ra[A]
-    tie = np.abs(_frac(ua1) - 0.5) < 1e-6
-    p0 = np.floor(ua1 + 0.5).astype(np.int64)
-    plo = np.floor(ua1).astype(np.int64)
-    main_p = np.where(tie, plo + 1, p0)
-    extra_cols = np.nonzero(tie)[0]
-    ncols = na + extra_cols.size
-    col_pa = np.concatenate([main_p, plo[extra_cols]])
-    col_kA = np.concatenate([kA, kA[extra_cols]])
-    extra_pos = np.full(na, -1, np.int64)
-    extra_pos[extra_cols] = na + np.arange(extra_cols.size)
-    n_extra = extra_cols.size
-    Z_extra = np.zeros((PB, n_extra), cdt)
-    G = np.empty((nB_out, ncols), cdt)
-
-    # phases exp(i 2 pi (p_a r0_A / r_aA + p_b r0_B / r_bB)) from 1-D tables
-    col_phase = np.exp(2j * np.pi * _frac(col_pa * (r0[A] / ra[A]))).astype(cdt)
-    ub_lim = np.abs(wB).max() * abs(rb[B]) + np.abs(wA).max() * abs(rb[A]) + 2
-    pb_min = -int(ub_lim)
-    pb_table = np.exp(2j * np.pi * _frac(np.arange(pb_min, -pb_min + 1) * (r0[B] / rb[B]))).astype(cdt)
-    plain = np.ones(na, bool)
-    plain[extra_cols] = False
-
-    # Column blocks along A: each block's fold along B is complete once all
-    # its rows are scattered, so its inverse FFT along B follows at once
-    # (memory: the block, not a second copy of the spectrum).
-    width = max(1, min(na, _BLOCK_ELEMENTS // max(PB, nb)))
-    for a0 in range(0, na, width):
-        a1 = min(na, a0 + width)
-        Zloc = np.zeros((PB, a1 - a0), cdt)
-        Cb = get_block(a0, a1)
-        if on_block is not None:
-            on_block(a0, a1, Cb)
-
-        def scatter(vals, pbv, colv, kbv):
-            """Z[(k_B - p_b D_B) mod P_B, col] += vals * phase, repeats allowed (few entries)."""
-            vals = vals * pb_table[pbv - pb_min] * col_phase[colv]
-            rows = np.mod(kbv - pbv * DB, PB)
-            inb = colv < na
-            np.add.at(Zloc, (rows[inb], colv[inb] - a0), vals[inb])
-            if not inb.all():
-                ex = ~inb
-                np.add.at(Z_extra, (rows[ex], colv[ex] - na), vals[ex])
-
-        tie_cols = a0 + np.nonzero(~plain[a0:a1])[0]
-        plain_blk = plain[a0:a1]
-        step = max(1, (_BLOCK_ELEMENTS // 4) // (a1 - a0))   # several full-size temporaries per row block
-        for b0 in range(0, nb, step):
-            b1 = min(nb, b0 + step)
-            wb = wB[b0:b1, None]
-            wa_blk = wA[None, a0:a1]
-            if B == 1:   # u = wx r[0] + wy r[1], as theory.fold
-                ub = wa_blk * rb[0] + wb * rb[1]
-            else:
-                ub = wb * rb[0] + wa_blk * rb[1]
-            pb_o = np.floor(ub + 0.5)
-            # the mirror -w folds with -floor(-u + 1/2) (theory.fold on -w);
-            # the two differ only where u is (within rounding) a half-integer
-            near = ub - pb_o
-            near = np.abs(near, out=near) > 0.5 - 1e-9
-            pb_o = pb_o.astype(np.int64)
-            nb_i, na_i = np.nonzero(near)
-            pm = -np.floor(-ub[nb_i, na_i] + 0.5).astype(np.int64)
-            edge_b = pm != pb_o[nb_i, na_i]
-            eb_r, eb_c, eb_pm = nb_i[edge_b], na_i[edge_b] + a0, pm[edge_b]
-            del ub, near
-            c = Cb[b0:b1]
-            kb = kB[b0:b1]
-            if tie_cols.size:
-                # entries of tie columns, one by one (their p_a varies by rounding)
-                lt = tie_cols - a0
-                wa_t = wA[tie_cols][None, :]
-                ua = (wa_t * ra[0] + wb * ra[1]) if B == 1 else (wb * ra[0] + wa_t * ra[1])
-                pa_o = np.floor(ua + 0.5).astype(np.int64)
-                pa_m = -np.floor(-ua + 0.5).astype(np.int64)
-                col_o = _column_of(pa_o, tie_cols, main_p, extra_pos, col_pa)
-                col_m = _column_of(pa_m, tie_cols, main_p, extra_pos, col_pa)
-                pbt_m = pb_o[:, lt].copy()
-                sel = np.isin(eb_c, tie_cols)
-                pos = np.searchsorted(tie_cols, eb_c[sel])
-                pbt_m[eb_r[sel], pos] = eb_pm[sel]
-                edge_t = (pa_o != pa_m) | (pbt_m != pb_o[:, lt])
-                sh = _index_share(ky[b0:b1] if B == 1 else ky[tie_cols], kx[tie_cols] if B == 1 else kx[b0:b1], Py, Px)
-                sh = sh if B == 1 else sh.T
-                ct = c[:, lt]
-                rows = np.broadcast_to(kb[:, None], ct.shape)
-                scatter((ct * np.where(edge_t, sh, 1.0)).ravel(), pb_o[:, lt].ravel(), col_o.ravel(), rows.ravel())
-                er, ec = np.nonzero(edge_t)
-                scatter(ct[er, ec] * (1.0 - sh[er, ec]), pbt_m[er, ec], col_m[er, ec], kb[er])
-                del ua, pa_o, pa_m, col_o, col_m
-            # edge entries of plain columns: own share in the bulk, mirror share scattered
-            keep = plain[eb_c]
-            eb_r, eb_c, eb_pm = eb_r[keep], eb_c[keep], eb_pm[keep]
-            if eb_r.size:
-                sh = _share_at(ky, kx, Py, Px, B, b0 + eb_r, eb_c)
-                ce = c[eb_r, eb_c - a0]
-                scatter(ce * (1.0 - sh), eb_pm, eb_c, kb[eb_r])
-                c = c.copy()
-                c[eb_r, eb_c - a0] = ce * sh
-            # the bulk: for each zone p_b = q a band of rows moves by -q D_B bins
-            rmin = pb_o.min(axis=1)
-            rmax = pb_o.max(axis=1)
-            for q in range(int(rmin.min()), int(rmax.max()) + 1):
-                rows = np.nonzero((rmin <= q) & (rmax >= q))[0]
-                if rows.size == 0:
-                    continue
-                r_lo, r_hi = rows[0], rows[-1] + 1
-                band = np.where(pb_o[r_lo:r_hi] == q, c[r_lo:r_hi], 0)
-                if tie_cols.size:
-                    band[:, ~plain_blk] = 0
-                band *= col_phase[None, a0:a1] * pb_table[q - pb_min]
-                _add_wrapped(Zloc, band, int(kb[r_lo]) - q * DB, PB, a1 - a0)
-        G[:, a0:a1] = sfft.ifft(Zloc, axis=0, norm="forward", overwrite_x=True, workers=WORKERS)[:nB_out]
-        del Zloc
-    if n_extra:
-        G[:, na:] = sfft.ifft(Z_extra, axis=0, norm="forward", overwrite_x=True, workers=WORKERS)[:nB_out]
-    del Z_extra
-    tB = np.arange(nB_out) * p - r0[B]
-    groups = [(int(col_pa[a]), a, b) for a, b in _runs(col_pa)]     # columns of one fold order
-    # fold along A and take Re with a real inverse FFT: a bin k' < 0 is
-    # stored as the conjugate at -k'
-    kAp = col_kA - col_pa * DA
-    neg = kAp < 0
-    tgt = np.abs(kAp)
-    if np.any(tgt > PA // 2):
-        raise AssertionError("folded index outside the Nyquist range")  # the cell lies inside it
-    scale = np.where((tgt == 0) | ((PA % 2 == 0) & (tgt == PA // 2)), 1.0, 0.5).astype(rdtype)
-    neg_runs = [(a, b) for a, b in _runs(neg) if neg[a]]
-
-    def prepare(Gb, b0, b1):
-        """Per row block, in place: the modulation of each fold order, conjugates, irfft scaling."""
-        mods = {}
-        for pa_val, a, b in groups:
-            if pa_val not in mods:
-                mods[pa_val] = _cis(-tB[b0:b1] * (pa_val * wa[B]), cdt)[:, None]
-            Gb[:, a:b] *= mods[pa_val]
-        for a, b in neg_runs:
-            np.conjugate(Gb[:, a:b], out=Gb[:, a:b])
-        Gb *= scale
-
-    out = _real_pass_rows(G, tgt, PA, nA_out, rdtype, prepare=prepare)
-    return out if B == 1 else np.ascontiguousarray(out.T)
-
-
-def _runs(v):
-    """(start, stop) of the runs of equal consecutive values of a 1-D array."""
-    v = np.asarray(v)
-    if v.size == 0:
-        return []
-    cut = np.r_[0, np.nonzero(v[1:] != v[:-1])[0] + 1, v.size]
-    return list(zip(cut[:-1].tolist(), cut[1:].tolist()))
-
-
-def _share_at(ky, kx, Py, Px, B, rows, cols):
-    """`_index_share` at entries (rows, cols) of the (B, A)-ordered block."""
-    if B == 1:
-        kyv, kxv = ky[rows], kx[cols]
-    else:
-        kyv, kxv = ky[cols], kx[rows]
-
-    def in_k(k, n):
-        return (k >= -(n // 2)) & (k <= (n - 1) // 2)
-
-    own = (in_k(kyv, Py) & in_k(kxv, Px)).astype(float)
-    mirror = (in_k(-kyv, Py) & in_k(-kxv, Px)).astype(float)
-    tot = own + mirror
-    return np.divide(own, tot, out=np.full(tot.shape, 0.5), where=tot > 0)
-
-
-def _add_wrapped(Z, band, start, P, ncol):
-    """Z[(start + i) mod P, :ncol] += band[i] for consecutive i."""
-    n = band.shape[0]
-    i = 0
-    while i < n:
-        r = (start + i) % P
-        L = min(n - i, P - r)
-        Z[r : r + L, :ncol] += band[i : i + L]
-        i += L
-
-
-def _column_of(pa, tie_cols, main_p, extra_pos, col_pa):
-    """Virtual column of each entry of the tie columns, from its fold index p_a."""
-    col = np.where(pa == main_p[tie_cols], tie_cols, extra_pos[tie_cols])
-    if np.any(col < 0) or np.any(col_pa[col] != pa):
-        raise AssertionError("fold index off its column")  # |u - u_1d| is rounding only
-    return col
+_AXPY = {np.dtype(np.complex64): _blas.caxpy, np.dtype(np.complex128): _blas.zaxpy}
 
 
 def _index_share(ky, kx, Py, Px):
@@ -305,13 +108,422 @@ def _index_share(ky, kx, Py, Px):
     return np.divide(own, tot, out=np.full(tot.shape, 0.5), where=tot > 0)
 
 
+
+def _share_of(ky, kx, Py, Px):
+    """`_index_share` at the index pairs ``(ky[i], kx[i])`` (elementwise, not outer)."""
+    ky, kx = np.asarray(ky), np.asarray(kx)
+
+    def in_k(k, n):
+        return (k >= -(n // 2)) & (k <= (n - 1) // 2)
+
+    own = (in_k(ky, Py) & in_k(kx, Px)).astype(float)
+    tot = own + (in_k(-ky, Py) & in_k(-kx, Px))
+    return np.divide(own, tot, out=np.full(tot.shape, 0.5), where=tot > 0)
+
+
+def _p_own(u):
+    """theory.fold's order of w: floor(w.r + 1/2)."""
+    return np.floor(u + 0.5).astype(np.int64)
+
+
+def _p_mirror(u):
+    """Minus the order of -w: differs from `_p_own` only on a cell edge."""
+    return -np.floor(-u + 0.5).astype(np.int64)
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """Index ranges of a half spectrum without its coefficients (see `HalfSpectrum`)."""
+
+    ky0: int
+    ny: int
+    kx0: int
+    nx: int
+    period_shape: tuple
+    pixel_size: float
+
+    def frequencies(self):
+        Py, Px = self.period_shape
+        p = self.pixel_size
+        return (self.ky0 + np.arange(self.ny)) / (Py * p), (self.kx0 + np.arange(self.nx)) / (Px * p)
+
+
+
+def fold_axis(sensor: Sensor) -> int:
+    """The axis (0: x, 1: y) along which `AliasFold` runs its second pass.
+
+    The axis of a lattice vector that lies along one (its fold order then
+    fixes the modulation along that axis), else x.
+    """
+    for r in sensor.lattice_vectors:
+        ax = _axis_aligned(r)
+        if ax is not None:
+            return ax
+    return 0
+
+
+class AliasFold:
+    """The exact guard-off restored image, fed line by line (see the module docstring).
+
+    Parameters
+    ----------
+    layout : _Layout or HalfSpectrum
+        Index ranges, period and pixel size of the coefficients.
+    sensor : Sensor
+    origin : (2,) array_like
+        ``r0``, length unit.
+    out_shape : (int, int)
+        ``(H, W)`` of the output grid (pixel centres, ``H <= Py``, ``W <= Px``).
+    dtype : complex64 or complex128
+        Precision of the coefficients and of the result (float32 / float64).
+    axis : int, optional
+        Axis A of the second pass (default `fold_axis`): lines are indexed
+        by ``k_A``, entries by ``k_B``.
+
+    Use `add` with consecutive blocks of lines (``(lines, n_B)`` arrays,
+    contiguous along B, H applied), then `result`.
+    """
+
+    def __init__(self, layout, sensor: Sensor, *, origin, out_shape, dtype, axis: int | None = None):
+        Py, Px = layout.period_shape
+        p = float(layout.pixel_size)
+        ny, nx = (layout.coeffs.shape if isinstance(layout, HalfSpectrum) else (layout.ny, layout.nx))
+        A = fold_axis(sensor) if axis is None else int(axis)
+        self.A, self.B = A, 1 - A
+        self.p, self.Py, self.Px = p, Py, Px
+        if A == 0:
+            self.kA0, self.nA, self.PA = layout.kx0, nx, Px
+            self.kB0, self.nB, self.PB = layout.ky0, ny, Py
+        else:
+            self.kA0, self.nA, self.PA = layout.ky0, ny, Py
+            self.kB0, self.nB, self.PB = layout.kx0, nx, Px
+        if self.nB > self.PB + 1:
+            raise ValueError(f"{self.nB} coefficients along one axis exceed the period {self.PB} + 1")
+        self.wA = (self.kA0 + np.arange(self.nA)) / (self.PA * p)
+        self.wB = (self.kB0 + np.arange(self.nB)) / (self.PB * p)
+        self.cdt = np.dtype(dtype)
+        self.rdt = _real_dtype(self.cdt)
+        self.r1, self.r2 = sensor.lattice_vectors
+        self.w1, self.w2 = sensor.reciprocal_vectors
+        self.r0 = np.asarray(origin, dtype=float)
+        H, W = out_shape
+        self.out_shape = (int(H), int(W))
+        self.nA_out, self.nB_out = (W, H) if A == 0 else (H, W)
+        # buffers along A hold the folded bins k' = k_A - n in [-K, K]
+        ext = 0.5 * (abs(self.w1[A]) + abs(self.w2[A]))
+        # (|k' + phi| < ext P_A p <= P_A / 2 when the cell lies in the input's Nyquist square)
+        self.K = min(int(math.ceil(ext * self.PA * p)) + 1, self.PA // 2)
+        self._setup_classes()
+        self.next_line = 0
+        self._work = None
+
+    # ---------------------------------------------------------------- classes
+    def _fold_range(self, r):
+        us = [self._u(r, i, j) for i in (0, self.nA - 1) for j in (0, self.nB - 1)]
+        return int(np.floor(min(us) + 0.5)) - 1, int(np.floor(max(us) + 0.5)) + 1
+
+    def _class_key(self, g_A):
+        t = g_A * self.PA * self.p
+        n = int(np.floor(t + 0.5))
+        return n, round(float(t - n), 12)
+
+    def _setup_classes(self):
+        lo1, hi1 = self._fold_range(self.r1)
+        lo2, hi2 = self._fold_range(self.r2)
+        self.keys = sorted({self._class_key((a * self.w1 + b * self.w2)[self.A])[1]
+                            for a in range(lo1, hi1 + 1) for b in range(lo2, hi2 + 1)})
+        #: True when the sub-bin modulations along A are expanded in a real basis (many classes)
+        self.lowrank = len(self.keys) > _MAX_EXACT_CLASSES
+        self.buffers = None
+
+    def _allocate(self):
+        shape = (2 * self.K + 1, self.nB_out)
+        if self.lowrank:
+            a, basis = _real_basis(np.array(self.keys), self.nA_out, self.PA, LOWRANK_TOL[self.cdt])
+            self.coef = {k: a[c].astype(self.cdt) for c, k in enumerate(self.keys)}
+            self.basis = basis.astype(self.rdt)
+            self.buffers = np.zeros((basis.shape[0],) + shape, self.cdt)
+        else:
+            self.buffers = {k: np.zeros(shape, self.cdt) for k in self.keys}
+
+    # ---------------------------------------------------------------- zones
+    def _u(self, r, i, j):
+        """w.r with theory.fold's arithmetic (``wx r[0] + wy r[1]``) at lines i, entries j."""
+        wa = self.wA[i]
+        wb = self.wB[j]
+        if self.A == 0:
+            return wa * r[0] + wb * r[1]
+        return wb * r[0] + wa * r[1]
+
+    def _share(self, i, j):
+        kA = self.kA0 + np.asarray(i)
+        kB = self.kB0 + np.asarray(j)
+        if self.A == 0:
+            return _share_of(kB, kA, self.Py, self.Px)
+        return _share_of(kA, kB, self.Py, self.Px)
+
+    def _boundaries(self, r, lines):
+        """(lines, n) first entries of each next fold order along B (``n_B``: none), by bisection."""
+        nB = self.nB
+        p0 = _p_own(self._u(r, lines, 0))
+        p1 = _p_own(self._u(r, lines, nB - 1))
+        cnt = np.abs(p1 - p0)
+        nmax = int(cnt.max()) if cnt.size else 0
+        if nmax == 0:
+            return np.full((lines.size, 0), nB, np.int64)
+        step = np.sign(p1 - p0)[:, None]
+        k = np.arange(1, nmax + 1)[None, :]
+        target = p0[:, None] + step * k
+        valid = k <= cnt[:, None]
+        lo = np.zeros(target.shape, np.int64)
+        hi = np.full(target.shape, nB - 1, np.int64)
+        ii = np.broadcast_to(lines[:, None], target.shape)
+        inc = step > 0
+        while True:
+            gap = (hi - lo > 1) & valid
+            if not gap.any():
+                break
+            mid = (lo + hi) // 2
+            pm = _p_own(self._u(r, ii, mid))
+            reached = np.where(inc, pm >= target, pm <= target)
+            hi = np.where(gap & reached, mid, hi)
+            lo = np.where(gap & ~reached, mid, lo)
+        return np.where(valid, hi, nB)
+
+    def _special(self, r, lines):
+        """Lines along which w.r is nearly constant at a half-integer (checked entry by entry)."""
+        u0 = self._u(r, lines, 0)
+        u1 = self._u(r, lines, self.nB - 1)
+        lo, hi = np.minimum(u0, u1) - 1e-9, np.maximum(u0, u1) + 1e-9
+        return (np.abs(u1 - u0) < 1e-6) & (np.floor(hi + 0.5) != np.floor(lo + 0.5))
+
+    def _plan(self, lines):
+        """Zones of a block of lines: pieces, own-share corrections, mirror entries."""
+        nB = self.nB
+        r1, r2 = self.r1, self.r2
+        special = self._special(r1, lines) | self._special(r2, lines)
+        pieces = defaultdict(list)      # zone -> [(line, j0, j1)]
+        scale = defaultdict(list)       # zone -> [(line, j, own share)]
+        mirror = defaultdict(list)      # zone -> [(line, j, mirror share)]
+        norm = lines[~special]
+        if norm.size:
+            nl = norm.size
+            cuts = np.concatenate([np.zeros((nl, 1), np.int64), self._boundaries(r1, norm),
+                                   self._boundaries(r2, norm), np.full((nl, 1), nB, np.int64)], axis=1)
+            cuts.sort(axis=1)
+            starts, ends = cuts[:, :-1], cuts[:, 1:]
+            keep = ends > starts
+            ii = np.broadcast_to(norm[:, None], starts.shape)[keep]
+            j0s, j1s = starts[keep], ends[keep]
+            P1 = _p_own(self._u(r1, ii, j0s))
+            P2 = _p_own(self._u(r2, ii, j0s))
+            for a, b, i, j0, j1 in zip(P1.tolist(), P2.tolist(), ii.tolist(), j0s.tolist(), j1s.tolist()):
+                pieces[(a, b)].append((i, j0, j1))
+            # an edge entry starts a new order, ends the previous one, or ends the line
+            cj = np.concatenate([j0s, np.maximum(j0s - 1, 0), np.full(nl, nB - 1)])
+            ci = np.concatenate([ii, ii, norm])
+            self._edges(ci, cj, scale, mirror)
+        for i in lines[special].tolist():
+            j = np.arange(nB)
+            iv = np.full(nB, i)
+            o1, o2 = _p_own(self._u(r1, iv, j)), _p_own(self._u(r2, iv, j))
+            cut = np.r_[0, np.nonzero((o1[1:] != o1[:-1]) | (o2[1:] != o2[:-1]))[0] + 1, nB]
+            for j0, j1 in zip(cut[:-1].tolist(), cut[1:].tolist()):
+                pieces[(int(o1[j0]), int(o2[j0]))].append((i, j0, j1))
+            self._edges(iv, j, scale, mirror)
+        return pieces, scale, mirror
+
+    def _edges(self, ci, cj, scale, mirror):
+        key = np.unique(np.asarray(ci, np.int64) * (self.nB + 1) + np.asarray(cj, np.int64))
+        ci, cj = key // (self.nB + 1), key % (self.nB + 1)
+        u1, u2 = self._u(self.r1, ci, cj), self._u(self.r2, ci, cj)
+        o1, o2, m1, m2 = _p_own(u1), _p_own(u2), _p_mirror(u1), _p_mirror(u2)
+        e = (o1 != m1) | (o2 != m2)
+        if not e.any():
+            return
+        ci, cj, o1, o2, m1, m2 = ci[e], cj[e], o1[e], o2[e], m1[e], m2[e]
+        share = self._share(ci, cj)
+        for i, j, a, b, c, d, s in zip(ci.tolist(), cj.tolist(), o1.tolist(), o2.tolist(),
+                                       m1.tolist(), m2.tolist(), share.tolist()):
+            scale[(a, b)].append((i, j, s))
+            mirror[(c, d)].append((i, j, 1.0 - s))
+
+    # ---------------------------------------------------------------- passes
+    def add(self, T):
+        """Feed the next block of lines: ``T[l, j]`` is the coefficient of line ``next_line + l``, entry ``j``."""
+        T = np.asarray(T)
+        i0 = self.next_line
+        i1 = i0 + T.shape[0]
+        if T.shape[1] != self.nB or i1 > self.nA:
+            raise ValueError(f"block of shape {T.shape} does not fit lines {i0}..{i1 - 1} of {self.nA} x {self.nB}")
+        self.next_line = i1
+        if T.shape[0] == 0:
+            return
+        if self.buffers is None:
+            self._allocate()
+        PB, p, A, B, K, cdt = self.PB, self.p, self.A, self.B, self.K, self.cdt
+        pieces, scale, mirror = self._plan(np.arange(i0, i1))
+        # zones that share the fractional shifts along A and B (and the whole
+        # one along A) share a transform: along B each is placed at its
+        # whole-bin shift (commensurate lattices share a lot)
+        groups = defaultdict(lambda: ([], [], []))
+        info = {}
+        for z in set(pieces) | set(mirror):
+            g = z[0] * self.w1 + z[1] * self.w2
+            nA_, keyA = self._class_key(g[A])
+            tB = g[B] * PB * p
+            mB = int(np.floor(tB + 0.5))
+            keyB = round(float(tB - mB), 12)
+            info[z] = (mB, complex(np.exp(2j * np.pi * _frac(g @ self.r0))))
+            gk = (nA_, keyA, keyB)
+            groups[gk][0].extend((z, i, j0, j1) for i, j0, j1 in pieces.get(z, ()))
+            groups[gk][1].extend((z, i, j, sh) for i, j, sh in scale.get(z, ()))
+            groups[gk][2].extend((z, i, j, sh) for i, j, sh in mirror.get(z, ()))
+        jB = np.arange(self.nB_out)
+        for (nA_, keyA, keyB), (plist, slist, mlist) in groups.items():
+            rows = sorted({q[1] for q in plist} | {q[1] for q in mlist})
+            rix = {i: k for k, i in enumerate(rows)}
+            layer = self._work_rows(len(rows))
+            filled = defaultdict(list)
+            for z, i, j0, j1 in plist:
+                r, src = rix[i], T[i - i0]
+                mB, c = info[z]
+                start = (self.kB0 + j0 - mB) % PB
+                for a, b, t in _wrapped(j0, j1, start, PB):
+                    dst = layer[r, t : t + b - a]
+                    if any(t < e and t + b - a > s0 for s0, e in filled[r]):
+                        dst += src[a:b] * c
+                    else:
+                        np.multiply(src[a:b], c, out=dst)
+                    filled[r].append((t, t + b - a))
+            for z, i, j, sh in slist:
+                mB, c = info[z]
+                layer[rix[i], (self.kB0 + j - mB) % PB] -= (1.0 - sh) * c * T[i - i0, j]
+            for z, i, j, sh in mlist:
+                mB, c = info[z]
+                layer[rix[i], (self.kB0 + j - mB) % PB] += sh * c * T[i - i0, j]
+            Y = sfft.ifft(layer, axis=1, norm="forward", overwrite_x=True, workers=WORKERS)[:, : self.nB_out]
+            if keyB != 0.0:
+                Y *= _cis(-keyB * jB / PB, cdt)[None, :]
+            idx = self.kA0 + np.asarray(rows) - nA_ + K
+            if idx[0] < 0 or idx[-1] > 2 * K:
+                raise AssertionError("folded bin outside the cell")   # the cell lies in [-K, K]
+            if self.lowrank:
+                axpy = _AXPY[cdt]
+                cut = np.r_[0, np.nonzero(np.diff(idx) != 1)[0] + 1, idx.size]
+                for s0, s1 in zip(cut[:-1].tolist(), cut[1:].tolist()):
+                    yf, t0 = Y[s0:s1].reshape(-1), int(idx[s0])
+                    for buf, a in zip(self.buffers, self.coef[keyA]):
+                        axpy(yf, buf[t0 : t0 + s1 - s0].reshape(-1), a=a)
+            elif idx[-1] - idx[0] + 1 == len(rows):
+                self.buffers[keyA][idx[0] : idx[-1] + 1] += Y
+            else:
+                self.buffers[keyA][idx] += Y
+
+    def _work_rows(self, n):
+        """A zeroed (n, P_B) work array, reused between transforms (no fresh pages each time)."""
+        if self._work is None or self._work.shape[0] < n:
+            self._work = np.empty((max(n, 64), self.PB), self.cdt)
+        w = self._work[:n]
+        w.fill(0)
+        return w
+
+    def result(self):
+        """The restored image ``(H, W)`` (float32 for complex64 coefficients, float64 otherwise)."""
+        if self.next_line != self.nA:
+            raise ValueError(f"fed {self.next_line} of {self.nA} lines")
+        if self.buffers is None:
+            self._allocate()
+        K, PA, cdt, rdt = self.K, self.PA, self.cdt, self.rdt
+        nA_out, nB_out = self.nA_out, self.nB_out
+        jA = np.arange(nA_out)
+        # terms: (buffer, modulation along A or None, real part or imaginary part)
+        terms = []
+        if self.lowrank:
+            terms = [(buf, b, True) for buf, b in zip(self.buffers, self.basis)]
+        else:
+            for key, buf in self.buffers.items():
+                if key == 0.0:
+                    terms.append((buf, None, True))
+                else:
+                    th = 2 * np.pi * key * jA / PA
+                    terms.append((buf, np.cos(th).astype(rdt), True))
+                    terms.append((buf, np.sin(th).astype(rdt), False))
+        out = np.empty(self.out_shape, rdt)
+        nh = PA // 2 + 1
+        step = max(1, _BLOCK_ELEMENTS // nh)
+        for b0 in range(0, nB_out, step):
+            b1 = min(nB_out, b0 + step)
+            acc = None
+            plain = None     # unmodulated real parts share one transform
+            for buf, mod, real in terms:
+                Zp, Zm = buf[K:, b0:b1], buf[K::-1, b0:b1]
+                if real:     # Re sum_k' Z e^{i k' t} as an irfft: G_k = (Z_k + conj Z_-k) / 2
+                    half = 0.5 * (Zp + np.conj(Zm))
+                    dc = Zp[0]
+                else:        # Im: the same of -i Z
+                    half = -0.5j * (Zp - np.conj(Zm))
+                    dc = -1j * Zp[0]
+                if 2 * K == PA:   # the Nyquist bin of an even period is not doubled by irfft
+                    half[K] *= 2
+                if mod is None and plain is not None:
+                    plain[:, : K + 1] += half.T
+                    plain[:, 0] += dc - half[0]
+                    continue
+                G = np.zeros((b1 - b0, nh), cdt)
+                G[:, : K + 1] = half.T
+                G[:, 0] = dc
+                if mod is None:
+                    plain = G
+                    continue
+                r = sfft.irfft(G, n=PA, axis=1, norm="forward", overwrite_x=True, workers=WORKERS)[:, :nA_out]
+                r *= mod[None, :]
+                acc = r if acc is None else np.add(acc, r, out=acc)
+            if plain is not None:
+                r = sfft.irfft(plain, n=PA, axis=1, norm="forward", overwrite_x=True, workers=WORKERS)[:, :nA_out]
+                acc = r if acc is None else np.add(acc, r, out=acc)
+            if acc is None:
+                acc = np.zeros((b1 - b0, nA_out), rdt)
+            if self.A == 0:
+                out[b0:b1] = acc
+            else:
+                out[:, b0:b1] = acc.T
+        self.buffers = self._work = None
+        return out
+
+
+def _wrapped(j0, j1, start, P):
+    """Split entries ``j0 .. j1-1`` placed from index `start` modulo `P` into ``(a, b, target)`` runs."""
+    out = []
+    a, t = j0, start
+    while a < j1:
+        b = min(j1, a + P - t)
+        out.append((a, b, t))
+        a, t = b, 0
+    return out
+
+
+def _real_basis(phis, n, P, tol):
+    """Real ``b_l(j)``, ``j < n``, and complex ``a[c, l]`` with ``exp(-i 2 pi phi_c j / P) ~ sum_l a[c, l] b_l(j)``.
+
+    From the SVD of the real and imaginary parts of the set; singular values
+    below ``tol`` times the largest are dropped.
+    """
+    th = 2 * np.pi * np.outer(phis, np.arange(n)) / P
+    M = np.concatenate([np.cos(th), -np.sin(th)], axis=0)
+    U, sv, Vt = np.linalg.svd(M, full_matrices=False)
+    L = max(1, int(np.sum(sv > tol * sv[0])))
+    J = len(phis)
+    return (U[:J, :L] + 1j * U[J:, :L]) * sv[:L], Vt[:L]
+
+
 def folded_grid_series(spec: HalfSpectrum, sensor: Sensor, *, origin, out_shape, method: str = "auto") -> np.ndarray:
     """On the pixel grid, the series with each component moved to its alias in the cell.
 
     ``sum_k S_k exp(i 2 pi w_k . r0) exp(i 2 pi w'_k . (r - r0))``, real part,
-    with ``w'_k = theory.fold(sensor, w_k)`` (eq. (13), docs/theory.md): the output of
-    the augmented system without the guard filter, phases referred to the
-    lattice origin ``r0``.
+    with ``w'_k = theory.fold(sensor, w_k)`` (eq. (13), docs/theory.md sec. 6):
+    the output of the augmented system without the guard filter, phases
+    referred to the lattice origin ``r0``.
 
     Parameters
     ----------
@@ -323,11 +535,13 @@ def folded_grid_series(spec: HalfSpectrum, sensor: Sensor, *, origin, out_shape,
     out_shape : (int, int)
         ``(H, W)``: pixel centres ``(col p, row p)``, ``0 <= row < H``,
         ``0 <= col < W``.
-    method : {"auto", "shift", "nufft"}
-        ``"shift"``: the exact fast path for a lattice vector along an image
-        axis with the period a whole number of lattice spacings along the
-        axes (see below); ``"nufft"``: finufft type 1, any lattice;
-        ``"auto"``: "shift" where it applies.
+    method : {"auto", "zones", "nufft"}
+        ``"zones"``: `AliasFold`, exact for any lattice; ``"nufft"``:
+        finufft type 1 (as exact as its tolerance, `NUFFT_OPTS`);
+        ``"auto"``: zones where the sub-bin modulations along the second
+        axis are few (a lattice vector along an image axis), finufft
+        otherwise (a rotated array: there the expansion costs more than the
+        NUFFT, measured).
 
     Returns
     -------
@@ -336,48 +550,34 @@ def folded_grid_series(spec: HalfSpectrum, sensor: Sensor, *, origin, out_shape,
     Raises
     ------
     ValueError
-        If `method` is unknown, or ``"shift"`` where it does not apply.
+        If `method` is unknown.
 
     Notes
     -----
-    Shift path.  Let ``r_a`` lie along axis A and ``r_b`` be the other
-    vector; the fold indices are ``p_a = round(w_A r_aA)`` (a function of
-    ``k_A`` alone) and ``p_b = round(w . r_b)``; the reciprocal vectors give
-    ``w'_A = w_A - p_a / r_aA`` and ``w'_B = w_B - p_a w_aB - p_b / r_bB``.
-    When ``D_A = P_A p / r_aA`` and ``D_B = P_B p / r_bB`` are integers the
-    fold along B moves whole bins (``k_B -> k_B - p_b D_B``, scattered with
-    accumulation), one inverse FFT along B follows, the term ``p_a w_aB`` is
-    a modulation of each column, and the fold along A moves bins again
-    (``k_A -> k_A - p_a D_A``) before one real inverse FFT along A: two FFT
-    passes, exact.
-
-    NUFFT path.  finufft type 1 (``nufft2d1``, ``isign=+1``) from the folded frequencies
-    (radians per pixel ``2 pi w' p``, inside ``(-pi, pi)`` because the cell
-    lies in the input's Nyquist square) to the ``H x W`` output "modes"; the
-    centred mode range is shifted to ``0 .. H-1`` by a phase on each
-    coefficient.  Read at the lattice points this image equals the charge.
-
-    A component on a cell edge (``w.r_l = k + 1/2`` exactly) and its mirror
-    fold onto the same edge (`theory.fold` sends both to ``-1/2``), so the
-    real series is not conjugate-symmetric there: the half-plane coefficient
-    is split into the part of index ``k`` (at ``fold(w)``) and the part of
-    ``-k`` (at ``-fold(-w)``).  The result is ``Re`` of the full-plane sum over
-    numpy ``fftfreq`` indices, to rounding.
+    See the module docstring for the zone method.  NUFFT path: ``nufft2d1``
+    (``isign=+1``) from the folded frequencies (radians per pixel
+    ``2 pi w' p``, inside ``(-pi, pi)`` because the cell lies in the input's
+    Nyquist square) to the ``H x W`` output "modes", the centred mode range
+    moved to ``0 .. H-1`` by a phase on each coefficient.  Both split a
+    component on a cell edge between its own alias and its mirror's.  Read
+    at the lattice points the result equals the charge.
     """
     S = spec.coeffs
     H, W = out_shape
     rdtype = _real_dtype(S.dtype)
+    if method not in ("auto", "zones", "nufft"):
+        raise ValueError(f"method must be 'auto', 'zones' or 'nufft', got {method!r}")
     if S.size == 0:
         return np.zeros((H, W), rdtype)
-    if method not in ("auto", "shift", "nufft"):
-        raise ValueError(f"method must be 'auto', 'shift' or 'nufft', got {method!r}")
-    if method != "nufft":
-        geometry = _commensurate_geometry(spec, sensor)
-        if geometry is not None:
-            return _folded_by_shifts(spec, sensor, geometry, np.asarray(origin, dtype=float), out_shape)
-        if method == "shift":
-            raise ValueError("method='shift' needs r1 or r2 along an image axis, with the period a whole number of lattice spacings")
-    return _folded_nufft(spec, sensor, np.asarray(origin, dtype=float), out_shape)
+    r0 = np.asarray(origin, dtype=float)
+    fold = None if method == "nufft" else AliasFold(spec, sensor, origin=r0, out_shape=out_shape, dtype=S.dtype)
+    if fold is None or (method == "auto" and fold.lowrank):
+        return _folded_nufft(spec, sensor, r0, out_shape)
+    step = max(1, _BLOCK_ELEMENTS // max(1, fold.nB))
+    for a0 in range(0, fold.nA, step):
+        a1 = min(fold.nA, a0 + step)
+        fold.add(np.ascontiguousarray(S[:, a0:a1].T) if fold.A == 0 else S[a0:a1])
+    return fold.result()
 
 
 def _folded_nufft(spec, sensor, r0, out_shape):
@@ -432,111 +632,3 @@ def _folded_nufft(spec, sensor, r0, out_shape):
     return np.ascontiguousarray(f.real, dtype=rdtype)
 
 
-# ---------------------------------------------------------------------------- streamed guard-off run
-
-@dataclass(frozen=True)
-class _Layout:
-    """Index ranges of a half spectrum without its coefficients (see `HalfSpectrum`)."""
-
-    ky0: int
-    ny: int
-    kx0: int
-    nx: int
-    period_shape: tuple
-    pixel_size: float
-
-    def frequencies(self):
-        Py, Px = self.period_shape
-        p = self.pixel_size
-        return (self.ky0 + np.arange(self.ny)) / (Py * p), (self.kx0 + np.arange(self.nx)) / (Px * p)
-
-
-def guard_off_streamed(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, lines: int, detectors: int):
-    """Charge and restored image without the guard filter, streaming the spectrum.
-
-    The same results as `half_spectrum` + `apply_transfer` + `sample_series`
-    + `folded_grid_series`, but the weighted, H-multiplied coefficients are
-    made block by block (from the image's rfft2 or DCT-II, which is all that
-    is kept) and each block feeds both the first chirp-z pass of the charge
-    and the shift fold of the restored image.  Applies when the shift path
-    does and the chirp-z path uses the same axis-aligned vector; returns
-    None otherwise.
-
-    Returns
-    -------
-    (charge, restored) : tuple of ndarray, or None
-    """
-    img = np.asarray(image)
-    H, W = img.shape
-    cdt = _complex_dtype(img.dtype)
-    rdtype = _real_dtype(cdt)
-    fb = full_box(img.shape, boundary)
-    period = period_shape_for(img.shape, boundary)
-    lay = _Layout(fb.ky0, fb.ny, fb.kx0, fb.nx, period, float(pixel_size))
-    g = _commensurate_geometry(lay, sensor)
-    r1, r2 = sensor.lattice_vectors
-    if g is None:
-        return None
-    a_is_r1 = _axis_aligned(r1) is not None
-    if a_is_r1 != (g["ra"] is r1 or np.array_equal(g["ra"], r1)):
-        return None
-    r0 = np.asarray(origin, dtype=float)
-    A, B = g["A"], g["B"]
-    vec_a, vec_b = (r1, r2) if a_is_r1 else (r2, r1)
-    na_pts, nb_pts = (detectors, lines) if a_is_r1 else (lines, detectors)
-    Py, Px = period
-    p = float(pixel_size)
-    periods = (Px * p, Py * p)
-    k0s = (fb.kx0, fb.ky0)
-    wy, wx = lay.frequencies()
-    ky = fb.ky0 + np.arange(fb.ny)
-    kx = fb.kx0 + np.arange(fb.nx)
-    src = {}      # the image's transform, released once the last block is made
-    if boundary == "periodic":
-        src["F"] = sfft.rfft2(img, workers=WORKERS)
-        rows_of = np.mod(ky, H)
-
-        def s_block(rsel, csel):
-            blk = src["F"][rows_of[rsel], csel]
-            _apply_periodic_weights(blk, ky[rsel], kx[csel], H, W)
-            return blk
-    else:
-        src["F"] = sfft.dctn(img, type=2, workers=WORKERS)
-        py = np.exp(1j * np.pi * ky / (2 * H))
-        px = np.exp(1j * np.pi * kx / (2 * W)) * np.where(kx > 0, 2.0, 1.0) / (4 * H * W)
-
-        py = py.astype(cdt)
-        px = px.astype(cdt)
-
-        def s_block(rsel, csel):
-            blk = src["F"][np.abs(ky[rsel]), csel].astype(cdt)
-            blk *= py[rsel][:, None]
-            blk *= px[csel][None, :]
-            return blk
-
-    def get_block(a0, a1):
-        sl = slice(a0, a1)
-        if B == 1:   # columns of S (kx)
-            blk = s_block(slice(None), sl).astype(cdt, copy=False)
-            for f in _transfer_factors(sensor, wy, wx[sl], guard=False, dtype=cdt):
-                blk *= f
-            return blk
-        blk = s_block(sl, slice(None)).astype(cdt, copy=False)   # rows of S (ky)
-        for f in _transfer_factors(sensor, wy[sl], wx, guard=False, dtype=cdt):
-            blk *= f
-        return np.ascontiguousarray(blk.T)
-
-    na = fb.nx if B == 1 else fb.ny
-    G1 = np.empty((nb_pts, na), cdt)
-
-    def on_block(a0, a1, blk):
-        G1[:, a0:a1] = czt(blk, axis=0, k0=k0s[B], t0=r0[B], step=vec_b[B], period=periods[B], n_out=nb_pts)
-        if a1 == na:
-            src.clear()
-
-    rest = _folded_by_shifts(lay, sensor, g, r0, (H, W), get_block=get_block, on_block=on_block, dtype=cdt)
-    kA = k0s[A] + np.arange(na)
-    G1 *= _cis(np.outer(np.arange(nb_pts) * vec_b[A] / periods[A], kA), cdt)
-    Q = czt(G1, axis=1, k0=k0s[A], t0=r0[A], step=vec_a[A], period=periods[A], n_out=na_pts).real
-    Q = Q if a_is_r1 else Q.T
-    return np.ascontiguousarray(Q, dtype=rdtype), rest
