@@ -4,7 +4,7 @@ A discrete input is one period of a band-limited real scene (docs/simulator.md,
 "What is computed").  The machinery writes that scene as a *weighted
 half-plane series* and evaluates it exactly, with no spatial interpolation,
 at the pushbroom sampling lattice or on the input grid.  This module is the
-façade that keeps the contract; the code lives in three modules, one job
+façade that keeps the contract; the code lives in four modules, one job
 each:
 
 - `pushbroom._spectrum`: the half-plane coefficients and H(w) —
@@ -14,8 +14,9 @@ each:
 - `pushbroom._sampling`: the series at the lattice points — `sample_series`
   and the chirp-z transform `czt` (plus ``NUFFT_OPTS``);
 - `pushbroom._folding`: the guard-off (aliased) restored image,
-  `folded_grid_series`, and the streamed guard-off run,
-  `guard_off_streamed`.
+  `AliasFold` and `folded_grid_series`;
+- `pushbroom._guard_off`: the guard-off run, `guard_off_run` (charge and
+  restored image from a spectrum streamed block by block).
 
 The contract (kept stable for the out-of-core simulator)
 --------------------------------------------------------
@@ -41,13 +42,13 @@ series of the corresponding band, and sums of blocks add.
   component is moved to its alias inside the guard cell (sampling without the
   guard filter, eq. (13), docs/theory.md).
 - :func:`czt` is the batched Bluestein chirp-z transform underneath.
-- :func:`guard_off_streamed` runs the guard-off charge and restored image
-  from block-wise coefficients (no full copy of the H-multiplied spectrum)
-  where the shift fold applies.
+- :func:`guard_off_run` runs the guard-off charge and restored image from
+  block-wise coefficients (no full copy of the H-multiplied spectrum), any
+  lattice.
 
 The settings ``WORKERS`` and ``_BLOCK_ELEMENTS`` are module globals of
 `pushbroom._spectrum`, imported by value into `pushbroom._sampling` and
-`pushbroom._folding`: setting them here has no effect, and setting them in
+`pushbroom._folding` and `pushbroom._guard_off`: setting them here has no effect, and setting them in
 one of those modules affects that module only; set them in each module that
 reads them.
 """
@@ -56,11 +57,8 @@ from __future__ import annotations
 
 # Re-exports: the public contract below, and the private helpers that
 # pushbroom.scale and the tests use through this module.
-from ._folding import (
-    _commensurate_geometry,
-    folded_grid_series,
-    guard_off_streamed,
-)
+from ._folding import AliasFold, folded_grid_series
+from ._guard_off import run as guard_off_run
 from ._sampling import NUFFT_OPTS, czt, sample_series
 from ._spectrum import (
     WORKERS,
@@ -81,6 +79,7 @@ from ._spectrum import (
     transfer_grid,
 )
 
+
 __all__ = [
     "HalfSpectrum",
     "IndexBox",
@@ -94,6 +93,7 @@ __all__ = [
     "sample_series",
     "grid_series",
     "folded_grid_series",
-    "guard_off_streamed",
+    "AliasFold",
+    "guard_off_run",
 ]
 

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import _fourier
+from . import _fourier, _guard_off
 from ._fourier import IndexBox
 
 # the block, the result type and the checks shared with pushbroom.scale,
@@ -227,23 +227,15 @@ def simulate(
 def _simulate_band(band, sensor, p, guard, boundary, box: IndexBox | None, blk: LatticeBlock, r1, r2,
                    restored: bool = True):
     """``(charge, restored)`` of one band; ``(charge, None)`` with ``restored=False``."""
-    if not guard and restored:
-        # stream the spectrum when the exact shift fold applies (memory: the
-        # transform of the image, not its weighted, multiplied copy as well)
-        out = _fourier.guard_off_streamed(band, sensor, boundary=boundary, pixel_size=p, origin=blk.origin,
-                                          lines=blk.lines, detectors=blk.detectors)
-        if out is not None:
-            return out
+    if not guard:
+        # every frequency reaches the samples: the spectrum is streamed into
+        # the charge and the aliased restored image (pushbroom._guard_off)
+        return _guard_off.run(band, sensor, boundary=boundary, pixel_size=p, origin=blk.origin,
+                              lines=blk.lines, detectors=blk.detectors, restored=restored)
     spec = _fourier.half_spectrum(band, boundary=boundary, pixel_size=p, box=box)
-    _fourier.apply_transfer(spec, sensor, guard=guard)
+    _fourier.apply_transfer(spec, sensor, guard=True)
     q = _fourier.sample_series(spec, origin=blk.origin, r1=r1, r2=r2, lines=blk.lines, detectors=blk.detectors)
-    if not restored:
-        return q, None
-    if guard:
-        rest = _fourier.grid_series(spec, band.shape)
-    else:
-        rest = _fourier.folded_grid_series(spec, sensor, origin=blk.origin, out_shape=band.shape)
-    return q, rest
+    return q, (_fourier.grid_series(spec, band.shape) if restored else None)
 
 
 # ---------------------------------------------------------------------------- reconstruct

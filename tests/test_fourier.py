@@ -6,7 +6,7 @@ from numpy.testing import assert_allclose
 
 from pushbroom import Sensor, theory
 from pushbroom import _fourier as F
-from pushbroom import _folding, _sampling, _spectrum
+from pushbroom import _folding, _guard_off, _sampling, _spectrum
 
 #: Direct sums and FFT-based evaluation agree to rounding in float64; the
 #: sums here have < 1e3 terms of order one, so 1e-11 relative leaves margin.
@@ -189,42 +189,107 @@ def test_wrap_rows_adds_rows_that_alias():
 
 # ---------------------------------------------------------------------------- folding
 
-@pytest.mark.parametrize("boundary", ["periodic", "reflect"])
-@pytest.mark.parametrize(
-    "shape,alpha,theta,pitch,spacing",
-    [
-        ((24, 24), 0, 60, 4.0, 4.0),
-        ((32, 40), 90, 30, 2.0, 4.0),
-        ((36, 20), 180, 120, 4.0, 2.0),
-        ((24, 30), 270, 150, 2.0, 2.0),
-        ((30, 24), 60, 30, 4.0, 1.5),      # scan along +y: r2 = (0, 3) is the axis-aligned vector
-    ],
-)
-def test_shift_fold_equals_the_nufft_fold(boundary, shape, alpha, theta, pitch, spacing):
-    """Commensurate lattices put many components exactly on cell edges."""
+#: float32 against float64 on the same input: the issue-independent target
+#: "within float32 rounding" (complex64 spectra, FFTs of a few hundred points
+#: and chirp phases rounded to float32 keep ~3e-7; 2e-6 leaves margin).
+TOL32_VS_64 = 2e-6
+
+_FOLD_LATTICES = [
+    # (shape, alpha, theta, pitch, spacing): commensurate ones put many
+    # components exactly on cell edges; generic ones divide nothing
+    ((24, 24), 0, 60, 4.0, 4.0),
+    ((32, 40), 90, 30, 2.0, 4.0),
+    ((36, 20), 180, 120, 4.0, 2.0),
+    ((24, 30), 270, 150, 2.0, 2.0),
+    ((30, 24), 60, 30, 4.0, 1.5),      # scan along +y: r2 = (0, 3) is the axis-aligned vector
+    ((31, 26), 0, 60, 2.7, 3.3),       # generic: pitch and line spacing divide nothing
+    ((27, 33), 90, 75, 3.1, 2.9),
+    ((29, 30), 0, 155, 2.3, 2.6),
+    ((26, 31), 20, 60, 2.7, 3.3),      # rotated arrays
+    ((31, 26), 137, 25, 2.2, 1.9),
+]
+
+
+def _fold_sensor(alpha, theta, pitch, spacing):
     vT = spacing / abs(np.sin(np.radians(theta)))
-    s = Sensor(pitch, 0.8 * pitch, 0.7 * pitch, 1.0, 0.75 * vT, vT, scan_angle=theta, array_angle=alpha)
+    return Sensor(pitch, 0.8 * pitch, 0.7 * pitch, 1.0, 0.75 * vT, vT, scan_angle=theta, array_angle=alpha)
+
+
+@pytest.mark.parametrize("boundary", ["periodic", "reflect"])
+@pytest.mark.parametrize("shape,alpha,theta,pitch,spacing", _FOLD_LATTICES)
+def test_zone_fold_equals_the_nufft_fold(boundary, shape, alpha, theta, pitch, spacing):
+    """The zone method (`AliasFold`, every lattice) against finufft type 1, float64."""
+    s = _fold_sensor(alpha, theta, pitch, spacing)
     img = np.random.default_rng(11).normal(size=shape)
     spec = F.apply_transfer(F.half_spectrum(img, boundary=boundary), s, guard=False)
-    assert F._commensurate_geometry(spec, s) is not None
     kw = dict(origin=(1.3, 2.7), out_shape=shape)
-    a = F.folded_grid_series(spec, s, method="shift", **kw)
+    a = F.folded_grid_series(spec, s, method="zones", **kw)
     b = F.folded_grid_series(spec, s, method="nufft", **kw)
     assert _rel_rms(a, b) < TOL_NUFFT
+
+
+def test_zone_fold_is_the_folded_direct_sum_on_edges():
+    """A commensurate periodic case full of edge components, against the sum over fftfreq indices."""
+    s = _fold_sensor(0, 90, 3.0, 3.0)
+    img = np.random.default_rng(14).normal(size=(12, 18))
+    H, W = img.shape
+    spec = F.apply_transfer(F.half_spectrum(img), s, guard=False)
+    r0 = np.array([0.7, 1.9])
+    ky, kx = np.meshgrid(_fftfreq_index(H), _fftfreq_index(W), indexing="ij")
+    wy, wx = ky.ravel() / H, kx.ravel() / W
+    c = theory.transfer(s, wx, wy, guard=False) * np.fft.fft2(img).ravel() / (H * W)
+    fx, fy = theory.fold(s, wx, wy)
+    c = c * np.exp(2j * np.pi * ((wx - fx) * r0[0] + (wy - fy) * r0[1]))
+    X, Y = np.meshgrid(np.arange(W), np.arange(H))
+    ref = (np.exp(2j * np.pi * (np.outer(X.ravel(), fx) + np.outer(Y.ravel(), fy))) @ c).real.reshape(H, W)
+    edges = np.count_nonzero(np.abs(np.abs(_frac_of(wx * 3.0)) - 0.5) < 1e-12)
+    assert edges > 0
+    assert _rel_rms(F.folded_grid_series(spec, s, origin=r0, out_shape=(H, W), method="zones"), ref) < TOL64
+
+
+def _frac_of(x):
+    return x - np.round(x)
+
+
+@pytest.mark.parametrize("shape,alpha,theta,pitch,spacing", [_FOLD_LATTICES[5], _FOLD_LATTICES[8]])
+@pytest.mark.parametrize("boundary", ["periodic", "reflect"])
+def test_zone_fold_in_float32_is_within_float32_rounding_of_float64(boundary, shape, alpha, theta, pitch, spacing):
+    """Complex64 throughout (the low-rank expansion of a rotated array at its float32 tolerance too)."""
+    s = _fold_sensor(alpha, theta, pitch, spacing)
+    img = np.random.default_rng(15).normal(size=shape)
+    out = {}
+    for dtype in (np.float64, np.float32):
+        spec = F.apply_transfer(F.half_spectrum(img.astype(dtype), boundary=boundary), s, guard=False)
+        out[dtype] = F.folded_grid_series(spec, s, origin=(0.4, 1.1), out_shape=shape, method="zones")
+    assert out[np.float32].dtype == np.float32
+    assert _rel_rms(out[np.float32], out[np.float64]) < TOL32_VS_64
+
+
+def test_a_rotated_array_expands_its_modulations_and_an_aligned_one_does_not():
+    """The class count decides: a fold order per class along an axis, a class per zone rotated."""
+    img = np.zeros((40, 44))
+    spec = F.half_spectrum(img)
+    aligned = F.AliasFold(spec, _fold_sensor(0, 60, 2.7, 3.3), origin=(0, 0), out_shape=img.shape, dtype=np.complex128)
+    rotated = F.AliasFold(spec, _fold_sensor(20, 60, 2.7, 3.3), origin=(0, 0), out_shape=img.shape, dtype=np.complex128)
+    assert not aligned.lowrank and len(aligned.keys) <= 6
+    assert rotated.lowrank and len(rotated.keys) > 6
 
 
 def test_fold_method_errors():
     s = Sensor(3.0, 2.5, 2.0, 1.0, 2.0, 3.5, scan_angle=60, array_angle=20)
     spec = F.half_spectrum(np.ones((8, 8)))
-    with pytest.raises(ValueError, match="method='shift' needs r1 or r2 along an image axis"):
-        F.folded_grid_series(spec, s, origin=(0, 0), out_shape=(8, 8), method="shift")
-    with pytest.raises(ValueError, match="method must be 'auto', 'shift' or 'nufft', got 'fast'"):
+    with pytest.raises(ValueError, match="method must be 'auto', 'zones' or 'nufft', got 'fast'"):
         F.folded_grid_series(spec, s, origin=(0, 0), out_shape=(8, 8), method="fast")
+    fold = F.AliasFold(spec, s, origin=(0, 0), out_shape=(8, 8), dtype=np.complex128)
+    with pytest.raises(ValueError, match="fed 0 of"):
+        fold.result()
+    with pytest.raises(ValueError, match="does not fit lines"):
+        fold.add(np.zeros((2, 3), complex))
 
 
 def _set_block_elements(monkeypatch, n):
     """Set the block size in every module that reads it (the façade's name is only a re-export)."""
-    for mod in (_spectrum, _sampling, _folding):
+    for mod in (_spectrum, _sampling, _folding, _guard_off):
         monkeypatch.setattr(mod, "_BLOCK_ELEMENTS", n)
 
 
@@ -240,7 +305,7 @@ def test_small_blocks_give_the_same_results(monkeypatch):
             spec = F.apply_transfer(F.half_spectrum(img, boundary=boundary), s, guard=False)
             r1, r2 = s.lattice_vectors
             res.append(F.sample_series(spec, origin=(1.0, 2.0), r1=r1, r2=r2, lines=4, detectors=5))
-            res.append(F.folded_grid_series(spec, s, origin=(1.0, 2.0), out_shape=(24, 28), method="shift"))
+            res.append(F.folded_grid_series(spec, s, origin=(1.0, 2.0), out_shape=(24, 28), method="zones"))
             res.append(F.grid_series(spec, (24, 28)))
         outs.append(res)
     for a, b in zip(*outs):
@@ -251,26 +316,21 @@ def test_small_blocks_give_the_same_results(monkeypatch):
 @pytest.mark.parametrize("boundary", ["periodic", "reflect"])
 @pytest.mark.parametrize(
     "alpha,theta,pitch,spacing",
-    [(0, 60, 4.0, 4.0), (90, 30, 2.0, 4.0), (180, 120, 4.0, 2.0), (60, 30, 4.0, 1.5)],
+    [(0, 60, 4.0, 4.0), (90, 30, 2.0, 4.0), (180, 120, 4.0, 2.0), (60, 30, 4.0, 1.5),
+     (0, 60, 2.7, 3.3), (20, 75, 2.7, 3.3)],
 )
-def test_streamed_guard_off_run_equals_the_spectrum_run(alpha, theta, pitch, spacing, boundary, dtype, tol, monkeypatch):
+def test_guard_off_run_equals_the_spectrum_run(alpha, theta, pitch, spacing, boundary, dtype, tol, monkeypatch):
+    """The streamed run (several blocks) against the whole-spectrum evaluation, with and without restored."""
     _set_block_elements(monkeypatch, 211)      # several column blocks
-    vT = spacing / abs(np.sin(np.radians(theta)))
-    s = Sensor(pitch, 0.8 * pitch, 0.7 * pitch, 1.0, 0.75 * vT, vT, scan_angle=theta, array_angle=alpha)
+    s = _fold_sensor(alpha, theta, pitch, spacing)
     img = np.random.default_rng(13).normal(size=(24, 36)).astype(dtype)
     r1, r2 = s.lattice_vectors
     kw = dict(origin=np.array([1.3, 2.7]), lines=3, detectors=4)
-    out = F.guard_off_streamed(img, s, boundary=boundary, pixel_size=1.0, **kw)
-    assert out is not None
+    q_run, rest_run = F.guard_off_run(img, s, boundary=boundary, pixel_size=1.0, **kw)
+    q_only, none = F.guard_off_run(img, s, boundary=boundary, pixel_size=1.0, restored=False, **kw)
     spec = F.apply_transfer(F.half_spectrum(img, boundary=boundary), s, guard=False)
     q = F.sample_series(spec, r1=r1, r2=r2, **kw)
     rest = F.folded_grid_series(spec, s, origin=kw["origin"], out_shape=img.shape)
-    assert out[0].dtype == dtype and out[1].dtype == dtype
-    assert _rel_rms(out[0], q) < tol and _rel_rms(out[1], rest) < tol
-
-
-def test_streamed_run_declines_where_the_shift_fold_does_not_apply():
-    s = Sensor(3.0, 2.5, 2.0, 1.0, 2.0, 3.5, scan_angle=60, array_angle=20)
-    out = F.guard_off_streamed(np.ones((12, 12)), s, boundary="periodic", pixel_size=1.0,
-                               origin=(0.0, 0.0), lines=2, detectors=2)
-    assert out is None
+    assert q_run.dtype == dtype and rest_run.dtype == dtype and none is None
+    assert _rel_rms(q_run, q) < tol and _rel_rms(rest_run, rest) < tol
+    assert_allclose(q_only, q_run, rtol=0, atol=0)

@@ -84,6 +84,38 @@ def test_periodic_charge_is_the_direct_dft_sum(theta, alpha, guard):
     assert r.charge.dtype == np.float64
 
 
+#: float32 against float64 on the same input: complex64 spectra and float32
+#: chirp phases keep ~3e-7 relative RMS on these sizes; 2e-6 is the target.
+TOL32_VS_64 = 2e-6
+
+#: Generic lattices: pitch and line spacing divide neither the frame nor its
+#: period, scan angles across 25-155 deg, arrays along x, along y and rotated.
+#: (A steep scan needs a longer pitch: its cell reaches far along the array.)
+_GENERIC = [(25, 0, 5.3, 3.3), (60, 0, 2.7, 3.3), (75, 90, 2.7, 3.3), (155, 0, 5.3, 3.3),
+            (60, 20, 2.7, 3.3), (120, 137, 3.3, 2.7), (25, 290, 3.3, 2.7)]
+
+
+@pytest.mark.parametrize("restored", [True, False])
+@pytest.mark.parametrize("boundary", ["periodic", "reflect"])
+@pytest.mark.parametrize("theta,alpha,pitch,spacing", _GENERIC)
+def test_guard_off_on_generic_lattices_is_the_direct_sum(theta, alpha, pitch, spacing, boundary, restored):
+    """Charge and aliased restored image against the folded fftfreq sums, float64 and float32."""
+    img = np.random.default_rng(int(theta + alpha)).normal(size=(23, 26))
+    s = _sensor(theta, alpha, pitch=pitch, spacing=spacing)
+    r = simulate(img, s, guard=False, boundary=boundary, restored=restored)
+    r32 = simulate(img.astype(np.float32), s, guard=False, boundary=boundary, restored=restored)
+    ext = img if boundary == "periodic" else _symmetric_extension(img)
+    ref_q = _series(*_modes(ext, s, False), r.positions).reshape(r.charge.shape)
+    assert _rel_rms(r.charge, ref_q) < TOL64
+    assert r32.charge.dtype == np.float32 and _rel_rms(r32.charge, r.charge) < TOL32_VS_64
+    if not restored:
+        assert r.restored is None and r32.restored is None
+        return
+    ref_r = TestRestored.reference(ext, s, False, r.origin)[: img.shape[0], : img.shape[1]]
+    assert _rel_rms(r.restored, ref_r) < TOL64
+    assert r32.restored.dtype == np.float32 and _rel_rms(r32.restored, r.restored) < TOL32_VS_64
+
+
 @pytest.mark.parametrize("theta,alpha,guard", [(30, 0, False), (60, 20, True), (150, 137, False), (75, 90, True)])
 def test_float32_charge_and_restored_are_float32_and_exact(theta, alpha, guard):
     img = np.random.default_rng(1).normal(size=(24, 27)).astype(np.float32)

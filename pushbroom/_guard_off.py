@@ -1,0 +1,219 @@
+"""The guard-off run: charge and aliased restored image from a streamed spectrum.
+
+A real sensor has no guard filter, so every frequency of the input reaches
+the samples.  `run` computes, from one transform of the image, both outputs
+of `pushbroom.simulate` with ``guard=False``:
+
+- the charge ``q(r_mn) = Re sum_k c_k exp(i 2 pi w_k . r_mn)``,
+  ``c_k = S_k H(w_k)`` (eqs. (4)-(6), (18)-(19));
+- the restored image, every component at its alias in the cell
+  (`pushbroom._folding.AliasFold`, docs/theory.md sec. 6).
+
+The weighted, H-multiplied coefficients ``c_k`` are never stored whole: they
+are made block by block of lines from the image's rfft2 (periodic) or
+DCT-II (reflect), and each block feeds the first pass of the charge and the
+first pass of the restored image at once.  Memory: the input, its transform
+(released after the last block), the restored image's buffers along the
+cell, the charge's intermediate (lines x frequencies) and one block.
+
+Charge: two batched chirp-z passes (`pushbroom._sampling.czt`) when a
+lattice vector lies along an image axis; otherwise finufft type 2
+(`pushbroom._sampling.sample_series`) on a few large blocks of the spectrum,
+summed (the NUFFT's memory is that of its block).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.fft as sfft
+
+from ._folding import AliasFold, _folded_nufft, fold_axis
+from ._sampling import czt, sample_series
+from ._spectrum import (
+    _BLOCK_ELEMENTS,
+    WORKERS,
+    HalfSpectrum,
+    _apply_periodic_weights,
+    _axis_aligned,
+    _cis,
+    _complex_dtype,
+    _real_dtype,
+    _transfer_factors,
+    full_box,
+    period_shape_for,
+)
+from .sensor import Sensor
+
+__all__ = ["run"]
+
+#: Coefficients per finufft call on a rotated lattice: the NUFFT interpolates
+#: every lattice point once per call, so few large calls; its own memory is
+#: about 40 bytes per coefficient (complex128 modes and fine grid).
+_NUFFT_BLOCK = 1 << 24
+
+
+class _Coefficients:
+    """``c_k = S_k H(w_k)`` of the guard-off run, made on demand by blocks of lines along an axis."""
+
+    def __init__(self, image, sensor: Sensor, boundary: str, pixel_size: float):
+        img = np.asarray(image)
+        H, W = img.shape
+        self.cdt = _complex_dtype(img.dtype)
+        self.sensor = sensor
+        fb = full_box(img.shape, boundary)
+        self.box = fb
+        self.period = period_shape_for(img.shape, boundary)
+        self.p = float(pixel_size)
+        Py, Px = self.period
+        self.ky = fb.ky0 + np.arange(fb.ny)
+        self.kx = fb.kx0 + np.arange(fb.nx)
+        self.wy = self.ky / (Py * self.p)
+        self.wx = self.kx / (Px * self.p)
+        self.shape = (H, W)
+        self.periodic = boundary == "periodic"
+        if self.periodic:
+            self.src = sfft.rfft2(img, workers=WORKERS)
+            self.rows = np.mod(self.ky, H)
+        else:
+            self.src = sfft.dctn(img, type=2, workers=WORKERS)
+            self.py = np.exp(1j * np.pi * self.ky / (2 * H)).astype(self.cdt)
+            self.px = (np.exp(1j * np.pi * self.kx / (2 * W)) * np.where(self.kx > 0, 2.0, 1.0) / (4 * H * W)).astype(self.cdt)
+
+    def block(self, rsel: slice, csel: slice) -> np.ndarray:
+        """``c`` on rows `rsel` (ky) and columns `csel` (kx) of the half plane, (rows, cols)."""
+        H, W = self.shape
+        if self.periodic:
+            blk = self.src[self.rows[rsel], csel]
+            _apply_periodic_weights(blk, self.ky[rsel], self.kx[csel], H, W)
+        else:
+            blk = self.src[np.abs(self.ky[rsel]), csel].astype(self.cdt)
+            blk *= self.py[rsel][:, None]
+            blk *= self.px[csel][None, :]
+        blk = blk.astype(self.cdt, copy=False)
+        for f in _transfer_factors(self.sensor, self.wy[rsel], self.wx[csel], guard=False, dtype=self.cdt):
+            blk *= f
+        return blk
+
+    def release(self):
+        self.src = None
+
+
+class _LayoutOf:
+    """The index layout (`pushbroom._folding._Layout` fields) of a `_Coefficients`."""
+
+    def __init__(self, c: _Coefficients):
+        self.ky0, self.ny, self.kx0, self.nx = c.box.ky0, c.box.ny, c.box.kx0, c.box.nx
+        self.period_shape = c.period
+        self.pixel_size = c.p
+
+
+def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, lines: int, detectors: int,
+        restored: bool = True):
+    """Guard-off charge (and restored image) of one band.
+
+    Parameters
+    ----------
+    image : (H, W) ndarray of float32 or float64
+    sensor : Sensor
+    boundary : {"periodic", "reflect"}
+    pixel_size : float
+    origin : (2,) array_like
+        ``r0``, length unit.
+    lines, detectors : int
+        The block of lattice points ``r0 + m r1 + n r2``.
+    restored : bool, default True
+        Also compute the aliased restored image.
+
+    Returns
+    -------
+    (charge, restored) : ``(lines, detectors)`` ndarray and ``(H, W)`` ndarray or None
+    """
+    img = np.asarray(image)
+    H, W = img.shape
+    coef = _Coefficients(img, sensor, boundary, pixel_size)
+    cdt = coef.cdt
+    rdt = _real_dtype(cdt)
+    r0 = np.asarray(origin, dtype=float)
+    r1, r2 = sensor.lattice_vectors
+    Py, Px = coef.period
+    p = coef.p
+    periods = (Px * p, Py * p)
+    k0s = (coef.box.kx0, coef.box.ky0)
+    # the chirp-z charge needs a lattice vector along an axis: the same axis
+    # as the fold's second pass (both take r1 first)
+    aligned = None
+    for vec_a, vec_b, a_is_r1 in ((r1, r2, True), (r2, r1, False)):
+        if _axis_aligned(vec_a) is not None:
+            aligned = (vec_a, vec_b, a_is_r1)
+            break
+    A = fold_axis(sensor)
+    B = 1 - A
+    nA = coef.box.nx if A == 0 else coef.box.ny
+    nB = coef.box.ny if A == 0 else coef.box.nx
+    fold = AliasFold(_LayoutOf(coef), sensor, origin=r0, out_shape=(H, W), dtype=cdt, axis=A) if restored else None
+    # a rotated array: the zones' modulations along A are many, and finufft
+    # type 1 from the whole spectrum is faster (docs/simulator.md)
+    whole = np.empty((coef.box.ny, coef.box.nx), cdt) if fold is not None and fold.lowrank else None
+    if whole is not None:
+        fold = None
+    if aligned is not None:
+        vec_a, vec_b, a_is_r1 = aligned
+        na_pts, nb_pts = (detectors, lines) if a_is_r1 else (lines, detectors)
+        G1 = np.empty((nb_pts, nA), cdt)
+    else:
+        q = np.zeros((lines, detectors), rdt)
+        pending, pending_size, pending_start = [], 0, 0
+    step = max(1, _BLOCK_ELEMENTS // max(1, nB))
+    for a0 in range(0, nA, step):
+        a1 = min(nA, a0 + step)
+        sl = slice(a0, a1)
+        if A == 0:
+            blk = coef.block(slice(None), sl)          # (ky, kx block): columns are lines
+            along_b = blk
+        else:
+            blk = coef.block(sl, slice(None))          # (ky block, kx): rows are lines
+            along_b = blk.T
+        if a1 == nA:
+            coef.release()
+        if whole is not None:
+            if A == 0:
+                whole[:, sl] = blk
+            else:
+                whole[sl] = blk
+        if aligned is not None:
+            G1[:, a0:a1] = czt(along_b, axis=0, k0=k0s[B], t0=r0[B], step=vec_b[B], period=periods[B], n_out=nb_pts)
+        elif whole is None:
+            pending.append(blk)
+            pending_size += blk.size
+            if pending_size >= _NUFFT_BLOCK or a1 == nA:
+                q += _nufft_charge(pending, pending_start, A, coef, r0, r1, r2, lines, detectors)
+                pending, pending_size, pending_start = [], 0, a1
+        if fold is not None:
+            fold.add(np.ascontiguousarray(blk.T) if A == 0 else blk)
+        del blk, along_b
+    rest = None
+    if whole is not None:
+        spec = HalfSpectrum(whole, coef.box.ky0, coef.box.kx0, coef.period, coef.p)
+        if aligned is None:
+            q = sample_series(spec, origin=r0, r1=r1, r2=r2, lines=lines, detectors=detectors, method="nufft")
+        rest = _folded_nufft(spec, sensor, r0, (H, W))
+        del spec, whole
+    elif fold is not None:
+        rest = fold.result()
+    if aligned is not None:
+        kA = k0s[A] + np.arange(nA)
+        G1 *= _cis(np.outer(np.arange(nb_pts) * vec_b[A] / periods[A], kA), cdt)
+        Q = czt(G1, axis=1, k0=k0s[A], t0=r0[A], step=vec_a[A], period=periods[A], n_out=na_pts).real
+        del G1
+        q = np.ascontiguousarray(Q if a_is_r1 else Q.T, dtype=rdt)
+    return q, rest
+
+
+def _nufft_charge(blocks, start, A, coef, r0, r1, r2, lines, detectors):
+    """The charge of a run of consecutive line blocks (finufft type 2)."""
+    S = np.concatenate(blocks, axis=1 if A == 0 else 0)
+    if A == 0:
+        spec = HalfSpectrum(S, coef.box.ky0, coef.box.kx0 + start, coef.period, coef.p)
+    else:
+        spec = HalfSpectrum(S, coef.box.ky0 + start, coef.box.kx0, coef.period, coef.p)
+    return sample_series(spec, origin=r0, r1=r1, r2=r2, lines=lines, detectors=detectors, method="nufft")
