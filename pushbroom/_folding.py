@@ -237,14 +237,21 @@ class AliasFold:
         self.buffers = None
 
     def _allocate(self):
-        shape = (2 * self.K + 1, self.nB_out)
+        self.buffers = self.new_buffers()
+
+    def new_buffers(self, columns: int | None = None):
+        """Zeroed pass-2 buffers: one per class, or one per basis function (low rank).
+
+        Each is ``(2K + 1, columns)`` (default: the whole output along B).
+        """
+        shape = (2 * self.K + 1, self.nB_out if columns is None else int(columns))
         if self.lowrank:
-            a, basis = _real_basis(np.array(self.keys), self.nA_out, self.PA, LOWRANK_TOL[self.cdt])
-            self.coef = {k: a[c].astype(self.cdt) for c, k in enumerate(self.keys)}
-            self.basis = basis.astype(self.rdt)
-            self.buffers = np.zeros((basis.shape[0],) + shape, self.cdt)
-        else:
-            self.buffers = {k: np.zeros(shape, self.cdt) for k in self.keys}
+            if not hasattr(self, "basis"):
+                a, basis = _real_basis(np.array(self.keys), self.nA_out, self.PA, LOWRANK_TOL[self.cdt])
+                self.coef = {k: a[c].astype(self.cdt) for c, k in enumerate(self.keys)}
+                self.basis = basis.astype(self.rdt)
+            return np.zeros((self.basis.shape[0],) + shape, self.cdt)
+        return {k: np.zeros(shape, self.cdt) for k in self.keys}
 
     # ---------------------------------------------------------------- zones
     def _u(self, r, i, j):
@@ -353,14 +360,40 @@ class AliasFold:
         """Feed the next block of lines: ``T[l, j]`` is the coefficient of line ``next_line + l``, entry ``j``."""
         T = np.asarray(T)
         i0 = self.next_line
-        i1 = i0 + T.shape[0]
-        if T.shape[1] != self.nB or i1 > self.nA:
-            raise ValueError(f"block of shape {T.shape} does not fit lines {i0}..{i1 - 1} of {self.nA} x {self.nB}")
-        self.next_line = i1
+        if T.shape[1] != self.nB or i0 + T.shape[0] > self.nA:
+            raise ValueError(f"block of shape {T.shape} does not fit lines {i0}..{i0 + T.shape[0] - 1} "
+                             f"of {self.nA} x {self.nB}")
+        self.next_line = i0 + T.shape[0]
         if T.shape[0] == 0:
             return
         if self.buffers is None:
             self._allocate()
+        for key, idx, Y in self.contributions(T, i0):
+            self.accumulate(self.buffers, key, idx, Y)
+
+    def accumulate(self, buffers, key, idx, Y):
+        """Add one contribution of `contributions` into `buffers` (as `new_buffers` makes them)."""
+        if self.lowrank:
+            axpy = _AXPY[self.cdt]
+            cut = np.r_[0, np.nonzero(np.diff(idx) != 1)[0] + 1, idx.size]
+            for s0, s1 in zip(cut[:-1].tolist(), cut[1:].tolist()):
+                yf, t0 = Y[s0:s1].reshape(-1), int(idx[s0])
+                for buf, a in zip(buffers, self.coef[key]):
+                    axpy(yf, buf[t0 : t0 + s1 - s0].reshape(-1), a=a)
+        elif idx[-1] - idx[0] + 1 == len(idx):
+            buffers[key][idx[0] : idx[-1] + 1] += Y
+        else:
+            buffers[key][idx] += Y
+
+    def contributions(self, T, i0: int):
+        """Pass 1 of lines ``i0 .. i0 + len(T) - 1``: yields ``(class key, rows k' + K, values)``.
+
+        ``values`` is ``(rows, n_B_out)``: the lines' zones on the output
+        grid along B, to be added at buffer rows ``k' + K`` of the class
+        (`accumulate`).  Any set of lines may be passed, in any order.
+        """
+        T = np.asarray(T)
+        i1 = i0 + T.shape[0]
         PB, p, A, B, K, cdt = self.PB, self.p, self.A, self.B, self.K, self.cdt
         pieces, scale, mirror = self._plan(np.arange(i0, i1))
         # zones that share the fractional shifts along A and B (and the whole
@@ -408,17 +441,7 @@ class AliasFold:
             idx = self.kA0 + np.asarray(rows) - nA_ + K
             if idx[0] < 0 or idx[-1] > 2 * K:
                 raise AssertionError("folded bin outside the cell")   # the cell lies in [-K, K]
-            if self.lowrank:
-                axpy = _AXPY[cdt]
-                cut = np.r_[0, np.nonzero(np.diff(idx) != 1)[0] + 1, idx.size]
-                for s0, s1 in zip(cut[:-1].tolist(), cut[1:].tolist()):
-                    yf, t0 = Y[s0:s1].reshape(-1), int(idx[s0])
-                    for buf, a in zip(self.buffers, self.coef[keyA]):
-                        axpy(yf, buf[t0 : t0 + s1 - s0].reshape(-1), a=a)
-            elif idx[-1] - idx[0] + 1 == len(rows):
-                self.buffers[keyA][idx[0] : idx[-1] + 1] += Y
-            else:
-                self.buffers[keyA][idx] += Y
+            yield keyA, idx, Y
 
     def _work_rows(self, n):
         """A zeroed (n, P_B) work array, reused between transforms (no fresh pages each time)."""
@@ -434,62 +457,71 @@ class AliasFold:
             raise ValueError(f"fed {self.next_line} of {self.nA} lines")
         if self.buffers is None:
             self._allocate()
-        K, PA, cdt, rdt = self.K, self.PA, self.cdt, self.rdt
-        nA_out, nB_out = self.nA_out, self.nB_out
-        jA = np.arange(nA_out)
-        # terms: (buffer, modulation along A or None, real part or imaginary part)
-        terms = []
-        if self.lowrank:
-            terms = [(buf, b, True) for buf, b in zip(self.buffers, self.basis)]
-        else:
-            for key, buf in self.buffers.items():
-                if key == 0.0:
-                    terms.append((buf, None, True))
-                else:
-                    th = 2 * np.pi * key * jA / PA
-                    terms.append((buf, np.cos(th).astype(rdt), True))
-                    terms.append((buf, np.sin(th).astype(rdt), False))
-        out = np.empty(self.out_shape, rdt)
-        nh = PA // 2 + 1
+        out = np.empty(self.out_shape, self.rdt)
+        nh = self.PA // 2 + 1
         step = max(1, _BLOCK_ELEMENTS // nh)
-        for b0 in range(0, nB_out, step):
-            b1 = min(nB_out, b0 + step)
-            acc = None
-            plain = None     # unmodulated real parts share one transform
-            for buf, mod, real in terms:
-                Zp, Zm = buf[K:, b0:b1], buf[K::-1, b0:b1]
-                if real:     # Re sum_k' Z e^{i k' t} as an irfft: G_k = (Z_k + conj Z_-k) / 2
-                    half = 0.5 * (Zp + np.conj(Zm))
-                    dc = Zp[0]
-                else:        # Im: the same of -i Z
-                    half = -0.5j * (Zp - np.conj(Zm))
-                    dc = -1j * Zp[0]
-                if 2 * K == PA:   # the Nyquist bin of an even period is not doubled by irfft
-                    half[K] *= 2
-                if mod is None and plain is not None:
-                    plain[:, : K + 1] += half.T
-                    plain[:, 0] += dc - half[0]
-                    continue
-                G = np.zeros((b1 - b0, nh), cdt)
-                G[:, : K + 1] = half.T
-                G[:, 0] = dc
-                if mod is None:
-                    plain = G
-                    continue
-                r = sfft.irfft(G, n=PA, axis=1, norm="forward", overwrite_x=True, workers=WORKERS)[:, :nA_out]
-                r *= mod[None, :]
-                acc = r if acc is None else np.add(acc, r, out=acc)
-            if plain is not None:
-                r = sfft.irfft(plain, n=PA, axis=1, norm="forward", overwrite_x=True, workers=WORKERS)[:, :nA_out]
-                acc = r if acc is None else np.add(acc, r, out=acc)
-            if acc is None:
-                acc = np.zeros((b1 - b0, nA_out), rdt)
+        for b0 in range(0, self.nB_out, step):
+            b1 = min(self.nB_out, b0 + step)
+            acc = self.rows(self.buffers, b0, b1)
             if self.A == 0:
                 out[b0:b1] = acc
             else:
                 out[:, b0:b1] = acc.T
         self.buffers = self._work = None
         return out
+
+    def rows(self, buffers, b0: int, b1: int, *, offset: int = 0):
+        """Pass 2 for the output positions ``b0 .. b1-1`` along B: ``(b1 - b0, n_A_out)`` real.
+
+        `buffers` hold those columns at ``b0 - offset .. b1 - offset - 1``
+        (``offset`` lets a caller pass buffers of just these columns).
+        """
+        K, PA, cdt, rdt = self.K, self.PA, self.cdt, self.rdt
+        nA_out = self.nA_out
+        jA = np.arange(nA_out)
+        # terms: (buffer, modulation along A or None, real part or imaginary part)
+        terms = []
+        if self.lowrank:
+            terms = [(buf, b, True) for buf, b in zip(buffers, self.basis)]
+        else:
+            for key, buf in buffers.items():
+                if key == 0.0:
+                    terms.append((buf, None, True))
+                else:
+                    th = 2 * np.pi * key * jA / PA
+                    terms.append((buf, np.cos(th).astype(rdt), True))
+                    terms.append((buf, np.sin(th).astype(rdt), False))
+        nh = PA // 2 + 1
+        c0, c1 = b0 - offset, b1 - offset
+        acc = None
+        plain = None     # unmodulated real parts share one transform
+        for buf, mod, real in terms:
+            Zp, Zm = buf[K:, c0:c1], buf[K::-1, c0:c1]
+            if real:     # Re sum_k' Z e^{i k' t} as an irfft: G_k = (Z_k + conj Z_-k) / 2
+                half = 0.5 * (Zp + np.conj(Zm))
+                dc = Zp[0]
+            else:        # Im: the same of -i Z
+                half = -0.5j * (Zp - np.conj(Zm))
+                dc = -1j * Zp[0]
+            if 2 * K == PA:   # the Nyquist bin of an even period is not doubled by irfft
+                half[K] *= 2
+            if mod is None and plain is not None:
+                plain[:, : K + 1] += half.T
+                plain[:, 0] += dc - half[0]
+                continue
+            G = np.zeros((b1 - b0, nh), cdt)
+            G[:, : K + 1] = half.T
+            G[:, 0] = dc
+            if mod is None:
+                plain = G
+                continue
+            r = sfft.irfft(G, n=PA, axis=1, norm="forward", overwrite_x=True, workers=WORKERS)[:, :nA_out]
+            r *= mod[None, :]
+            acc = r if acc is None else np.add(acc, r, out=acc)
+        if plain is not None:
+            r = sfft.irfft(plain, n=PA, axis=1, norm="forward", overwrite_x=True, workers=WORKERS)[:, :nA_out]
+            acc = r if acc is None else np.add(acc, r, out=acc)
+        return np.zeros((b1 - b0, nA_out), rdt) if acc is None else acc
 
 
 def _wrapped(j0, j1, start, P):
