@@ -417,18 +417,27 @@ class AliasFold:
             rows = sorted({q[1] for q in plist} | {q[1] for q in mlist})
             rix = {i: k for k, i in enumerate(rows)}
             layer = self._work_rows(len(rows))
-            filled = defaultdict(list)
+            segs = defaultdict(list)      # row -> [(src line, a, b, target, c)]
+            count = defaultdict(int)      # row -> pieces
             for z, i, j0, j1 in plist:
-                r, src = rix[i], T[i - i0]
                 mB, c = info[z]
                 start = (self.kB0 + j0 - mB) % PB
-                for a, b, t in _wrapped(j0, j1, start, PB):
-                    dst = layer[r, t : t + b - a]
-                    if any(t < e and t + b - a > s0 for s0, e in filled[r]):
-                        dst += src[a:b] * c
-                    else:
-                        np.multiply(src[a:b], c, out=dst)
-                    filled[r].append((t, t + b - a))
+                r = rix[i]
+                count[r] += 1
+                segs[r].extend((i - i0, a, b, t, c) for a, b, t in _wrapped(j0, j1, start, PB))
+            for r in range(len(rows)):
+                row, lst = layer[r], sorted(segs.get(r, ()), key=lambda q: q[3])
+                if count.get(r, 0) == 1:  # the common case: one stretch (maybe wrapped), zeros around it
+                    end = 0
+                    for li, a, b, t, c in lst:
+                        row[end:t] = 0
+                        np.multiply(T[li, a:b], c, out=row[t : t + b - a])
+                        end = t + b - a
+                    row[end:] = 0
+                    continue
+                row.fill(0)
+                for li, a, b, t, c in lst:   # stretches may overlap (aliases of one line that coincide)
+                    row[t : t + b - a] += T[li, a:b] * c
             for z, i, j, sh in slist:
                 mB, c = info[z]
                 layer[rix[i], (self.kB0 + j - mB) % PB] -= (1.0 - sh) * c * T[i - i0, j]
@@ -444,12 +453,10 @@ class AliasFold:
             yield keyA, idx, Y
 
     def _work_rows(self, n):
-        """A zeroed (n, P_B) work array, reused between transforms (no fresh pages each time)."""
+        """An (n, P_B) work array, reused between transforms (no fresh pages each time); not zeroed."""
         if self._work is None or self._work.shape[0] < n:
             self._work = np.empty((max(n, 64), self.PB), self.cdt)
-        w = self._work[:n]
-        w.fill(0)
-        return w
+        return self._work[:n]
 
     def result(self):
         """The restored image ``(H, W)`` (float32 for complex64 coefficients, float64 otherwise)."""

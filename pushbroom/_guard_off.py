@@ -53,13 +53,20 @@ _NUFFT_BLOCK = 1 << 24
 
 
 class _Coefficients:
-    """``c_k = S_k H(w_k)`` of the guard-off run, made on demand by blocks of lines along an axis."""
+    """``c_k = S_k H(w_k)`` of the guard-off run, made on demand by blocks of lines along axis `A`.
 
-    def __init__(self, image, sensor: Sensor, boundary: str, pixel_size: float):
+    The image's transform is kept with the lines along its contiguous axis:
+    for ``A = 0`` (lines of constant ``kx``) the transform along x is
+    transposed once before the one along y, so every later transform and
+    product runs on contiguous rows.
+    """
+
+    def __init__(self, image, sensor: Sensor, boundary: str, pixel_size: float, A: int):
         img = np.asarray(image)
         H, W = img.shape
         self.cdt = _complex_dtype(img.dtype)
         self.sensor = sensor
+        self.A = A
         fb = full_box(img.shape, boundary)
         self.box = fb
         self.period = period_shape_for(img.shape, boundary)
@@ -72,26 +79,62 @@ class _Coefficients:
         self.shape = (H, W)
         self.periodic = boundary == "periodic"
         if self.periodic:
-            self.src = sfft.rfft2(img, workers=WORKERS)
             self.rows = np.mod(self.ky, H)
+            if A == 0:     # (kx, ky mod H)
+                t = np.ascontiguousarray(sfft.rfft(img, axis=1, workers=WORKERS).T)
+                self.src = sfft.fft(t, axis=1, overwrite_x=True, workers=WORKERS)
+            else:          # (ky mod H, kx)
+                self.src = sfft.rfft2(img, workers=WORKERS)
         else:
-            self.src = sfft.dctn(img, type=2, workers=WORKERS)
+            self.rows = np.abs(self.ky)
+            if A == 0:     # (kx, |ky|)
+                t = np.ascontiguousarray(sfft.dct(img, type=2, axis=1, workers=WORKERS).T)
+                self.src = sfft.dct(t, type=2, axis=1, overwrite_x=True, workers=WORKERS)
+            else:          # (|ky|, kx)
+                self.src = sfft.dctn(img, type=2, workers=WORKERS)
             self.py = np.exp(1j * np.pi * self.ky / (2 * H)).astype(self.cdt)
             self.px = (np.exp(1j * np.pi * self.kx / (2 * W)) * np.where(self.kx > 0, 2.0, 1.0) / (4 * H * W)).astype(self.cdt)
 
-    def block(self, rsel: slice, csel: slice) -> np.ndarray:
-        """``c`` on rows `rsel` (ky) and columns `csel` (kx) of the half plane, (rows, cols)."""
+    @property
+    def n_lines(self) -> int:
+        return self.box.nx if self.A == 0 else self.box.ny
+
+    def lines(self, a0: int, a1: int) -> np.ndarray:
+        """Lines ``a0 .. a1-1`` along A: ``(a1 - a0, n_B)``, contiguous (``(kx, ky)`` for A = 0)."""
         H, W = self.shape
-        if self.periodic:
-            blk = self.src[self.rows[rsel], csel]
-            _apply_periodic_weights(blk, self.ky[rsel], self.kx[csel], H, W)
+        sl = slice(a0, a1)
+        if self.A == 0:
+            blk = self.src[sl][:, self.rows]
+            rsel, csel = slice(None), sl
         else:
-            blk = self.src[np.abs(self.ky[rsel]), csel].astype(self.cdt)
-            blk *= self.py[rsel][:, None]
-            blk *= self.px[csel][None, :]
-        blk = blk.astype(self.cdt, copy=False)
+            blk = self.src[self.rows[sl]]
+            rsel, csel = sl, slice(None)
+        # the separable factors (phases, sincs along an axis, the reflect
+        # phases) as one vector per axis; only the rest is applied in 2-D
+        fy = np.ones(self.ky[rsel].size, self.cdt)
+        fx = np.ones(self.kx[csel].size, self.cdt)
+        full = []
         for f in _transfer_factors(self.sensor, self.wy[rsel], self.wx[csel], guard=False, dtype=self.cdt):
-            blk *= f
+            if f.shape[1] == 1:
+                fy *= f[:, 0]
+            elif f.shape[0] == 1:
+                fx *= f[0]
+            else:
+                full.append(f)
+        if self.periodic:
+            view = blk.T if self.A == 0 else blk          # (ky, kx) view of the block
+            _apply_periodic_weights(view, self.ky[rsel], self.kx[csel], H, W)
+            if blk.dtype != self.cdt:
+                blk = blk.astype(self.cdt)
+        else:
+            fy *= self.py[rsel]
+            fx *= self.px[csel]
+            blk = blk.astype(self.cdt)
+        view = blk.T if self.A == 0 else blk
+        view *= fy[:, None]
+        view *= fx[None, :]
+        for f in full:
+            view *= f
         return blk
 
     def release(self):
@@ -130,7 +173,9 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
     """
     img = np.asarray(image)
     H, W = img.shape
-    coef = _Coefficients(img, sensor, boundary, pixel_size)
+    A = fold_axis(sensor)
+    B = 1 - A
+    coef = _Coefficients(img, sensor, boundary, pixel_size, A)
     cdt = coef.cdt
     rdt = _real_dtype(cdt)
     r0 = np.asarray(origin, dtype=float)
@@ -146,9 +191,7 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
         if _axis_aligned(vec_a) is not None:
             aligned = (vec_a, vec_b, a_is_r1)
             break
-    A = fold_axis(sensor)
-    B = 1 - A
-    nA = coef.box.nx if A == 0 else coef.box.ny
+    nA = coef.n_lines
     nB = coef.box.ny if A == 0 else coef.box.nx
     fold = AliasFold(_LayoutOf(coef), sensor, origin=r0, out_shape=(H, W), dtype=cdt, axis=A) if restored else None
     # a rotated array: the zones' modulations along A are many, and finufft
@@ -159,38 +202,33 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
     if aligned is not None:
         vec_a, vec_b, a_is_r1 = aligned
         na_pts, nb_pts = (detectors, lines) if a_is_r1 else (lines, detectors)
-        G1 = np.empty((nb_pts, nA), cdt)
+        G1 = np.empty((nA, nb_pts), cdt)        # first pass: lines along A x points along B
     else:
         q = np.zeros((lines, detectors), rdt)
         pending, pending_size, pending_start = [], 0, 0
     step = max(1, _BLOCK_ELEMENTS // max(1, nB))
     for a0 in range(0, nA, step):
         a1 = min(nA, a0 + step)
-        sl = slice(a0, a1)
-        if A == 0:
-            blk = coef.block(slice(None), sl)          # (ky, kx block): columns are lines
-            along_b = blk
-        else:
-            blk = coef.block(sl, slice(None))          # (ky block, kx): rows are lines
-            along_b = blk.T
+        blk = coef.lines(a0, a1)
         if a1 == nA:
             coef.release()
+        view = blk.T if A == 0 else blk                 # (ky, kx)
         if whole is not None:
             if A == 0:
-                whole[:, sl] = blk
+                whole[:, a0:a1] = view
             else:
-                whole[sl] = blk
+                whole[a0:a1] = view
         if aligned is not None:
-            G1[:, a0:a1] = czt(along_b, axis=0, k0=k0s[B], t0=r0[B], step=vec_b[B], period=periods[B], n_out=nb_pts)
+            G1[a0:a1] = czt(blk, axis=1, k0=k0s[B], t0=r0[B], step=vec_b[B], period=periods[B], n_out=nb_pts)
         elif whole is None:
-            pending.append(blk)
+            pending.append(np.ascontiguousarray(view))
             pending_size += blk.size
             if pending_size >= _NUFFT_BLOCK or a1 == nA:
                 q += _nufft_charge(pending, pending_start, A, coef, r0, r1, r2, lines, detectors)
                 pending, pending_size, pending_start = [], 0, a1
         if fold is not None:
-            fold.add(np.ascontiguousarray(blk.T) if A == 0 else blk)
-        del blk, along_b
+            fold.add(blk)
+        del blk, view
     rest = None
     if whole is not None:
         spec = HalfSpectrum(whole, coef.box.ky0, coef.box.kx0, coef.period, coef.p)
@@ -201,6 +239,7 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
     elif fold is not None:
         rest = fold.result()
     if aligned is not None:
+        G1 = np.ascontiguousarray(G1.T)               # points along B x lines along A
         kA = k0s[A] + np.arange(nA)
         G1 *= _cis(np.outer(np.arange(nb_pts) * vec_b[A] / periods[A], kA), cdt)
         Q = czt(G1, axis=1, k0=k0s[A], t0=r0[A], step=vec_a[A], period=periods[A], n_out=na_pts).real

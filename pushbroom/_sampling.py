@@ -85,14 +85,27 @@ def czt(f, *, axis: int, k0: int, t0: float, step: float, period: float, n_out: 
     """
     f = np.asarray(f)
     cdtype = f.dtype
-    if axis == 1:
-        return czt(f.T, axis=0, k0=k0, t0=t0, step=step, period=period, n_out=n_out).T
-    K = f.shape[0]
+    K = f.shape[axis]
     beta = step / period
     Pb = period / step
     if abs(Pb - round(Pb)) <= 1e-12 * abs(Pb) and abs(round(Pb)) >= 1:
+        if axis == 1:
+            return _czt_commensurate(f.T, k0=k0, t0=t0, period=period, P=int(round(Pb)), n_out=n_out).T
         return _czt_commensurate(f, k0=k0, t0=t0, period=period, P=int(round(Pb)), n_out=n_out)
     L, pre, post, Hf = _chirps(K, n_out, int(k0), float(t0), float(beta), float(period), np.dtype(cdtype))
+    if axis == 1:      # along the contiguous axis: the transforms run on rows
+        f2 = f.reshape(-1, K)
+        out = np.empty((f2.shape[0], n_out), cdtype)
+        step_b = max(1, _BLOCK_ELEMENTS // L)
+        for b0 in range(0, f2.shape[0], step_b):
+            b1 = min(f2.shape[0], b0 + step_b)
+            a = np.zeros((b1 - b0, L), cdtype)
+            np.multiply(f2[b0:b1], pre.T, out=a[:, :K])
+            a = sfft.fft(a, axis=1, overwrite_x=True, workers=WORKERS)
+            a *= Hf.T
+            a = sfft.ifft(a, axis=1, overwrite_x=True, workers=WORKERS)
+            np.multiply(a[:, :n_out], post.T, out=out[b0:b1])
+        return out
     B = f.shape[1] if f.ndim > 1 else 1
     f2 = f.reshape(K, B)
     out = np.empty((n_out, B), cdtype)

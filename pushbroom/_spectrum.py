@@ -328,11 +328,16 @@ def apply_transfer(spec: HalfSpectrum, sensor: Sensor, *, guard: bool) -> HalfSp
 
 
 def _sinc(u):
-    """sin(pi u) / (pi u), computed in place on a fresh array `u` (1 at u = 0)."""
+    """sin(pi u) / (pi u), computed in place on a fresh array `u` (1 at u = 0).
+
+    ``pi u`` is shifted by 1e-30 (below the rounding of any nonzero ``pi u``
+    here, which is at least ``pi / P`` for a period of P pixels), so that
+    ``u = 0`` gives ``sin(1e-30) / 1e-30 = 1`` with no test.
+    """
     u *= np.pi
+    u += 1e-30
     out = np.sin(u)
-    np.divide(out, u, out=out, where=u != 0)
-    out[u == 0] = 1
+    out /= u
     return out
 
 
