@@ -1,4 +1,4 @@
-"""Benchmark of the out-of-core simulator (pushbroom.scale, issue 6).
+"""Benchmark of the out-of-core simulator (pushbroom.scale).
 
 For each size, a float32 scene is written to a zarr store on disk chunk by
 chunk (never held whole in memory), then `simulate_chunked(store).to_zarr()`
@@ -14,7 +14,6 @@ Usage::
     python benchmarks/bench_scale.py --sizes 2048 4096 --guard off
     python benchmarks/bench_scale.py --sizes 32768x16384   # a larger one (H x W)
     python benchmarks/bench_scale.py --memory-limit 4GB    # on a LocalCluster, 2 worker processes
-    python benchmarks/bench_scale.py --margin-study        # guard off: error against the tile margin
     python benchmarks/bench_scale.py --in-memory 8192      # also pushbroom.simulate in memory, up to 8192^2
 
 The scene: white noise plus a 1/f-like field (float32). Sensor: the sample
@@ -143,45 +142,14 @@ def child(args):
                       "lines": r.lines, "detectors": r.detectors}))
 
 
-def margin_study(n=384, tile=96, margins=(0, 16, 32, 64, 128)):
-    """Guard off: relative RMS of the tiled result against the in-memory one, per margin."""
-    from pushbroom import load_sensor
-    from pushbroom.scale import simulate_chunked
-    from pushbroom.simulator import simulate
-
-    sensor = load_sensor(ROOT / "samples" / "sensor.toml")
-    rng = np.random.default_rng(0)
-    white = rng.normal(size=(n, n))
-    w = np.hypot(np.fft.fftfreq(n)[:, None], np.fft.fftfreq(n)[None, :])
-    w[0, 0] = 1.0
-    natural = np.fft.ifft2(np.fft.fft2(rng.normal(size=(n, n))) / w).real  # power ~ 1/w^2
-
-    def rel(a, b):
-        return float(np.sqrt(np.mean((a - b) ** 2) / np.mean((b - b.mean()) ** 2)))
-
-    print(f"guard off, {n}^2 float64, tiles {tile}^2, sensor samples/sensor.toml; "
-          "relative RMS vs in-memory (restored: about its mean)")
-    print(f"{'scene':>8} {'boundary':>9} {'margin':>6} {'charge':>9} {'restored':>9} {'time s':>7}")
-    for name, img in (("white", white), ("1/w^2", natural)):
-        for boundary in ("reflect", "periodic"):
-            ref = simulate(img, sensor, boundary=boundary, guard=False)
-            for m in margins:
-                t = time.perf_counter()
-                r = simulate_chunked(img, sensor, boundary=boundary, guard=False, chunks=tile, margin=m).compute()
-                dt = time.perf_counter() - t
-                print(f"{name:>8} {boundary:>9} {m:>6} {rel(r.charge, ref.charge):9.2e} "
-                      f"{rel(r.restored, ref.restored):9.2e} {dt:7.2f}", flush=True)
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", nargs="+", default=["2048", "4096", "8192", "16384"])
     ap.add_argument("--guard", choices=("on", "off"), default="on")
     ap.add_argument("--boundary", choices=("reflect", "periodic"), default="reflect")
-    ap.add_argument("--chunks", type=int, default=None, help="row-block height (guard on) / tile edge (guard off)")
+    ap.add_argument("--chunks", type=int, default=None, help="row-block height (guard on) / first-stage block height and slab width (guard off)")
     ap.add_argument("--memory-limit", default=None, help="run on a LocalCluster of 2 processes with this limit each")
     ap.add_argument("--workdir", default=None, help="folder for the zarr stores (default: a temporary one)")
-    ap.add_argument("--margin-study", action="store_true", help="guard off: error against the tile margin, then exit")
     ap.add_argument("--in-memory", type=int, default=0, metavar="N",
                     help="also time pushbroom.simulate in memory on the same scene, for sizes up to N x N")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
@@ -191,9 +159,6 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.child:
         child(args)
-        return 0
-    if args.margin_study:
-        margin_study()
         return 0
     load = os.getloadavg()
     print(f"pushbroom.scale benchmark: guard {args.guard}, boundary {args.boundary}, "

@@ -17,36 +17,35 @@ Guard filter on (exact)
     block at the lattice points, line block by line block, and the restored
     image is its inverse transform, row block by row block.
 
-Guard filter off (tiled)
-    The kernel (aperture times smear) has compact support, so each block of
-    the charge is computed from its own window of input: the block's extent
-    plus the kernel's reach plus a margin. The in-memory simulator reads the
-    whole frame as one period of a band-limited scene; the tiled path reads
-    each window as its own band-limited periodic scene, so the sinc
-    interpolant between pixels differs from the whole frame's by the tails
-    of the pixels outside the window. The restored image (the aliased one)
-    is the exact in-cell part (as with the guard filter) plus the aliased
-    part computed by tiles in the same way. `docs/scale.md` has the measured
-    error against the margin; `GUARD_OFF_TOLERANCE` the documented bound.
+Guard filter off (exact)
+    Every frequency reaches the samples, so the whole spectrum matters. The
+    stages of the in-memory run (`pushbroom._guard_off`) run as dask tasks
+    with transposes (rechunks) between them: the transform along x of each
+    block of rows; per slab of kx columns the transform along y, the weights
+    and H(w), the charge's first chirp-z pass and the restored image's
+    alias-zone pass 1 (`pushbroom._folding.AliasFold.contributions`); then
+    per block of lattice lines the charge's second pass, and per block of
+    output rows the fold's pass 2. The results equal `pushbroom.simulate`
+    with ``guard=False`` up to rounding. For a lattice vector along y the
+    axes swap; for a rotated array the charge is finufft type 2 per slab,
+    summed.
 
-Both paths read the boundary's extension ("periodic" wrap, "reflect"
-mirror) virtually, by index arithmetic on the stored blocks.
+Neither path stores the boundary's extension ("reflect": the DCT-II is
+the mirror's transform).
 """
 
 from __future__ import annotations
 
-import math
 import os
 import shutil
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from types import MappingProxyType
 
 import numpy as np
 
 from . import _fourier as fr
-from . import theory
+from ._folding import AliasFold, fold_axis
 from ._lattice import (
     SimulationResult,
     _check_block_fits,
@@ -56,15 +55,22 @@ from ._lattice import (
     _check_origin,
     _check_pixel_size,
     _check_sensor,
-    _extent,
     default_block,
+)
+from ._sampling import czt, sample_series
+from ._spectrum import (
+    HalfSpectrum,
+    _apply_periodic_weights,
+    _axis_aligned,
+    _cis,
+    _transfer_factors,
+    full_box,
+    period_shape_for,
 )
 from .sensor import Sensor
 
 __all__ = [
     "BOUNDARIES",
-    "DEFAULT_MARGIN",
-    "GUARD_OFF_TOLERANCE",
     "ChunkedSimulation",
     "band_spectrum",
     "compute",
@@ -78,28 +84,16 @@ __all__ = [
 #: half-sample-symmetric extension (period 2H x 2W, continuous at the borders).
 BOUNDARIES = ("periodic", "reflect")
 
-#: Default margin (input pixels, beyond the kernel's own reach) of the tiles
-#: of the guard-off path; see `GUARD_OFF_TOLERANCE` and docs/scale.md.
-DEFAULT_MARGIN = 64
-
-#: The documented accuracy of the guard-off (tiled) path at `DEFAULT_MARGIN`:
-#: relative RMS difference from the in-memory simulator (restored image:
-#: about its mean) on white noise, the worst case (a flat spectrum up to the
-#: input's Nyquist frequency), for photosites of at least 1.5 input pixels
-#: (a, b >= 1.5 p), scan angles 30 to 120 deg and rotated arrays (measured:
-#: charge 1e-4 to 7e-3, restored 0.07 to 0.12; docs/scale.md). Smaller
-#: photosites smooth the input's Nyquist band less and need a wider margin
-#: (a = b = 1 p: charge 2e-2 at margin 64). Scenes whose spectrum falls like
-#: natural images (power ~ 1/w^2) do about 10x better for the charge and 3x
-#: better for the restored image.
-GUARD_OFF_TOLERANCE = MappingProxyType({"charge": 1e-2, "restored": 0.15})
-
 #: Elements of the temporaries of one batch of rows inside a task (FFT
 #: buffers of pass 1 and of the inverse along x): keeps them near 32 MB.
 _BATCH_ELEMENTS = 1 << 22
 
 #: Largest default row block (guard on), bytes of input.
 _MAX_BLOCK_BYTES = 256 << 20
+
+#: Target size of a slab of the guard-off spectrum (and of the other blocks
+#: of that graph), bytes.
+_SLAB_BYTES = 64 << 20
 
 #: Smallest default row block (guard on), and the size the row blocks of a
 #: tiled TIFF are grouped to, bytes of input.
@@ -556,102 +550,6 @@ def _positions_task(*, origin, r1, r2, n_start, lines, detectors):
     return np.asarray(origin, float) + m * np.asarray(r1, float) + n * np.asarray(r2, float)
 
 
-def _tile_spectrum(tile, sensor, pixel_size, *, aliased_only):
-    tile = np.asarray(tile)
-    if not np.isfinite(tile).all():
-        raise ValueError("image must be finite, got NaN/Inf pixel(s) in a tile")
-    rdtype = np.float32 if tile.dtype == np.float32 else np.float64
-    spec = fr.half_spectrum(np.ascontiguousarray(tile, dtype=rdtype), boundary="periodic", pixel_size=pixel_size)
-    fr.apply_transfer(spec, sensor, guard=False)
-    if aliased_only:
-        # keep the aliased part only: the components inside the guard cell
-        # come exactly from the whole frame's band (the guarded path)
-        wy, wx = spec.frequencies()
-        spec.coeffs[theory.in_guard_cell(sensor, wx[None, :], wy[:, None])] = 0
-    return spec
-
-
-def _tile_charge(tile, *, sensor, pixel_size, origin, lines, detectors):
-    """Guard off: the charge of a block of lattice points from its own tile (one period)."""
-    spec = _tile_spectrum(tile, sensor, pixel_size, aliased_only=False)
-    r1, r2 = sensor.lattice_vectors
-    return fr.sample_series(spec, origin=origin, r1=r1, r2=r2, lines=lines, detectors=detectors)
-
-
-def _tile_restored(tile, *, sensor, pixel_size, origin, crop):
-    """Guard off: the aliased part of the restored image of a tile, cropped to its interior."""
-    spec = _tile_spectrum(tile, sensor, pixel_size, aliased_only=True)
-    out = fr.folded_grid_series(spec, sensor, origin=origin, out_shape=np.asarray(tile).shape)
-    (y0, y1), (x0, x1) = crop
-    return np.ascontiguousarray(out[y0:y1, x0:x1])
-
-
-# ---------------------------------------------------------------------------
-# Virtual reads beyond the frame (the boundary's extension, never stored)
-
-
-def _source_index(idx, n, boundary):
-    """Frame index that the (possibly outside) index `idx` reads, per `boundary`."""
-    if boundary == "periodic":
-        return np.mod(idx, n)
-    k = np.mod(idx, 2 * n)  # half-sample-symmetric extension, period 2n
-    return np.where(k < n, k, 2 * n - 1 - k)
-
-
-def _runs(src):
-    """Split an index array into maximal runs of step +1 or -1: (start, stop, step)."""
-    runs = []
-    i = 0
-    while i < len(src):
-        j = i + 1
-        step = int(src[j] - src[i]) if j < len(src) else 1
-        if step not in (1, -1):
-            step = 1
-        else:
-            while j < len(src) and src[j] - src[j - 1] == step:
-                j += 1
-        runs.append((int(src[i]), int(src[j - 1]) + step, step, j - i))
-        i = j
-    return runs
-
-
-def _read_window(img, rows, cols, boundary):
-    """``img`` at frame rows ``rows[0] .. rows[1]-1`` and columns likewise, beyond the frame too.
-
-    Outside the frame the boundary's extension is read (wrap for
-    "periodic", mirror for "reflect") by slicing the stored array; nothing
-    is padded in storage.
-    """
-    import dask.array as da
-
-    H, W = img.shape[:2]
-    parts = []
-    for axis, (lo, hi), n in ((0, rows, H), (1, cols, W)):
-        src = _source_index(np.arange(lo, hi), n, boundary)
-        parts.append(_runs(src))
-    row_blocks = []
-    for r0, r1, rs, _ in parts[0]:
-        rsl = slice(r0, r1 if r1 >= 0 else None, rs)
-        pieces = []
-        for c0, c1, cs, _ in parts[1]:
-            csl = slice(c0, c1 if c1 >= 0 else None, cs)
-            pieces.append(img[rsl, csl])
-        row_blocks.append(pieces[0] if len(pieces) == 1 else da.concatenate(pieces, axis=1))
-    return row_blocks[0] if len(row_blocks) == 1 else da.concatenate(row_blocks, axis=0)
-
-
-def _kernel_reach(sensor, pixel_size):
-    """Pixels from a sample position to the far edge of what it integrates, per axis.
-
-    The photosite (a x b, along i and j) moves over ``v tau`` during the
-    integration, ending at the readout position (THEORY.md sec. 2).
-    """
-    i, j = sensor.array_direction, sensor.cross_direction
-    vt = sensor.smear_vector
-    half = 0.5 * (sensor.aperture_length * np.abs(i) + sensor.aperture_width * np.abs(j))
-    return np.ceil((half + np.abs(vt)) / pixel_size).astype(int) + 1
-
-
 # ---------------------------------------------------------------------------
 # The chunked simulator
 
@@ -682,11 +580,9 @@ class ChunkedSimulation:
         Rows ``r1``, ``r2`` (eq. (1)).
     period_shape : (int, int)
         Period of the scene in pixels.
-    margin : int or None
-        Guard off: the tiles' margin in pixels beyond the kernel's reach;
-        None with the guard filter (exact, no tiles).
     band : pushbroom._fourier.IndexBox or None
-        Guard on: the index box of the spectrum that is kept.
+        Guard on: the index box of the spectrum that is kept; None without
+        the guard filter (the whole half plane).
     input_shape : tuple of int or None
         ``(H, W[, bands])`` of the input.
     """
@@ -703,7 +599,6 @@ class ChunkedSimulation:
     detectors: int
     lattice_vectors: np.ndarray
     period_shape: tuple
-    margin: int | None
     band: object
     input_shape: tuple | None = None
 
@@ -819,12 +714,11 @@ class ChunkedSimulation:
             "detectors": self.detectors,
             "lattice_vectors": [[float(v) for v in r1], [float(v) for v in r2]],
             "period_shape": list(self.period_shape),
-            "margin": self.margin,
             "input_shape": list(self.input_shape if self.input_shape is not None else self.restored.shape),
             "restored": self.restored is not None,
             "units": "lengths in the sensor's unit; pixel (row, col) centred at (col p, row p)",
             "method": "guard on: exact band of the frame's DFT" if self.guard
-            else f"guard off: tiles with a margin of {self.margin} px (docs/scale.md)",
+            else "guard off: exact, the in-memory stages with transposes (docs/scale.md)",
         }
 
 
@@ -934,49 +828,377 @@ def _guarded(band, *, sensor, p, blk, frame, boundary, rdtype, box, row_sizes, l
     return da.concatenate(qs, axis=0), da.concatenate(rs, axis=0)
 
 
-def _aliased(band, *, sensor, p, blk, frame, boundary, rdtype, margin, line_sizes, det_sizes, row_sizes, col_sizes,
-             restored=True):
-    """Guard off, by tiles: the whole charge, and the aliased part of the restored image (None without `restored`)."""
+# ---------------------------------------------------------------------------
+# Guard off, exact: the in-memory `_guard_off.run` as dask stages
+
+
+@dataclass(frozen=True)
+class _OffLayout:
+    """Index ranges of the whole half plane (the fields `AliasFold` reads)."""
+
+    ky0: int
+    ny: int
+    kx0: int
+    nx: int
+    period_shape: tuple
+    pixel_size: float
+
+
+@dataclass(frozen=True)
+class _OffGeometry:
+    """What every task of the exact guard-off graph needs (picklable)."""
+
+    sensor: Sensor
+    frame: tuple
+    boundary: str
+    p: float
+    cdt: np.dtype
+    box: object          # the full half plane (`full_box`)
+    period: tuple
+    origin: np.ndarray
+    lines: int
+    detectors: int
+    A: int               # fold axis: lines of the fold are kx (0) or ky (1)
+    aligned: tuple | None  # (vec_a, vec_b, a_is_r1) when a lattice vector lies along an axis
+
+    @property
+    def periods(self):
+        Py, Px = self.period
+        return (Px * self.p, Py * self.p)
+
+    @property
+    def k0s(self):
+        return (self.box.kx0, self.box.ky0)
+
+    def points(self):
+        """(na, nb): lattice points along the aligned vector and along the other."""
+        a_is_r1 = self.aligned[2]
+        return (self.detectors, self.lines) if a_is_r1 else (self.lines, self.detectors)
+
+
+def _finite_or_raise(block, row0, col0):
+    if not np.isfinite(block).all():
+        bad = np.argwhere(~np.isfinite(block))[0]
+        raise ValueError(f"image must be finite, got {float(block[tuple(bad)])!r} at row {row0 + int(bad[0])}, "
+                         f"column {col0 + int(bad[1])}")
+
+
+def _off_first(block, *, g: _OffGeometry, start: int):
+    """Stage 1 of one input block: along x for A = 0 (rows ``start ..``), along y for A = 1 (columns ``start ..``).
+
+    A = 0: ``rfft`` (periodic, columns kx = 0 .. W//2) or DCT-II (reflect, columns
+    0 .. W-1) of each row.  A = 1: ``fft`` (periodic) or DCT-II (reflect) of
+    each column, its rows taken at the box's ky (``ky mod H``, or ``|ky|``).
+    """
+    import scipy.fft as sfft
+
+    block = np.asarray(block)
+    rdt = fr._real_dtype(g.cdt)
+    _finite_or_raise(block, start if g.A == 0 else 0, 0 if g.A == 0 else start)
+    block = block.astype(rdt, copy=False)
+    periodic = g.boundary == "periodic"
+    if g.A == 0:
+        if periodic:
+            return sfft.rfft(block, axis=1, workers=fr.WORKERS)
+        return sfft.dct(block, type=2, axis=1, workers=fr.WORKERS)
+    H = g.frame[0]
+    ky = g.box.ky0 + np.arange(g.box.ny)
+    if periodic:
+        return sfft.fft(block, axis=0, workers=fr.WORKERS)[np.mod(ky, H)]
+    return sfft.dct(block, type=2, axis=0, workers=fr.WORKERS)[np.abs(ky)]
+
+
+def _off_first_block(block, g, block_info=None):
+    loc = block_info[0]["array-location"] if block_info else ((0, 0), (0, 0))
+    return _off_first(block, g=g, start=loc[0][0] if g.A == 0 else loc[1][0])
+
+
+def _off_coefficients(slab, *, g: _OffGeometry, lo: int, hi: int):
+    """Stage 2: ``c = S H(w)`` on a slab of the half plane, exactly as `_guard_off._Coefficients.block`.
+
+    A = 0: all ky by kx indices ``lo .. hi-1``; A = 1: ky indices ``lo .. hi-1``
+    by all kx.  `slab` is stage 1's output on those columns (A = 0) or rows.
+    """
+    import scipy.fft as sfft
+
+    H, W = g.frame
+    box, cdt = g.box, g.cdt
+    ky = box.ky0 + np.arange(box.ny)
+    kx = box.kx0 + np.arange(box.nx)
+    slab = np.asarray(slab)
+    periodic = g.boundary == "periodic"
+    if g.A == 0:
+        kx = kx[lo:hi]
+        if periodic:
+            blk = sfft.fft(slab, axis=0, workers=fr.WORKERS)[np.mod(ky, H)]
+        else:
+            blk = sfft.dct(slab, type=2, axis=0, workers=fr.WORKERS)[np.abs(ky)].astype(cdt)
+    else:
+        ky = ky[lo:hi]
+        if periodic:
+            blk = np.ascontiguousarray(sfft.fft(slab, axis=1, workers=fr.WORKERS)[:, : W // 2 + 1])
+        else:
+            blk = sfft.dct(slab, type=2, axis=1, workers=fr.WORKERS).astype(cdt)
+    if periodic:
+        blk = blk.astype(cdt, copy=False)
+        _apply_periodic_weights(blk, ky, kx, H, W)
+    else:
+        blk *= np.exp(1j * np.pi * ky / (2 * H)).astype(cdt)[:, None]
+        blk *= (np.exp(1j * np.pi * kx / (2 * W)) * np.where(kx > 0, 2.0, 1.0) / (4 * H * W)).astype(cdt)[None, :]
+    Py, Px = g.period
+    for f in _transfer_factors(g.sensor, ky / (Py * g.p), kx / (Px * g.p), guard=False, dtype=cdt):
+        blk *= f
+    return blk
+
+
+def _fold_plan(fold, g: _OffGeometry, lo: int, hi: int, rc: int):
+    """Buffer rows that lines ``lo .. hi-1`` of `fold` may touch: ``{chunk: (row0, row1)}``.
+
+    A superset from the geometry alone (orders of the slab's corners, +-1):
+    zone ``(a, b)`` moves line ``i`` to buffer row ``kA0 + i - n + K`` with
+    ``n`` the whole-bin part of ``(a w1 + b w2)_A P_A p``.
+    """
+    A, B = g.A, 1 - g.A
+    Py, Px = g.period
+    PA, PB = (Px, Py) if A == 0 else (Py, Px)
+    kA0 = g.box.kx0 if A == 0 else g.box.ky0
+    kB0 = g.box.ky0 if A == 0 else g.box.kx0
+    wA = (kA0 + np.array([lo, hi - 1])) / (PA * g.p)
+    wB = (kB0 + np.array([0, fold.nB - 1])) / (PB * g.p)
+    r1, r2 = g.sensor.lattice_vectors
+    w1, w2 = g.sensor.reciprocal_vectors
+    orders = []
+    for r in (r1, r2):
+        u = wA[:, None] * r[A] + wB[None, :] * r[B]
+        orders.append(range(int(np.floor(u.min() + 0.5)) - 1, int(np.floor(u.max() + 0.5)) + 2))
+    K = fold.K
+    spans = set()
+    for a in orders[0]:
+        for b in orders[1]:
+            t = (a * w1[A] + b * w2[A]) * PA * g.p
+            n = int(np.floor(t + 0.5))
+            r0_ = max(0, kA0 + lo - n + K - 1)
+            r1_ = min(2 * K + 1, kA0 + hi - n + K + 1)
+            if r1_ > r0_:
+                spans.add((r0_, r1_))
+    plan = {}
+    for s0, s1 in spans:
+        for c in range(s0 // rc, (s1 - 1) // rc + 1):
+            a0, a1 = max(s0, c * rc), min(s1, (c + 1) * rc)
+            if c in plan:
+                a0, a1 = min(a0, plan[c][0]), max(a1, plan[c][1])
+            plan[c] = (a0, a1)
+    return plan
+
+
+def _off_slab(slab, *, g: _OffGeometry, lo: int, hi: int, fold, plan):
+    """Stages 2 and 3 of one slab: the charge's first pass and the fold's pass 1.
+
+    Returns a dict: ``"g1"`` (aligned lattice: the slab's columns of the first
+    chirp-z pass, ``(nb, hi - lo)``) or ``"q"`` (rotated: the slab's share of
+    the charge, finufft type 2), and, with `fold`, ``(target, chunk)`` ->
+    ``(row0, partial buffer)`` for the buffer rows the slab touched
+    (target: the class key, or None for the low-rank basis buffers).
+    """
+    import copy
+
+    C = _off_coefficients(slab, g=g, lo=lo, hi=hi)
+    del slab
+    out = {}
+    A, B = g.A, 1 - g.A
+    if g.aligned is not None:
+        vec_a, vec_b, _ = g.aligned
+        nb = g.points()[1]
+        along_b = C if A == 0 else C.T
+        out["g1"] = czt(along_b, axis=0, k0=g.k0s[B], t0=g.origin[B], step=vec_b[B], period=g.periods[B], n_out=nb)
+    else:
+        r1, r2 = g.sensor.lattice_vectors
+        ky0 = g.box.ky0 + (lo if A == 1 else 0)
+        kx0 = g.box.kx0 + (lo if A == 0 else 0)
+        spec = HalfSpectrum(C, ky0, kx0, g.period, g.p)
+        out["q"] = sample_series(spec, origin=g.origin, r1=r1, r2=r2, lines=g.lines, detectors=g.detectors,
+                                 method="nufft")
+        del spec
+    if fold is None:
+        return out
+    f = copy.deepcopy(fold)       # its work buffer is per task (threads share the graph's object)
+    T = np.ascontiguousarray(C.T) if A == 0 else C
+    del C
+    rc = plan["rc"]
+    nB_out = f.nB_out
+    L = f.new_buffers(columns=0).shape[0] if f.lowrank else None
+    for key, idx, Y in f.contributions(T, i0=lo):
+        t = None if f.lowrank else key
+        cuts = np.r_[0, np.nonzero(np.diff(idx // rc))[0] + 1, idx.size]
+        for s0, s1 in zip(cuts[:-1].tolist(), cuts[1:].tolist()):
+            c = int(idx[s0] // rc)
+            span = plan["chunks"].get(c)
+            if span is None or idx[s0] < span[0] or idx[s1 - 1] >= span[1]:
+                raise AssertionError(f"the fold touched buffer rows {idx[s0]}..{idx[s1 - 1]} outside the planned "
+                                     f"ones ({span}) for lines {lo}..{hi - 1}")
+            if (t, c) not in out:
+                shape = (span[1] - span[0], nB_out) if L is None else (L, span[1] - span[0], nB_out)
+                out[(t, c)] = (span[0], np.zeros(shape, g.cdt))
+            r0_, buf = out[(t, c)]
+            f.accumulate(buf if L is not None else {key: buf}, key, idx[s0:s1] - r0_, Y[s0:s1])
+    return out
+
+
+def _pick(d, key):
+    return d.get(key)
+
+
+def _off_sum(*pieces, c0: int, c1: int, lead: tuple, ncols: int, cdt):
+    """One chunk of a pass-2 buffer (rows ``c0 .. c1-1``): the slabs' partial buffers summed."""
+    out = np.zeros(lead + (c1 - c0, ncols), cdt)
+    for piece in pieces:
+        if piece is None:
+            continue
+        r0_, arr = piece
+        n = arr.shape[-2]
+        out[..., r0_ - c0 : r0_ - c0 + n, :] += arr
+    return out
+
+
+def _off_restored_rows(fold, *bufs, b0: int, b1: int, keys):
+    """Pass 2 of the fold for output positions ``b0 .. b1-1`` along B: rows (A = 0) or columns of the image."""
+    buffers = bufs[0] if fold.lowrank else dict(zip(keys, bufs))
+    out = fold.rows(buffers, b0, b1, offset=b0)
+    return out if fold.A == 0 else np.ascontiguousarray(out.T)
+
+
+def _off_charge_rows(G1, *, g: _OffGeometry, n0: int):
+    """Charge pass 2 for first-pass rows ``n0 ..``: the phase along A and the chirp-z along the aligned vector."""
+    vec_a, vec_b, a_is_r1 = g.aligned
+    A = g.A
+    G1 = np.array(G1, dtype=g.cdt)
+    nA = G1.shape[1]
+    na = g.points()[0]
+    kA = g.k0s[A] + np.arange(nA)
+    n = n0 + np.arange(G1.shape[0])
+    G1 *= _cis(np.outer(n * vec_b[A] / g.periods[A], kA), g.cdt)
+    Q = czt(G1, axis=1, k0=g.k0s[A], t0=g.origin[A], step=vec_a[A], period=g.periods[A], n_out=na).real
+    rdt = fr._real_dtype(g.cdt)
+    return np.ascontiguousarray(Q if a_is_r1 else Q.T, dtype=rdt)
+
+
+def _add_all(*qs):
+    out = np.array(qs[0])
+    for q in qs[1:]:
+        out += q
+    return out
+
+
+def _exact_off(band, *, sensor, p, blk, frame, boundary, rdtype, chunks=None, restored=True):
+    """Guard off, exact: the charge and the aliased restored image of one band (dask; image None without `restored`).
+
+    The stages of `pushbroom._guard_off.run` with transposes between them
+    (see `simulate_chunked`, Notes).
+    """
     import dask
     import dask.array as da
 
+    H, W = frame
+    cdt = fr._complex_dtype(rdtype)
+    box = full_box((H, W), boundary)
+    period = period_shape_for((H, W), boundary)
     r1, r2 = sensor.lattice_vectors
-    reach = _kernel_reach(sensor, p)  # (x, y) pixels
-    pad_x, pad_y = int(reach[0]) + margin, int(reach[1]) + margin
-    qrows, n0 = [], 0
-    for nl in line_sizes:
-        qrow, m0 = [], 0
-        for nd in det_sizes:
-            o = blk.origin + m0 * r1 + n0 * r2
-            lo, hi = _extent(r1, r2, nd, nl)
-            xlo = int(math.floor((o[0] + lo[0]) / p)) - pad_x
-            xhi = int(math.ceil((o[0] + hi[0]) / p)) + pad_x + 1
-            ylo = int(math.floor((o[1] + lo[1]) / p)) - pad_y
-            yhi = int(math.ceil((o[1] + hi[1]) / p)) + pad_y + 1
-            tile = _read_window(band, (ylo, yhi), (xlo, xhi), boundary)
-            task = dask.delayed(_tile_charge, pure=True)(
-                tile, sensor=sensor, pixel_size=p, origin=o - np.array([xlo * p, ylo * p]),
-                lines=nl, detectors=nd)
-            qrow.append(da.from_delayed(task, (nl, nd), dtype=rdtype))
-            m0 += nd
-        qrows.append(da.concatenate(qrow, axis=1))
-        n0 += nl
-    if not restored:
-        return da.concatenate(qrows, axis=0), None
-    pad = max(pad_x, pad_y)
-    rrows, y0 = [], 0
-    for nr in row_sizes:
-        rrow, x0 = [], 0
-        for nc in col_sizes:
-            tile = _read_window(band, (y0 - pad, y0 + nr + pad), (x0 - pad, x0 + nc + pad), boundary)
-            o = blk.origin - np.array([(x0 - pad) * p, (y0 - pad) * p])
-            task = dask.delayed(_tile_restored, pure=True)(
-                tile, sensor=sensor, pixel_size=p, origin=o, crop=((pad, pad + nr), (pad, pad + nc)))
-            rrow.append(da.from_delayed(task, (nr, nc), dtype=rdtype))
-            x0 += nc
-        rrows.append(da.concatenate(rrow, axis=1))
-        y0 += nr
-    return da.concatenate(qrows, axis=0), da.concatenate(rrows, axis=0)
+    aligned = None
+    for vec_a, vec_b, a_is_r1 in ((r1, r2, True), (r2, r1, False)):
+        if _axis_aligned(vec_a) is not None:
+            aligned = (np.asarray(vec_a, float), np.asarray(vec_b, float), a_is_r1)
+            break
+    A = fold_axis(sensor)
+    g = _OffGeometry(sensor=sensor, frame=(H, W), boundary=boundary, p=p, cdt=np.dtype(cdt), box=box,
+                     period=period, origin=np.asarray(blk.origin, float), lines=blk.lines,
+                     detectors=blk.detectors, A=A, aligned=aligned)
+    nA = box.nx if A == 0 else box.ny
+    nB = box.ny if A == 0 else box.nx
+    fold = None
+    if restored:
+        layout = _OffLayout(box.ky0, box.ny, box.kx0, box.nx, period, p)
+        fold = AliasFold(layout, sensor, origin=g.origin, out_shape=(H, W), dtype=cdt, axis=A)
+        fold.new_buffers(columns=0)     # fixes the low-rank basis once, for every task
+    L = fold.new_buffers(columns=0).shape[0] if fold is not None and fold.lowrank else 1
+    csize = np.dtype(cdt).itemsize
+    # stage-1 blocks (input rows for A = 0, columns for A = 1) and slabs of
+    # lines of the fold (kx for A = 0, ky for A = 1): about 64 MB each
+    in_len = W if A == 0 else H
+    first = chunks[0] if chunks and A == 0 else (chunks[1] if chunks else None)
+    first = first or max(16, _TARGET_BLOCK_BYTES // (in_len * rdtype.itemsize))
+    wide = chunks[1] if chunks and A == 0 else (chunks[0] if chunks else None)
+    wide = wide or max(8, (_SLAB_BYTES // L) // (max(nB, H if A == 0 else W) * csize))
+    first, wide = min(first, H if A == 0 else W), min(wide, nA)
+    if A == 0:
+        x = band.rechunk((tuple(_chunk_sizes(H, first)), (W,)))
+        ncol = W // 2 + 1 if boundary == "periodic" else W
+        t1 = da.map_blocks(_off_first_block, x, g=g, dtype=cdt if boundary == "periodic" else rdtype, chunks=(x.chunks[0], (ncol,)))
+        t1 = t1.rechunk(((H,), tuple(_chunk_sizes(nA, wide))))
+        slabs = t1.to_delayed()[0]
+    else:
+        x = band.rechunk(((H,), tuple(_chunk_sizes(W, first))))
+        t1 = da.map_blocks(_off_first_block, x, g=g, dtype=cdt if boundary == "periodic" else rdtype, chunks=((box.ny,), x.chunks[1]))
+        t1 = t1.rechunk((tuple(_chunk_sizes(nA, wide)), (W,)))
+        slabs = t1.to_delayed()[:, 0]
+    rc = wide
+    nchunks = -(-(2 * fold.K + 1) // rc) if fold is not None else 0
+    outs, bounds, feeds = [], [], {}
+    lo = 0
+    for s in slabs:
+        n = min(wide, nA - lo)
+        plan = None
+        if fold is not None:
+            plan = {"rc": rc, "chunks": _fold_plan(fold, g, lo, lo + n, rc)}
+            for c in plan["chunks"]:
+                feeds.setdefault(c, []).append(len(outs))
+        outs.append(dask.delayed(_off_slab, pure=True)(s, g=g, lo=lo, hi=lo + n, fold=fold, plan=plan))
+        bounds.append((lo, lo + n))
+        lo += n
+    # the charge
+    if aligned is not None:
+        na, nb = g.points()
+        g1 = da.concatenate([da.from_delayed(dask.delayed(_pick, pure=True)(o, "g1"), (nb, b1 - b0), dtype=cdt)
+                             for o, (b0, b1) in zip(outs, bounds)], axis=1)
+        rows = max(1, min(nb, _SLAB_BYTES // max(1, nA * csize)))
+        g1 = g1.rechunk((tuple(_chunk_sizes(nb, rows)), (nA,)))
+        qs, n0 = [], 0
+        for d, m in zip(g1.to_delayed()[:, 0], g1.chunks[0]):
+            task = dask.delayed(_off_charge_rows, pure=True)(d, g=g, n0=n0)
+            qs.append(da.from_delayed(task, (m, na) if aligned[2] else (na, m), dtype=rdtype))
+            n0 += m
+        charge = da.concatenate(qs, axis=0 if aligned[2] else 1)
+    else:
+        parts = [dask.delayed(_pick, pure=True)(o, "q") for o in outs]
+        while len(parts) > 1:   # pairwise tree
+            parts = [dask.delayed(_add_all, pure=True)(*parts[i:i + 2]) for i in range(0, len(parts), 2)]
+        charge = da.from_delayed(parts[0], (blk.lines, blk.detectors), dtype=rdtype)
+    if fold is None:
+        return charge, None
+    # the fold's buffers: partial pieces summed per chunk of rows, then
+    # rechunked to blocks of output positions along B for pass 2
+    keys = [None] if fold.lowrank else list(fold.new_buffers(columns=0))
+    lead = (L,) if fold.lowrank else ()
+    nrows, ncols = 2 * fold.K + 1, fold.nB_out
+    PA = period[1] if A == 0 else period[0]
+    buffers = []
+    for t in keys:
+        blocks = []
+        for c in range(nchunks):
+            c0, c1 = c * rc, min(nrows, (c + 1) * rc)
+            pieces = [dask.delayed(_pick, pure=True)(outs[i], (t, c)) for i in feeds.get(c, [])]
+            task = dask.delayed(_off_sum, pure=True)(*pieces, c0=c0, c1=c1, lead=lead, ncols=ncols, cdt=cdt)
+            blocks.append(da.from_delayed(task, lead + (c1 - c0, ncols), dtype=cdt))
+        buf = da.concatenate(blocks, axis=len(lead))
+        per_out = max(1, _SLAB_BYTES // max(1, (PA + nrows * len(keys) * L) * csize))
+        buf = buf.rechunk(lead + (nrows, tuple(_chunk_sizes(ncols, per_out))))
+        buffers.append(buf.to_delayed().ravel())
+    pieces, b0 = [], 0
+    for j, m in enumerate(_chunk_sizes(ncols, per_out)):
+        task = dask.delayed(_off_restored_rows, pure=True)(fold, *[b[j] for b in buffers], b0=b0, b1=b0 + m,
+                                                           keys=keys)
+        pieces.append(da.from_delayed(task, (m, W) if A == 0 else (H, m), dtype=rdtype))
+        b0 += m
+    return charge, da.concatenate(pieces, axis=0 if A == 0 else 1)
 
 
 def simulate_chunked(
@@ -1006,25 +1228,28 @@ def simulate_chunked(
     pixel_size : float, default 1
         ``p``: length of one input pixel.
     guard : bool, default True
-        Guard filter of eq. (13) before sampling: exact path. Without it, the
-        tiled path (see Notes).
+        Guard filter of eq. (13) before sampling. Both settings are exact
+        (see Notes).
     boundary : {"reflect", "periodic"}, default "reflect"
         As in `pushbroom.simulate`; the mirror extension is read virtually.
     chunks : int or (int, int), optional
         Guard on: height of the row blocks (input pixels; the rows span the
-        whole width). Guard off: the tiles' shape. Default: row blocks of
-        about 32 MB of input, tiles of 1024 x 1024.
-    margin : int, optional
-        Guard off only: pixels of input around each tile beyond the kernel's
-        reach (default `DEFAULT_MARGIN`).
+        whole width). Guard off: ``(rows, columns)``, the height of the
+        blocks of input rows of the first stage and the width (kx indices)
+        of the slabs of the spectrum (a lattice vector along y: the width
+        of the blocks of input columns and the height, ky indices, of the
+        slabs). Default: row blocks of about 32 MB of input; guard off,
+        slabs of about 64 MB.
+    margin : None
+        No longer used: the guard-off path is exact (it was the tiles'
+        margin). Anything but None raises ValueError.
     detectors, lines, origin
         The block of lattice points, as in `pushbroom.simulate` (by default
         the largest block in the frame, centred).
     restored : bool, default True
         Also compute the restored image. ``restored=False``: charge and
         positions only, faster (without the guard filter the restored image
-        needs the guarded band as well as every tile's aliased part); the
-        result's ``restored`` is then None.
+        is the costlier output); the result's ``restored`` is then None.
 
     Returns
     -------
@@ -1036,9 +1261,9 @@ def simulate_chunked(
     ------
     ValueError
         As `pushbroom.simulate` for the sensor, pixel size, boundary, guard,
-        restored, block and counts; if `chunks` or `margin` are invalid, or
-        `margin` is given with the guard filter on. A NaN/Inf pixel raises at compute
-        time (the image is not read before).
+        restored, block and counts; if `chunks` is invalid or `margin` is
+        given. A NaN/Inf pixel raises at compute time (the image is not
+        read before).
 
     Notes
     -----
@@ -1050,21 +1275,25 @@ def simulate_chunked(
     restored image (eq. (14)) its inverse DFT on each block of rows.
 
     Without the guard filter every input frequency reaches the samples, so
-    the whole spectrum matters. Then each block of the charge (lines x
-    detectors) is computed from its own window of input: the block's
-    extent, plus the kernel's reach (aperture and smear), plus `margin`,
-    each window read as one period of its own band-limited scene (eqs. (4)-
-    (6) on that scene). Inside the kernel's reach the samples integrate the
-    same pixels as in memory; what changes is the sinc interpolant between
-    pixels, whose tails from pixels beyond the window are dropped (and the
-    window's wrap added). The restored image is the exact part inside the
-    guard cell (the guarded path) plus the aliased part (the components
-    folded into the cell, THEORY.md sec. 6) of each tile plus margin; that
-    part is not local (the recovery filter's sinc reaches far), so it is
-    the less accurate one. At `DEFAULT_MARGIN` the results meet
-    `GUARD_OFF_TOLERANCE` (docs/scale.md has the error against the margin).
-    Extra factors in ``sensor.factors`` that are not compact (diffraction,
-    blur) reach further than the aperture and smear: give a larger margin.
+    the whole spectrum matters. The stages of the in-memory run
+    (`pushbroom._guard_off.run`) become dask tasks with transposes between
+    them. With the fold axis A along x (a lattice vector along x, the
+    common case): (1) per block of input rows, the ``rfft`` (periodic) or
+    DCT-II (reflect) along x; a rechunk to slabs of kx columns; (2) per
+    slab, the transform along y, the series weights and H(w) of eqs.
+    (18)-(19): the slab of the half-plane coefficients ``c = S H``, exactly
+    the in-memory values; (3) from the slab, the charge's first chirp-z
+    pass (along y, at the lattice's lines) and pass 1 of the alias-zone fold
+    (`pushbroom._folding.AliasFold.contributions`), accumulated into
+    partial buffers of the rows it touches; (4) the first pass rechunked to
+    blocks of lattice lines, each then phased and transformed along x (the
+    charge); (5) the fold's buffers summed per chunk of rows, rechunked to
+    blocks of output rows and put through pass 2 (`AliasFold.rows`), the
+    rows of the restored image. A lattice vector along y swaps the axes; a
+    rotated array takes finufft type 2 per slab for the charge (summed by a
+    tree) and the low-rank fold. Held between stages: the first stage's
+    transform (the size of the image's spectrum), the charge's first pass
+    and the fold's buffers, all chunked (a distributed cluster spills them).
 
     Examples
     --------
@@ -1088,10 +1317,8 @@ def simulate_chunked(
     r0 = _check_origin(origin)
     pair = _check_chunks(chunks)
     if margin is not None:
-        if guard:
-            raise ValueError(f"margin applies to guard=False only (the guarded path is exact), got margin={margin!r}")
-        if isinstance(margin, bool) or not isinstance(margin, (int, np.integer)) or margin < 0:
-            raise ValueError(f"margin must be a non-negative integer (pixels), got {margin!r}")
+        raise ValueError(f"margin no longer applies: the guard-off path is exact, not tiled "
+                         f"(leave it out), got margin={margin!r}")
     img = open_chunked(image)
     if img.shape[0] < 2 or img.shape[1] < 2:
         raise ValueError(f"image must be at least 2 x 2 pixels, got shape {img.shape}")
@@ -1132,28 +1359,10 @@ def simulate_chunked(
         line_sizes = _chunk_sizes(blk.lines, -(-blk.lines // n_line_chunks))
         parts = [_guarded(band, box=box, row_sizes=row_sizes, line_sizes=line_sizes, restored=want_restored, **geo)
                  for band in bands]
-        used_margin, band_box = None, box
-    else:
-        used_margin = DEFAULT_MARGIN if margin is None else int(margin)
-        th, tw = pair if pair else (1024, 1024)
-        th, tw = min(th, H), min(tw, W)
-        # blocks of lines and detectors spanning about one tile each
-        ext_m = max(abs(r1[0]) / (tw * p), abs(r1[1]) / (th * p))
-        ext_n = max(abs(r2[0]) / (tw * p), abs(r2[1]) / (th * p))
-        line_sizes = _chunk_sizes(blk.lines, max(1, int(1.0 / ext_n)) if ext_n > 0 else blk.lines)
-        det_sizes = _chunk_sizes(blk.detectors, max(1, int(1.0 / ext_m)) if ext_m > 0 else blk.detectors)
-        row_sizes = _chunk_sizes(H, th)
-        col_sizes = _chunk_sizes(W, tw)
-        parts = []
-        for band in bands:
-            q_al, r_al = _aliased(band, margin=used_margin, line_sizes=line_sizes, det_sizes=det_sizes,
-                                  row_sizes=row_sizes, col_sizes=col_sizes, restored=want_restored, **geo)
-            if not want_restored:
-                parts.append((q_al, None))
-                continue
-            _, r_in = _guarded(band, box=box, row_sizes=row_sizes, line_sizes=line_sizes, **geo)
-            parts.append((q_al, r_in.rechunk(r_al.chunks) + r_al))
         band_box = box
+    else:
+        parts = [_exact_off(band, chunks=pair, restored=want_restored, **geo) for band in bands]
+        band_box = None
     charges = [q for q, _ in parts]
     restoreds = [r for _, r in parts]
     if img.ndim == 2:
@@ -1172,4 +1381,4 @@ def simulate_chunked(
         charge=charge, positions=positions, restored=rest_image, sensor=sensor, pixel_size=p,
         guard=guard, boundary=boundary, origin=np.array(blk.origin, dtype=float),
         lines=blk.lines, detectors=blk.detectors, lattice_vectors=np.array([r1, r2], dtype=float),
-        period_shape=period, margin=used_margin, band=band_box, input_shape=tuple(int(n) for n in img.shape))
+        period_shape=period, band=band_box, input_shape=tuple(int(n) for n in img.shape))

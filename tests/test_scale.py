@@ -1,7 +1,7 @@
 """The out-of-core simulator (pushbroom.scale) against the in-memory one.
 
-Guard on, the chunked path is exact: it must agree with `pushbroom.simulate`
-to rounding. Guard off, it is tiled: it must meet the documented tolerance.
+Both with and without the guard filter the chunked path is exact: it must
+agree with `pushbroom.simulate` to rounding.
 """
 
 from __future__ import annotations
@@ -20,8 +20,6 @@ from pushbroom import Sensor
 from pushbroom import _fourier as fr
 from pushbroom import scale
 from pushbroom.scale import (
-    DEFAULT_MARGIN,
-    GUARD_OFF_TOLERANCE,
     band_spectrum,
     compute,
     open_chunked,
@@ -35,6 +33,13 @@ EXACT_RTOL = 1e-6
 #: float32 input: both paths carry complex64 rounding of ~1e-7 relative
 #: (chirp-z in single precision); their difference stays below this.
 EXACT_RTOL_F32 = 1e-5
+#: Guard off, chunked vs in-memory (`pushbroom.simulate(..., guard=False)`):
+#: the same stages in another order of FFTs (row and column transforms
+#: split by a transpose), so only rounding differs: measured ~3e-7 for
+#: float32 (complex64) and ~1e-15 (aligned) to ~1e-12 (rotated: finufft at
+#: eps 1e-12) for float64. 1e-4 leaves room and still catches any
+#: misplaced zone or coefficient (those give 1e-2 and more).
+GUARD_OFF_RTOL = 1e-4
 #: Band spectrum vs numpy/half_spectrum in float64: FFT rounding, ~1e-14.
 SPECTRUM_RTOL = 1e-12
 
@@ -164,55 +169,73 @@ def test_integer_input_becomes_float64():
     assert rel_rms(r.charge.compute(), ref.charge) <= EXACT_RTOL
 
 
-# --------------------------------------------------------------------------- guard off: tiled
+# --------------------------------------------------------------------------- guard off: exact
 
+_S60 = np.sin(np.radians(60.0))
+OFF_SENSORS = {
+    # a lattice vector along x, nothing commensurate with the frame
+    "aligned": Sensor(2.7, 2.2, 1.9, 1.0, 2.5, 3.3 / _S60, scan_angle=60.0, array_angle=0.0),
+    # no lattice vector along an axis: finufft charge, low-rank fold
+    "rotated": Sensor(2.7, 2.2, 1.9, 1.0, 2.5, 3.3 / _S60, scan_angle=60.0, array_angle=20.0),
+    # photosites of one input pixel (the tiles' worst case)
+    "one-pixel": Sensor(2.7, 1.0, 1.0, 1.0, 2.5, 3.3 / _S60, scan_angle=60.0, array_angle=0.0),
+    # r1 along y: the fold's axis is y, the stages swap
+    "along-y": Sensor(2.7, 2.2, 1.9, 1.0, 2.5, 3.3, scan_angle=90.0, array_angle=90.0),
+}
+
+
+@pytest.fixture(scope="module")
+def noise_70x83():
+    return np.random.default_rng(11).normal(size=(70, 83))
+
+
+@pytest.mark.parametrize("name", list(OFF_SENSORS))
 @pytest.mark.parametrize("boundary", ["periodic", "reflect"])
-def test_unguarded_tiles_meet_the_documented_tolerance(noise, boundary):
+@pytest.mark.parametrize("f32", [False, True], ids=["float64", "float32"])
+@pytest.mark.parametrize("want_restored", [True, False], ids=["restored", "charge-only"])
+def test_unguarded_chunked_equals_in_memory(noise_70x83, name, boundary, f32, want_restored):
+    s = OFF_SENSORS[name]
+    img = noise_70x83.astype(np.float32) if f32 else noise_70x83
+    ref = simulate(img, s, boundary=boundary, guard=False, restored=want_restored)
+    r = simulate_chunked(img, s, boundary=boundary, guard=False, chunks=(16, 24), restored=want_restored)
+    assert r.band is None and "exact" in r.metadata()["method"]
+    got = r.compute(scheduler="threads")
+    dt = np.float32 if f32 else np.float64
+    assert got.charge.dtype == dt and got.charge.shape == ref.charge.shape
+    assert rel_rms(got.charge, ref.charge) <= GUARD_OFF_RTOL
+    np.testing.assert_array_equal(got.positions, ref.positions)
+    if want_restored:
+        assert got.restored.dtype == dt and got.restored.shape == img.shape
+        assert rel_rms(got.restored, ref.restored) <= GUARD_OFF_RTOL
+    else:
+        assert got.restored is None
+
+
+@pytest.mark.parametrize("chunks", [8, (32, 16), (70, 83)])
+def test_unguarded_result_does_not_depend_on_the_chunks(noise_70x83, chunks):
+    s = OFF_SENSORS["aligned"]
+    ref = simulate(noise_70x83, s, guard=False)
+    got = simulate_chunked(noise_70x83, s, guard=False, chunks=chunks).compute()
+    assert rel_rms(got.charge, ref.charge) <= GUARD_OFF_RTOL
+    assert rel_rms(got.restored, ref.restored) <= GUARD_OFF_RTOL
+
+
+def test_unguarded_bands_and_the_sample_sensor(noise):
     s = SENSORS["oblique"]
-    ref = simulate(noise, s, boundary=boundary, guard=False)
-    r = simulate_chunked(noise, s, boundary=boundary, guard=False, chunks=64)
-    assert r.margin == DEFAULT_MARGIN and r.band is not None
-    assert len(r.restored.chunks[0]) == 4 and len(r.restored.chunks[1]) == 4
-    got = r.compute()
-    assert rel_rms(got.charge, ref.charge) <= GUARD_OFF_TOLERANCE["charge"]
-    assert rel_rms(got.restored, ref.restored) <= GUARD_OFF_TOLERANCE["restored"]
+    img = np.stack([noise[:96, :112], noise[100:196, 40:152]], axis=-1)
+    ref = simulate(img, s, guard=False)
+    got = simulate_chunked(img, s, guard=False, chunks=32).compute()
+    assert got.charge.shape == ref.charge.shape and got.restored.shape == img.shape
+    assert rel_rms(got.charge, ref.charge) <= GUARD_OFF_RTOL
+    assert rel_rms(got.restored, ref.restored) <= GUARD_OFF_RTOL
 
 
-@pytest.mark.parametrize(
-    "sensor",
-    [
-        Sensor(2.5, 1.5, 1.5, 1.0, 1.5, 2.5, scan_angle=120.0, array_angle=10.0),  # small aperture
-        Sensor(8.0, 8.0, 8.0, 1.0, 8.0, 8.0, scan_angle=75.0),
-    ],
-    ids=["small-aperture-rotated", "coarse"],
-)
-def test_unguarded_tolerance_holds_for_other_sensors(noise, sensor):
-    ref = simulate(noise, sensor, boundary="periodic", guard=False)
-    got = simulate_chunked(noise, sensor, boundary="periodic", guard=False, chunks=64).compute()
-    assert rel_rms(got.charge, ref.charge) <= GUARD_OFF_TOLERANCE["charge"]
-    assert rel_rms(got.restored, ref.restored) <= GUARD_OFF_TOLERANCE["restored"]
-
-
-def test_unguarded_error_falls_with_the_margin(noise):
-    s = SENSORS["classic"]
-    ref = simulate(noise, s, guard=False)
-    errs = [rel_rms(simulate_chunked(noise, s, guard=False, chunks=64, margin=m).charge.compute(), ref.charge)
-            for m in (0, 32, 96)]
-    assert errs[0] > errs[1] > errs[2]
-
-
-def test_unguarded_single_tile_with_wrap_is_the_in_memory_result():
-    # one tile covering the whole periodic frame, margin 0: the window is the
-    # frame shifted by the kernel's reach and wrapped, i.e. the same period
-    img = np.random.default_rng(3).normal(size=(40, 40))
-    s = SENSORS["classic"]
-    ref = simulate(img, s, boundary="periodic", guard=False)
-    r = simulate_chunked(img, s, boundary="periodic", guard=False, chunks=40, margin=0)
-    reach = scale._kernel_reach(s, 1.0)
-    assert reach.min() >= 1
-    got = r.compute()
-    # the window is larger than the period, so its scene differs: a loose check
-    assert rel_rms(got.charge, ref.charge) < 0.2
+def test_unguarded_nan_raises_at_compute_naming_the_pixel():
+    img = np.zeros((40, 48))
+    img[21, 5] = np.nan
+    r = simulate_chunked(img, OFF_SENSORS["aligned"], guard=False, chunks=8)
+    with pytest.raises(ValueError, match=r"image must be finite, got nan at row 21, column 5"):
+        r.charge.compute()
 
 
 # --------------------------------------------------------------------------- charge only
@@ -253,17 +276,6 @@ def test_simulate_dispatches_charge_only(noise):
     assert lazy.restored is None
     ref = simulate(noise, SENSORS["oblique"], restored=False)
     assert rel_rms(lazy.charge.compute(), ref.charge) <= EXACT_RTOL
-
-
-# --------------------------------------------------------------------------- virtual reads
-
-@pytest.mark.parametrize("boundary, mode", [("periodic", "wrap"), ("reflect", "symmetric")])
-def test_read_window_reads_the_extension(boundary, mode):
-    img = np.arange(7 * 5, dtype=float).reshape(7, 5)
-    arr = da.from_array(img, chunks=3)
-    got = scale._read_window(arr, (-9, 12), (-6, 13), boundary).compute()
-    ref = np.pad(img, ((9, 5), (6, 8)), mode=mode)
-    np.testing.assert_array_equal(got, ref)
 
 
 # --------------------------------------------------------------------------- stores
@@ -365,12 +377,14 @@ def test_local_cluster_with_processes(noise, tmp_path):
     ref = simulate(img, s)
     # no warning filter: the cluster starts and closes cleanly (the suite
     # runs with filterwarnings = error)
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, memory_limit="1GiB",
                                   dashboard_address=None, silence_logs=50) as cluster, \
             distributed.Client(cluster) as client:
         r = simulate_chunked(img, s, chunks=32)
         got = r.compute(scheduler=client)
-        off = simulate_chunked(img, s, guard=False, chunks=64).compute(scheduler=client)
+        off = simulate_chunked(img, s, guard=False, chunks=32).compute(scheduler=client)
+        rot = simulate_chunked(img[:70, :83].astype(np.float32), OFF_SENSORS["rotated"], guard=False,
+                               chunks=24).compute(scheduler=client)
         (q,) = compute(r.charge, progress=True, scheduler=client)  # distributed.progress
         np.save(tmp_path / "in.npy", img)
         code = main(["simulate", str(tmp_path / "in.npy"), "-o", str(tmp_path / "out"), "--chunks", "32",
@@ -382,7 +396,11 @@ def test_local_cluster_with_processes(noise, tmp_path):
     assert rel_rms(got.charge, ref.charge) <= EXACT_RTOL
     assert rel_rms(got.restored, ref.restored) <= EXACT_RTOL
     ref_off = simulate(img, s, guard=False)
-    assert rel_rms(off.charge, ref_off.charge) <= GUARD_OFF_TOLERANCE["charge"]
+    assert rel_rms(off.charge, ref_off.charge) <= GUARD_OFF_RTOL
+    assert rel_rms(off.restored, ref_off.restored) <= GUARD_OFF_RTOL
+    ref_rot = simulate(img[:70, :83].astype(np.float32), OFF_SENSORS["rotated"], guard=False)
+    assert rel_rms(rot.charge, ref_rot.charge) <= GUARD_OFF_RTOL
+    assert rel_rms(rot.restored, ref_rot.restored) <= GUARD_OFF_RTOL
 
 
 # --------------------------------------------------------------------------- errors
@@ -397,9 +415,8 @@ def test_local_cluster_with_processes(noise, tmp_path):
         (dict(chunks=0), r"chunks must be positive, got 0"),
         (dict(chunks=(8, 8, 8)), r"chunks must be a positive integer or a pair"),
         (dict(chunks="big"), r"chunks must be a positive integer or a pair"),
-        (dict(margin=8), r"margin applies to guard=False only"),
-        (dict(guard=False, margin=-1), r"margin must be a non-negative integer"),
-        (dict(guard=False, margin=2.5), r"margin must be a non-negative integer"),
+        (dict(margin=8), r"margin no longer applies: the guard-off path is exact.*got margin=8"),
+        (dict(guard=False, margin=64), r"margin no longer applies: the guard-off path is exact.*got margin=64"),
         (dict(pixel_size=5.0), r"pixel_size 5.0 is too coarse .* use pixel_size <= 4"),
         (dict(pixel_size=-1), r"pixel_size must be a positive finite number, got -1"),
         (dict(lines=1), r"lines must be an integer >= 2"),
