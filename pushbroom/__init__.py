@@ -1,7 +1,7 @@
 """pushbroom: what a pushbroom (line-array CCD) sensor sees.
 
 The physics is Gu Tianzhu's general MTF of pushbroom imaging at any angle
-between scan and array (see THEORY.md in the project docs).
+between scan and array (see docs/theory.md in the project docs).
 """
 
 from importlib import import_module as _import_module

@@ -2,7 +2,7 @@
 
 The ISO 12233 slanted-edge (e-SFR) method rebuilds the edge-spread function
 (ESF) from samples at many sub-sample phases, so it measures the
-*pre-sampling* transfer along the edge normal (THEORY.md sec. 7). This module
+*pre-sampling* transfer along the edge normal (docs/theory.md sec. 7). This module
 follows it where it is sound and departs from it where it is not:
 
 * **Sample positions are physical.** An ordinary image has its samples on the
@@ -573,7 +573,7 @@ def measure(image, *, positions=None, pixel_size=1.0, roi=None, window=None, tap
     pre-sampling ESF; its derivative is the line-spread function and the
     modulus of its Fourier transform, normalised at zero, the MTF along the
     normal. On a pushbroom lattice this is eq. (21) of Gu (1982) at the
-    normal's angle to the array, times the target's own MTF (THEORY.md sec. 7).
+    normal's angle to the array, times the target's own MTF (docs/theory.md sec. 7).
 
     Examples
     --------

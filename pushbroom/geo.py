@@ -1,6 +1,6 @@
 """GeoTIFF input and output (optional extra ``geo``: rasterio).
 
-Conventions (THEORY.md sec. 6): input pixel ``(row, col)`` has its centre at
+Conventions (docs/theory.md sec. 6): input pixel ``(row, col)`` has its centre at
 image coordinates ``x = col p, y = row p`` (``p`` the pixel size given to
 `pushbroom.simulate`). GDAL's geotransform ``A`` maps *corner* coordinates:
 raster position ``(col, row)`` is the top-left corner of that pixel and

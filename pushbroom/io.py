@@ -23,7 +23,7 @@ stored values mean. One policy, applied in `read_image`:
 Data types: 8- and 16-bit integers and half floats are returned as float32,
 float32 as float32, float64 as float64, 32-bit integers as float64. Images
 are (H, W) for one band, (H, W, C) for C bands; the pixel (row, col) has its
-centre at x = col p, y = row p (THEORY.md sec. 6). EXIF orientation tags of
+centre at x = col p, y = row p (docs/theory.md sec. 6). EXIF orientation tags of
 JPEG files are not applied: rows and columns are the stored ones.
 
 `write_image` writes EXR (float32), TIFF (float32), PNG16 (16-bit),

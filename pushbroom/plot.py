@@ -231,7 +231,7 @@ def mtf_surface(sensor: Sensor, *, guard: bool = True, extent: float | None = No
     Notes
     -----
     Plots eq. (20), ``|sinc(w.v tau) sinc(a w.i) sinc(b w.j)|`` times the
-    open guard cell ``rect(w.r1) rect(w.r2)`` (THEORY.md sec. 4). The
+    open guard cell ``rect(w.r1) rect(w.r2)`` (docs/theory.md sec. 4). The
     paper's figs. 5 and 7 take ``a = b = v tau`` with ``theta`` = 90 and
     45 deg.
 

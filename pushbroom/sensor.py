@@ -2,7 +2,7 @@
 
 All lengths of one `Sensor` are in one unit (the caller's: metres in the focal
 plane, metres on the ground, or input pixels); times in one unit; speeds in
-length per time. Angles are in degrees at the interface (THEORY.md sec. 6).
+length per time. Angles are in degrees at the interface (docs/theory.md sec. 6).
 """
 
 from __future__ import annotations

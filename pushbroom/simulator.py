@@ -3,7 +3,7 @@
 `simulate` applies the full transfer function H(w) of the sensor in the
 frequency domain and evaluates the result *exactly* at the oblique sampling
 lattice ``r_mn = r0 + m r1 + n r2`` of eq. (1): no spatial interpolation.
-The input image is one period of a band-limited real scene (THEORY.md
+The input image is one period of a band-limited real scene (docs/theory.md
 sec. 6), or, with ``boundary="reflect"``, its half-sample-symmetric extension
 is.  `reconstruct` rebuilds an image on a grid from lattice samples with the
 recovery filter (the ideal low-pass of the guard cell).
@@ -153,11 +153,11 @@ def simulate(
     With the guard filter only the block of indices holding the guard cell is
     transformed; the restored image is eq. (14).  Without it, the restored
     image puts every component at its folded frequency ``w - w_pq`` with the
-    phase referred to ``r0`` (THEORY.md sec. 6): by whole-bin shifts and two
+    phase referred to ``r0`` (docs/theory.md sec. 6): by whole-bin shifts and two
     FFT passes when a lattice vector lies along an axis and the period holds
     a whole number of lattice spacings, by finufft type 1 otherwise; read at
     the lattice points it equals the charge.  A sample at ``r_mn`` sees the scene
-    centred at ``r_mn - v tau / 2`` (THEORY.md sec. 2).
+    centred at ``r_mn - v tau / 2`` (docs/theory.md sec. 2).
 
     Examples
     --------

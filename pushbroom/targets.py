@@ -1,7 +1,7 @@
 """Analytic test targets whose own MTF is known exactly.
 
 Every target is rendered in closed form at the sample positions of the input
-grid (pixel (row, col) centred at ``x = col p``, ``y = row p``, THEORY.md
+grid (pixel (row, col) centred at ``x = col p``, ``y = row p``, docs/theory.md
 sec. 6), so nothing is resampled and the truth is a formula:
 
 * `edge`: a straight step blurred by a Gaussian of standard deviation
@@ -232,7 +232,7 @@ def edge_mtf(frequency, *, sigma, normal=0.0, pixel_size=1.0, sampling="point"):
     The Gaussian's Fourier transform; the pixel's p x p box projects onto the
     normal as the convolution of two boxes of widths ``p |cos phi|`` and
     ``p |sin phi|``, whence the two sincs. This is the MTF the slanted-edge
-    method should measure on the target (THEORY.md sec. 7); through a sensor,
+    method should measure on the target (docs/theory.md sec. 7); through a sensor,
     multiply by ``theory.mtf_polar`` along the same normal.
 
     Examples

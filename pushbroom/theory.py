@@ -3,7 +3,7 @@
 Every function takes a `Sensor` and frequencies in cycles per the sensor's
 length unit, broadcasts over numpy arrays, and depends on numpy only (and
 scipy's root finder for `mtf50`). Equation numbers are the paper's; see
-THEORY.md for the corrected forms used here.
+docs/theory.md for the corrected forms used here.
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ _GL_MIN_PANELS = 8
 
 
 def _rect_open(x):
-    """1 where |x| < 1/2, else 0: the open guard cell (THEORY.md sec. 3)."""
+    """1 where |x| < 1/2, else 0: the open guard cell (docs/theory.md sec. 3)."""
     return (np.abs(x) < 0.5).astype(float)
 
 
@@ -79,7 +79,7 @@ def in_guard_cell(s: Sensor, wx, wy):
     Notes
     -----
     The support of the guard filter, eqs. (13) and (A-5), taken open
-    (THEORY.md sec. 3): frequencies on an edge alias onto their mirror image.
+    (docs/theory.md sec. 3): frequencies on an edge alias onto their mirror image.
 
     Examples
     --------
@@ -92,7 +92,7 @@ def in_guard_cell(s: Sensor, wx, wy):
 
 
 def fold(s: Sensor, wx, wy):
-    """The alias of w inside the guard cell: ``w - p w1 - q w2`` (THEORY.md sec. 6).
+    """The alias of w inside the guard cell: ``w - p w1 - q w2`` (docs/theory.md sec. 6).
 
     Parameters
     ----------
@@ -110,7 +110,7 @@ def fold(s: Sensor, wx, wy):
     ``p, q`` are the integers nearest to ``w.r1, w.r2`` (eq. (10), (11)); a
     frequency on a cell edge (``w.r = k + 1/2``) goes to the edge at
     ``-1/2``. Sampling without the guard filter moves a component at `w`
-    to this frequency (THEORY.md sec. 6).
+    to this frequency (docs/theory.md sec. 6).
 
     Examples
     --------
@@ -147,7 +147,7 @@ def transfer(s: Sensor, wx, wy, *, guard: bool = True):
     Notes
     -----
     The phase puts the response of the sample at ``r_mn`` at ``r_mn - v tau/2``
-    (THEORY.md sec. 2); the copy of the paper has the opposite sign.
+    (docs/theory.md sec. 2); the copy of the paper has the opposite sign.
 
     Examples
     --------
@@ -270,7 +270,7 @@ def mtf_polar(s: Sensor, w, phi, *, guard: bool = True):
     Notes
     -----
     The copy of the paper drops the ``c`` of ``rect(w c cos phi)``
-    (THEORY.md sec. 4). Extra factors of ``s.factors`` are evaluated at the
+    (docs/theory.md sec. 4). Extra factors of ``s.factors`` are evaluated at the
     same image-frame frequency.
 
     Examples
@@ -310,7 +310,7 @@ def cutoff(s: Sensor, phi):
     Notes
     -----
     ``w_cut(phi) = min(1/(2 c |cos phi|), 1/(2 v T |cos(phi - theta)|))``
-    (THEORY.md sec. 5): the guard cell of eq. (13) is open, so MTF_phi is
+    (docs/theory.md sec. 5): the guard cell of eq. (13) is open, so MTF_phi is
     zero from `w_cut` on.
 
     Examples
@@ -563,7 +563,7 @@ def mtf50(s: Sensor, phi, *, guard: bool = True, level: float = 0.5):
 
 @dataclass(frozen=True)
 class Isotropy:
-    """How MTF_phi at one frequency varies with direction (THEORY.md sec. 8)."""
+    """How MTF_phi at one frequency varies with direction (docs/theory.md sec. 8)."""
 
     frequency: float        # cycles per length unit
     spread: float           # max - min of MTF_phi over phi
@@ -603,7 +603,7 @@ def isotropy(s: Sensor, w: float, *, guard: bool = False, samples: int = 3600) -
     -----
     Tests the claim of the paper's sec. 5 (fig. 7) that turning the scan by
     45 deg makes the response nearly the same in all directions
-    (THEORY.md sec. 8; docs/theory.md has the finding).
+    (docs/theory.md sec. 8; docs/theory.md has the finding).
 
     Examples
     --------

@@ -11,7 +11,7 @@ Floors (a direction passes when all its checked rows pass):
 
 * guard off, charge: ``max |measured - theory| <= 0.01`` on ``[0, 2 w_cut]``.
   The charge samples the pre-sampling edge, so the edge MTF is eq. (21)
-  without its rect factors, well beyond the cutoff (THEORY.md sec. 7).
+  without its rect factors, well beyond the cutoff (docs/theory.md sec. 7).
 * guard on, charge, and the restored image with the guard on or off:
   ``max |measured - theory| <= 0.01`` on ``[0, 0.85 w_cut]`` and mean
   measured MTF ``<= 0.03`` on ``[1.15 w_cut, 1.5 w_cut]``: the cell's rect
@@ -20,7 +20,7 @@ Floors (a direction passes when all its checked rows pass):
 
 The restored image is band-limited to the cell in both modes, so it is
 compared with the guarded theory. Without the guard it also holds every
-aliased component at its folded frequency ``w - w_pq`` (THEORY.md sec. 6);
+aliased component at its folded frequency ``w - w_pq`` (docs/theory.md sec. 6);
 the folded copies of an edge's spectrum run parallel to the normal but off
 it (``w_pq`` is not along the normal unless the edge lies along a lattice
 row), so averaging along the edge, which is what the edge method does,
@@ -42,7 +42,7 @@ from .sensor import Sensor
 __all__ = ["DirectionResult", "VerifyReport", "run", "default_directions", "lsf_half_width", "window_summary",
            "write_report", "table_markdown", "table_csv"]
 
-#: The floors of the verification (issue 4).
+#: The floors of the verification (the accuracy the project holds it to).
 MAX_ERROR = 0.01
 MAX_MEAN_BEYOND = 0.03
 #: Fractions of the cutoff bounding the checked ranges.
@@ -412,7 +412,7 @@ def run(sensor: Sensor, *, directions=None, size=None, sigma: float = 1.0, pixel
     Notes
     -----
     Theory: eq. (21) (``theory.mtf_polar``) at the direction phi, times the
-    target's own MTF; the cutoff ``w_cut(phi)`` of THEORY.md sec. 5.
+    target's own MTF; the cutoff ``w_cut(phi)`` of docs/theory.md sec. 5.
 
     The LSF window of every measurement is explicit and recorded in its row:
     flat over ``W = max(lsf_half_width, 0.3 h)`` and tapering over
