@@ -27,7 +27,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.fft as sfft
 
-from ._folding import AliasFold, _folded_nufft, fold_axis
+from ._folding import AliasFold, _folded_nufft, _Layout, fold_axis
 from ._sampling import czt, sample_series
 from ._spectrum import (
     _BLOCK_ELEMENTS,
@@ -141,15 +141,6 @@ class _Coefficients:
         self.src = None
 
 
-class _LayoutOf:
-    """The index layout (`pushbroom._folding._Layout` fields) of a `_Coefficients`."""
-
-    def __init__(self, c: _Coefficients):
-        self.ky0, self.ny, self.kx0, self.nx = c.box.ky0, c.box.ny, c.box.kx0, c.box.nx
-        self.period_shape = c.period
-        self.pixel_size = c.p
-
-
 def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, lines: int, detectors: int,
         restored: bool = True):
     """Guard-off charge (and restored image) of one band.
@@ -193,7 +184,8 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
             break
     nA = coef.n_lines
     nB = coef.box.ny if A == 0 else coef.box.nx
-    fold = AliasFold(_LayoutOf(coef), sensor, origin=r0, out_shape=(H, W), dtype=cdt, axis=A) if restored else None
+    layout = _Layout(coef.box.ky0, coef.box.ny, coef.box.kx0, coef.box.nx, coef.period, coef.p)
+    fold = AliasFold(layout, sensor, origin=r0, out_shape=(H, W), dtype=cdt, axis=A) if restored else None
     # a rotated array: the zones' modulations along A are many, and finufft
     # type 1 from the whole spectrum is faster (docs/simulator.md)
     whole = np.empty((coef.box.ny, coef.box.nx), cdt) if fold is not None and fold.lowrank else None
