@@ -89,7 +89,7 @@ def register(sub) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress and no summary")
     p.add_argument(
         "--chunks", metavar="N",
-        help="out of core, on dask: row blocks (guard on) or tiles (--no-guard) of N input pixels; "
+        help="out of core, on dask: blocks of N input rows (with --no-guard also slabs of N spectrum columns); "
         "INPUT may then be a zarr store; writes OUTDIR/simulation.zarr chunk by chunk (zarr, "
         "whatever --format; the run's metadata in its attributes)",
     )
@@ -330,8 +330,6 @@ def _run_chunked(args, sensor, *, radiometry, **block) -> int:
     from pushbroom import scale
 
     chunks = option_int("chunks", args.chunks)
-    if radiometry is not None:
-        raise UserError("--chunks does not apply radiometry or noise; run without --chunks for those")
     outdir = Path(args.outdir)
     store = outdir / "simulation.zarr"
     if store.exists() and not args.overwrite:
@@ -362,6 +360,12 @@ def _run_chunked(args, sensor, *, radiometry, **block) -> int:
     try:
         outdir.mkdir(exist_ok=True)
         result.to_zarr(store, overwrite=args.overwrite, progress=not args.quiet, scheduler=client)
+        if radiometry is not None:
+            try:
+                _chunked_radiometry(store, radiometry, sensor=sensor, args=args)
+            except BaseException:
+                shutil.rmtree(store, ignore_errors=True)   # no store without the DN it was asked for
+                raise
     except ValueError as exc:
         raise UserError(_one_line(exc)) from None
     finally:
@@ -375,6 +379,20 @@ def _run_chunked(args, sensor, *, radiometry, **block) -> int:
         note = " (no restored image: --charge-only)" if result.restored is None else ""
         print(f"wrote {store}: charge ({result.lines} lines x {result.detectors} detectors), {rest}positions{note}")
     return 0
+
+
+def _chunked_radiometry(store: Path, radiometry, *, sensor, args) -> None:
+    """Radiometry and noise on the stored charge (as in memory: the charge, lines x detectors, is read
+    whole; it is the sensor's samples, far smaller than the input), written as ``charge_dn``."""
+    import zarr
+
+    group = zarr.open_group(str(store), mode="r+")
+    charge = group["charge"][...]
+    dn, negative = apply_radiometry(charge, radiometry, sensor=sensor, args=args)
+    z = group.create_array("charge_dn", shape=dn.dn.shape, dtype=dn.dn.dtype, chunks=group["charge"].chunks)
+    z[...] = dn.dn
+    group.attrs["radiometry"] = radiometry_metadata(radiometry, dn, sensor=sensor, args=args,
+                                                    negative_fraction=negative)
 
 
 def _move_into_place(tmpdir: Path, outdir: Path, names: list[str], *, overwrite: bool) -> None:

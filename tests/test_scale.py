@@ -27,7 +27,7 @@ from pushbroom.scale import (
 )
 from pushbroom.simulator import simulate
 
-#: Guard on, float64: the issue's bound for out-of-core vs in-memory
+#: Guard on, float64: the required bound for out-of-core vs in-memory
 #: (measured: ~1e-14, both paths are exact up to rounding).
 EXACT_RTOL = 1e-6
 #: float32 input: both paths carry complex64 rounding of ~1e-7 relative
@@ -376,9 +376,10 @@ def test_local_cluster_with_processes(noise, tmp_path):
     s = SENSORS["oblique"]
     ref = simulate(img, s)
     # no warning filter: the cluster starts and closes cleanly (the suite
-    # runs with filterwarnings = error)
+    # runs with filterwarnings = error); a free port for its HTTP server, as
+    # another cluster on the machine may hold the default 8787
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, memory_limit="1GiB",
-                                  dashboard_address=None, silence_logs=50) as cluster, \
+                                  dashboard_address=":0", silence_logs=50) as cluster, \
             distributed.Client(cluster) as client:
         r = simulate_chunked(img, s, chunks=32)
         got = r.compute(scheduler=client)
@@ -521,6 +522,27 @@ def test_cli_chunks_charge_only(tmp_path, noise, capsys):
     assert "no restored image: --charge-only" in summary
     g = zarr.open_group(str(out / "simulation.zarr"), mode="r")
     assert sorted(g.array_keys()) == ["charge", "positions"] and g.attrs["restored"] is False
+
+
+@pytest.mark.parametrize("guard", [[], ["--no-guard"]], ids=["guard", "no-guard"])
+def test_cli_chunks_noise_is_the_in_memory_radiometry(tmp_path, noise, guard):
+    import zarr
+    from pushbroom_cli.main import main
+
+    src = tmp_path / "a.npy"
+    np.save(src, 0.5 + 0.1 * noise[:128, :128])
+    rad = ["--noise", "--electrons-per-unit", "8000", "--read-noise", "20", "--adc-gain", "2", "--adc-bits", "14",
+           "--seed", "9", "--quiet", "--sensor", str(SAMPLE_SENSOR), *guard]
+    assert main(["simulate", str(src), "-o", str(tmp_path / "c"), "--chunks", "32", *rad]) == 0
+    assert main(["simulate", str(src), "-o", str(tmp_path / "m"), "--format", "npy", *rad]) == 0
+    g = zarr.open_group(str(tmp_path / "c" / "simulation.zarr"), mode="r")
+    dn = g["charge_dn"][...]
+    ref = np.load(tmp_path / "m" / "charge_dn.npy")
+    assert dn.dtype == ref.dtype == np.uint16 and dn.shape == ref.shape == g["charge"].shape
+    # the same seed on charges equal to ~1e-15: the same draws, the same DN
+    # (a DN on a rounding boundary may differ by one)
+    assert np.abs(dn.astype(int) - ref.astype(int)).max() <= 1 and np.mean(dn != ref) < 1e-3
+    assert g.attrs["radiometry"]["applied"] and g.attrs["radiometry"]["seed"] == 9
 
 
 @pytest.mark.parametrize(
