@@ -55,7 +55,6 @@ symmetric there: the half-plane coefficient is split into the part of index
 from __future__ import annotations
 
 import math
-import threading
 from collections import defaultdict
 from dataclasses import dataclass
 
@@ -392,8 +391,8 @@ class AliasFold:
         ``values`` is ``(rows, n_B_out)``: the lines' zones on the output
         grid along B, to be added at buffer rows ``k' + K`` of the class
         (`accumulate`).  Any set of lines may be passed, in any order.  A
-        ``values`` array may live in a work buffer of the calling thread:
-        use it before drawing the next item.
+        ``values`` array may live in the work buffer: use it before drawing
+        the next item.
         """
         T = np.asarray(T)
         i1 = i0 + T.shape[0]
@@ -456,13 +455,10 @@ class AliasFold:
             yield keyA, idx, Y
 
     def _work_rows(self, n):
-        """An (n, P_B) work array, reused between transforms of one thread (no fresh pages each time); not zeroed."""
-        if self._work is None:
-            self._work = threading.local()
-        w = getattr(self._work, "a", None)
-        if w is None or w.shape[0] < n:
-            w = self._work.a = np.empty((max(n, 64), self.PB), self.cdt)
-        return w[:n]
+        """An (n, P_B) work array, reused between transforms (no fresh pages each time); not zeroed."""
+        if self._work is None or self._work.shape[0] < n:
+            self._work = np.empty((max(n, 64), self.PB), self.cdt)
+        return self._work[:n]
 
     def result(self):
         """The restored image ``(H, W)`` (float32 for complex64 coefficients, float64 otherwise)."""

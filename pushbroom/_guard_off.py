@@ -24,9 +24,6 @@ summed (the NUFFT's memory is that of its block).
 
 from __future__ import annotations
 
-import threading
-from concurrent.futures import ThreadPoolExecutor
-
 import numpy as np
 import scipy.fft as sfft
 
@@ -53,9 +50,6 @@ __all__ = ["run"]
 #: every lattice point once per call, so few large calls; its own memory is
 #: about 40 bytes per coefficient (complex128 modes and fine grid).
 _NUFFT_BLOCK = 1 << 24
-
-#: Threads that run the blocks of lines of an axis-aligned lattice side by side.
-_THREADS = 2
 
 
 class _Coefficients:
@@ -205,31 +199,7 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
         q = np.zeros((lines, detectors), rdt)
         pending, pending_size, pending_start = [], 0, 0
     step = max(1, _BLOCK_ELEMENTS // max(1, nB))
-    starts = list(range(0, nA, step))
-    if aligned is not None and whole is None:
-        # the common case: blocks are independent until their pass-1 pieces
-        # are added, so two threads overlap one block's elementwise work
-        # (numpy releases the GIL) with the other's transforms
-        lock = threading.Lock()
-        if fold is not None:
-            buffers = fold.new_buffers()
-
-        def work(a0):
-            a1 = min(nA, a0 + step)
-            blk = coef.lines(a0, a1)
-            G1[a0:a1] = czt(blk, axis=1, k0=k0s[B], t0=r0[B], step=vec_b[B], period=periods[B], n_out=nb_pts)
-            if fold is not None:
-                for key, idx, Y in fold.contributions(blk, a0):
-                    with lock:
-                        fold.accumulate(buffers, key, idx, Y)
-
-        with ThreadPoolExecutor(max_workers=_THREADS) as ex:
-            list(ex.map(work, starts))
-        coef.release()
-        if fold is not None:
-            fold.buffers, fold.next_line = buffers, nA
-        starts = []
-    for a0 in starts:
+    for a0 in range(0, nA, step):
         a1 = min(nA, a0 + step)
         blk = coef.lines(a0, a1)
         if a1 == nA:
