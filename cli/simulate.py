@@ -360,12 +360,13 @@ def _run_chunked(args, sensor, *, radiometry, **block) -> int:
     try:
         outdir.mkdir(exist_ok=True)
         result.to_zarr(store, overwrite=args.overwrite, progress=not args.quiet, scheduler=client)
-        if radiometry is not None:
-            try:
+        try:
+            if radiometry is not None:
                 _chunked_radiometry(store, radiometry, sensor=sensor, args=args)
-            except BaseException:
-                shutil.rmtree(store, ignore_errors=True)   # no store without the DN it was asked for
-                raise
+            _chunked_georeference(store, args.input, result)
+        except BaseException:
+            shutil.rmtree(store, ignore_errors=True)   # no store without what was asked for
+            raise
     except ValueError as exc:
         raise UserError(_one_line(exc)) from None
     finally:
@@ -393,6 +394,43 @@ def _chunked_radiometry(store: Path, radiometry, *, sensor, args) -> None:
     z[...] = dn.dn
     group.attrs["radiometry"] = radiometry_metadata(radiometry, dn, sensor=sensor, args=args,
                                                     negative_fraction=negative)
+
+
+def _chunked_georeference(store: Path, input_path, result) -> None:
+    """A GeoTIFF input: its CRS and transform, and the charge's, as the store's ``georeference`` attribute.
+
+    The same values as ``metadata.json`` of the in-memory command; only the
+    file's header is read.
+    """
+    import warnings
+
+    import zarr
+
+    from pushbroom import geo
+
+    if not geo.is_geotiff(input_path):
+        return
+    import rasterio
+    from rasterio.errors import NotGeoreferencedWarning
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NotGeoreferencedWarning)
+        with rasterio.open(input_path) as ds:
+            crs = ds.crs.to_wkt() if ds.crs is not None else None
+            transform = ds.transform
+    r0 = np.asarray(result.origin, float)
+    r1, r2 = np.asarray(result.lattice_vectors, float)
+    corner = np.array([[r0, r0 + r1], [r0 + r2, r0 + r1 + r2]])   # r_00, r_01, r_10, r_11
+    charge_t = geo.charge_transform(corner, input_transform=transform, pixel_size=result.pixel_size)
+    group = zarr.open_group(str(store), mode="r+")
+    group.attrs["georeference"] = {
+        "crs": crs,
+        "input_transform": [float(v) for v in list(transform)[:6]],
+        "charge_transform": [float(v) for v in list(charge_t)[:6]],
+        "convention": "GDAL corner convention: the centre of charge cell (line n, detector m) "
+        "is at (m + 1/2, n + 1/2) and maps to the ground position of r_mn; the restored image "
+        "has the input's transform",
+    }
 
 
 def _move_into_place(tmpdir: Path, outdir: Path, names: list[str], *, overwrite: bool) -> None:

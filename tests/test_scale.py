@@ -340,6 +340,29 @@ def test_tiled_geotiff_is_read_by_windows(tmp_path, noise):
     assert rel_rms(r.charge, ref.charge) <= EXACT_RTOL_F32
 
 
+def test_cli_chunks_geotiff_input_stores_its_georeference(tmp_path, noise):
+    rasterio = pytest.importorskip("rasterio")
+    import json
+
+    import zarr
+    from pushbroom_cli.main import main
+    from rasterio.transform import Affine
+
+    path = tmp_path / "scene.tif"
+    with rasterio.open(path, "w", driver="GTiff", width=128, height=128, count=1, dtype="float32",
+                       tiled=True, blockxsize=64, blockysize=64, crs="EPSG:32631",
+                       transform=Affine(0.5, 0.0, 500000.0, 0.0, -0.5, 4000000.0)) as ds:
+        ds.write(noise[:128, :128].astype(np.float32), 1)
+    args = ["--quiet", "--sensor", str(SAMPLE_SENSOR), "--no-guard"]
+    assert main(["simulate", str(path), "-o", str(tmp_path / "c"), "--chunks", "64", *args]) == 0
+    assert main(["simulate", str(path), "-o", str(tmp_path / "m"), *args]) == 0
+    got = zarr.open_group(str(tmp_path / "c" / "simulation.zarr"), mode="r").attrs["georeference"]
+    ref = json.loads((tmp_path / "m" / "metadata.json").read_text())["georeference"]
+    assert got["crs"] == ref["crs"] and "32631" in got["crs"]
+    np.testing.assert_allclose(got["input_transform"], ref["input_transform"], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(got["charge_transform"], ref["charge_transform"], rtol=0, atol=1e-9)
+
+
 def test_multiband_tiff_is_h_w_bands(tmp_path):
     pytest.importorskip("rasterio")
     import tifffile
