@@ -45,7 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from . import _fourier as fr
-from ._folding import AliasFold, fold_axis
+from ._folding import AliasFold, _Layout, fold_axis
 from ._lattice import (
     SimulationResult,
     _check_block_fits,
@@ -833,18 +833,6 @@ def _guarded(band, *, sensor, p, blk, frame, boundary, rdtype, box, row_sizes, l
 
 
 @dataclass(frozen=True)
-class _OffLayout:
-    """Index ranges of the whole half plane (the fields `AliasFold` reads)."""
-
-    ky0: int
-    ny: int
-    kx0: int
-    nx: int
-    period_shape: tuple
-    pixel_size: float
-
-
-@dataclass(frozen=True)
 class _OffGeometry:
     """What every task of the exact guard-off graph needs (picklable)."""
 
@@ -1116,7 +1104,7 @@ def _exact_off(band, *, sensor, p, blk, frame, boundary, rdtype, chunks=None, re
     nB = box.ny if A == 0 else box.nx
     fold = None
     if restored:
-        layout = _OffLayout(box.ky0, box.ny, box.kx0, box.nx, period, p)
+        layout = _Layout(box.ky0, box.ny, box.kx0, box.nx, period, p)
         fold = AliasFold(layout, sensor, origin=g.origin, out_shape=(H, W), dtype=cdt, axis=A)
         fold.new_buffers(columns=0)     # fixes the low-rank basis once, for every task
     L = fold.new_buffers(columns=0).shape[0] if fold is not None and fold.lowrank else 1
