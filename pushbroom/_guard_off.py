@@ -96,6 +96,24 @@ class _Coefficients:
             self.px = (np.exp(1j * np.pi * self.kx / (2 * W)) * np.where(self.kx > 0, 2.0, 1.0) / (4 * H * W)).astype(self.cdt)
 
     @property
+    def row_runs(self):
+        """`rows` as slices ``(start, stop, step)`` (a gather by slices beats fancy indexing)."""
+        if not hasattr(self, "_row_runs"):
+            r = self.rows.tolist()
+            runs, i = [], 0
+            while i < len(r):
+                j, step = i + 1, 1
+                if j < len(r) and abs(r[j] - r[i]) == 1:
+                    step = r[j] - r[i]
+                    while j < len(r) and r[j] - r[j - 1] == step:
+                        j += 1
+                stop = r[j - 1] + step
+                runs.append((r[i], stop if stop >= 0 else None, step))
+                i = j
+            self._row_runs = runs
+        return self._row_runs
+
+    @property
     def n_lines(self) -> int:
         return self.box.nx if self.A == 0 else self.box.ny
 
@@ -104,7 +122,8 @@ class _Coefficients:
         H, W = self.shape
         sl = slice(a0, a1)
         if self.A == 0:
-            blk = self.src[sl][:, self.rows]
+            src = self.src[sl]
+            blk = np.concatenate([src[:, a:b:s] for a, b, s in self.row_runs], axis=1)
             rsel, csel = slice(None), sl
         else:
             blk = self.src[self.rows[sl]]
@@ -123,7 +142,7 @@ class _Coefficients:
                 full.append(f)
         if self.periodic:
             view = blk.T if self.A == 0 else blk          # (ky, kx) view of the block
-            _apply_periodic_weights(view, self.ky[rsel], self.kx[csel], H, W)
+            fy *= _apply_periodic_weights(view, self.ky[rsel], self.kx[csel], H, W, interior=False)
             if blk.dtype != self.cdt:
                 blk = blk.astype(self.cdt)
         else:

@@ -156,19 +156,26 @@ def _periodic_weights(ky, kx, H, W):
     return np.where(kx > 0, 2.0 * w, w)
 
 
-def _apply_periodic_weights(S, ky, kx, H, W):
-    """S *= _periodic_weights / (H W), touching the special rows and columns only."""
+def _apply_periodic_weights(S, ky, kx, H, W, *, interior: bool = True):
+    """S *= _periodic_weights / (H W), touching the special rows and columns only.
+
+    With ``interior=False`` the common factor of the interior is left out
+    and returned, for a caller that folds it into a 1-D factor of its own
+    (then ``S`` is right once multiplied by it); otherwise returns 1.
+    """
     rdt = S.real.dtype
-    interior = _periodic_weights(ky[1:2] if ky.size > 2 else ky[:1], kx[1:2] if kx.size > 2 else kx[:1], H, W)
-    base = float(interior[0, 0]) if ky.size > 2 and kx.size > 2 else None
+    inner = _periodic_weights(ky[1:2] if ky.size > 2 else ky[:1], kx[1:2] if kx.size > 2 else kx[:1], H, W)
+    base = float(inner[0, 0]) if ky.size > 2 and kx.size > 2 else None
     if base is None:
         S *= (_periodic_weights(ky, kx, H, W) / (H * W)).astype(rdt)
-        return
-    S *= rdt.type(base / (H * W))
+        return 1.0
+    if interior:
+        S *= rdt.type(base / (H * W))
     for rows in (slice(0, 1), slice(-1, None)):
         S[rows] *= (_periodic_weights(ky[rows], kx, H, W) / base).astype(rdt)
     for cols in (slice(0, 1), slice(-1, None)):
         S[1:-1, cols] *= (_periodic_weights(ky[1:-1], kx[cols], H, W) / base).astype(rdt)
+    return 1.0 if interior else base / (H * W)
 
 
 def half_spectrum(image, *, boundary: str = "periodic", pixel_size: float = 1.0, box: IndexBox | None = None) -> HalfSpectrum:
