@@ -96,21 +96,11 @@ def _index_share(ky, kx, Py, Px):
     that comes from the index ``k`` itself (K the numpy ``fftfreq`` set of the
     period) rather than from its mirror ``-k``.  1/2 except on Nyquist rows and
     columns of even periods."""
-    ky = np.asarray(ky)[:, None]
-    kx = np.asarray(kx)[None, :]
-
-    def in_k(k, n):
-        return (k >= -(n // 2)) & (k <= (n - 1) // 2)
-
-    own = (in_k(ky, Py) & in_k(kx, Px)).astype(float)
-    mirror = (in_k(-ky, Py) & in_k(-kx, Px)).astype(float)
-    tot = own + mirror
-    return np.divide(own, tot, out=np.full(tot.shape, 0.5), where=tot > 0)
-
+    return _share_of(np.asarray(ky)[:, None], np.asarray(kx)[None, :], Py, Px)
 
 
 def _share_of(ky, kx, Py, Px):
-    """`_index_share` at the index pairs ``(ky[i], kx[i])`` (elementwise, not outer)."""
+    """`_index_share` at the index pairs ``(ky, kx)``, broadcast (elementwise, not outer)."""
     ky, kx = np.asarray(ky), np.asarray(kx)
 
     def in_k(k, n):
@@ -141,11 +131,6 @@ class _Layout:
     nx: int
     period_shape: tuple
     pixel_size: float
-
-    def frequencies(self):
-        Py, Px = self.period_shape
-        p = self.pixel_size
-        return (self.ky0 + np.arange(self.ny)) / (Py * p), (self.kx0 + np.arange(self.nx)) / (Px * p)
 
 
 
