@@ -20,6 +20,11 @@ Charge: two batched chirp-z passes (`pushbroom._sampling.czt`) when a
 lattice vector lies along an image axis; otherwise finufft type 2
 (`pushbroom._sampling.sample_series`) on a few large blocks of the spectrum,
 summed (the NUFFT's memory is that of its block).
+
+Restored image: the zone fold when a lattice vector lies along an image axis
+(few classes of sub-bin modulation); for a rotated array the whole spectrum
+is kept and finufft type 1 runs from the folded frequencies, which measured
+faster there than the zone fold's low-rank expansion (docs/simulator.md).
 """
 
 from __future__ import annotations
