@@ -334,3 +334,13 @@ def test_guard_off_run_equals_the_spectrum_run(alpha, theta, pitch, spacing, bou
     assert q_run.dtype == dtype and rest_run.dtype == dtype and none is None
     assert _rel_rms(q_run, q) < tol and _rel_rms(rest_run, rest) < tol
     assert_allclose(q_only, q_run, rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("boundary", ["periodic", "reflect"])
+@pytest.mark.parametrize("H", [2, 3, 6, 7, 24, 25])
+def test_guard_off_rows_gathered_by_slices_are_the_indexed_rows(H, boundary):
+    """The slice runs that gather the transform's rows (ky mod H, or |ky|) pick exactly those rows."""
+    s = Sensor(2.0, 1.5, 1.5, 1.0, 1.5, 2.0, scan_angle=60)
+    coef = _guard_off._Coefficients(np.random.default_rng(H).normal(size=(H, 9)), s, boundary, 1.0, 0)
+    got = np.concatenate([coef.src[:, a:b:st] for a, b, st in coef.row_runs], axis=1)
+    assert_allclose(got, coef.src[:, coef.rows], rtol=0, atol=0)
