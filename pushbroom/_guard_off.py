@@ -257,11 +257,28 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
     if aligned is not None:
         G1 = np.ascontiguousarray(G1.T)               # points along B x lines along A
         kA = k0s[A] + np.arange(nA)
-        G1 *= _cis(np.outer(np.arange(nb_pts) * vec_b[A] / periods[A], kA), cdt)
+        _multiply_line_phases(G1, vec_b[A] / periods[A], kA)
         Q = czt(G1, axis=1, k0=k0s[A], t0=r0[A], step=vec_a[A], period=periods[A], n_out=na_pts).real
         del G1
         q = np.ascontiguousarray(Q if a_is_r1 else Q.T, dtype=rdt)
     return q, rest
+
+
+def _multiply_line_phases(G, delta, k, *, n0: int = 0, rows_per_table: int = 32):
+    """``G[n, j] *= exp(i 2 pi (n0 + n) delta k[j])`` in place, from two small exact tables.
+
+    ``n = R q + r``: the factor is ``T1[q, j] T2[r, j]`` with both tables
+    computed from phases reduced modulo one cycle (`_cis`), so each entry is
+    one complex product instead of one exponential (``R = rows_per_table``).
+    """
+    n = G.shape[0]
+    R = max(1, int(rows_per_table))
+    k = np.asarray(k, dtype=np.float64)
+    T2 = _cis(np.outer(np.arange(R) * delta, k), G.dtype)
+    for q0 in range(0, n, R):
+        q1 = min(n, q0 + R)
+        T1 = _cis((n0 + q0) * delta * k, G.dtype)
+        G[q0:q1] *= T2[: q1 - q0] * T1[None, :]
 
 
 def _nufft_charge(blocks, start, A, coef, r0, r1, r2, lines, detectors):

@@ -121,6 +121,24 @@ def czt(f, *, axis: int, k0: int, t0: float, step: float, period: float, n_out: 
     return out.reshape((n_out,) + f.shape[1:])
 
 
+#: Odd parts of the transform lengths `czt` picks (times a power of two):
+#: small products of 3, 5 and 7.  pocketfft's own next_fast_len also admits
+#: factors 11 and 13, which measured 10-20% slower per point here (5280 vs
+#: 5376, 9375 vs 9600 points, complex64, 2 workers).
+_ODD_PARTS = (1, 3, 5, 7, 9, 15, 21, 25, 27, 45, 75)
+
+
+def _fast_len(n: int) -> int:
+    """The smallest ``m 2^k >= n`` with ``m`` in `_ODD_PARTS`."""
+    best = None
+    for m in _ODD_PARTS:
+        L = m
+        while L < n:
+            L *= 2
+        best = L if best is None else min(best, L)
+    return best
+
+
 @functools.lru_cache(maxsize=8)
 def _chirps(K, n_out, k0, t0, beta, period, cdtype):
     """Length, pre- and post-chirps and the chirp's transform of one `czt` (cached: blocks reuse them)."""
@@ -128,7 +146,7 @@ def _chirps(K, n_out, k0, t0, beta, period, cdtype):
     n = np.arange(n_out, dtype=np.int64)
     pre = _cis((k0 + j) * (t0 / period) + 0.5 * beta * (j * j).astype(np.float64), cdtype)[:, None]
     post = _cis(0.5 * beta * (n * n).astype(np.float64) + k0 * beta * n.astype(np.float64), cdtype)[:, None]
-    L = sfft.next_fast_len(K + n_out - 1)
+    L = _fast_len(K + n_out - 1)
     lpos = np.arange(n_out, dtype=np.int64)
     lneg = np.arange(1, K, dtype=np.int64)
     h = np.zeros(L, cdtype)

@@ -46,6 +46,7 @@ import numpy as np
 
 from . import _fourier as fr
 from ._folding import AliasFold, _Layout, fold_axis
+from ._guard_off import _multiply_line_phases
 from ._lattice import (
     SimulationResult,
     _check_block_fits,
@@ -62,7 +63,6 @@ from ._spectrum import (
     HalfSpectrum,
     _apply_periodic_weights,
     _axis_aligned,
-    _cis,
     _transfer_factors,
     full_box,
     period_shape_for,
@@ -902,7 +902,7 @@ def _off_first_block(block, g, block_info=None):
 
 
 def _off_coefficients(slab, *, g: _OffGeometry, lo: int, hi: int):
-    """Stage 2: ``c = S H(w)`` on a slab of the half plane, exactly as `_guard_off._Coefficients.block`.
+    """Stage 2: ``c = S H(w)`` on a slab of the half plane, exactly as `_guard_off._Coefficients.lines`.
 
     A = 0: all ky by kx indices ``lo .. hi-1``; A = 1: ky indices ``lo .. hi-1``
     by all kx.  `slab` is stage 1's output on those columns (A = 0) or rows.
@@ -1063,8 +1063,7 @@ def _off_charge_rows(G1, *, g: _OffGeometry, n0: int):
     nA = G1.shape[1]
     na = g.points()[0]
     kA = g.k0s[A] + np.arange(nA)
-    n = n0 + np.arange(G1.shape[0])
-    G1 *= _cis(np.outer(n * vec_b[A] / g.periods[A], kA), g.cdt)
+    _multiply_line_phases(G1, vec_b[A] / g.periods[A], kA, n0=n0)
     Q = czt(G1, axis=1, k0=g.k0s[A], t0=g.origin[A], step=vec_a[A], period=g.periods[A], n_out=na).real
     rdt = fr._real_dtype(g.cdt)
     return np.ascontiguousarray(Q if a_is_r1 else Q.T, dtype=rdt)
