@@ -150,12 +150,16 @@ class _Coefficients:
             fy *= _apply_periodic_weights(view, self.ky[rsel], self.kx[csel], H, W, interior=False)
             if blk.dtype != self.cdt:
                 blk = blk.astype(self.cdt)
-        else:
+            view = blk.T if self.A == 0 else blk
+            view *= fy[:, None]
+        else:             # real DCT rows: the complex block is made by the first product
             fy *= self.py[rsel]
             fx *= self.px[csel]
-            blk = blk.astype(self.cdt)
-        view = blk.T if self.A == 0 else blk
-        view *= fy[:, None]
+            real = blk
+            blk = np.empty(real.shape, self.cdt)
+            view = blk.T if self.A == 0 else blk
+            np.multiply(real.T if self.A == 0 else real, fy[:, None], out=view)
+            del real
         view *= fx[None, :]
         for f in full:
             view *= f
