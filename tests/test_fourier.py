@@ -344,3 +344,29 @@ def test_guard_off_rows_gathered_by_slices_are_the_indexed_rows(H, boundary):
     coef = _guard_off._Coefficients(np.random.default_rng(H).normal(size=(H, 9)), s, boundary, 1.0, 0)
     got = np.concatenate([coef.src[:, a:b:st] for a, b, st in coef.row_runs], axis=1)
     assert_allclose(got, coef.src[:, coef.rows], rtol=0, atol=0)
+
+
+#: complex64 phase tables: two float32 roundings of a reduced angle (~4e-7 rad each).
+TOL_PHASE32 = 2e-6
+
+
+@pytest.mark.parametrize("dtype,tol", [(np.complex128, 1e-12), (np.complex64, TOL_PHASE32)])
+@pytest.mark.parametrize("n0", [0, 37])
+def test_line_phases_from_two_tables_are_the_exponentials(dtype, tol, n0):
+    G = np.ones((101, 23), dtype)
+    k = np.arange(-7, 16)
+    _guard_off._multiply_line_phases(G, 0.1234567891, k, n0=n0)
+    ref = np.exp(2j * np.pi * np.outer((n0 + np.arange(101)) * 0.1234567891, k))
+    assert G.dtype == dtype
+    assert np.abs(G - ref).max() < tol
+
+
+@pytest.mark.parametrize("n", [1, 2, 1000, 1025, 3230, 5278, 9372, 12001])
+def test_chirp_z_lengths_are_short_products_of_2_3_5_7(n):
+    L = _sampling._fast_len(n)
+    m = L
+    while m % 2 == 0:
+        m //= 2
+    assert L >= n and m in _sampling._ODD_PARTS
+    # no admissible length lies between n and L
+    assert not any(n <= odd * 2**e < L for odd in _sampling._ODD_PARTS for e in range(40))
