@@ -83,10 +83,14 @@ __all__ = ["AliasFold", "folded_grid_series", "fold_axis"]
 #: within its own rounding (~1e-7); 1e-15 is at float64 rounding.
 LOWRANK_TOL = {np.dtype(np.complex64): 1e-8, np.dtype(np.complex128): 1e-15}
 
-#: Classes of sub-bin modulation above which the low-rank expansion replaces
-#: the exact per-class pass (each class costs up to two real inverse FFTs,
-#: the expansion about ten for complex64 whatever the count).
-_MAX_EXACT_CLASSES = 6
+#: The exact per-class pass (a buffer of the cell's width per class of
+#: sub-bin modulation, up to two real inverse FFTs each) is used while its
+#: buffers hold at most this many times the period along A: with a lattice
+#: vector along A the classes are that vector's fold orders, each as wide as
+#: its stretch of the cell, so their widths add up to about one period
+#: whatever the pitch; a rotated array has a class per zone, each the width of
+#: the whole cell, and goes to the low-rank expansion.
+_MAX_EXACT_WIDTH = 2.0
 
 _AXPY = {np.dtype(np.complex64): _blas.caxpy, np.dtype(np.complex128): _blas.zaxpy}
 
@@ -218,7 +222,7 @@ class AliasFold:
         self.keys = sorted({self._class_key((a * self.w1 + b * self.w2)[self.A])[1]
                             for a in range(lo1, hi1 + 1) for b in range(lo2, hi2 + 1)})
         #: True when the sub-bin modulations along A are expanded in a real basis (many classes)
-        self.lowrank = len(self.keys) > _MAX_EXACT_CLASSES
+        self.lowrank = len(self.keys) * (2 * self.K + 1) > _MAX_EXACT_WIDTH * self.PA
         self.buffers = None
 
     def _allocate(self):

@@ -207,6 +207,7 @@ _FOLD_LATTICES = [
     ((29, 30), 0, 155, 2.3, 2.6),
     ((26, 31), 20, 60, 2.7, 3.3),      # rotated arrays
     ((31, 26), 137, 25, 2.2, 1.9),
+    ((90, 97), 0, 60, 13.7, 11.9),     # a long pitch: ten fold orders, all exact classes
 ]
 
 
@@ -271,8 +272,8 @@ def test_a_rotated_array_expands_its_modulations_and_an_aligned_one_does_not():
     spec = F.half_spectrum(img)
     aligned = F.AliasFold(spec, _fold_sensor(0, 60, 2.7, 3.3), origin=(0, 0), out_shape=img.shape, dtype=np.complex128)
     rotated = F.AliasFold(spec, _fold_sensor(20, 60, 2.7, 3.3), origin=(0, 0), out_shape=img.shape, dtype=np.complex128)
-    assert not aligned.lowrank and len(aligned.keys) <= 6
-    assert rotated.lowrank and len(rotated.keys) > 6
+    assert not aligned.lowrank and rotated.lowrank
+    assert len(rotated.keys) > 3 * len(aligned.keys)
 
 
 def test_fold_method_errors():
