@@ -57,6 +57,48 @@ __all__ = ["run"]
 _NUFFT_BLOCK = 1 << 24
 
 
+def weighted_block(raw, transposed: bool, ky, kx, *, shape, periodic: bool, sensor: Sensor, period,
+                   pixel_size: float, dtype):
+    """``c = S H(w)`` from a block of the image's transform at rows `ky` and columns `kx`.
+
+    `raw` holds the 2-D transform's values (``rfft2`` for periodic, DCT-II
+    for reflect, already gathered at ``ky mod H`` or ``|ky|``), as
+    ``(ky, kx)`` or, with `transposed`, ``(kx, ky)``; the result has the same
+    layout (the periodic block is weighted in place).  The half-plane
+    weights and the separable factors of H (phases, sincs along an axis, the
+    reflect phases) are applied as one vector per axis, only the rest in 2-D.
+    """
+    H, W = shape
+    Py, Px = period
+    cdt = np.dtype(dtype)
+    ky, kx = np.asarray(ky), np.asarray(kx)
+    fy = np.ones(ky.size, cdt)
+    fx = np.ones(kx.size, cdt)
+    full = []
+    for f in _transfer_factors(sensor, ky / (Py * pixel_size), kx / (Px * pixel_size), guard=False, dtype=cdt):
+        if f.shape[1] == 1:
+            fy *= f[:, 0]
+        elif f.shape[0] == 1:
+            fx *= f[0]
+        else:
+            full.append(f)
+    if periodic:
+        blk = raw if raw.dtype == cdt else raw.astype(cdt)
+        view = blk.T if transposed else blk          # (ky, kx) view of the block
+        fy *= _apply_periodic_weights(view, ky, kx, H, W, interior=False)
+        view *= fy[:, None]
+    else:             # real DCT rows: the complex block is made by the first product
+        fy *= np.exp(1j * np.pi * ky / (2 * H)).astype(cdt)
+        fx *= (np.exp(1j * np.pi * kx / (2 * W)) * np.where(kx > 0, 2.0, 1.0) / (4 * H * W)).astype(cdt)
+        blk = np.empty(raw.shape, cdt)
+        view = blk.T if transposed else blk
+        np.multiply(raw.T if transposed else raw, fy[:, None], out=view)
+    view *= fx[None, :]
+    for f in full:
+        view *= f
+    return blk
+
+
 class _Coefficients:
     """``c_k = S_k H(w_k)`` of the guard-off run, made on demand by blocks of lines along axis `A`.
 
@@ -79,8 +121,6 @@ class _Coefficients:
         Py, Px = self.period
         self.ky = fb.ky0 + np.arange(fb.ny)
         self.kx = fb.kx0 + np.arange(fb.nx)
-        self.wy = self.ky / (Py * self.p)
-        self.wx = self.kx / (Px * self.p)
         self.shape = (H, W)
         self.periodic = boundary == "periodic"
         if self.periodic:
@@ -97,8 +137,6 @@ class _Coefficients:
                 self.src = sfft.dct(t, type=2, axis=1, overwrite_x=True, workers=WORKERS)
             else:          # (|ky|, kx)
                 self.src = sfft.dctn(img, type=2, workers=WORKERS)
-            self.py = np.exp(1j * np.pi * self.ky / (2 * H)).astype(self.cdt)
-            self.px = (np.exp(1j * np.pi * self.kx / (2 * W)) * np.where(self.kx > 0, 2.0, 1.0) / (4 * H * W)).astype(self.cdt)
 
     @property
     def row_runs(self):
@@ -124,7 +162,6 @@ class _Coefficients:
 
     def lines(self, a0: int, a1: int) -> np.ndarray:
         """Lines ``a0 .. a1-1`` along A: ``(a1 - a0, n_B)``, contiguous (``(kx, ky)`` for A = 0)."""
-        H, W = self.shape
         sl = slice(a0, a1)
         if self.A == 0:
             src = self.src[sl]
@@ -133,37 +170,9 @@ class _Coefficients:
         else:
             blk = self.src[self.rows[sl]]
             rsel, csel = sl, slice(None)
-        # the separable factors (phases, sincs along an axis, the reflect
-        # phases) as one vector per axis; only the rest is applied in 2-D
-        fy = np.ones(self.ky[rsel].size, self.cdt)
-        fx = np.ones(self.kx[csel].size, self.cdt)
-        full = []
-        for f in _transfer_factors(self.sensor, self.wy[rsel], self.wx[csel], guard=False, dtype=self.cdt):
-            if f.shape[1] == 1:
-                fy *= f[:, 0]
-            elif f.shape[0] == 1:
-                fx *= f[0]
-            else:
-                full.append(f)
-        if self.periodic:
-            view = blk.T if self.A == 0 else blk          # (ky, kx) view of the block
-            fy *= _apply_periodic_weights(view, self.ky[rsel], self.kx[csel], H, W, interior=False)
-            if blk.dtype != self.cdt:
-                blk = blk.astype(self.cdt)
-            view = blk.T if self.A == 0 else blk
-            view *= fy[:, None]
-        else:             # real DCT rows: the complex block is made by the first product
-            fy *= self.py[rsel]
-            fx *= self.px[csel]
-            real = blk
-            blk = np.empty(real.shape, self.cdt)
-            view = blk.T if self.A == 0 else blk
-            np.multiply(real.T if self.A == 0 else real, fy[:, None], out=view)
-            del real
-        view *= fx[None, :]
-        for f in full:
-            view *= f
-        return blk
+        return weighted_block(blk, self.A == 0, self.ky[rsel], self.kx[csel], shape=self.shape,
+                              periodic=self.periodic, sensor=self.sensor, period=self.period,
+                              pixel_size=self.p, dtype=self.cdt)
 
     def release(self):
         self.src = None

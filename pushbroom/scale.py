@@ -46,7 +46,7 @@ import numpy as np
 
 from . import _fourier as fr
 from ._folding import AliasFold, _Layout, fold_axis
-from ._guard_off import _multiply_line_phases
+from ._guard_off import _multiply_line_phases, weighted_block
 from ._lattice import (
     SimulationResult,
     _check_block_fits,
@@ -61,9 +61,7 @@ from ._lattice import (
 from ._sampling import czt, sample_series
 from ._spectrum import (
     HalfSpectrum,
-    _apply_periodic_weights,
     _axis_aligned,
-    _transfer_factors,
     full_box,
     period_shape_for,
 )
@@ -920,23 +918,15 @@ def _off_coefficients(slab, *, g: _OffGeometry, lo: int, hi: int):
         if periodic:
             blk = sfft.fft(slab, axis=0, workers=fr.WORKERS)[np.mod(ky, H)]
         else:
-            blk = sfft.dct(slab, type=2, axis=0, workers=fr.WORKERS)[np.abs(ky)].astype(cdt)
+            blk = sfft.dct(slab, type=2, axis=0, workers=fr.WORKERS)[np.abs(ky)]
     else:
         ky = ky[lo:hi]
         if periodic:
             blk = np.ascontiguousarray(sfft.fft(slab, axis=1, workers=fr.WORKERS)[:, : W // 2 + 1])
         else:
-            blk = sfft.dct(slab, type=2, axis=1, workers=fr.WORKERS).astype(cdt)
-    if periodic:
-        blk = blk.astype(cdt, copy=False)
-        _apply_periodic_weights(blk, ky, kx, H, W)
-    else:
-        blk *= np.exp(1j * np.pi * ky / (2 * H)).astype(cdt)[:, None]
-        blk *= (np.exp(1j * np.pi * kx / (2 * W)) * np.where(kx > 0, 2.0, 1.0) / (4 * H * W)).astype(cdt)[None, :]
-    Py, Px = g.period
-    for f in _transfer_factors(g.sensor, ky / (Py * g.p), kx / (Px * g.p), guard=False, dtype=cdt):
-        blk *= f
-    return blk
+            blk = sfft.dct(slab, type=2, axis=1, workers=fr.WORKERS)
+    return weighted_block(blk, False, ky, kx, shape=(H, W), periodic=periodic, sensor=g.sensor,
+                          period=g.period, pixel_size=g.p, dtype=cdt)
 
 
 def _fold_plan(fold, g: _OffGeometry, lo: int, hi: int, rc: int):
