@@ -268,13 +268,23 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
     elif fold is not None:
         rest = fold.result()
     if aligned is not None:
-        G1 = np.ascontiguousarray(G1.T)               # points along B x lines along A
-        kA = k0s[A] + np.arange(nA)
-        _multiply_line_phases(G1, vec_b[A] / periods[A], kA)
-        Q = czt(G1, axis=1, k0=k0s[A], t0=r0[A], step=vec_a[A], period=periods[A], n_out=na_pts).real
-        del G1
-        q = np.ascontiguousarray(Q if a_is_r1 else Q.T, dtype=rdt)
+        q = charge_rows(np.ascontiguousarray(G1.T), aligned=aligned, A=A, k0=k0s[A], origin=r0,
+                        periods=periods, n_out=na_pts, rdtype=rdt)
     return q, rest
+
+
+def charge_rows(G1, *, aligned, A: int, k0: int, origin, periods, n_out: int, rdtype, n0: int = 0):
+    """The charge's second pass for first-pass rows ``n0 ..`` (points along r_b x lines along A).
+
+    The phase ``exp(i 2 pi n r_bA k_A / P_A)`` of each row, then the chirp-z
+    along the aligned vector to its `n_out` points; ``(lines, detectors)``
+    rows of the charge (transposed when the aligned vector is r2).
+    """
+    vec_a, vec_b, a_is_r1 = aligned
+    kA = k0 + np.arange(G1.shape[1])
+    _multiply_line_phases(G1, vec_b[A] / periods[A], kA, n0=n0)
+    Q = czt(G1, axis=1, k0=k0, t0=origin[A], step=vec_a[A], period=periods[A], n_out=n_out).real
+    return np.ascontiguousarray(Q if a_is_r1 else Q.T, dtype=rdtype)
 
 
 def _multiply_line_phases(G, delta, k, *, n0: int = 0, rows_per_table: int = 32):

@@ -46,7 +46,7 @@ import numpy as np
 
 from . import _fourier as fr
 from ._folding import AliasFold, _Layout, fold_axis
-from ._guard_off import _multiply_line_phases, weighted_block
+from ._guard_off import charge_rows, weighted_block
 from ._lattice import (
     SimulationResult,
     _check_block_fits,
@@ -1047,16 +1047,8 @@ def _off_restored_rows(fold, *bufs, b0: int, b1: int, keys):
 
 def _off_charge_rows(G1, *, g: _OffGeometry, n0: int):
     """Charge pass 2 for first-pass rows ``n0 ..``: the phase along A and the chirp-z along the aligned vector."""
-    vec_a, vec_b, a_is_r1 = g.aligned
-    A = g.A
-    G1 = np.array(G1, dtype=g.cdt)
-    nA = G1.shape[1]
-    na = g.points()[0]
-    kA = g.k0s[A] + np.arange(nA)
-    _multiply_line_phases(G1, vec_b[A] / g.periods[A], kA, n0=n0)
-    Q = czt(G1, axis=1, k0=g.k0s[A], t0=g.origin[A], step=vec_a[A], period=g.periods[A], n_out=na).real
-    rdt = fr._real_dtype(g.cdt)
-    return np.ascontiguousarray(Q if a_is_r1 else Q.T, dtype=rdt)
+    return charge_rows(np.array(G1, dtype=g.cdt), aligned=g.aligned, A=g.A, k0=g.k0s[g.A], origin=g.origin,
+                       periods=g.periods, n_out=g.points()[0], rdtype=fr._real_dtype(g.cdt), n0=n0)
 
 
 def _add_all(*qs):
