@@ -33,7 +33,8 @@ import numpy as np
 import scipy.fft as sfft
 
 from ._folding import AliasFold, _folded_nufft, _Layout, fold_axis
-from ._sampling import czt, sample_series
+from ._sampling import StreamedSampler, czt, sample_series
+from ._spread_fold import SpreadFold
 from ._spectrum import (
     _BLOCK_ELEMENTS,
     WORKERS,
@@ -51,10 +52,10 @@ from .sensor import Sensor
 
 __all__ = ["run"]
 
-#: Coefficients per finufft call on a rotated lattice: the NUFFT interpolates
-#: every lattice point once per call, so few large calls; its own memory is
-#: about 40 bytes per coefficient (complex128 modes and fine grid).
-_NUFFT_BLOCK = 1 << 24
+#: Coefficients per finufft execution of the charge on a rotated lattice:
+#: each execution interpolates every lattice point, so few large ones; its
+#: memory is about 40 bytes per coefficient (complex128 modes and fine grid).
+_NUFFT_BLOCK = 1 << 22
 
 
 def weighted_block(raw, transposed: bool, ky, kx, *, shape, periodic: bool, sensor: Sensor, period,
@@ -225,16 +226,21 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
     fold = AliasFold(layout, sensor, origin=r0, out_shape=(H, W), dtype=cdt, axis=A) if restored else None
     # a rotated array: the zones' modulations along A are many, and finufft
     # type 1 from the whole spectrum is faster (docs/simulator.md)
-    whole = np.empty((coef.box.ny, coef.box.nx), cdt) if fold is not None and fold.lowrank else None
-    if whole is not None:
-        fold = None
+    whole = None
+    if fold is not None and fold.lowrank:
+        if cdt == np.complex64:     # float32: zone-wise spreading (docs/simulator.md)
+            fold = SpreadFold(layout, sensor, origin=r0, out_shape=(H, W), dtype=cdt, axis=A)
+        else:                       # float64: finufft type 1 from the whole spectrum at 1e-12
+            whole = np.empty((coef.box.ny, coef.box.nx), cdt)
+            fold = None
     if aligned is not None:
         vec_a, vec_b, a_is_r1 = aligned
         na_pts, nb_pts = (detectors, lines) if a_is_r1 else (lines, detectors)
         G1 = np.empty((nA, nb_pts), cdt)        # first pass: lines along A x points along B
-    else:
-        q = np.zeros((lines, detectors), rdt)
-        pending, pending_size, pending_start = [], 0, 0
+    elif whole is None:
+        sampler = StreamedSampler(ky0=coef.box.ky0, ny=coef.box.ny, kx0=coef.box.kx0, period_shape=coef.period,
+                                  pixel_size=p, origin=r0, r1=r1, r2=r2, lines=lines, detectors=detectors,
+                                  block_cols=_nufft_block_cols(coef.box.ny, coef.box.nx), dtype=cdt)
     step = max(1, _BLOCK_ELEMENTS // max(1, nB))
     for a0 in range(0, nA, step):
         a1 = min(nA, a0 + step)
@@ -250,15 +256,13 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
         if aligned is not None:
             G1[a0:a1] = czt(blk, axis=1, k0=k0s[B], t0=r0[B], step=vec_b[B], period=periods[B], n_out=nb_pts)
         elif whole is None:
-            pending.append(np.ascontiguousarray(view))
-            pending_size += blk.size
-            if pending_size >= _NUFFT_BLOCK or a1 == nA:
-                q += _nufft_charge(pending, pending_start, A, coef, r0, r1, r2, lines, detectors)
-                pending, pending_size, pending_start = [], 0, a1
+            sampler.add(view)
         if fold is not None:
             fold.add(blk)
         del blk, view
     rest = None
+    if aligned is None and whole is None:
+        q = sampler.result()
     if whole is not None:
         spec = HalfSpectrum(whole, coef.box.ky0, coef.box.kx0, coef.period, coef.p)
         if aligned is None:
@@ -304,11 +308,7 @@ def _multiply_line_phases(G, delta, k, *, n0: int = 0, rows_per_table: int = 32)
         G[q0:q1] *= T2[: q1 - q0] * T1[None, :]
 
 
-def _nufft_charge(blocks, start, A, coef, r0, r1, r2, lines, detectors):
-    """The charge of a run of consecutive line blocks (finufft type 2)."""
-    S = np.concatenate(blocks, axis=1 if A == 0 else 0)
-    if A == 0:
-        spec = HalfSpectrum(S, coef.box.ky0, coef.box.kx0 + start, coef.period, coef.p)
-    else:
-        spec = HalfSpectrum(S, coef.box.ky0 + start, coef.box.kx0, coef.period, coef.p)
-    return sample_series(spec, origin=r0, r1=r1, r2=r2, lines=lines, detectors=detectors, method="nufft")
+def _nufft_block_cols(ny: int, nx: int) -> int:
+    """Columns per finufft execution of the rotated charge: at most `_NUFFT_BLOCK` coefficients."""
+    blocks = -(-ny * nx // _NUFFT_BLOCK)
+    return -(-nx // blocks)

@@ -30,7 +30,7 @@ from ._spectrum import (
     _wrap_rows,
 )
 
-__all__ = ["czt", "sample_series", "NUFFT_OPTS"]
+__all__ = ["czt", "sample_series", "NUFFT_OPTS", "StreamedSampler"]
 
 #: finufft settings per coefficient dtype: ``(eps, upsampfac)``.  finufft
 #: always runs in double precision: in single precision the points carry a
@@ -283,3 +283,83 @@ def _sample_nufft(spec: HalfSpectrum, r0, r1, r2, lines, detectors):
     c = finufft.nufft2d2(2 * np.pi * ty, 2 * np.pi * tx, f, eps=eps, isign=1, modeord=0, upsampfac=up)
     del f
     return np.ascontiguousarray((c * shift).real.reshape(lines, detectors), dtype=rdtype)
+
+
+class StreamedSampler:
+    """finufft type 2 at the lattice points, fed with consecutive blocks of columns (``k_x``).
+
+    The same sum as `sample_series` (NUFFT path) for a spectrum that arrives
+    in column blocks: the columns are gathered into blocks of `block_cols`
+    (complex128), and each full block is one execution of a single finufft
+    plan (points set once), its offset ``k_x0`` a phase per point.  Memory:
+    one block and its fine grid, not the whole spectrum.
+
+    Parameters
+    ----------
+    ky0, ny : int
+        Rows of every block (``k_y = ky0 .. ky0 + ny - 1``).
+    kx0 : int
+        ``k_x`` of the first column fed.
+    period_shape, pixel_size
+        As in `HalfSpectrum`.
+    origin, r1, r2, lines, detectors
+        The lattice block, as in `sample_series`.
+    block_cols : int
+    dtype : complex64 or complex128
+        Precision of the coefficients (the NUFFT runs in double precision
+        at `NUFFT_OPTS`).
+    """
+
+    def __init__(self, *, ky0, ny, kx0, period_shape, pixel_size, origin, r1, r2, lines, detectors,
+                 block_cols, dtype):
+        import finufft
+
+        Py, Px = period_shape
+        p = float(pixel_size)
+        r0 = np.asarray(origin, dtype=float)
+        m = np.arange(detectors)
+        n = np.arange(lines)[:, None]
+        self.ty = _frac((r0[1] + m * r1[1] + n * r2[1]) / (Py * p)).ravel()
+        self.tx = _frac((r0[0] + m * r1[0] + n * r2[0]) / (Px * p)).ravel()
+        self.shape = (lines, detectors)
+        self.cdt = np.dtype(dtype)
+        self.ky0, self.ny = int(ky0), int(ny)
+        self.bc = max(1, int(block_cols))
+        self.next_kx = self.block_kx = int(kx0)
+        self.buf = np.zeros((self.ny, self.bc), np.complex128)
+        self.fill = 0
+        self.q = np.zeros(self.ty.size, np.float64)
+        eps, up = NUFFT_OPTS[self.cdt]
+        self.plan = finufft.Plan(2, (self.ny, self.bc), eps=eps, isign=1, modeord=0, upsampfac=up)
+        self.plan.setpts(2 * np.pi * self.ty, 2 * np.pi * self.tx)
+
+    def add(self, cols):
+        """Feed the next columns: ``cols[j, l]`` is row ``ky0 + j``, column ``next_kx + l``."""
+        cols = np.asarray(cols)
+        c0 = 0
+        while c0 < cols.shape[1]:
+            take = min(self.bc - self.fill, cols.shape[1] - c0)
+            self.buf[:, self.fill : self.fill + take] = cols[:, c0 : c0 + take]
+            self.fill += take
+            c0 += take
+            if self.fill == self.bc:
+                self._execute()
+        self.next_kx += cols.shape[1]
+
+    def _execute(self):
+        if self.fill < self.bc:
+            self.buf[:, self.fill :] = 0
+        c = self.plan.execute(self.buf)
+        sy = self.ky0 + self.ny // 2
+        sx = self.block_kx + self.bc // 2
+        c *= _cis(sy * self.ty + sx * self.tx, np.complex128)
+        self.q += c.real
+        self.block_kx += self.bc
+        self.fill = 0
+
+    def result(self):
+        """The samples ``(lines, detectors)`` (float32 for complex64 coefficients)."""
+        if self.fill:
+            self._execute()
+        self.buf = self.plan = None
+        return np.ascontiguousarray(self.q.reshape(self.shape), dtype=_real_dtype(self.cdt))

@@ -7,6 +7,7 @@ from numpy.testing import assert_allclose
 from pushbroom import Sensor, theory
 from pushbroom import _fourier as F
 from pushbroom import _folding, _guard_off, _sampling, _spectrum
+from pushbroom._spread_fold import SpreadFold
 
 #: Direct sums and FFT-based evaluation agree to rounding in float64; the
 #: sums here have < 1e3 terms of order one, so 1e-11 relative leaves margin.
@@ -264,6 +265,72 @@ def test_zone_fold_in_float32_is_within_float32_rounding_of_float64(boundary, sh
         out[dtype] = F.folded_grid_series(spec, s, origin=(0.4, 1.1), out_shape=shape, method="zones")
     assert out[np.float32].dtype == np.float32
     assert _rel_rms(out[np.float32], out[np.float64]) < TOL32_VS_64
+
+
+#: The spread fold in complex128 at a 1e-12 kernel tolerance against the
+#: exact zone fold: the kernel, its transform and the pruned transforms are
+#: exact to the tolerance (the float32 runs test the float32 budget).
+TOL_SPREAD64 = 1e-10
+
+
+def _spread(spec, s, dtype, **kw):
+    fold = SpreadFold(spec, s, dtype=dtype, **kw)
+    step = 7                                      # several blocks of lines
+    S = spec.coeffs
+    for a0 in range(0, fold.nA, step):
+        a1 = min(fold.nA, a0 + step)
+        fold.add(np.ascontiguousarray(S[:, a0:a1].T) if fold.A == 0 else S[a0:a1])
+    return fold.result()
+
+
+@pytest.mark.parametrize("boundary", ["periodic", "reflect"])
+@pytest.mark.parametrize("shape,alpha,theta,pitch,spacing", [_FOLD_LATTICES[8], _FOLD_LATTICES[9],
+                                                             ((24, 36), 20, 60, 2.7, 3.3),
+                                                             ((27, 33), 200, 110, 3.1, 2.3),
+                                                             ((96, 110), 20, 75, 2.7, 3.3)])
+def test_spread_fold_of_a_rotated_array_is_the_zone_fold(boundary, shape, alpha, theta, pitch, spacing, monkeypatch):
+    """`SpreadFold` against `AliasFold` (exact): complex128 at a tight kernel, complex64 at its own."""
+    s = _fold_sensor(alpha, theta, pitch, spacing)
+    img = np.random.default_rng(16).normal(size=shape)
+    kw = dict(origin=(1.3, 2.7), out_shape=shape)
+    spec = F.apply_transfer(F.half_spectrum(img, boundary=boundary), s, guard=False)
+    exact = F.folded_grid_series(spec, s, method="zones", **kw)
+    assert _rel_rms(_spread(spec, s, np.complex128, eps=1e-12, **kw), exact) < TOL_SPREAD64
+    spec32 = F.apply_transfer(F.half_spectrum(img.astype(np.float32), boundary=boundary), s, guard=False)
+    got = _spread(spec32, s, np.complex64, **kw)
+    assert got.dtype == np.float32 and _rel_rms(got, exact) < TOL32_VS_64
+
+
+@pytest.mark.parametrize("period", [24, 25, 27, 36])
+def test_spread_kernel_transform_is_its_fourier_integral(period):
+    """The deconvolution factors against a fine trapezoid sum of the kernel (odd and even periods)."""
+    from pushbroom._spread_fold import _FineAxis
+
+    for eps in (1e-7, 1e-12):
+        fa = _FineAxis(period, 5, period, eps)
+        z = np.linspace(-fa.w / 2, fa.w / 2, 20001)
+        nu = (np.arange(period) - fa.shift) / fa.M
+        ref = np.trapezoid(fa.phi(z)[None, :] * np.cos(2 * np.pi * np.outer(nu, z)), z, axis=1)
+        assert_allclose(fa.deconv, ref, rtol=1e-7)
+
+
+@pytest.mark.parametrize("dtype,tol", [(np.complex128, 1e-11), (np.complex64, 2e-6)])
+@pytest.mark.parametrize("block_cols", [1, 4, 5, 100])
+def test_streamed_sampler_is_the_whole_spectrum_nufft(block_cols, dtype, tol):
+    """Column blocks of any size (a last partial one too) give the one-call finufft charge."""
+    s = _fold_sensor(20, 75, 2.7, 3.3)
+    img = np.random.default_rng(17).normal(size=(23, 26))
+    spec = F.apply_transfer(F.half_spectrum(img), s, guard=False)
+    S = spec.coeffs.astype(dtype)
+    r1, r2 = s.lattice_vectors
+    kw = dict(origin=(0.6, 1.7), r1=r1, r2=r2, lines=4, detectors=5)
+    ref = F.sample_series(spec, method="nufft", **kw)
+    smp = _sampling.StreamedSampler(ky0=spec.ky0, ny=S.shape[0], kx0=spec.kx0, period_shape=spec.period_shape,
+                                    pixel_size=spec.pixel_size, block_cols=block_cols, dtype=dtype, **kw)
+    for c0 in range(0, S.shape[1], 3):
+        smp.add(S[:, c0 : c0 + 3])
+    got = smp.result()
+    assert got.dtype == _spectrum._real_dtype(dtype) and _rel_rms(got, ref) < tol
 
 
 def test_a_rotated_array_expands_its_modulations_and_an_aligned_one_does_not():

@@ -1,0 +1,320 @@
+"""The guard-off restored image of a rotated array, by zone-wise separable spreading.
+
+`pushbroom._folding.AliasFold` moves every zone of the half plane (one alias
+order ``(p, q)``, one reciprocal-lattice shift ``g``) to the cell exactly, with
+one class of sub-bin modulation per zone.  For a rotated array every zone
+has its own sub-bin shift along both axes, and the classes are many.  This
+module evaluates the same series
+
+    R(r) = Re sum_k c_k exp(i 2 pi w_k . r0) exp(i 2 pi w'_k . (r - r0))
+
+(docs/theory.md sec. 6) as a non-uniform inverse DFT whose points are the
+folded frequencies ``w'_k``, with the one structure that general NUFFT codes
+cannot use: inside a zone the folded frequencies are a *uniform* grid (the
+input's bins) shifted by one sub-bin offset.  Each zone is spread onto a grid
+of the cell ``sigma = 2`` times finer than the bins, with the "exponential of
+semicircle" kernel
+
+    phi(z) = exp(beta (sqrt(1 - (2 z / w)^2) - 1)),  |z| < w / 2,
+
+separably: along B within each line, then along A across lines.  Because the
+points of a zone are uniformly spaced, a block of ``b`` of them always has the
+same weight matrix (up to a shift of ``2 b`` fine bins), so the spreading is a
+few large matrix products (BLAS) and overlap-adds, not a loop over points.
+Only the cell's part of the fine grid is stored; a pruned inverse FFT along
+B, a real one along A and a division by the kernel's Fourier transform give
+``R`` on the input grid (outputs centred, so that the kernel's transform is
+used only where it is large).
+
+Accuracy: the kernel width ``w`` and ``beta`` follow the usual rules for the
+exponential-of-semicircle kernel at tolerance ``eps`` (``w = ceil(-ln eps /
+(pi sqrt(1 - 1/sigma)))``, ``beta = 0.97 pi (1 - 1/(2 sigma)) w``).  With
+``eps = 1e-7`` (w = 8) the complex64 result is within float32 rounding of the
+exact one (measured 1e-7 to 3e-7 relative RMS); complex128 reaches 2e-12 at
+``eps = 1e-12``.  `pushbroom._guard_off` uses it for complex64 (float32
+images); float64 keeps finufft type 1 at 1e-12.
+"""
+
+from __future__ import annotations
+
+import cmath
+import math
+from collections import defaultdict
+
+import numpy as np
+import scipy.fft as sfft
+
+from ._folding import AliasFold
+from ._spectrum import WORKERS, _cis, _frac
+
+__all__ = ["SpreadFold"]
+
+#: Spreading tolerance for complex64 coefficients: the kernel's relative
+#: error, below the float32 rounding of the result (~1e-7 relative RMS).
+SPREAD_EPS = 1e-7
+
+#: Oversampling of the fine grid.  The kernel's transform falls to 36% of its
+#: peak at the output's edge for sigma = 2 (to 0.4% for sigma = 5/4): dividing
+#: by it multiplies the rounding of the fine grid, so sigma = 5/4 would leave
+#: complex64 at 9e-5 relative RMS (2.6e-7 with 2) and complex128 at 3e-10.
+SIGMA = 2
+
+#: Points per block of the spreading products (along B and along A): larger
+#: blocks mean fewer, larger products with more zeros.
+_BLOCK_B = 16
+_BLOCK_A = 8
+
+#: Lines per spreading chunk: a zone's lines are spread in chunks whose
+#: bounding box along B is tight (a zone's edges are slanted).
+_CHUNK_LINES = 48
+
+
+class _FineAxis:
+    """The oversampled grid along one axis: kernel, stored range, output map."""
+
+    def __init__(self, period: int, K: int, n_out: int, eps: float):
+        s = self.sigma = SIGMA
+        self.M = period * SIGMA
+        self.w = int(math.ceil(-math.log(eps) / (math.pi * math.sqrt(1.0 - 1.0 / s))))
+        self.beta = 0.97 * math.pi * (1.0 - 1.0 / (2.0 * s)) * self.w
+        # folded positions lie in [-K, K] bins: fine indices lo .. lo + n - 1
+        self.lo = int(math.floor(-K * s - self.w / 2.0))
+        self.n = int(math.ceil(K * s + self.w / 2.0)) - self.lo + 1
+        # outputs t = 0 .. n_out - 1 are evaluated at t' = t - shift (centred)
+        self.shift = n_out // 2
+        tc = np.arange(n_out) - self.shift
+        self.out_index = np.mod(tc, self.M)
+        self.deconv = self._ft(tc / self.M)
+        self.period = period
+        # room past the cell for the zero tails of the last spreading blocks
+        self.slack = 3 * SIGMA * max(_BLOCK_A, _BLOCK_B) + self.w + 2
+
+    def phi(self, z):
+        z = np.asarray(z, dtype=np.float64)
+        x = 2.0 * z / self.w
+        inside = np.abs(x) < 1.0
+        return np.where(inside, np.exp(self.beta * (np.sqrt(np.clip(1.0 - x * x, 0.0, None)) - 1.0)), 0.0)
+
+    def _ft(self, nu):
+        """``int phi(z) exp(i 2 pi z nu) dz`` (real, even) by Gauss-Legendre quadrature."""
+        x, wt = np.polynomial.legendre.leggauss(2 * self.w + 40)
+        z = 0.25 * self.w * (x + 1.0)               # [0, w/2]
+        f = self.phi(z) * wt * (0.25 * self.w)
+        return 2.0 * (np.cos(2 * np.pi * np.outer(nu, z)) @ f)
+
+    def span(self, n: int, b: int) -> int:
+        """Fine bins that `_spread_rows` writes for `n` points in blocks of `b` (block tails included)."""
+        step = SIGMA * b
+        nf = int(math.ceil(SIGMA * (b - 1) + self.w)) + 1
+        return (-(-n // b) + -(-nf // step)) * step
+
+    def block_matrix(self, u0: float, b: int):
+        """Weights of a block of `b` uniform points ``u = u0 + sigma s``, ``s < b``.
+
+        Returns ``(f0, S)``: ``S[s, f]`` is the weight of point ``s`` on fine
+        index ``f0 + f``.  The next block (``u0 + sigma b``) has the same
+        weights shifted by ``step = sigma b`` fine indices (an integer).
+        """
+        w = self.w
+        f0 = int(math.floor(u0 - w / 2.0)) + 1
+        nf = int(math.floor(u0 + self.sigma * (b - 1) + w / 2.0)) - f0 + 1
+        z = f0 + np.arange(nf)[None, :] - (u0 + self.sigma * np.arange(b))[:, None]
+        return f0, self.phi(z)
+
+
+def _spread_rows(dst, row0: int, src, fine: _FineAxis, u0: float, b: int):
+    """Add the points ``src[s]`` (rows, real) at fine positions ``u0 + sigma s`` into ``dst``.
+
+    ``dst[f - row0]`` is fine index ``f``; `dst` has room for the trailing
+    zero rows of the last block.  In blocks of `b` points: one batched
+    product with the block's weight matrix (the same for every block), then
+    an overlap-add of the blocks, which lie ``step = sigma b`` rows apart.
+    """
+    n = src.shape[0]
+    nblk = -(-n // b)
+    if nblk * b != n:
+        src = np.concatenate([src, np.zeros((nblk * b - n,) + src.shape[1:], src.dtype)])
+    f0, S = fine.block_matrix(u0, b)
+    step = SIGMA * b
+    nf = S.shape[1]
+    tail = src.shape[1:]
+    R = (S.T.astype(src.dtype) @ src.reshape(nblk, b, -1)).reshape((nblk, nf) + tail)
+    start = f0 - row0
+    if start < 0 or start + (nblk + -(-nf // step)) * step > dst.shape[0]:
+        raise AssertionError("folded bin outside the cell")   # the cell lies in [-K, K]
+    for d in range(-(-nf // step)):
+        part = R[:, d * step : (d + 1) * step]
+        pw = part.shape[1]
+        view = dst[start + d * step : start + (d + nblk) * step].reshape((nblk, step) + tail)
+        view[:, :pw] += part
+
+
+class SpreadFold(AliasFold):
+    """`AliasFold`'s zones, spread onto an oversampled cell grid (complex64; see the module docstring).
+
+    Same parameters and use as `AliasFold` (`add` consecutive blocks of
+    lines, then `result`).
+    """
+
+    def __init__(self, layout, sensor, *, origin, out_shape, dtype, axis=None, eps: float = SPREAD_EPS):
+        super().__init__(layout, sensor, origin=origin, out_shape=out_shape, dtype=dtype, axis=axis)
+        A, B = self.A, self.B
+        extB = 0.5 * (abs(self.w1[B]) + abs(self.w2[B]))
+        KB = int(math.ceil(extB * self.PB * self.p)) + 1
+        self.fa = _FineAxis(self.PA, self.K, self.nA_out, eps)
+        self.fb = _FineAxis(self.PB, KB, self.nB_out, eps)
+        self.F = None
+        # centring phases exp(i 2 pi k shift / P), exact from integer arithmetic
+        kA = self.kA0 + np.arange(self.nA)
+        kB = self.kB0 + np.arange(self.nB)
+        self._rowvec = _cis(np.mod(kA * self.fa.shift, self.PA) / self.PA, self.cdt)
+        self._colvec = _cis(np.mod(kB * self.fb.shift, self.PB) / self.PB, self.cdt)
+
+    def _setup_classes(self):      # no classes: every zone is spread
+        self.keys, self.lowrank, self.buffers = [], False, None
+
+    # ---------------------------------------------------------------- spreading
+    def add(self, T):
+        T = np.asarray(T)
+        i0 = self.next_line
+        if T.shape[1] != self.nB or i0 + T.shape[0] > self.nA:
+            raise ValueError(f"block of shape {T.shape} does not fit lines {i0}..{i0 + T.shape[0] - 1} "
+                             f"of {self.nA} x {self.nB}")
+        self.next_line = i0 + T.shape[0]
+        if T.shape[0] == 0:
+            return
+        if self.F is None:      # the cell's fine grid, real and imaginary parts, with room for block tails
+            self.F = np.zeros((self.fa.n + self.fa.slack, self.fb.n + self.fb.slack), self.cdt)
+        pieces, scale, mirror = self._plan(np.arange(i0, i0 + T.shape[0]))
+        for z in set(pieces) | set(mirror):
+            rows = defaultdict(lambda: ([], []))     # line -> (pieces, point corrections)
+            for i, j0, j1 in pieces.get(z, ()):
+                rows[i][0].append((j0, j1))
+            for i, j, sh in scale.get(z, ()):
+                rows[i][1].append((j, sh - 1.0))
+            for i, j, sh in mirror.get(z, ()):
+                rows[i][1].append((j, sh))
+            chunk = []
+            for i in sorted(rows):
+                if chunk and i - chunk[0] >= _CHUNK_LINES:
+                    self._spread_chunk(T, i0, z, chunk, rows)
+                    chunk = []
+                chunk.append(i)
+            if chunk:
+                self._spread_chunk(T, i0, z, chunk, rows)
+
+    def _spread_chunk(self, T, i0, z, lines, rows):
+        cdt = self.cdt
+        ilo, ihi = lines[0], lines[-1] + 1
+        js = [j for i in lines for a, b in rows[i][0] for j in (a, b - 1)]
+        js += [j for i in lines for j, _ in rows[i][1]]
+        jlo, jhi = min(js), max(js) + 1
+        L = np.zeros((ihi - ilo, jhi - jlo), cdt)
+        for i in lines:
+            pcs, pts = rows[i]
+            src, dst = T[i - i0], L[i - ilo]
+            for a, b in pcs:
+                dst[a - jlo : b - jlo] = src[a:b]
+            for j, s in pts:           # cell-edge entries: own share minus one, or the mirror's share
+                dst[j - jlo] += s * src[j]
+        g = z[0] * self.w1 + z[1] * self.w2
+        tA = g[self.A] * self.PA * self.p
+        tB = g[self.B] * self.PB * self.p
+        # the zone's phase exp(i 2 pi g.r0) and the centring phase of its shift
+        c = cmath.exp(2j * math.pi * float(_frac(g @ self.r0 - tA * self.fa.shift / self.PA
+                                                 - tB * self.fb.shift / self.PB)))
+        L *= self._rowvec[ilo:ihi, None]
+        L *= (self._colvec[jlo:jhi] * c).astype(cdt)[None, :]
+        fb, fa = self.fb, self.fa
+        # along B: entries j at fine positions sigma (k_B - t_B); the lines'
+        # real and imaginary parts are the columns of one real product
+        nl, nj = L.shape
+        uB = fb.sigma * (self.kB0 + jlo - tB)
+        fB0 = int(math.floor(uB - fb.w / 2.0)) + 1
+        nfb = fb.span(nj, _BLOCK_B)
+        tmpT = np.zeros((nfb, nl), cdt)
+        _spread_rows(tmpT.view(self.rdt), fB0, np.ascontiguousarray(L.T).view(self.rdt), fb, uB, _BLOCK_B)
+        del L
+        # along A: lines i at fine positions sigma (k_A - t_A), into the cell grid
+        cb = fB0 - fb.lo
+        if cb < 0 or cb + nfb > self.F.shape[1]:
+            raise AssertionError("folded bin outside the cell")   # the cell lies in [-K, K]
+        tmp = np.ascontiguousarray(tmpT.T).view(self.rdt)
+        del tmpT
+        _spread_rows(self.F[:, cb : cb + nfb].view(self.rdt), fa.lo, tmp, fa,
+                     fa.sigma * (self.kA0 + ilo - tA), _BLOCK_A)
+
+    # ---------------------------------------------------------------- transforms
+    def result(self):
+        """The restored image ``(H, W)``."""
+        if self.next_line != self.nA:
+            raise ValueError(f"fed {self.next_line} of {self.nA} lines")
+        fa, fb, cdt = self.fa, self.fb, self.cdt
+        F = self.F if self.F is not None else np.zeros((fa.n, fb.n), cdt)
+        self.F = self._work = None
+        # along B: each fine line (its bins folded modulo the fine period) to
+        # the output positions (centred), / phi-hat; kept transposed for A
+        Yt = np.empty((self.nB_out, fa.n), cdt)
+        invB = (1.0 / fb.deconv).astype(self.rdt)
+        sh, nB_out = fb.shift, self.nB_out
+        runs = _periodic_runs(fb.lo, fb.n, fb.M)
+        step = max(1, (1 << 21) // fb.M)
+        for a0 in range(0, fa.n, step):
+            a1 = min(fa.n, a0 + step)
+            buf = np.zeros((a1 - a0, fb.M), cdt)
+            for t, c0, c1 in runs:
+                buf[:, t : t + c1 - c0] += F[a0:a1, c0:c1]
+            buf = sfft.ifft(buf, axis=1, norm="forward", overwrite_x=True, workers=WORKERS)
+            buf[:, fb.M - sh :] *= invB[None, :sh]
+            buf[:, : nB_out - sh] *= invB[None, sh:]
+            Yt[:sh, a0:a1] = buf[:, fb.M - sh :].T
+            Yt[sh:, a0:a1] = buf[:, : nB_out - sh].T
+        del F
+        # along A: Re of the inverse DFT as an irfft of the Hermitian part
+        # G_k = (Z_k + conj Z_-k) / 2 (Z: the bins folded modulo the fine
+        # period), then / phi-hat
+        out = np.empty(self.out_shape, self.rdt)
+        M = fa.M
+        nh = M // 2 + 1
+        invA = (1.0 / fa.deconv).astype(self.rdt)
+        sh, nA_out = fa.shift, self.nA_out
+        z0 = -fa.lo                                     # column of fine index 0
+        inside = fa.lo > -(M // 2) and fa.lo + fa.n - 1 < (M + 1) // 2 and z0 < fa.n
+        runs = _periodic_runs(fa.lo, fa.n, M)
+        step = max(1, (1 << 21) // M)
+        for b0 in range(0, self.nB_out, step):
+            b1 = min(self.nB_out, b0 + step)
+            Yb = Yt[b0:b1]
+            G = np.zeros((b1 - b0, nh), cdt)
+            if inside:        # no bin wraps or reaches the Nyquist bin
+                G[:, : fa.n - z0] = Yb[:, z0:]
+                G[:, : z0 + 1] += np.conj(Yb[:, z0::-1])
+                G *= 0.5
+            else:
+                Z = np.zeros((b1 - b0, M), cdt)
+                for t, c0, c1 in runs:
+                    Z[:, t : t + c1 - c0] += Yb[:, c0:c1]
+                G[:, 0] = Z[:, 0].real
+                np.add(Z[:, 1:nh], np.conj(Z[:, M - 1 : M - nh : -1]), out=G[:, 1:])
+                G[:, 1:] *= 0.5
+                del Z
+            r = sfft.irfft(G, n=M, axis=1, norm="forward", overwrite_x=True, workers=WORKERS)
+            if self.A == 0:
+                blk = out[b0:b1]
+                np.multiply(r[:, M - sh :], invA[None, :sh], out=blk[:, :sh])
+                np.multiply(r[:, : nA_out - sh], invA[None, sh:], out=blk[:, sh:])
+            else:
+                out[:sh, b0:b1] = (r[:, M - sh :] * invA[None, :sh]).T
+                out[sh:, b0:b1] = (r[:, : nA_out - sh] * invA[None, sh:]).T
+        return out
+
+
+def _periodic_runs(lo: int, n: int, M: int):
+    """Fine indices ``lo .. lo + n - 1`` modulo `M` as runs ``(target, c0, c1)`` of region columns."""
+    runs, c0 = [], 0
+    while c0 < n:
+        t = (lo + c0) % M
+        c1 = min(n, c0 + M - t)
+        runs.append((t, c0, c1))
+        c0 = c1
+    return runs
