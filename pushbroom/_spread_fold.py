@@ -77,9 +77,9 @@ class _FineAxis:
         self.M = period * SIGMA
         self.w = int(math.ceil(-math.log(eps) / (math.pi * math.sqrt(1.0 - 1.0 / s))))
         self.beta = 0.97 * math.pi * (1.0 - 1.0 / (2.0 * s)) * self.w
-        # folded positions lie in [-K, K] bins: fine indices lo .. lo + n - 1
-        self.lo = int(math.floor(-K * s - self.w / 2.0))
-        self.n = int(math.ceil(K * s + self.w / 2.0)) - self.lo + 1
+        # folded positions lie in [-K, K] bins: fine indices -h .. h (lo .. lo + n - 1)
+        self.h = int(math.ceil(K * s + self.w / 2.0))
+        self.lo, self.n = -self.h, 2 * self.h + 1
         # outputs t = 0 .. n_out - 1 are evaluated at t' = t - shift (centred)
         self.shift = n_out // 2
         tc = np.arange(n_out) - self.shift
@@ -250,8 +250,67 @@ class SpreadFold(AliasFold):
         if self.next_line != self.nA:
             raise ValueError(f"fed {self.next_line} of {self.nA} lines")
         fa, fb, cdt = self.fa, self.fb, self.cdt
-        F = self.F if self.F is not None else np.zeros((fa.n, fb.n), cdt)
+        F = self.F if self.F is not None else np.zeros((fa.n + fa.slack, fb.n + fb.slack), cdt)
         self.F = self._work = None
+        if np.any(F[fa.n :]) or np.any(F[:, fb.n :]):
+            raise AssertionError("folded bin outside the cell")   # the cell lies in [-K, K]
+        if 2 * fa.h < fa.M and 2 * fb.h < fb.M:
+            return self._hermitian_result(F)
+        return self._wrapped_result(F[: fa.n, : fb.n])
+
+    def _hermitian_result(self, F):
+        """The transforms of the Hermitian part of F (no fine bin wraps): half the rows along B.
+
+        ``Re sum F e = sum G e`` with ``G(f) = (F(f) + conj F(-f)) / 2``; the
+        rows ``f_A = 0 .. h`` of G go through the inverse FFT along B, and
+        the real inverse FFT along A supplies the negative ones.
+        """
+        fa, fb, cdt = self.fa, self.fb, self.cdt
+        ha, hb, MB, MA = fa.h, fb.h, fb.M, fa.M
+        invB = (0.5 / fb.deconv).astype(self.rdt)         # the 1/2 of G
+        sh, nB_out = fb.shift, self.nB_out
+        Yt = np.empty((nB_out, ha + 1), cdt)
+        step = max(1, (1 << 21) // MB)
+        for a0 in range(0, ha + 1, step):
+            a1 = min(ha + 1, a0 + step)
+            up = F[ha + a0 : ha + a1]                      # rows f_A = a0 .. a1-1
+            down = F[ha - a1 + 1 : ha - a0 + 1][::-1]      # rows -f_A
+            buf = np.zeros((a1 - a0, MB), cdt)
+            np.add(up[:, hb : 2 * hb + 1], np.conj(down[:, hb::-1]), out=buf[:, : hb + 1])
+            np.add(up[:, :hb], np.conj(down[:, 2 * hb : hb : -1]), out=buf[:, MB - hb :])
+            buf = sfft.ifft(buf, axis=1, norm="forward", overwrite_x=True, workers=WORKERS)
+            buf[:, MB - sh :] *= invB[None, :sh]
+            buf[:, : nB_out - sh] *= invB[None, sh:]
+            Yt[:sh, a0:a1] = buf[:, MB - sh :].T
+            Yt[sh:, a0:a1] = buf[:, : nB_out - sh].T
+        del F, buf
+        out = np.empty(self.out_shape, self.rdt)
+        nh = MA // 2 + 1
+        invA = (1.0 / fa.deconv).astype(self.rdt)
+        sh, nA_out = fa.shift, self.nA_out
+        step = max(1, (1 << 21) // MA)
+        for b0 in range(0, nB_out, step):
+            b1 = min(nB_out, b0 + step)
+            G = np.zeros((b1 - b0, nh), cdt)
+            G[:, : ha + 1] = Yt[b0:b1]
+            r = sfft.irfft(G, n=MA, axis=1, norm="forward", overwrite_x=True, workers=WORKERS)
+            self._store(out, b0, b1, r, invA)
+        return out
+
+    def _store(self, out, b0, b1, r, invA):
+        """Output columns ``b0 .. b1-1`` along B from the centred real transform `r`, / phi-hat."""
+        M, sh, nA_out = self.fa.M, self.fa.shift, self.nA_out
+        if self.A == 0:
+            blk = out[b0:b1]
+            np.multiply(r[:, M - sh :], invA[None, :sh], out=blk[:, :sh])
+            np.multiply(r[:, : nA_out - sh], invA[None, sh:], out=blk[:, sh:])
+        else:
+            out[:sh, b0:b1] = (r[:, M - sh :] * invA[None, :sh]).T
+            out[sh:, b0:b1] = (r[:, : nA_out - sh] * invA[None, sh:]).T
+
+    def _wrapped_result(self, F):
+        """The transforms when fine bins wrap modulo the fine period (small frames)."""
+        fa, fb, cdt = self.fa, self.fb, self.cdt
         # along B: each fine line (its bins folded modulo the fine period) to
         # the output positions (centred), / phi-hat; kept transposed for A
         Yt = np.empty((self.nB_out, fa.n), cdt)
@@ -278,34 +337,21 @@ class SpreadFold(AliasFold):
         nh = M // 2 + 1
         invA = (1.0 / fa.deconv).astype(self.rdt)
         sh, nA_out = fa.shift, self.nA_out
-        z0 = -fa.lo                                     # column of fine index 0
-        inside = fa.lo > -(M // 2) and fa.lo + fa.n - 1 < (M + 1) // 2 and z0 < fa.n
         runs = _periodic_runs(fa.lo, fa.n, M)
         step = max(1, (1 << 21) // M)
         for b0 in range(0, self.nB_out, step):
             b1 = min(self.nB_out, b0 + step)
             Yb = Yt[b0:b1]
-            G = np.zeros((b1 - b0, nh), cdt)
-            if inside:        # no bin wraps or reaches the Nyquist bin
-                G[:, : fa.n - z0] = Yb[:, z0:]
-                G[:, : z0 + 1] += np.conj(Yb[:, z0::-1])
-                G *= 0.5
-            else:
-                Z = np.zeros((b1 - b0, M), cdt)
-                for t, c0, c1 in runs:
-                    Z[:, t : t + c1 - c0] += Yb[:, c0:c1]
-                G[:, 0] = Z[:, 0].real
-                np.add(Z[:, 1:nh], np.conj(Z[:, M - 1 : M - nh : -1]), out=G[:, 1:])
-                G[:, 1:] *= 0.5
-                del Z
+            Z = np.zeros((b1 - b0, M), cdt)
+            for t, c0, c1 in runs:
+                Z[:, t : t + c1 - c0] += Yb[:, c0:c1]
+            G = np.empty((b1 - b0, nh), cdt)
+            G[:, 0] = Z[:, 0].real
+            np.add(Z[:, 1:nh], np.conj(Z[:, M - 1 : M - nh : -1]), out=G[:, 1:])
+            G[:, 1:] *= 0.5
+            del Z
             r = sfft.irfft(G, n=M, axis=1, norm="forward", overwrite_x=True, workers=WORKERS)
-            if self.A == 0:
-                blk = out[b0:b1]
-                np.multiply(r[:, M - sh :], invA[None, :sh], out=blk[:, :sh])
-                np.multiply(r[:, : nA_out - sh], invA[None, sh:], out=blk[:, sh:])
-            else:
-                out[:sh, b0:b1] = (r[:, M - sh :] * invA[None, :sh]).T
-                out[sh:, b0:b1] = (r[:, : nA_out - sh] * invA[None, sh:]).T
+            self._store(out, b0, b1, r, invA)
         return out
 
 
