@@ -12,14 +12,15 @@ module evaluates the same series
 folded frequencies ``w'_k``, with the one structure that general NUFFT codes
 cannot use: inside a zone the folded frequencies are a *uniform* grid (the
 input's bins) shifted by one sub-bin offset.  Each zone is spread onto a grid
-of the cell ``sigma = 2`` times finer than the bins, with the "exponential of
+of the cell ``sigma`` times finer than the bins (its period at least twice the
+outputs: ``sigma = 2`` periodic, 1 reflect), with the "exponential of
 semicircle" kernel
 
     phi(z) = exp(beta (sqrt(1 - (2 z / w)^2) - 1)),  |z| < w / 2,
 
 separably: along B within each line, then along A across lines.  Because the
 points of a zone are uniformly spaced, a block of ``b`` of them always has the
-same weight matrix (up to a shift of ``2 b`` fine bins), so the spreading is a
+same weight matrix (up to a shift of ``sigma b`` fine bins), so the spreading is a
 few large matrix products (BLAS) and overlap-adds, not a loop over points.
 Only the cell's part of the fine grid is stored; a pruned inverse FFT along
 B, a real one along A and a division by the kernel's Fourier transform give
@@ -27,8 +28,9 @@ B, a real one along A and a division by the kernel's Fourier transform give
 used only where it is large).
 
 Accuracy: the kernel width ``w`` and ``beta`` follow the usual rules for the
-exponential-of-semicircle kernel at tolerance ``eps`` (``w = ceil(-ln eps /
-(pi sqrt(1 - 1/sigma)))``, ``beta = 0.97 pi (1 - 1/(2 sigma)) w``).  With
+exponential-of-semicircle kernel at tolerance ``eps`` and oversampling
+``s = M / n_out`` (``w = ceil(-ln eps / (pi sqrt(1 - 1/s)))``,
+``beta = 0.97 pi (1 - 1/(2 s)) w``).  With
 ``eps = 1e-7`` (w = 8) the complex64 result is within float32 rounding of the
 exact one (measured 1e-7 to 3e-7 relative RMS); complex128 reaches 2e-12 at
 ``eps = 1e-12``.  `pushbroom._guard_off` uses it for complex64 (float32
@@ -53,11 +55,14 @@ __all__ = ["SpreadFold"]
 #: error, below the float32 rounding of the result (~1e-7 relative RMS).
 SPREAD_EPS = 1e-7
 
-#: Oversampling of the fine grid.  The kernel's transform falls to 36% of its
-#: peak at the output's edge for sigma = 2 (to 0.4% for sigma = 5/4): dividing
-#: by it multiplies the rounding of the fine grid, so sigma = 5/4 would leave
-#: complex64 at 9e-5 relative RMS (2.6e-7 with 2) and complex128 at 3e-10.
-SIGMA = 2
+#: Oversampling of the fine grid against the output: its period M is at least
+#: this many times the outputs along the axis (M = sigma P for the smallest
+#: whole sigma, P the period in bins: sigma = 2 periodic, 1 reflect, whose
+#: outputs fill half the period).  The kernel's transform then falls to 36% of
+#: its peak at the output's edge (to 0.4% at 5/4): dividing by it multiplies
+#: the rounding of the fine grid, so 5/4 would leave complex64 at 9e-5
+#: relative RMS (2.6e-7 with 2) and complex128 at 3e-10.
+OVERSAMPLING = 2
 
 #: Points per block of the spreading products (along B and along A): larger
 #: blocks mean fewer, larger products with more zeros.
@@ -73,10 +78,12 @@ class _FineAxis:
     """The oversampled grid along one axis: kernel, stored range, output map."""
 
     def __init__(self, period: int, K: int, n_out: int, eps: float):
-        s = self.sigma = SIGMA
-        self.M = period * SIGMA
+        self.sigma = max(1, -(-OVERSAMPLING * n_out // period))    # fine bins per bin
+        self.M = period * self.sigma
+        s = self.M / n_out                                           # >= OVERSAMPLING
         self.w = int(math.ceil(-math.log(eps) / (math.pi * math.sqrt(1.0 - 1.0 / s))))
         self.beta = 0.97 * math.pi * (1.0 - 1.0 / (2.0 * s)) * self.w
+        s = self.sigma
         # folded positions lie in [-K, K] bins: fine indices -h .. h (lo .. lo + n - 1)
         self.h = int(math.ceil(K * s + self.w / 2.0))
         self.lo, self.n = -self.h, 2 * self.h + 1
@@ -87,7 +94,7 @@ class _FineAxis:
         self.deconv = self._ft(tc / self.M)
         self.period = period
         # room past the cell for the zero tails of the last spreading blocks
-        self.slack = 3 * SIGMA * max(_BLOCK_A, _BLOCK_B) + self.w + 2
+        self.slack = 3 * self.sigma * max(_BLOCK_A, _BLOCK_B) + self.w + 2
 
     def phi(self, z):
         z = np.asarray(z, dtype=np.float64)
@@ -104,8 +111,8 @@ class _FineAxis:
 
     def span(self, n: int, b: int) -> int:
         """Fine bins that `_spread_rows` writes for `n` points in blocks of `b` (block tails included)."""
-        step = SIGMA * b
-        nf = int(math.ceil(SIGMA * (b - 1) + self.w)) + 1
+        step = self.sigma * b
+        nf = int(math.ceil(self.sigma * (b - 1) + self.w)) + 1
         return (-(-n // b) + -(-nf // step)) * step
 
     def block_matrix(self, u0: float, b: int):
@@ -135,7 +142,7 @@ def _spread_rows(dst, row0: int, src, fine: _FineAxis, u0: float, b: int):
     if nblk * b != n:
         src = np.concatenate([src, np.zeros((nblk * b - n,) + src.shape[1:], src.dtype)])
     f0, S = fine.block_matrix(u0, b)
-    step = SIGMA * b
+    step = fine.sigma * b
     nf = S.shape[1]
     tail = src.shape[1:]
     R = (S.T.astype(src.dtype) @ src.reshape(nblk, b, -1)).reshape((nblk, nf) + tail)

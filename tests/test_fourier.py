@@ -1,5 +1,7 @@
 """The spectral contract of pushbroom._fourier, checked against direct sums."""
 
+import itertools
+
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
@@ -303,13 +305,14 @@ def test_spread_fold_of_a_rotated_array_is_the_zone_fold(boundary, shape, alpha,
 
 @pytest.mark.parametrize("period", [24, 25, 27, 36])
 def test_spread_kernel_transform_is_its_fourier_integral(period):
-    """The deconvolution factors against a fine trapezoid sum of the kernel (odd and even periods)."""
+    """The deconvolution factors against a fine trapezoid sum of the kernel (outputs over the whole or half the period)."""
     from pushbroom._spread_fold import _FineAxis
 
-    for eps in (1e-7, 1e-12):
-        fa = _FineAxis(period, 5, period, eps)
+    for eps, n_out in itertools.product((1e-7, 1e-12), (period, period // 2)):
+        fa = _FineAxis(period, 5, n_out, eps)
+        assert fa.M >= 2 * n_out and fa.M == fa.sigma * period
         z = np.linspace(-fa.w / 2, fa.w / 2, 20001)
-        nu = (np.arange(period) - fa.shift) / fa.M
+        nu = (np.arange(n_out) - fa.shift) / fa.M
         ref = np.trapezoid(fa.phi(z)[None, :] * np.cos(2 * np.pi * np.outer(nu, z)), z, axis=1)
         assert_allclose(fa.deconv, ref, rtol=1e-7)
 
