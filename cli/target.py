@@ -90,6 +90,11 @@ def run(args: argparse.Namespace) -> int:
             raise UserError(f"folder {str(path.parent)!r} does not exist")
     if len({str(p.resolve()) for p in outputs}) != len(outputs):
         raise UserError("-o and --truth must name different files")
+    if sensor is not None:  # before rendering: the run's memory is the simulation's
+        from pushbroom import _memory
+
+        _memory.check_simulate((size, size), np.float64, sensor, guard=not args.no_guard, boundary="reflect",
+                               restored=True)
 
     img = targets.edge(size, normal=normal, sigma=sigma, low=0.5 - contrast / 2, high=0.5 + contrast / 2,
                        offset=offset, sampling=args.sampling)

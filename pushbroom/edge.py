@@ -565,7 +565,12 @@ def measure(image, *, positions=None, pixel_size=1.0, roi=None, window=None, tap
         `frequencies` is negative
         or not finite; if no edge is found (flat ROI, contrast below 5x the
         noise, a transition wider than a sixth of the ROI), the edge is too
-        short, or the ROI holds a second edge.
+        short, or the ROI holds a second edge; if the edge lies exactly along
+        a row or column of the samples (no sub-sample phases); if `window` or
+        `taper` exceeds the ROI's diagonal, or the fit would not fit in
+        memory (`pushbroom._memory.NotEnoughMemory`). A float image of
+        magnitude beyond 2^64 or below 2^-64 is measured rescaled by a power
+        of two (exact), so any finite range works.
 
     Notes
     -----
@@ -587,6 +592,12 @@ def measure(image, *, positions=None, pixel_size=1.0, roi=None, window=None, tap
     >>> bool(np.max(np.abs(m.mtf - truth)[m.frequency <= 0.5]) < 0.005)
     True
     """
+    from ._edge_guard import entry  # value range, an edge along the samples, window and memory
+
+    guarded = entry(measure, image, positions=positions, pixel_size=pixel_size, roi=roi, window=window,
+                    taper=taper, frequencies=frequencies)
+    if guarded is not None:
+        return guarded
     V_all = np.asarray(image)
     if V_all.ndim != 2:
         raise ValueError(f"image must be a 2-D array (one band), got shape {V_all.shape}")

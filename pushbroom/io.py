@@ -42,6 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import _memory
 from .colour import linear_to_srgb, srgb_to_linear
 
 __all__ = ["Image", "read_image", "write_image", "READ_FORMATS", "WRITE_FORMATS"]
@@ -168,9 +169,29 @@ def _sniff(p: Path, fmt: str) -> None:
         raise ValueError(f"path {str(p)!r} has a {fmt.upper()} extension but holds {what}")
 
 
+def _check_declared(p: Path, shape, dtype) -> None:
+    """Refuse, before decoding, a file whose header declares more samples than memory holds.
+
+    The peak of `read_image` is the decoded samples plus two float copies
+    (the conversion and the contiguous result): ``n (stored + 2 out)`` bytes
+    for ``n`` samples, ``out`` 4 or 8 bytes (float32 up to 4-byte samples,
+    else float64).
+    """
+    dt = np.dtype(dtype)
+    n = float(np.prod([float(k) for k in shape])) if len(shape) else 1.0
+    out = 4 if dt.itemsize <= 4 else 8
+    dims = " x ".join(str(int(k)) for k in shape)
+    _memory.check(
+        n * (dt.itemsize + 2 * out),
+        what=f"reading {str(p)!r}, whose header declares {dims} {dt.name} samples,",
+        advice="check that the file is what it claims; an image this large is simulated out of core "
+        "(pushbroom simulate --chunks N on a zarr store, tiled TIFF or .npy)",
+    )
+
+
 def _png_info(p: Path) -> dict:
     """IHDR bit depth and colour type, and the colour chunks before IDAT."""
-    info = {"bit_depth": None, "colour_type": None, "srgb": False, "gamma": None, "iccp": False}
+    info = {"bit_depth": None, "colour_type": None, "srgb": False, "gamma": None, "iccp": False, "size": None}
     with open(p, "rb") as f:
         f.read(8)
         while True:
@@ -186,6 +207,7 @@ def _png_info(p: Path) -> dict:
                 break
             if kind == b"IHDR" and length >= 10:
                 info["bit_depth"], info["colour_type"] = body[8], body[9]
+                info["size"] = struct.unpack(">II", body[:8])  # width, height
             elif kind == b"sRGB":
                 info["srgb"] = True
             elif kind == b"gAMA" and length == 4:
@@ -227,6 +249,9 @@ def _rgb_names(n: int) -> tuple:
 
 def _read_png(p: Path):
     info = _png_info(p)
+    width, height = info["size"]
+    samples = {0: 1, 2: 3, 3: 3, 4: 4, 6: 4}.get(info["colour_type"], 4)  # as OpenCV decodes them
+    _check_declared(p, (height, width, samples), np.uint16 if info["bit_depth"] == 16 else np.uint8)
     arr = _cv2_decode(p, "png")
     if info["colour_type"] == 4 and arr.ndim == 3 and arr.shape[2] == 4:  # grey + alpha, expanded
         arr = np.ascontiguousarray(arr[..., [0, 3]])
@@ -258,6 +283,7 @@ def _read_tiff(p: Path):
         with tifffile.TiffFile(p) as tf:
             series = tf.series[0]
             axes = series.axes
+            _check_declared(p, series.shape, series.dtype)
             arr = series.asarray()
             page = tf.pages[0]
             photometric = getattr(page.photometric, "name", str(page.photometric))
@@ -270,7 +296,7 @@ def _read_tiff(p: Path):
             crs, point = _geokeys(tf)
             shaped = tf.shaped_metadata or ({},)
             hint = shaped[0].get("encoding") if isinstance(shaped[0], dict) else None
-    except MemoryError:
+    except MemoryError:  # NotEnoughMemory included: not a decoding failure
         raise
     except Exception as exc:  # tifffile raises TiffFileError, struct.error, KeyError...
         raise ValueError(f"path {str(p)!r} is not a readable TIFF file: {exc}") from None
@@ -342,6 +368,9 @@ def _read_exr(p: Path):
     import OpenEXR
 
     try:
+        head = OpenEXR.File(str(p), header_only=True).header()
+        (x0, y0), (x1, y1) = head["dataWindow"]
+        _check_declared(p, (int(y1) - int(y0) + 1, int(x1) - int(x0) + 1, len(head["channels"])), np.float32)
         f = OpenEXR.File(str(p), separate_channels=True)
         chans = f.channels()
         header = f.header()
@@ -372,7 +401,32 @@ def _read_exr(p: Path):
     return arr, tuple(names), hint, {"_bits": depth}
 
 
+def _npy_header(p: Path) -> None:
+    """Check an NPY header's declared shape against the file's size and the memory available."""
+    fmt = np.lib.format
+    try:
+        with open(p, "rb") as f:
+            version = fmt.read_magic(f)
+            read = fmt.read_array_header_1_0 if version == (1, 0) else fmt.read_array_header_2_0
+            shape, _, dtype = read(f)
+            start = f.tell()
+    except Exception as exc:
+        raise ValueError(f"path {str(p)!r} is not a readable NPY file: {exc}") from None
+    if dtype.hasobject:
+        return  # refused by np.load (allow_pickle=False) with its own message
+    declared = float(np.prod([float(k) for k in shape])) * dtype.itemsize
+    held = p.stat().st_size - start
+    if declared > held:
+        dims = " x ".join(str(int(k)) for k in shape)
+        raise ValueError(
+            f"path {str(p)!r} is not a readable NPY file: its header declares {dims} {dtype.name} samples "
+            f"({_memory.format_bytes(declared)}) but the file holds {_memory.format_bytes(held)} of data"
+        )
+    _check_declared(p, shape, dtype)
+
+
 def _read_npy(p: Path):
+    _npy_header(p)
     try:
         arr = np.load(p, allow_pickle=False)
     except MemoryError:

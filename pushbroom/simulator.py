@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import _fourier, _guard_off
+from . import _fourier, _guard_off, _memory
 from ._fourier import IndexBox
 
 # the block, the result type and the checks shared with pushbroom.scale,
@@ -73,6 +73,27 @@ def _check_image(image) -> np.ndarray:
         first = tuple(int(i) for i in np.argwhere(bad)[0])
         raise ValueError(f"image must be finite, got {k} NaN/Inf pixel(s) (first at {first})")
     return out
+
+
+def _memory_guard(image, sensor: Sensor, *, guard: bool, boundary: str, restored: bool) -> np.ndarray:
+    """`image` as an array, refused before any copy if its run cannot fit in memory.
+
+    A masked array is refused when anything is masked: the simulator images a
+    complete scene and has no notion of missing pixels, so the mask would be
+    dropped silently (an unmasked one is taken as its data).
+    """
+    if isinstance(image, np.ma.MaskedArray):
+        masked = int(np.count_nonzero(np.ma.getmaskarray(image)))
+        if masked:
+            raise ValueError(
+                f"image is a masked array with {masked} masked pixel(s); the simulator images a complete "
+                "scene and would ignore the mask: fill them first (image.filled(value)) or pass image.data"
+            )
+        image = np.ma.getdata(image)
+    img = np.asarray(image)
+    if img.ndim in (2, 3):
+        _memory.check_simulate(img.shape, img.dtype, sensor, guard=guard, boundary=boundary, restored=restored)
+    return img
 
 
 # ---------------------------------------------------------------------------- simulate
@@ -133,14 +154,18 @@ def simulate(
     Raises
     ------
     ValueError
-        If `image` is not 2-D or 3-D, smaller than 2 x 2, complex or contains
-        NaN/Inf; if `sensor` is not a `Sensor`; if `pixel_size` is not
+        If `image` is not 2-D or 3-D, smaller than 2 x 2, complex, contains
+        NaN/Inf or is a masked array with masked pixels; if `sensor` is not a `Sensor`; if `pixel_size` is not
         positive and finite or the input is too coarse (the guard cell must
         lie inside the input's Nyquist square; the message gives the largest
         pixel size that would do); if `boundary`, `guard` or `restored` is
         invalid; if `detectors`/`lines` are not integers >= 2 or `origin` is
         not a finite pair; if fewer than 2x2 samples fit; if the block leaves
         the frame with ``boundary="reflect"``.
+    pushbroom._memory.NotEnoughMemory
+        (a ValueError and a MemoryError) If the run's estimated memory
+        exceeds what the machine has available; checked before anything is
+        allocated, the message gives both figures.
 
     Notes
     -----
@@ -180,7 +205,7 @@ def simulate(
     detectors = _check_count("detectors", detectors)
     lines = _check_count("lines", lines)
     r0 = _check_origin(origin)
-    img = _check_image(image)
+    img = _check_image(_memory_guard(image, sensor, guard=guard, boundary=boundary, restored=want_restored))
     _check_fine_enough(sensor, p, pixel_size)
     H, W = img.shape[:2]
     periodic = boundary == "periodic"

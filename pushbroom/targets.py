@@ -31,6 +31,7 @@ import math
 
 import numpy as np
 
+from . import _memory
 from ._checks import finite, non_negative, positive
 
 __all__ = [
@@ -52,6 +53,10 @@ _THIN_BOX = 1e-3
 
 _SAMPLINGS = ("point", "area")
 
+#: Full-size float64 temporaries of a rendering (distances, profile, the
+#: closed form's terms, the result and its conversion): bytes per pixel / 8.
+_RENDER_ARRAYS = 8
+
 
 def _shape(size):
     given = size
@@ -63,6 +68,8 @@ def _shape(size):
         raise ValueError(f"size must be an int or (rows, cols), got {given!r}") from None
     if rows < 2 or cols < 2:
         raise ValueError(f"size must be at least 2 x 2 pixels, got {given!r}")
+    _memory.check(float(rows) * float(cols) * 8.0 * _RENDER_ARRAYS,
+                  what=f"rendering a {rows} x {cols} target", advice="use a smaller size")
     return rows, cols
 
 
@@ -138,8 +145,11 @@ def edge(size, *, normal=5.0, sigma=1.0, low=0.1, high=0.9, offset=0.0, pixel_si
     ------
     ValueError
         If `size` is smaller than 2 x 2, `sigma` is negative, `pixel_size` is
-        not positive, a level or angle is not finite, `sampling` is unknown, or
-        an integer `dtype` is asked for levels outside [0, 1].
+        not positive, a level or angle is not finite, `offset` puts the edge
+        beyond the farthest pixel centre (a flat image), `sampling` is
+        unknown, or an integer `dtype` is asked for levels outside [0, 1].
+    pushbroom._memory.NotEnoughMemory
+        (a ValueError) If the rendering would not fit in the memory available.
 
     Notes
     -----
@@ -164,6 +174,12 @@ def edge(size, *, normal=5.0, sigma=1.0, low=0.1, high=0.9, offset=0.0, pixel_si
         raise ValueError(f"sampling must be one of {', '.join(_SAMPLINGS)}, got {sampling!r}")
     x, y = _coords(rows, cols, p)
     c, s = math.cos(phi), math.sin(phi)
+    reach = 0.5 * p * (abs(c) * (cols - 1) + abs(s) * (rows - 1))  # farthest pixel centre along the normal
+    if abs(off) > reach:
+        raise ValueError(
+            f"offset must keep the edge inside the {rows} x {cols} image (|offset| <= {reach:.6g} along "
+            f"the normal {normal!r} deg), got {offset!r}: the image would be flat"
+        )
     d = c * x + s * y - off
     if sampling == "point":
         if sg == 0:
