@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 import tomllib
 from pathlib import Path
 
@@ -122,7 +123,41 @@ def apply_radiometry(charge, radiometry, *, sensor, args):
                     integration_time=integration_seconds(args), seed=seed_from_args(args))
     except ValueError as exc:
         raise UserError(" ".join(str(exc).split())) from None
+    for text in radiometry_warnings(q, res, radiometry, stages=tdi_stages(sensor),
+                                    seconds=integration_seconds(args)):
+        print(f"pushbroom simulate: warning: {text}", file=sys.stderr)
     return res, negative
+
+
+#: Saturated samples above this fraction are reported.
+SATURATED_WARN = 0.01
+
+
+def radiometry_warnings(q, res, radiometry, *, stages: int, seconds: float | None) -> list[str]:
+    """What a user should hear about a radiometric run: a signal below its noise floor, saturation.
+
+    The noise floor is the signal-independent temporal noise of one sample:
+    read noise, dark shot noise and the ADC's quantisation
+    (``sqrt(read^2 + D + G^2 / 12)`` electrons, `pushbroom.radiometry.noise_variance`).
+    """
+    out = []
+    signal = float(np.mean(q)) * radiometry.electrons_per_unit * stages
+    dark = radiometry.dark_current * (seconds or 0.0) * stages
+    floor = math.sqrt(radiometry.read_noise ** 2 + (dark if radiometry.shot_noise else 0.0)
+                      + radiometry.adc_gain ** 2 / 12.0)
+    if signal < floor:
+        out.append(
+            f"the mean signal is {signal:.3g} e- per sample, below its noise floor of {floor:.3g} e- RMS (read "
+            f"noise, dark shot noise, quantisation): the DN are mostly noise; --electrons-per-unit "
+            f"(e- per unit of the input's values, now {radiometry.electrons_per_unit:g}) sets the signal"
+        )
+    saturated = float(np.mean(res.saturated))
+    if saturated > SATURATED_WARN:
+        out.append(
+            f"{100 * saturated:.3g}% of the samples are saturated (full well or the ADC's top code "
+            f"{radiometry.dn_max}): lower --electrons-per-unit or raise --adc-gain / --full-well"
+        )
+    return out
 
 
 def input_georeference(path):

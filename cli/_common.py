@@ -9,6 +9,8 @@ import os
 import tempfile
 from pathlib import Path
 
+import numpy as np
+
 from pushbroom import Sensor, load_sensor
 from pushbroom.sensor import SENSOR_FIELDS
 
@@ -104,8 +106,29 @@ def write_text_atomic(path: Path, text: str, *, overwrite: bool = True) -> None:
         raise
 
 
+def strict_json_values(obj):
+    """`obj` with every non-finite float (NaN, +-inf) replaced by None.
+
+    JSON has no NaN or Infinity: a value that does not exist (an MTF50 the
+    curve never reaches, a cutoff of a grid image) is written as ``null``.
+    Numpy scalars and arrays become plain numbers and lists.
+    """
+    if isinstance(obj, dict):
+        return {k: strict_json_values(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [strict_json_values(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return strict_json_values(obj.tolist())
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
 def dump_json(obj) -> str:
-    return json.dumps(obj, indent=2, allow_nan=True) + "\n"
+    """Strict JSON text (RFC 8259: no NaN/Infinity tokens; those values are ``null``)."""
+    return json.dumps(strict_json_values(obj), indent=2, allow_nan=False) + "\n"
 
 
 _NUMBER_KINDS = {

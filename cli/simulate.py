@@ -160,6 +160,44 @@ def _simulate(image, sensor, **options):
     return simulate(image, sensor, **options)
 
 
+def _refuse_flattened_geotiff(path, *, chunked: bool) -> None:
+    """A GeoTIFF INPUT whose georeferencing would be lost for want of the 'geo' extra is refused."""
+    from pushbroom._extras import install_command, installed
+    from pushbroom.geo import has_geokeys
+
+    if installed("geo") or not has_geokeys(path):
+        return
+    instead = ("" if chunked else "; or pass --format exr, tiff or npy to simulate its pixels without "
+               "georeferencing")
+    raise UserError(
+        f"INPUT {str(path)!r} is a GeoTIFF; keeping its georeferencing needs the optional extra 'geo' "
+        f"(rasterio is not installed): {install_command('geo')}{instead}"
+    )
+
+
+def require_extra(extra: str, feature: str) -> None:
+    """`pushbroom._extras.require` as a one-line UserError."""
+    from pushbroom._extras import MissingExtra, require
+
+    try:
+        require(extra, feature)
+    except MissingExtra as exc:
+        raise UserError(str(exc)) from None
+
+
+def _check_float32_range(data: np.ndarray, fmt: str, path: Path) -> None:
+    """EXR and TIFF store float32: an input beyond its range would come out as inf."""
+    if fmt not in ("exr", "tiff", GEOTIFF) or data.dtype.itemsize <= 4:
+        return
+    top = float(np.finfo(np.float32).max)
+    amax = float(np.max(np.abs(data)))
+    if amax > top:
+        raise UserError(
+            f"INPUT {str(path)!r} has values up to {amax:.4g}, beyond the float32 range (|x| <= {top:.4g}) that "
+            f"--format {fmt} stores: the outputs would be inf; pass --format npy (float64) or scale the input"
+        )
+
+
 # ---------------------------------------------------------------------- the command
 class _Progress:
     """Stage progress on stderr (tqdm), silent with --quiet or without a terminal."""
@@ -187,13 +225,20 @@ class _Progress:
 def run(args: argparse.Namespace) -> int:
     from pushbroom.io import read_image, write_image
 
-    if args.format is None:  # a GeoTIFF in, GeoTIFFs out
+    chunked = args.chunks is not None or args.scheduler is not None
+    if args.format is None or chunked:  # a GeoTIFF in, GeoTIFFs out (or its georeference in the store)
         from pushbroom.geo import is_geotiff
 
-        args.format = "geotiff" if is_geotiff(args.input) else "exr"
+        _refuse_flattened_geotiff(args.input, chunked=chunked)
+        if args.format is None:
+            args.format = "geotiff" if is_geotiff(args.input) else "exr"
     fmt = str(args.format).lower()
     if fmt not in FORMATS and fmt != GEOTIFF:
         raise UserError(f"--format must be one of {', '.join(FORMATS)}, {GEOTIFF}, got {args.format!r}")
+    if chunked:
+        require_extra("dask", "--chunks / --scheduler (out-of-core simulation)")
+    elif fmt == GEOTIFF:
+        require_extra("geo", "--format geotiff")
     if args.boundary not in BOUNDARIES:
         raise UserError(f"--boundary must be reflect or periodic, got {args.boundary!r}")
     if args.pixel_size is None:  # a preset is in physical units: take its suggested input pixel
@@ -217,7 +262,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(_one_line(exc)) from None
     input_path = Path(args.input)
     radiometry = radiometry_from_args(args)
-    if args.chunks is not None or args.scheduler is not None:
+    if chunked:
         return _run_chunked(args, sensor, pixel_size=pixel_size, detectors=detectors, lines=lines,
                             origin=origin, radiometry=radiometry)
 
@@ -238,6 +283,7 @@ def run(args: argparse.Namespace) -> int:
         bad = int(np.count_nonzero(~np.isfinite(data)))
         if bad:
             raise UserError(f"INPUT {str(input_path)!r} has {bad} NaN/Inf pixel values; the scene must be finite")
+        _check_float32_range(data, fmt, input_path)
         bands = 1 if data.ndim == 2 else data.shape[2]
         if fmt == "png16" and bands not in (1, 3, 4):
             raise UserError(f"--format png16 holds 1, 3 or 4 bands; INPUT has {bands}: use exr, tiff or npy")

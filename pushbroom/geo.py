@@ -41,18 +41,31 @@ __all__ = [
     "write_charge_geotiff",
     "write_restored_geotiff",
     "is_geotiff",
+    "has_geokeys",
     "write_geotiff",
 ]
 
 
 def _rasterio():
-    try:
-        import rasterio
-    except ImportError:  # pragma: no cover - depends on the environment
-        raise ValueError(
-            "GeoTIFF support needs rasterio: install the 'geo' extra (pip install 'pushbroom[geo]')"
-        ) from None
+    from ._extras import require
+
+    require("geo", "GeoTIFF support")
+    import rasterio
+
     return rasterio
+
+
+def has_geokeys(path) -> bool:
+    """True if `path` is a TIFF carrying GeoTIFF tags (read with tifffile: no rasterio needed)."""
+    if Path(path).suffix.lower() not in (".tif", ".tiff"):
+        return False
+    import tifffile
+
+    try:
+        with tifffile.TiffFile(path) as tf:
+            return bool(tf.is_geotiff)
+    except Exception:  # not a readable TIFF: the reader says why
+        return False
 
 
 def _affine(t):

@@ -596,6 +596,21 @@ def _exr_names(n: int) -> list:
     return [f"band{k}" for k in range(n)]
 
 
+def _check_storable(arr: np.ndarray, fmt: str) -> None:
+    """Refuse finite values that the format's float32 would turn into inf."""
+    if fmt in ("exr", "tiff") and arr.dtype.itemsize > 4:
+        top = float(np.finfo(np.float32).max)
+        over = np.abs(arr) > top
+        if over.any():
+            k = int(np.count_nonzero(over & np.isfinite(arr)))
+            if k:
+                raise ValueError(
+                    f"data for {fmt} (stored as float32) has {k} value(s) beyond float32's range "
+                    f"(|x| <= {top:.4g}, largest {float(np.nanmax(np.abs(arr[np.isfinite(arr)]))):.4g}): they would "
+                    "be stored as inf; scale the data or write npy (float64)"
+                )
+
+
 def _write_payload(tmp: str, fmt: str, data: np.ndarray, encoding: str) -> None:
     if fmt == "npy":
         with open(tmp, "wb") as f:
@@ -675,7 +690,8 @@ def write_image(path, data, *, format: str | None = None, encoding: str | None =
     ValueError
         If `format` or `encoding` is unknown, the suffix does not name a
         format, `encoding` is ``"srgb"`` for NPY, `data` is not (H, W) or (H, W, C) of real numbers, a PNG gets
-        a band count other than 1, 3 or 4 or non-finite values, or the
+        a band count other than 1, 3 or 4 or non-finite values, EXR or TIFF
+        (float32) gets finite values beyond float32's range, or the
         folder does not exist.
     FileExistsError
         If `path` exists and `overwrite` is False.
@@ -737,6 +753,7 @@ def write_image(path, data, *, format: str | None = None, encoding: str | None =
             raise ValueError(f"data for {fmt} must have 1, 3 or 4 bands (grey, RGB, RGBA), got shape {arr.shape}")
         if not np.all(np.isfinite(arr)):
             raise ValueError(f"data for {fmt} must be finite (PNG has no NaN or Inf), got {int(np.sum(~np.isfinite(arr)))} non-finite values")
+    _check_storable(arr, fmt)
     if encoding == "srgb":
         enc = linear_to_srgb(arr)
         if fmt != "npy" and arr.ndim == 3 and arr.shape[2] in (2, 4):  # alpha stays linear

@@ -210,6 +210,23 @@ def noise_variance(mean_signal, radiometry: Radiometry, *, tdi_stages: int = 1,
     return np.asarray(var_e / radiometry.adc_gain**2 + 1.0 / 12.0)
 
 
+#: Means above this are drawn from the normal law N(lam, lam): numpy's Poisson
+#: sampler refuses means near 2^63, and at 1e14 the Poisson law's skewness
+#: 1/sqrt(lam) is 1e-7, far below what float64 counts of that size resolve.
+_POISSON_MAX = 1e14
+
+
+def _poisson(rng, lam: np.ndarray) -> np.ndarray:
+    """Poisson draws of mean `lam` as floats; the normal limit beyond `_POISSON_MAX`."""
+    big = lam > _POISSON_MAX
+    if not big.any():
+        return rng.poisson(lam).astype(float)
+    out = np.empty(lam.shape)
+    out[~big] = rng.poisson(lam[~big])
+    out[big] = lam[big] + np.sqrt(lam[big]) * rng.standard_normal(int(np.count_nonzero(big)))
+    return out
+
+
 def _check_stages(tdi_stages) -> int:
     if isinstance(tdi_stages, bool) or not isinstance(tdi_stages, (int, np.integer)) or tdi_stages < 1:
         raise ValueError(f"tdi_stages must be an integer >= 1, got {tdi_stages!r}")
@@ -245,14 +262,16 @@ def apply(charge, radiometry: Radiometry, *, tdi_stages: int = 1, integration_ti
     ValueError
         If `charge` has fewer than 2 dimensions, NaN/Inf or negative values,
         `tdi_stages` is not an integer >= 1, `integration_time` is missing
-        or negative while dark current is set.
+        or negative while dark current is set, or the mean electrons
+        overflow float64.
 
     Notes
     -----
     With perfect TDI synchrony the MTF is unchanged and the signal and shot
     variance both scale with N, so the shot-limited SNR grows as sqrt(N),
     while read noise is added once per output sample. Shot noise is drawn
-    exactly (Poisson), at any signal level. PRNU and DSNU are drawn once
+    exactly (Poisson) up to a mean of 1e14 electrons and from its normal
+    limit above (skewness below 1e-7; numpy's sampler stops near 2^63). PRNU and DSNU are drawn once
     per detector (normal; gains below zero are clipped to zero) and are the
     effective non-uniformity of each output column (with TDI, of the sum of
     its N stages). The order is: mean electrons, Poisson draw, clip at the
@@ -290,7 +309,12 @@ def apply(charge, radiometry: Radiometry, *, tdi_stages: int = 1, integration_ti
     shape_m = (1, m) + (1,) * (q.ndim - 2)
     mean_e = q * (r.electrons_per_unit * n) * gain.reshape(shape_m) + (r.dark_current * t * n + off.reshape(shape_m))
     mean_e = np.maximum(mean_e, 0.0)
-    e = rng.poisson(mean_e).astype(float) if r.shot_noise else mean_e.copy()
+    if not np.all(np.isfinite(mean_e)):
+        raise ValueError(
+            f"electrons_per_unit {r.electrons_per_unit!r} times the charge (up to {float(q.max())!r}) overflows "
+            "float64: the mean electrons are infinite"
+        )
+    e = _poisson(rng, mean_e) if r.shot_noise else mean_e.copy()
     sat = e >= r.full_well
     e = np.minimum(e, r.full_well)
     if r.read_noise > 0:

@@ -730,8 +730,8 @@ def compute(*arrays, progress: bool = False, scheduler=None):
         spectrum) are computed once.
     progress : bool, default False
         On a `dask.distributed` client (passed as `scheduler`, or active) the
-        progress is `distributed.progress`; otherwise dask's `ProgressBar`
-        (on stdout).
+        progress is `distributed.progress`; otherwise dask's `ProgressBar`;
+        both on stderr, so that stdout holds results only.
     scheduler : str or distributed.Client, optional
         As for `dask.compute`.
 
@@ -760,15 +760,21 @@ def compute(*arrays, progress: bool = False, scheduler=None):
         client = None
     if client is not None:
         futures = client.compute(list(arrays))
-        if progress:
+        if progress:  # its text bar writes to sys.stdout: keep stdout for results
+            import contextlib
+            import sys
+
             from distributed import progress as dprogress
 
-            dprogress(futures)
+            with contextlib.redirect_stdout(sys.stderr):
+                dprogress(futures)
         return tuple(client.gather(futures))
     if progress:
+        import sys
+
         from dask.diagnostics import ProgressBar
 
-        with ProgressBar():
+        with ProgressBar(out=sys.stderr):
             return dask.compute(*arrays, scheduler=scheduler)
     return dask.compute(*arrays, scheduler=scheduler)
 

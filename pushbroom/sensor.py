@@ -338,9 +338,17 @@ class Sensor:
         """A sensor from a dict of its fields (unknown keys are an error).
 
         A ``[sensor]`` table is accepted as the dict itself; keys ``name``,
-        ``description`` and ``source``/``notes`` tables are ignored.
+        ``description`` and ``source``/``notes`` tables are ignored. Sensor
+        fields both at the top level and in a ``[sensor]`` table are an error
+        (ambiguous), not ignored.
         """
         if "sensor" in data and isinstance(data["sensor"], dict):
+            outside = [n for n in SENSOR_FIELDS + ("factors",) if n in data]
+            if outside:  # which one is meant? refuse rather than ignore the top-level keys
+                raise ValueError(
+                    f"{source}: sensor field(s) {', '.join(outside)} at the top level beside a [sensor] table "
+                    f"are ambiguous; put every sensor field in the [sensor] table"
+                )
             data = data["sensor"]
         ignored = {"name", "description", "notes", "sources", "source", "units", "assumptions"}
         unknown = sorted(set(data) - set(SENSOR_FIELDS) - ignored - {"factors"})

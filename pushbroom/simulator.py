@@ -96,6 +96,31 @@ def _memory_guard(image, sensor: Sensor, *, guard: bool, boundary: str, restored
     return img
 
 
+def _check_range(img: np.ndarray, period) -> None:
+    """Refuse values whose spectrum would overflow the working precision.
+
+    A DFT coefficient is at most ``Py Px max|x|`` and the chirp-z passes sum
+    up to ``Py + Px`` such terms again; beyond the dtype's largest value the
+    outputs would be inf/NaN.
+    """
+    amax = float(np.max(np.abs(img))) if img.size else 0.0
+    Py, Px = period
+    limit = float(np.finfo(img.dtype).max) / (float(Py) * float(Px) * float(Py + Px))
+    if amax > limit:
+        raise ValueError(
+            f"image values reach {amax:.3g}, beyond what a {img.dtype} spectrum of this {Py} x {Px} period "
+            f"holds without overflow (|value| <= {limit:.3g}); scale the input down (the radiance unit is "
+            "arbitrary)" + (" or pass float64" if img.dtype == np.float32 else "")
+        )
+
+
+def _check_finite_outputs(charge, restored) -> None:
+    """The outputs are finite for a finite input in range; never hand back NaN/Inf silently."""
+    for name, arr in (("charge", charge), ("restored image", restored)):
+        if arr is not None and not np.all(np.isfinite(arr)):  # pragma: no cover - guarded by _check_range
+            raise ValueError(f"the simulation overflowed: the {name} holds NaN/Inf values; scale the input down")
+
+
 # ---------------------------------------------------------------------------- simulate
 
 def simulate(
@@ -155,7 +180,8 @@ def simulate(
     ------
     ValueError
         If `image` is not 2-D or 3-D, smaller than 2 x 2, complex, contains
-        NaN/Inf or is a masked array with masked pixels; if `sensor` is not a `Sensor`; if `pixel_size` is not
+        NaN/Inf, has values so large that its spectrum would overflow, or is
+        a masked array with masked pixels; if `sensor` is not a `Sensor`; if `pixel_size` is not
         positive and finite or the input is too coarse (the guard cell must
         lie inside the input's Nyquist square; the message gives the largest
         pixel size that would do); if `boundary`, `guard` or `restored` is
@@ -192,7 +218,10 @@ def simulate(
     ((8, 8), True, True)
     """
     if hasattr(image, "dask") or isinstance(image, str) or hasattr(image, "__fspath__"):
+        from ._extras import require
         from .scale import simulate_chunked  # out of core: a dask array, a zarr store, a tiled TIFF
+
+        require("dask", "out-of-core simulation (a dask array, a zarr store or a file path as the image)")
 
         return simulate_chunked(image, sensor, pixel_size=pixel_size, guard=guard, boundary=boundary,
                                 detectors=detectors, lines=lines, origin=origin, restored=restored).lazy()
@@ -220,6 +249,7 @@ def simulate(
     if not periodic:
         _check_block_fits(blk, r1, r2, (H, W), p)
     period = _fourier.period_shape_for((H, W), boundary)
+    _check_range(img, period)
     box = _fourier.guard_box(sensor, period, p) if guard else None
     bands = [img] if img.ndim == 2 else [img[:, :, k] for k in range(img.shape[2])]
     charges, restoreds = [], []
@@ -233,6 +263,7 @@ def simulate(
     else:
         charge = np.stack(charges, axis=-1)
         rest_image = np.stack(restoreds, axis=-1) if want_restored else None
+    _check_finite_outputs(charge, rest_image)
     return SimulationResult(
         charge=charge,
         positions=positions,
