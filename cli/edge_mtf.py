@@ -156,7 +156,10 @@ def run(args: argparse.Namespace) -> int:
     data = _read(args.image, linear=args.linear, band=args.band)
     positions = None
     if args.positions is not None:
+        from pushbroom.io import _npy_header  # the declared shape against the file and the memory
+
         try:
+            _npy_header(Path(args.positions))
             positions = np.load(args.positions, allow_pickle=False)
         except (OSError, ValueError) as exc:
             raise UserError(f"--positions {args.positions!r} cannot be read as .npy: {exc}") from None

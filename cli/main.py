@@ -54,6 +54,11 @@ def main(argv: list[str] | None = None) -> int:
     except (UserError, ValueError, OSError) as exc:
         print(f"pushbroom {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except MemoryError as exc:  # an allocation the memory estimates did not foresee: still one line
+        detail = f" ({exc})" if str(exc) else ""
+        print(f"pushbroom {args.command}: error: out of memory{detail}; use a smaller input or --chunks N",
+              file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print(f"pushbroom {args.command}: interrupted", file=sys.stderr)
         return 130

@@ -288,3 +288,25 @@ def lattice_positions(origin, r1, r2, lines: int, detectors: int) -> np.ndarray:
     m = np.arange(detectors)[None, :, None]
     n = np.arange(lines)[:, None, None]
     return np.asarray(origin, float) + m * np.asarray(r1, float) + n * np.asarray(r2, float)
+
+
+def _check_value_range(values: np.ndarray, period, *, where: str = "") -> None:
+    """Refuse values whose spectrum would overflow the working precision.
+
+    A DFT coefficient of the ``Py x Px`` period is at most ``Py Px max|x|``
+    and the chirp-z passes sum up to ``Py + Px`` such terms again; beyond the
+    dtype's largest value the outputs would be inf/NaN. `where` names the
+    block (the out-of-core run checks each as it is read).
+    """
+    if not values.size:
+        return
+    dtype = values.dtype if values.dtype in (np.float32, np.float64) else np.dtype(np.float64)
+    amax = float(np.max(np.abs(values)))
+    Py, Px = period
+    limit = float(np.finfo(dtype).max) / (float(Py) * float(Px) * float(Py + Px))
+    if amax > limit:
+        raise ValueError(
+            f"image values reach {amax:.3g}{where}, beyond what a {dtype} spectrum of this {Py} x {Px} period "
+            f"holds without overflow (|value| <= {limit:.3g}); scale the input down (the radiance unit is "
+            "arbitrary)" + (" or pass float64" if dtype == np.float32 else "")
+        )

@@ -37,20 +37,26 @@ _NO_LIMIT = 1 << 60
 
 #: Peak memory of one band of the in-memory simulator, in units of that band's
 #: bytes (the input band itself included), by (guard, rotated, boundary,
-#: restored). The figures measured by benchmarks/bench_simulate.py at 4096^2
-#: and 8192^2 (docs/simulator.md, "Speed and memory"), rounded up by about 10 %
-#: for the transient copies that vary with the lattice.
+#: restored): the larger of the peak resident memory measured by
+#: benchmarks/bench_simulate.py at 4096^2 and 8192^2 (docs/simulator.md,
+#: "Speed and memory") and the peak of numpy's allocations (tracemalloc) at
+#: 2048^2 (1024^2 rotated), plus about 10 %. Guard on, the guard box is small
+#: whatever the lattice.
 _SIMULATE_PEAK = {
-    (True, False, "periodic", True): 3.5, (True, False, "reflect", True): 5.5,
-    (True, False, "periodic", False): 3.5, (True, False, "reflect", False): 5.5,
-    (False, False, "periodic", True): 4.0, (False, False, "reflect", True): 5.0,
-    (False, False, "periodic", False): 3.5, (False, False, "reflect", False): 3.5,
-    (False, True, "periodic", True): 20.0, (False, True, "reflect", True): 41.0,
+    (True, False, "periodic", True): 3.9, (True, False, "reflect", True): 5.5,
+    (True, False, "periodic", False): 2.5, (True, False, "reflect", False): 4.5,
+    (False, False, "periodic", True): 8.5, (False, False, "reflect", True): 8.5,
+    (False, False, "periodic", False): 4.0, (False, False, "reflect", False): 4.2,
+    (False, True, "periodic", True): 20.0, (False, True, "reflect", True): 55.0,
     (False, True, "periodic", False): 10.0, (False, True, "reflect", False): 21.0,
 }
-for _b in ("periodic", "reflect"):  # guard on: the guard box is small whatever the lattice
+for _b in ("periodic", "reflect"):
     for _r in (True, False):
         _SIMULATE_PEAK[(True, True, _b, _r)] = _SIMULATE_PEAK[(True, False, _b, _r)]
+
+#: Buffers of the simulator whose size is capped, not proportional to the
+#: image (blocks of 2^20 complex coefficients, chirp-z and fold scratch), bytes.
+_SIMULATE_FIXED = 64e6
 
 
 def _read_int(path: Path) -> int | None:
@@ -168,14 +174,14 @@ def simulate_bytes(shape, dtype, *, guard: bool, boundary: str, restored: bool, 
     -------
     float
         Bytes: the peak of one band's run (measured multiples of its bytes,
-        `_SIMULATE_PEAK`), plus the other bands, their restored images (each
+        `_SIMULATE_PEAK`, and the capped buffers, `_SIMULATE_FIXED`), plus the other bands, their restored images (each
         the size of an input band, and again when stacked; the charge is small)
         and the caller's array beside its converted copy for a non-float input.
 
     Examples
     --------
     >>> simulate_bytes((1000, 1000), np.float32, guard=True, boundary="periodic", restored=True, rotated=False)
-    14000000.0
+    79600000.0
     """
     dt = np.dtype(dtype)
     work = dt if dt in (np.dtype(np.float32), np.dtype(np.float64)) else (
@@ -185,7 +191,7 @@ def simulate_bytes(shape, dtype, *, guard: bool, boundary: str, restored: bool, 
     band = float(H) * float(W) * work.itemsize
     peak = _SIMULATE_PEAK[(bool(guard), bool(rotated), boundary, bool(restored))]
     rest = float(bool(restored))
-    total = band * peak
+    total = band * peak + _SIMULATE_FIXED
     if bands > 1:  # the other input bands, the finished restored bands and their stack
         total += band * ((bands - 1) * (1.0 + rest) + bands * rest)
     if work != dt:  # the caller's array stays alive beside the converted copy

@@ -307,7 +307,9 @@ def apply(charge, radiometry: Radiometry, *, tdi_stages: int = 1, integration_ti
     gain = np.maximum(1.0 + r.prnu * rng.standard_normal(m), 0.0) if r.prnu > 0 else np.ones(m)
     off = r.dsnu * rng.standard_normal(m) if r.dsnu > 0 else np.zeros(m)
     shape_m = (1, m) + (1,) * (q.ndim - 2)
-    mean_e = q * (r.electrons_per_unit * n) * gain.reshape(shape_m) + (r.dark_current * t * n + off.reshape(shape_m))
+    with np.errstate(over="ignore"):  # an overflow is refused just below
+        mean_e = q * (r.electrons_per_unit * n) * gain.reshape(shape_m) + (r.dark_current * t * n
+                                                                          + off.reshape(shape_m))
     mean_e = np.maximum(mean_e, 0.0)
     if not np.all(np.isfinite(mean_e)):
         raise ValueError(

@@ -56,6 +56,7 @@ from ._lattice import (
     _check_origin,
     _check_pixel_size,
     _check_sensor,
+    _check_value_range,
     default_block,
 )
 from ._sampling import czt, sample_series
@@ -348,6 +349,7 @@ def _forward_rows(block, *, row0, frame, boundary, box):
         bad = np.argwhere(~np.isfinite(block))[0]
         raise ValueError(
             f"image must be finite, got {float(block[tuple(bad)])!r} at row {row0 + int(bad[0])}, column {int(bad[1])}")
+    _check_value_range(block, (Py, Px), where=f" in rows {row0}..{row0 + block.shape[0] - 1}")
     rdtype = np.float32 if block.dtype == np.float32 else np.float64
     cdtype = fr._complex_dtype(rdtype)
     block = block.astype(rdtype, copy=False)
@@ -887,6 +889,7 @@ def _off_first(block, *, g: _OffGeometry, start: int):
     block = np.asarray(block)
     rdt = fr._real_dtype(g.cdt)
     _finite_or_raise(block, start if g.A == 0 else 0, 0 if g.A == 0 else start)
+    _check_value_range(block, g.period, where=f" in the block from {'row' if g.A == 0 else 'column'} {start}")
     block = block.astype(rdt, copy=False)
     periodic = g.boundary == "periodic"
     if g.A == 0:

@@ -33,6 +33,7 @@ from ._lattice import (
     _check_origin,
     _check_pixel_size,
     _check_sensor,
+    _check_value_range,
     _extent,
     _max_counts,
     default_block,
@@ -94,24 +95,6 @@ def _memory_guard(image, sensor: Sensor, *, guard: bool, boundary: str, restored
     if img.ndim in (2, 3):
         _memory.check_simulate(img.shape, img.dtype, sensor, guard=guard, boundary=boundary, restored=restored)
     return img
-
-
-def _check_range(img: np.ndarray, period) -> None:
-    """Refuse values whose spectrum would overflow the working precision.
-
-    A DFT coefficient is at most ``Py Px max|x|`` and the chirp-z passes sum
-    up to ``Py + Px`` such terms again; beyond the dtype's largest value the
-    outputs would be inf/NaN.
-    """
-    amax = float(np.max(np.abs(img))) if img.size else 0.0
-    Py, Px = period
-    limit = float(np.finfo(img.dtype).max) / (float(Py) * float(Px) * float(Py + Px))
-    if amax > limit:
-        raise ValueError(
-            f"image values reach {amax:.3g}, beyond what a {img.dtype} spectrum of this {Py} x {Px} period "
-            f"holds without overflow (|value| <= {limit:.3g}); scale the input down (the radiance unit is "
-            "arbitrary)" + (" or pass float64" if img.dtype == np.float32 else "")
-        )
 
 
 def _check_finite_outputs(charge, restored) -> None:
@@ -249,7 +232,7 @@ def simulate(
     if not periodic:
         _check_block_fits(blk, r1, r2, (H, W), p)
     period = _fourier.period_shape_for((H, W), boundary)
-    _check_range(img, period)
+    _check_value_range(img, period)
     box = _fourier.guard_box(sensor, period, p) if guard else None
     bands = [img] if img.ndim == 2 else [img[:, :, k] for k in range(img.shape[2])]
     charges, restoreds = [], []

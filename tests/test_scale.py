@@ -387,7 +387,8 @@ def test_progress_bar_on_the_local_scheduler(capsys):
     r = simulate_chunked(np.ones((32, 32)), SENSORS["classic"], chunks=8)
     (q,) = compute(r.charge, progress=True)
     assert np.allclose(q, 1.0)
-    assert "100%" in capsys.readouterr().out
+    out, err = capsys.readouterr()
+    assert "100%" in err and out == ""  # progress on stderr: stdout is for results
 
 
 def test_local_cluster_with_processes(noise, tmp_path):
