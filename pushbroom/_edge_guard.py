@@ -137,7 +137,8 @@ def entry(measure, image, *, positions, pixel_size, roi, window, taper, frequenc
     if hi > lo:
         tol = _SAME_ROWS_TOL * (hi - lo)
         for axis, what in ((0, "a column"), (1, "a row")):
-            if float(np.max(np.ptp(V, axis=axis))) <= tol:
+            spread = np.max(V, axis=axis).astype(float) - np.min(V, axis=axis)  # no integer wrap-around
+            if float(np.max(spread)) <= tol:
                 raise ValueError(
                     f"the edge lies exactly along {what} of the samples (every {'row' if axis == 0 else 'column'} "
                     "of the ROI holds the same values): the samples give the ESF at whole sample spacings only, "

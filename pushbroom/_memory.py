@@ -70,16 +70,16 @@ def _read_int(path: Path) -> int | None:
         return None  # "max": no limit
 
 
-def _cgroup_room() -> int | None:
-    """Bytes left under this process's cgroup memory limit, or None without a limit."""
+def _cgroup_room(root: Path = Path("/sys/fs/cgroup")) -> int | None:
+    """Bytes left under this process's cgroup memory limit (v2 or v1 layout under `root`), None without one."""
     for limit_file, usage_file in (
-        ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory.current"),                       # v2
-        ("/sys/fs/cgroup/memory/memory.limit_in_bytes", "/sys/fs/cgroup/memory/memory.usage_in_bytes"),  # v1
+        ("memory.max", "memory.current"),                                 # cgroup v2
+        ("memory/memory.limit_in_bytes", "memory/memory.usage_in_bytes"),  # cgroup v1
     ):
-        limit = _read_int(Path(limit_file))
+        limit = _read_int(root / limit_file)
         if limit is None or limit >= _NO_LIMIT:
             continue
-        usage = _read_int(Path(usage_file)) or 0
+        usage = _read_int(root / usage_file) or 0
         return max(0, limit - usage)
     return None
 

@@ -271,7 +271,30 @@ def _read_png(p: Path):
     return arr, names, hint, extra
 
 
+def _jpeg_size(p: Path):
+    """(height, width, components) from the first SOF segment, or None if not found before the scan."""
+    with open(p, "rb") as f:
+        f.read(2)  # SOI
+        while True:
+            head = f.read(4)
+            if len(head) < 4 or head[0] != 0xFF:
+                return None
+            marker, length = head[1], struct.unpack(">H", head[2:])[0]
+            if marker in (0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF):
+                body = f.read(6)
+                if len(body) < 6:
+                    return None
+                height, width = struct.unpack(">HH", body[1:5])
+                return height, width, body[5]
+            if marker == 0xDA or length < 2:  # start of scan: no frame header before it
+                return None
+            f.seek(length - 2, os.SEEK_CUR)
+
+
 def _read_jpeg(p: Path):
+    size = _jpeg_size(p)
+    if size is not None:
+        _check_declared(p, size, np.uint8)
     arr = _cv2_decode(p, "jpeg")  # JPEG is display-referred: always sRGB
     return arr, _rgb_names(1 if arr.ndim == 2 else arr.shape[2]), "srgb", {}
 
@@ -474,7 +497,12 @@ def read_image(path, *, linear: bool = False) -> Image:
         If the path does not exist or is not a file, the extension is unknown,
         the content does not match the extension or cannot be decoded, the
         array is not (H, W) or (H, W, C) with H, W >= 1, or the samples are
-        not real numbers (bool, complex, object, EXR UINT).
+        not real numbers (bool, complex, object, EXR UINT); if an NPY header
+        declares more data than the file holds.
+    pushbroom._memory.NotEnoughMemory
+        (a ValueError) If the file's header (NPY, PNG IHDR, JPEG SOF, TIFF
+        series, EXR data window) declares more samples than the memory
+        available holds: checked before anything is decoded.
 
     Notes
     -----

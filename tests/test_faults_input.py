@@ -147,18 +147,28 @@ def test_cli_simulate_memory_refusal_is_one_line_and_writes_nothing(tmp_path, ca
 
 
 def test_available_bytes_reads_meminfo_and_the_cgroup(monkeypatch, tmp_path):
-    avail = _memory.available_bytes()
     if Path("/proc/meminfo").exists():
+        avail = _memory.available_bytes()
         assert avail is not None and avail > 0
+    # the smaller of MemAvailable and the cgroup's room
     monkeypatch.setattr(_memory, "_cgroup_room", lambda: 12345)
-    assert _memory.available_bytes() == 12345 if avail is None or avail > 12345 else avail
-    limit, usage = tmp_path / "max", tmp_path / "cur"
-    limit.write_text("1000000\n")
-    usage.write_text("250000\n")
-    assert _memory._read_int(limit) - _memory._read_int(usage) == 750000
-    assert _memory._read_int(tmp_path / "missing") is None
-    (tmp_path / "nolimit").write_text("max\n")
-    assert _memory._read_int(tmp_path / "nolimit") is None
+    assert _memory.available_bytes() == 12345
+
+
+def test_cgroup_room_v2_v1_and_no_limit(tmp_path):
+    assert _memory._cgroup_room(tmp_path) is None                    # no files: no limit
+    (tmp_path / "memory.max").write_text("max\n")
+    assert _memory._cgroup_room(tmp_path) is None                    # v2 without a limit
+    (tmp_path / "memory.max").write_text("1000000\n")
+    (tmp_path / "memory.current").write_text("250000\n")
+    assert _memory._cgroup_room(tmp_path) == 750000                  # v2: limit - usage
+    (tmp_path / "memory.max").unlink()
+    (tmp_path / "memory").mkdir()
+    (tmp_path / "memory" / "memory.limit_in_bytes").write_text(f"{2**63 - 4096}\n")
+    assert _memory._cgroup_room(tmp_path) is None                    # v1's "unlimited"
+    (tmp_path / "memory" / "memory.limit_in_bytes").write_text("4000\n")
+    (tmp_path / "memory" / "memory.usage_in_bytes").write_text("5000\n")
+    assert _memory._cgroup_room(tmp_path) == 0                       # over the limit: no room
 
 
 def test_check_refuses_an_unbounded_estimate_even_without_meminfo(monkeypatch):
@@ -282,6 +292,22 @@ def test_tiff_header_bomb_refused(tmp_path):
     assert tif.stat().st_size < 200
     with pytest.raises(_memory.NotEnoughMemory, match=r"100000 x 100000 uint8 samples, needs about 90 GB"):
         read_image(tif)
+
+
+def test_jpeg_header_bomb_refused(tmp_path, small_machine):
+    import cv2
+
+    small = tmp_path / "s.jpg"
+    cv2.imwrite(str(small), np.full((8, 8, 3), 128, np.uint8))
+    data = bytearray(small.read_bytes())
+    sof = data.index(b"\xff\xc0")
+    assert struct.unpack(">HH", data[sof + 5:sof + 9]) == (8, 8)
+    data[sof + 5:sof + 9] = struct.pack(">HH", 65535, 65535)   # the largest frame JPEG can declare
+    bomb = tmp_path / "bomb.jpg"
+    bomb.write_bytes(bytes(data))
+    with pytest.raises(_memory.NotEnoughMemory, match=r"65535 x 65535 x 3 uint8 samples, needs about 116 GB"):
+        read_image(bomb)
+    assert read_image(small).shape == (8, 8, 3)
 
 
 def test_exr_header_bomb_refused(tmp_path):
@@ -472,6 +498,14 @@ def test_edge_exactly_along_the_samples_refused(tmp_path, capsys, sigma):
     path = _edge_file(tmp_path, normal=0.0, sigma=sigma)
     assert main(["edge-mtf", str(path)]) == 2
     assert "slant the edge" in _one_line_error(capsys, "edge-mtf")
+
+
+def test_slanted_int8_edge_is_not_mistaken_for_an_aligned_one():
+    # the spread of signed integers is taken in float: int8 127 - (-128) would wrap to -1 and look flat
+    img = np.rint(targets.edge(64, normal=85.0, sigma=0.5, low=0.0, high=1.0) * 255.0 - 128.0).astype(np.int8)
+    assert img.min() == -128 and img.max() == 127
+    m = edge.measure(img)
+    assert m.normal_angle == pytest.approx(85.0, abs=0.1)
 
 
 def test_edge_along_the_samples_on_a_lattice_refused():
