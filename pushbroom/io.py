@@ -424,8 +424,8 @@ def _read_exr(p: Path):
     return arr, tuple(names), hint, {"_bits": depth}
 
 
-def _npy_header(p: Path) -> None:
-    """Check an NPY header's declared shape against the file's size and the memory available."""
+def _npy_header(p: Path, *, memory: bool = True) -> None:
+    """Check an NPY header's declared shape against the file's size and (`memory`) the memory available."""
     fmt = np.lib.format
     try:
         with open(p, "rb") as f:
@@ -445,7 +445,8 @@ def _npy_header(p: Path) -> None:
             f"path {str(p)!r} is not a readable NPY file: its header declares {dims} {dtype.name} samples "
             f"({_memory.format_bytes(declared)}) but the file holds {_memory.format_bytes(held)} of data"
         )
-    _check_declared(p, shape, dtype)
+    if memory:
+        _check_declared(p, shape, dtype)
 
 
 def _read_npy(p: Path):

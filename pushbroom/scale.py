@@ -222,6 +222,9 @@ def open_chunked(source, *, chunks=None):
             arr = da.from_array(reader, chunks=default, asarray=True, fancy=False,
                                 name=f"raster-{path.name}-{tokenize(token)}")
         elif suffix == ".npy":
+            from .io import _npy_header
+
+            _npy_header(path, memory=False)  # the declared shape against the file's size
             arr = da.from_array(np.load(path, mmap_mode="r"), chunks="auto")
         else:
             raise ValueError(

@@ -251,6 +251,10 @@ def test_npy_header_bomb_refused(tmp_path, capsys):
     img = _edge_file(tmp_path)
     assert main(["edge-mtf", str(img), "--positions", str(bomb)]) == 2
     assert "--positions" in _one_line_error(capsys, "edge-mtf")
+    if _extras.installed("dask"):  # out of core the file is memory-mapped: its size is checked all the same
+        assert main(["simulate", str(bomb), "-o", str(tmp_path / "out"), "--chunks", "32"]) == 2
+        assert "80 GB) but the file holds 72 B" in _one_line_error(capsys, "simulate")
+        assert not (tmp_path / "out").exists()
 
 
 def test_npy_whole_but_beyond_memory_refused(tmp_path, small_machine):
