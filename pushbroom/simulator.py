@@ -100,7 +100,7 @@ def _memory_guard(image, sensor: Sensor, *, guard: bool, boundary: str, restored
 def _check_finite_outputs(charge, restored) -> None:
     """The outputs are finite for a finite input in range; never hand back NaN/Inf silently."""
     for name, arr in (("charge", charge), ("restored image", restored)):
-        if arr is not None and not np.all(np.isfinite(arr)):  # pragma: no cover - guarded by _check_range
+        if arr is not None and not np.all(np.isfinite(arr)):  # pragma: no cover - guarded by _check_value_range
             raise ValueError(f"the simulation overflowed: the {name} holds NaN/Inf values; scale the input down")
 
 
@@ -164,7 +164,8 @@ def simulate(
     ValueError
         If `image` is not 2-D or 3-D, smaller than 2 x 2, complex, contains
         NaN/Inf, has values so large that its spectrum would overflow, or is
-        a masked array with masked pixels; if `sensor` is not a `Sensor`; if `pixel_size` is not
+        a masked array with masked pixels; if `sensor` is not a `Sensor`; if
+        `pixel_size` is not
         positive and finite or the input is too coarse (the guard cell must
         lie inside the input's Nyquist square; the message gives the largest
         pixel size that would do); if `boundary`, `guard` or `restored` is
