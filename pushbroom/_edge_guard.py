@@ -7,9 +7,12 @@
   levels, contrast, noise and ESF are scaled back.
 * **An edge along the samples.** When every row (or every column) of the
   samples holds the same values, the edge lies exactly along a lattice row:
-  every sample projects to a whole number of sample spacings from it, the
-  ESF is not oversampled at all and its MTF cannot be told from its aliases
-  (a perfect step would read 1/sinc(1/2) = 1.57 at Nyquist). Refused.
+  every sample projects to a whole number of sample spacings from it and the
+  ESF is not oversampled at all. That is sound only for an edge band-limited
+  to the samples (a restored image on a fine grid); otherwise its MTF cannot
+  be told from its aliases (a perfect step would read 1/sinc(1/2) = 1.57 at
+  Nyquist). Refused when the sampled line spread keeps more than
+  `_ALIGNED_ALIAS` of its zero-frequency response at the Nyquist frequency.
 * **Window and taper.** No sample lies farther from the edge than the ROI's
   diagonal, so a longer `window` or `taper` only adds empty spline knots:
   refused beyond it. The fit's memory (spline coefficients times
@@ -35,6 +38,11 @@ _RANGE_EXP = 64
 #: Rows (or columns) equal to within this fraction of the value range count
 #: as identical (an edge along the samples, noise-free).
 _SAME_ROWS_TOL = 1e-9
+#: An edge along the samples is measured only when its sampled line spread
+#: keeps at most this fraction of its zero-frequency response at the samples'
+#: Nyquist frequency: the aliased part then stays within 0.01, the accuracy
+#: floor of a degenerate (critical-angle) measurement (docs/edge.md).
+_ALIGNED_ALIAS = 0.01
 
 #: Bytes per spline coefficient and output frequency of the noise debiasing
 #: (complex phase table, the map g and its solve: four complex128 arrays).
@@ -60,8 +68,9 @@ def entry(measure, image, *, positions, pixel_size, roi, window, taper, frequenc
     Raises
     ------
     ValueError
-        If the edge lies exactly along a row or column of the samples, or
-        `window` or `taper` exceeds the ROI's diagonal.
+        If the edge lies exactly along a row or column of the samples and is
+        not band-limited to them, or `window` or `taper` exceeds the ROI's
+        diagonal.
     pushbroom._memory.NotEnoughMemory
         If the fit would not fit in memory.
     """
@@ -132,18 +141,23 @@ def entry(measure, image, *, positions, pixel_size, roi, window, taper, frequenc
         advice="give a shorter window, fewer or lower frequencies, or a smaller ROI",
     )
 
-    # ---- an edge exactly along the rows or columns of the samples
+    # ---- an edge exactly along the rows or columns of the samples, not band-limited
     lo, hi = float(V.min()), float(V.max())
     if hi > lo:
         tol = _SAME_ROWS_TOL * (hi - lo)
         for axis, what in ((0, "a column"), (1, "a row")):
             spread = np.max(V, axis=axis).astype(float) - np.min(V, axis=axis)  # no integer wrap-around
-            if float(np.max(spread)) <= tol:
+            if float(np.max(spread)) > tol:
+                continue
+            lsf = np.diff(np.mean(V, axis=axis, dtype=float))
+            total = abs(float(lsf.sum()))
+            alias = abs(float(np.sum(lsf * (-1.0) ** np.arange(lsf.size)))) / total if total > 0 else 0.0
+            if alias > _ALIGNED_ALIAS:
                 raise ValueError(
                     f"the edge lies exactly along {what} of the samples (every {'row' if axis == 0 else 'column'} "
-                    "of the ROI holds the same values): the samples give the ESF at whole sample spacings only, "
-                    "with no sub-sample phases, so its MTF cannot be told from its aliases; slant the edge "
-                    "(ISO 12233 suggests about 5 deg)"
+                    f"of the ROI holds the same values) and is not band-limited to them (its line spread keeps "
+                    f"{alias:.3g} of its zero-frequency response at their Nyquist frequency): with no sub-sample "
+                    "phases its MTF cannot be told from its aliases; slant the edge (ISO 12233 suggests about 5 deg)"
                 )
 
     # ---- value range

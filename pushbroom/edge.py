@@ -566,7 +566,8 @@ def measure(image, *, positions=None, pixel_size=1.0, roi=None, window=None, tap
         or not finite; if no edge is found (flat ROI, contrast below 5x the
         noise, a transition wider than a sixth of the ROI), the edge is too
         short, or the ROI holds a second edge; if the edge lies exactly along
-        a row or column of the samples (no sub-sample phases); if `window` or
+        a row or column of the samples (no sub-sample phases) and is not
+        band-limited to them; if `window` or
         `taper` exceeds the ROI's diagonal, or the fit would not fit in
         memory (`pushbroom._memory.NotEnoughMemory`). A float image of
         magnitude beyond 2^64 or below 2^-64 is measured rescaled by a power

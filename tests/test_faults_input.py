@@ -38,6 +38,9 @@ ROTATED = SENSOR.replace(array_angle=20.0)
 #: A machine with 1 GB free, for refusals that must not depend on the test machine.
 SMALL_MACHINE = 10**9
 
+#: The generic accuracy floor of docs/edge.md (noise-free edges, [0, 0.5] cycles/px).
+ALIGNED_FLOOR = 0.005
+
 #: Power-of-two rescaling is exact; what remains is the fit's own rounding
 #: on a different path of float operations.
 RESCALE_RTOL = 1e-9
@@ -492,16 +495,36 @@ def test_geotiff_input_without_the_geo_extra_is_refused_not_flattened(tmp_path, 
 
 
 # ------------------------------------------------------------------------- silent wrong results
-@pytest.mark.parametrize("sigma", [0.0, 1.0])
+@pytest.mark.parametrize("sigma", [0.0, 0.5])
 def test_edge_exactly_along_the_samples_refused(tmp_path, capsys, sigma):
+    # a step (or a 0.5 px blur) along the columns: the pixel grid aliases its ESF
     img = targets.edge(64, normal=0.0, sigma=sigma)
-    with pytest.raises(ValueError, match="lies exactly along a column of the samples"):
+    with pytest.raises(ValueError, match="lies exactly along a column of the samples .* not band-limited"):
         edge.measure(img)
     with pytest.raises(ValueError, match="lies exactly along a row of the samples"):
         edge.measure(img.T)
     path = _edge_file(tmp_path, normal=0.0, sigma=sigma)
     assert main(["edge-mtf", str(path)]) == 2
     assert "slant the edge" in _one_line_error(capsys, "edge-mtf")
+
+
+@pytest.mark.parametrize("sigma", [1.5, 2.0])
+def test_edge_along_the_samples_but_band_limited_measures_the_truth(sigma):
+    # a blur of 1.5 px or more: the grid's samples hold the whole ESF, the measurement is sound
+    img = targets.edge(96, normal=0.0, sigma=sigma)
+    m = edge.measure(img)
+    sel = m.frequency <= 0.5
+    assert np.max(np.abs(m.mtf - targets.edge_mtf(m.frequency, sigma=sigma))[sel]) <= ALIGNED_FLOOR
+    assert any("phase coverage" in w for w in m.warnings)
+
+
+def test_verify_measures_a_restored_edge_along_the_grid():
+    # a rotated array at phi = 70 deg puts the edge along the image rows; the restored image is band-limited
+    from pushbroom import verify
+
+    rep = verify.run(SENSOR.replace(array_angle=20.0), directions=[70.0], size=192, guards=(True,),
+                     sources=("restored",))
+    assert rep.rows()[0]["normal_deg"] == pytest.approx(90.0) and rep.passed
 
 
 def test_slanted_int8_edge_is_not_mistaken_for_an_aligned_one():
