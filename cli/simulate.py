@@ -165,7 +165,7 @@ def _refuse_flattened_geotiff(path, *, chunked: bool) -> None:
     from pushbroom._extras import install_command, installed
     from pushbroom.geo import has_geokeys
 
-    if installed("geo") or not has_geokeys(path):
+    if not has_geokeys(path) or installed("geo"):  # the header first: no rasterio import for other inputs
         return
     instead = ("" if chunked else "; or pass --format exr, tiff or npy to simulate its pixels without "
                "georeferencing")
