@@ -163,7 +163,10 @@ def run(args: argparse.Namespace) -> int:
             positions = np.load(args.positions, allow_pickle=False)
         except (OSError, ValueError) as exc:
             raise UserError(f"--positions {args.positions!r} cannot be read as .npy: {exc}") from None
-    m = edge.measure(data, positions=positions, pixel_size=p, roi=roi, window=window)
+    try:
+        m = edge.measure(data, positions=positions, pixel_size=p, roi=roi, window=window)
+    except ValueError as exc:  # name the option the library's parameter comes from
+        raise UserError(f"--{exc}" if str(exc).startswith("window ") else str(exc)) from None
     if csv_path is not None:
         write_text_atomic(csv_path, curve_csv(m), overwrite=True)
     if plot_path is not None:

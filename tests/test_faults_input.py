@@ -215,7 +215,7 @@ def test_edge_mtf_window_beyond_the_roi_refused(tmp_path, capsys, window):
     img = _edge_file(tmp_path)
     assert main(["edge-mtf", str(img), "--window", window]) == 2
     diag = math.hypot(63, 63)
-    assert f"window must be at most the ROI's diagonal {diag:.6g}" in _one_line_error(capsys, "edge-mtf")
+    assert f"error: --window must be at most the ROI's diagonal {diag:.6g}" in _one_line_error(capsys, "edge-mtf")
 
 
 def test_edge_window_at_the_diagonal_still_measures():
