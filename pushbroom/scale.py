@@ -56,6 +56,7 @@ from ._lattice import (
     _check_origin,
     _check_pixel_size,
     _check_sensor,
+    _check_value_range,
     default_block,
 )
 from ._sampling import czt, sample_series
@@ -221,6 +222,9 @@ def open_chunked(source, *, chunks=None):
             arr = da.from_array(reader, chunks=default, asarray=True, fancy=False,
                                 name=f"raster-{path.name}-{tokenize(token)}")
         elif suffix == ".npy":
+            from .io import _npy_header
+
+            _npy_header(path, memory=False)  # the declared shape against the file's size
             arr = da.from_array(np.load(path, mmap_mode="r"), chunks="auto")
         else:
             raise ValueError(
@@ -348,6 +352,7 @@ def _forward_rows(block, *, row0, frame, boundary, box):
         bad = np.argwhere(~np.isfinite(block))[0]
         raise ValueError(
             f"image must be finite, got {float(block[tuple(bad)])!r} at row {row0 + int(bad[0])}, column {int(bad[1])}")
+    _check_value_range(block, (Py, Px), where=f" in rows {row0}..{row0 + block.shape[0] - 1}")
     rdtype = np.float32 if block.dtype == np.float32 else np.float64
     cdtype = fr._complex_dtype(rdtype)
     block = block.astype(rdtype, copy=False)
@@ -730,8 +735,8 @@ def compute(*arrays, progress: bool = False, scheduler=None):
         spectrum) are computed once.
     progress : bool, default False
         On a `dask.distributed` client (passed as `scheduler`, or active) the
-        progress is `distributed.progress`; otherwise dask's `ProgressBar`
-        (on stdout).
+        progress is `distributed.progress`; otherwise dask's `ProgressBar`;
+        both on stderr, so that stdout holds results only.
     scheduler : str or distributed.Client, optional
         As for `dask.compute`.
 
@@ -760,15 +765,21 @@ def compute(*arrays, progress: bool = False, scheduler=None):
         client = None
     if client is not None:
         futures = client.compute(list(arrays))
-        if progress:
+        if progress:  # its text bar writes to sys.stdout: keep stdout for results
+            import contextlib
+            import sys
+
             from distributed import progress as dprogress
 
-            dprogress(futures)
+            with contextlib.redirect_stdout(sys.stderr):
+                dprogress(futures)
         return tuple(client.gather(futures))
     if progress:
+        import sys
+
         from dask.diagnostics import ProgressBar
 
-        with ProgressBar():
+        with ProgressBar(out=sys.stderr):
             return dask.compute(*arrays, scheduler=scheduler)
     return dask.compute(*arrays, scheduler=scheduler)
 
@@ -881,6 +892,7 @@ def _off_first(block, *, g: _OffGeometry, start: int):
     block = np.asarray(block)
     rdt = fr._real_dtype(g.cdt)
     _finite_or_raise(block, start if g.A == 0 else 0, 0 if g.A == 0 else start)
+    _check_value_range(block, g.period, where=f" in the block from {'row' if g.A == 0 else 'column'} {start}")
     block = block.astype(rdt, copy=False)
     periodic = g.boundary == "periodic"
     if g.A == 0:

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import _fourier, _guard_off
+from . import _fourier, _guard_off, _memory
 from ._fourier import IndexBox
 
 # the block, the result type and the checks shared with pushbroom.scale,
@@ -33,6 +33,7 @@ from ._lattice import (
     _check_origin,
     _check_pixel_size,
     _check_sensor,
+    _check_value_range,
     _extent,
     _max_counts,
     default_block,
@@ -73,6 +74,34 @@ def _check_image(image) -> np.ndarray:
         first = tuple(int(i) for i in np.argwhere(bad)[0])
         raise ValueError(f"image must be finite, got {k} NaN/Inf pixel(s) (first at {first})")
     return out
+
+
+def _memory_guard(image, sensor: Sensor, *, guard: bool, boundary: str, restored: bool) -> np.ndarray:
+    """`image` as an array, refused before any copy if its run cannot fit in memory.
+
+    A masked array is refused when anything is masked: the simulator images a
+    complete scene and has no notion of missing pixels, so the mask would be
+    dropped silently (an unmasked one is taken as its data).
+    """
+    if isinstance(image, np.ma.MaskedArray):
+        masked = int(np.count_nonzero(np.ma.getmaskarray(image)))
+        if masked:
+            raise ValueError(
+                f"image is a masked array with {masked} masked pixel(s); the simulator images a complete "
+                "scene and would ignore the mask: fill them first (image.filled(value)) or pass image.data"
+            )
+        image = np.ma.getdata(image)
+    img = np.asarray(image)
+    if img.ndim in (2, 3):
+        _memory.check_simulate(img.shape, img.dtype, sensor, guard=guard, boundary=boundary, restored=restored)
+    return img
+
+
+def _check_finite_outputs(charge, restored) -> None:
+    """The outputs are finite for a finite input in range; never hand back NaN/Inf silently."""
+    for name, arr in (("charge", charge), ("restored image", restored)):
+        if arr is not None and not np.all(np.isfinite(arr)):  # pragma: no cover - guarded by _check_value_range
+            raise ValueError(f"the simulation overflowed: the {name} holds NaN/Inf values; scale the input down")
 
 
 # ---------------------------------------------------------------------------- simulate
@@ -133,14 +162,20 @@ def simulate(
     Raises
     ------
     ValueError
-        If `image` is not 2-D or 3-D, smaller than 2 x 2, complex or contains
-        NaN/Inf; if `sensor` is not a `Sensor`; if `pixel_size` is not
+        If `image` is not 2-D or 3-D, smaller than 2 x 2, complex, contains
+        NaN/Inf, has values so large that its spectrum would overflow, or is
+        a masked array with masked pixels; if `sensor` is not a `Sensor`; if
+        `pixel_size` is not
         positive and finite or the input is too coarse (the guard cell must
         lie inside the input's Nyquist square; the message gives the largest
         pixel size that would do); if `boundary`, `guard` or `restored` is
         invalid; if `detectors`/`lines` are not integers >= 2 or `origin` is
         not a finite pair; if fewer than 2x2 samples fit; if the block leaves
         the frame with ``boundary="reflect"``.
+    pushbroom._memory.NotEnoughMemory
+        (a ValueError and a MemoryError) If the run's estimated memory
+        exceeds what the machine has available; checked before anything is
+        allocated, the message gives both figures.
 
     Notes
     -----
@@ -167,7 +202,10 @@ def simulate(
     ((8, 8), True, True)
     """
     if hasattr(image, "dask") or isinstance(image, str) or hasattr(image, "__fspath__"):
+        from ._extras import require
         from .scale import simulate_chunked  # out of core: a dask array, a zarr store, a tiled TIFF
+
+        require("dask", "out-of-core simulation (a dask array, a zarr store or a file path as the image)")
 
         return simulate_chunked(image, sensor, pixel_size=pixel_size, guard=guard, boundary=boundary,
                                 detectors=detectors, lines=lines, origin=origin, restored=restored).lazy()
@@ -180,7 +218,7 @@ def simulate(
     detectors = _check_count("detectors", detectors)
     lines = _check_count("lines", lines)
     r0 = _check_origin(origin)
-    img = _check_image(image)
+    img = _check_image(_memory_guard(image, sensor, guard=guard, boundary=boundary, restored=want_restored))
     _check_fine_enough(sensor, p, pixel_size)
     H, W = img.shape[:2]
     periodic = boundary == "periodic"
@@ -195,6 +233,7 @@ def simulate(
     if not periodic:
         _check_block_fits(blk, r1, r2, (H, W), p)
     period = _fourier.period_shape_for((H, W), boundary)
+    _check_value_range(img, period)
     box = _fourier.guard_box(sensor, period, p) if guard else None
     bands = [img] if img.ndim == 2 else [img[:, :, k] for k in range(img.shape[2])]
     charges, restoreds = [], []
@@ -208,6 +247,7 @@ def simulate(
     else:
         charge = np.stack(charges, axis=-1)
         rest_image = np.stack(restoreds, axis=-1) if want_restored else None
+    _check_finite_outputs(charge, rest_image)
     return SimulationResult(
         charge=charge,
         positions=positions,
