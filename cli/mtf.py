@@ -59,8 +59,13 @@ def summary(sensor, phi, *, guard: bool = True) -> list[dict]:
     return rows
 
 
+#: Significant digits of the table: a fixed number of decimals would print a
+#: 1000 m pitch's cutoff (0.0005 cycles per metre) with one digit.
+TABLE_DIGITS = 4
+
+
 def _fmt(x: float) -> str:
-    return "      -" if math.isnan(x) else f"{x:8.4f}"
+    return f"{'-':>10}" if math.isnan(x) else f"{x:#10.{TABLE_DIGITS}g}"
 
 
 def run(args: argparse.Namespace) -> int:
@@ -87,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
             f"MTF at Nyquist: across-track {float(theory.nyquist_mtf(sensor, 0.0)):.4f}, "
             f"along-track {float(theory.nyquist_mtf(sensor, 90.0)):.4f}   (phi = 0 and 90 deg from the array)"
         )
-        print(" phi(deg)   cutoff  MTF@cut    MTF50      N_e")
+        print(f"{'phi(deg)':>9} {'cutoff':>10} {'MTF@cut':>10} {'MTF50':>10} {'N_e':>10}")
         for r in rows:
             print(
                 f"{r['direction_deg']:9.2f} {_fmt(r['cutoff'])} {_fmt(r['mtf_at_cutoff'])} "

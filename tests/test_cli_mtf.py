@@ -15,8 +15,9 @@ from matplotlib.figure import Figure
 from pushbroom import Sensor, load_sensor, theory
 from pushbroom_cli.main import main
 
-#: The table prints 4 decimals.
-TABLE_ATOL = 5e-5
+#: The table prints 4 significant digits: a relative rounding of at most half
+#: a unit in the 4th digit, 5e-4 of a value whose mantissa is 1.000.
+TABLE_RTOL = 5e-4
 #: JSON carries full float precision: same computation, same numbers.
 JSON_RTOL = 1e-15
 
@@ -60,14 +61,34 @@ def test_table_matches_theory(capsys):
     rows = _rows(out)
     assert rows.shape == (4, 5)
     for row, phi in zip(rows, [0, 30, 90, 135]):
-        np.testing.assert_allclose(row, _expected(s, phi), atol=TABLE_ATOL)
+        np.testing.assert_allclose(row, _expected(s, phi), rtol=TABLE_RTOL)
     assert "guard filter: on" in out
+
+
+def test_table_prints_significant_digits_for_a_1000_m_pitch(capsys):
+    # a satellite in metres: cutoff 1/(2 c) = 5e-4 cycles per metre across the track
+    s = Sensor(pitch=1000.0, aperture_length=900.0, aperture_width=1100.0, scan_speed=7000.0,
+               integration_time=0.12, line_period=0.13, scan_angle=70.0)
+    argv = ["mtf", *[f"--{k.replace('_', '-')}={v!r}" for k, v in s.to_dict().items()], "--directions", "0,37,90"]
+    rc, out, _ = run(argv, capsys)
+    assert rc == 0
+    rows = _rows(out)
+    assert rows.shape == (3, 5)
+    for row, phi in zip(rows, [0, 37, 90]):
+        np.testing.assert_allclose(row, _expected(s, phi), rtol=TABLE_RTOL)
+    # four significant digits of the across-track cutoff, not "0.0005"
+    cutoff_field = out.splitlines()[[ln.split()[:1] for ln in out.splitlines()].index(["0.00"])].split()[1]
+    assert cutoff_field == "0.0005000"
+    # and an MTF50 far below 1e-3 keeps its digits
+    digits = [f.lstrip("0.").split("e")[0] for ln in out.splitlines() if ln.split()[:1] == ["37.00"]
+              for f in ln.split()[1:]]
+    assert all(len(d.replace(".", "")) == 4 for d in digits if d != "-")
 
 
 def test_default_sensor_is_the_sample(capsys):
     rc, out, _ = run(["mtf", "--directions", "45"], capsys)
     assert rc == 0
-    np.testing.assert_allclose(_rows(out)[0], _expected(load_sensor(SAMPLE), 45.0), atol=TABLE_ATOL)
+    np.testing.assert_allclose(_rows(out)[0], _expected(load_sensor(SAMPLE), 45.0), rtol=TABLE_RTOL)
 
 
 def _json_value(x):
