@@ -3,7 +3,9 @@
 Writes into OUTDIR the charge image (one sample per photosite and line,
 ``charge.<ext>``), the restored image on the input grid (``restored.<ext>``),
 the sample positions (``positions.npy``, (lines, detectors, 2): x, y in the
-sensor's length unit) and ``metadata.json``; with ``--charge-only`` no
+sensor's length unit), quick-look PNGs of the charge and the restored image
+(``charge_quicklook.png``, ``restored_quicklook.png``: a percentile stretch,
+sRGB 8-bit, recorded in the metadata) and ``metadata.json``; with ``--charge-only`` no
 restored image (faster: without the guard filter the aliased restored image
 is most of the cost). Everything is written into a temporary folder next to
 OUTDIR first and moved into place at the end, so a failed run leaves OUTDIR
@@ -48,7 +50,14 @@ GEOTIFF = "geotiff"
 BOUNDARIES = ("reflect", "periodic")
 #: Every name this command may write into OUTDIR (any format).
 IMAGE_STEMS = ("charge", "restored", "charge_dn")
-OTHER_OUTPUTS = ("positions.npy", "metadata.json")
+#: Quick-look pictures (`pushbroom.quicklook`), one per image, and what each shows.
+QUICKLOOKS = {"charge": "charge_quicklook.png", "restored": "restored_quicklook.png"}
+QUICKLOOK_GEOMETRY = {
+    "charge": "lines x detectors as stored: row n is line n, column m photosite m (not resampled onto "
+              "the ground; positions give where each sample lies)",
+    "restored": "the input grid: row and column of the input pixel",
+}
+OTHER_OUTPUTS = ("positions.npy", "metadata.json", *QUICKLOOKS.values())
 
 
 
@@ -290,8 +299,11 @@ def run(args: argparse.Namespace) -> int:
                     np.save(f, dn.dn, allow_pickle=False)
         with open(tmpdir / files["positions"], "wb") as f:
             np.save(f, positions, allow_pickle=False)
+        looks, quicklook_meta = _write_quicklooks(tmpdir, charge=charge, restored=restored)
+        files.update(looks)
         meta = _metadata(args, sensor, result, image, channels, dropped, checksum, files, fmt,
                          charge, restored, positions, pixel_size)
+        meta["quicklook"] = quicklook_meta
         meta["radiometry"] = {"applied": False} if dn is None else radiometry_metadata(
             radiometry, dn, sensor=sensor, args=args, negative_fraction=negative)
         if fmt == "geotiff":
@@ -364,8 +376,11 @@ def _run_chunked(args, sensor, *, radiometry, **block) -> int:
             if radiometry is not None:
                 _chunked_radiometry(store, radiometry, sensor=sensor, args=args)
             _chunked_georeference(store, args.input, result)
+            _chunked_quicklooks(store, outdir)
         except BaseException:
             shutil.rmtree(store, ignore_errors=True)   # no store without what was asked for
+            for name in QUICKLOOKS.values():
+                (outdir / name).unlink(missing_ok=True)
             raise
     except ValueError as exc:
         raise UserError(_one_line(exc)) from None
@@ -380,6 +395,35 @@ def _run_chunked(args, sensor, *, radiometry, **block) -> int:
         note = " (no restored image: --charge-only)" if result.restored is None else ""
         print(f"wrote {store}: charge ({result.lines} lines x {result.detectors} detectors), {rest}positions{note}")
     return 0
+
+
+def _write_quicklooks(folder: Path, **images) -> tuple[dict, dict]:
+    """Quick-look PNGs of the images given (None: skipped) in `folder`: their file names and stretches.
+
+    Numpy or dask arrays; a dask array is reduced chunk by chunk (`pushbroom.quicklook`).
+    """
+    from pushbroom.quicklook import write_quicklook
+
+    files, meta = {}, {}
+    for name, image in images.items():
+        if image is not None:
+            files[f"{name}_quicklook"] = QUICKLOOKS[name]
+            meta[name] = {"file": QUICKLOOKS[name], "geometry": QUICKLOOK_GEOMETRY[name],
+                          **write_quicklook(folder / QUICKLOOKS[name], image, overwrite=True)}
+    return files, meta
+
+
+def _chunked_quicklooks(store: Path, outdir: Path) -> None:
+    """Quick-look PNGs of the stored charge and restored image in OUTDIR, their stretches in the
+    store's ``quicklook`` attribute. Read back from the store and block-averaged chunk by chunk,
+    so only the reduced pictures are held in memory."""
+    import dask.array as da
+    import zarr
+
+    group = zarr.open_group(str(store), mode="r+")
+    images = {name: da.from_zarr(group[name]) for name in QUICKLOOKS if name in group}
+    _, meta = _write_quicklooks(outdir, **images)
+    group.attrs["quicklook"] = meta
 
 
 def _chunked_radiometry(store: Path, radiometry, *, sensor, args) -> None:

@@ -98,7 +98,8 @@ def test_writes_the_four_outputs(tmp_path, fake, scene, fmt, ext):
     src, x = scene
     out = tmp_path / "out"
     assert main(["simulate", str(src), "-o", str(out), "--format", fmt, "--quiet"]) == 0
-    assert sorted(os.listdir(out)) == sorted([f"charge{ext}", f"restored{ext}", "positions.npy", "metadata.json"])
+    assert sorted(os.listdir(out)) == sorted([f"charge{ext}", f"restored{ext}", "positions.npy", "metadata.json",
+                                              "charge_quicklook.png", "restored_quicklook.png"])
     result = fake.calls[0]
     charge = read_image(out / f"charge{ext}").data
     assert charge.shape == (2, 3)
@@ -149,7 +150,8 @@ def test_charge_only_writes_no_restored_image(tmp_path, fake, scene, capsys, fmt
     src, _ = scene
     out = tmp_path / "out"
     assert main(["simulate", str(src), "-o", str(out), "--charge-only", "--format", fmt]) == 0
-    assert sorted(os.listdir(out)) == sorted([f"charge{ext}", "positions.npy", "metadata.json"])
+    assert sorted(os.listdir(out)) == sorted([f"charge{ext}", "positions.npy", "metadata.json",
+                                              "charge_quicklook.png"])
     assert fake.calls[0]["restored"] is False
     meta = json.loads((out / "metadata.json").read_text())
     assert meta["restored"] is False
@@ -172,7 +174,7 @@ def test_charge_only_overwrite_removes_an_old_restored_image(tmp_path, fake, sce
     assert main(["simulate", str(src), "-o", str(out), "--quiet"]) == 0
     assert (out / "restored.exr").exists()
     assert main(["simulate", str(src), "-o", str(out), "--quiet", "--charge-only", "--overwrite"]) == 0
-    assert sorted(os.listdir(out)) == ["charge.exr", "metadata.json", "positions.npy"]
+    assert sorted(os.listdir(out)) == ["charge.exr", "charge_quicklook.png", "metadata.json", "positions.npy"]
 
 
 def test_default_sensor_is_the_bundled_file(tmp_path, fake, scene):
@@ -239,7 +241,8 @@ def test_overwrite_replaces_and_removes_stale_formats(tmp_path, fake, scene):
     (out / "notes.txt").write_text("mine")
     assert main(["simulate", str(src), "-o", str(out), "--quiet"]) == 0
     assert main(["simulate", str(src), "-o", str(out), "--quiet", "--overwrite", "--format", "npy"]) == 0
-    assert sorted(os.listdir(out)) == ["charge.npy", "metadata.json", "notes.txt", "positions.npy", "restored.npy"]
+    assert sorted(os.listdir(out)) == ["charge.npy", "charge_quicklook.png", "metadata.json", "notes.txt", "positions.npy",
+                                      "restored.npy", "restored_quicklook.png"]
     assert (out / "notes.txt").read_text() == "mine"
     assert json.loads((out / "metadata.json").read_text())["format"] == "npy"
 
@@ -411,7 +414,7 @@ def test_end_to_end_charge_only_matches_the_library(tmp_path, guard):
     out = tmp_path / "out"
     argv = ["simulate", str(src), "-o", str(out), "--quiet", "--format", "npy", "--charge-only"]
     assert main(argv + ([] if guard else ["--no-guard"])) == 0
-    assert sorted(os.listdir(out)) == ["charge.npy", "metadata.json", "positions.npy"]
+    assert sorted(os.listdir(out)) == ["charge.npy", "charge_quicklook.png", "metadata.json", "positions.npy"]
     r = simulate(x, load_sensor(ROOT / "samples" / "sensor.toml"), guard=guard, restored=False)
     assert_array_equal(np.load(out / "charge.npy"), r.charge)
     assert_array_equal(np.load(out / "positions.npy"), r.positions)
