@@ -74,6 +74,13 @@ class SimulationResult:
         Rows ``r1`` and ``r2`` (eq. (1)), length unit.
     period_shape : (int, int)
         The period of the scene in pixels: ``(H, W)`` periodic, ``(2H, 2W)`` reflect.
+    crs : str or None
+        The input's coordinate reference system (WKT), when `simulate` was
+        given a georeferenced `xarray.DataArray`; else None.
+    transform : tuple of 6 floats or None
+        The input's transform ``(a, b, c, d, e, f)`` (GDAL corner
+        convention, `pushbroom.geo`), when `simulate` was given a
+        DataArray with coordinates; else None.
     """
 
     charge: np.ndarray
@@ -88,6 +95,18 @@ class SimulationResult:
     detectors: int
     lattice_vectors: np.ndarray
     period_shape: tuple
+    crs: str | None = None
+    transform: tuple | None = None
+
+    def to_xarray(self, *, crs=None, transform=None):
+        """The result as an `xarray.Dataset`: charge, restored image, sensor and lattice (extra ``xarray``).
+
+        See `pushbroom.xarray_io.to_dataset` (`crs` and `transform` default
+        to the result's own, e.g. from `pushbroom.geo.read_geotiff`).
+        """
+        from .xarray_io import to_dataset
+
+        return to_dataset(self, crs=crs, transform=transform)
 
 
 # ---------------------------------------------------------------------------- checks

@@ -81,7 +81,7 @@ def simulate(
     image,
     sensor: Sensor,
     *,
-    pixel_size: float = 1.0,
+    pixel_size: float | None = None,
     guard: bool = True,
     boundary: str = "reflect",
     detectors: int | None = None,
@@ -102,10 +102,14 @@ def simulate(
         A dask array, or the path of a zarr store, tiled TIFF or .npy file,
         is simulated out of core (`pushbroom.scale.simulate_chunked`): the
         result's charge, positions and restored image are then dask arrays.
+        An `xarray.DataArray` (dims ``y, x[, band]``) gives its pixel size,
+        transform and CRS from its coordinates (`pushbroom.xarray_io`), and
+        is simulated out of core when it is dask-backed.
     sensor : Sensor
         Lengths in the unit of `pixel_size`.
-    pixel_size : float, default 1
-        ``p``: length of one input pixel in the sensor's length unit.
+    pixel_size : float, optional
+        ``p``: length of one input pixel in the sensor's length unit; default
+        1, or a DataArray's coordinate spacing.
     guard : bool, default True
         Apply the guard filter (eq. (13)) before sampling.  A real sensor has
         none: ``guard=False`` samples the aliased scene.
@@ -140,7 +144,8 @@ def simulate(
         pixel size that would do); if `boundary`, `guard` or `restored` is
         invalid; if `detectors`/`lines` are not integers >= 2 or `origin` is
         not a finite pair; if fewer than 2x2 samples fit; if the block leaves
-        the frame with ``boundary="reflect"``.
+        the frame with ``boundary="reflect"``; if a DataArray's coordinates
+        are irregular, rotated, not square or disagree with `pixel_size`.
 
     Notes
     -----
@@ -166,6 +171,19 @@ def simulate(
     >>> r.charge.shape, bool(np.allclose(r.charge, 2.0)), bool(np.allclose(r.restored, 2.0))
     ((8, 8), True, True)
     """
+    from .xarray_io import is_dataarray
+
+    if is_dataarray(image):   # pixel size and georeferencing from the coordinates
+        import dataclasses
+
+        from .xarray_io import read_dataarray
+
+        given = read_dataarray(image, pixel_size=pixel_size)
+        result = simulate(given.data, sensor, pixel_size=given.pixel_size, guard=guard, boundary=boundary,
+                          detectors=detectors, lines=lines, origin=origin, restored=restored)
+        return dataclasses.replace(result, crs=given.crs, transform=given.transform)
+    if pixel_size is None:
+        pixel_size = 1.0
     if hasattr(image, "dask") or isinstance(image, str) or hasattr(image, "__fspath__"):
         from .scale import simulate_chunked  # out of core: a dask array, a zarr store, a tiled TIFF
 
