@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import sys
 import tempfile
@@ -34,6 +33,9 @@ def register(sub) -> None:
     p.add_argument("--linear", action="store_true", help="IMAGE holds linear values: no sRGB decoding of 8-bit data")
     p.add_argument("--csv", metavar="OUT.csv", help="write frequency, MTF")
     p.add_argument("--plot", metavar="OUT.png", help="write a figure of the ESF, LSF and MTF (.png, .pdf, .svg)")
+    p.add_argument("--unit", metavar="NAME",
+                   help="name of the length unit, for the plot's labels (default: pixel, or 'length unit' "
+                   "with --pixel-size or --positions)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--overwrite", action="store_true", help="replace existing --csv / --plot files")
     p.set_defaults(func=run)
@@ -112,37 +114,39 @@ def summary(m) -> dict:
     return out
 
 
-def save_plot(m, path: Path) -> None:
-    """Figure of ESF, LSF and MTF, written through a temporary file."""
-    import matplotlib
+def save_plot(m, path: Path, *, image=None, positions=None, pixel_size: float = 1.0, roi=None,
+              unit: str = "pixel") -> None:
+    """Figure of ESF (with the samples), LSF and MTF (`pushbroom.plot.edge_mtf`), written through a temporary file."""
+    from pushbroom import plot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(1, 3, figsize=(11, 3.2))
-    ax[0].plot(m.esf_position, m.esf, "k-", lw=1)
-    ax[0].set_title("ESF")
-    ax[0].set_xlabel("distance to the edge")
-    ax[1].plot(m.lsf_position, m.lsf, "k-", lw=1)
-    ax[1].set_title("LSF (unit area)")
-    ax[1].set_xlabel("distance to the edge")
-    ax[2].plot(m.frequency, m.mtf, "k-", lw=1)
-    if math.isfinite(m.nyquist):
-        ax[2].axvline(m.nyquist, color="0.6", lw=0.8)
-    ax[2].set_title(f"MTF (normal {m.normal_angle:.2f} deg)")
-    ax[2].set_xlabel("cycles per length unit")
-    ax[2].set_ylim(0, 1.05)
-    fig.tight_layout()
+    fig = plot.edge_mtf(m, image, positions=positions, pixel_size=pixel_size, roi=roi, unit=unit)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
     os.close(fd)
     try:
         fig.savefig(tmp, dpi=100)
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual mode
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-    finally:
-        plt.close(fig)
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def length_unit(args, *, positions) -> str:
+    """The name of the length unit: --unit, else pixel for a plain image, else 'length unit'.
+
+    `positions` is anything but None when the samples come with positions.
+    """
+    if args.unit is not None:
+        if not args.unit.strip():
+            raise UserError(f"--unit must be a non-empty name, got {args.unit!r}")
+        return args.unit.strip()
+    return "pixel" if positions is None and float(args.pixel_size) == 1.0 else "length unit"
 
 
 def run(args: argparse.Namespace) -> int:
@@ -153,6 +157,7 @@ def run(args: argparse.Namespace) -> int:
     roi = _roi(args.roi)
     csv_path = _check_out(args.csv, (".csv",), "--csv", args.overwrite)
     plot_path = _check_out(args.plot, (".png", ".pdf", ".svg"), "--plot", args.overwrite)
+    unit = length_unit(args, positions=args.positions)
     data = _read(args.image, linear=args.linear, band=args.band)
     positions = None
     if args.positions is not None:
@@ -164,7 +169,7 @@ def run(args: argparse.Namespace) -> int:
     if csv_path is not None:
         write_text_atomic(csv_path, curve_csv(m), overwrite=True)
     if plot_path is not None:
-        save_plot(m, plot_path)
+        save_plot(m, plot_path, image=data, positions=positions, pixel_size=p, roi=roi, unit=unit)
     if args.json:
         out = summary(m)
         out["frequency"] = [float(x) for x in m.frequency]

@@ -24,7 +24,7 @@ from . import theory
 from ._checks import positive
 from .sensor import Sensor
 
-__all__ = ["mtf_surface", "polar_cuts", "lattice", "overview", "save_overview", "SAVE_FORMATS"]
+__all__ = ["mtf_surface", "polar_cuts", "lattice", "overview", "save_overview", "SAVE_FORMATS", "edge_mtf"]
 
 #: File suffixes `save_overview` writes, and the matplotlib format of each.
 SAVE_FORMATS = {".png": "png", ".pdf": "pdf", ".svg": "svg"}
@@ -393,6 +393,149 @@ def overview(sensor: Sensor, *, guard: bool = True, frequencies=None, resolution
     _draw_lattice(ax_r, ax_w, sensor, cells=3, unit=unit)
     _draw_summary(ax_t, sensor, guard=guard, unit=unit)
     fig.suptitle(_sensor_title(sensor))
+    return fig
+
+
+def _edge_samples(measurement, image, positions, pixel_size, roi):
+    """Signed distances to the fitted edge and values of the samples inside the measurement's window."""
+    V = np.asarray(image, dtype=float)
+    if V.ndim != 2:
+        raise ValueError(f"image must be a 2-D array (the one band measured), got shape {V.shape}")
+    x0, y0, w, h = (0, 0, V.shape[1], V.shape[0]) if roi is None else (int(v) for v in roi)
+    if not (0 <= x0 and 0 <= y0 and w >= 1 and h >= 1 and x0 + w <= V.shape[1] and y0 + h <= V.shape[0]):
+        raise ValueError(f"roi must lie inside the {V.shape[0]} x {V.shape[1]} image, got {roi!r}")
+    if positions is None:
+        p = positive("pixel_size", pixel_size)
+        rows, cols = np.mgrid[y0:y0 + h, x0:x0 + w]
+        X, Y = cols * p, rows * p
+    else:
+        P = np.asarray(positions, dtype=float)
+        if P.shape != V.shape + (2,):
+            raise ValueError(f"positions must have shape {V.shape + (2,)} (image shape + (2,)), got {P.shape}")
+        X, Y = P[y0:y0 + h, x0:x0 + w, 0], P[y0:y0 + h, x0:x0 + w, 1]
+    phi = math.radians(measurement.normal_angle)
+    ex, ey = (float(v) for v in measurement.edge_point)
+    d = (math.cos(phi) * (X - ex) + math.sin(phi) * (Y - ey)).ravel()
+    v = V[y0:y0 + h, x0:x0 + w].ravel()
+    inside = np.abs(d) < measurement.window + measurement.taper
+    return d[inside], v[inside]
+
+
+def _binned(d, v, step):
+    """Means of the samples in bins of width `step` centred on the sample nearest the edge."""
+    ref = d[np.argmin(np.abs(d))]
+    k = np.rint((d - ref) / step).astype(np.intp)
+    k -= k.min()
+    n = np.bincount(k)
+    have = n > 0
+    return (np.bincount(k, weights=d)[have] / n[have], np.bincount(k, weights=v)[have] / n[have])
+
+
+def edge_mtf(measurement, image=None, *, positions=None, pixel_size: float = 1.0, roi=None,
+             unit: str = "pixel", max_samples: int = 4000):
+    """A slanted-edge measurement: the ESF and its samples, the LSF, the MTF with MTF50 and Nyquist.
+
+    Parameters
+    ----------
+    measurement : pushbroom.edge.EdgeMTF
+        From `pushbroom.edge.measure`.
+    image : (M, N) array_like, optional
+        The samples measured (with the same `positions`, `pixel_size` and
+        `roi`): their distances to the fitted edge are drawn, thinned to
+        `max_samples`, with their means in bins of the ESF's knot spacing
+        (the oversampled ESF). Without it only the fitted ESF is drawn.
+    positions : (M, N, 2) array_like, optional
+        x, y of every sample, as given to `measure`.
+    pixel_size : float, default 1
+        Pixel pitch of an image on the grid, as given to `measure`.
+    roi : (x, y, width, height), optional
+        As given to `measure`.
+    unit : str, default "pixel"
+        Name of the length unit of the measurement, for the labels:
+        frequencies in cycles per `unit`, distances in `unit`.
+    max_samples : int, default 4000
+        Most raw samples drawn (every k-th in raster order beyond that).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Three axes: ESF (fit, bins and samples against the signed distance
+        to the edge, the LSF window marked), LSF, MTF (MTF50 and the Nyquist
+        frequency marked and written out).
+
+    Raises
+    ------
+    ValueError
+        If `image`, `positions` or `roi` do not fit together, `pixel_size`
+        is not positive, `unit` is empty or `max_samples` is not an integer
+        >= 1.
+
+    Notes
+    -----
+    The distances are ``n . (r - e)``: ``n`` the edge normal
+    (``measurement.normal_angle``), ``e`` a point of the fitted edge; only
+    the samples inside the LSF window (``window + taper``) are drawn, the
+    ones the ESF is built from (docs/theory.md sec. 7). For a pixel grid
+    Nyquist is ``1/(2p)``; for lattice samples it is the sampling cutoff
+    along the normal (`pushbroom.edge.EdgeMTF.nyquist`).
+
+    Examples
+    --------
+    >>> from pushbroom import edge, targets
+    >>> img = targets.edge(64, normal=5.0, sigma=1.0)
+    >>> fig = edge_mtf(edge.measure(img), img)
+    >>> fig.axes[2].get_xlabel()
+    'frequency (cycles per pixel)'
+    """
+    if not isinstance(unit, str) or not unit.strip():
+        raise ValueError(f"unit must be a non-empty name, got {unit!r}")
+    if isinstance(max_samples, bool) or not isinstance(max_samples, (int, np.integer)) or max_samples < 1:
+        raise ValueError(f"max_samples must be an integer >= 1, got {max_samples!r}")
+    m = measurement
+    per = f"cycles per {unit}"
+    fig = _figure(13.0, 4.0)
+    ax_e, ax_l, ax_m = (fig.add_subplot(1, 3, k) for k in (1, 2, 3))
+
+    if image is not None:
+        d, v = _edge_samples(m, image, positions, pixel_size, roi)
+        step = max(1, math.ceil(d.size / max_samples))
+        shown = f"samples (1 in {step} of {d.size})" if step > 1 else f"samples (all {d.size})"
+        ax_e.plot(d[::step], v[::step], ".", ms=1.5, color="0.65", label=shown)
+        bd, bv = _binned(d, v, m.knot_spacing)
+        ax_e.plot(bd, bv, "o", ms=2.5, mfc="none", color="tab:blue", label=f"binned ESF ({m.knot_spacing:.3g} {unit} bins)")
+    ax_e.plot(m.esf_position, m.esf, "k-", lw=1, label="fitted ESF")
+    for s in (-1, 1):
+        ax_e.axvline(s * m.window, color="tab:orange", lw=0.8, ls="--", label="LSF window" if s > 0 else None)
+    ax_e.set_title("ESF")
+    ax_e.set_xlabel(f"distance to the edge ({unit})")
+    ax_e.set_ylabel("value")
+    ax_e.legend(loc="upper left", fontsize="x-small")
+
+    ax_l.plot(m.lsf_position, m.lsf, "k-", lw=1, label="LSF")
+    ax_l.set_title("LSF (unit area)")
+    ax_l.set_xlabel(f"distance to the edge ({unit})")
+    ax_l.set_ylabel(f"per {unit}")
+
+    ax_m.plot(m.frequency, m.mtf, "k-", lw=1, label="MTF")
+    ax_m.axhline(0.5, color="0.8", lw=0.6)
+    notes = []
+    if math.isfinite(m.nyquist):
+        ax_m.axvline(m.nyquist, color="tab:red", lw=0.9, ls="--", label=f"Nyquist {m.nyquist:.4g} {per}")
+        if math.isfinite(m.mtf_at_nyquist):
+            ax_m.plot([m.nyquist], [m.mtf_at_nyquist], "s", ms=4, color="tab:red", label="MTF at Nyquist")
+        notes.append(f"Nyquist {m.nyquist:.4g} {per}: MTF {m.mtf_at_nyquist:.3f}")
+    if math.isfinite(m.mtf50):
+        ax_m.axvline(m.mtf50, color="tab:blue", lw=0.9, ls=":", label=f"MTF50 {m.mtf50:.4g} {per}")
+        ax_m.plot([m.mtf50], [0.5], "o", ms=4, color="tab:blue", label="MTF = 0.5")
+        notes.insert(0, f"MTF50 {m.mtf50:.4g} {per}")
+    else:
+        notes.insert(0, "MTF50 not reached in the range shown")
+    ax_m.text(0.97, 0.97, "\n".join(notes), transform=ax_m.transAxes, ha="right", va="top", fontsize="small")
+    ax_m.set_title(f"MTF (normal {m.normal_angle:.2f} deg)")
+    ax_m.set_xlabel(f"frequency ({per})")
+    ax_m.set_ylabel("MTF")
+    ax_m.set_ylim(0, 1.05)
+    ax_m.legend(loc="center right", fontsize="x-small")
     return fig
 
 

@@ -409,7 +409,8 @@ def read_dataarray(arr, *, pixel_size=None) -> DataArrayInput:
     data = arr.transpose(ydim, xdim, *rest).data
     if not any(has):
         p = 1.0 if pixel_size is None else positive("pixel_size", pixel_size)
-        return DataArrayInput(data, None if pixel_size is None else p, None, _crs_of(arr))
+        # no coordinates: no georeferencing (a CRS without a transform places nothing)
+        return DataArrayInput(data, None if pixel_size is None else p, None, None)
     if not all(has):
         missing = [d for d, h in zip((ydim, xdim), has) if not h]
         raise ValueError(f"DataArray has coordinates on one spatial dim only (none on {missing[0]!r}); "
