@@ -232,3 +232,30 @@ def test_zarr_round_trip(tmp_path):
     back = xr.open_zarr(path, consolidated=False).load()
     _same(ds, back)
     assert back["charge"].dims == ("lines", "detectors", "band")
+
+
+@pytest.mark.filterwarnings("ignore:Use `@` matmul:PendingDeprecationWarning")
+def test_a_geotiff_opened_with_rioxarray_matches_the_geotiff_path(tmp_path):
+    rioxarray = pytest.importorskip("rioxarray")
+    from affine import Affine
+    from rasterio.crs import CRS
+
+    from pushbroom import geo
+
+    img = _scene()
+    t = Affine(P, 0.0, 300000.0, 0.0, -P, 5000000.0)
+    path = tmp_path / "scene.tif"
+    geo.write_restored_geotiff(path, img, input_transform=t, crs=CRS.from_epsg(32633))
+    opened = rioxarray.open_rasterio(path)                   # dims (band, y, x), one band
+    g = geo.read_geotiff(path)
+    r_geo = simulate(g.image, METRES, pixel_size=g.pixel_size)
+    r_xr = simulate(opened, METRES)
+    assert r_xr.charge.shape == r_geo.charge.shape + (1,)     # the DataArray's band dim is kept
+    assert_array_equal(r_xr.charge[..., 0], r_geo.charge)
+    assert r_xr.transform == tuple(t)[:6] and CRS.from_wkt(r_xr.crs).to_epsg() == 32633
+    ds = r_xr.to_xarray()
+    assert_allclose(ds.attrs["charge_transform"], list(geo.charge_transform(
+        r_geo.positions, input_transform=t, pixel_size=P))[:6], rtol=WORLD_RTOL)
+    assert_allclose(ds["x"].values, opened["x"].values, rtol=WORLD_RTOL)
+    assert_allclose(ds["y"].values, opened["y"].values, rtol=WORLD_RTOL)
+    assert ds.rio.crs.to_epsg() == 32633
