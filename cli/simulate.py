@@ -331,7 +331,7 @@ def run(args: argparse.Namespace) -> int:
             written.append(f"{files['restored']} {restored.shape[0]}x{restored.shape[1]}")
         if "charge_dn" in files:
             written.append(files["charge_dn"])
-        written += ["positions.npy", "metadata.json"]
+        written += ["positions.npy", "metadata.json", *looks.values()]
         note = " (no restored image: --charge-only)" if restored is None else ""
         print(f"wrote {outdir}/: {', '.join(written)}{note}")
     return 0

@@ -32,6 +32,10 @@ MAX_SIZE = 2048
 #: Default stretch: the values at these percentiles map to codes 0 and 255.
 PERCENTILES = (0.5, 99.5)
 
+#: Input elements converted to float64 at a time when block-averaging an
+#: in-memory image (about 32 MB).
+_STRIP_ELEMENTS = 1 << 22
+
 
 @dataclass(frozen=True)
 class QuickLook:
@@ -89,8 +93,15 @@ def _block_mean(arr, k: int) -> np.ndarray:
         axes = {0: k, 1: k}
         small = da.coarsen(np.mean, arr[:h, :w].astype(np.float64), axes, trim_excess=True)
         return np.asarray(small.compute())
-    a = np.asarray(arr[:h, :w], dtype=np.float64)
-    return a.reshape((h // k, k, w // k, k) + a.shape[2:]).mean(axis=(1, 3))
+    # strips of whole blocks, so that only one strip is ever held in float64
+    rest = tuple(arr.shape[2:])
+    out = np.empty((h // k, w // k) + rest)
+    per_strip = max(1, _STRIP_ELEMENTS // (k * w * int(np.prod(rest, dtype=np.int64))))
+    for i0 in range(0, h // k, per_strip):
+        i1 = min(h // k, i0 + per_strip)
+        strip = np.asarray(arr[i0 * k:i1 * k, :w], dtype=np.float64)
+        out[i0:i1] = strip.reshape((i1 - i0, k, w // k, k) + rest).mean(axis=(1, 3))
+    return out
 
 
 def quicklook(image, *, percentiles=PERCENTILES, max_size: int = MAX_SIZE) -> QuickLook:
