@@ -98,6 +98,18 @@ def test_large_images_are_block_averaged():
     assert q.metadata()["shape"] == [75, 11]
 
 
+def test_block_average_strip_by_strip_is_the_whole_mean(monkeypatch):
+    import pushbroom.quicklook as ql
+
+    x = np.random.default_rng(5).random((203, 61, 3))
+    whole = quicklook(x, max_size=20)                        # k = 11, one strip
+    monkeypatch.setattr(ql, "_STRIP_ELEMENTS", 7500)         # 4 block rows per strip, the last one 2
+    strips = quicklook(x, max_size=20)
+    assert whole.decimation == 11 and whole.codes.shape == (18, 5, 3)
+    assert_array_equal(strips.codes, whole.codes)
+    assert (strips.low, strips.high) == pytest.approx((whole.low, whole.high), rel=STRETCH_RTOL)
+
+
 def test_dask_array_is_reduced_chunk_by_chunk_to_the_same_picture():
     da = pytest.importorskip("dask.array")
     rng = np.random.default_rng(3)
