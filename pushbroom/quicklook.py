@@ -91,7 +91,7 @@ def _block_mean(arr, k: int) -> np.ndarray:
         import dask.array as da
 
         axes = {0: k, 1: k}
-        small = da.coarsen(np.mean, arr[:h, :w].astype(np.float64), axes, trim_excess=True)
+        small = da.coarsen(np.mean, arr[:h, :w], axes, trim_excess=True, dtype=np.float64)
         return np.asarray(small.compute())
     # strips of whole blocks, so that only one strip is ever held in float64
     rest = tuple(arr.shape[2:])
