@@ -11,7 +11,7 @@ The percentiles are taken over the pixels of the picture itself, so the
 
 Images larger than `MAX_SIZE` on a side are reduced by averaging blocks of
 ``k x k`` pixels first (``k`` the smallest integer that brings both sides
-within it). A dask array is reduced chunk by chunk, so only the reduced
+within it; a side shorter than ``k`` is averaged whole). A dask array is reduced chunk by chunk, so only the reduced
 picture is ever held in memory.
 """
 
@@ -51,8 +51,11 @@ class QuickLook:
         `percentiles` of the picture's pixels (all bands together, so colour
         balance is kept).
     percentiles : (float, float)
-    decimation : int
-        ``k``: each code is the mean of ``k x k`` input pixels (1: none).
+    decimation : (int, int)
+        ``(k_rows, k_cols)``: each code is the mean of a block of that many
+        input rows and columns; ``(k, k)`` with ``k`` the factor that brings
+        the longer side within `MAX_SIZE` (``(1, 1)``: none), the block
+        height (width) capped at the image's (a few lines of a long array).
     bands : tuple of int
         The input bands shown.
     """
@@ -61,7 +64,7 @@ class QuickLook:
     low: float
     high: float
     percentiles: tuple
-    decimation: int
+    decimation: tuple
     bands: tuple
 
     def metadata(self) -> dict:
@@ -74,33 +77,33 @@ class QuickLook:
             "formula": "code = round(255 * srgb(clip((value - low) / (high - low), 0, 1))), srgb the "
                        "IEC 61966-2-1 encoding; when high == low every code is srgb(1/2)",
             "encoding": "sRGB (IEC 61966-2-1), 8-bit",
-            "decimation": int(self.decimation),
-            "resampling": "none" if self.decimation == 1 else
-                          f"mean of {self.decimation} x {self.decimation} blocks (trailing rows/columns dropped)",
+            "decimation": [int(k) for k in self.decimation],
+            "resampling": "none" if tuple(self.decimation) == (1, 1) else
+                          f"mean of blocks of {self.decimation[0]} rows x {self.decimation[1]} columns "
+                          "(trailing rows/columns dropped)",
             "bands": [int(b) for b in self.bands],
             "shape": list(self.codes.shape),
         }
 
 
-def _block_mean(arr, k: int) -> np.ndarray:
-    """Mean of ``k x k`` blocks over the first two axes (a dask array chunk by chunk)."""
-    if k == 1:
+def _block_mean(arr, ky: int, kx: int) -> np.ndarray:
+    """Mean of ``ky x kx`` blocks over the first two axes (a dask array chunk by chunk)."""
+    if ky == kx == 1:
         return np.asarray(arr.compute() if hasattr(arr, "dask") else arr, dtype=np.float64)
-    h, w = (arr.shape[0] // k) * k, (arr.shape[1] // k) * k
+    h, w = (arr.shape[0] // ky) * ky, (arr.shape[1] // kx) * kx
     if hasattr(arr, "dask"):
         import dask.array as da
 
-        axes = {0: k, 1: k}
-        small = da.coarsen(np.mean, arr[:h, :w], axes, trim_excess=True, dtype=np.float64)
+        small = da.coarsen(np.mean, arr[:h, :w], {0: ky, 1: kx}, trim_excess=True, dtype=np.float64)
         return np.asarray(small.compute())
     # strips of whole blocks, so that only one strip is ever held in float64
     rest = tuple(arr.shape[2:])
-    out = np.empty((h // k, w // k) + rest)
-    per_strip = max(1, _STRIP_ELEMENTS // (k * w * int(np.prod(rest, dtype=np.int64))))
-    for i0 in range(0, h // k, per_strip):
-        i1 = min(h // k, i0 + per_strip)
-        strip = np.asarray(arr[i0 * k:i1 * k, :w], dtype=np.float64)
-        out[i0:i1] = strip.reshape((i1 - i0, k, w // k, k) + rest).mean(axis=(1, 3))
+    out = np.empty((h // ky, w // kx) + rest)
+    per_strip = max(1, _STRIP_ELEMENTS // (ky * w * int(np.prod(rest, dtype=np.int64))))
+    for i0 in range(0, h // ky, per_strip):
+        i1 = min(h // ky, i0 + per_strip)
+        strip = np.asarray(arr[i0 * ky:i1 * ky, :w], dtype=np.float64)
+        out[i0:i1] = strip.reshape((i1 - i0, ky, w // kx, kx) + rest).mean(axis=(1, 3))
     return out
 
 
@@ -160,7 +163,8 @@ def _stretched(image, *, percentiles, max_size):
     if image.ndim == 3:
         image = image[:, :, bands[0]] if len(bands) == 1 else image[:, :, :3]
     k = max(1, math.ceil(max(image.shape[0], image.shape[1]) / max_size))
-    small = _block_mean(image, k)
+    ky, kx = min(k, image.shape[0]), min(k, image.shape[1])
+    small = _block_mean(image, ky, kx)
     if not np.all(np.isfinite(small)):
         raise ValueError("image must be finite: it holds NaN or Inf values")
     low, high = (float(v) for v in np.percentile(small, [lo_p, hi_p]))
@@ -171,7 +175,7 @@ def _stretched(image, *, percentiles, max_size):
     else:  # a flat picture: mid-grey, not black
         display = np.full(small.shape, 0.5)
     codes = np.rint(255.0 * linear_to_srgb(display)).astype(np.uint8)
-    q = QuickLook(codes=codes, low=low, high=high, percentiles=(lo_p, hi_p), decimation=k, bands=bands)
+    q = QuickLook(codes=codes, low=low, high=high, percentiles=(lo_p, hi_p), decimation=(ky, kx), bands=bands)
     return q, display
 
 

@@ -79,7 +79,7 @@ def test_codes_are_the_srgb_encoding_of_the_stretch(noise):
     assert np.max(np.abs(back - noise)[inside]) <= CODE_LINEAR_STEP * (q.high - q.low)
     meta = q.metadata()
     assert meta["percentiles"] == [2.0, 97.0] and meta["low"] == q.low and meta["high"] == q.high
-    assert meta["stretch"] == "linear" and "sRGB" in meta["encoding"] and meta["decimation"] == 1
+    assert meta["stretch"] == "linear" and "sRGB" in meta["encoding"] and meta["decimation"] == [1, 1]
 
 
 def test_flat_field_is_mid_grey():
@@ -92,7 +92,7 @@ def test_large_images_are_block_averaged():
     rng = np.random.default_rng(2)
     x = rng.random((301, 47))
     q = quicklook(x, max_size=100)                # ceil(301 / 100) = 4
-    assert q.decimation == 4 and q.codes.shape == (75, 11)
+    assert q.decimation == (4, 4) and q.codes.shape == (75, 11)
     means = x[:300, :44].reshape(75, 4, 11, 4).mean(axis=(1, 3))
     assert_array_equal(q.codes, quicklook(means).codes)
     assert q.metadata()["shape"] == [75, 11]
@@ -105,7 +105,7 @@ def test_block_average_strip_by_strip_is_the_whole_mean(monkeypatch):
     whole = quicklook(x, max_size=20)                        # k = 11, one strip
     monkeypatch.setattr(ql, "_STRIP_ELEMENTS", 7500)         # 4 block rows per strip, the last one 2
     strips = quicklook(x, max_size=20)
-    assert whole.decimation == 11 and whole.codes.shape == (18, 5, 3)
+    assert whole.decimation == (11, 11) and whole.codes.shape == (18, 5, 3)
     assert_array_equal(strips.codes, whole.codes)
     assert (strips.low, strips.high) == pytest.approx((whole.low, whole.high), rel=STRETCH_RTOL)
 
@@ -116,9 +116,19 @@ def test_dask_array_is_reduced_chunk_by_chunk_to_the_same_picture():
     x = rng.random((257, 190, 3))
     lazy = da.from_array(x, chunks=(50, 190, 3))   # chunks not multiples of the factor
     a, b = quicklook(x, max_size=64), quicklook(lazy, max_size=64)
-    assert a.decimation == b.decimation == 5
+    assert a.decimation == b.decimation == (5, 5)
     assert_array_equal(a.codes, b.codes)
     assert (a.low, a.high) == pytest.approx((b.low, b.high), rel=STRETCH_RTOL)
+
+
+def test_a_few_lines_of_a_long_array_keep_a_row():
+    # 3 lines x 5000 detectors: k = 3 along the array, the 3 lines averaged into one row
+    x = np.random.default_rng(6).random((3, 5000))
+    q = quicklook(x, max_size=2048)
+    assert q.decimation == (3, 3) and q.codes.shape == (1, 1666)
+    assert_array_equal(q.codes, quicklook(x[:, :4998].reshape(1, 3, 1666, 3).mean(axis=(1, 3))).codes)
+    q2 = quicklook(x[:2], max_size=2048)                      # 2 lines: blocks of 2 x 3
+    assert q2.decimation == (2, 3) and q2.codes.shape == (1, 1666)
 
 
 @pytest.mark.parametrize("bands, shown, shape", [(1, (0,), (6, 8)), (2, (0,), (6, 8)), (3, (0, 1, 2), (6, 8, 3)),
