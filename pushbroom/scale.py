@@ -639,6 +639,10 @@ class ChunkedSimulation:
             origin=self.origin, lines=self.lines, detectors=self.detectors,
             lattice_vectors=self.lattice_vectors, period_shape=self.period_shape)
 
+    def to_xarray(self, *, crs=None, transform=None):
+        """The results as a lazy `xarray.Dataset` (`SimulationResult.to_xarray` of `lazy`)."""
+        return self.lazy().to_xarray(crs=crs, transform=transform)
+
     def to_zarr(self, path, *, overwrite: bool = False, progress: bool = False, scheduler=None) -> Path:
         """Write charge, restored and positions into a zarr group, chunk by chunk.
 

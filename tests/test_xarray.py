@@ -175,6 +175,22 @@ def test_dask_backed_dataarray_is_simulated_lazily_and_matches():
     assert r.transform == (P, 0.0, 500000.0, 0.0, -P, 4200000.0) and r.crs == _utm()
 
 
+def test_chunked_simulation_to_xarray_is_lazy():
+    pytest.importorskip("dask")
+    import dask.array as da
+
+    from pushbroom.scale import simulate_chunked
+
+    img = _scene(64, 70)
+    c = simulate_chunked(img, OBLIQUE, chunks=16)
+    ds = c.to_xarray()
+    assert isinstance(ds["charge"].data, da.Array) and isinstance(ds["restored"].data, da.Array)
+    ref = simulate(img, OBLIQUE).to_xarray()
+    assert np.sqrt(np.mean((ds["charge"].values - ref["charge"].values) ** 2)) <= EXACT_RTOL * float(ref["charge"].std())
+    assert_array_equal(ds["sample_x"].values, ref["sample_x"].values)
+    assert_array_equal(ds["x"].values, ref["x"].values)
+
+
 @pytest.mark.parametrize("make, match", [
     (lambda img: xr.DataArray(img, dims=("y", "x"), coords={"x": np.r_[0.0, np.cumsum(np.full(100, 0.5))] ** 1.01,
                                                             "y": np.arange(90) * 0.5}),
