@@ -70,9 +70,7 @@ def test_to_xarray_holds_the_result_in_image_coordinates():
     assert_array_equal(ds["x"].values, np.arange(img.shape[1]) * 1.0)
     assert_array_equal(ds["y"].values, np.arange(img.shape[0]) * 1.0)
     a = ds.attrs
-    from pushbroom import Sensor as S
-
-    assert S.from_dict(json.loads(a["sensor"])) == OBLIQUE
+    assert Sensor.from_dict(json.loads(a["sensor"])) == OBLIQUE
     assert a["sensor_scan_angle"] == 63.0 and a["sensor_pitch"] == 3.3
     assert_array_equal(a["lattice_vector_r1"], r.lattice_vectors[0])
     assert_array_equal(a["lattice_vector_r2"], r.lattice_vectors[1])
