@@ -41,6 +41,7 @@ follows it where it is sound and departs from it where it is not:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -106,6 +107,9 @@ _ROI_FLAT = 0.5
 
 #: Frequencies in the default output grid.
 _N_FREQ = 129
+
+_SQRT_HALF = math.sqrt(0.5)
+_INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
 
 
 @dataclass(frozen=True)
@@ -274,11 +278,9 @@ def _spline_fit(u, y, n_coef, lam):
     """Penalised least-squares cubic B-spline on knots 0..n_coef-3 (u in knot units).
 
     Coefficient k belongs to the basis function centred at knot k - 1.
-    Returns the coefficients, the samples per knot interval and the banded
-    normal matrix (upper form, for the coefficients' covariance).
+    Returns the coefficients, the samples per knot interval and the LDL^T
+    factor of the banded normal matrix (for the coefficients' covariance).
     """
-    from scipy.linalg import solveh_banded
-
     k0 = np.floor(u).astype(np.intp)
     t = u - k0
     w = _bspline_weights(t)
@@ -301,9 +303,101 @@ def _spline_fit(u, y, n_coef, lam):
         for b in range(a, 4):
             pen[3 - (b - a), b:b + nr] += d3[a] * d3[b]
     band += (_PENALTY * per) * pen
-    coef = solveh_banded(band, rhs, check_finite=False)
+    factor = _banded_ldl(band)
+    coef = _ldl_solve(factor, rhs)
     counts = np.bincount(k0, minlength=n_coef)
-    return coef, counts, band
+    return coef, counts, factor
+
+
+def _banded_ldl(band):
+    """LDL^T factor of a symmetric banded matrix (bandwidth 3, upper form).
+
+    `band[3 - k, j]` holds ``M[j - k, j]`` (k = 0..3), as `_spline_fit`
+    builds it. Returns ``(L, D)``: ``L[k - 1][j]`` is ``L[j, j - k]`` of the
+    unit lower-triangular factor, `D` the diagonal. A plain loop over the
+    rows (the matrix is at most a few hundred rows wide): O(n), and no
+    import of a linear-algebra package for one small solve.
+    """
+    n = band.shape[1]
+    m0, m1, m2, m3 = (band[3 - k].tolist() for k in range(4))
+    l1, l2, l3, dd = [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n
+    for j in range(n):
+        # L[j, j-3], L[j, j-2], L[j, j-1] from M[j-k, j] and the earlier rows
+        a3 = a2 = a1 = 0.0
+        if j >= 3:
+            a3 = m3[j] / dd[j - 3]
+        if j >= 2:
+            a2 = (m2[j] - a3 * dd[j - 3] * l1[j - 2]) / dd[j - 2] if j >= 3 else m2[j] / dd[j - 2]
+        if j >= 1:
+            s = m1[j]
+            if j >= 2:
+                s -= a2 * dd[j - 2] * l1[j - 1]
+            if j >= 3:
+                s -= a3 * dd[j - 3] * l2[j - 1]
+            a1 = s / dd[j - 1]
+        dj = m0[j]
+        if j >= 1:
+            dj -= a1 * a1 * dd[j - 1]
+        if j >= 2:
+            dj -= a2 * a2 * dd[j - 2]
+        if j >= 3:
+            dj -= a3 * a3 * dd[j - 3]
+        l1[j], l2[j], l3[j], dd[j] = a1, a2, a3, dj
+    return (l1, l2, l3), dd
+
+
+def _ldl_forward(factor, rhs):
+    """``y = L^-1 rhs`` for an `_banded_ldl` factor; `rhs` is (n,) or (n, K)."""
+    (l1, l2, l3), _ = factor
+    y = np.array(rhs, dtype=np.result_type(rhs, float), copy=True)
+    if y.ndim == 1:
+        yl = y.tolist()
+        for j in range(1, len(yl)):
+            s = yl[j] - l1[j] * yl[j - 1]
+            if j >= 2:
+                s -= l2[j] * yl[j - 2]
+            if j >= 3:
+                s -= l3[j] * yl[j - 3]
+            yl[j] = s
+        return np.array(yl)
+    n = y.shape[0]
+    if n > 1:
+        y[1] -= l1[1] * y[0]
+    if n > 2:
+        y[2] -= l1[2] * y[1] + l2[2] * y[0]
+    if n > 3:
+        # one (3,) x (3, K) product per row: rows j-3, j-2, j-1
+        lc = np.column_stack([l3, l2, l1])
+        for j in range(3, n):
+            y[j] -= lc[j] @ y[j - 3:j]
+    return y
+
+
+def _ldl_solve(factor, rhs):
+    """``M^-1 rhs`` for a vector `rhs` and an `_banded_ldl` factor of M."""
+    (l1, l2, l3), dd = factor
+    y = _ldl_forward(factor, rhs).tolist()
+    n = len(y)
+    x = [yi / di for yi, di in zip(y, dd)]
+    for j in range(n - 2, -1, -1):
+        s = x[j] - l1[j + 1] * x[j + 1]
+        if j + 2 < n:
+            s -= l2[j + 2] * x[j + 2]
+        if j + 3 < n:
+            s -= l3[j + 3] * x[j + 3]
+        x[j] = s
+    return np.array(x)
+
+
+def _ldl_quadratic(factor, g):
+    """``g^H M^-1 g`` for every column of `g` (n, K), real or complex."""
+    g = np.asarray(g)
+    cplx = np.iscomplexobj(g)
+    if cplx:  # real and imaginary parts as interleaved real columns (n, 2K)
+        g = np.ascontiguousarray(g, dtype=complex).view(float)
+    y = _ldl_forward(factor, g)
+    q = np.sum(y * y / np.asarray(factor[1])[:, None], axis=0)
+    return q[0::2] + q[1::2] if cplx else q
 
 
 def _spline_eval(coef, u, *, derivative=False):
@@ -324,45 +418,94 @@ def _tukey(x, flat, taper):
     return w
 
 
-def _norm_cdf(z):
-    from scipy.special import ndtr
+#: Standard normal CDF as a table for cubic Hermite interpolation (values
+#: and exact slopes at nodes 1/128 apart on [-10, 10]): the interpolation
+#: error is below h^4/384 times the largest fourth derivative, ~1.4e-11,
+#: and a measurement needs no scipy.special.
+_PHI_STEP = 1.0 / 128.0
+_PHI_RANGE = 10.0
+_PHI_TABLE = []
 
-    return ndtr(z)
+
+def _phi_table():
+    if not _PHI_TABLE:
+        z = np.arange(-_PHI_RANGE, _PHI_RANGE + 0.5 * _PHI_STEP, _PHI_STEP)
+        val = np.array([0.5 * math.erfc(-zi * _SQRT_HALF) for zi in z.tolist()])
+        _PHI_TABLE.append((val, _PHI_STEP * _INV_SQRT_2PI * np.exp(-0.5 * z * z)))
+    return _PHI_TABLE[0]
+
+
+def _norm_cdf(z):
+    """Standard normal CDF (absolute error below 2e-11; see `_PHI_STEP`)."""
+    val, slope = _phi_table()
+    u = (np.clip(np.asarray(z, dtype=float), -_PHI_RANGE, _PHI_RANGE) + _PHI_RANGE) / _PHI_STEP
+    k = np.minimum(u.astype(np.intp), val.size - 2)
+    t = u - k
+    t2 = t * t
+    t3 = t2 * t
+    h01 = 3.0 * t2 - 2.0 * t3
+    return ((1.0 - h01) * val[k] + h01 * val[k + 1] + (t3 - 2.0 * t2 + t) * slope[k]
+            + (t3 - t2) * slope[k + 1])
 
 
 def _erf_fit(xy, v, phi, rho, lo, hi, s):
-    """Least-squares fit of lo + (hi - lo) Phi(d / s), d = n(phi).xy - rho."""
-    from scipy.optimize import least_squares
+    """Least-squares fit of lo + (hi - lo) Phi(d / s), d = n(phi).xy - rho.
 
+    Levenberg-Marquardt on the five parameters with the analytic Jacobian
+    (Marquardt's diagonal scaling), stopped when a step changes the
+    parameters or the cost by less than 1e-12 relative.
+    """
     x, y = xy
 
-    def model(p):
+    def evaluate(p):
         ph, rh, l, h, ss = p
-        ss = abs(ss) + 1e-12
-        d = np.cos(ph) * x + np.sin(ph) * y - rh
-        z = d / ss
-        return d, z, ss, l + (h - l) * _norm_cdf(z)
-
-    def fun(p):
-        return model(p)[3] - v
-
-    def jac(p):
-        ph, rh, l, h, _ = p
-        d, z, ss, _ = model(p)
-        pdf = np.exp(-0.5 * z * z) / math.sqrt(2.0 * math.pi)
+        sa = abs(ss) + 1e-12
+        c, sn = math.cos(ph), math.sin(ph)
+        d = c * x + sn * y - rh
+        z = d / sa
         cdf = _norm_cdf(z)
-        dm = (h - l) * pdf / ss
-        J = np.empty((v.size, 5))
-        J[:, 0] = dm * (-np.sin(ph) * x + np.cos(ph) * y)
-        J[:, 1] = -dm
-        J[:, 2] = 1.0 - cdf
-        J[:, 3] = cdf
-        J[:, 4] = -dm * z * np.sign(p[4] if p[4] != 0 else 1.0)
-        return J
+        r = l + (h - l) * cdf - v
+        dm = (h - l) * np.exp(-0.5 * z * z) * (_INV_SQRT_2PI / sa)
+        J = np.empty((5, v.size))
+        J[0] = dm * (-sn * x + c * y)
+        J[1] = -dm
+        J[2] = 1.0 - cdf
+        J[3] = cdf
+        J[4] = -dm * z * (1.0 if ss >= 0 else -1.0)
+        return r, J
 
-    res = least_squares(fun, np.array([phi, rho, lo, hi, s], dtype=float), jac=jac, method="lm",
-                        xtol=1e-12, ftol=1e-12, max_nfev=200)
-    ph, rh, l, h, ss = res.x
+    p = np.array([phi, rho, lo, hi, s], dtype=float)
+    r, J = evaluate(p)
+    cost = float(r @ r)
+    lam = 1e-3
+    for _ in range(200):
+        A = J @ J.T
+        g = J @ r
+        dA = np.diag(A).copy()
+        dA[dA <= 0] = 1.0
+        try:
+            step = np.linalg.solve(A + lam * np.diag(dA), -g)
+        except np.linalg.LinAlgError:
+            lam *= 10.0
+            continue
+        p_new = p + step
+        r_new, J_new = evaluate(p_new)
+        cost_new = float(r_new @ r_new)
+        if cost_new <= cost:
+            # converged: the step is negligible, or the cost no longer falls and
+            # the linear model predicts no further fall (MINPACK's xtol, ftol)
+            predicted = float(-(step @ g)) - 0.5 * float(step @ (A @ step))
+            small = bool(np.all(np.abs(step) <= 1e-12 * (np.abs(p) + 1e-12))) or (
+                cost - cost_new <= 1e-12 * cost and predicted <= 1e-12 * cost)
+            p, r, J, cost = p_new, r_new, J_new, cost_new
+            lam = max(lam * 0.1, 1e-15)
+            if small:
+                break
+        else:
+            lam *= 10.0
+            if lam > 1e15:
+                break
+    ph, rh, l, h, ss = p
     return float(ph), float(rh), float(l), float(h), float(abs(ss))
 
 
@@ -485,13 +628,37 @@ def _tail_extent(d, v, w0, spacing, contrast, noise):
     return extent, reach
 
 
-def _dtft(a, step, f):
-    """|sum_k a_k exp(-2 pi i f k step)| up to a phase: Horner in z = exp(-2 pi i f step)."""
+def _phases(n, step, f):
+    """``exp(-2 pi i f k step)`` for k = 0..n-1, as an (n, F) array.
+
+    Two small tables of exponentials, ``k = a B + b`` with ``B ~ sqrt(n)``:
+    one complex product per entry instead of one exponential (the products'
+    rounding error is a few units of 1e-16).
+    """
     f = np.asarray(f, dtype=float)
-    if f.size <= 96:
-        return (np.exp(-2j * np.pi * step * np.outer(f, np.arange(a.size))) * a).sum(axis=1)
-    z = np.exp(2j * np.pi * f * step)  # polyval(a, z) = sum a_k z^(n-1-k): same modulus
-    return np.polyval(a, z)
+    B = max(1, int(math.isqrt(max(n - 1, 0))) + 1)
+    nA = -(-n // B)
+    inner = np.exp(-2j * np.pi * step * np.outer(np.arange(B), f))        # (B, F)
+    outer = np.exp(-2j * np.pi * step * B * np.outer(np.arange(nA), f))   # (nA, F)
+    return (outer[:, None, :] * inner[None, :, :]).reshape(nA * B, f.size)[:n]
+
+
+def _dtft(a, step, f):
+    """``sum_k a_k exp(-2 pi i f k step)`` at every frequency `f` (real `a`).
+
+    Split ``k = a B + b`` as in `_phases`: a (nA, B) x (B, F) product and a
+    weighted sum over the outer index.
+    """
+    f = np.asarray(f, dtype=float)
+    n = a.size
+    B = max(1, int(math.isqrt(max(n - 1, 0))) + 1)
+    nA = -(-n // B)
+    A = np.zeros(nA * B)
+    A[:n] = a
+    inner = np.exp(-2j * np.pi * step * np.outer(np.arange(B), f))        # (B, F)
+    outer = np.exp(-2j * np.pi * step * B * np.outer(np.arange(nA), f))   # (nA, F)
+    part = A.reshape(nA, B) @ inner.real + 1j * (A.reshape(nA, B) @ inner.imag)
+    return np.sum(part * outer, axis=0)
 
 
 def _line_fit(x, y):
@@ -510,6 +677,508 @@ def _short_vectors(r1, r2, n=4):
                 continue
             out.append((m, k, m * r1 + k * r2))
     return out
+
+
+# ----------------------------------------------------------------------------- stages
+@dataclass(frozen=True)
+class _Samples:
+    """The ROI's samples: values, positions about their centroid, lattice."""
+
+    V: np.ndarray          # (h, w) values
+    X: np.ndarray          # (h*w,) x - centroid
+    Y: np.ndarray
+    v: np.ndarray          # (h*w,) values
+    centroid: np.ndarray   # (2,)
+    origin: np.ndarray     # position of sample (0, 0) of the ROI (lattice fit)
+    r1: np.ndarray         # lattice step along a ROI row (next column)
+    r2: np.ndarray         # lattice step along a ROI column (next row)
+    spacing: float
+    lattice: bool          # positions on a lattice (within 1e-6 spacing)
+    grid: bool             # the pixel grid of an ordinary image
+    int_limits: tuple | None
+
+
+def _samples(V, P, *, grid, origin=None, pixel_size=1.0, int_limits=None):
+    """Gather the ROI's samples and the lattice they sit on.
+
+    `P` holds (h, w, 2) positions; on a pixel grid `origin` and `pixel_size`
+    give the lattice directly, otherwise it is an affine fit to `P`.
+    """
+    h, w = V.shape
+    if grid:
+        p = float(pixel_size)
+        o, r1, r2, resid = np.asarray(origin, dtype=float), np.array([p, 0.0]), np.array([0.0, p]), 0.0
+    else:
+        o, r1, r2, resid = _affine_fit(P)
+    area = abs(r1[0] * r2[1] - r1[1] * r2[0])
+    if not area > 0:
+        raise ValueError("positions must span a 2-D region (they are collinear)")
+    spacing = float(pixel_size) if grid else math.sqrt(area)
+    lattice = resid <= 1e-6 * spacing * max(1.0, math.sqrt(w * h))
+    cen = P.reshape(-1, 2).mean(axis=0)
+    return _Samples(V=V, X=P[..., 0].ravel() - cen[0], Y=P[..., 1].ravel() - cen[1], v=V.ravel(),
+                    centroid=cen, origin=o, r1=r1, r2=r2, spacing=spacing, lattice=bool(lattice),
+                    grid=bool(grid), int_limits=int_limits)
+
+
+@dataclass(frozen=True)
+class _Located:
+    """First estimate of the edge (`_locate`)."""
+
+    phi: float      # normal angle, radians, pointing to the bright side
+    rho: float      # offset of the line from the centroid along the normal
+    rows: int       # rows (or columns) of the ROI whose centroids fit the line
+    low: float      # robust levels (2nd and 98th percentiles)
+    high: float
+    noise: float    # first noise figure (adjacent-sample differences)
+
+
+def _locate(S):
+    """Stage 1, locate: robust levels, a first noise figure and the edge line.
+
+    Per-row gradient centroids and a robust line fit in index space
+    (`_initial_edge`), mapped to physical coordinates through the lattice,
+    oriented from the dark to the bright side.
+
+    Raises
+    ------
+    ValueError
+        If the ROI is flat, its contrast is below `_MIN_CONTRAST_TO_NOISE`
+        times the noise, or the edge is too short.
+    """
+    V = S.V
+    lo0, hi0 = np.percentile(V, [2.0, 98.0])
+    noise0 = 1.4826 * np.median(np.abs(np.diff(V, axis=1))) / math.sqrt(2.0)
+    if not hi0 - lo0 > 0:
+        raise ValueError("no edge in the ROI: it is flat")
+    if hi0 - lo0 < _MIN_CONTRAST_TO_NOISE * noise0:
+        raise ValueError(
+            f"no edge in the ROI: contrast {hi0 - lo0:.4g} is below {_MIN_CONTRAST_TO_NOISE:g}x "
+            f"the noise {noise0:.4g}"
+        )
+    transposed, a, b, n_rows, i_lo, i_hi = _initial_edge(V)
+
+    def to_xy(i, j):
+        if transposed:  # the array analysed was V.T: its rows are V's columns
+            i, j = j, i
+        return S.origin + j * S.r1 + i * S.r2
+
+    pa, pb = to_xy(i_lo, a + b * i_lo), to_xy(i_hi, a + b * i_hi)
+    t = pb - pa
+    t = t / np.hypot(*t)
+    nrm = np.array([-t[1], t[0]])
+    rho = float(nrm @ (pa - S.centroid))
+    d = nrm[0] * S.X + nrm[1] * S.Y - rho
+    if not (np.any(d > 0) and np.any(d < 0)):
+        raise ValueError("edge too short: no line through the ROI separates two sides")
+    if S.v[d > 0].mean() < S.v[d < 0].mean():
+        nrm, rho = -nrm, -rho
+    return _Located(phi=math.atan2(nrm[1], nrm[0]), rho=rho, rows=n_rows, low=float(lo0), high=float(hi0),
+                    noise=float(noise0))
+
+
+@dataclass(frozen=True)
+class _Edge:
+    """The edge line and erf model fitted to the samples (`_fit_edge`)."""
+
+    phi: float
+    rho: float
+    low: float
+    high: float
+    width: float    # erf sigma s, length units
+
+    @property
+    def contrast(self):
+        return self.high - self.low
+
+
+def _distance(S, phi, rho):
+    """Signed distance of every sample to the line n(phi).(x - centroid) = rho."""
+    return math.cos(phi) * S.X + math.sin(phi) * S.Y - rho
+
+
+def _fit_edge(S, loc):
+    """Stage 2, fit the edge: erf model on every sample near the line, twice.
+
+    A band of ``3 s + 4 p`` then ``4 s + 2 p`` about the line (``s`` the
+    width of the previous pass, starting at the sample spacing ``p``).
+
+    Raises
+    ------
+    ValueError
+        If fewer than 20 samples lie near the edge, or the fitted transition
+        is wider than the ROI's extent along the normal over
+        `_MAX_WIDTH_FRACTION` (a gradient, not an edge).
+    """
+    spacing = S.spacing
+    phi, rho, s = loc.phi, loc.rho, spacing
+    d = _distance(S, phi, rho)
+    for band in (3.0 * s + 4.0 * spacing, None):
+        lim = band if band is not None else 4.0 * s + 2.0 * spacing
+        sel = np.abs(d) < lim
+        if sel.sum() < 20:
+            raise ValueError(f"edge too short: only {int(sel.sum())} samples lie near it")
+        phi, rho, lo, hi, s = _erf_fit((S.X[sel], S.Y[sel]), S.v[sel], phi, rho, loc.low, loc.high, s)
+        d = _distance(S, phi, rho)
+    if hi < lo:
+        phi, rho, lo, hi = phi + math.pi, -rho, hi, lo
+        d = -d
+    s = max(s, 0.05 * spacing)
+    span = float(d.max() - d.min())
+    if s > span / _MAX_WIDTH_FRACTION:
+        raise ValueError(
+            f"no edge in the ROI: the fitted transition (erf width {s:.4g}) is not short against the ROI's "
+            f"extent {span:.4g} along its normal (a gradient, or an edge too blurred for this ROI)"
+        )
+    return _Edge(phi=phi, rho=rho, low=lo, high=hi, width=s)
+
+
+@dataclass(frozen=True)
+class _Window:
+    """The LSF window (`_choose_window`): flat to `flat`, cosine taper `taper`."""
+
+    flat: float
+    taper: float
+    tails: float | None = None   # where the ESF still approaches its plateaus, when past the ROI
+    reach: float | None = None   # the longest extent the ROI holds along the normal
+
+    @property
+    def total(self):
+        return self.flat + self.taper
+
+
+def _choose_window(S, fit, d, noise0, *, window=None, taper=None):
+    """Stage 4, window: the Tukey window's flat half-width and taper.
+
+    Default: from the edge width, shorter when the contrast-to-noise ratio
+    is low, then grown as far as the ESF still approaches its plateaus
+    (`_tail_extent`), bounded by the ROI. An explicit `window` sets the flat
+    part (taper ``max(window / 4, 1.5 s + p / 2)``); an explicit `taper`
+    overrides the taper either way.
+    """
+    s, spacing, contrast = fit.width, S.spacing, fit.contrast
+    # The short window trades truncation bias against noise: with a clean edge
+    # (contrast-to-noise >= 1000) it stays flat to 3 s and tapers over 1.5 s;
+    # with noise of 1 % of the contrast (CNR 100) it shrinks to 2.5 s + s,
+    # which cuts the noise by ~20 % for a bias below 0.003 on a Gaussian LSF.
+    q = float(np.clip(math.log10(max(contrast / max(noise0, 1e-300), 1.0)) - 2.0, 0.0, 1.0))
+    tails = reach = None
+    if window is None:
+        W = (2.5 + 0.5 * q) * s + 0.25 * (1.0 + q) * spacing
+        tp = (1.0 + 0.5 * q) * s + 0.25 * (1.0 + q) * spacing
+        # then grow it as far as the ESF still approaches its plateaus
+        # (long-tailed responses: diffraction, a guard filter's ringing)
+        ext, reach_roi = _tail_extent(d, S.v, W, spacing, contrast, noise0)
+        if ext > W:
+            W = ext
+            tp = max(tp, _TAIL_TAPER * ext)
+            if W + tp > reach_roi:
+                tails, reach = ext, reach_roi
+                W, tp = _ROI_FLAT * reach_roi, (1.0 - _ROI_FLAT) * reach_roi
+    else:
+        W = float(window)
+        tp = max(0.25 * W, 1.5 * s + 0.5 * spacing)
+    if taper is not None:
+        tp = float(taper)
+    return _Window(flat=float(W), taper=float(tp), tails=tails, reach=reach)
+
+
+def _check_single_edge(S, fit, d):
+    """Stage 2b: refuse a ROI whose far field holds another feature.
+
+    Raises
+    ------
+    ValueError
+        If more than `_TWO_EDGE_FRACTION` of the samples on either side,
+        beyond ``4 s + 2 p`` from the edge, deviate from that side's level by
+        more than `_TWO_EDGE_LEVEL` of the contrast.
+    """
+    far = np.abs(d) > 4.0 * fit.width + 2.0 * S.spacing
+    for side, level in ((d > 0, fit.high), (d < 0, fit.low)):
+        m = far & side
+        if m.sum() >= 20:
+            off = np.abs(S.v[m] - level) > _TWO_EDGE_LEVEL * fit.contrast
+            if off.mean() > _TWO_EDGE_FRACTION:
+                raise ValueError(
+                    "the ROI holds more than one edge: "
+                    f"{100 * off.mean():.0f}% of the samples away from the fitted edge are not on its plateau; "
+                    "choose a ROI around a single edge"
+                )
+
+
+@dataclass(frozen=True)
+class _ESF:
+    """An ESF fitted to the projected samples (`_fit_esf`)."""
+
+    method: str                 # "spline" or "degenerate"
+    knot: float                 # knot spacing, or the degenerate grid spacing h
+    position: np.ndarray        # knots (or grid nodes), length units
+    value: np.ndarray           # the ESF there
+    empty: int                  # empty knot intervals (grid nodes) inside the flat window
+    step: float                 # smallest distinct gap between projected positions
+    max_gap: float              # largest gap inside the flat window
+    selected: np.ndarray        # (n,) bool: the samples used (inside the window)
+    coef: np.ndarray | None = None      # spline coefficients (coefficient k centred at knot k - 1)
+    factor: tuple | None = None         # LDL^T of the spline's normal matrix
+    counts: np.ndarray | None = None    # samples per grid node (degenerate)
+
+    def __call__(self, dd, *, derivative=False):
+        """The ESF (or its slope, per length unit) at signed distances `dd`."""
+        if self.method == "degenerate":
+            if not derivative:
+                return np.interp(dd, self.position, self.value)
+            return np.interp(dd, self.position, np.gradient(self.value, self.position))
+        n_int = self.position.size - 1
+        u = np.clip((dd - self.position[0]) / self.knot, 0.0, n_int - 1e-9)
+        out = _spline_eval(self.coef, u, derivative=derivative)
+        return out / self.knot if derivative else out
+
+
+def _phase_regime(dd, flat, total, spacing, knot_min):
+    """Are the projected positions within the window on a uniform 1-D grid?
+
+    Returns (degenerate, h, max_gap): h the smallest distinct gap, max_gap
+    the largest gap inside the flat part.
+    """
+    inw = np.sort(dd[np.abs(dd) < total])
+    gaps = np.diff(inw)
+    tol = _CLUSTER_TOL * spacing
+    distinct = gaps[gaps > tol]
+    if distinct.size == 0:
+        raise ValueError("edge too short: all samples project to one distance from the edge")
+    hh = float(distinct.min())
+    ratio = distinct / hh
+    degenerate = hh > knot_min and bool(np.all(np.abs(ratio - np.round(ratio)) < 1e-3))
+    central = inw[np.abs(inw) < flat]
+    cg = np.diff(central)
+    maxgap = float(cg.max()) if cg.size else float(distinct.max())
+    return degenerate, hh, maxgap
+
+
+def _fit_esf(S, d, win, knot_min):
+    """Stage 3, ESF: the edge-spread function of the samples within the window.
+
+    Degenerate phases (all projected positions on a uniform grid of spacing
+    ``h``): the mean of the samples at each node (empty nodes interpolated).
+    Otherwise a penalised least-squares cubic B-spline whose knot spacing is
+    1.5 times the largest gap of the positions, within [`knot_min`,
+    `_KNOT_MAX` p].
+    """
+    degenerate, hh, maxgap = _phase_regime(d, win.flat, win.total, S.spacing, knot_min)
+    sel = np.abs(d) < win.total
+    ds, vs = d[sel], S.v[sel]
+    if degenerate:
+        ref = ds[np.argmin(np.abs(ds))]
+        kk = np.round((ds - ref) / hh).astype(np.intp)
+        kmin = kk.min()
+        kk -= kmin
+        cnt = np.bincount(kk)
+        sums = np.bincount(kk, weights=vs)
+        nodes = ref + (np.arange(cnt.size) + kmin) * hh
+        have = cnt > 0
+        e = np.interp(nodes, nodes[have], sums[have] / cnt[have])
+        empty = int(np.sum(~have & (np.abs(nodes) < win.flat)))
+        return _ESF(method="degenerate", knot=hh, position=nodes, value=e, empty=empty, step=hh,
+                    max_gap=maxgap, selected=sel, counts=np.maximum(cnt, 1))
+    knot = float(np.clip(1.5 * maxgap, knot_min, _KNOT_MAX * S.spacing))
+    n_int = int(math.ceil(2.0 * win.total / knot))
+    d0 = -0.5 * n_int * knot
+    u = np.clip((ds - d0) / knot, 0.0, n_int - 1e-9)
+    coef, counts, factor = _spline_fit(u, vs, n_int + 3, _PENALTY)
+    centers = d0 + (np.arange(n_int) + 0.5) * knot
+    empty = int(np.sum((counts[:n_int] == 0) & (np.abs(centers) < win.flat)))
+    return _ESF(method="spline", knot=knot, position=d0 + np.arange(n_int + 1) * knot,
+                value=_spline_eval(coef, np.arange(n_int + 1, dtype=float)), empty=empty, step=hh,
+                max_gap=maxgap, selected=sel, coef=coef, factor=factor)
+
+
+def _refine_line(S, phi, rho, d, esf, flat):
+    """Stage 3b: one Gauss-Newton step of the edge line against the measured ESF.
+
+    Minimises ``sum (v - ESF(d))^2`` over the samples within `flat` of the
+    edge in the angle and the offset; the step is skipped when its 2 x 2
+    system is ill-conditioned. Returns the new (phi, rho).
+    """
+    inner = np.abs(d) < flat
+    g = esf(d[inner], derivative=True)
+    r = S.v[inner] - esf(d[inner])
+    tt = -math.sin(phi) * S.X[inner] + math.cos(phi) * S.Y[inner]
+    j0, j1 = g * tt, -g
+    a, b, c = float(j0 @ j0), float(j0 @ j1), float(j1 @ j1)
+    # condition number of the symmetric 2 x 2 system from its eigenvalues
+    mean, half = 0.5 * (a + c), math.hypot(0.5 * (a - c), b)
+    lo_eig, hi_eig = mean - half, mean + half
+    if lo_eig > 0 and hi_eig / lo_eig < 1e12:
+        det = a * c - b * b
+        g0, g1 = float(j0 @ r), float(j1 @ r)
+        phi += (c * g0 - b * g1) / det
+        rho += (a * g1 - b * g0) / det
+    return phi, rho
+
+
+@dataclass(frozen=True)
+class _Transfer:
+    """The windowed LSF and its transform (`_transfer`)."""
+
+    lsf_position: np.ndarray
+    lsf: np.ndarray
+    fold: float          # highest measurable frequency (inf unless degenerate)
+    _mids: np.ndarray
+    _diffs: np.ndarray   # windowed first differences of the ESF (coefficients)
+    _wmid: np.ndarray
+    _esf: _ESF
+    _noise: float
+
+    def __call__(self, f, *, debias=False):
+        """The MTF at frequencies `f`; `debias` subtracts the noise power."""
+        f = np.asarray(f, dtype=float)
+        esf, diffs, mids, knot, noise = self._esf, self._diffs, self._mids, self._esf.knot, self._noise
+        if esf.method == "degenerate":
+            fold = self.fold
+            if not debias:
+                z2 = np.abs(_dtft(diffs, knot, f)) ** 2
+            else:
+                # z = sum_j c_j e_j with c_j = w_{j-1} ph_{j-1} - w_j ph_j (independent means)
+                ph = _phases(mids.size, knot, f).T
+                z2 = np.abs((ph * diffs).sum(axis=1)) ** 2
+                ph *= self._wmid
+                c = np.zeros((f.size, mids.size + 1), complex)
+                c[:, 1:] += ph
+                c[:, :-1] -= ph
+                z2 = np.maximum(z2 - noise ** 2 * np.sum((c.real ** 2 + c.imag ** 2) / esf.counts, axis=1), 0.0)
+            m = np.sqrt(z2) / abs(diffs.sum()) / np.abs(np.sinc(np.minimum(f, fold) * knot))
+            return np.where(f <= fold * (1 + 1e-12), m, np.nan)
+        s3 = np.sinc(f * knot) ** 3
+        if not debias:
+            z2 = np.abs(_dtft(diffs, knot, f) * s3) ** 2
+        else:
+            # var z = noise^2 g^H M^-1 g, g the map from coefficients to z(f)
+            ph = _phases(mids.size, knot, f)
+            z2 = np.abs((diffs[:, None] * ph).sum(axis=0) * s3) ** 2
+            ph *= self._wmid[:, None] * s3[None, :]
+            g = np.zeros((mids.size + 1, f.size), complex)
+            g[1:] += ph
+            g[:-1] -= ph
+            z2 = np.maximum(z2 - noise ** 2 * _ldl_quadratic(esf.factor, g), 0.0)
+        return np.sqrt(z2) / abs(diffs.sum())
+
+
+def _transfer(esf, win, contrast, noise):
+    """Stage 5, MTF: window the LSF and transform it.
+
+    Spline: the derivative of the ESF is a quadratic B-spline with
+    coefficients ``c[k+1] - c[k]``; its transform is the DTFT of the windowed
+    differences times ``sinc^3(f knot)``. Degenerate: the differences of the
+    node means, divided by the difference filter's ``sinc(f h)``; frequencies
+    above the fold ``1/(2h)`` are nan.
+    """
+    knot = esf.knot
+    if esf.method == "degenerate":
+        mids = 0.5 * (esf.position[1:] + esf.position[:-1])
+        wmid = _tukey(mids, win.flat, win.taper)
+        diffs = np.diff(esf.value) * wmid
+        return _Transfer(lsf_position=mids, lsf=np.diff(esf.value) / (knot * contrast), fold=0.5 / knot,
+                         _mids=mids, _diffs=diffs, _wmid=wmid, _esf=esf, _noise=noise)
+    # coefficient k is the B-spline centred at knot k-1: the derivative's
+    # quadratic B-spline of dc[k] = c[k+1] - c[k] is centred at d0 + (k - 1/2) knot
+    dc = np.diff(esf.coef)
+    mids = esf.position[0] + (np.arange(dc.size) - 0.5) * knot
+    wmid = _tukey(mids, win.flat, win.taper)
+    return _Transfer(lsf_position=esf.position, lsf=esf(esf.position, derivative=True) / contrast, fold=math.inf,
+                     _mids=mids, _diffs=dc * wmid, _wmid=wmid, _esf=esf, _noise=noise)
+
+
+def _mtf50(mtf_at, fmax):
+    """Lowest frequency in [0, fmax] where ``mtf_at`` falls to 0.5 (nan if none).
+
+    A 129-point scan, then 33 points within the bracketing interval and
+    linear interpolation (error ~ (df/32)^2).
+    """
+    coarse = np.linspace(0.0, fmax, 129)
+    mc = mtf_at(coarse)
+    below = np.nonzero(mc <= 0.5)[0]
+    if not (below.size and below[0] > 0):
+        return math.nan
+    k = below[0]
+    fine = np.linspace(coarse[k - 1], coarse[k], 33)
+    mf = mtf_at(fine)
+    j = int(np.nonzero(mf <= 0.5)[0][0])
+    if not j:
+        return float(fine[0])
+    return float(fine[j - 1] + (mf[j - 1] - 0.5) / (mf[j - 1] - mf[j]) * (fine[j] - fine[j - 1]))
+
+
+def _cell_cutoff(nvec, r1, r2):
+    """Distance from the origin to the guard-cell edge ``|w.r1|, |w.r2| = 1/2`` along `nvec`."""
+    return min(0.5 / max(abs(nvec @ r1), 1e-300), 0.5 / max(abs(nvec @ r2), 1e-300))
+
+
+def _edge_angle(tdir, r1, r2):
+    """Angle between the edge direction `tdir` and the nearer of r1 and r2, degrees."""
+    ang = []
+    for r in (r1, r2):
+        c = abs(tdir @ r) / np.hypot(*r)
+        ang.append(math.degrees(math.acos(min(1.0, c))))
+    return float(min(ang))
+
+
+def _quality(S, fit, d, esf, win, *, oversampling, noise, rows):
+    """Stage 6, quality: the reasons the measurement may not be trusted.
+
+    Phase coverage, empty bins, contrast-to-noise, clipping, a short edge,
+    few samples, LSF tails beyond the ROI, a window beyond the ROI. (The
+    degenerate sampling's fold is flagged where the frequencies are chosen.)
+    """
+    warnings = []
+    nvec = np.array([math.cos(fit.phi), math.sin(fit.phi)])
+    tdir = np.array([-nvec[1], nvec[0]])
+    degenerate = esf.method == "degenerate"
+    v, spacing, s, contrast = S.v, S.spacing, fit.width, fit.contrast
+    if oversampling < _MIN_OVERSAMPLING:
+        best = min(_short_vectors(S.r1, S.r2), key=lambda mk: abs(abs(tdir @ mk[2]) / np.hypot(*mk[2]) - 1.0))
+        c = min(1.0, abs(tdir @ best[2]) / np.hypot(*best[2]))
+        warnings.append(
+            f"poor phase coverage: oversampling {oversampling:.2f}x (< {_MIN_OVERSAMPLING:g}x); the edge is "
+            f"{math.degrees(math.acos(c)):.2f} deg from the lattice vector {best[0]} r1 + {best[1]} r2, "
+            f"so the MTF above {0.5 / esf.step:.3g} cycles per unit folds back"
+            if degenerate
+            else f"poor phase coverage: oversampling {oversampling:.2f}x (< {_MIN_OVERSAMPLING:g}x); the edge is "
+            f"{math.degrees(math.acos(c)):.2f} deg from the lattice vector {best[0]} r1 + {best[1]} r2"
+        )
+    if esf.empty and not degenerate:
+        warnings.append(f"{esf.empty} empty ESF bins inside the window (the spline bridges them)")
+    if noise > 0 and contrast / noise < _LOW_CNR:
+        warnings.append(
+            f"low contrast-to-noise ratio {contrast / noise:.1f} (< {_LOW_CNR:g}): the upper MTF is noise-dominated"
+        )
+    band_sel = np.abs(d) < 2.0 * s + spacing
+    if S.int_limits is not None:
+        lo_i, hi_i = S.int_limits
+        clip_frac = np.mean((v[band_sel] <= lo_i) | (v[band_sel] >= hi_i)) if band_sel.any() else 0.0
+        plateau_clip = np.mean((v <= lo_i) | (v >= hi_i))
+        if clip_frac > 0 or plateau_clip > 0.01:
+            warnings.append("clipping: samples at the limits of the integer range; the ESF is distorted")
+    else:
+        vmax, vmin = v.max(), v.min()
+        atx = (v == vmax) | (v == vmin)
+        if atx.mean() > 0.05 and band_sel.any() and np.mean(atx[band_sel]) > 0.05:
+            warnings.append("clipping: many samples share the extreme values; the ESF may be distorted")
+    nsel = int(esf.selected.sum())
+    if rows < 4 * _MIN_EDGE_ROWS:
+        warnings.append(f"short edge: {rows} rows cross it; the angle and the MTF are uncertain")
+    if nsel < 500:
+        warnings.append(f"few samples: {nsel} near the edge")
+    if win.tails is not None:
+        warnings.append(
+            f"the ESF still approaches its plateaus {win.tails:.3g} from the edge, beyond what the ROI holds "
+            f"(+-{win.reach:.3g}): the LSF's tails are cut there; a larger ROI measures them"
+        )
+    Wt = win.total
+    if d.max() < Wt or d.min() > -Wt:
+        warnings.append(
+            f"the window (+-{Wt:.3g}) reaches beyond the ROI on one side of the edge; the LSF is truncated"
+        )
+    return warnings
 
 
 # ----------------------------------------------------------------------------- main
@@ -629,375 +1298,88 @@ def measure(image, *, positions=None, pixel_size=1.0, roi=None, window=None, tap
     else:
         freq_req = None
 
-    # ---- geometry of the samples
+    # ---- the stages: locate, fit the edge, window, ESF (and the line against it), MTF, quality
     if grid:
-        o, r1, r2, resid = np.array([x0 * p, y0 * p]), np.array([p, 0.0]), np.array([0.0, p]), 0.0
+        S = _samples(V, P, grid=True, origin=(x0 * p, y0 * p), pixel_size=p, int_limits=int_limits)
     else:
-        o, r1, r2, resid = _affine_fit(P)
-    area = abs(r1[0] * r2[1] - r1[1] * r2[0])
-    if not area > 0:
-        raise ValueError("positions must span a 2-D region (they are collinear)")
-    spacing = float(pixel_size) if grid else math.sqrt(area)
-    lattice = resid <= 1e-6 * spacing * max(1.0, math.sqrt(w * h))
+        S = _samples(V, P, grid=False, int_limits=int_limits)
+    spacing = S.spacing
+    loc = _locate(S)
+    fit = _fit_edge(S, loc)
+    d = _distance(S, fit.phi, fit.rho)
+    win = _choose_window(S, fit, d, loc.noise, window=window, taper=taper)
+    _check_single_edge(S, fit, d)
 
-    # ---- robust levels and a first noise figure
-    lo0, hi0 = np.percentile(V, [2.0, 98.0])
-    noise0 = 1.4826 * np.median(np.abs(np.diff(V, axis=1))) / math.sqrt(2.0)
-    if not hi0 - lo0 > 0:
-        raise ValueError("no edge in the ROI: it is flat")
-    if hi0 - lo0 < _MIN_CONTRAST_TO_NOISE * noise0:
-        raise ValueError(
-            f"no edge in the ROI: contrast {hi0 - lo0:.4g} is below {_MIN_CONTRAST_TO_NOISE:g}x "
-            f"the noise {noise0:.4g}"
-        )
-
-    # ---- first estimate of the edge line (index space -> physical)
-    transposed, a, b, n_rows, i_lo, i_hi = _initial_edge(V)
-
-    def to_xy(i, j):
-        if transposed:  # the array analysed was V.T: its rows are V's columns
-            i, j = j, i
-        return o + j * r1 + i * r2
-
-    pa, pb = to_xy(i_lo, a + b * i_lo), to_xy(i_hi, a + b * i_hi)
-    t = pb - pa
-    t = t / np.hypot(*t)
-    nrm = np.array([-t[1], t[0]])
-    cen = P.reshape(-1, 2).mean(axis=0)
-    X = P[..., 0].ravel() - cen[0]
-    Y = P[..., 1].ravel() - cen[1]
-    v = V.ravel()
-    rho = float(nrm @ (pa - cen))
-    d = nrm[0] * X + nrm[1] * Y - rho
-    if not (np.any(d > 0) and np.any(d < 0)):
-        raise ValueError("edge too short: no line through the ROI separates two sides")
-    if v[d > 0].mean() < v[d < 0].mean():
-        nrm, rho, d = -nrm, -rho, -d
-    phi = math.atan2(nrm[1], nrm[0])
-
-    # ---- erf refinement (all samples near the edge)
-    s = spacing
-    for band in (3.0 * s + 4.0 * spacing, None):
-        lim = band if band is not None else 4.0 * s + 2.0 * spacing
-        sel = np.abs(d) < lim
-        if sel.sum() < 20:
-            raise ValueError(f"edge too short: only {int(sel.sum())} samples lie near it")
-        phi, rho, lo, hi, s = _erf_fit((X[sel], Y[sel]), v[sel], phi, rho, lo0, hi0, s)
-        d = np.cos(phi) * X + np.sin(phi) * Y - rho
-    if hi < lo:
-        phi, rho, lo, hi = phi + math.pi, -rho, hi, lo
-        d = -d
-    contrast = hi - lo
-    s = max(s, 0.05 * spacing)
-    span = float(d.max() - d.min())
-    if s > span / _MAX_WIDTH_FRACTION:
-        raise ValueError(
-            f"no edge in the ROI: the fitted transition (erf width {s:.4g}) is not short against the ROI's "
-            f"extent {span:.4g} along its normal (a gradient, or an edge too blurred for this ROI)"
-        )
-
-    # ---- window
-    taper_given = taper
-    # The short window trades truncation bias against noise: with a clean edge
-    # (contrast-to-noise >= 1000) it stays flat to 3 s and tapers over 1.5 s;
-    # with noise of 1 % of the contrast (CNR 100) it shrinks to 2.5 s + s,
-    # which cuts the noise by ~20 % for a bias below 0.003 on a Gaussian LSF.
-    q = float(np.clip(math.log10(max(contrast / max(noise0, 1e-300), 1.0)) - 2.0, 0.0, 1.0))
-    roi_bound = False
-    if window is None:
-        W = (2.5 + 0.5 * q) * s + 0.25 * (1.0 + q) * spacing
-        taper = (1.0 + 0.5 * q) * s + 0.25 * (1.0 + q) * spacing
-        # then grow it as far as the ESF still approaches its plateaus
-        # (long-tailed responses: diffraction, a guard filter's ringing)
-        ext, reach = _tail_extent(d, v, W, spacing, contrast, noise0)
-        if ext > W:
-            W = ext
-            taper = max(taper, _TAIL_TAPER * ext)
-            if W + taper > reach:
-                roi_bound, ext_found = True, ext
-                W, taper = _ROI_FLAT * reach, (1.0 - _ROI_FLAT) * reach
-    else:
-        W = float(window)
-        taper = max(0.25 * W, 1.5 * s + 0.5 * spacing)
-    if taper_given is not None:
-        taper = float(taper_given)
-    Wt = W + taper
-
-    # ---- second edge?
-    far = np.abs(d) > 4.0 * s + 2.0 * spacing
-    for side, level in ((d > 0, hi), (d < 0, lo)):
-        m = far & side
-        if m.sum() >= 20:
-            off = np.abs(v[m] - level) > _TWO_EDGE_LEVEL * contrast
-            if off.mean() > _TWO_EDGE_FRACTION:
-                raise ValueError(
-                    "the ROI holds more than one edge: "
-                    f"{100 * off.mean():.0f}% of the samples away from the fitted edge are not on its plateau; "
-                    "choose a ROI around a single edge"
-                )
-
-    # ---- sampling regime
+    # the frequency range, and the finest knots it needs
     fmax_default = 1.0 / spacing
-    if lattice and not grid:
+    if S.lattice and not S.grid:
         # lattice samples: reach twice the sampling cutoff along the normal,
         # where the pre-sampling MTF of eq. (21) is still worth seeing
-        nv0 = np.array([math.cos(phi), math.sin(phi)])
-        cut0 = min(0.5 / max(abs(nv0 @ r1), 1e-300), 0.5 / max(abs(nv0 @ r2), 1e-300))
-        fmax_default = max(fmax_default, 2.0 * cut0)
+        nv0 = np.array([math.cos(fit.phi), math.sin(fit.phi)])
+        fmax_default = max(fmax_default, 2.0 * _cell_cutoff(nv0, S.r1, S.r2))
     fmax_req = float(freq_req.max()) if freq_req is not None else fmax_default
     knot_min = min(_KNOT_MIN * spacing, 0.25 / max(fmax_req, 1e-300))
 
-    def regime(dd):
-        inw = np.sort(dd[np.abs(dd) < Wt])
-        gaps = np.diff(inw)
-        tol = _CLUSTER_TOL * spacing
-        distinct = gaps[gaps > tol]
-        if distinct.size == 0:
-            raise ValueError("edge too short: all samples project to one distance from the edge")
-        hh = float(distinct.min())
-        ratio = distinct / hh
-        degenerate = hh > knot_min and np.all(np.abs(ratio - np.round(ratio)) < 1e-3)
-        central = inw[np.abs(inw) < W]
-        cg = np.diff(central)
-        maxgap = float(cg.max()) if cg.size else float(distinct.max())
-        return degenerate, hh, maxgap
+    esf = _fit_esf(S, d, win, knot_min)
+    phi, rho = _refine_line(S, fit.phi, fit.rho, d, esf, win.flat)
+    fit = dataclasses.replace(fit, phi=phi, rho=rho)
+    d = _distance(S, phi, rho)
+    esf = _fit_esf(S, d, win, knot_min)
+    degenerate = esf.method == "degenerate"
 
-    warnings: list[str] = []
-    passes = 2
-    for it in range(passes):
-        degenerate, hh, maxgap = regime(d)
-        sel = np.abs(d) < Wt
-        ds, vs = d[sel], v[sel]
-        if degenerate:
-            ref = ds[np.argmin(np.abs(ds))]
-            kk = np.round((ds - ref) / hh).astype(np.intp)
-            kmin = kk.min()
-            kk -= kmin
-            cnt = np.bincount(kk)
-            sums = np.bincount(kk, weights=vs)
-            nodes = ref + (np.arange(cnt.size) + kmin) * hh
-            have = cnt > 0
-            e = np.interp(nodes, nodes[have], sums[have] / cnt[have])
-            node_count = np.maximum(cnt, 1)
-            empty = int(np.sum(~have & (np.abs(nodes) < W)))
-            knot = hh
-            esf_pos, esf_val = nodes, e
-
-            def esf_model(dd, _n=nodes, _e=e):
-                return np.interp(dd, _n, _e)
-
-            def esf_slope(dd, _n=nodes, _e=e):
-                g = np.gradient(_e, _n)
-                return np.interp(dd, _n, g)
-
-        else:
-            knot = float(np.clip(1.5 * maxgap, knot_min, _KNOT_MAX * spacing))
-            n_int = int(math.ceil(2.0 * Wt / knot))
-            d0 = -0.5 * n_int * knot
-            u = (ds - d0) / knot
-            u = np.clip(u, 0.0, n_int - 1e-9)
-            coef, counts, band = _spline_fit(u, vs, n_int + 3, _PENALTY)
-            centers = d0 + (np.arange(n_int) + 0.5) * knot
-            empty = int(np.sum((counts[:n_int] == 0) & (np.abs(centers) < W)))
-            esf_pos = d0 + np.arange(n_int + 1) * knot
-            esf_val = _spline_eval(coef, np.arange(n_int + 1, dtype=float))
-
-            def esf_model(dd, _c=coef, _d0=d0, _k=knot, _n=n_int):
-                return _spline_eval(_c, np.clip((dd - _d0) / _k, 0.0, _n - 1e-9))
-
-            def esf_slope(dd, _c=coef, _d0=d0, _k=knot, _n=n_int):
-                return _spline_eval(_c, np.clip((dd - _d0) / _k, 0.0, _n - 1e-9), derivative=True) / _k
-
-        if it == passes - 1:
-            break
-        # Gauss-Newton refinement of the edge line against the measured ESF
-        inner = np.abs(d) < W
-        g = esf_slope(d[inner])
-        r = v[inner] - esf_model(d[inner])
-        tt = -np.sin(phi) * X[inner] + np.cos(phi) * Y[inner]
-        J = np.column_stack([g * tt, -g])
-        JTJ = np.array([[np.sum(J[:, 0] ** 2), np.sum(J[:, 0] * J[:, 1])],
-                        [np.sum(J[:, 0] * J[:, 1]), np.sum(J[:, 1] ** 2)]])
-        if np.linalg.cond(JTJ) < 1e12:
-            dphi, drho = np.linalg.solve(JTJ, np.array([np.sum(J[:, 0] * r), np.sum(J[:, 1] * r)]))
-            phi += float(dphi)
-            rho += float(drho)
-            d = np.cos(phi) * X + np.sin(phi) * Y - rho
-
-    # ---- noise about the fitted ESF (robust)
-    resid_v = v[sel] - esf_model(d[sel])
+    # noise about the fitted ESF (robust)
+    sel = esf.selected
+    resid_v = S.v[sel] - esf(d[sel])
     noise = float(1.4826 * np.median(np.abs(resid_v - np.median(resid_v))))
 
-    # ---- LSF and MTF (elementwise sums rather than BLAS: the arrays are small and
-    # threaded BLAS calls cost more than they save on a shared machine)
+    transfer = _transfer(esf, win, fit.contrast, noise)
+    warnings: list[str] = []
     if degenerate:
-        mids = 0.5 * (esf_pos[1:] + esf_pos[:-1])
-        diffs = np.diff(esf_val) * _tukey(mids, W, taper)
-        lsf_pos = mids
-        lsf_val = np.diff(esf_val) / (knot * contrast)
-        fold = 0.5 / knot
-        fmax_default = min(fmax_default, fold)
-
-        wmid = _tukey(mids, W, taper)
-
-        def mtf_at(f, *, debias=False):
-            f = np.asarray(f, dtype=float)
-            if not debias:
-                z2 = np.abs(_dtft(diffs, knot, f)) ** 2
-            else:
-                # z = sum_j c_j e_j with c_j = w_{j-1} ph_{j-1} - w_j ph_j (independent means)
-                ph = np.exp(-2j * np.pi * np.outer(f, mids - mids[0]))
-                z2 = np.abs((ph * diffs).sum(axis=1)) ** 2
-                ph *= wmid
-                c = np.zeros((f.size, mids.size + 1), complex)
-                c[:, 1:] += ph
-                c[:, :-1] -= ph
-                z2 = np.maximum(z2 - noise ** 2 * np.sum(np.abs(c) ** 2 / node_count, axis=1), 0.0)
-            m = np.sqrt(z2) / abs(diffs.sum()) / np.abs(np.sinc(np.minimum(f, fold) * knot))
-            return np.where(f <= fold * (1 + 1e-12), m, np.nan)
-
-    else:
-        n_int = esf_pos.size - 1
-        d0 = esf_pos[0]
-        # coefficient k is the B-spline centred at knot k-1: the derivative's
-        # quadratic B-spline of dc[k] = c[k+1] - c[k] is centred at d0 + (k - 1/2) knot
-        dc = np.diff(coef)
-        mids = d0 + (np.arange(dc.size) - 0.5) * knot
-        diffs = dc * _tukey(mids, W, taper)
-        lsf_pos = esf_pos
-        lsf_val = esf_slope(esf_pos) / contrast
-
-        wmid = _tukey(mids, W, taper)
-
-        def mtf_at(f, *, debias=False):
-            f = np.asarray(f, dtype=float)
-            s3 = np.sinc(f * knot) ** 3
-            if not debias:
-                z2 = np.abs(_dtft(diffs, knot, f) * s3) ** 2
-            else:
-                # var z = noise^2 g^H M^-1 g, g the map from coefficients to z(f)
-                from scipy.linalg import solveh_banded
-
-                ph = np.exp(-2j * np.pi * np.outer(mids - mids[0], f))
-                z2 = np.abs((diffs[:, None] * ph).sum(axis=0) * s3) ** 2
-                ph *= wmid[:, None] * s3[None, :]
-                g = np.zeros((mids.size + 1, f.size), complex)
-                g[1:] += ph
-                g[:-1] -= ph
-                x = solveh_banded(band, g.real, check_finite=False) + 1j * solveh_banded(
-                    band, g.imag, check_finite=False)
-                var = noise ** 2 * np.real(np.sum(np.conj(g) * x, axis=0))
-                z2 = np.maximum(z2 - var, 0.0)
-            return np.sqrt(z2) / abs(diffs.sum())
-
+        fmax_default = min(fmax_default, transfer.fold)
     freq = freq_req if freq_req is not None else np.linspace(0.0, fmax_default, _N_FREQ)
-    mtf = mtf_at(freq, debias=True)
-    if degenerate and np.any(freq > fold * (1 + 1e-12)):
+    mtf = transfer(freq, debias=True)
+    if degenerate and np.any(freq > transfer.fold * (1 + 1e-12)):
         warnings.append(
-            f"frequencies above {fold:.4g} (half the inverse spacing of the projected samples) cannot be "
+            f"frequencies above {transfer.fold:.4g} (half the inverse spacing of the projected samples) cannot be "
             "measured on this edge: their MTF is nan"
         )
 
-    # ---- one-number figures
-    coarse = np.linspace(0.0, fmax_default, 129)
-    mc = mtf_at(coarse)
-    below = np.nonzero(mc <= 0.5)[0]
-    if below.size and below[0] > 0:
-        k = below[0]
-        fine = np.linspace(coarse[k - 1], coarse[k], 33)  # linear interpolation error ~ (df/32)^2
-        mf = mtf_at(fine)
-        j = int(np.nonzero(mf <= 0.5)[0][0])
-        mtf50 = float(fine[j - 1] + (mf[j - 1] - 0.5) / (mf[j - 1] - mf[j]) * (fine[j] - fine[j - 1])) if j else float(fine[0])
-    else:
-        mtf50 = math.nan
+    # one-number figures
+    mtf50 = _mtf50(transfer, fmax_default)
     nvec = np.array([math.cos(phi), math.sin(phi)])
-    if lattice:
-        cut = min(0.5 / max(abs(nvec @ r1), 1e-300), 0.5 / max(abs(nvec @ r2), 1e-300))
-    else:
-        cut = math.nan
+    cut = _cell_cutoff(nvec, S.r1, S.r2) if S.lattice else math.nan
     nyq = 0.5 / spacing if grid else cut
-    mtf_nyq = float(mtf_at([nyq])[0]) if math.isfinite(nyq) else math.nan
-    mtf_cut = float(mtf_at([cut])[0]) if math.isfinite(cut) else math.nan
-
+    mtf_nyq = float(transfer([nyq])[0]) if math.isfinite(nyq) else math.nan
+    mtf_cut = float(transfer([cut])[0]) if math.isfinite(cut) else math.nan
     tdir = np.array([-nvec[1], nvec[0]])
-    ang = []
-    for r in (r1, r2):
-        c = abs(tdir @ r) / np.hypot(*r)
-        ang.append(math.degrees(math.acos(min(1.0, c))))
-    edge_angle = float(min(ang))
+    oversampling = float(spacing / (esf.step if degenerate else max(esf.max_gap, 1e-12 * spacing)))
+    warnings += _quality(S, fit, d, esf, win, oversampling=oversampling, noise=noise, rows=loc.rows)
 
-    oversampling = float(spacing / (hh if degenerate else max(maxgap, 1e-12 * spacing)))
-
-    # ---- warnings
-    if oversampling < _MIN_OVERSAMPLING:
-        best = min(_short_vectors(r1, r2), key=lambda mk: abs(abs(tdir @ mk[2]) / np.hypot(*mk[2]) - 1.0))
-        c = min(1.0, abs(tdir @ best[2]) / np.hypot(*best[2]))
-        warnings.append(
-            f"poor phase coverage: oversampling {oversampling:.2f}x (< {_MIN_OVERSAMPLING:g}x); the edge is "
-            f"{math.degrees(math.acos(c)):.2f} deg from the lattice vector {best[0]} r1 + {best[1]} r2, "
-            f"so the MTF above {0.5 / hh:.3g} cycles per unit folds back"
-            if degenerate
-            else f"poor phase coverage: oversampling {oversampling:.2f}x (< {_MIN_OVERSAMPLING:g}x); the edge is "
-            f"{math.degrees(math.acos(c)):.2f} deg from the lattice vector {best[0]} r1 + {best[1]} r2"
-        )
-    if empty and not degenerate:
-        warnings.append(f"{empty} empty ESF bins inside the window (the spline bridges them)")
-    if noise > 0 and contrast / noise < _LOW_CNR:
-        warnings.append(
-            f"low contrast-to-noise ratio {contrast / noise:.1f} (< {_LOW_CNR:g}): the upper MTF is noise-dominated"
-        )
-    band_sel = np.abs(d) < 2.0 * s + spacing
-    if int_limits is not None:
-        clip_frac = np.mean((v[band_sel] <= int_limits[0]) | (v[band_sel] >= int_limits[1])) if band_sel.any() else 0.0
-        plateau_clip = np.mean((v <= int_limits[0]) | (v >= int_limits[1]))
-        if clip_frac > 0 or plateau_clip > 0.01:
-            warnings.append("clipping: samples at the limits of the integer range; the ESF is distorted")
-    else:
-        vmax, vmin = v.max(), v.min()
-        atx = (v == vmax) | (v == vmin)
-        if atx.mean() > 0.05 and band_sel.any() and np.mean(atx[band_sel]) > 0.05:
-            warnings.append("clipping: many samples share the extreme values; the ESF may be distorted")
-    nsel = int(sel.sum())
-    if n_rows < 4 * _MIN_EDGE_ROWS:
-        warnings.append(f"short edge: {n_rows} rows cross it; the angle and the MTF are uncertain")
-    if nsel < 500:
-        warnings.append(f"few samples: {nsel} near the edge")
-    if roi_bound:
-        warnings.append(
-            f"the ESF still approaches its plateaus {ext_found:.3g} from the edge, beyond what the ROI holds "
-            f"(+-{reach:.3g}): the LSF's tails are cut there; a larger ROI measures them"
-        )
-    if d.max() < Wt or d.min() > -Wt:
-        warnings.append(
-            f"the window (+-{Wt:.3g}) reaches beyond the ROI on one side of the edge; the LSF is truncated"
-        )
-
-    edge_point = cen + rho * nvec
     return EdgeMTF(
         frequency=freq,
         mtf=mtf,
         normal_angle=float(math.degrees(math.atan2(nvec[1], nvec[0]))),
-        edge_point=edge_point,
-        esf_position=esf_pos,
-        esf=esf_val,
-        lsf_position=lsf_pos,
-        lsf=lsf_val,
+        edge_point=S.centroid + rho * nvec,
+        esf_position=esf.position,
+        esf=esf.value,
+        lsf_position=transfer.lsf_position,
+        lsf=transfer.lsf,
         mtf50=mtf50,
         nyquist=float(nyq),
         mtf_at_nyquist=mtf_nyq,
         cutoff=float(cut),
         mtf_at_cutoff=mtf_cut,
-        edge_angle=edge_angle,
+        edge_angle=_edge_angle(tdir, S.r1, S.r2),
         oversampling=oversampling,
         sample_spacing=float(spacing),
-        knot_spacing=float(knot),
-        method="degenerate" if degenerate else "spline",
-        empty_bins=empty,
-        levels=np.array([lo, hi]),
-        contrast=float(contrast),
+        knot_spacing=float(esf.knot),
+        method=esf.method,
+        empty_bins=esf.empty,
+        levels=np.array([fit.low, fit.high]),
+        contrast=float(fit.contrast),
         noise=noise,
-        window=float(W),
-        taper=float(taper),
-        samples=nsel,
+        window=win.flat,
+        taper=win.taper,
+        samples=int(sel.sum()),
         warnings=tuple(warnings),
     )
