@@ -36,6 +36,16 @@ def register(sub) -> None:
     p.add_argument("--plot", metavar="OUT.png", help="write a figure of the ESF, LSF and MTF (.png, .pdf, .svg)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--overwrite", action="store_true", help="replace existing --csv / --plot files")
+    g = p.add_argument_group("whole image (--auto): every straight edge found and measured")
+    g.add_argument("--auto", action="store_true",
+                   help="find every straight edge fit for e-SFR and measure each; --csv then writes the per-edge "
+                   "table and --plot an overview of the edges coloured by MTF50")
+    g.add_argument("--curves", metavar="OUT.csv", help="with --auto: write every edge's curve (id, frequency, mtf)")
+    g.add_argument("--direction-plot", dest="direction_plot", metavar="OUT.png",
+                   help="with --auto: write a plot of MTF50 against the edge direction")
+    g.add_argument("--report", metavar="DIR",
+                   help="with --auto: write edges.csv, edges.json, curves.csv, overview.png and mtf50_direction.png "
+                   "into the new folder DIR")
     p.set_defaults(func=run)
 
 
@@ -153,6 +163,23 @@ def run(args: argparse.Namespace) -> int:
     roi = _roi(args.roi)
     csv_path = _check_out(args.csv, (".csv",), "--csv", args.overwrite)
     plot_path = _check_out(args.plot, (".png", ".pdf", ".svg"), "--plot", args.overwrite)
+    auto_paths = None
+    if args.auto:
+        from ._edge_auto import check_report_dir
+
+        if roi is not None:
+            raise UserError("--roi and --auto exclude each other (--auto searches the whole image)")
+        auto_paths = {
+            "csv": csv_path, "plot": plot_path,
+            "curves": _check_out(args.curves, (".csv",), "--curves", args.overwrite),
+            "directions": _check_out(args.direction_plot, (".png", ".pdf", ".svg"), "--direction-plot",
+                                     args.overwrite),
+            "report": check_report_dir(args.report, args.overwrite),
+        }
+    else:
+        for name in ("curves", "direction_plot", "report"):
+            if getattr(args, name) is not None:
+                raise UserError(f"--{name.replace('_', '-')} needs --auto")
     data = _read(args.image, linear=args.linear, band=args.band)
     positions = None
     if args.positions is not None:
@@ -160,6 +187,10 @@ def run(args: argparse.Namespace) -> int:
             positions = np.load(args.positions, allow_pickle=False)
         except (OSError, ValueError) as exc:
             raise UserError(f"--positions {args.positions!r} cannot be read as .npy: {exc}") from None
+    if auto_paths is not None:
+        from ._edge_auto import run_auto
+
+        return run_auto(args, data, positions, p, window, paths=auto_paths)
     m = edge.measure(data, positions=positions, pixel_size=p, roi=roi, window=window)
     if csv_path is not None:
         write_text_atomic(csv_path, curve_csv(m), overwrite=True)

@@ -49,7 +49,20 @@ import numpy as np
 
 from ._checks import non_negative, positive
 
-__all__ = ["EdgeMTF", "measure"]
+__all__ = ["EdgeMTF", "measure", "find_edges", "measure_edges", "FoundEdge", "EdgeSearch", "MeasuredEdge",
+           "EdgeSurvey"]
+
+#: Whole-image edge search and measurement live in `pushbroom._edge_find`
+#: (it needs OpenCV); imported on first use.
+_FIND_NAMES = ("find_edges", "measure_edges", "FoundEdge", "EdgeSearch", "MeasuredEdge", "EdgeSurvey")
+
+
+def __getattr__(name):
+    if name in _FIND_NAMES:
+        from . import _edge_find
+
+        return getattr(_edge_find, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 #: Fewest usable rows (or columns) crossing the edge: below this the edge
 #: line cannot be fitted reliably ("edge too short").
@@ -1320,8 +1333,16 @@ def measure(image, *, positions=None, pixel_size=1.0, roi=None, window=None, tap
         S = _samples(V, P, grid=True, origin=(x0 * p, y0 * p), pixel_size=p, int_limits=int_limits)
     else:
         S = _samples(V, P, grid=False, int_limits=int_limits)
-    spacing = S.spacing
-    loc = _locate(S)
+    return _measure_located(S, _locate(S), window=window, taper=taper, freq_req=freq_req)
+
+
+def _measure_located(S, loc, *, window=None, taper=None, freq_req=None):
+    """Stages 2-6 of `measure` on the samples `S`, from the first estimate `loc`.
+
+    Also serves `find_edges`' measurements, whose samples are an oriented
+    band about a detected segment and whose first estimate is the segment.
+    """
+    spacing, grid = S.spacing, S.grid
     fit = _fit_edge(S, loc)
     d = _distance(S, fit.phi, fit.rho)
     win = _choose_window(S, fit, d, loc.noise, window=window, taper=taper)

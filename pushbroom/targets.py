@@ -40,6 +40,9 @@ __all__ = [
     "square_wave_amplitudes",
     "siemens_star",
     "star_frequency",
+    "rectangles",
+    "rectangle_edges",
+    "square_chart",
 ]
 
 #: Harmonics of a square wave whose Gaussian-attenuated amplitude is below
@@ -453,3 +456,160 @@ def siemens_star(size, *, spokes=36, sigma=1.0, low=0.1, high=0.9, pixel_size=1.
     series = _square_series(n * theta, lambda k: 4.0 / (math.pi * k) * np.exp(-2.0 * math.pi ** 2 * sg ** 2 * (k * fr) ** 2))
     img = 0.5 * (lo + hi) + 0.5 * (hi - lo) * series
     return _finish(img, dtype)
+
+
+def _rectangle_fields(rect, k):
+    try:
+        cx, cy, w, h, ang, level = (float(v) for v in rect)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"rectangles[{k}] must be (centre_x, centre_y, width, height, angle_deg, level), got {rect!r}"
+        ) from None
+    if not all(math.isfinite(v) for v in (cx, cy, w, h, ang, level)) or w <= 0 or h <= 0:
+        raise ValueError(f"rectangles[{k}] must be finite with positive width and height, got {rect!r}")
+    return cx, cy, w, h, ang, level
+
+
+def rectangles(size, rects, *, sigma=1.0, background=0.8, pixel_size=1.0, dtype=np.float64):
+    """Rotated rectangles on a uniform background, Gaussian-blurred, point-sampled.
+
+    Parameters
+    ----------
+    size : int or (rows, cols)
+        Image size, pixels.
+    rects : sequence of (centre_x, centre_y, width, height, angle_deg, level)
+        Centres in length units in the image frame (pixel (row, col) at
+        ``x = col p, y = row p``), `width` along the rectangle's own x axis,
+        which is rotated by `angle_deg` from +x towards +y; `level` the value
+        inside. The rectangles must not overlap (nor come within ~8 sigma of
+        each other) for the truth below to hold.
+    sigma : float, default 1
+        Standard deviation of the Gaussian blur, length units (> 0).
+    background, pixel_size, dtype
+        Level outside the rectangles; pixel pitch; output dtype (integers
+        scaled to full range, levels then in [0, 1]).
+
+    Returns
+    -------
+    (rows, cols) ndarray
+
+    Raises
+    ------
+    ValueError
+        If a rectangle is malformed, `sigma` or `pixel_size` is not positive,
+        or an integer `dtype` is asked for levels outside [0, 1].
+
+    Notes
+    -----
+    The Gaussian is separable along the rectangle's own axes, so a blurred
+    rectangle is exactly ``[Phi((u + w/2)/s) - Phi((u - w/2)/s)] [Phi((v +
+    h/2)/s) - Phi((v - h/2)/s)]`` in its own coordinates ``(u, v)``. Away
+    from its corners (a few sigma) each side is then a straight edge of MTF
+    ``exp(-2 pi^2 sigma^2 f^2)`` along its normal (`edge_mtf`), listed by
+    `rectangle_edges`.
+
+    Examples
+    --------
+    >>> img = rectangles(64, [(32, 32, 20, 20, 10.0, 0.1)], sigma=0.7)
+    >>> round(float(img[32, 32]), 6), round(float(img[2, 2]), 6)
+    (0.1, 0.8)
+    """
+    rows, cols = _shape(size)
+    sg = positive("sigma", sigma)
+    p = positive("pixel_size", pixel_size)
+    bg = finite("background", background)
+    x = (np.arange(cols) * p)[None, :]
+    y = (np.arange(rows) * p)[:, None]
+    img = np.full((rows, cols), bg)
+    for k, rect in enumerate(rects):
+        cx, cy, w, h, ang, level = _rectangle_fields(rect, k)
+        c, s = math.cos(math.radians(ang)), math.sin(math.radians(ang))
+        # only the pixels within 10 sigma of the rectangle's bounding box
+        ext = 0.5 * (abs(c) * w + abs(s) * h), 0.5 * (abs(s) * w + abs(c) * h)
+        c0 = max(0, int(math.floor((cx - ext[0] - 10 * sg) / p)))
+        c1 = min(cols, int(math.ceil((cx + ext[0] + 10 * sg) / p)) + 1)
+        r0 = max(0, int(math.floor((cy - ext[1] - 10 * sg) / p)))
+        r1 = min(rows, int(math.ceil((cy + ext[1] + 10 * sg) / p)) + 1)
+        if c0 >= c1 or r0 >= r1:
+            continue
+        dx, dy = x[:, c0:c1] - cx, y[r0:r1] - cy
+        u = c * dx + s * dy
+        v = -s * dx + c * dy
+        fu = _g0((u + 0.5 * w) / sg) - _g0((u - 0.5 * w) / sg)
+        fv = _g0((v + 0.5 * h) / sg) - _g0((v - 0.5 * h) / sg)
+        img[r0:r1, c0:c1] += (level - bg) * (fu * fv)
+    return _finish(img, dtype)
+
+
+def rectangle_edges(rects, *, background=0.8):
+    """The straight sides of `rectangles`' rectangles, with their truth.
+
+    Returns
+    -------
+    list of dict
+        One per side: ``rect`` (index), ``center`` (x, y), ``p0``, ``p1``
+        (its end points), ``length``, ``normal_angle`` (degrees in (-180,
+        180], pointing from the darker to the brighter side, as
+        `pushbroom.edge.measure` reports it) and ``contrast``.
+
+    Examples
+    --------
+    >>> e = rectangle_edges([(10, 10, 4, 2, 0.0, 0.2)])
+    >>> [round(x["normal_angle"]) for x in e], [x["length"] for x in e]
+    ([0, 90, 180, -90], [2.0, 4.0, 2.0, 4.0])
+    """
+    out = []
+    for k, rect in enumerate(rects):
+        cx, cy, w, h, ang, level = _rectangle_fields(rect, k)
+        for j, (nx, half_n, half_t) in enumerate(((0, 0.5 * w, 0.5 * h), (90, 0.5 * h, 0.5 * w),
+                                                  (180, 0.5 * w, 0.5 * h), (270, 0.5 * h, 0.5 * w))):
+            a = math.radians(ang + nx)  # outward normal of this side
+            n = (math.cos(a), math.sin(a))
+            t = (-n[1], n[0])
+            mid = (cx + half_n * n[0], cy + half_n * n[1])
+            outward_brighter = background > level
+            normal = math.degrees(a if outward_brighter else a + math.pi)
+            normal = (normal + 180.0) % 360.0 - 180.0
+            if normal == -180.0:
+                normal = 180.0
+            out.append({
+                "rect": k, "center": mid,
+                "p0": (mid[0] - half_t * t[0], mid[1] - half_t * t[1]),
+                "p1": (mid[0] + half_t * t[0], mid[1] + half_t * t[1]),
+                "length": 2.0 * half_t, "normal_angle": normal, "contrast": abs(background - level),
+            })
+    return out
+
+
+def square_chart(size=1024, *, count=4, angles=None, sigma=0.7, dark=0.1, background=0.8, fill=0.62,
+                 dtype=np.float64):
+    """A chart of ``count x count`` rotated dark squares on a bright ground.
+
+    Square ``k`` (row-major) is rotated by ``angles[k]`` degrees; default
+    ``linspace(2, 43, count^2)``, so that its four sides are edges at that
+    angle from the pixel rows and columns. Each sits in a cell of
+    ``size / count`` pixels with side ``fill`` times the cell.
+
+    Returns
+    -------
+    image : (size, size) ndarray
+    rects : list of tuple
+        The rectangles (`rectangles`' form), for `rectangle_edges`.
+
+    Examples
+    --------
+    >>> img, rects = square_chart(256, count=2, angles=[5, 10, 20, 30])
+    >>> len(rectangle_edges(rects))
+    16
+    """
+    n = int(count)
+    if n < 1:
+        raise ValueError(f"count must be at least 1, got {count!r}")
+    ang = np.linspace(2.0, 43.0, n * n) if angles is None else np.asarray(angles, dtype=float).ravel()
+    if ang.size != n * n:
+        raise ValueError(f"angles must hold count^2 = {n * n} values, got {ang.size}")
+    cell = size / n
+    side = fill * cell
+    rects = [((i % n + 0.5) * cell - 0.5, (i // n + 0.5) * cell - 0.5, side, side, float(a), dark)
+             for i, a in enumerate(ang)]
+    return rectangles(size, rects, sigma=sigma, background=background, dtype=dtype), rects

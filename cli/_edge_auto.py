@@ -1,0 +1,227 @@
+"""``pushbroom edge-mtf IMAGE --auto``: every straight edge found, measured, reported."""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+from ._common import UserError, dump_json
+
+#: Files of ``--report DIR``.
+REPORT_FILES = ("edges.csv", "edges.json", "curves.csv", "overview.png", "mtf50_direction.png")
+
+TABLE_COLUMNS = ("id", "center_x", "center_y", "normal_angle", "length", "contrast", "mtf50", "mtf_at_nyquist",
+                 "nyquist", "nyquist_label", "edge_angle", "oversampling", "method", "warnings")
+
+
+def _f(x):
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def _atomic_bytes(path: Path, write) -> None:
+    """Call ``write(tmp_path)`` then move the file to `path` (user's umask)."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
+    os.close(fd)
+    try:
+        write(tmp)
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def nyquist_label(m) -> str:
+    """What the "MTF at Nyquist" column holds for this edge."""
+    if m.sample_spacing and math.isfinite(m.cutoff) and m.nyquist == m.cutoff:
+        return "sampling cutoff along the normal"
+    return "1/(2 p)"
+
+
+def edge_record(e, *, curves: bool = True) -> dict:
+    """One measured edge as a JSON-ready dict."""
+    m = e.result
+    out = {
+        "id": e.id,
+        "center": [float(v) for v in e.edge.center],
+        "normal_angle": float(m.normal_angle),
+        "length": float(e.edge.length),
+        "contrast": float(m.contrast),
+        "mtf50": _f(m.mtf50),
+        "mtf_at_nyquist": _f(m.mtf_at_nyquist),
+        "nyquist": _f(m.nyquist),
+        "nyquist_label": nyquist_label(m),
+        "edge_angle": float(m.edge_angle),
+        "oversampling": float(m.oversampling),
+        "method": m.method,
+        "cnr": _f(m.contrast / m.noise) if m.noise > 0 else None,
+        "half_width": float(e.edge.half_width),
+        "warnings": list(m.warnings),
+    }
+    if curves:
+        out["frequency"] = [float(v) for v in m.frequency]
+        out["mtf"] = [_f(v) for v in m.mtf]
+    return out
+
+
+def rejected_record(e) -> dict:
+    return {
+        "id": e.id,
+        "center": [float(v) for v in e.center],
+        "normal_angle": float(e.normal_angle),
+        "length": float(e.length),
+        "contrast": _f(e.contrast),
+        "reason": e.reason,
+    }
+
+
+def survey_json(survey, unit: str) -> dict:
+    return {
+        "unit": unit,
+        "frequency_unit": "cycles per " + unit,
+        "edges": [edge_record(e) for e in survey.edges],
+        "rejected": [rejected_record(e) for e in survey.rejected],
+    }
+
+
+def _csv_cell(v) -> str:
+    if v is None:
+        return "nan"
+    if isinstance(v, float):
+        return f"{v:.8g}"
+    if isinstance(v, str):
+        return '"' + v.replace('"', "'") + '"' if ("," in v or ";" in v or '"' in v) else v
+    return str(v)
+
+
+def table_csv(survey, unit: str) -> str:
+    lines = [
+        "# edges found and measured by pushbroom edge-mtf --auto",
+        f"# positions and lengths in {unit}; frequencies in cycles per {unit}; angles in degrees",
+        "# normal_angle: from +x towards +y, dark to bright; edge_angle: from the nearest lattice row",
+        ",".join(TABLE_COLUMNS),
+    ]
+    for e in survey.edges:
+        r = edge_record(e, curves=False)
+        row = {**r, "center_x": r["center"][0], "center_y": r["center"][1], "warnings": "; ".join(r["warnings"])}
+        lines.append(",".join(_csv_cell(row[c]) for c in TABLE_COLUMNS))
+    return "\n".join(lines) + "\n"
+
+
+def curves_csv(survey, unit: str) -> str:
+    lines = [
+        "# MTF of every measured edge along its normal (long form: one row per edge and frequency)",
+        f"# frequency in cycles per {unit}; mtf normalised to 1 at zero frequency",
+        "id,frequency,mtf",
+    ]
+    for e in survey.edges:
+        for f, v in zip(e.result.frequency, e.result.mtf):
+            lines.append(f"{e.id},{f:.10g},{v:.10g}")
+    return "\n".join(lines) + "\n"
+
+
+def rejected_csv_lines(survey):
+    return [f"rejected {e.id} at ({e.center[0]:.1f}, {e.center[1]:.1f}): {e.reason}" for e in survey.rejected]
+
+
+def _write_text(path: Path, text: str) -> None:
+    def write(tmp):
+        with open(tmp, "w", encoding="utf-8") as f:
+            f.write(text)
+
+    _atomic_bytes(path, write)
+
+
+def _write_figure(path: Path, fig) -> None:
+    _atomic_bytes(path, lambda tmp: fig.savefig(tmp, dpi=100))
+
+
+def check_report_dir(path: str | None, overwrite: bool) -> Path | None:
+    if path is None:
+        return None
+    p = Path(path)
+    if p.exists() and not overwrite:
+        raise UserError(f"--report {str(p)!r} exists; pass --overwrite to replace it")
+    if p.exists() and not p.is_dir():
+        raise UserError(f"--report {str(p)!r} exists and is not a folder")
+    if not p.parent.is_dir() and str(p.parent) not in ("", "."):
+        raise UserError(f"folder of --report {str(p.parent)!r} does not exist")
+    return p
+
+
+def run_auto(args, data, positions, pixel_size, window, *, paths) -> int:
+    """Find, measure and report every edge; `paths` holds the checked outputs."""
+    from pushbroom import edge
+
+    survey = edge.measure_edges(data, positions=positions, pixel_size=pixel_size, window=window)
+    unit = "px" if positions is None and pixel_size == 1.0 else "length unit"
+    unit = getattr(args, "unit_name", None) or unit
+    obj = survey_json(survey, unit)
+    csv_path, plot_path, curves_path, dir_path, report = (paths.get(k) for k in
+                                                          ("csv", "plot", "curves", "directions", "report"))
+
+    def overview():
+        from pushbroom._edge_plots import survey_overview
+
+        return survey_overview(data, survey, positions=positions, pixel_size=pixel_size)
+
+    def directions():
+        from pushbroom._edge_plots import survey_directions
+
+        return survey_directions(survey)
+
+    if csv_path is not None:
+        _write_text(csv_path, table_csv(survey, unit))
+    if curves_path is not None:
+        _write_text(curves_path, curves_csv(survey, unit))
+    if plot_path is not None:
+        _write_figure(plot_path, overview())
+    if dir_path is not None:
+        _write_figure(dir_path, directions())
+    if report is not None:
+        tmpdir = Path(tempfile.mkdtemp(prefix=f".{report.name}.", dir=report.parent if str(report.parent) else "."))
+        try:
+            os.chmod(tmpdir, 0o777 & ~_umask())
+            _write_text(tmpdir / "edges.csv", table_csv(survey, unit))
+            _write_text(tmpdir / "edges.json", dump_json(obj))
+            _write_text(tmpdir / "curves.csv", curves_csv(survey, unit))
+            _write_figure(tmpdir / "overview.png", overview())
+            _write_figure(tmpdir / "mtf50_direction.png", directions())
+            if report.exists():
+                shutil.rmtree(report)
+            os.replace(tmpdir, report)
+        except BaseException:
+            shutil.rmtree(tmpdir, ignore_errors=True)
+            raise
+    if args.json:
+        print(dump_json(obj), end="")
+    else:
+        funit = "cycles/px" if unit == "px" else f"cycles per {unit}"
+        print(f"{len(survey.edges)} edges measured, {len(survey.rejected)} rejected (frequencies in {funit})")
+        print(f"{'id':>4} {'center x':>9} {'center y':>9} {'normal':>8} {'length':>7} {'contrast':>9} "
+              f"{'MTF50':>7} {'MTF@Nyq':>7}  flags")
+        for e in survey.edges:
+            m = e.result
+            print(f"{e.id:>4} {e.edge.center[0]:9.1f} {e.edge.center[1]:9.1f} {m.normal_angle:8.2f} "
+                  f"{e.edge.length:7.1f} {m.contrast:9.4g} {m.mtf50:7.4f} {m.mtf_at_nyquist:7.4f}  "
+                  f"{len(m.warnings) or ''}")
+        for path in (csv_path, curves_path, plot_path, dir_path, report):
+            if path is not None:
+                print(f"wrote {path}")
+    for line in rejected_csv_lines(survey):
+        print(f"pushbroom edge-mtf: {line}", file=sys.stderr)
+    for e in survey.edges:
+        for w in e.result.warnings:
+            print(f"pushbroom edge-mtf: warning: edge {e.id}: {w}", file=sys.stderr)
+    return 0

@@ -1,0 +1,667 @@
+"""Every straight edge of an image fit for slanted-edge MTF: found, vetted, measured.
+
+`find_edges` detects straight segments (EDLines, `cv2.ximgproc`'s edge
+drawing, on an 8-bit copy normalised to the image's range), joins collinear
+pieces, and for each segment chooses the oriented band of samples it will be
+measured on: along the segment, short of its ends, and across it, as wide as
+the other edges, corners and the image border allow. A segment is rejected,
+with the reason, when that band is too short or too narrow (too near a corner
+or another edge), its contrast-to-noise ratio is low, it is curved (the
+crossings of its mid-level along it leave a straight line), or it lies so
+close to a lattice row that its samples do not cover the phases (its lateral
+shift over its length is under `_MIN_PHASE_CYCLES` sample spacings).
+
+`measure_edges` measures every accepted edge with the stages of
+`pushbroom.edge.measure` on its band (the first estimate of the line is the
+detected segment), in parallel worker processes when there are many.
+Lattice samples (an image with its sample positions) are detected in index
+space and measured in physical space, like `measure` does.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import edge as _edge
+from ._checks import positive
+
+__all__ = ["FoundEdge", "EdgeSearch", "MeasuredEdge", "EdgeSurvey", "find_edges", "measure_edges"]
+
+#: Shortest usable stretch of an edge (after trimming its ends), in sample
+#: spacings: `edge.measure` flags edges crossing fewer than 32 rows.
+_MIN_LENGTH = 32.0
+#: Half-width of the band across an edge, in sample spacings: the most it
+#: takes, and the least it accepts (the LSF window of a blur of ~1 px).
+_MAX_HALF_WIDTH = 20.0
+_MIN_HALF_WIDTH = 7.0
+#: Clearance kept from other edges' samples and the ends of the edge itself,
+#: in sample spacings (a few sigma of the blur), and as a fraction of its length.
+_CLEARANCE = 4.0
+_END_FRACTION = 0.06
+#: Contrast-to-noise ratio below which an edge is rejected.
+_MIN_CNR = 10.0
+#: The lateral shift of the edge over its usable length must cover this many
+#: sample spacings (phase coverage); fewer means it lies along a lattice row.
+_MIN_PHASE_CYCLES = 2.0
+#: Largest deviation of the mid-level crossings from a straight line, in
+#: sample spacings, before the edge counts as curved (a sagitta of 0.2 px
+#: biases the MTF at Nyquist by ~1 %).
+_MAX_BEND = 0.2
+#: Slices along the edge for the straightness test.
+_BEND_SLICES = 6
+#: Segments at least this long (sample spacings) are kept from the detector.
+_MIN_SEGMENT = 12.0
+#: Two segments are one edge when their directions differ by less than this
+#: (degrees), their lines are this close (spacings) and their gap is short.
+_JOIN_ANGLE = 2.0
+_JOIN_OFFSET = 1.5
+_JOIN_GAP = 6.0
+#: Edges per worker process below which the measurement stays in-process.
+_PARALLEL_MIN = 8
+
+
+@dataclass(frozen=True)
+class FoundEdge:
+    """A detected straight edge and the band of samples chosen for it.
+
+    Attributes
+    ----------
+    id : int
+        1, 2, ... in reading order of the centres (top to bottom, left to right).
+    center : (2,) ndarray
+        Centre of the measured stretch (x, y), length units.
+    p0, p1 : (2,) ndarray
+        Its end points, length units.
+    normal_angle : float
+        Direction of the normal from the dark to the bright side, degrees
+        from +x towards +y (as `pushbroom.edge.EdgeMTF.normal_angle`).
+    length : float
+        Length of the measured stretch, length units.
+    half_width : float
+        Half-width of the band across the edge, length units.
+    contrast : float
+        Bright minus dark level, image units.
+    cnr : float
+        Contrast over the noise (robust, from adjacent samples).
+    bend : float
+        Largest deviation of the mid-level crossings from a straight line,
+        length units.
+    edge_angle : float
+        Angle between the edge and the nearest lattice row, degrees.
+    reason : str or None
+        Why the edge is rejected; None when it is fit for measurement.
+    """
+
+    id: int
+    center: np.ndarray
+    p0: np.ndarray
+    p1: np.ndarray
+    normal_angle: float
+    length: float
+    half_width: float
+    contrast: float
+    cnr: float
+    bend: float
+    edge_angle: float
+    reason: str | None
+
+
+@dataclass(frozen=True)
+class EdgeSearch:
+    """Result of `find_edges`: the usable edges and the rejected ones."""
+
+    edges: tuple
+    rejected: tuple
+
+
+@dataclass(frozen=True)
+class MeasuredEdge:
+    """One measured edge of `measure_edges`: where it is and its `EdgeMTF`."""
+
+    edge: FoundEdge
+    result: object  # pushbroom.edge.EdgeMTF
+
+    @property
+    def id(self):
+        return self.edge.id
+
+
+@dataclass(frozen=True)
+class EdgeSurvey:
+    """Result of `measure_edges`.
+
+    Attributes
+    ----------
+    edges : tuple of MeasuredEdge
+        The measured edges, in id order.
+    rejected : tuple of FoundEdge
+        Edges found unfit (or whose measurement failed), each with its reason.
+    unit : str
+        ``"px"`` for an image on its pixel grid at pixel size 1, else
+        ``"length unit"``.
+    """
+
+    edges: tuple
+    rejected: tuple
+    unit: str
+
+
+# ----------------------------------------------------------------------------- geometry
+@dataclass(frozen=True)
+class _Frame:
+    """Image values and the map from (col, row) indices to positions."""
+
+    V: np.ndarray
+    origin: np.ndarray
+    r1: np.ndarray   # position step to the next column
+    r2: np.ndarray   # to the next row
+    spacing: float
+    grid: bool
+    pixel_size: float
+    positions: np.ndarray | None
+    int_limits: tuple | None
+
+    def to_xy(self, col, row):
+        col, row = np.asarray(col, float), np.asarray(row, float)
+        return self.origin + col[..., None] * self.r1 + row[..., None] * self.r2
+
+
+def _frame(image, positions, pixel_size):
+    V = np.asarray(image)
+    if V.ndim != 2:
+        raise ValueError(f"image must be a 2-D array (one band), got shape {V.shape}")
+    if not np.issubdtype(V.dtype, np.number) or np.iscomplexobj(V):
+        raise ValueError(f"image must hold real numbers, got dtype {V.dtype}")
+    int_limits = None
+    if np.issubdtype(V.dtype, np.integer):
+        ii = np.iinfo(V.dtype)
+        int_limits = (float(ii.min), float(ii.max))
+    V = V.astype(float)
+    if V.shape[0] < 16 or V.shape[1] < 16:
+        raise ValueError(f"image must hold at least 16 x 16 samples, got {V.shape[1]} x {V.shape[0]}")
+    if not np.all(np.isfinite(V)):
+        raise ValueError("image must be finite: it holds NaN or Inf values")
+    if positions is None:
+        p = positive("pixel_size", pixel_size if np.isscalar(pixel_size) else math.nan)
+        return _Frame(V, np.zeros(2), np.array([p, 0.0]), np.array([0.0, p]), p, True, p, None, int_limits)
+    P = np.asarray(positions, dtype=float)
+    if P.shape != V.shape + (2,):
+        raise ValueError(f"positions must have shape {V.shape + (2,)} (image shape + (2,)), got {P.shape}")
+    if not np.all(np.isfinite(P)):
+        raise ValueError("positions must be finite: they hold NaN or Inf values")
+    o, r1, r2, resid = _edge._affine_fit(P)
+    area = abs(r1[0] * r2[1] - r1[1] * r2[0])
+    if not area > 0:
+        raise ValueError("positions must span a 2-D region (they are collinear)")
+    spacing = math.sqrt(area)
+    if resid > 1e-3 * spacing:
+        raise ValueError(
+            "positions must lie on a lattice (an affine map of the sample indices) for find_edges, "
+            f"got deviations up to {resid:.3g}"
+        )
+    return _Frame(V, o, r1, r2, spacing, False, 1.0, P, int_limits)
+
+
+def _segments(V):
+    """Straight segments (col0, row0, col1, row1) in index space: EDLines on an 8-bit copy."""
+    import cv2
+
+    sub = V[::4, ::4] if V.size > 65536 else V
+    lo, hi = np.percentile(sub, [0.5, 99.5])
+    if not hi > lo:
+        lo, hi = float(V.min()), float(V.max())
+    if not hi > lo:
+        return np.zeros((0, 4))
+    img8 = np.clip((V - lo) * (255.0 / (hi - lo)) + 0.5, 0, 255).astype(np.uint8)
+    ed = cv2.ximgproc.createEdgeDrawing()
+    params = cv2.ximgproc_EdgeDrawing_Params()
+    params.GradientThresholdValue = 8
+    params.MinLineLength = int(_MIN_SEGMENT)
+    ed.setParams(params)
+    ed.detectEdges(img8)
+    lines = ed.detectLines()
+    if lines is None or len(lines) == 0:
+        return np.zeros((0, 4))
+    return np.asarray(lines, dtype=float).reshape(-1, 4)
+
+
+def _join(seg, spacing):
+    """Join collinear, nearly touching segments (physical end points, (N, 4))."""
+    seg = [s for s in seg]
+    changed = True
+    while changed and len(seg) > 1:
+        changed = False
+        out = []
+        used = [False] * len(seg)
+        for i in range(len(seg)):
+            if used[i]:
+                continue
+            a = seg[i]
+            for j in range(i + 1, len(seg)):
+                if used[j]:
+                    continue
+                b = seg[j]
+                da = a[2:] - a[:2]
+                db = b[2:] - b[:2]
+                la, lb = np.hypot(*da), np.hypot(*db)
+                cosang = abs(da @ db) / (la * lb)
+                if cosang < math.cos(math.radians(_JOIN_ANGLE)):
+                    continue
+                t = da / la
+                n = np.array([-t[1], t[0]])
+                if max(abs(n @ (b[:2] - a[:2])), abs(n @ (b[2:] - a[:2]))) > _JOIN_OFFSET * spacing:
+                    continue
+                ta = sorted([0.0, la])
+                tb = sorted([t @ (b[:2] - a[:2]), t @ (b[2:] - a[:2])])
+                gap = max(tb[0] - ta[1], ta[0] - tb[1])
+                if gap > _JOIN_GAP * spacing:
+                    continue
+                lo_t, hi_t = min(ta[0], tb[0]), max(ta[1], tb[1])
+                a = np.concatenate([a[:2] + lo_t * t, a[:2] + hi_t * t])
+                used[j] = True
+                changed = True
+            out.append(a)
+            used[i] = True
+        seg = out
+    return np.array(seg).reshape(-1, 4)
+
+
+def _points_along(seg, step, extend):
+    """Points every `step` along each segment, extended by `extend` at both ends."""
+    pts = []
+    for s in seg:
+        a, b = s[:2], s[2:]
+        L = float(np.hypot(*(b - a)))
+        t = (b - a) / max(L, 1e-300)
+        k = np.arange(-extend, L + extend + 0.5 * step, step)
+        pts.append(a[None, :] + k[:, None] * t[None, :])
+    return np.concatenate(pts) if pts else np.zeros((0, 2))
+
+
+def _border_points(fr, step):
+    """Points along the border of the sampled region (physical)."""
+    rows, cols = fr.V.shape
+    n = max(2, int(2 * max(rows, cols) * fr.spacing / step))
+    u = np.linspace(0, 1, n)
+    c1, r1 = cols - 1.0, rows - 1.0
+    edges = [(u * c1, 0 * u), (u * c1, 0 * u + r1), (0 * u, u * r1), (0 * u + c1, u * r1)]
+    return np.concatenate([fr.to_xy(c, r) for c, r in edges])
+
+
+def _band(a, b, others, fr, *, max_half, min_half, clear, end_trim):
+    """The widest-longest band about segment a-b free of `others` (points).
+
+    Returns (t0, t1, half) along the segment's axis (t from a) or None.
+    """
+    L = float(np.hypot(*(b - a)))
+    t = (b - a) / L
+    n = np.array([-t[1], t[0]])
+    rel = others - a
+    pt, pd = rel @ t, rel @ n
+    best = None
+    for half in max_half * np.array([1.0, 0.8, 0.64, 0.5, 0.4, 0.32, 0.25]):
+        if half < min_half:
+            break
+        lo, hi = end_trim, L - end_trim
+        near = np.abs(pd) < half + clear
+        # a point across the band's axis cuts the band short on its side of the centre
+        mid = 0.5 * L
+        left = pt[near & (pt <= mid)]
+        right = pt[near & (pt > mid)]
+        if left.size:
+            lo = max(lo, float(left.max()) + clear)
+        if right.size:
+            hi = min(hi, float(right.min()) - clear)
+        if hi - lo <= 0:
+            continue
+        score = (hi - lo) * half
+        if best is None or score > best[3]:
+            best = (lo, hi, half, score)
+    return None if best is None else best[:3]
+
+
+def _in_band(fr, a, t, n, t0, t1, half):
+    """Index box and mask of the samples within the band."""
+    corners = np.array([a + t0 * t + half * n, a + t0 * t - half * n, a + t1 * t + half * n, a + t1 * t - half * n])
+    # corners back to index space through the inverse lattice map
+    M = np.column_stack([fr.r1, fr.r2])
+    ij = np.linalg.solve(M, (corners - fr.origin).T).T  # (col, row)
+    rows, cols = fr.V.shape
+    c0 = max(0, int(math.floor(ij[:, 0].min())) - 1)
+    c1 = min(cols, int(math.ceil(ij[:, 0].max())) + 2)
+    r0 = max(0, int(math.floor(ij[:, 1].min())) - 1)
+    r1 = min(rows, int(math.ceil(ij[:, 1].max())) + 2)
+    if c1 - c0 < 2 or r1 - r0 < 2:
+        return None
+    if fr.positions is None:
+        cc, rr = np.meshgrid(np.arange(c0, c1, dtype=float), np.arange(r0, r1, dtype=float))
+        P = np.stack([cc * fr.pixel_size, rr * fr.pixel_size], axis=-1)
+    else:
+        P = fr.positions[r0:r1, c0:c1]
+    rel = P - a
+    pt, pd = rel @ t, rel @ n
+    mask = (pt >= t0) & (pt <= t1) & (np.abs(pd) <= half)
+    return (r0, r1, c0, c1), P, mask, pt, pd
+
+
+def _bend(pt, pd, v, lo, hi, half, spacing):
+    """Largest deviation of the slices' mid-level crossings from their line.
+
+    In each slice along the edge, the samples within ``h`` of the edge give
+    the crossing ``d0 = h - 2 h mean(F)``, ``F = (v - lo) / (hi - lo)``
+    (exact for a step over uniformly spread samples).
+    """
+    h = min(half, 6.0 * spacing)
+    sel = np.abs(pd) <= h
+    pt, pd, v = pt[sel], pd[sel], v[sel]
+    if pt.size < 20 * _BEND_SLICES:
+        return 0.0
+    F = np.clip((v - lo) / (hi - lo), -0.5, 1.5)
+    edges = np.linspace(pt.min(), pt.max(), _BEND_SLICES + 1)
+    k = np.clip(np.searchsorted(edges, pt, side="right") - 1, 0, _BEND_SLICES - 1)
+    cnt = np.bincount(k, minlength=_BEND_SLICES)
+    if np.any(cnt < 10):
+        return 0.0
+    meanF = np.bincount(k, weights=F, minlength=_BEND_SLICES) / cnt
+    # the crossing from the mean of F over the slice's own distance range
+    dmin = np.bincount(k, weights=pd, minlength=_BEND_SLICES) / cnt  # centre of the samples (~0)
+    d0 = h - 2.0 * h * meanF + dmin
+    tc = 0.5 * (edges[1:] + edges[:-1])
+    A = np.column_stack([np.ones_like(tc), tc])
+    coef, *_ = np.linalg.lstsq(A, d0, rcond=None)
+    return float(np.max(np.abs(d0 - A @ coef)))
+
+
+def _lattice_angle(fr, t):
+    ang = []
+    for r in (fr.r1, fr.r2):
+        c = abs(t @ r) / np.hypot(*r)
+        ang.append(math.degrees(math.acos(min(1.0, c))))
+    return float(min(ang))
+
+
+def _vet(fr, seg_xy, k, others, opts):
+    """Choose the band of segment `k` and vet it; returns the edge's fields."""
+    sp = fr.spacing
+    a, b = seg_xy[k, :2], seg_xy[k, 2:]
+    L = float(np.hypot(*(b - a)))
+    t = (b - a) / L
+    n = np.array([-t[1], t[0]])
+    fields = dict(center=0.5 * (a + b), p0=a, p1=b, normal_angle=math.degrees(math.atan2(n[1], n[0])),
+                  length=L, half_width=0.0, contrast=math.nan, cnr=math.nan, bend=math.nan,
+                  edge_angle=_lattice_angle(fr, t))
+    end_trim = max(opts["clear"], _END_FRACTION * L)
+    if L - 2 * end_trim < opts["min_length"]:
+        return fields, f"too short: {L / sp:.0f} samples long ({(L - 2 * end_trim) / sp:.0f} usable, " \
+                       f"< {opts['min_length'] / sp:.0f})"
+    band = _band(a, b, others, fr, max_half=opts["max_half"], min_half=opts["min_half"], clear=opts["clear"],
+                 end_trim=end_trim)
+    if band is None:
+        return fields, "too near a corner or another edge: no band of samples clear of them"
+    t0, t1, half = band
+    fields.update(p0=a + t0 * t, p1=a + t1 * t, center=a + 0.5 * (t0 + t1) * t, length=t1 - t0, half_width=half)
+    if t1 - t0 < opts["min_length"]:
+        return fields, (f"too near a corner or another edge: {(t1 - t0) / sp:.0f} samples of it are clear "
+                        f"(< {opts['min_length'] / sp:.0f})")
+    got = _in_band(fr, a, t, n, t0, t1, half)
+    if got is None:
+        return fields, "too short: no samples in its band"
+    (r0, r1, c0, c1), P, mask, pt, pd = got
+    V = fr.V[r0:r1, c0:c1]
+    v = V[mask]
+    outer = np.abs(pd[mask]) > 0.5 * half
+    side = pd[mask] > 0
+    if (outer & side).sum() < 10 or (outer & ~side).sum() < 10:
+        return fields, "too short: too few samples on its sides"
+    lv, rv = float(np.median(v[outer & ~side])), float(np.median(v[outer & side]))
+    contrast = abs(rv - lv)
+    pair = mask[:, 1:] & mask[:, :-1]
+    dv = np.diff(V, axis=1)[pair]
+    noise = float(1.4826 * np.median(np.abs(dv)) / math.sqrt(2.0)) if dv.size else 0.0
+    # quantisation of integer data sets a floor to the noise figure
+    noise = max(noise, 1.0 / math.sqrt(12.0) if fr.int_limits is not None else 0.0)
+    cnr = contrast / noise if noise > 0 else math.inf
+    if rv < lv:  # the normal points to the bright side
+        n = -n
+    fields.update(normal_angle=math.degrees(math.atan2(n[1], n[0])), contrast=contrast, cnr=cnr)
+    if not cnr >= opts["min_cnr"]:
+        return fields, f"low contrast: contrast-to-noise ratio {cnr:.1f} (< {opts['min_cnr']:g})"
+    cycles = (t1 - t0) * math.sin(math.radians(fields["edge_angle"])) / sp
+    if cycles < _MIN_PHASE_CYCLES:
+        return fields, (f"too near 0 or 90 deg for phase coverage: {fields['edge_angle']:.2f} deg from a lattice "
+                        f"row, its samples shift by {cycles:.2f} spacings over its length "
+                        f"(< {_MIN_PHASE_CYCLES:g})")
+    bend = _bend(pt[mask], pd[mask] * (1 if rv >= lv else -1), v, min(lv, rv), max(lv, rv), half, sp)
+    fields["bend"] = bend
+    if bend > opts["max_bend"]:
+        return fields, (f"curved: its mid-level crossings leave a straight line by {bend / sp:.2f} spacings "
+                        f"(> {opts['max_bend'] / sp:g})")
+    return fields, None
+
+
+def find_edges(image, *, positions=None, pixel_size=1.0, min_length=None, max_half_width=None, min_cnr=_MIN_CNR):
+    """Find every straight edge of `image` fit for slanted-edge MTF.
+
+    Parameters
+    ----------
+    image : (M, N) array_like
+        One band (any real dtype): a chart, a calibration site, a scene.
+    positions : (M, N, 2) array_like, optional
+        Sample positions (lattice samples, e.g. ``SimulationResult.positions``);
+        default the pixel grid at `pixel_size`.
+    pixel_size : float, default 1
+        Pixel pitch, length units (ignored with `positions`).
+    min_length : float, optional
+        Shortest usable stretch of an edge, length units (default 32 sample
+        spacings).
+    max_half_width : float, optional
+        Widest half-band across an edge, length units (default 20 spacings;
+        at least 7 spacings are required).
+    min_cnr : float, default 10
+        Lowest accepted contrast-to-noise ratio.
+
+    Returns
+    -------
+    EdgeSearch
+        ``edges``: the usable edges (`FoundEdge`, ``reason`` None);
+        ``rejected``: the others, each with its reason (too short, too near a
+        corner or another edge, low contrast, too near 0 or 90 deg for phase
+        coverage, curved).
+
+    Raises
+    ------
+    ValueError
+        If `image` is not 2-D, not real, not finite or under 16 x 16
+        samples; if `positions` is malformed or off a lattice; if
+        `pixel_size`, `min_length`, `max_half_width` or `min_cnr` is not
+        positive.
+
+    Notes
+    -----
+    Segments come from EDLines (`cv2.ximgproc` edge drawing) on an 8-bit copy
+    of the image; collinear pieces with a short gap are joined. Each edge is
+    then measured, by `measure_edges`, on the samples of a band about it:
+    along it, short of its ends by 4 spacings or 6 % of its length and of any
+    other edge's samples (and the image border) by 4 spacings; across it, the
+    widest of 20 x 0.8^k spacings that keeps the band longest times widest.
+
+    Examples
+    --------
+    >>> from pushbroom import targets
+    >>> img, rects = targets.square_chart(256, count=1, angles=[8.0])
+    >>> found = find_edges(img)
+    >>> len(found.edges), sorted(round(e.normal_angle) for e in found.edges)
+    (4, [-172, -82, 8, 98])
+    """
+    fr = _frame(image, positions, pixel_size)
+    sp = fr.spacing
+    opts = dict(
+        min_length=_MIN_LENGTH * sp if min_length is None else positive("min_length", min_length),
+        max_half=_MAX_HALF_WIDTH * sp if max_half_width is None else positive("max_half_width", max_half_width),
+        min_half=_MIN_HALF_WIDTH * sp, clear=_CLEARANCE * sp, max_bend=_MAX_BEND * sp,
+        min_cnr=positive("min_cnr", min_cnr),
+    )
+    opts["min_half"] = min(opts["min_half"], opts["max_half"])
+    seg = _segments(fr.V)
+    if seg.size:
+        xy = np.concatenate([fr.to_xy(seg[:, 0], seg[:, 1]), fr.to_xy(seg[:, 2], seg[:, 3])], axis=1)
+        xy = _join(xy, sp)
+    else:
+        xy = np.zeros((0, 4))
+    border = _border_points(fr, 0.5 * sp)
+    pts = [_points_along(xy[k:k + 1], 0.5 * sp, opts["clear"]) for k in range(len(xy))]
+    owner = np.concatenate([np.full(len(border), -1)] + [np.full(len(q), k) for k, q in enumerate(pts)])
+    allpts = np.concatenate([border] + pts)
+    found = []
+    reach = opts["max_half"] + 2 * opts["clear"]
+    for k in range(len(xy)):
+        # other edges' points within reach of this segment's bounding box
+        lo = np.minimum(xy[k, :2], xy[k, 2:]) - reach
+        hi = np.maximum(xy[k, :2], xy[k, 2:]) + reach
+        near = (owner != k) & np.all((allpts >= lo) & (allpts <= hi), axis=1)
+        fields, reason = _vet(fr, xy, k, allpts[near], opts)
+        found.append((fields, reason))
+    order = sorted(range(len(found)), key=lambda i: (round(float(found[i][0]["center"][1]) / (8 * sp)),
+                                                     float(found[i][0]["center"][0])))
+    edges, rejected = [], []
+    for new_id, i in enumerate(order, start=1):
+        fields, reason = found[i]
+        e = FoundEdge(id=new_id, reason=reason, **{k: (np.asarray(v, float) if k in ("center", "p0", "p1")
+                                                      else float(v)) for k, v in fields.items()})
+        (edges if reason is None else rejected).append(e)
+    return EdgeSearch(edges=tuple(edges), rejected=tuple(rejected))
+
+
+# ----------------------------------------------------------------------------- measurement
+def _measure_one(fr, e, window, frequencies):
+    """Measure edge `e` on its band with the stages of `edge.measure`."""
+    a, b = e.p0, e.p1
+    L = float(np.hypot(*(b - a)))
+    t = (b - a) / L
+    n = np.array([-t[1], t[0]])
+    got = _in_band(fr, a, t, n, 0.0, L, e.half_width)
+    (r0, r1, c0, c1), P, mask, _, pd = got
+    V = fr.V[r0:r1, c0:c1]
+    if fr.grid:
+        S = _edge._samples(V, P, grid=True, origin=(c0 * fr.pixel_size, r0 * fr.pixel_size),
+                           pixel_size=fr.pixel_size, int_limits=fr.int_limits)
+    else:
+        S = _edge._samples(V, P, grid=False, int_limits=fr.int_limits)
+    m = mask.ravel()
+    Pm = P.reshape(-1, 2)[m]
+    cen = Pm.mean(axis=0)
+    S = _edge._Samples(V=V, X=Pm[:, 0] - cen[0], Y=Pm[:, 1] - cen[1], v=V.ravel()[m], centroid=cen,
+                       origin=S.origin, r1=S.r1, r2=S.r2, spacing=S.spacing, lattice=S.lattice, grid=S.grid,
+                       int_limits=S.int_limits)
+    phi = math.radians(e.normal_angle)
+    nrm = np.array([math.cos(phi), math.sin(phi)])
+    rho = float(nrm @ (a - cen))
+    pair = mask[:, 1:] & mask[:, :-1]
+    dv = np.diff(V, axis=1)[pair]
+    noise0 = float(1.4826 * np.median(np.abs(dv)) / math.sqrt(2.0)) if dv.size else 0.0
+    vv = S.v
+    lo0, hi0 = np.percentile(vv, [2.0, 98.0])
+    loc = _edge._Located(phi=phi, rho=rho, rows=int(L / fr.spacing), low=float(lo0), high=float(hi0),
+                         noise=noise0)
+    freq = None if frequencies is None else np.asarray(frequencies, dtype=float).ravel()
+    return _edge._measure_located(S, loc, window=window, freq_req=freq)
+
+
+_WORK = {}
+
+
+def _work(i):
+    fr, edges, window, frequencies = _WORK["args"]
+    try:
+        return i, _measure_one(fr, edges[i], window, frequencies), None
+    except ValueError as exc:
+        return i, None, str(exc)
+
+
+def _workers(requested, n_edges):
+    if requested is not None:
+        w = int(requested)
+        if w < 1:
+            raise ValueError(f"workers must be at least 1, got {requested!r}")
+        return w
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        cpus = os.cpu_count() or 1
+    return max(1, min(cpus, n_edges // _PARALLEL_MIN))
+
+
+def measure_edges(image, found=None, *, positions=None, pixel_size=1.0, window=None, frequencies=None,
+                  workers=None, **find_options):
+    """Find (or take) the straight edges of `image` and measure each one's MTF.
+
+    Parameters
+    ----------
+    image : (M, N) array_like
+        One band.
+    found : EdgeSearch, optional
+        Edges from `find_edges`; default: ``find_edges(image, positions=...,
+        pixel_size=..., **find_options)``.
+    positions, pixel_size
+        As `pushbroom.edge.measure` (lattice samples, or the pixel pitch).
+    window, frequencies
+        As `pushbroom.edge.measure`, for every edge.
+    workers : int, optional
+        Worker processes (fork). Default: one per available core, at most
+        one per 8 edges (one process for fewer than 16 edges).
+
+    Returns
+    -------
+    EdgeSurvey
+        The measured edges and the rejected ones (an edge whose measurement
+        refuses it, such as a second edge in its band, joins the rejected).
+
+    Raises
+    ------
+    ValueError
+        As `find_edges`, and if `workers` is below 1.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from pushbroom import targets
+    >>> img, rects = targets.square_chart(256, count=1, angles=[8.0], sigma=1.0)
+    >>> s = measure_edges(img)
+    >>> f = s.edges[0].result.frequency
+    >>> err = max(float(np.max(np.abs(e.result.mtf - targets.edge_mtf(f, sigma=1.0))[f <= 0.5])) for e in s.edges)
+    >>> len(s.edges), err < 1e-3
+    (4, True)
+    """
+    fr = _frame(image, positions, pixel_size)
+    if found is None:
+        found = find_edges(image, positions=positions, pixel_size=pixel_size, **find_options)
+    if window is not None:
+        positive("window", window)
+    edges = list(found.edges)
+    nw = _workers(workers, len(edges))
+    _WORK["args"] = (fr, edges, window, frequencies)
+    try:
+        if nw > 1 and len(edges) > 1:
+            import multiprocessing
+
+            ctx = multiprocessing.get_context("fork")
+            with ctx.Pool(nw) as pool:
+                out = pool.map(_work, range(len(edges)), chunksize=max(1, len(edges) // (4 * nw)))
+        else:
+            out = [_work(i) for i in range(len(edges))]
+    finally:
+        _WORK.clear()
+    measured, rejected = [], list(found.rejected)
+    for i, res, err in out:
+        if res is None:
+            e = edges[i]
+            rejected.append(FoundEdge(**{**e.__dict__, "reason": f"measurement refused: {err}"}))
+        else:
+            measured.append(MeasuredEdge(edge=edges[i], result=res))
+    rejected.sort(key=lambda e: e.id)
+    unit = "px" if positions is None and float(pixel_size) == 1.0 else "length unit"
+    return EdgeSurvey(edges=tuple(measured), rejected=tuple(rejected), unit=unit)
