@@ -359,13 +359,13 @@ def _bend(pt, pd, v, lo, hi, half, spacing):
     sel = np.abs(pd) <= h
     pt, pd, v = pt[sel], pd[sel], v[sel]
     if pt.size < 20 * _BEND_SLICES:
-        return 0.0
+        return 0.0, 0.0
     F = np.clip((v - lo) / (hi - lo), -0.5, 1.5)
     edges = np.linspace(pt.min(), pt.max(), _BEND_SLICES + 1)
     k = np.clip(np.searchsorted(edges, pt, side="right") - 1, 0, _BEND_SLICES - 1)
     cnt = np.bincount(k, minlength=_BEND_SLICES)
     if np.any(cnt < 10):
-        return 0.0
+        return 0.0, 0.0
     meanF = np.bincount(k, weights=F, minlength=_BEND_SLICES) / cnt
     # the crossing from the mean of F over the slice's own distance range
     dmin = np.bincount(k, weights=pd, minlength=_BEND_SLICES) / cnt  # centre of the samples (~0)
@@ -373,7 +373,7 @@ def _bend(pt, pd, v, lo, hi, half, spacing):
     tc = 0.5 * (edges[1:] + edges[:-1])
     A = np.column_stack([np.ones_like(tc), tc])
     coef, *_ = np.linalg.lstsq(A, d0, rcond=None)
-    return float(np.max(np.abs(d0 - A @ coef)))
+    return float(np.max(np.abs(d0 - A @ coef))), float(coef[1])
 
 
 def _lattice_angle(fr, t):
@@ -430,13 +430,20 @@ def _vet(fr, seg_xy, k, others, opts):
     fields.update(normal_angle=math.degrees(math.atan2(n[1], n[0])), contrast=contrast, cnr=cnr)
     if not cnr >= opts["min_cnr"]:
         return fields, f"low contrast: contrast-to-noise ratio {cnr:.1f} (< {opts['min_cnr']:g})"
+    sgn = 1.0 if rv >= lv else -1.0
+    bend, slope = _bend(pt[mask], pd[mask] * sgn, v, min(lv, rv), max(lv, rv), half, sp)
+    fields["bend"] = bend
+    # the crossings' slope along the segment corrects its direction
+    tt = t + sgn * slope * n
+    tt /= np.hypot(*tt)
+    fields["edge_angle"] = _lattice_angle(fr, tt)
+    nn = sgn * np.array([-tt[1], tt[0]])
+    fields["normal_angle"] = math.degrees(math.atan2(nn[1], nn[0]))
     cycles = (t1 - t0) * math.sin(math.radians(fields["edge_angle"])) / sp
     if cycles < _MIN_PHASE_CYCLES:
         return fields, (f"too near 0 or 90 deg for phase coverage: {fields['edge_angle']:.2f} deg from a lattice "
                         f"row, its samples shift by {cycles:.2f} spacings over its length "
                         f"(< {_MIN_PHASE_CYCLES:g})")
-    bend = _bend(pt[mask], pd[mask] * (1 if rv >= lv else -1), v, min(lv, rv), max(lv, rv), half, sp)
-    fields["bend"] = bend
     if bend > opts["max_bend"]:
         return fields, (f"curved: its mid-level crossings leave a straight line by {bend / sp:.2f} spacings "
                         f"(> {opts['max_bend'] / sp:g})")
