@@ -23,7 +23,19 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _requested(argv) -> str | None:
+    """The subcommand module `argv` names (its first non-option word), or None."""
+    for word in argv:
+        if word.startswith("-"):
+            continue
+        name = word.replace("-", "_")
+        return name if name in COMMANDS and word == name.replace("_", "-") else None
+    return None
+
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The parser of every subcommand, or of `only` (a module of COMMANDS): importing
+    one subcommand's module (and what it imports) instead of all keeps a run short."""
     parser = _Parser(
         prog="pushbroom",
         description="What a pushbroom (line-array CCD) sensor sees: MTF theory, "
@@ -31,14 +43,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"pushbroom {pushbroom.__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    for name in COMMANDS:
+    for name in COMMANDS if only is None else (only,):
         importlib.import_module(f".{name}", __package__).register(sub)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; return the exit code (0 ok, 1 check failed, 2 bad input)."""
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(only=_requested(argv))
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help, --version, usage errors: already printed

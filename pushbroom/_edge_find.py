@@ -36,7 +36,7 @@ __all__ = ["FoundEdge", "EdgeSearch", "MeasuredEdge", "EdgeSurvey", "find_edges"
 _MIN_LENGTH = 32.0
 #: Half-width of the band across an edge, in sample spacings: the most it
 #: takes, and the least it accepts (the LSF window of a blur of ~1 px).
-_MAX_HALF_WIDTH = 20.0
+_MAX_HALF_WIDTH = 16.0
 _MIN_HALF_WIDTH = 7.0
 #: Clearance kept from other edges' samples and the ends of the edge itself,
 #: in sample spacings (a few sigma of the blur), and as a fraction of its length.
@@ -164,6 +164,7 @@ class _Frame:
     pixel_size: float
     positions: np.ndarray | None
     int_limits: tuple | None
+    lattice: bool = True   # positions within 1e-6 spacing of a lattice (as edge.measure's test)
 
     def to_xy(self, col, row):
         col, row = np.asarray(col, float), np.asarray(row, float)
@@ -203,7 +204,8 @@ def _frame(image, positions, pixel_size):
             "positions must lie on a lattice (an affine map of the sample indices) for find_edges, "
             f"got deviations up to {resid:.3g}"
         )
-    return _Frame(V, o, r1, r2, spacing, False, 1.0, P, int_limits)
+    lattice = resid <= 1e-6 * spacing * max(1.0, math.sqrt(V.size))
+    return _Frame(V, o, r1, r2, spacing, False, 1.0, P, int_limits, bool(lattice))
 
 
 def _segments(V):
@@ -230,44 +232,42 @@ def _segments(V):
 
 
 def _join(seg, spacing):
-    """Join collinear, nearly touching segments (physical end points, (N, 4))."""
-    seg = [s for s in seg]
-    changed = True
-    while changed and len(seg) > 1:
-        changed = False
+    """Join collinear, nearly touching segments (physical end points, (N, 4)).
+
+    Candidate pairs are screened at once (direction, offset of the lines,
+    gap along them); joined pairs are merged until none is left.
+    """
+    seg = np.asarray(seg, dtype=float).reshape(-1, 4)
+    cos_tol = math.cos(math.radians(_JOIN_ANGLE))
+    while len(seg) > 1:
+        a, b = seg[:, :2], seg[:, 2:]
+        dv = b - a
+        L = np.hypot(dv[:, 0], dv[:, 1])
+        t = dv / L[:, None]
+        n = np.column_stack([-t[:, 1], t[:, 0]])
+        cosang = np.abs(t @ t.T)
+        # offsets of j's end points from i's line, and j's extent along i
+        off0 = np.abs(np.einsum("ik,ijk->ij", n, a[None, :, :] - a[:, None, :]))
+        off1 = np.abs(np.einsum("ik,ijk->ij", n, b[None, :, :] - a[:, None, :]))
+        s0 = np.einsum("ik,ijk->ij", t, a[None, :, :] - a[:, None, :])
+        s1 = np.einsum("ik,ijk->ij", t, b[None, :, :] - a[:, None, :])
+        lo, hi = np.minimum(s0, s1), np.maximum(s0, s1)
+        gap = np.maximum(lo - L[:, None], -hi)
+        ok = (cosang >= cos_tol) & (np.maximum(off0, off1) <= _JOIN_OFFSET * spacing) & (gap <= _JOIN_GAP * spacing)
+        np.fill_diagonal(ok, False)
+        ii, jj = np.nonzero(np.triu(ok))
+        if ii.size == 0:
+            break
+        merged = np.zeros(len(seg), bool)
         out = []
-        used = [False] * len(seg)
-        for i in range(len(seg)):
-            if used[i]:
+        for i, j in zip(ii.tolist(), jj.tolist()):
+            if merged[i] or merged[j]:
                 continue
-            a = seg[i]
-            for j in range(i + 1, len(seg)):
-                if used[j]:
-                    continue
-                b = seg[j]
-                da = a[2:] - a[:2]
-                db = b[2:] - b[:2]
-                la, lb = np.hypot(*da), np.hypot(*db)
-                cosang = abs(da @ db) / (la * lb)
-                if cosang < math.cos(math.radians(_JOIN_ANGLE)):
-                    continue
-                t = da / la
-                n = np.array([-t[1], t[0]])
-                if max(abs(n @ (b[:2] - a[:2])), abs(n @ (b[2:] - a[:2]))) > _JOIN_OFFSET * spacing:
-                    continue
-                ta = sorted([0.0, la])
-                tb = sorted([t @ (b[:2] - a[:2]), t @ (b[2:] - a[:2])])
-                gap = max(tb[0] - ta[1], ta[0] - tb[1])
-                if gap > _JOIN_GAP * spacing:
-                    continue
-                lo_t, hi_t = min(ta[0], tb[0]), max(ta[1], tb[1])
-                a = np.concatenate([a[:2] + lo_t * t, a[:2] + hi_t * t])
-                used[j] = True
-                changed = True
-            out.append(a)
-            used[i] = True
-        seg = out
-    return np.array(seg).reshape(-1, 4)
+            lo_t, hi_t = min(0.0, lo[i, j]), max(L[i], hi[i, j])
+            out.append(np.concatenate([a[i] + lo_t * t[i], a[i] + hi_t * t[i]]))
+            merged[i] = merged[j] = True
+        seg = np.concatenate([np.array(out).reshape(-1, 4), seg[~merged]])
+    return seg
 
 
 def _points_along(seg, step, extend):
@@ -282,14 +282,14 @@ def _points_along(seg, step, extend):
     return np.concatenate(pts) if pts else np.zeros((0, 2))
 
 
-def _border_points(fr, step):
-    """Points along the border of the sampled region (physical)."""
+def _border_sides(fr, step):
+    """Points along each of the four sides of the sampled region (physical)."""
     rows, cols = fr.V.shape
-    n = max(2, int(2 * max(rows, cols) * fr.spacing / step))
+    n = max(2, int(max(rows, cols) * fr.spacing / step))
     u = np.linspace(0, 1, n)
     c1, r1 = cols - 1.0, rows - 1.0
-    edges = [(u * c1, 0 * u), (u * c1, 0 * u + r1), (0 * u, u * r1), (0 * u + c1, u * r1)]
-    return np.concatenate([fr.to_xy(c, r) for c, r in edges])
+    sides = [(u * c1, 0 * u), (u * c1, 0 * u + r1), (0 * u, u * r1), (0 * u + c1, u * r1)]
+    return [fr.to_xy(c, r) for c, r in sides]
 
 
 def _band(a, b, others, fr, *, max_half, min_half, clear, end_trim):
@@ -338,12 +338,16 @@ def _in_band(fr, a, t, n, t0, t1, half):
     if c1 - c0 < 2 or r1 - r0 < 2:
         return None
     if fr.positions is None:
-        cc, rr = np.meshgrid(np.arange(c0, c1, dtype=float), np.arange(r0, r1, dtype=float))
-        P = np.stack([cc * fr.pixel_size, rr * fr.pixel_size], axis=-1)
+        p = fr.pixel_size
+        x = np.arange(c0, c1, dtype=float) * p - a[0]
+        y = np.arange(r0, r1, dtype=float) * p - a[1]
+        pt = t[0] * x[None, :] + t[1] * y[:, None]
+        pd = n[0] * x[None, :] + n[1] * y[:, None]
+        P = None
     else:
         P = fr.positions[r0:r1, c0:c1]
-    rel = P - a
-    pt, pd = rel @ t, rel @ n
+        rel = P - a
+        pt, pd = rel @ t, rel @ n
     mask = (pt >= t0) & (pt <= t1) & (np.abs(pd) <= half)
     return (r0, r1, c0, c1), P, mask, pt, pd
 
@@ -371,9 +375,10 @@ def _bend(pt, pd, v, lo, hi, half, spacing):
     dmin = np.bincount(k, weights=pd, minlength=_BEND_SLICES) / cnt  # centre of the samples (~0)
     d0 = h - 2.0 * h * meanF + dmin
     tc = 0.5 * (edges[1:] + edges[:-1])
-    A = np.column_stack([np.ones_like(tc), tc])
-    coef, *_ = np.linalg.lstsq(A, d0, rcond=None)
-    return float(np.max(np.abs(d0 - A @ coef))), float(coef[1])
+    tm = tc - tc.mean()
+    slope = float(tm @ (d0 - d0.mean()) / (tm @ tm))
+    resid = d0 - d0.mean() - slope * tm
+    return float(np.max(np.abs(resid))), slope
 
 
 def _lattice_angle(fr, t):
@@ -466,7 +471,7 @@ def find_edges(image, *, positions=None, pixel_size=1.0, min_length=None, max_ha
         Shortest usable stretch of an edge, length units (default 32 sample
         spacings).
     max_half_width : float, optional
-        Widest half-band across an edge, length units (default 20 spacings;
+        Widest half-band across an edge, length units (default 16 spacings;
         at least 7 spacings are required).
     min_cnr : float, default 10
         Lowest accepted contrast-to-noise ratio.
@@ -494,7 +499,7 @@ def find_edges(image, *, positions=None, pixel_size=1.0, min_length=None, max_ha
     then measured, by `measure_edges`, on the samples of a band about it:
     along it, short of its ends by 4 spacings or 6 % of its length and of any
     other edge's samples (and the image border) by 4 spacings; across it, the
-    widest of 20 x 0.8^k spacings that keeps the band longest times widest.
+    widest of 16 x 0.8^k spacings that keeps the band longest times widest.
 
     Examples
     --------
@@ -519,18 +524,22 @@ def find_edges(image, *, positions=None, pixel_size=1.0, min_length=None, max_ha
         xy = _join(xy, sp)
     else:
         xy = np.zeros((0, 4))
-    border = _border_points(fr, 0.5 * sp)
     pts = [_points_along(xy[k:k + 1], 0.5 * sp, opts["clear"]) for k in range(len(xy))]
-    owner = np.concatenate([np.full(len(border), -1)] + [np.full(len(q), k) for k, q in enumerate(pts)])
-    allpts = np.concatenate([border] + pts)
+    border = _border_sides(fr, 0.5 * sp)
+    groups = pts + border
+    boxes = np.array([np.concatenate([g.min(axis=0), g.max(axis=0)]) for g in groups]).reshape(-1, 4)
     found = []
     reach = opts["max_half"] + 2 * opts["clear"]
     for k in range(len(xy)):
-        # other edges' points within reach of this segment's bounding box
+        # other edges' points (and the border's) within reach of this segment's bounding box
         lo = np.minimum(xy[k, :2], xy[k, 2:]) - reach
         hi = np.maximum(xy[k, :2], xy[k, 2:]) + reach
-        near = (owner != k) & np.all((allpts >= lo) & (allpts <= hi), axis=1)
-        fields, reason = _vet(fr, xy, k, allpts[near], opts)
+        near = [groups[j] for j in np.nonzero((boxes[:, 0] <= hi[0]) & (boxes[:, 2] >= lo[0]) & (boxes[:, 1] <= hi[1])
+                                              & (boxes[:, 3] >= lo[1]))[0] if j != k]
+        others = np.concatenate(near) if near else np.zeros((0, 2))
+        if others.size:
+            others = others[np.all((others >= lo) & (others <= hi), axis=1)]
+        fields, reason = _vet(fr, xy, k, others, opts)
         found.append((fields, reason))
     order = sorted(range(len(found)), key=lambda i: (round(float(found[i][0]["center"][1]) / (8 * sp)),
                                                      float(found[i][0]["center"][0])))
@@ -554,16 +563,16 @@ def _measure_one(fr, e, window, frequencies):
     (r0, r1, c0, c1), P, mask, _, pd = got
     V = fr.V[r0:r1, c0:c1]
     if fr.grid:
-        S = _edge._samples(V, P, grid=True, origin=(c0 * fr.pixel_size, r0 * fr.pixel_size),
-                           pixel_size=fr.pixel_size, int_limits=fr.int_limits)
+        rr, cc = np.nonzero(mask)
+        Pm = np.column_stack([(cc + c0) * fr.pixel_size, (rr + r0) * fr.pixel_size])
+        origin, r1v, r2v, lattice = np.array([c0, r0], float) * fr.pixel_size, fr.r1, fr.r2, True
     else:
-        S = _edge._samples(V, P, grid=False, int_limits=fr.int_limits)
-    m = mask.ravel()
-    Pm = P.reshape(-1, 2)[m]
+        Pm = P[mask]
+        origin, r1v, r2v = fr.origin + c0 * fr.r1 + r0 * fr.r2, fr.r1, fr.r2
+        lattice = fr.lattice
     cen = Pm.mean(axis=0)
-    S = _edge._Samples(V=V, X=Pm[:, 0] - cen[0], Y=Pm[:, 1] - cen[1], v=V.ravel()[m], centroid=cen,
-                       origin=S.origin, r1=S.r1, r2=S.r2, spacing=S.spacing, lattice=S.lattice, grid=S.grid,
-                       int_limits=S.int_limits)
+    S = _edge._Samples(V=V, X=Pm[:, 0] - cen[0], Y=Pm[:, 1] - cen[1], v=V[mask], centroid=cen, origin=origin,
+                       r1=r1v, r2=r2v, spacing=fr.spacing, lattice=lattice, grid=fr.grid, int_limits=fr.int_limits)
     phi = math.radians(e.normal_angle)
     nrm = np.array([math.cos(phi), math.sin(phi)])
     rho = float(nrm @ (a - cen))
