@@ -1,11 +1,17 @@
-"""Speed and accuracy of `pushbroom.edge.measure`.
+"""Speed and accuracy of `pushbroom.edge.measure` and `pushbroom edge-mtf`.
 
-    python benchmarks/bench_edge.py            # speed: a 128 x 128 ROI (target: under 20 ms)
+    python benchmarks/bench_edge.py            # speed: in-process and whole-process figures
     python benchmarks/bench_edge.py --table    # accuracy table of docs/edge.md (markdown)
 
-Speed is reported as the median of repeated runs and as a ratio to a floor
-measured in the same run: one scipy.fft rfft2 + irfft2 pair on the same
-128 x 128 image (compare ratios, not absolute times, across machines).
+In-process speed is the median of repeated runs of `edge.measure` (targets:
+5 ms on a compact 128 x 128 edge, 10 ms on a guard-on lattice edge),
+with a ratio to a floor measured in the same run: one scipy.fft rfft2 +
+irfft2 pair on a 128 x 128 image. Whole-process speed is the median wall
+time of `pushbroom edge-mtf` runs (targets: 0.3 s for one ROI, 0.6 s for
+``--auto`` on a 1024 x 1024 16-bit chart of 16 rotated dark squares, 64
+edges at 2-43 deg, Gaussian sigma 0.7 px), in absolute seconds beside the
+floor of ``python -c pass`` measured in the same run. Compare ratios, not
+absolute times, across machines.
 Accuracy: max |measured - exp(-2 pi^2 sigma^2 f^2)| on [0, 0.5] cycles/px for
 point-sampled Gaussian-blurred 16-bit edges (targets.edge), noise-free and
 with additive Gaussian noise of 1 % of the contrast (seeded).
@@ -15,8 +21,13 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 import scipy.fft
@@ -37,6 +48,16 @@ def _median_time(fn, repeat):
     return statistics.median(ts)
 
 
+def _lattice_edge(normal):
+    """Guard-on charge of the default sensor imaging a 256 px edge (sigma 1 px), and its positions."""
+    from pushbroom import load_sensor
+    from pushbroom.simulator import simulate
+
+    s = load_sensor(Path(__file__).resolve().parent.parent / "samples" / "sensor.toml")
+    r = simulate(targets.edge(256, normal=normal, sigma=1.0), s, guard=True)
+    return np.asarray(r.charge), np.asarray(r.positions)
+
+
 def speed(repeat: int = 51) -> None:
     img = targets.edge(128, normal=5.0, sigma=1.0, dtype=np.uint16)
     noisy = targets.edge(128, normal=5.0, sigma=1.0) + np.random.default_rng(0).normal(0, 0.008, (128, 128))
@@ -47,11 +68,78 @@ def speed(repeat: int = 51) -> None:
     t_noisy = _median_time(lambda: edge.measure(noisy), repeat)
     big = targets.edge(512, normal=5.0, sigma=1.0, dtype=np.uint16)
     t_roi = _median_time(lambda: edge.measure(big, roi=(192, 192, 128, 128)), repeat)
-    print("edge.measure, 128 x 128 ROI (median of", repeat, "runs)")
+    lat = [(n, *_lattice_edge(n)) for n in (20.0, 65.0)]
+    t_lat = [(n, _median_time(lambda: edge.measure(q, positions=P), repeat)) for n, q, P in lat]
+    print("In process: edge.measure (median of", repeat, "runs)")
     print(f"  floor: scipy.fft rfft2+irfft2 pair on 128x128 float64: {1e3 * floor:8.3f} ms")
-    for name, t in (("noise-free uint16 edge", t_clean), ("1 % noise", t_noisy), ("128 ROI of a 512 image", t_roi)):
-        print(f"  {name:24s} {1e3 * t:8.2f} ms   {t / floor:8.1f} x floor   "
-              f"({'meets' if t < 0.020 else 'misses'} the 20 ms target)")
+    rows = [("noise-free uint16 edge, 128^2", t_clean, 0.005), ("1 % noise, 128^2", t_noisy, 0.005),
+            ("128 ROI of a 512 image", t_roi, 0.005)]
+    rows += [(f"guard-on lattice edge, normal {n:g}", t, 0.010) for n, t in t_lat]
+    for name, t, target in rows:
+        print(f"  {name:34s} {1e3 * t:8.2f} ms   {t / floor:8.1f} x floor   "
+              f"({'meets' if t <= target else 'misses'} the {1e3 * target:g} ms target)")
+
+
+def _cli():
+    """The command to run `pushbroom` (the console script if it sits beside this python)."""
+    script = Path(sys.executable).with_name("pushbroom")
+    return [str(script)] if script.is_file() else [sys.executable, "-m", "pushbroom_cli.main"]
+
+
+def _wall(cmd, repeat):
+    ts = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        ts.append(time.perf_counter() - t)
+    return statistics.median(ts)
+
+
+def reference_chart():
+    """The 1024^2 16-bit chart of 16 rotated dark squares (64 edges at 2-43 deg, sigma 0.7 px)."""
+    return targets.square_chart(1024, count=4, sigma=0.7, dtype=np.uint16)
+
+
+def whole_process(repeat: int = 7) -> None:
+    from pushbroom.io import write_image
+
+    with tempfile.TemporaryDirectory() as d:
+        one = Path(d) / "edge.png"
+        write_image(one, targets.edge(512, normal=5.0, sigma=1.0), encoding="linear")
+        chart = Path(d) / "chart.png"
+        img, rects = reference_chart()
+        write_image(chart, img.astype(float) / 65535.0, encoding="linear")
+        floor = _wall([sys.executable, "-c", "pass"], repeat)
+        t_roi = _wall(_cli() + ["edge-mtf", str(one), "--roi", "192,192,128,128"], repeat)
+        t_auto = _wall(_cli() + ["edge-mtf", str(chart), "--auto"], repeat)
+        out = subprocess.run(_cli() + ["edge-mtf", str(chart), "--auto", "--json"], check=True,
+                             capture_output=True, text=True).stdout
+    import json
+
+    res = json.loads(out)
+    worst = 0.0
+    for e in res["edges"]:
+        f, m = np.array(e["frequency"]), np.array(e["mtf"], dtype=float)
+        sel = f <= 0.5
+        worst = max(worst, float(np.max(np.abs(m - targets.edge_mtf(f, sigma=0.7))[sel])))
+    print(f"\nWhole process (median of {repeat} runs, wall clock; {os.cpu_count()} cores)")
+    print(f"  floor: python -c pass                          {floor:6.3f} s")
+    print(f"  edge-mtf IMAGE --roi (one 128^2 ROI of 512^2)  {t_roi:6.3f} s   "
+          f"({'meets' if t_roi <= 0.3 else 'misses'} the 0.3 s target)")
+    print(f"  edge-mtf CHART --auto (1024^2, 16 squares)     {t_auto:6.3f} s   "
+          f"({'meets' if t_auto <= 0.6 else 'misses'} the 0.6 s target)")
+    print(f"  --auto found {len(res['edges'])} of 64 edges ({len(res['rejected'])} rejected); "
+          f"max |MTF - truth| on [0, 0.5] c/px: {worst:.5f} (target 0.0005)")
+
+
+def in_process_chart(repeat: int = 5) -> None:
+    img, _ = reference_chart()
+    found = edge.find_edges(img)
+    t_find = _median_time(lambda: edge.find_edges(img), repeat)
+    t1 = _median_time(lambda: edge.measure_edges(img, found, workers=1), repeat)
+    t2 = _median_time(lambda: edge.measure_edges(img, found, workers=2), repeat)
+    print(f"\nIn process, the chart (median of {repeat}): find_edges {t_find:.3f} s; measure_edges "
+          f"{t1:.3f} s on one process, {t2:.3f} s on two ({1e3 * t1 / max(len(found.edges), 1):.1f} ms per edge)")
 
 
 def _err(m, sigma):
@@ -154,6 +242,8 @@ def main() -> None:
         comparison(a.size)
     else:
         speed(a.repeat)
+        in_process_chart()
+        whole_process()
 
 
 if __name__ == "__main__":
