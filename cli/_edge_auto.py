@@ -49,7 +49,24 @@ def nyquist_label(m) -> str:
     return "1/(2 p)"
 
 
-def edge_record(e, *, curves: bool = True) -> dict:
+def theory_curve(m, sensor, guard: bool):
+    """Eq. (21) (`theory.mtf_polar`) on the edge's frequencies along its normal, and its MTF50."""
+    import numpy as np
+
+    from pushbroom import theory
+
+    phi = m.normal_angle - sensor.array_angle
+    t = np.asarray(theory.mtf_polar(sensor, m.frequency, phi, guard=guard), dtype=float)
+    k = np.nonzero(t <= 0.5)[0]
+    t50 = math.nan
+    if k.size and k[0] > 0:
+        j = k[0]
+        f0, f1, a, b = m.frequency[j - 1], m.frequency[j], t[j - 1], t[j]
+        t50 = float(f0 + (a - 0.5) / (a - b) * (f1 - f0))
+    return t, t50
+
+
+def edge_record(e, *, curves: bool = True, sensor=None, guard: bool = True) -> dict:
     """One measured edge as a JSON-ready dict."""
     m = e.result
     out = {
@@ -69,9 +86,14 @@ def edge_record(e, *, curves: bool = True) -> dict:
         "half_width": float(e.edge.half_width),
         "warnings": list(m.warnings),
     }
+    if sensor is not None:
+        t, t50 = theory_curve(m, sensor, guard)
+        out["theory_mtf50"] = _f(t50)
     if curves:
         out["frequency"] = [float(v) for v in m.frequency]
         out["mtf"] = [_f(v) for v in m.mtf]
+        if sensor is not None:
+            out["theory_mtf"] = [float(v) for v in t]
     return out
 
 
@@ -86,13 +108,17 @@ def rejected_record(e) -> dict:
     }
 
 
-def survey_json(survey, unit: str) -> dict:
-    return {
+def survey_json(survey, unit: str, *, sensor=None, guard: bool = True) -> dict:
+    out = {
         "unit": unit,
         "frequency_unit": "cycles per " + unit,
-        "edges": [edge_record(e) for e in survey.edges],
+        "edges": [edge_record(e, sensor=sensor, guard=guard) for e in survey.edges],
         "rejected": [rejected_record(e) for e in survey.rejected],
     }
+    if sensor is not None:
+        out["theory"] = "eq. (21) along each edge's normal (pushbroom.theory.mtf_polar), guard " + (
+            "on" if guard else "off")
+    return out
 
 
 def _csv_cell(v) -> str:
@@ -164,10 +190,16 @@ def run_auto(args, data, positions, pixel_size, window, *, paths) -> int:
     """Find, measure and report every edge; `paths` holds the checked outputs."""
     from pushbroom import edge
 
+    sensor = None
+    if getattr(args, "sensor", None) is not None:
+        from pushbroom import load_sensor
+
+        sensor = load_sensor(args.sensor)
+    guard = getattr(args, "guard", True)
     survey = edge.measure_edges(data, positions=positions, pixel_size=pixel_size, window=window)
     unit = "px" if positions is None and pixel_size == 1.0 else "length unit"
     unit = getattr(args, "unit_name", None) or unit
-    obj = survey_json(survey, unit)
+    obj = survey_json(survey, unit, sensor=sensor, guard=guard)
     csv_path, plot_path, curves_path, dir_path, report = (paths.get(k) for k in
                                                           ("csv", "plot", "curves", "directions", "report"))
 
@@ -179,7 +211,7 @@ def run_auto(args, data, positions, pixel_size, window, *, paths) -> int:
     def directions():
         from pushbroom._edge_plots import survey_directions
 
-        return survey_directions(survey)
+        return survey_directions(survey, sensor=sensor, guard=guard)
 
     if csv_path is not None:
         _write_text(csv_path, table_csv(survey, unit))
@@ -219,8 +251,17 @@ def run_auto(args, data, positions, pixel_size, window, *, paths) -> int:
         for path in (csv_path, curves_path, plot_path, dir_path, report):
             if path is not None:
                 print(f"wrote {path}")
-    for line in rejected_csv_lines(survey):
-        print(f"pushbroom edge-mtf: {line}", file=sys.stderr)
+    lines = rejected_csv_lines(survey)
+    if len(lines) <= 20:
+        for line in lines:
+            print(f"pushbroom edge-mtf: {line}", file=sys.stderr)
+    else:  # a scene: the reasons by kind (the table and JSON list every one)
+        kinds = {}
+        for e in survey.rejected:
+            kind = e.reason.split(":")[0]
+            kinds[kind] = kinds.get(kind, 0) + 1
+        print(f"pushbroom edge-mtf: rejected {len(lines)} segments: "
+              + ", ".join(f"{k} ({n})" for k, n in sorted(kinds.items(), key=lambda kv: -kv[1])), file=sys.stderr)
     for e in survey.edges:
         for w in e.result.warnings:
             print(f"pushbroom edge-mtf: warning: edge {e.id}: {w}", file=sys.stderr)

@@ -27,8 +27,9 @@ def register(sub) -> None:
     p.add_argument("--roi", metavar="X,Y,W,H", help="region of interest: first column, first row, width, height")
     p.add_argument("--positions", metavar="FILE.npy",
                    help="sample positions (rows, cols, 2): x, y of each sample, e.g. positions.npy of 'pushbroom simulate'")
-    p.add_argument("--pixel-size", dest="pixel_size", metavar="X", default="1",
-                   help="pixel pitch of IMAGE in the length unit (default 1: cycles per pixel)")
+    p.add_argument("--pixel-size", dest="pixel_size", metavar="X", default=None,
+                   help="pixel pitch of IMAGE in the length unit (default 1: cycles per pixel; for a GeoTIFF "
+                   "its ground sampling distance from the geotransform: cycles per CRS unit)")
     p.add_argument("--band", metavar="K", help="band of a multi-band IMAGE to measure (0-based)")
     p.add_argument("--window", metavar="L", help="half-width of the flat LSF window, length units (default: adaptive)")
     p.add_argument("--linear", action="store_true", help="IMAGE holds linear values: no sRGB decoding of 8-bit data")
@@ -43,6 +44,11 @@ def register(sub) -> None:
     g.add_argument("--curves", metavar="OUT.csv", help="with --auto: write every edge's curve (id, frequency, mtf)")
     g.add_argument("--direction-plot", dest="direction_plot", metavar="OUT.png",
                    help="with --auto: write a plot of MTF50 against the edge direction")
+    g.add_argument("--sensor", metavar="FILE.toml",
+                   help="with --auto on lattice samples: the sensor that took them; each edge's curve is reported "
+                   "beside eq. (21) (theory.mtf_polar) along its own normal")
+    g.add_argument("--no-guard", dest="guard", action="store_false",
+                   help="with --sensor: the theory without the guard filter's rect")
     g.add_argument("--report", metavar="DIR",
                    help="with --auto: write edges.csv, edges.json, curves.csv, overview.png and mtf50_direction.png "
                    "into the new folder DIR")
@@ -80,6 +86,32 @@ def _read(path: str, *, linear: bool, band: str | None) -> np.ndarray:
     if band is not None and band not in ("0",):
         raise UserError(f"--band {band} given but {path!r} has one band")
     return data
+
+
+def _ground_units(path: str, shape, p: float):
+    """(pixel_size, positions, unit name) of a GeoTIFF from its geotransform, else (p, None, None).
+
+    Square pixels with perpendicular axes give the pixel size (the image's
+    own frame, cycles per CRS unit); any other affine geotransform gives the
+    world position of every pixel centre, ``A (col + 1/2, row + 1/2)``.
+    """
+    from pushbroom import geo
+
+    if not geo.is_geotiff(path):
+        return p, None, None
+    g = geo.read_geotiff(path)
+    t = g.transform
+    wkt = (g.crs or "").lower()
+    unit = "m" if "metre" in wkt else "CRS unit"
+    if t.is_identity:
+        return p, None, None
+    try:
+        return float(g.pixel_size), None, unit
+    except ValueError:
+        rows, cols = shape
+        cc, rr = np.meshgrid(np.arange(cols) + 0.5, np.arange(rows) + 0.5)
+        pos = np.stack([t.a * cc + t.b * rr + t.c, t.d * cc + t.e * rr + t.f], axis=-1)
+        return 1.0, pos, unit
 
 
 def _check_out(path: str | None, suffixes, what: str, overwrite: bool) -> Path | None:
@@ -158,7 +190,7 @@ def save_plot(m, path: Path) -> None:
 def run(args: argparse.Namespace) -> int:
     from pushbroom import edge
 
-    p = option_number("pixel-size", args.pixel_size, kind="positive")
+    p = 1.0 if args.pixel_size is None else option_number("pixel-size", args.pixel_size, kind="positive")
     window = None if args.window is None else option_number("window", args.window, kind="positive")
     roi = _roi(args.roi)
     csv_path = _check_out(args.csv, (".csv",), "--csv", args.overwrite)
@@ -177,11 +209,14 @@ def run(args: argparse.Namespace) -> int:
             "report": check_report_dir(args.report, args.overwrite),
         }
     else:
-        for name in ("curves", "direction_plot", "report"):
+        for name in ("curves", "direction_plot", "report", "sensor"):
             if getattr(args, name) is not None:
                 raise UserError(f"--{name.replace('_', '-')} needs --auto")
     data = _read(args.image, linear=args.linear, band=args.band)
     positions = None
+    args.unit_name = None
+    if args.positions is None and args.pixel_size is None:
+        p, positions, args.unit_name = _ground_units(args.image, data.shape, p)
     if args.positions is not None:
         try:
             positions = np.load(args.positions, allow_pickle=False)
@@ -204,6 +239,8 @@ def run(args: argparse.Namespace) -> int:
     else:
         s = summary(m)
         unit = "cycles/px" if positions is None and p == 1.0 else "cycles per length unit"
+        if args.unit_name:
+            unit = f"cycles per {args.unit_name}"
         print(f"edge normal      {s['normal_angle']:.3f} deg (edge {s['edge_angle']:.2f} deg from the nearest lattice row)")
         print(f"MTF50            {s['mtf50']:.4f} {unit}")
         print(f"MTF at Nyquist   {s['mtf_at_nyquist']:.4f} at {s['nyquist']:.4f} {unit}")

@@ -38,6 +38,9 @@ _MIN_LENGTH = 32.0
 #: takes, and the least it accepts (the LSF window of a blur of ~1 px).
 _MAX_HALF_WIDTH = 16.0
 _MIN_HALF_WIDTH = 7.0
+#: Lattice samples (charge) get bands this much wider: a guard filter's
+#: ideal cut rings with 1/x tails that a short band cuts off.
+_LATTICE_WIDER = 2.0
 #: Clearance kept from other edges' samples and the ends of the edge itself,
 #: in sample spacings (a few sigma of the blur), and as a fraction of its length.
 _CLEARANCE = 4.0
@@ -53,8 +56,9 @@ _MIN_PHASE_CYCLES = 2.0
 _MAX_BEND = 0.2
 #: Slices along the edge for the straightness test.
 _BEND_SLICES = 6
-#: Segments at least this long (sample spacings) are kept from the detector.
-_MIN_SEGMENT = 12.0
+#: Segments at least this long (sample spacings) are kept from the detector;
+#: shorter ones (texture) are not candidates at all.
+_MIN_SEGMENT = 16.0
 #: Two segments are one edge when their directions differ by less than this
 #: (degrees), their lines are this close (spacings) and their gap is short.
 _JOIN_ANGLE = 2.0
@@ -71,7 +75,8 @@ class FoundEdge:
     Attributes
     ----------
     id : int
-        1, 2, ... in reading order of the centres (top to bottom, left to right).
+        1, 2, ... in reading order of the centres (top to bottom, left to right),
+        the usable edges first, then the rejected ones.
     center : (2,) ndarray
         Centre of the measured stretch (x, y), length units.
     p0, p1 : (2,) ndarray
@@ -229,6 +234,33 @@ def _segments(V):
     if lines is None or len(lines) == 0:
         return np.zeros((0, 4))
     return np.asarray(lines, dtype=float).reshape(-1, 4)
+
+
+def _lattice_segments(fr):
+    """Segments of lattice samples (physical end points): detected on a square grid.
+
+    The samples are resampled (bilinear, `cv2.warpAffine`) onto a square
+    grid of the lattice's spacing covering their positions, so that the
+    detector sees the scene undistorted by the lattice's shear.
+    """
+    import cv2
+
+    rows, cols = fr.V.shape
+    corners = fr.to_xy(np.array([0, cols - 1, 0, cols - 1], float), np.array([0, 0, rows - 1, rows - 1], float))
+    lo = corners.min(axis=0)
+    size = np.ceil((corners.max(axis=0) - lo) / fr.spacing).astype(int) + 1
+    if np.any(size > 8192):
+        raise ValueError(f"the lattice spans {size[0]} x {size[1]} samples: too large for find_edges")
+    # grid pixel (u, v) sits at lo + (u, v) spacing; its index (col, row) = M^-1 (pos - origin)
+    Minv = np.linalg.inv(np.column_stack([fr.r1, fr.r2]))
+    A = Minv * fr.spacing
+    b = Minv @ (lo - fr.origin)
+    warp = np.array([[A[0, 0], A[0, 1], b[0]], [A[1, 0], A[1, 1], b[1]]], dtype=np.float64)
+    grid = cv2.warpAffine(fr.V.astype(np.float32), warp, (int(size[0]), int(size[1])),
+                          flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
+    seg = _segments(np.asarray(grid, dtype=float))
+    return np.column_stack([lo[0] + seg[:, 0] * fr.spacing, lo[1] + seg[:, 1] * fr.spacing,
+                            lo[0] + seg[:, 2] * fr.spacing, lo[1] + seg[:, 3] * fr.spacing])
 
 
 def _join(seg, spacing):
@@ -471,8 +503,8 @@ def find_edges(image, *, positions=None, pixel_size=1.0, min_length=None, max_ha
         Shortest usable stretch of an edge, length units (default 32 sample
         spacings).
     max_half_width : float, optional
-        Widest half-band across an edge, length units (default 16 spacings;
-        at least 7 spacings are required).
+        Widest half-band across an edge, length units (default 16 sample
+        spacings, 32 for lattice samples; at least 7 are required).
     min_cnr : float, default 10
         Lowest accepted contrast-to-noise ratio.
 
@@ -513,14 +545,18 @@ def find_edges(image, *, positions=None, pixel_size=1.0, min_length=None, max_ha
     sp = fr.spacing
     opts = dict(
         min_length=_MIN_LENGTH * sp if min_length is None else positive("min_length", min_length),
-        max_half=_MAX_HALF_WIDTH * sp if max_half_width is None else positive("max_half_width", max_half_width),
+        max_half=(_MAX_HALF_WIDTH * (1.0 if fr.grid else _LATTICE_WIDER) * sp if max_half_width is None
+                  else positive("max_half_width", max_half_width)),
         min_half=_MIN_HALF_WIDTH * sp, clear=_CLEARANCE * sp, max_bend=_MAX_BEND * sp,
         min_cnr=positive("min_cnr", min_cnr),
     )
     opts["min_half"] = min(opts["min_half"], opts["max_half"])
-    seg = _segments(fr.V)
-    if seg.size:
+    if fr.grid:
+        seg = _segments(fr.V)
         xy = np.concatenate([fr.to_xy(seg[:, 0], seg[:, 1]), fr.to_xy(seg[:, 2], seg[:, 3])], axis=1)
+    else:
+        xy = _lattice_segments(fr)
+    if xy.size:
         xy = _join(xy, sp)
     else:
         xy = np.zeros((0, 4))
@@ -541,8 +577,13 @@ def find_edges(image, *, positions=None, pixel_size=1.0, min_length=None, max_ha
             others = others[np.all((others >= lo) & (others <= hi), axis=1)]
         fields, reason = _vet(fr, xy, k, others, opts)
         found.append((fields, reason))
-    order = sorted(range(len(found)), key=lambda i: (round(float(found[i][0]["center"][1]) / (8 * sp)),
-                                                     float(found[i][0]["center"][0])))
+    # ids: the usable edges 1..N in reading order, then the rejected ones
+    def reading(i):
+        c = found[i][0]["center"]
+        return (round(float(c[1]) / (8 * sp)), float(c[0]))
+
+    order = sorted((i for i in range(len(found)) if found[i][1] is None), key=reading)
+    order += sorted((i for i in range(len(found)) if found[i][1] is not None), key=reading)
     edges, rejected = [], []
     for new_id, i in enumerate(order, start=1):
         fields, reason = found[i]

@@ -84,3 +84,91 @@ def test_auto_bad_options(chart, tmp_path, capsys, extra, message):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0] and "Traceback" not in err[0]
     assert list(tmp_path.iterdir()) == []
+
+
+SAMPLES = __import__("pathlib").Path(__file__).resolve().parent.parent / "samples"
+
+
+def test_auto_finds_and_measures_the_calibration_site_tarps(capsys):
+    """Every side of the bundled site's four tarps, against the scene's stated MTF."""
+    meta = json.loads((SAMPLES / "calibration_site.json").read_text())
+    sigma = meta["blur_sigma_px"]
+    tarps = [t for t in meta["targets"] if t["type"] == "slanted_edge_tarp"]
+    sides = []
+    for t in tarps:
+        for nrm in t["edge_normals_deg"]:
+            a = np.radians(nrm)
+            # the tarp is darker than its pad: the measured normal points outwards
+            sides.append((np.array(t["centre"]) + t["half_side"] * np.array([np.cos(a), np.sin(a)]),
+                          (nrm + 180.0) % 360.0 - 180.0))
+    assert main(["edge-mtf", str(SAMPLES / "calibration_site.png"), "--auto", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    hits = 0
+    for c, nrm in sides:
+        near = [e for e in out["edges"] if np.hypot(*(np.array(e["center"]) - c)) < 30]
+        assert len(near) == 1, (c, [e["center"] for e in out["edges"]])
+        e = near[0]
+        assert abs((e["normal_angle"] - nrm + 180) % 360 - 180) < 0.05
+        f, m = np.array(e["frequency"]), np.array(e["mtf"], dtype=float)
+        assert np.max(np.abs(m - targets.edge_mtf(f, sigma=sigma))[f <= 0.5]) <= 2 * FLOOR
+        hits += 1
+    assert hits == 16
+    # nothing else on the site (bars, star, grey steps, texture) passes as an edge
+    assert len(out["edges"]) == 16
+    assert all(r["reason"] for r in out["rejected"])
+
+
+def test_auto_geotiff_in_ground_units(tmp_path, capsys):
+    pytest.importorskip("rasterio")
+    from affine import Affine
+
+    from pushbroom import geo
+
+    img, rects = targets.square_chart(256, count=1, angles=[9.0], sigma=0.8)
+    path = tmp_path / "site.tif"
+    gsd = 0.5  # metres per pixel
+    geo.write_geotiff(path, img, transform=Affine(gsd, 0.0, 500000.0, 0.0, -gsd, 4100000.0), crs="EPSG:32633")
+    assert main(["edge-mtf", str(path), "--auto", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["unit"] == "m" and len(out["edges"]) == 4
+    for e in out["edges"]:
+        f, m = np.array(e["frequency"]), np.array(e["mtf"], dtype=float)
+        assert max(f) == pytest.approx(1 / gsd)  # cycles per metre
+        truth = targets.edge_mtf(f * gsd, sigma=0.8)
+        assert np.max(np.abs(m - truth)[f <= 0.5 / gsd]) <= FLOOR
+    # one ROI around one side is in cycles per metre too
+    e = out["edges"][0]
+    cx, cy = (int(v / gsd) for v in e["center"])
+    assert main(["edge-mtf", str(path), "--roi", f"{cx - 40},{cy - 40},80,80", "--json"]) == 0
+    one = json.loads(capsys.readouterr().out)
+    assert one["mtf50"] == pytest.approx(e["mtf50"], rel=1e-2)
+
+
+def test_auto_on_lattice_samples_beside_the_theory(tmp_path, capsys):
+    """Guard-off charge of a chart: each edge's MTF is the target's times eq. (21) along its normal."""
+    from pushbroom import load_sensor, theory
+    from pushbroom.simulator import simulate
+
+    s = load_sensor(SAMPLES / "sensor.toml")
+    # two squares inside the region the lattice covers (a parallelogram of the input)
+    P0 = np.asarray(simulate(np.zeros((1024, 1024)), s, guard=False).positions)
+    centres = [P0[P0.shape[0] * k // 16, P0.shape[1] // 2] for k in (5, 11)]
+    rects = [(c[0], c[1], 210.0, 210.0, a, 0.1) for c, a in zip(centres, (7.0, 33.0))]
+    img = targets.rectangles(1024, rects, sigma=1.0, background=0.8)
+    r = simulate(img, s, guard=False)
+    q, P = np.asarray(r.charge), np.asarray(r.positions)
+    np.save(tmp_path / "c.npy", q)
+    np.save(tmp_path / "p.npy", P)
+    assert main(["edge-mtf", str(tmp_path / "c.npy"), "--positions", str(tmp_path / "p.npy"), "--auto", "--json",
+                 "--sensor", str(SAMPLES / "sensor.toml"), "--no-guard"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert len(out["edges"]) >= 7, out["rejected"]
+    for e in out["edges"]:
+        f, m = np.array(e["frequency"]), np.array(e["mtf"], dtype=float)
+        phi = e["normal_angle"] - s.array_angle
+        theo = theory.mtf_polar(s, f, phi, guard=False)
+        np.testing.assert_allclose(e["theory_mtf"], theo, atol=1e-12)
+        truth = targets.edge_mtf(f, sigma=1.0) * theo
+        cut = float(theory.cutoff(s, phi))
+        sel = f <= 2 * cut
+        assert np.max(np.abs(m - truth)[sel]) <= FLOOR, (e["id"], e["warnings"])
