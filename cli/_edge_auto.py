@@ -44,9 +44,7 @@ def _atomic_bytes(path: Path, write) -> None:
 
 def nyquist_label(m) -> str:
     """What the "MTF at Nyquist" column holds for this edge."""
-    if m.sample_spacing and math.isfinite(m.cutoff) and m.nyquist == m.cutoff:
-        return "sampling cutoff along the normal"
-    return "1/(2 p)"
+    return m.nyquist_label
 
 
 def theory_curve(m, sensor, guard: bool):

@@ -151,6 +151,7 @@ def summary(m) -> dict:
     out["levels"] = [float(x) for x in m.levels]
     out["edge_point"] = [float(x) for x in m.edge_point]
     out["warnings"] = list(m.warnings)
+    out["nyquist_label"] = m.nyquist_label
     return out
 
 
@@ -243,7 +244,10 @@ def run(args: argparse.Namespace) -> int:
             unit = f"cycles per {args.unit_name}"
         print(f"edge normal      {s['normal_angle']:.3f} deg (edge {s['edge_angle']:.2f} deg from the nearest lattice row)")
         print(f"MTF50            {s['mtf50']:.4f} {unit}")
-        print(f"MTF at Nyquist   {s['mtf_at_nyquist']:.4f} at {s['nyquist']:.4f} {unit}")
+        if positions is None:
+            print(f"MTF at Nyquist   {s['mtf_at_nyquist']:.4f} at {s['nyquist']:.4f} {unit}")
+        else:
+            print(f"MTF at Nyquist   {s['mtf_at_nyquist']:.4f} ({m.nyquist_label}, {unit})")
         print(f"MTF at cutoff    {s['mtf_at_cutoff']:.4f} at {s['cutoff']:.4f} {unit}")
         print(f"oversampling     {s['oversampling']:.2f}x ({s['method']}, spacing {s['knot_spacing']:.4g}, "
               f"{s['empty_bins']} empty bins)")

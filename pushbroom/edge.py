@@ -113,10 +113,23 @@ _TAIL_PLATEAU = 0.15
 #: The window ends within this fraction of the ROI's extent along the normal
 #: (shorter side), so that the ESF is sampled over the whole window.
 _TAIL_REACH = 0.95
-#: Taper of a grown window, as a fraction of its flat half-width; and, when the
-#: tails reach past the ROI, the flat fraction of the longest window it holds.
+#: Taper of a grown window, as a fraction of its flat half-width: a quarter
+#: when it grew little (a compact LSF a little wider than its erf fit), as
+#: long as the flat part when it grew to three times the short window or
+#: more (a long-tailed response: a guard filter's 1/x ringing, whose cell
+#: edge leaks through a short taper; 0.005 at 0.85 w_cut on guard-on lattice
+#: samples with a quarter, 0.001 with the long one), linear in between. When
+#: the tails reach past the ROI, `_ROI_FLAT` is the flat fraction of the
+#: longest window it holds (0.4: the long taper again, which keeps a guard's
+#: drop from leaking below 0.85 w_cut; 0.003 there with half flat, 0.0016 with 0.4).
 _TAIL_TAPER = 0.25
-_ROI_FLAT = 0.5
+_TAIL_TAPER_LONG = 1.0
+_TAIL_GROWTH = 3.0
+_ROI_FLAT = 0.4
+
+#: Lattice samples: "MTF at Nyquist" is read this far inside the sampling
+#: cutoff (fractions of it), where the window resolves the guard's drop.
+_NYQ_INSIDE = (0.8, 0.98)
 
 #: Frequencies in the default output grid.
 _N_FREQ = 129
@@ -154,7 +167,12 @@ class EdgeMTF:
         sampling cutoff along the normal (the distance to the edge of the
         lattice's guard cell, as `pushbroom.theory.cutoff`).
     mtf_at_nyquist : float
-        The MTF at `nyquist`.
+        The MTF at `nyquist` for an image on its pixel grid. For lattice
+        samples the MTF just inside the sampling cutoff, read at
+        ``nyquist - 2 / (window + taper)`` (within [0.8, 0.98] of it): a
+        guard-filtered response drops to zero at the cutoff itself, and the
+        window resolves that drop to about ``2 / (window + taper)``.
+        `nyquist_label` says where it was read.
     cutoff, mtf_at_cutoff : float
         The distance from the origin to the guard-cell edge along the normal
         (for a pixel grid, the square cell ``|w_x|, |w_y| < 1/(2p)``) and the
@@ -191,6 +209,9 @@ class EdgeMTF:
         Samples used for the ESF.
     warnings : tuple of str
         Reasons the measurement may not be trusted (empty when it can).
+    nyquist_label : str
+        Where `mtf_at_nyquist` was read (``"1/(2p)"``, or the frequency just
+        inside the sampling cutoff for lattice samples).
     """
 
     frequency: np.ndarray
@@ -219,6 +240,7 @@ class EdgeMTF:
     taper: float
     samples: int
     warnings: tuple
+    nyquist_label: str = ""
 
     def at(self, frequency):
         """The measured MTF interpolated at `frequency` (cycles per length unit).
@@ -900,8 +922,9 @@ def _choose_window(S, fit, d, noise0, *, window=None, taper=None):
         # (long-tailed responses: diffraction, a guard filter's ringing)
         ext, reach_roi = _tail_extent(d, S.v, W, spacing, contrast, noise0)
         if ext > W:
+            grown = float(np.clip((ext / W - 1.0) / (_TAIL_GROWTH - 1.0), 0.0, 1.0))
             W = ext
-            tp = max(tp, _TAIL_TAPER * ext)
+            tp = max(tp, (_TAIL_TAPER + (_TAIL_TAPER_LONG - _TAIL_TAPER) * grown) * ext)
             if W + tp > reach_roi:
                 tails, reach = ext, reach_roi
                 W, tp = _ROI_FLAT * reach_roi, (1.0 - _ROI_FLAT) * reach_roi
@@ -1170,7 +1193,9 @@ def _quality(S, fit, d, esf, win, *, oversampling, noise, rows):
         warnings.append(
             f"poor phase coverage: oversampling {oversampling:.2f}x (< {_MIN_OVERSAMPLING:g}x); the edge is "
             f"{math.degrees(math.acos(c)):.2f} deg from the lattice vector {best[0]} r1 + {best[1]} r2, "
-            f"so the MTF above {0.5 / esf.step:.3g} cycles per unit folds back"
+            f"so the response above {0.5 / esf.step:.3g} cycles per unit (the fold frequency) folds back onto "
+            "the frequencies below it: the MTF below the fold is contaminated too (at f, by the response at "
+            f"{1.0 / esf.step:.3g} - f), and above it is not measured"
             if degenerate
             else f"poor phase coverage: oversampling {oversampling:.2f}x (< {_MIN_OVERSAMPLING:g}x); the edge is "
             f"{math.degrees(math.acos(c)):.2f} deg from the lattice vector {best[0]} r1 + {best[1]} r2"
@@ -1235,12 +1260,14 @@ def measure(image, *, positions=None, pixel_size=1.0, roi=None, window=None, tap
         ESF sits on its plateaus (within 2e-4 of the contrast and 5 standard
         errors of the noise) for a long-tailed one (diffraction, a guard
         filter's ringing), bounded by the ROI: when the tails reach past the
-        ROI the window takes the longest extent it holds (half flat, half
+        ROI the window takes the longest extent it holds (40 % flat, 60 %
         taper) and a warning says so.
     taper : float, optional
         Length of the window's cosine taper beyond `window`, length units.
-        Default: ``(1..1.5) s`` for a compact LSF, a quarter of the flat part
-        for a grown window; with an explicit `window`,
+        Default: ``(1..1.5) s`` for a compact LSF; for a grown window from a
+        quarter of the flat part (grown little) to all of it (grown to three
+        times the short window or more: a guard filter's ringing); with an
+        explicit `window`,
         ``max(window / 4, 1.5 s + p/2)`` (a long taper lowers the leakage of
         a response that drops abruptly, such as the guard cell's rect).
     frequencies : array_like, optional
@@ -1387,7 +1414,16 @@ def _measure_located(S, loc, *, window=None, taper=None, freq_req=None):
     nvec = np.array([math.cos(phi), math.sin(phi)])
     cut = _cell_cutoff(nvec, S.r1, S.r2) if S.lattice else math.nan
     nyq = 0.5 / spacing if grid else cut
-    mtf_nyq = float(transfer([nyq])[0]) if math.isfinite(nyq) else math.nan
+    if grid:
+        mtf_nyq, nyq_label = float(transfer([nyq])[0]), f"at 1/(2p) = {nyq:.6g}"
+    elif math.isfinite(cut):
+        # just inside the cutoff, where the window resolves the guard's drop
+        f_read = cut * float(np.clip(1.0 - 2.0 / (cut * win.total), _NYQ_INSIDE[0], _NYQ_INSIDE[1]))
+        mtf_nyq = float(transfer([f_read])[0])
+        nyq_label = (f"just inside the sampling cutoff {cut:.6g}: read at {f_read:.6g} "
+                     f"({f_read / cut:.3f} of it)")
+    else:
+        mtf_nyq, nyq_label = math.nan, "no sampling lattice"
     mtf_cut = float(transfer([cut])[0]) if math.isfinite(cut) else math.nan
     tdir = np.array([-nvec[1], nvec[0]])
     oversampling = float(spacing / (esf.step if degenerate else max(esf.max_gap, 1e-12 * spacing)))
@@ -1420,4 +1456,5 @@ def _measure_located(S, loc, *, window=None, taper=None, freq_req=None):
         taper=win.taper,
         samples=int(sel.sum()),
         warnings=tuple(warnings),
+        nyquist_label=nyq_label,
     )
