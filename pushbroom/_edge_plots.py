@@ -78,8 +78,9 @@ def survey_overview(image, survey, *, positions=None, pixel_size=1.0, title=None
     m50 = np.array([e.result.mtf50 for e in survey.edges], dtype=float)
     finite = m50[np.isfinite(m50)]
     vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
-    if vmax - vmin < 1e-9:
-        vmin, vmax = vmin - 0.01, vmax + 0.01
+    if vmax - vmin < 0.02 * max(abs(vmax), 1e-300):  # equal MTF50s: a range of +-5 % about them
+        mid = 0.5 * (vmin + vmax)
+        vmin, vmax = 0.95 * mid, 1.05 * mid
     norm = colors.Normalize(vmin=vmin, vmax=vmax)
     cmap = cm.get_cmap("viridis") if hasattr(cm, "get_cmap") else __import__("matplotlib").colormaps["viridis"]
     for e, v in zip(survey.edges, m50):
@@ -97,7 +98,9 @@ def survey_overview(image, survey, *, positions=None, pixel_size=1.0, title=None
     ax.set_xlabel("column")
     ax.set_ylabel("row")
     unit = "cycles/px" if survey.unit == "px" else "cycles per length unit"
-    fig.colorbar(cm.ScalarMappable(norm=norm, cmap=cmap), cax=cax, label=f"MTF50 ({unit})")
+    cb = fig.colorbar(cm.ScalarMappable(norm=norm, cmap=cmap), cax=cax, label=f"MTF50 ({unit})")
+    cb.formatter.set_useOffset(False)
+    cb.update_ticks()
     ax.set_title(title or f"{len(survey.edges)} edges measured, {len(survey.rejected)} rejected (dotted red)",
                  fontsize=9)
     return fig
