@@ -649,7 +649,11 @@ def _workers(requested, n_edges):
         cpus = len(os.sched_getaffinity(0))
     except AttributeError:  # pragma: no cover - not Linux
         cpus = os.cpu_count() or 1
-    return max(1, min(cpus, n_edges // _PARALLEL_MIN))
+    try:  # cores other jobs leave free: more workers than that only contend
+        free = cpus - os.getloadavg()[0]
+    except OSError:  # pragma: no cover
+        free = cpus
+    return max(1, min(cpus, int(math.floor(free + 0.5)), n_edges // _PARALLEL_MIN))
 
 
 def measure_edges(image, found=None, *, positions=None, pixel_size=1.0, window=None, frequencies=None,
@@ -668,8 +672,9 @@ def measure_edges(image, found=None, *, positions=None, pixel_size=1.0, window=N
     window, frequencies
         As `pushbroom.edge.measure`, for every edge.
     workers : int, optional
-        Worker processes (fork). Default: one per available core, at most
-        one per 8 edges (one process for fewer than 16 edges).
+        Worker processes (fork). Default: one per core that other jobs leave
+        free (the 1-minute load average), at most one per 8 edges (one
+        process for fewer than 16 edges).
 
     Returns
     -------
