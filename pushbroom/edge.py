@@ -395,34 +395,17 @@ def _ldl_forward(factor, rhs):
                 s -= l3[j] * yl[j - 3]
             yl[j] = s
         return np.array(yl)
-    # Blocks of b ~ sqrt(n) rows: the inverses of all diagonal blocks of L at
-    # once (b steps on (blocks, b) arrays), then one dense product per block
-    # with the coupling to the previous block's last three rows; about
-    # 2 sqrt(n) array operations instead of n.
     n = y.shape[0]
-    b = max(4, math.isqrt(n))
-    nb = -(-n // b)
-    lk = np.zeros((3, nb * b))
-    lk[0, :n], lk[1, :n], lk[2, :n] = l1, l2, l3
-    lk = lk.reshape(3, nb, b)
-    inv = np.zeros((nb, b, b))
-    for i in range(b):
-        inv[:, i, i] = 1.0
-        for k in range(1, min(i, 3) + 1):
-            inv[:, i, :i] -= lk[k - 1, :, i, None] * inv[:, i - k, :i]
-    out = np.empty_like(y)
-    prev = None
-    for B in range(nb):
-        lo, hi = B * b, min(n, (B + 1) * b)
-        rhs = y[lo:hi].copy()
-        if prev is not None:
-            # rows 0..2 of the block reach back into the previous block
-            for i in range(min(3, hi - lo)):
-                for k in range(i + 1, 4):
-                    rhs[i] -= lk[k - 1, B, i] * prev[-(k - i)]
-        out[lo:hi] = inv[B, :hi - lo, :hi - lo] @ rhs
-        prev = out[max(lo, hi - 3):hi] if hi - lo >= 3 else out[max(0, hi - 3):hi]
-    return out
+    if n > 1:
+        y[1] -= l1[1] * y[0]
+    if n > 2:
+        y[2] -= l1[2] * y[1] + l2[2] * y[0]
+    if n > 3:
+        # one (3,) x (3, K) product per row: rows j-3, j-2, j-1
+        lc = np.column_stack([l3, l2, l1])
+        for j in range(3, n):
+            y[j] -= lc[j] @ y[j - 3:j]
+    return y
 
 
 def _ldl_solve(factor, rhs):
@@ -448,7 +431,7 @@ def _ldl_quadratic(factor, g):
     if cplx:  # real and imaginary parts as interleaved real columns (n, 2K)
         g = np.ascontiguousarray(g, dtype=complex).view(float)
     y = _ldl_forward(factor, g)
-    q = np.sum(y * y / np.asarray(factor[1])[:, None], axis=0)
+    q = (1.0 / np.asarray(factor[1])) @ (y * y)
     return q[0::2] + q[1::2] if cplx else q
 
 
