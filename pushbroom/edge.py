@@ -622,7 +622,7 @@ def _tail_extent(d, v, w0, spacing, contrast, noise):
     # ringing) structure in d cancels there, white noise does not
     out = np.abs(d) > w0
     if out.sum() >= 20:
-        order = np.argsort(d[out], kind="stable")
+        order = np.argsort(d[out])
         noise = float(1.4826 * np.median(np.abs(np.diff(v[out][order]))) / math.sqrt(2.0))
     for sgn in (1.0, -1.0):
         sel = sgn * d > w0
