@@ -547,7 +547,8 @@ def _real_basis(phis, n, P, tol):
     return (U[:J, :L] + 1j * U[J:, :L]) * sv[:L], Vt[:L]
 
 
-def folded_grid_series(spec: HalfSpectrum, sensor: Sensor, *, origin, out_shape, method: str = "auto") -> np.ndarray:
+def folded_grid_series(spec: HalfSpectrum, sensor: Sensor, *, origin, out_shape, method: str = "auto",
+                       fold=None) -> np.ndarray:
     """On the pixel grid, the series with each component moved to its alias in the cell.
 
     ``sum_k S_k exp(i 2 pi w_k . r0) exp(i 2 pi w'_k . (r - r0))``, real part,
@@ -572,6 +573,10 @@ def folded_grid_series(spec: HalfSpectrum, sensor: Sensor, *, origin, out_shape,
         axis are few (a lattice vector along an image axis), finufft
         otherwise (a rotated array: there the expansion costs more than the
         NUFFT, measured).
+    fold : callable, optional
+        ``fold(sensor, wx, wy) -> (fx, fy)``, the alias of each frequency
+        (default `theory.fold`, the parallelogram cell); any other fold
+        (e.g. into the Voronoi cell) needs ``method="nufft"``.
 
     Returns
     -------
@@ -597,11 +602,15 @@ def folded_grid_series(spec: HalfSpectrum, sensor: Sensor, *, origin, out_shape,
     rdtype = _real_dtype(S.dtype)
     if method not in ("auto", "zones", "nufft"):
         raise ValueError(f"method must be 'auto', 'zones' or 'nufft', got {method!r}")
+    if fold is not None and method != "nufft":
+        raise ValueError(f"a fold function needs method='nufft', got method={method!r}")
     if S.size == 0:
         return np.zeros((H, W), rdtype)
     r0 = np.asarray(origin, dtype=float)
-    fold = None if method == "nufft" else AliasFold(spec, sensor, origin=r0, out_shape=out_shape, dtype=S.dtype)
-    if fold is None or (method == "auto" and fold.lowrank):
+    if method == "nufft":
+        return _folded_nufft(spec, sensor, r0, out_shape, fold=fold)
+    fold = AliasFold(spec, sensor, origin=r0, out_shape=out_shape, dtype=S.dtype)
+    if method == "auto" and fold.lowrank:
         return _folded_nufft(spec, sensor, r0, out_shape)
     step = max(1, _BLOCK_ELEMENTS // max(1, fold.nB))
     for a0 in range(0, fold.nA, step):
@@ -610,9 +619,11 @@ def folded_grid_series(spec: HalfSpectrum, sensor: Sensor, *, origin, out_shape,
     return fold.result()
 
 
-def _folded_nufft(spec, sensor, r0, out_shape):
+def _folded_nufft(spec, sensor, r0, out_shape, fold=None):
+    """finufft type 1 from the folded frequencies; `fold` as in `folded_grid_series`."""
     import finufft
 
+    fold = theory.fold if fold is None else fold
     S = spec.coeffs
     H, W = out_shape
     rdtype = _real_dtype(S.dtype)
@@ -631,11 +642,11 @@ def _folded_nufft(spec, sensor, r0, out_shape):
     for a0 in range(0, ny, step):
         a1 = min(ny, a0 + step)
         gx, gy = np.broadcast_arrays(wx[None, :], wy[a0:a1, None])
-        fx, fy = theory.fold(sensor, gx, gy)
+        fx, fy = fold(sensor, gx, gy)
         # the mirror -w folds to -(w's alias) except on a cell edge, where
         # both go to the same edge: there the two halves of the real
         # component (from k and from -k) land on different aliases
-        mx, my = theory.fold(sensor, -gx, -gy)
+        mx, my = fold(sensor, -gx, -gy)
         edge = (fx != -mx) | (fy != -my)
         coef = S[a0:a1]
         if edge.any():

@@ -29,9 +29,12 @@ faster there than the zone fold's low-rank expansion (docs/simulator.md).
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import scipy.fft as sfft
 
+from . import theory
 from ._folding import AliasFold, _folded_nufft, _Layout, fold_axis
 from ._sampling import czt, sample_series
 from ._spectrum import (
@@ -179,7 +182,7 @@ class _Coefficients:
 
 
 def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, lines: int, detectors: int,
-        restored: bool = True):
+        restored: bool = True, guard_cell: str = "parallelogram"):
     """Guard-off charge (and restored image) of one band.
 
     Parameters
@@ -194,6 +197,10 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
         The block of lattice points ``r0 + m r1 + n r2``.
     restored : bool, default True
         Also compute the aliased restored image.
+    guard_cell : {"parallelogram", "voronoi"}, default "parallelogram"
+        The cell the restored image folds every alias into; the charge does
+        not depend on it.  The Voronoi cell takes the finufft path from the
+        whole spectrum (the zone fold `AliasFold` is the parallelogram's).
 
     Returns
     -------
@@ -225,7 +232,8 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
     fold = AliasFold(layout, sensor, origin=r0, out_shape=(H, W), dtype=cdt, axis=A) if restored else None
     # a rotated array: the zones' modulations along A are many, and finufft
     # type 1 from the whole spectrum is faster (docs/simulator.md)
-    whole = np.empty((coef.box.ny, coef.box.nx), cdt) if fold is not None and fold.lowrank else None
+    voronoi = restored and guard_cell == "voronoi"
+    whole = np.empty((coef.box.ny, coef.box.nx), cdt) if fold is not None and (fold.lowrank or voronoi) else None
     if whole is not None:
         fold = None
     if aligned is not None:
@@ -263,7 +271,8 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
         spec = HalfSpectrum(whole, coef.box.ky0, coef.box.kx0, coef.period, coef.p)
         if aligned is None:
             q = sample_series(spec, origin=r0, r1=r1, r2=r2, lines=lines, detectors=detectors, method="nufft")
-        rest = _folded_nufft(spec, sensor, r0, (H, W))
+        fold_fn = functools.partial(theory.fold, guard_cell="voronoi") if voronoi else None
+        rest = _folded_nufft(spec, sensor, r0, (H, W), fold=fold_fn)
         del spec, whole
     elif fold is not None:
         rest = fold.result()

@@ -74,6 +74,9 @@ class SimulationResult:
         Rows ``r1`` and ``r2`` (eq. (1)), length unit.
     period_shape : (int, int)
         The period of the scene in pixels: ``(H, W)`` periodic, ``(2H, 2W)`` reflect.
+    guard_cell : str
+        The cell of the guard and recovery filters, ``"parallelogram"`` or
+        ``"voronoi"`` (docs/theory.md sec. 9).
     """
 
     charge: np.ndarray
@@ -88,6 +91,7 @@ class SimulationResult:
     detectors: int
     lattice_vectors: np.ndarray
     period_shape: tuple
+    guard_cell: str = "parallelogram"
 
 
 # ---------------------------------------------------------------------------- checks
@@ -118,18 +122,19 @@ def _check_origin(origin):
     return r0
 
 
-def max_pixel_size(sensor: Sensor) -> float:
+def max_pixel_size(sensor: Sensor, guard_cell: str = "parallelogram") -> float:
     """Largest input pixel size whose Nyquist square contains the open guard cell.
 
     ``0.5 / max(|wx|, |wy|)`` over the cell's corners (eq. (13), docs/theory.md), in
-    the sensor's length unit.
+    the sensor's length unit; `guard_cell` ``"parallelogram"`` (default) or
+    ``"voronoi"`` (docs/theory.md sec. 9).
 
     Examples
     --------
     >>> max_pixel_size(Sensor(4.0, 4.0, 4.0, 1.0, 4.0, 4.0))   # pitch 4, vT 4
     4.0
     """
-    ex, ey = guard_extent(sensor)
+    ex, ey = guard_extent(sensor, guard_cell)
     return 0.5 / max(ex, ey)
 
 
@@ -146,14 +151,14 @@ def _check_flag(name, value) -> bool:
     return bool(value)
 
 
-def _check_fine_enough(sensor: Sensor, p: float, pixel_size) -> None:
+def _check_fine_enough(sensor: Sensor, p: float, pixel_size, guard_cell: str = "parallelogram") -> None:
     """The open guard cell must lie inside the input's Nyquist square (`max_pixel_size`).
 
     `p` is the checked pixel size, `pixel_size` the value as given (for the message).
     """
-    pmax = max_pixel_size(sensor)
+    pmax = max_pixel_size(sensor, guard_cell)
     if p > pmax * (1 + 1e-12):
-        ex, ey = guard_extent(sensor)
+        ex, ey = guard_extent(sensor, guard_cell)
         raise ValueError(
             f"pixel_size {pixel_size!r} is too coarse for this sensor: its guard cell reaches "
             f"{max(ex, ey):.6g} cycles per unit, beyond the input's Nyquist frequency {0.5 / p:.6g}; "

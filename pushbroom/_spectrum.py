@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.fft as sfft
 
+from . import _cells
 from .sensor import Sensor
 
 __all__ = [
@@ -266,11 +267,12 @@ def half_spectrum(image, *, boundary: str = "periodic", pixel_size: float = 1.0,
     return HalfSpectrum(np.ascontiguousarray(S, dtype=cdtype), box.ky0, box.kx0, period_shape_for(img.shape, boundary), float(pixel_size))
 
 
-def guard_extent(sensor: Sensor) -> tuple:
+def guard_extent(sensor: Sensor, guard_cell: str = "parallelogram") -> tuple:
     """``(|wx|max, |wy|max)``: half-widths of the guard cell's bounding box, cycles per length.
 
     The open cell ``|w.r1| < 1/2, |w.r2| < 1/2`` is the parallelogram with
-    corners ``(+-w1 +- w2) / 2``.
+    corners ``(+-w1 +- w2) / 2``; ``guard_cell="voronoi"``: the Voronoi
+    cell's corners (docs/theory.md sec. 9).
 
     Examples
     --------
@@ -278,13 +280,15 @@ def guard_extent(sensor: Sensor) -> tuple:
     >>> [round(e, 12) for e in guard_extent(s)]
     [0.25, 0.125]
     """
+    if guard_cell == "voronoi":
+        return _cells.extent(_cells.voronoi(*sensor.reciprocal_vectors))
     w1, w2 = sensor.reciprocal_vectors
     ex = 0.5 * (abs(w1[0]) + abs(w2[0]))
     ey = 0.5 * (abs(w1[1]) + abs(w2[1]))
     return float(ex), float(ey)
 
 
-def guard_box(sensor: Sensor, period_shape, pixel_size: float) -> IndexBox:
+def guard_box(sensor: Sensor, period_shape, pixel_size: float, guard_cell: str = "parallelogram") -> IndexBox:
     """Half-plane index block that contains the open guard cell (eq. (13)).
 
     Parameters
@@ -294,6 +298,7 @@ def guard_box(sensor: Sensor, period_shape, pixel_size: float) -> IndexBox:
         ``(Py, Px)``, the period in pixels.
     pixel_size : float
         ``p``, in the sensor's length unit.
+    guard_cell : {"parallelogram", "voronoi"}, default "parallelogram"
 
     Returns
     -------
@@ -308,15 +313,15 @@ def guard_box(sensor: Sensor, period_shape, pixel_size: float) -> IndexBox:
     >>> guard_box(s, (64, 64), 1.0)
     IndexBox(ky0=-8, ny=17, kx0=0, nx=9)
     """
-    ex, ey = guard_extent(sensor)
+    ex, ey = guard_extent(sensor, guard_cell)
     Py, Px = period_shape
     kx = int(math.floor(ex * Px * pixel_size * (1 + 1e-12)))
     ky = int(math.floor(ey * Py * pixel_size * (1 + 1e-12)))
     return IndexBox(-ky, 2 * ky + 1, 0, kx + 1)
 
 
-def apply_transfer(spec: HalfSpectrum, sensor: Sensor, *, guard: bool) -> HalfSpectrum:
-    """Multiply the coefficients in place by ``theory.transfer(sensor, w, guard=guard)``.
+def apply_transfer(spec: HalfSpectrum, sensor: Sensor, *, guard: bool, guard_cell: str = "parallelogram") -> HalfSpectrum:
+    """Multiply the coefficients in place by ``theory.transfer(sensor, w, guard=guard, guard_cell=guard_cell)``.
 
     Returns `spec` itself.  H is applied in row blocks (bounded memory) as
     the factors of :func:`transfer_grid`, in the coefficients' precision.
@@ -329,7 +334,7 @@ def apply_transfer(spec: HalfSpectrum, sensor: Sensor, *, guard: bool) -> HalfSp
     for a0 in range(0, S.shape[0], step):
         a1 = min(S.shape[0], a0 + step)
         blk = S[a0:a1]
-        for f in _transfer_factors(sensor, wy[a0:a1], wx, guard=guard, dtype=S.dtype):
+        for f in _transfer_factors(sensor, wy[a0:a1], wx, guard=guard, dtype=S.dtype, guard_cell=guard_cell):
             blk *= f
     return spec
 
@@ -359,7 +364,7 @@ def _sinc_1d_or_2d(length, d, wy, wx, rdt):
     return _sinc(u)
 
 
-def _transfer_factors(sensor: Sensor, wy, wx, *, guard: bool, dtype):
+def _transfer_factors(sensor: Sensor, wy, wx, *, guard: bool, dtype, guard_cell: str = "parallelogram"):
     """Factors whose product (broadcast to ``(ny, nx)``) is H: phases, sincs, guard, extras."""
     cdt = np.dtype(dtype)
     rdt = _real_dtype(cdt)
@@ -379,7 +384,11 @@ def _transfer_factors(sensor: Sensor, wy, wx, *, guard: bool, dtype):
         else:
             amp = amp * f
     out.append(amp)
-    if guard:
+    if guard and guard_cell == "voronoi":
+        gx, gy = np.broadcast_arrays(wx[None, :], wy[:, None])
+        p, q, tied = _cells.nearest(_cells.voronoi(*sensor.reciprocal_vectors), gx, gy)
+        out.append(((p == 0) & (q == 0) & ~tied).astype(rdt))
+    elif guard:
         r1, r2 = sensor.lattice_vectors
         gx, gy = wx[None, :], wy[:, None]
         inside = (np.abs(gx * r1[0] + gy * r1[1]) < 0.5) & (np.abs(gx * r2[0] + gy * r2[1]) < 0.5)

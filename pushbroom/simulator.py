@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import _fourier, _guard_off
+from . import _cells, _fourier, _guard_off
 from ._fourier import IndexBox
 
 # the block, the result type and the checks shared with pushbroom.scale,
@@ -88,6 +88,7 @@ def simulate(
     lines: int | None = None,
     origin=None,
     restored: bool = True,
+    guard_cell: str = "parallelogram",
 ) -> SimulationResult:
     """Image `image` with the pushbroom `sensor`: charge at the lattice, restored image.
 
@@ -125,6 +126,13 @@ def simulate(
         ``restored=False``: charge and positions only, faster (the guard-off
         aliased restored image is most of the cost); the result's
         ``restored`` is then None.
+    guard_cell : {"parallelogram", "voronoi"}, default "parallelogram"
+        The cell of the guard and recovery filters (docs/theory.md sec. 9):
+        the paper's parallelogram ``|w.r1| < 1/2, |w.r2| < 1/2`` or the
+        Voronoi cell of the reciprocal lattice.  With the guard, G is the
+        cell's indicator; without it, the restored image folds every alias
+        into the cell (`theory.fold`).  The charge without the guard does
+        not depend on it.  In-memory input only.
 
     Returns
     -------
@@ -138,7 +146,8 @@ def simulate(
         positive and finite or the input is too coarse (the guard cell must
         lie inside the input's Nyquist square; the message gives the largest
         pixel size that would do); if `boundary`, `guard` or `restored` is
-        invalid; if `detectors`/`lines` are not integers >= 2 or `origin` is
+        invalid; if `guard_cell` is not "parallelogram" or "voronoi", or is
+        "voronoi" for out-of-core input; if `detectors`/`lines` are not integers >= 2 or `origin` is
         not a finite pair; if fewer than 2x2 samples fit; if the block leaves
         the frame with ``boundary="reflect"``.
 
@@ -166,7 +175,11 @@ def simulate(
     >>> r.charge.shape, bool(np.allclose(r.charge, 2.0)), bool(np.allclose(r.restored, 2.0))
     ((8, 8), True, True)
     """
+    guard_cell = _cells.check_guard_cell(guard_cell)
     if hasattr(image, "dask") or isinstance(image, str) or hasattr(image, "__fspath__"):
+        if guard_cell != "parallelogram":
+            raise ValueError(f"guard_cell={guard_cell!r} is for in-memory input; out-of-core input "
+                             f"(a dask array or a path) uses the parallelogram cell")
         from .scale import simulate_chunked  # out of core: a dask array, a zarr store, a tiled TIFF
 
         return simulate_chunked(image, sensor, pixel_size=pixel_size, guard=guard, boundary=boundary,
@@ -181,7 +194,7 @@ def simulate(
     lines = _check_count("lines", lines)
     r0 = _check_origin(origin)
     img = _check_image(image)
-    _check_fine_enough(sensor, p, pixel_size)
+    _check_fine_enough(sensor, p, pixel_size, guard_cell)
     H, W = img.shape[:2]
     periodic = boundary == "periodic"
     blk = default_block(sensor, (H, W), pixel_size=p, lines=lines, detectors=detectors, origin=r0)
@@ -195,12 +208,12 @@ def simulate(
     if not periodic:
         _check_block_fits(blk, r1, r2, (H, W), p)
     period = _fourier.period_shape_for((H, W), boundary)
-    box = _fourier.guard_box(sensor, period, p) if guard else None
+    box = _fourier.guard_box(sensor, period, p, guard_cell) if guard else None
     bands = [img] if img.ndim == 2 else [img[:, :, k] for k in range(img.shape[2])]
     charges, restoreds = [], []
     for band in bands:
         q, rest = _simulate_band(np.ascontiguousarray(band), sensor, p, guard, boundary, box, blk, r1, r2,
-                                 want_restored)
+                                 want_restored, guard_cell)
         charges.append(q)
         restoreds.append(rest)
     if img.ndim == 2:
@@ -221,19 +234,21 @@ def simulate(
         detectors=blk.detectors,
         lattice_vectors=np.array([r1, r2], dtype=float),
         period_shape=period,
+        guard_cell=guard_cell,
     )
 
 
 def _simulate_band(band, sensor, p, guard, boundary, box: IndexBox | None, blk: LatticeBlock, r1, r2,
-                   restored: bool = True):
+                   restored: bool = True, guard_cell: str = "parallelogram"):
     """``(charge, restored)`` of one band; ``(charge, None)`` with ``restored=False``."""
     if not guard:
         # every frequency reaches the samples: the spectrum is streamed into
         # the charge and the aliased restored image (pushbroom._guard_off)
         return _guard_off.run(band, sensor, boundary=boundary, pixel_size=p, origin=blk.origin,
-                              lines=blk.lines, detectors=blk.detectors, restored=restored)
+                              lines=blk.lines, detectors=blk.detectors, restored=restored,
+                              guard_cell=guard_cell)
     spec = _fourier.half_spectrum(band, boundary=boundary, pixel_size=p, box=box)
-    _fourier.apply_transfer(spec, sensor, guard=True)
+    _fourier.apply_transfer(spec, sensor, guard=True, guard_cell=guard_cell)
     q = _fourier.sample_series(spec, origin=blk.origin, r1=r1, r2=r2, lines=blk.lines, detectors=blk.detectors)
     return q, (_fourier.grid_series(spec, band.shape) if restored else None)
 
@@ -264,7 +279,8 @@ def _infer_lattice(positions):
     return r0, r1, r2
 
 
-def reconstruct(charge, positions, shape, *, pixel_size: float = 1.0, periodic: bool | None = None):
+def reconstruct(charge, positions, shape, *, pixel_size: float = 1.0, periodic: bool | None = None,
+                guard_cell: str = "parallelogram"):
     """Rebuild an image on the grid from lattice samples with the recovery filter.
 
     Parameters
@@ -286,6 +302,8 @@ def reconstruct(charge, positions, shape, *, pixel_size: float = 1.0, periodic: 
         (it matches `simulate`'s ``restored`` with ``boundary="periodic"``).
         False: the finite block only.  None: True exactly when the block
         tiles the frame, False otherwise.
+    guard_cell : {"parallelogram", "voronoi"}, default "parallelogram"
+        The recovery filter's cell (docs/theory.md sec. 9), as in `simulate`.
 
     Returns
     -------
@@ -296,8 +314,8 @@ def reconstruct(charge, positions, shape, *, pixel_size: float = 1.0, periodic: 
     ------
     ValueError
         If the shapes disagree, positions are not a lattice, charge is not
-        finite, `pixel_size`, `shape` or `periodic` is invalid, or
-        ``periodic=True`` and the block does not tile the frame.
+        finite, `pixel_size`, `shape`, `periodic` or `guard_cell` is invalid,
+        or ``periodic=True`` and the block does not tile the frame.
 
     Notes
     -----
@@ -311,6 +329,14 @@ def reconstruct(charge, positions, shape, *, pixel_size: float = 1.0, periodic: 
     block's edge (docs/simulator.md).  With ``periodic=True`` the sum over
     the periodic images is done in the frequency domain: the block's DFT at
     the frame frequencies inside the open cell, times ``A / (H W p^2)``.
+
+    With ``guard_cell="voronoi"`` the impulse response is the transform of
+    the hexagon, ``A int_cell exp(i 2 pi w.x) dw``, the sum over the three
+    parallelograms that tile it of ``area exp(i 2 pi m.x) sinc(e_a.x)
+    sinc(e_b.x)`` (docs/theory.md sec. 9).  It is not separable in lattice
+    coordinates, so the finite-block sum costs ``H W M N`` kernel values
+    (done in blocks of output rows); the periodic sum is the same frequency
+    -domain product over the Voronoi cell's frame frequencies.
 
     Examples
     --------
@@ -341,14 +367,19 @@ def reconstruct(charge, positions, shape, *, pixel_size: float = 1.0, periodic: 
         )
     if not np.all(np.isfinite(q)):
         raise ValueError("charge must be finite, got NaN/Inf")
+    guard_cell = _cells.check_guard_cell(guard_cell)
     r0, r1, r2 = _infer_lattice(pos)
     if periodic is None:
         periodic = _tiling_problem(q.shape[0], q.shape[1], r1, r2, H, W, p) is None
     elif not isinstance(periodic, (bool, np.bool_)):
         raise ValueError(f"periodic must be True, False or None, got {periodic!r}")
     bands = [q] if q.ndim == 2 else [q[:, :, k] for k in range(q.shape[2])]
-    fn = _reconstruct_periodic if periodic else _reconstruct_block
-    outs = [fn(b.astype(np.float64), r0, r1, r2, H, W, p).astype(rdtype) for b in bands]
+    if guard_cell == "voronoi":
+        fn = _reconstruct_periodic if periodic else _reconstruct_block_voronoi
+        outs = [fn(b.astype(np.float64), r0, r1, r2, H, W, p, guard_cell="voronoi").astype(rdtype) for b in bands]
+    else:
+        fn = _reconstruct_periodic if periodic else _reconstruct_block
+        outs = [fn(b.astype(np.float64), r0, r1, r2, H, W, p).astype(rdtype) for b in bands]
     return outs[0] if q.ndim == 2 else np.stack(outs, axis=-1)
 
 
@@ -380,6 +411,24 @@ def _reconstruct_block(q, r0, r1, r2, H, W, p):
     return out
 
 
+def _reconstruct_block_voronoi(q, r0, r1, r2, H, W, p, guard_cell="voronoi"):
+    """``sum_{n, m} q_mn K(r - r_mn)`` with K the Voronoi cell's impulse response (`_cells.kernel`)."""
+    N, M = q.shape
+    cell = _cells.voronoi(*np.linalg.inv(np.column_stack([r1, r2])))
+    pts = lattice_positions(r0, r1, r2, N, M).reshape(-1, 2)
+    qf = q.ravel()
+    cols = np.arange(W) * p
+    out = np.empty((H, W))
+    rows_per = max(1, (1 << 21) // max(1, W * N * M))
+    for y0 in range(0, H, rows_per):
+        y1 = min(H, y0 + rows_per)
+        X = np.broadcast_to(cols[None, :], (y1 - y0, W)).reshape(-1)
+        Y = np.broadcast_to((np.arange(y0, y1) * p)[:, None], (y1 - y0, W)).reshape(-1)
+        K = _cells.kernel(cell, X[:, None] - pts[None, :, 0], Y[:, None] - pts[None, :, 1])
+        out[y0:y1] = (K @ qf).reshape(y1 - y0, W)
+    return out
+
+
 def _tiling_problem(N, M, r1, r2, H, W, p):
     """None when the N x M block tiles the H x W frame (commensurate lattice), else why not."""
     R = np.column_stack([r1, r2])
@@ -403,7 +452,7 @@ def _tiling_problem(N, M, r1, r2, H, W, p):
     return None
 
 
-def _reconstruct_periodic(q, r0, r1, r2, H, W, p):
+def _reconstruct_periodic(q, r0, r1, r2, H, W, p, guard_cell="parallelogram"):
     N, M = q.shape
     R = np.column_stack([r1, r2])
     problem = _tiling_problem(N, M, r1, r2, H, W, p)
@@ -415,7 +464,13 @@ def _reconstruct_periodic(q, r0, r1, r2, H, W, p):
     wx = kx[None, :] / (W * p)
     u1 = wx * r1[0] + wy * r1[1]
     u2 = wx * r2[0] + wy * r2[1]
-    inside = (np.abs(u1) < 0.5 - 1e-12) & (np.abs(u2) < 0.5 - 1e-12)
+    if guard_cell == "voronoi":
+        w1, w2 = np.linalg.inv(R)
+        gx, gy = np.broadcast_arrays(wx, wy)
+        pp, qq, tied = _cells.nearest(_cells.voronoi(w1, w2), gx, gy)
+        inside = (pp == 0) & (qq == 0) & ~tied
+    else:
+        inside = (np.abs(u1) < 0.5 - 1e-12) & (np.abs(u2) < 0.5 - 1e-12)
     iy, ix = np.nonzero(inside)
     w1 = u1[iy, ix]
     w2 = u2[iy, ix]

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import _cells
+from ._cells import GUARD_CELLS
 from .sensor import Sensor
 
 __all__ = [
@@ -28,6 +30,8 @@ __all__ = [
     "Isotropy",
     "in_guard_cell",
     "fold",
+    "guard_cell_vertices",
+    "GUARD_CELLS",
 ]
 
 #: N_e with the guard filter on is integrated by composite Gauss-Legendre:
@@ -62,36 +66,94 @@ def _dots(s: Sensor, wx, wy):
     return wi, wj, wvt, w1, w2
 
 
-def in_guard_cell(s: Sensor, wx, wy):
-    """True where w is inside the open guard cell |w.r1| < 1/2, |w.r2| < 1/2.
+def _voronoi(s: Sensor):
+    return _cells.voronoi(*s.reciprocal_vectors)
+
+
+def in_guard_cell(s: Sensor, wx, wy, *, guard_cell: str = "parallelogram"):
+    """True where w is inside the open guard cell.
 
     Parameters
     ----------
     s : Sensor
     wx, wy : array_like
         Image-frame frequency components, cycles per length unit; broadcast.
+    guard_cell : {"parallelogram", "voronoi"}, default "parallelogram"
+        The paper's cell ``|w.r1| < 1/2, |w.r2| < 1/2``, or the Voronoi
+        (Brillouin) cell of the reciprocal lattice: the frequencies nearer to
+        the origin than to any other ``w_pq`` (docs/theory.md sec. 9).
 
     Returns
     -------
     ndarray of bool
         The broadcast shape of `wx`, `wy`.
 
+    Raises
+    ------
+    ValueError
+        If `guard_cell` is not one of `GUARD_CELLS`.
+
     Notes
     -----
     The support of the guard filter, eqs. (13) and (A-5), taken open
-    (docs/theory.md sec. 3): frequencies on an edge alias onto their mirror image.
+    (docs/theory.md sec. 3): frequencies on an edge alias onto their mirror
+    image.  The Voronoi cell's boundary is where two lattice points are
+    equally near (to a relative ``1e-9`` of the cell's size, ``_cells.TIE_TOL``).
 
     Examples
     --------
     >>> s = Sensor(1, 1, 1, 1, 1, 1)
     >>> bool(in_guard_cell(s, 0.49, 0.0)), bool(in_guard_cell(s, 0.5, 0.0))
     (True, False)
+    >>> s45 = s.replace(scan_angle=45.0)     # a long parallelogram; the Voronoi cell is a hexagon
+    >>> bool(in_guard_cell(s45, -0.4, 1.0)), bool(in_guard_cell(s45, -0.4, 1.0, guard_cell="voronoi"))
+    (True, False)
+    >>> bool(in_guard_cell(s45, 0.55, 0.0)), bool(in_guard_cell(s45, 0.55, 0.0, guard_cell="voronoi"))
+    (False, True)
     """
+    if _cells.check_guard_cell(guard_cell) == "voronoi":
+        p, q, tied = _cells.nearest(_voronoi(s), wx, wy)
+        return (p == 0) & (q == 0) & ~tied
     _, _, _, w1, w2 = _dots(s, wx, wy)
     return (np.abs(w1) < 0.5) & (np.abs(w2) < 0.5)
 
 
-def fold(s: Sensor, wx, wy):
+def guard_cell_vertices(s: Sensor, *, guard_cell: str = "parallelogram") -> np.ndarray:
+    """The guard cell's corners, counter-clockwise, image-frame frequencies.
+
+    Parameters
+    ----------
+    s : Sensor
+    guard_cell : {"parallelogram", "voronoi"}, default "parallelogram"
+
+    Returns
+    -------
+    (4, 2) or (6, 2) ndarray
+        Cycles per length unit: ``(+-w1 +- w2) / 2`` for the parallelogram;
+        the six corners of the Voronoi hexagon (a rectangular lattice has
+        two pairs of coincident corners).
+
+    Raises
+    ------
+    ValueError
+        If `guard_cell` is not one of `GUARD_CELLS`.
+
+    Examples
+    --------
+    >>> s = Sensor(1, 1, 1, 1, 1, 1, scan_angle=45.0)
+    >>> guard_cell_vertices(s).shape, guard_cell_vertices(s, guard_cell="voronoi").shape
+    ((4, 2), (6, 2))
+    """
+    if _cells.check_guard_cell(guard_cell) == "voronoi":
+        return _voronoi(s).vertices.copy()
+    w1, w2 = s.reciprocal_vectors
+    v = 0.5 * np.array([-w1 - w2, w1 - w2, w1 + w2, -w1 + w2])
+    if w1[0] * w2[1] - w1[1] * w2[0] < 0:
+        v = v[::-1]
+    return v
+
+
+def fold(s: Sensor, wx, wy, *, guard_cell: str = "parallelogram"):
     """The alias of w inside the guard cell: ``w - p w1 - q w2`` (docs/theory.md sec. 6).
 
     Parameters
@@ -99,18 +161,30 @@ def fold(s: Sensor, wx, wy):
     s : Sensor
     wx, wy : array_like
         Image-frame frequency components, cycles per length unit; broadcast.
+    guard_cell : {"parallelogram", "voronoi"}, default "parallelogram"
+        The cell to fold into (docs/theory.md sec. 9).
 
     Returns
     -------
     (fx, fy) : tuple of ndarray
         The folded frequency, image frame.
 
+    Raises
+    ------
+    ValueError
+        If `guard_cell` is not one of `GUARD_CELLS`.
+
     Notes
     -----
-    ``p, q`` are the integers nearest to ``w.r1, w.r2`` (eq. (10), (11)); a
-    frequency on a cell edge (``w.r = k + 1/2``) goes to the edge at
-    ``-1/2``. Sampling without the guard filter moves a component at `w`
-    to this frequency (docs/theory.md sec. 6).
+    Parallelogram: ``p, q`` are the integers nearest to ``w.r1, w.r2``
+    (eq. (10), (11)); a frequency on a cell edge (``w.r = k + 1/2``) goes to
+    the edge at ``-1/2``.  Voronoi: ``p w1 + q w2`` is the reciprocal-lattice
+    point nearest to ``w``; on the boundary (two or more equally near) the
+    alias with the smallest ``w'.r1``, then the smallest ``w'.r2``, is taken
+    (docs/theory.md sec. 9).  Either rule depends on the alias only, so every
+    frequency has exactly one alias in the half-open cell it defines.
+    Sampling without the guard filter moves a component at `w` to this
+    frequency (docs/theory.md sec. 6).
 
     Examples
     --------
@@ -120,14 +194,17 @@ def fold(s: Sensor, wx, wy):
     """
     wx = np.asarray(wx, dtype=float)
     wy = np.asarray(wy, dtype=float)
-    _, _, _, u1, u2 = _dots(s, wx, wy)
-    p = np.floor(u1 + 0.5)
-    q = np.floor(u2 + 0.5)
+    if _cells.check_guard_cell(guard_cell) == "voronoi":
+        p, q, _ = _cells.nearest(_voronoi(s), wx, wy)
+    else:
+        _, _, _, u1, u2 = _dots(s, wx, wy)
+        p = np.floor(u1 + 0.5)
+        q = np.floor(u2 + 0.5)
     w1, w2 = s.reciprocal_vectors
     return wx - p * w1[0] - q * w2[0], wy - p * w1[1] - q * w2[1]
 
 
-def transfer(s: Sensor, wx, wy, *, guard: bool = True):
+def transfer(s: Sensor, wx, wy, *, guard: bool = True, guard_cell: str = "parallelogram"):
     """Complex transfer function H(w)/H(0) of the augmented system, eqs. (18)-(19).
 
     Parameters
@@ -137,6 +214,8 @@ def transfer(s: Sensor, wx, wy, *, guard: bool = True):
         Image-frame frequency components, cycles per length unit; broadcast.
     guard : bool, default True
         Include the guard filter rect(w.r1) rect(w.r2) (open cell).
+    guard_cell : {"parallelogram", "voronoi"}, default "parallelogram"
+        The guard filter's cell (`in_guard_cell`, docs/theory.md sec. 9).
 
     Returns
     -------
@@ -155,13 +234,16 @@ def transfer(s: Sensor, wx, wy, *, guard: bool = True):
     >>> complex(transfer(s, 0.0, 0.0))
     (1+0j)
     """
+    voronoi = _cells.check_guard_cell(guard_cell) == "voronoi"
     wi, wj, wvt, w1, w2 = _dots(s, wx, wy)
     a, b = s.aperture_length, s.aperture_width
     wx = np.asarray(wx, dtype=float)
     wy = np.asarray(wy, dtype=float)
     with np.errstate(invalid="ignore"):  # infinite frequencies: fixed below
         h = np.exp(-1j * np.pi * wvt) * (np.sinc(wvt) * np.sinc(a * wi) * np.sinc(b * wj))
-        if guard:
+        if guard and voronoi:
+            h = h * in_guard_cell(s, wx, wy, guard_cell="voronoi")
+        elif guard:
             h = h * (_rect_open(w1) * _rect_open(w2))
         for f in s.factors:
             h = h * f.transfer(wx, wy)
@@ -180,7 +262,7 @@ def _zero_at_infinity(h, infinite, nan):
     return h
 
 
-def mtf(s: Sensor, wx, wy, *, guard: bool = True):
+def mtf(s: Sensor, wx, wy, *, guard: bool = True, guard_cell: str = "parallelogram"):
     """MTF(w) = |H(w)/H(0)| at image-frame frequencies, eq. (20).
 
     Parameters
@@ -190,6 +272,9 @@ def mtf(s: Sensor, wx, wy, *, guard: bool = True):
         Image-frame frequency components, cycles per length unit; broadcast.
     guard : bool, default True
         Include the guard-cell factors ``rect(c w.i) rect(T w.v)``.
+    guard_cell : {"parallelogram", "voronoi"}, default "parallelogram"
+        The guard filter's cell (docs/theory.md sec. 9); the Voronoi cell
+        replaces the two rect factors by its indicator.
 
     Returns
     -------
@@ -207,7 +292,7 @@ def mtf(s: Sensor, wx, wy, *, guard: bool = True):
     >>> round(float(mtf(s, 0.25, 0.0)), 6) == round(float(np.sinc(0.25)), 6)
     True
     """
-    return np.abs(transfer(s, wx, wy, guard=guard))
+    return np.abs(transfer(s, wx, wy, guard=guard, guard_cell=guard_cell))
 
 
 def direction_factors(s: Sensor, phi):
@@ -246,7 +331,7 @@ def direction_factors(s: Sensor, phi):
     return s.aperture_length * cph, s.aperture_width * sph, vtau * cpt, s.pitch * cph, vT * cpt
 
 
-def mtf_polar(s: Sensor, w, phi, *, guard: bool = True):
+def mtf_polar(s: Sensor, w, phi, *, guard: bool = True, guard_cell: str = "parallelogram"):
     """MTF along a direction at angle `phi` from **i**, eq. (21).
 
     ``|sinc(w v tau cos(phi-theta)) sinc(w a cos phi) sinc(w b sin phi)|
@@ -261,6 +346,9 @@ def mtf_polar(s: Sensor, w, phi, *, guard: bool = True):
         Direction of the grating's wave vector from **i**, degrees.
     guard : bool, default True
         Include the two rect factors.
+    guard_cell : {"parallelogram", "voronoi"}, default "parallelogram"
+        The guard filter's cell; with ``"voronoi"`` the rect factors become
+        ``|w| < cutoff(s, phi, guard_cell="voronoi")`` (docs/theory.md sec. 9).
 
     Returns
     -------
@@ -279,11 +367,14 @@ def mtf_polar(s: Sensor, w, phi, *, guard: bool = True):
     >>> float(mtf_polar(s, 0.0, 30.0))
     1.0
     """
+    voronoi = _cells.check_guard_cell(guard_cell) == "voronoi"
     w = np.asarray(w, dtype=float)
     la, lb, lvt, lc, lvT = direction_factors(s, phi)
     with np.errstate(invalid="ignore"):  # infinite frequencies: fixed below
         m = np.abs(np.sinc(w * lvt) * np.sinc(w * la) * np.sinc(w * lb))
-        if guard:
+        if guard and voronoi:
+            m = m * (np.abs(w) < cutoff(s, phi, guard_cell="voronoi"))
+        elif guard:
             m = m * _rect_open(w * lc) * _rect_open(w * lvT)
         if s.factors:
             ang = np.radians(np.asarray(phi, dtype=float) + s.array_angle)
@@ -293,7 +384,7 @@ def mtf_polar(s: Sensor, w, phi, *, guard: bool = True):
     return _zero_at_infinity(m, np.isinf(w) & np.isfinite(phi), np.isnan(w) | np.isnan(phi))
 
 
-def cutoff(s: Sensor, phi):
+def cutoff(s: Sensor, phi, *, guard_cell: str = "parallelogram"):
     """Distance from the origin to the guard-cell edge along `phi` (deg from **i**).
 
     Parameters
@@ -301,6 +392,8 @@ def cutoff(s: Sensor, phi):
     s : Sensor
     phi : array_like
         Direction from **i**, degrees.
+    guard_cell : {"parallelogram", "voronoi"}, default "parallelogram"
+        The guard filter's cell (docs/theory.md sec. 9).
 
     Returns
     -------
@@ -311,7 +404,10 @@ def cutoff(s: Sensor, phi):
     -----
     ``w_cut(phi) = min(1/(2 c |cos phi|), 1/(2 v T |cos(phi - theta)|))``
     (docs/theory.md sec. 5): the guard cell of eq. (13) is open, so MTF_phi is
-    zero from `w_cut` on.
+    zero from `w_cut` on.  The Voronoi cell is the intersection of the
+    half-planes ``w.g < |g|^2 / 2`` of its six relevant vectors ``g``, so
+    ``w_cut(phi) = min |g|^2 / (2 u.g)`` over those with ``u.g > 0``, ``u``
+    the unit vector along `phi` (docs/theory.md sec. 9).
 
     Examples
     --------
@@ -319,12 +415,15 @@ def cutoff(s: Sensor, phi):
     >>> float(cutoff(s, 0.0)), float(cutoff(s, 90.0))
     (0.25, 0.25)
     """
+    if _cells.check_guard_cell(guard_cell) == "voronoi":
+        ang = np.radians(np.asarray(phi, dtype=float) + s.array_angle)
+        return _cells.cutoff(_voronoi(s), np.cos(ang), np.sin(ang))
     _, _, _, lc, lvT = direction_factors(s, phi)
     with np.errstate(divide="ignore"):
         return np.minimum(0.5 / np.abs(lc), 0.5 / np.abs(lvT))
 
 
-def nyquist_mtf(s: Sensor, phi):
+def nyquist_mtf(s: Sensor, phi, *, guard_cell: str = "parallelogram"):
     """MTF_phi at the cutoff, approached from inside the cell, eq. (24).
 
     Parameters
@@ -332,6 +431,8 @@ def nyquist_mtf(s: Sensor, phi):
     s : Sensor
     phi : array_like
         Direction from **i**, degrees.
+    guard_cell : {"parallelogram", "voronoi"}, default "parallelogram"
+        The cell whose edge is the cutoff (docs/theory.md sec. 9).
 
     Returns
     -------
@@ -349,7 +450,7 @@ def nyquist_mtf(s: Sensor, phi):
     >>> round(float(nyquist_mtf(s, 0.0)), 12) == round(float(np.sinc(0.5)), 12)
     True
     """
-    return mtf_polar(s, cutoff(s, phi), phi, guard=False)
+    return mtf_polar(s, cutoff(s, phi, guard_cell=guard_cell), phi, guard=False)
 
 
 #: Width ratio below which the alternating sum of
@@ -398,10 +499,10 @@ def _sum_of_uniforms_density_at_zero(widths):
     return float(total / (math.factorial(n - 1) * math.prod(widths)))
 
 
-def _ne_one(s: Sensor, phi: float, guard: bool) -> float:
+def _ne_one(s: Sensor, phi: float, guard: bool, guard_cell: str = "parallelogram") -> float:
     la, lb, lvt, _, _ = direction_factors(s, phi)
     if guard:
-        wc = float(cutoff(s, phi))
+        wc = float(cutoff(s, phi, guard_cell=guard_cell))
         zeros = wc * (abs(float(la)) + abs(float(lb)) + abs(float(lvt)))
         panels = max(_GL_MIN_PANELS, int(math.ceil(zeros)))
         x, wt = np.polynomial.legendre.leggauss(_GL_NODES)
@@ -454,7 +555,7 @@ def _ne_with_factors(s: Sensor, phi: float, la, lb, lvt) -> float:
     return acc + max(total0 - acc0, 0.0) * f_end
 
 
-def equivalent_bandwidth(s: Sensor, phi, *, guard: bool = True):
+def equivalent_bandwidth(s: Sensor, phi, *, guard: bool = True, guard_cell: str = "parallelogram"):
     """Equivalent square bandwidth ``N_e = int_0^inf MTF_phi(w)^2 dw``, eq. (25).
 
     Parameters
@@ -464,6 +565,8 @@ def equivalent_bandwidth(s: Sensor, phi, *, guard: bool = True):
         Direction from **i**, degrees.
     guard : bool, default True
         Stop the integral at the guard-cell cutoff.
+    guard_cell : {"parallelogram", "voronoi"}, default "parallelogram"
+        The cell whose edge is the cutoff (docs/theory.md sec. 9).
 
     Returns
     -------
@@ -487,17 +590,18 @@ def equivalent_bandwidth(s: Sensor, phi, *, guard: bool = True):
     >>> round(float(equivalent_bandwidth(s, 0.0, guard=False)), 12)
     1.0
     """
+    _cells.check_guard_cell(guard_cell)
     phi = np.asarray(phi, dtype=float)
-    out = np.vectorize(lambda p: _ne_one(s, float(p), guard), otypes=[float])(phi)
+    out = np.vectorize(lambda p: _ne_one(s, float(p), guard, guard_cell), otypes=[float])(phi)
     return out[()] if out.ndim == 0 else out
 
 
-def _mtf50_one(s: Sensor, phi: float, guard: bool, level: float) -> float:
+def _mtf50_one(s: Sensor, phi: float, guard: bool, level: float, guard_cell: str = "parallelogram") -> float:
     from scipy.optimize import brentq
 
     la, lb, lvt, _, _ = direction_factors(s, phi)
     longest = max(abs(float(la)), abs(float(lb)), abs(float(lvt)))
-    w_end = float(cutoff(s, phi)) if guard else 1.0 / longest
+    w_end = float(cutoff(s, phi, guard_cell=guard_cell)) if guard else 1.0 / longest
     if not s.factors:
         # the sinc product is decreasing up to the first zero 1/longest
         w_end = min(w_end, 1.0 / longest)
@@ -514,7 +618,7 @@ def _mtf50_one(s: Sensor, phi: float, guard: bool, level: float) -> float:
     return float(brentq(lambda w: float(mtf_polar(s, w, phi, guard=False)) - level, grid[k - 1], grid[k], xtol=1e-15, rtol=1e-13))
 
 
-def mtf50(s: Sensor, phi, *, guard: bool = True, level: float = 0.5):
+def mtf50(s: Sensor, phi, *, guard: bool = True, level: float = 0.5, guard_cell: str = "parallelogram"):
     """Lowest frequency where MTF_phi falls to `level` (0.5), nan if it never does.
 
     Parameters
@@ -526,6 +630,8 @@ def mtf50(s: Sensor, phi, *, guard: bool = True, level: float = 0.5):
         Include the guard filter.
     level : float, default 0.5
         The MTF level, in (0, 1).
+    guard_cell : {"parallelogram", "voronoi"}, default "parallelogram"
+        The cell whose edge is the cutoff (docs/theory.md sec. 9).
 
     Returns
     -------
@@ -536,7 +642,7 @@ def mtf50(s: Sensor, phi, *, guard: bool = True, level: float = 0.5):
     Raises
     ------
     ValueError
-        If `level` is not in (0, 1).
+        If `level` is not in (0, 1), or `guard_cell` is not one of `GUARD_CELLS`.
 
     Notes
     -----
@@ -556,8 +662,9 @@ def mtf50(s: Sensor, phi, *, guard: bool = True, level: float = 0.5):
     """
     if not 0.0 < level < 1.0:
         raise ValueError(f"level must be in (0, 1), got {level!r}")
+    _cells.check_guard_cell(guard_cell)
     phi = np.asarray(phi, dtype=float)
-    out = np.vectorize(lambda p: _mtf50_one(s, float(p), guard, level), otypes=[float])(phi)
+    out = np.vectorize(lambda p: _mtf50_one(s, float(p), guard, level, guard_cell), otypes=[float])(phi)
     return out[()] if out.ndim == 0 else out
 
 
@@ -573,7 +680,8 @@ class Isotropy:
     maximum: float
 
 
-def isotropy(s: Sensor, w: float, *, guard: bool = False, samples: int = 3600) -> Isotropy:
+def isotropy(s: Sensor, w: float, *, guard: bool = False, samples: int = 3600,
+             guard_cell: str = "parallelogram") -> Isotropy:
     """Spread of MTF_phi(w) over all directions phi, and the worst direction.
 
     Parameters
@@ -586,6 +694,8 @@ def isotropy(s: Sensor, w: float, *, guard: bool = False, samples: int = 3600) -
         pre-sampling chain, as in the paper's sec. 5).
     samples : int, default 3600
         Directions sampled on [0, 180) deg (MTF_phi = MTF_{phi+180}).
+    guard_cell : {"parallelogram", "voronoi"}, default "parallelogram"
+        The guard filter's cell, with ``guard=True`` (docs/theory.md sec. 9).
 
     Returns
     -------
@@ -617,7 +727,7 @@ def isotropy(s: Sensor, w: float, *, guard: bool = False, samples: int = 3600) -
     if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 4:
         raise ValueError(f"samples must be at least 4, got {samples!r}")
     phi = np.arange(samples) * (180.0 / samples)
-    m = mtf_polar(s, w, phi, guard=guard)
+    m = mtf_polar(s, w, phi, guard=guard, guard_cell=guard_cell)
     k_lo, k_hi = int(np.argmin(m)), int(np.argmax(m))
     return Isotropy(
         frequency=w,
