@@ -51,6 +51,74 @@ def theta_scan(w: float = 0.35, step: float = 5.0) -> str:
             f"range over theta {spreads.max() - spreads.min():.4f}")
 
 
+#: The guard cells compared in docs/theory.md sec. 9.
+CELL_CASES = ((90.0, "parallelogram"), (90.0, "voronoi"), (45.0, "parallelogram"), (45.0, "voronoi"))
+
+
+def guard_cell_table(step: float = 0.25) -> str:
+    """Markdown table: spread over phi of the cell-dependent figures, per scan angle and cell.
+
+    For each, ``min - max`` and ``min / max`` over phi in [0, 180) of the
+    cutoff w_cut(phi), the MTF at the cutoff (eq. (24)) and the equivalent
+    bandwidth N_e with the guard filter (eq. (26)).
+    """
+    phi = np.arange(0.0, 180.0, step)
+    coarse = phi[:: max(1, int(round(2.0 / step)))]
+    lines = ["| theta (deg) | cell | w_cut: min-max (min/max) | MTF at w_cut: min-max (spread) "
+             "| N_e, guard on: min-max (spread) |", "|---|---|---|---|---|"]
+    for th, cell in CELL_CASES:
+        s = paper_sensor(th)
+        wc = theory.cutoff(s, phi, guard_cell=cell)
+        ny = theory.nyquist_mtf(s, phi, guard_cell=cell)
+        ne = theory.equivalent_bandwidth(s, coarse, guard_cell=cell)
+        lines.append(f"| {th:g} | {cell} | {wc.min():.4f}-{wc.max():.4f} ({wc.min() / wc.max():.3f}) | "
+                     f"{ny.min():.4f}-{ny.max():.4f} ({ny.max() - ny.min():.4f}) | "
+                     f"{ne.min():.4f}-{ne.max():.4f} ({ne.max() - ne.min():.4f}) |")
+    return "\n".join(lines)
+
+
+def guard_cell_figure():
+    """The two cells at theta = 45 deg beside the square of theta = 90, and w_cut(phi) of each."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(10, 4.4))
+    s45, s90 = paper_sensor(45.0), paper_sensor(90.0)
+    w1, w2 = s45.reciprocal_vectors
+    pts = np.array([p * w1 + q * w2 for p in range(-3, 4) for q in range(-3, 4)])
+    ax.plot(pts[:, 0], pts[:, 1], "k.", ms=4, label="reciprocal lattice, theta = 45")
+    styles = {("parallelogram", 45.0): ("C0", "-"), ("voronoi", 45.0): ("C3", "-"),
+              ("parallelogram", 90.0): ("0.5", ":")}
+    for (cell, th), (col, ls) in styles.items():
+        s = s45 if th == 45.0 else s90
+        v = theory.guard_cell_vertices(s, guard_cell=cell)
+        v = np.vstack([v, v[:1]])
+        ax.plot(v[:, 0], v[:, 1], color=col, ls=ls, lw=1.5, label=f"{cell}, theta = {th:g}")
+    ax.set_aspect("equal")
+    ax.set_xlim(-1.6, 1.6)
+    ax.set_ylim(-1.6, 1.6)
+    ax.set_xlabel("w_x (cycles per c)")
+    ax.set_ylabel("w_y (cycles per c)")
+    ax.legend(fontsize=7, loc="upper right")
+    ax.set_title("guard cells (a = b = v tau = c = v T)", fontsize=9)
+    phi = np.arange(0.0, 180.0, 0.25)
+    for th, cell in CELL_CASES:
+        if (th, cell) == (90.0, "voronoi"):
+            continue  # the square lattice's Voronoi cell is its parallelogram
+        col, ls = styles[(cell, th)]
+        bx.plot(phi, theory.cutoff(paper_sensor(th), phi, guard_cell=cell), color=col, ls=ls,
+                label=f"{cell}, theta = {th:g}" + (" (= voronoi)" if th == 90.0 else ""))
+    bx.set_xlabel("phi (deg from the array direction i)")
+    bx.set_ylabel("w_cut (cycles per c)")
+    bx.set_xlim(0, 180)
+    bx.legend(fontsize=7)
+    bx.set_title("cutoff along phi: the cell's edge", fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
 def make_figures(out: Path, dpi: float) -> list[Path]:
     from pushbroom import plot
 
@@ -62,6 +130,7 @@ def make_figures(out: Path, dpi: float) -> list[Path]:
         "lattice_theta45.png": plot.lattice(s45, cells=2, unit="c"),
         "polar_theta90.png": plot.polar_cuts(s90, FREQUENCIES, guard=False, unit="c"),
         "polar_theta45.png": plot.polar_cuts(s45, FREQUENCIES, guard=False, unit="c"),
+        "guard_cells.png": guard_cell_figure(),
     }
     written = []
     for name, fig in figures.items():
@@ -83,6 +152,8 @@ def main(argv=None) -> int:
     print(isotropy_table(guard=True))
     print()
     print(theta_scan())
+    print("\nThe guard cell's shape (docs/theory.md sec. 9), guard filter on:\n")
+    print(guard_cell_table())
     if not args.tables:
         for path in make_figures(args.out, args.dpi):
             print(f"wrote {path.relative_to(HERE.parent) if path.is_relative_to(HERE.parent) else path}")
