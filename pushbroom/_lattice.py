@@ -77,6 +77,13 @@ class SimulationResult:
     guard_cell : str
         The cell of the guard and recovery filters, ``"parallelogram"`` or
         ``"voronoi"`` (docs/theory.md sec. 9).
+    band_sensors : tuple of Sensor or None
+        With one sensor per band (`pushbroom.bands`): each band's sensor
+        (`sensor` is then the first); None otherwise.
+    band_offsets : (bands, 2) ndarray or None
+        The bands' registration offsets ``delta_k``: band k's sample
+        ``(n, m)`` sits at ``positions[n, m] + delta_k``; None when none were
+        given (every band at `positions`).
     """
 
     charge: np.ndarray
@@ -92,6 +99,8 @@ class SimulationResult:
     lattice_vectors: np.ndarray
     period_shape: tuple
     guard_cell: str = "parallelogram"
+    band_sensors: tuple | None = None
+    band_offsets: np.ndarray | None = None
 
 
 # ---------------------------------------------------------------------------- checks
@@ -226,7 +235,8 @@ def _max_counts(cons, lines, detectors):
     return best
 
 
-def default_block(sensor: Sensor, shape, *, pixel_size: float = 1.0, lines=None, detectors=None, origin=None) -> LatticeBlock:
+def default_block(sensor: Sensor, shape, *, pixel_size: float = 1.0, lines=None, detectors=None, origin=None,
+                  offsets=None) -> LatticeBlock:
     """The block of lattice points `simulate` uses when some of its size or origin is not given.
 
     Parameters
@@ -241,6 +251,10 @@ def default_block(sensor: Sensor, shape, *, pixel_size: float = 1.0, lines=None,
         Fixed sizes; the missing ones are made as large as fits.
     origin : (2,) array_like, optional
         Fixed ``r0``; otherwise the block is centred in the frame.
+    offsets : (K, 2) array_like, optional
+        Shifts of copies of the block (the bands' registration offsets,
+        `pushbroom.bands`): all the shifted blocks must fit, and their union
+        is what is centred.
 
     Returns
     -------
@@ -267,17 +281,22 @@ def default_block(sensor: Sensor, shape, *, pixel_size: float = 1.0, lines=None,
     r1, r2 = sensor.lattice_vectors
     L = np.array([(W - 1) * p, (H - 1) * p])
     slack = _FIT_TOL * max(L.max(), np.abs(r1).max(), np.abs(r2).max())
+    if offsets is None:
+        dlo = dhi = np.zeros(2)
+    else:
+        off = np.asarray(offsets, dtype=float).reshape(-1, 2)
+        dlo, dhi = off.min(axis=0), off.max(axis=0)
     if origin is None:
-        cons = [(abs(r1[d]), abs(r2[d]), L[d] + slack) for d in range(2)]
+        cons = [(abs(r1[d]), abs(r2[d]), L[d] - (dhi[d] - dlo[d]) + slack) for d in range(2)]
     else:
         cons = []
         for d in range(2):
-            cons.append((max(r1[d], 0.0), max(r2[d], 0.0), L[d] - origin[d] + slack))
-            cons.append((max(-r1[d], 0.0), max(-r2[d], 0.0), origin[d] + slack))
+            cons.append((max(r1[d], 0.0), max(r2[d], 0.0), L[d] - origin[d] - dhi[d] + slack))
+            cons.append((max(-r1[d], 0.0), max(-r2[d], 0.0), origin[d] + dlo[d] + slack))
     M, N = _max_counts(cons, lines, detectors)
     if origin is None:
         lo, hi = _extent(r1, r2, max(M, 1), max(N, 1))
-        r0 = (L - (hi - lo)) / 2 - lo
+        r0 = (L - (hi - lo) - (dhi - dlo)) / 2 - lo - dlo
     else:
         r0 = np.asarray(origin, dtype=float)
     return LatticeBlock(np.asarray(r0, dtype=float), int(N), int(M))

@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import _cells, _fourier, _guard_off
+from .bands import check_band_offsets, check_bands
 from ._fourier import IndexBox
 
 # the block, the result type and the checks shared with pushbroom.scale,
@@ -89,6 +90,7 @@ def simulate(
     origin=None,
     restored: bool = True,
     guard_cell: str = "parallelogram",
+    band_offsets=None,
 ) -> SimulationResult:
     """Image `image` with the pushbroom `sensor`: charge at the lattice, restored image.
 
@@ -103,8 +105,12 @@ def simulate(
         A dask array, or the path of a zarr store, tiled TIFF or .npy file,
         is simulated out of core (`pushbroom.scale.simulate_chunked`): the
         result's charge, positions and restored image are then dask arrays.
-    sensor : Sensor
-        Lengths in the unit of `pixel_size`.
+    sensor : Sensor or sequence of Sensor
+        Lengths in the unit of `pixel_size`.  For an ``(H, W, bands)`` image,
+        one sensor per band may be given (`pushbroom.bands`): each with its
+        own factors (diffraction at its wavelength), photosite size and
+        integration time, all on one sampling lattice (same pitch, line
+        period, scan speed and angles).
     pixel_size : float, default 1
         ``p``: length of one input pixel in the sensor's length unit.
     guard : bool, default True
@@ -133,6 +139,11 @@ def simulate(
         cell's indicator; without it, the restored image folds every alias
         into the cell (`theory.fold`).  The charge without the guard does
         not depend on it.  In-memory input only.
+    band_offsets : (bands, 2) array_like, optional
+        Each band's registration offset ``delta_k`` (x, y, length unit): band
+        k is sampled at ``r_mn + delta_k``.  ``positions`` stay the nominal
+        ``r_mn``; the default block is sized so that every band's block fits.
+        In-memory input only.
 
     Returns
     -------
@@ -147,7 +158,10 @@ def simulate(
         lie inside the input's Nyquist square; the message gives the largest
         pixel size that would do); if `boundary`, `guard` or `restored` is
         invalid; if `guard_cell` is not "parallelogram" or "voronoi", or is
-        "voronoi" for out-of-core input; if `detectors`/`lines` are not integers >= 2 or `origin` is
+        "voronoi" for out-of-core input; if per-band sensors are not Sensors,
+        not one per band or not on one lattice, or `band_offsets` is not a
+        finite ``(bands, 2)`` array (or is given for a 2-D image, or with
+        out-of-core input); if `detectors`/`lines` are not integers >= 2 or `origin` is
         not a finite pair; if fewer than 2x2 samples fit; if the block leaves
         the frame with ``boundary="reflect"``.
 
@@ -176,15 +190,20 @@ def simulate(
     ((8, 8), True, True)
     """
     guard_cell = _cells.check_guard_cell(guard_cell)
+    per_band = isinstance(sensor, (list, tuple))
     if hasattr(image, "dask") or isinstance(image, str) or hasattr(image, "__fspath__"):
         if guard_cell != "parallelogram":
             raise ValueError(f"guard_cell={guard_cell!r} is for in-memory input; out-of-core input "
                              f"(a dask array or a path) uses the parallelogram cell")
+        if per_band or band_offsets is not None:
+            raise ValueError("one sensor per band and band_offsets are for in-memory input; out-of-core "
+                             "input (a dask array or a path) takes one Sensor for every band")
         from .scale import simulate_chunked  # out of core: a dask array, a zarr store, a tiled TIFF
 
         return simulate_chunked(image, sensor, pixel_size=pixel_size, guard=guard, boundary=boundary,
                                 detectors=detectors, lines=lines, origin=origin, restored=restored).lazy()
-    _check_sensor(sensor)
+    if not per_band:
+        _check_sensor(sensor)
     if boundary not in _BOUNDARIES:
         raise ValueError(f"boundary must be one of {', '.join(map(repr, _BOUNDARIES))}, got {boundary!r}")
     guard = _check_flag("guard", guard)
@@ -194,10 +213,14 @@ def simulate(
     lines = _check_count("lines", lines)
     r0 = _check_origin(origin)
     img = _check_image(image)
+    sensors, offsets = check_bands(sensor, band_offsets, img.shape[2] if img.ndim == 3 else None)
+    if per_band:
+        sensor = sensors[0]
     _check_fine_enough(sensor, p, pixel_size, guard_cell)
     H, W = img.shape[:2]
     periodic = boundary == "periodic"
-    blk = default_block(sensor, (H, W), pixel_size=p, lines=lines, detectors=detectors, origin=r0)
+    blk = default_block(sensor, (H, W), pixel_size=p, lines=lines, detectors=detectors, origin=r0,
+                        offsets=offsets)
     if blk.lines < 2 or blk.detectors < 2:
         raise ValueError(
             f"fewer than 2x2 samples fit in the {H} x {W} frame at pixel_size {p!r}: "
@@ -205,15 +228,18 @@ def simulate(
         )
     r1, r2 = sensor.lattice_vectors
     positions = lattice_positions(blk.origin, r1, r2, blk.lines, blk.detectors)
+    blocks = [blk] * len(sensors) if offsets is None else [
+        LatticeBlock(blk.origin + d, blk.lines, blk.detectors) for d in offsets]
     if not periodic:
-        _check_block_fits(blk, r1, r2, (H, W), p)
+        for b in blocks:
+            _check_block_fits(b, r1, r2, (H, W), p)
     period = _fourier.period_shape_for((H, W), boundary)
     box = _fourier.guard_box(sensor, period, p, guard_cell) if guard else None
     bands = [img] if img.ndim == 2 else [img[:, :, k] for k in range(img.shape[2])]
     charges, restoreds = [], []
-    for band in bands:
-        q, rest = _simulate_band(np.ascontiguousarray(band), sensor, p, guard, boundary, box, blk, r1, r2,
-                                 want_restored, guard_cell)
+    for band, band_sensor, band_block in zip(bands, sensors, blocks):
+        q, rest = _simulate_band(np.ascontiguousarray(band), band_sensor, p, guard, boundary, box, band_block,
+                                 r1, r2, want_restored, guard_cell)
         charges.append(q)
         restoreds.append(rest)
     if img.ndim == 2:
@@ -235,6 +261,8 @@ def simulate(
         lattice_vectors=np.array([r1, r2], dtype=float),
         period_shape=period,
         guard_cell=guard_cell,
+        band_sensors=sensors if per_band else None,
+        band_offsets=offsets,
     )
 
 
@@ -280,7 +308,7 @@ def _infer_lattice(positions):
 
 
 def reconstruct(charge, positions, shape, *, pixel_size: float = 1.0, periodic: bool | None = None,
-                guard_cell: str = "parallelogram"):
+                guard_cell: str = "parallelogram", band_offsets=None):
     """Rebuild an image on the grid from lattice samples with the recovery filter.
 
     Parameters
@@ -304,6 +332,9 @@ def reconstruct(charge, positions, shape, *, pixel_size: float = 1.0, periodic: 
         tiles the frame, False otherwise.
     guard_cell : {"parallelogram", "voronoi"}, default "parallelogram"
         The recovery filter's cell (docs/theory.md sec. 9), as in `simulate`.
+    band_offsets : (bands, 2) array_like, optional
+        Band k's samples sit at ``positions + band_offsets[k]`` (as
+        `simulate` records them); default: every band at `positions`.
 
     Returns
     -------
@@ -374,12 +405,17 @@ def reconstruct(charge, positions, shape, *, pixel_size: float = 1.0, periodic: 
     elif not isinstance(periodic, (bool, np.bool_)):
         raise ValueError(f"periodic must be True, False or None, got {periodic!r}")
     bands = [q] if q.ndim == 2 else [q[:, :, k] for k in range(q.shape[2])]
+    if band_offsets is None:
+        origins = [r0] * len(bands)
+    else:
+        origins = [r0 + d for d in check_band_offsets(band_offsets, q.shape[2] if q.ndim == 3 else None)]
     if guard_cell == "voronoi":
         fn = _reconstruct_periodic if periodic else _reconstruct_block_voronoi
-        outs = [fn(b.astype(np.float64), r0, r1, r2, H, W, p, guard_cell="voronoi").astype(rdtype) for b in bands]
+        outs = [fn(b.astype(np.float64), o, r1, r2, H, W, p, guard_cell="voronoi").astype(rdtype)
+                for b, o in zip(bands, origins)]
     else:
         fn = _reconstruct_periodic if periodic else _reconstruct_block
-        outs = [fn(b.astype(np.float64), r0, r1, r2, H, W, p).astype(rdtype) for b in bands]
+        outs = [fn(b.astype(np.float64), o, r1, r2, H, W, p).astype(rdtype) for b, o in zip(bands, origins)]
     return outs[0] if q.ndim == 2 else np.stack(outs, axis=-1)
 
 
