@@ -103,6 +103,34 @@ def test_spot5_hrs_oversamples_along_track():
     assert_allclose(theory.nyquist_mtf(s, 0.0), 2 / math.pi, rtol=EXACT)
 
 
+def test_spot5_hrs_reports_the_model_at_the_published_frequency_too(capsys):
+    """0.000 at the along-track cutoff 1/c, but the published 0.25 refers to the 10 m Nyquist 1/(2c)."""
+    i = presets.info("spot5_hrs")
+    s = i.sensor
+    assert_allclose(i.published_mtf_frequency, 1 / (2 * s.pitch), rtol=EXACT)
+    assert main(["presets", "--json"]) == 0
+    row = [r for r in json.loads(capsys.readouterr().out) if r["name"] == "spot5_hrs"][0]
+    # across: sinc(a/2c) = sinc(1/2); along: sinc(v tau / 2c) sinc(b / 2c) = sinc(1/4) sinc(1/2)
+    assert_allclose(row["mtf_at_published_frequency_across"], np.sinc(0.5), rtol=EXACT)
+    assert_allclose(row["mtf_at_published_frequency_along"], np.sinc(0.25) * np.sinc(0.5), rtol=EXACT)
+    assert row["mtf_nyquist_along"] < 1e-15 and row["mtf_at_published_frequency_along"] > row["published_mtf"]
+    assert main(["presets"]) == 0
+    out = capsys.readouterr().out
+    assert "(1) spot5_hrs: the published value refers to 0.0769231 cycles per length unit" in out
+    assert "0.573 (phi = 90)" in out
+
+
+def test_presets_without_optics_are_marked_plainly(capsys):
+    assert main(["presets", "--json"]) == 0
+    rows = {r["name"]: r for r in json.loads(capsys.readouterr().out)}
+    assert {n for n, r in rows.items() if not r["has_optics"]} == {"fig5", "fig7", "landsat8_pan", "spot5_hrs"}
+    assert rows["pleiades_pan"]["optics"] == "diffraction (eps 0), tdi"
+    assert main(["presets"]) == 0
+    lines = {ln.split()[0]: ln for ln in capsys.readouterr().out.splitlines() if ln.split()}
+    assert "NONE (no optics)*" in lines["landsat8_pan"] and "NONE (no optics)*" not in lines["sentinel2_b4"]
+    assert "* no optics factor: detector and smear only" in lines["*"]
+
+
 def test_worldview1_is_detector_times_diffraction():
     s = presets.load("worldview1")
     optics = [f for f in s.factors if isinstance(f, DiffractionOptics)][0]

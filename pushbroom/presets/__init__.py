@@ -6,7 +6,9 @@ Each preset is a TOML sensor file in this folder with, besides the
 - ``[preset]``: ``name``, ``description``, ``length_unit``, ``time_unit``,
   ``default_pixel_size`` (input pixel size, in the preset's length unit, that
   ``pushbroom simulate --preset`` uses when ``--pixel-size`` is not given) and,
-  where one is published, ``published_mtf`` with ``published_mtf_note``;
+  where one is published, ``published_mtf`` with ``published_mtf_note`` and,
+  where the frequency it refers to differs from the lattice's cutoff,
+  ``published_mtf_frequency`` (cycles per length unit);
 - ``[sources]``: where each number comes from; ``[assumptions]``: what is
   assumed rather than published (a preset never invents a value);
 - optionally ``[radiometry]``: fields of `pushbroom.radiometry.Radiometry`
@@ -70,6 +72,12 @@ class PresetInfo:
     assumptions: dict = field(compare=False)
     radiometry: object | None  # pushbroom.radiometry.Radiometry, or None
     path: Path
+    published_mtf_frequency: float | None = None  # cycles per length unit; None: at the cutoff
+
+    @property
+    def has_optics(self) -> bool:
+        """True when the sensor carries a diffraction factor (an optics model)."""
+        return any(getattr(f, "kind", None) == "diffraction" for f in self.sensor.factors)
 
 
 def _read(name: str) -> tuple[dict, Path]:
@@ -113,6 +121,7 @@ def info(name: str) -> PresetInfo:
 
         radiometry = Radiometry.from_dict(data["radiometry"], source=f"preset {name!r}")
     pm = meta.get("published_mtf")
+    pf = meta.get("published_mtf_frequency")
     return PresetInfo(
         name=name,
         description=str(meta.get("description", "")),
@@ -126,4 +135,5 @@ def info(name: str) -> PresetInfo:
         assumptions=dict(data.get("assumptions", {})),
         radiometry=radiometry,
         path=p,
+        published_mtf_frequency=None if pf is None else float(pf),
     )
