@@ -32,8 +32,8 @@ import math
 
 import numpy as np
 
-from . import theory
 from .sensor import Sensor
+from .theory import transfer
 
 __all__ = ["band_sensors", "band_transfer", "check_bands", "check_band_offsets"]
 
@@ -212,6 +212,7 @@ def band_transfer(sensor: Sensor, wx, wy, *, offset=(0.0, 0.0), guard: bool = Tr
     --------
     >>> s = Sensor(1.0, 1.0, 1.0, 1.0, 1.0, 1.0)
     >>> h = band_transfer(s, 0.25, 0.0, offset=(0.5, 0.0))
+    >>> from pushbroom import theory
     >>> round(float(abs(h)), 12) == round(float(theory.mtf(s, 0.25, 0.0)), 12)
     True
     """
@@ -220,5 +221,5 @@ def band_transfer(sensor: Sensor, wx, wy, *, offset=(0.0, 0.0), guard: bool = Tr
         raise ValueError(f"offset must be a pair of finite lengths (x, y), got {offset!r}")
     wx = np.asarray(wx, dtype=float)
     wy = np.asarray(wy, dtype=float)
-    h = theory.transfer(sensor, wx, wy, guard=guard, guard_cell=guard_cell)
+    h = transfer(sensor, wx, wy, guard=guard, guard_cell=guard_cell)
     return h * np.exp(2j * math.pi * (wx * d[0] + wy * d[1]))

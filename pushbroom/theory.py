@@ -13,8 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import _cells
-from ._cells import GUARD_CELLS
+from ._cells import GUARD_CELLS, check_guard_cell
+from ._cells import cutoff as _cell_cutoff
+from ._cells import nearest as _nearest
+from ._cells import voronoi as _voronoi_cell
 from .sensor import Sensor
 
 __all__ = [
@@ -67,7 +69,7 @@ def _dots(s: Sensor, wx, wy):
 
 
 def _voronoi(s: Sensor):
-    return _cells.voronoi(*s.reciprocal_vectors)
+    return _voronoi_cell(*s.reciprocal_vectors)
 
 
 def in_guard_cell(s: Sensor, wx, wy, *, guard_cell: str = "parallelogram"):
@@ -98,7 +100,7 @@ def in_guard_cell(s: Sensor, wx, wy, *, guard_cell: str = "parallelogram"):
     The support of the guard filter, eqs. (13) and (A-5), taken open
     (docs/theory.md sec. 3): frequencies on an edge alias onto their mirror
     image.  The Voronoi cell's boundary is where two lattice points are
-    equally near (to a relative ``1e-9`` of the cell's size, ``_cells.TIE_TOL``).
+    equally near (to a relative ``1e-9`` of the cell's size).
 
     Examples
     --------
@@ -111,8 +113,8 @@ def in_guard_cell(s: Sensor, wx, wy, *, guard_cell: str = "parallelogram"):
     >>> bool(in_guard_cell(s45, 0.55, 0.0)), bool(in_guard_cell(s45, 0.55, 0.0, guard_cell="voronoi"))
     (False, True)
     """
-    if _cells.check_guard_cell(guard_cell) == "voronoi":
-        p, q, tied = _cells.nearest(_voronoi(s), wx, wy)
+    if check_guard_cell(guard_cell) == "voronoi":
+        p, q, tied = _nearest(_voronoi(s), wx, wy)
         return (p == 0) & (q == 0) & ~tied
     _, _, _, w1, w2 = _dots(s, wx, wy)
     return (np.abs(w1) < 0.5) & (np.abs(w2) < 0.5)
@@ -144,7 +146,7 @@ def guard_cell_vertices(s: Sensor, *, guard_cell: str = "parallelogram") -> np.n
     >>> guard_cell_vertices(s).shape, guard_cell_vertices(s, guard_cell="voronoi").shape
     ((4, 2), (6, 2))
     """
-    if _cells.check_guard_cell(guard_cell) == "voronoi":
+    if check_guard_cell(guard_cell) == "voronoi":
         return _voronoi(s).vertices.copy()
     w1, w2 = s.reciprocal_vectors
     v = 0.5 * np.array([-w1 - w2, w1 - w2, w1 + w2, -w1 + w2])
@@ -194,8 +196,8 @@ def fold(s: Sensor, wx, wy, *, guard_cell: str = "parallelogram"):
     """
     wx = np.asarray(wx, dtype=float)
     wy = np.asarray(wy, dtype=float)
-    if _cells.check_guard_cell(guard_cell) == "voronoi":
-        p, q, _ = _cells.nearest(_voronoi(s), wx, wy)
+    if check_guard_cell(guard_cell) == "voronoi":
+        p, q, _ = _nearest(_voronoi(s), wx, wy)
     else:
         _, _, _, u1, u2 = _dots(s, wx, wy)
         p = np.floor(u1 + 0.5)
@@ -234,7 +236,7 @@ def transfer(s: Sensor, wx, wy, *, guard: bool = True, guard_cell: str = "parall
     >>> complex(transfer(s, 0.0, 0.0))
     (1+0j)
     """
-    voronoi = _cells.check_guard_cell(guard_cell) == "voronoi"
+    voronoi = check_guard_cell(guard_cell) == "voronoi"
     wi, wj, wvt, w1, w2 = _dots(s, wx, wy)
     a, b = s.aperture_length, s.aperture_width
     wx = np.asarray(wx, dtype=float)
@@ -367,7 +369,7 @@ def mtf_polar(s: Sensor, w, phi, *, guard: bool = True, guard_cell: str = "paral
     >>> float(mtf_polar(s, 0.0, 30.0))
     1.0
     """
-    voronoi = _cells.check_guard_cell(guard_cell) == "voronoi"
+    voronoi = check_guard_cell(guard_cell) == "voronoi"
     w = np.asarray(w, dtype=float)
     la, lb, lvt, lc, lvT = direction_factors(s, phi)
     with np.errstate(invalid="ignore"):  # infinite frequencies: fixed below
@@ -415,9 +417,9 @@ def cutoff(s: Sensor, phi, *, guard_cell: str = "parallelogram"):
     >>> float(cutoff(s, 0.0)), float(cutoff(s, 90.0))
     (0.25, 0.25)
     """
-    if _cells.check_guard_cell(guard_cell) == "voronoi":
+    if check_guard_cell(guard_cell) == "voronoi":
         ang = np.radians(np.asarray(phi, dtype=float) + s.array_angle)
-        return _cells.cutoff(_voronoi(s), np.cos(ang), np.sin(ang))
+        return _cell_cutoff(_voronoi(s), np.cos(ang), np.sin(ang))
     _, _, _, lc, lvT = direction_factors(s, phi)
     with np.errstate(divide="ignore"):
         return np.minimum(0.5 / np.abs(lc), 0.5 / np.abs(lvT))
@@ -590,7 +592,7 @@ def equivalent_bandwidth(s: Sensor, phi, *, guard: bool = True, guard_cell: str 
     >>> round(float(equivalent_bandwidth(s, 0.0, guard=False)), 12)
     1.0
     """
-    _cells.check_guard_cell(guard_cell)
+    check_guard_cell(guard_cell)
     phi = np.asarray(phi, dtype=float)
     out = np.vectorize(lambda p: _ne_one(s, float(p), guard, guard_cell), otypes=[float])(phi)
     return out[()] if out.ndim == 0 else out
@@ -662,7 +664,7 @@ def mtf50(s: Sensor, phi, *, guard: bool = True, level: float = 0.5, guard_cell:
     """
     if not 0.0 < level < 1.0:
         raise ValueError(f"level must be in (0, 1), got {level!r}")
-    _cells.check_guard_cell(guard_cell)
+    check_guard_cell(guard_cell)
     phi = np.asarray(phi, dtype=float)
     out = np.vectorize(lambda p: _mtf50_one(s, float(p), guard, level, guard_cell), otypes=[float])(phi)
     return out[()] if out.ndim == 0 else out

@@ -1,7 +1,7 @@
 """The layers of STYLE.md sec. 1, checked on the source (ast, nothing imported).
 
 - nothing under pushbroom/ imports the command line (cli / pushbroom_cli);
-- the theory layer (sensor.py, theory.py) imports the standard library and
+- the theory layer (sensor.py, theory.py, _cells.py, bands.py) imports the standard library and
   numpy at module level only; scipy is allowed lazily inside a function of
   theory.py (mtf50's root finder), and sibling modules of the package lazily.
 """
@@ -59,7 +59,7 @@ def test_library_never_imports_the_command_line(path):
     assert not bad, f"{path.name} imports {bad}: the library must not depend on the CLI"
 
 
-@pytest.mark.parametrize("name", ["sensor.py", "theory.py", "_checks.py"])
+@pytest.mark.parametrize("name", ["sensor.py", "theory.py", "_checks.py", "_cells.py", "bands.py"])
 def test_theory_layer_depends_on_numpy_and_stdlib_only(name):
     allowed_top = set(sys.stdlib_module_names) | {"numpy", "__future__"}
     lazy_ok = {"scipy"} if name == "theory.py" else set()
@@ -67,7 +67,7 @@ def test_theory_layer_depends_on_numpy_and_stdlib_only(name):
         if rel:
             # sibling modules: the theory layer may build on sensor.py and the
             # shared argument checks at import time; anything else only lazily
-            assert not top or mod in ("sensor", "_checks"), f"{name} imports .{mod} at module level"
+            assert not top or mod in ("sensor", "_checks", "_cells", "theory"), f"{name} imports .{mod} at module level"
             continue
         if top:
             assert mod in allowed_top, f"{name} imports {mod} at module level"
