@@ -71,6 +71,11 @@ def register(sub) -> None:
     )
     p.add_argument("--no-guard", action="store_true", help="no guard filter: a real, aliasing sensor")
     p.add_argument(
+        "--guard-cell", default="parallelogram", metavar="CELL",
+        help="cell of the guard and recovery filters: parallelogram (default, the paper's) or voronoi "
+        "(the most compact cell, docs/theory.md sec. 9; not with --chunks)",
+    )
+    p.add_argument(
         "--charge-only", action="store_true",
         help="write the charge, positions and metadata but no restored image: faster (with --no-guard the "
         "aliased restored image is most of the cost)",
@@ -150,6 +155,8 @@ def _command(args: argparse.Namespace) -> str:
     for opt in ("detectors", "lines", "origin"):
         if getattr(args, opt) is not None:
             cmd += ["--" + opt, str(getattr(args, opt))]
+    if getattr(args, "guard_cell", "parallelogram") != "parallelogram":
+        cmd += ["--guard-cell", args.guard_cell]
     return shlex.join(cmd)
 
 
@@ -217,6 +224,10 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(_one_line(exc)) from None
     input_path = Path(args.input)
     radiometry = radiometry_from_args(args)
+    if args.guard_cell not in ("parallelogram", "voronoi"):
+        raise UserError(f"--guard-cell must be parallelogram or voronoi, got {args.guard_cell!r}")
+    if args.guard_cell != "parallelogram" and (args.chunks is not None or args.scheduler is not None):
+        raise UserError(f"--guard-cell {args.guard_cell} is for in-memory runs; --chunks uses the parallelogram cell")
     if args.chunks is not None or args.scheduler is not None:
         return _run_chunked(args, sensor, pixel_size=pixel_size, detectors=detectors, lines=lines,
                             origin=origin, radiometry=radiometry)
@@ -247,6 +258,8 @@ def run(args: argparse.Namespace) -> int:
         progress.stage("simulate")
         options = dict(pixel_size=pixel_size, guard=not args.no_guard, boundary=args.boundary,
                        detectors=detectors, lines=lines, origin=origin, restored=not args.charge_only)
+        if args.guard_cell != "parallelogram":
+            options["guard_cell"] = args.guard_cell
         try:
             result = _simulate(data, sensor, **options)
         except ValueError as exc:
@@ -512,6 +525,7 @@ def _metadata(args, sensor, result, image, channels, dropped, checksum, files, f
             "input's units ([0, 1] for integer files)."
         ),
         "guard": bool(getattr(result, "guard", not args.no_guard)),
+        "guard_cell": str(getattr(result, "guard_cell", "parallelogram")),
         "boundary": str(getattr(result, "boundary", args.boundary)),
         "restored": restored is not None,
         "format": fmt,

@@ -225,6 +225,11 @@ def transfer(s: Sensor, wx, wy, *, guard: bool = True, guard_cell: str = "parall
         ``exp(-i pi w.v tau) sinc(w.v tau) sinc(a w.i) sinc(b w.j)`` times the
         guard factor and any extra factors of ``s.factors``.
 
+    Raises
+    ------
+    ValueError
+        If `guard_cell` is not one of `GUARD_CELLS`.
+
     Notes
     -----
     The phase puts the response of the sample at ``r_mn`` at ``r_mn - v tau/2``
@@ -282,6 +287,11 @@ def mtf(s: Sensor, wx, wy, *, guard: bool = True, guard_cell: str = "parallelogr
     -------
     ndarray of float
         In [0, 1], the broadcast shape of `wx`, `wy`.
+
+    Raises
+    ------
+    ValueError
+        If `guard_cell` is not one of `GUARD_CELLS`.
 
     Notes
     -----
@@ -357,6 +367,11 @@ def mtf_polar(s: Sensor, w, phi, *, guard: bool = True, guard_cell: str = "paral
     ndarray of float
         In [0, 1], the broadcast shape of `w` and `phi`.
 
+    Raises
+    ------
+    ValueError
+        If `guard_cell` is not one of `GUARD_CELLS`.
+
     Notes
     -----
     The copy of the paper drops the ``c`` of ``rect(w c cos phi)``
@@ -402,6 +417,11 @@ def cutoff(s: Sensor, phi, *, guard_cell: str = "parallelogram"):
     ndarray of float
         Cycles per length unit, the shape of `phi`.
 
+    Raises
+    ------
+    ValueError
+        If `guard_cell` is not one of `GUARD_CELLS`.
+
     Notes
     -----
     ``w_cut(phi) = min(1/(2 c |cos phi|), 1/(2 v T |cos(phi - theta)|))``
@@ -440,6 +460,11 @@ def nyquist_mtf(s: Sensor, phi, *, guard_cell: str = "parallelogram"):
     -------
     ndarray of float
         The shape of `phi`.
+
+    Raises
+    ------
+    ValueError
+        If `guard_cell` is not one of `GUARD_CELLS`.
 
     Notes
     -----
@@ -575,6 +600,11 @@ def equivalent_bandwidth(s: Sensor, phi, *, guard: bool = True, guard_cell: str 
     ndarray of float
         Cycles per length unit, the shape of `phi` (a 0-d array for a scalar).
 
+    Raises
+    ------
+    ValueError
+        If `guard_cell` is not one of `GUARD_CELLS`.
+
     Notes
     -----
     With the guard filter the integral stops at the cutoff (eq. (26) for
@@ -708,8 +738,8 @@ def isotropy(s: Sensor, w: float, *, guard: bool = False, samples: int = 3600,
     Raises
     ------
     ValueError
-        If `w` is negative or not finite, or `samples` is not an integer of
-        at least 4.
+        If `w` is negative or not finite, `samples` is not an integer of
+        at least 4, or `guard_cell` is not one of `GUARD_CELLS`.
 
     Notes
     -----

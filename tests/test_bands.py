@@ -66,7 +66,8 @@ _GENERIC = [(60, 20, 2.7, 3.3), (75, 90, 2.7, 3.3), (120, 137, 3.3, 2.7), (90, 0
 @pytest.mark.parametrize("theta,alpha,pitch,spacing", _GENERIC)
 def test_each_band_is_the_direct_sum_of_its_own_sensor_at_its_offset(theta, alpha, pitch, spacing, boundary, guard):
     rng = np.random.default_rng(int(theta + alpha))
-    img = rng.normal(size=(26, 29, 3))
+    H, W = 21, 24
+    img = rng.normal(size=(H, W, 3))
     sensors = _bands(theta, alpha, pitch, spacing)
     r = simulate(img, sensors, guard=guard, boundary=boundary, band_offsets=OFFSETS)
     assert r.band_sensors == sensors and r.sensor == sensors[0]
@@ -77,13 +78,12 @@ def test_each_band_is_the_direct_sum_of_its_own_sensor_at_its_offset(theta, alph
         q = _series(c, wx, wy, r.positions + OFFSETS[k]).reshape(r.lines, r.detectors)
         assert _rel_rms(r.charge[:, :, k], q) < TOL64
         r0 = r.origin + OFFSETS[k]
-        if guard:
-            ref = _series(c, wx, wy, _grid(*ext.shape)).reshape(ext.shape)
-        else:
+        if not guard:
             fx, fy = theory.fold(s, wx, wy)
-            cf = c * np.exp(2j * np.pi * ((wx - fx) * r0[0] + (wy - fy) * r0[1]))
-            ref = _series(cf, fx, fy, _grid(*ext.shape)).reshape(ext.shape)
-        assert _rel_rms(r.restored[:, :, k], ref[:26, :29]) < TOL64
+            c = c * np.exp(2j * np.pi * ((wx - fx) * r0[0] + (wy - fy) * r0[1]))
+            wx, wy = fx, fy
+        ref = _series(c, wx, wy, _grid(H, W)).reshape(H, W)
+        assert _rel_rms(r.restored[:, :, k], ref) < TOL64
 
 
 def test_one_sensor_for_every_band_is_the_old_result_bit_for_bit():

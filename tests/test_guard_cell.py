@@ -356,3 +356,39 @@ def test_reconstruct_finite_block_is_the_direct_kernel_sum(theta, alpha):
         K = np.where(k2 > 0, K / (2j * np.pi * k2) * s.cell_area, 1.0).real
     ref = (K @ r.charge.ravel()).reshape(20, 22)
     assert_allclose(f, ref, atol=1e-9)
+
+
+# ---------------------------------------------------------------------------- command line
+
+@pytest.mark.parametrize("guard", [True, False])
+def test_cli_guard_cell_matches_the_library(tmp_path, guard):
+    import json
+
+    from pushbroom_cli.main import main
+
+    s = _sensor(45, 0, 2.7, 3.3)
+    sensor_file = tmp_path / "s.toml"
+    sensor_file.write_text(s.to_toml())
+    x = np.random.default_rng(5).normal(size=(40, 44))
+    np.save(tmp_path / "in.npy", x)
+    out = tmp_path / "out"
+    argv = ["simulate", str(tmp_path / "in.npy"), "-o", str(out), "--quiet", "--format", "npy", "--sensor",
+            str(sensor_file), "--guard-cell", "voronoi"] + ([] if guard else ["--no-guard"])
+    assert main(argv) == 0
+    r = simulate(x, s, guard=guard, guard_cell="voronoi")
+    assert np.array_equal(np.load(out / "charge.npy"), r.charge)
+    assert np.array_equal(np.load(out / "restored.npy"), r.restored)
+    meta = json.loads((out / "metadata.json").read_text())
+    assert meta["guard_cell"] == "voronoi" and "--guard-cell voronoi" in meta["command"]
+
+
+def test_cli_guard_cell_errors(tmp_path, capsys):
+    from pushbroom_cli.main import main
+
+    np.save(tmp_path / "in.npy", np.zeros((32, 32)))
+    base = ["simulate", str(tmp_path / "in.npy"), "-o", str(tmp_path / "out"), "--quiet"]
+    assert main(base + ["--guard-cell", "hexagon"]) == 2
+    assert "--guard-cell must be parallelogram or voronoi, got 'hexagon'" in capsys.readouterr().err
+    assert main(base + ["--guard-cell", "voronoi", "--chunks", "16"]) == 2
+    assert "--guard-cell voronoi is for in-memory runs" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
