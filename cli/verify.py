@@ -37,6 +37,9 @@ def register(sub) -> None:
     p.add_argument("--no-plots", action="store_true", help="with --report: tables only")
     p.add_argument("--overwrite", action="store_true", help="replace an existing report in DIR")
     p.add_argument("--json", action="store_true", help="print the table as JSON")
+    p.add_argument("--guard-cell", default="parallelogram", metavar="CELL",
+                   help="cell of the guard and recovery filters: parallelogram (default) or voronoi "
+                   "(docs/theory.md sec. 9)")
     p.set_defaults(func=run)
 
 
@@ -84,7 +87,10 @@ def run(args: argparse.Namespace) -> int:
             raise UserError(f"--pixel-size must be a positive number, got {args.pixel_size!r}") from None
     else:
         pixel_size = preset_pixel_size(args) or 1.0
-    rep = verify.run(sensor, directions=directions, size=size, sigma=sigma, pixel_size=pixel_size)
+    if args.guard_cell not in ("parallelogram", "voronoi"):
+        raise UserError(f"--guard-cell must be parallelogram or voronoi, got {args.guard_cell!r}")
+    rep = verify.run(sensor, directions=directions, size=size, sigma=sigma, pixel_size=pixel_size,
+                     guard_cell=args.guard_cell)
     if args.json:
         print(dump_json({"sensor": sensor.to_dict(), "passed": rep.passed, "size": rep.size,
                          "tail_fraction": rep.tail_fraction, "skipped": list(rep.skipped),

@@ -367,7 +367,7 @@ def _half_extent(pos, roi, nvec):
 
 def run(sensor: Sensor, *, directions=None, size=None, sigma: float = 1.0, pixel_size: float = 1.0,
         guards=(False, True), sources=("charge", "restored"), offset: float = 0.37,
-        tail_fraction: float = TAIL_FRACTION) -> VerifyReport:
+        tail_fraction: float = TAIL_FRACTION, guard_cell: str = "parallelogram") -> VerifyReport:
     """Image edges with `sensor` at a sweep of directions and compare with theory.
 
     Parameters
@@ -395,6 +395,10 @@ def run(sensor: Sensor, *, directions=None, size=None, sigma: float = 1.0, pixel
     tail_fraction : float, default `TAIL_FRACTION`
         Share of the theoretical line spread the window's flat part may leave
         out (`lsf_half_width`).
+    guard_cell : {"parallelogram", "voronoi"}, default "parallelogram"
+        The cell of the guard and recovery filters (docs/theory.md sec. 9),
+        in the simulation and in the theory it is compared with (the cutoff
+        ``w_cut(phi)`` is that cell's).
 
     Returns
     -------
@@ -403,7 +407,7 @@ def run(sensor: Sensor, *, directions=None, size=None, sigma: float = 1.0, pixel
     Raises
     ------
     ValueError
-        If `size` < 64, `sigma` or `pixel_size` is not positive,
+        If `size` < 64, `sigma` or `pixel_size` is not positive, `guard_cell` is unknown,
         `tail_fraction` is not in (0, 0.5), a direction
         is not finite, every direction given runs along a lattice row,
         `sources` names an unknown source, or the simulator
@@ -433,6 +437,9 @@ def run(sensor: Sensor, *, directions=None, size=None, sigma: float = 1.0, pixel
     from . import edge, targets
     from .simulator import simulate
 
+    from ._cells import check_guard_cell
+
+    check_guard_cell(guard_cell)
     if size is not None and not int(size) >= 64:
         raise ValueError(f"size must be at least 64 pixels, got {size!r}")
     sg = float(sigma)
@@ -473,9 +480,9 @@ def run(sensor: Sensor, *, directions=None, size=None, sigma: float = 1.0, pixel
         nang = phi + sensor.array_angle
         nvec = np.array([math.cos(math.radians(nang)), math.sin(math.radians(nang))])
         img = targets.edge(n, normal=nang, sigma=sg * p, offset=offset * p, pixel_size=p)
-        wc = float(theory.cutoff(sensor, phi))
+        wc = float(theory.cutoff(sensor, phi, guard_cell=guard_cell))
         for guard in guards:
-            sim = simulate(img, sensor, pixel_size=p, guard=bool(guard), restored=need_restored)
+            sim = simulate(img, sensor, pixel_size=p, guard=bool(guard), restored=need_restored, guard_cell=guard_cell)
             hi = GUARD_ON_BEYOND[1] if guard else GUARD_OFF_RANGE
             f = np.linspace(0.0, hi * wc, _FREQS)
             for src in sources:
@@ -498,7 +505,8 @@ def run(sensor: Sensor, *, directions=None, size=None, sigma: float = 1.0, pixel
                 window, taper = _window(widths[phi], half)
                 kw = {"positions": pos} if pos is not None else {"pixel_size": px}
                 m = edge.measure(data, roi=roi, frequencies=f, window=window, taper=taper, **kw)
-                truth = targets.edge_mtf(f, sigma=sg * p) * theory.mtf_polar(sensor, f, phi, guard=th_guard)
+                truth = targets.edge_mtf(f, sigma=sg * p) * theory.mtf_polar(sensor, f, phi, guard=th_guard,
+                                                                               guard_cell=guard_cell)
                 err = np.abs(m.mtf - truth)
                 if th_guard:
                     below = f <= GUARD_ON_BELOW * wc
@@ -511,7 +519,7 @@ def run(sensor: Sensor, *, directions=None, size=None, sigma: float = 1.0, pixel
                     mean_beyond = math.nan
                     ok = max_err <= MAX_ERROR
                 checked = True
-                tcut = float(targets.edge_mtf(wc, sigma=sg * p) * theory.nyquist_mtf(sensor, phi))
+                tcut = float(targets.edge_mtf(wc, sigma=sg * p) * theory.nyquist_mtf(sensor, phi, guard_cell=guard_cell))
                 results.append(
                     DirectionResult(
                         direction=float(phi),

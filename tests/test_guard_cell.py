@@ -392,3 +392,18 @@ def test_cli_guard_cell_errors(tmp_path, capsys):
     assert main(base + ["--guard-cell", "voronoi", "--chunks", "16"]) == 2
     assert "--guard-cell voronoi is for in-memory runs" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+def test_verify_passes_with_the_voronoi_cell():
+    """The slanted edge measures the Voronoi cell's transfer and cutoff (guard on and off, charge and restored)."""
+    from pushbroom import verify
+
+    s = Sensor.from_fill_factors(4.0, fill_factor=0.9, duty_cycle=0.8, line_spacing=3.3, scan_angle=50,
+                                 array_angle=15)
+    rep = verify.run(s, directions=[30.0, 110.0], size=256, guard_cell="voronoi")
+    assert rep.passed
+    for r in rep.results:
+        assert_allclose(r.cutoff, theory.cutoff(s, r.direction, guard_cell="voronoi"), rtol=1e-15)
+    assert any(abs(r.cutoff - float(theory.cutoff(s, r.direction))) > 1e-3 for r in rep.results)
+    with pytest.raises(ValueError, match="guard_cell must be one of"):
+        verify.run(s, directions=[30.0], size=128, guard_cell="square")
