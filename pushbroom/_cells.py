@@ -31,6 +31,9 @@ __all__ = ["GUARD_CELLS", "check_guard_cell", "voronoi", "nearest", "cutoff", "e
 #: The shapes of guard cell offered.
 GUARD_CELLS = ("parallelogram", "voronoi")
 
+#: Frequencies per block of `nearest` (its 3 x 3 candidate distances stay in cache).
+_CHUNK = 1 << 15
+
 #: Two squared distances to lattice points within this fraction of the
 #: shortest reduced vector's squared length count as a tie (a frequency on the
 #: Voronoi cell's boundary): well above the rounding of a squared distance,
@@ -128,49 +131,69 @@ def nearest(cell: Voronoi, wx, wy):
 
     Notes
     -----
-    For a reduced basis the nearest point is a corner of the cell
-    ``floor(t) + [0, 1]^2`` (``t`` the coordinates in that basis); the 3 x 3
-    points around ``round(t)`` include those four.
+    With ``t`` the coordinates of w in the reduced basis ``b1, b2`` and
+    ``(i0, j0)`` their rounding, the residual ``r = w - i0 b1 - j0 b2`` lies
+    in the reduced parallelogram, and for a reduced basis the nearest point
+    is a corner of the cell ``floor(t) + [0, 1]^2``; the 3 x 3 points
+    ``(i0 + di, j0 + dj)`` include those four.  Their squared distances
+    differ from ``|r|^2`` by ``|di b1 + dj b2|^2 - 2 di r.b1 - 2 dj r.b2``,
+    which is what is compared (two arrays, ``r.b1`` and ``r.b2``, from the
+    fractional coordinates), so the comparison is the same for every
+    translate of w up to the rounding of ``t``.
     """
-    wx = np.asarray(wx, dtype=float)
-    wy = np.asarray(wy, dtype=float)
+    wx, wy = np.broadcast_arrays(np.asarray(wx, dtype=float), np.asarray(wy, dtype=float))
+    shape = wx.shape
+    wx, wy = wx.ravel(), wy.ravel()
     w1, w2 = cell.w1, cell.w2
-    B = np.column_stack([cell.reduced[0, 0] * w1 + cell.reduced[0, 1] * w2,
-                         cell.reduced[1, 0] * w1 + cell.reduced[1, 1] * w2])
-    Binv = np.linalg.inv(B)
-    with np.errstate(invalid="ignore"):
-        i0 = np.floor(Binv[0, 0] * wx + Binv[0, 1] * wy + 0.5)
-        j0 = np.floor(Binv[1, 0] * wx + Binv[1, 1] * wy + 0.5)
-    (a1, a2), (b1, b2) = cell.reduced.tolist()
-    offsets = [(di, dj) for di in (-1, 0, 1) for dj in (-1, 0, 1)]
-
-    def candidate(di, dj):
-        i = i0 + di
-        j = j0 + dj
-        p = i * a1 + j * b1
-        q = i * a2 + j * b2
+    (a1, a2), (c1, c2) = cell.reduced.tolist()
+    b1 = a1 * w1 + a2 * w2
+    b2 = c1 * w1 + c2 * w2
+    Binv = np.linalg.inv(np.column_stack([b1, b2]))
+    g11, g12, g22 = float(b1 @ b1), float(b1 @ b2), float(b2 @ b2)
+    # the candidates in the tie rule's order: largest p first, then largest q
+    offsets = sorted(((di, dj) for di in (-1, 0, 1) for dj in (-1, 0, 1)),
+                     key=lambda o: (-(o[0] * a1 + o[1] * c1), -(o[0] * a2 + o[1] * c2)))
+    DI = np.array([o[0] for o in offsets], dtype=float)
+    DJ = np.array([o[1] for o in offsets], dtype=float)
+    const = DI * DI * g11 + 2 * DI * DJ * g12 + DJ * DJ * g22
+    tol = TIE_TOL * g11
+    p_out = np.empty(wx.size)
+    q_out = np.empty(wx.size)
+    tied = np.empty(wx.size, bool)
+    E = None
+    for k0 in range(0, wx.size, _CHUNK):
+        k1 = min(wx.size, k0 + _CHUNK)
+        x, y = wx[k0:k1], wy[k0:k1]
         with np.errstate(invalid="ignore"):
-            dx = wx - p * w1[0] - q * w2[0]
-            dy = wy - p * w1[1] - q * w2[1]
-        return p, q, dx * dx + dy * dy
-
-    dmin = None
-    for di, dj in offsets:
-        d = candidate(di, dj)[2]
-        dmin = d if dmin is None else np.fmin(dmin, d)
-    tol = TIE_TOL * float(B[:, 0] @ B[:, 0])
-    lim = dmin + tol
-    best_p = np.zeros(np.shape(dmin))
-    best_q = np.zeros(np.shape(dmin))
-    count = np.zeros(np.shape(dmin), np.int64)
-    for di, dj in offsets:
-        p, q, d = candidate(di, dj)
-        ok = d <= lim
-        better = ok & ((count == 0) | (p > best_p) | ((p == best_p) & (q > best_q)))
-        best_p = np.where(better, p, best_p)
-        best_q = np.where(better, q, best_q)
-        count += ok
-    return best_p, best_q, count > 1
+            t1 = Binv[0, 0] * x + Binv[0, 1] * y
+            t2 = Binv[1, 0] * x + Binv[1, 1] * y
+            i0 = np.floor(t1 + 0.5)
+            j0 = np.floor(t2 + 0.5)
+            t1 -= i0
+            t2 -= j0
+        rb1 = t1 * (-2.0 * g11) + t2 * (-2.0 * g12)      # -2 r.b1
+        rb2 = t1 * (-2.0 * g12) + t2 * (-2.0 * g22)      # -2 r.b2
+        if E is None or E.shape[1] != k1 - k0:
+            E = np.empty((len(offsets), k1 - k0))
+        for n, (di, dj) in enumerate(offsets):
+            e = E[n]
+            if di:
+                np.multiply(rb1, di, out=e)
+                e += const[n]
+            else:
+                e.fill(const[n])
+            if dj:
+                e += dj * rb2 if dj != 1 else rb2
+        lim = E.min(axis=0)
+        lim += tol
+        ok = E <= lim
+        first = ok.argmax(axis=0)
+        tied[k0:k1] = np.count_nonzero(ok, axis=0) > 1
+        i = i0 + DI[first]
+        j = j0 + DJ[first]
+        p_out[k0:k1] = i * a1 + j * c1
+        q_out[k0:k1] = i * a2 + j * c2
+    return p_out.reshape(shape), q_out.reshape(shape), tied.reshape(shape)
 
 
 def cutoff(cell: Voronoi, ux, uy):
