@@ -26,6 +26,11 @@ def register(sub) -> None:
     )
     p.add_argument("--no-guard", action="store_true", help="MTF50 and N_e without the guard filter")
     p.add_argument(
+        "--guard-cell", default="parallelogram", metavar="CELL",
+        help="the guard cell whose edge is the cutoff: parallelogram (default, the paper's) or voronoi "
+        "(docs/theory.md sec. 9)",
+    )
+    p.add_argument(
         "--json", action="store_true",
         help="print JSON instead of a table (mtf50 is null where the MTF never falls to 0.5)",
     )
@@ -43,17 +48,18 @@ def _directions(text: str) -> np.ndarray:
     return phi
 
 
-def summary(sensor, phi, *, guard: bool = True) -> list[dict]:
+def summary(sensor, phi, *, guard: bool = True, guard_cell: str = "parallelogram") -> list[dict]:
     """One row per direction: the figures `pushbroom mtf` prints."""
     rows = []
+    kw = {} if guard_cell == "parallelogram" else {"guard_cell": guard_cell}
     for p in phi:
         rows.append(
             {
                 "direction_deg": float(p),
-                "cutoff": float(theory.cutoff(sensor, p)),
-                "mtf_at_cutoff": float(theory.nyquist_mtf(sensor, p)),
-                "mtf50": float(theory.mtf50(sensor, p, guard=guard)),
-                "equivalent_bandwidth": float(theory.equivalent_bandwidth(sensor, p, guard=guard)),
+                "cutoff": float(theory.cutoff(sensor, p, **kw)),
+                "mtf_at_cutoff": float(theory.nyquist_mtf(sensor, p, **kw)),
+                "mtf50": float(theory.mtf50(sensor, p, guard=guard, **kw)),
+                "equivalent_bandwidth": float(theory.equivalent_bandwidth(sensor, p, guard=guard, **kw)),
             }
         )
     return rows
@@ -70,22 +76,27 @@ def run(args: argparse.Namespace) -> int:
             raise UserError(f"--plot must end in .png, .pdf or .svg, got {args.plot!r}")
         if not Path(args.plot).parent.is_dir():
             raise UserError(f"--plot folder {str(Path(args.plot).parent)!r} does not exist")
+    if args.guard_cell not in theory.GUARD_CELLS:
+        raise UserError(f"--guard-cell must be parallelogram or voronoi, got {args.guard_cell!r}")
     sensor = sensor_from_args(args, default=default_sensor_path())
     guard = not args.no_guard
-    rows = summary(sensor, phi, guard=guard)
+    cell = args.guard_cell
+    rows = summary(sensor, phi, guard=guard, guard_cell=cell)
+    nyq_across = float(theory.nyquist_mtf(sensor, 0.0, guard_cell=cell))
+    nyq_along = float(theory.nyquist_mtf(sensor, 90.0, guard_cell=cell))
     if args.json:
-        nyq = {"across_track": float(theory.nyquist_mtf(sensor, 0.0)),
-               "along_track": float(theory.nyquist_mtf(sensor, 90.0))}
+        nyq = {"across_track": nyq_across, "along_track": nyq_along}
         # strict JSON (RFC 8259) has no NaN: "never falls to 0.5" is null
         rows = [{k: (None if isinstance(x, float) and math.isnan(x) else x) for k, x in r.items()} for r in rows]
-        print(dump_json({"sensor": sensor.to_dict(), "guard": guard, "mtf_at_nyquist": nyq,
+        print(dump_json({"sensor": sensor.to_dict(), "guard": guard, "guard_cell": cell, "mtf_at_nyquist": nyq,
                          "directions": rows}), end="")
     else:
         print(f"sensor: {sensor.to_dict()}")
-        print(f"guard filter: {'on' if guard else 'off'}   (frequencies in cycles per length unit)")
+        cell_text = "" if cell == "parallelogram" else f", {cell} cell"
+        print(f"guard filter: {'on' if guard else 'off'}{cell_text}   (frequencies in cycles per length unit)")
         print(
-            f"MTF at Nyquist: across-track {float(theory.nyquist_mtf(sensor, 0.0)):.4f}, "
-            f"along-track {float(theory.nyquist_mtf(sensor, 90.0)):.4f}   (phi = 0 and 90 deg from the array)"
+            f"MTF at Nyquist: across-track {nyq_across:.4f}, "
+            f"along-track {nyq_along:.4f}   (phi = 0 and 90 deg from the array)"
         )
         print(" phi(deg)   cutoff  MTF@cut    MTF50      N_e")
         for r in rows:

@@ -191,8 +191,9 @@ def nearest(cell: Voronoi, wx, wy):
         tied[k0:k1] = np.count_nonzero(ok, axis=0) > 1
         i = i0 + DI[first]
         j = j0 + DJ[first]
-        p_out[k0:k1] = i * a1 + j * c1
-        q_out[k0:k1] = i * a2 + j * c2
+        with np.errstate(invalid="ignore"):      # an infinite frequency: nan, no warning
+            p_out[k0:k1] = i * a1 + j * c1
+            q_out[k0:k1] = i * a2 + j * c2
     return p_out.reshape(shape), q_out.reshape(shape), tied.reshape(shape)
 
 

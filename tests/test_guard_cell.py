@@ -407,3 +407,40 @@ def test_verify_passes_with_the_voronoi_cell():
     assert any(abs(r.cutoff - float(theory.cutoff(s, r.direction))) > 1e-3 for r in rep.results)
     with pytest.raises(ValueError, match="guard_cell must be one of"):
         verify.run(s, directions=[30.0], size=128, guard_cell="square")
+
+
+def test_cli_mtf_guard_cell(capsys):
+    import json
+
+    from pushbroom_cli.main import main
+
+    assert main(["mtf", "--preset", "fig7", "--guard-cell", "voronoi", "--json", "--directions", "0,90"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    s = Sensor(1, 1, 1, 1, 1, 1, scan_angle=45.0)
+    assert out["guard_cell"] == "voronoi"
+    assert_allclose([r["cutoff"] for r in out["directions"]], theory.cutoff(s, [0.0, 90.0], guard_cell="voronoi"),
+                    rtol=1e-15)
+    assert_allclose(out["mtf_at_nyquist"]["along_track"], theory.nyquist_mtf(s, 90.0, guard_cell="voronoi"))
+    assert main(["mtf", "--preset", "fig7", "--guard-cell", "voronoi"]) == 0
+    assert "guard filter: on, voronoi cell" in capsys.readouterr().out
+    assert main(["mtf", "--preset", "fig7", "--guard-cell", "round"]) == 2
+    assert "--guard-cell must be parallelogram or voronoi, got 'round'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("call,match", [
+    (lambda: reconstruct(np.ones((3, 3, 2)), np.stack(np.meshgrid(range(3), range(3)), -1) * 1.0, (4, 4),
+                         band_offsets=[(0, 0)]), r"band_offsets must be a \(2, 2\) array"),
+    (lambda: reconstruct(np.ones((3, 3)), np.stack(np.meshgrid(range(3), range(3)), -1) * 1.0, (4, 4),
+                         band_offsets=[(0, 0)]), "band_offsets needs an \\(H, W, bands\\) image"),
+])
+def test_reconstruct_band_offsets_errors(call, match):
+    with pytest.raises(ValueError, match=match):
+        call()
+
+
+def test_fold_of_nan_and_inf_is_nan_and_outside():
+    s = _sensor(60, 20)
+    fx, fy = theory.fold(s, np.array([np.nan, np.inf, 0.01]), np.array([0.0, 0.0, 0.02]), guard_cell="voronoi")
+    assert np.isnan(fx[:2]).all() and np.isnan(fy[:2]).all()
+    assert_allclose([fx[2], fy[2]], [0.01, 0.02], rtol=1e-15)
+    assert not theory.in_guard_cell(s, np.nan, 0.0, guard_cell="voronoi")
