@@ -229,11 +229,12 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
     nA = coef.n_lines
     nB = coef.box.ny if A == 0 else coef.box.nx
     layout = _Layout(coef.box.ky0, coef.box.ny, coef.box.kx0, coef.box.nx, coef.period, coef.p)
-    fold = AliasFold(layout, sensor, origin=r0, out_shape=(H, W), dtype=cdt, axis=A) if restored else None
+    voronoi = restored and guard_cell == "voronoi"
+    fold = AliasFold(layout, sensor, origin=r0, out_shape=(H, W), dtype=cdt, axis=A) if restored and not voronoi \
+        else None
     # a rotated array: the zones' modulations along A are many, and finufft
     # type 1 from the whole spectrum is faster (docs/simulator.md)
-    voronoi = restored and guard_cell == "voronoi"
-    whole = np.empty((coef.box.ny, coef.box.nx), cdt) if fold is not None and (fold.lowrank or voronoi) else None
+    whole = np.empty((coef.box.ny, coef.box.nx), cdt) if (fold is not None and fold.lowrank) or voronoi else None
     if whole is not None:
         fold = None
     if aligned is not None:
