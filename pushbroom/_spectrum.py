@@ -320,7 +320,8 @@ def guard_box(sensor: Sensor, period_shape, pixel_size: float, guard_cell: str =
     return IndexBox(-ky, 2 * ky + 1, 0, kx + 1)
 
 
-def apply_transfer(spec: HalfSpectrum, sensor: Sensor, *, guard: bool, guard_cell: str = "parallelogram") -> HalfSpectrum:
+def apply_transfer(spec: HalfSpectrum, sensor: Sensor, *, guard: bool,
+                   guard_cell: str = "parallelogram") -> HalfSpectrum:
     """Multiply the coefficients in place by ``theory.transfer(sensor, w, guard=guard, guard_cell=guard_cell)``.
 
     Returns `spec` itself.  H is applied in row blocks (bounded memory) as
