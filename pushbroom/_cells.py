@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["GUARD_CELLS", "check_guard_cell", "voronoi", "nearest", "cutoff", "extent", "kernel"]
+__all__ = ["GUARD_CELLS", "check_guard_cell", "voronoi", "nearest", "inside", "cutoff", "extent", "kernel"]
 
 #: The shapes of guard cell offered.
 GUARD_CELLS = ("parallelogram", "voronoi")
@@ -195,6 +195,28 @@ def nearest(cell: Voronoi, wx, wy):
             p_out[k0:k1] = i * a1 + j * c1
             q_out[k0:k1] = i * a2 + j * c2
     return p_out.reshape(shape), q_out.reshape(shape), tied.reshape(shape)
+
+
+def inside(cell: Voronoi, wx, wy):
+    """True where w is inside the open cell: ``2 |w.g| < |g|^2 - tol`` for the relevant ``g``.
+
+    The same boundary as `nearest`'s ties (two squared distances within
+    ``tol = TIE_TOL |b1|^2``): w is inside exactly when the origin is its
+    nearest lattice point and no other is as near.  Three linear forms
+    (one per pair ``+-g``), so it broadcasts: a row of ``wx`` and a column of
+    ``wy`` give the grid without forming it first.
+    """
+    wx = np.asarray(wx, dtype=float)
+    wy = np.asarray(wy, dtype=float)
+    b1 = cell.reduced[0, 0] * cell.w1 + cell.reduced[0, 1] * cell.w2
+    tol = TIE_TOL * float(b1 @ b1)
+    out = None
+    with np.errstate(invalid="ignore"):
+        for g in cell.relevant[:3]:          # the other three are their negatives
+            u = np.abs(wx * (2.0 * g[0]) + wy * (2.0 * g[1]))
+            ok = u < float(g @ g) - tol
+            out = ok if out is None else out & ok
+    return out
 
 
 def cutoff(cell: Voronoi, ux, uy):

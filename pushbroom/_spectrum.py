@@ -386,9 +386,8 @@ def _transfer_factors(sensor: Sensor, wy, wx, *, guard: bool, dtype, guard_cell:
             amp = amp * f
     out.append(amp)
     if guard and guard_cell == "voronoi":
-        gx, gy = np.broadcast_arrays(wx[None, :], wy[:, None])
-        p, q, tied = _cells.nearest(_cells.voronoi(*sensor.reciprocal_vectors), gx, gy)
-        out.append(((p == 0) & (q == 0) & ~tied).astype(rdt))
+        cell = _cells.voronoi(*sensor.reciprocal_vectors)
+        out.append(_cells.inside(cell, wx[None, :], wy[:, None]).astype(rdt))
     elif guard:
         r1, r2 = sensor.lattice_vectors
         gx, gy = wx[None, :], wy[:, None]

@@ -502,9 +502,7 @@ def _reconstruct_periodic(q, r0, r1, r2, H, W, p, guard_cell="parallelogram"):
     u2 = wx * r2[0] + wy * r2[1]
     if guard_cell == "voronoi":
         w1, w2 = np.linalg.inv(R)
-        gx, gy = np.broadcast_arrays(wx, wy)
-        pp, qq, tied = _cells.nearest(_cells.voronoi(w1, w2), gx, gy)
-        inside = (pp == 0) & (qq == 0) & ~tied
+        inside = np.broadcast_to(_cells.inside(_cells.voronoi(w1, w2), wx, wy), u1.shape)
     else:
         inside = (np.abs(u1) < 0.5 - 1e-12) & (np.abs(u2) < 0.5 - 1e-12)
     iy, ix = np.nonzero(inside)

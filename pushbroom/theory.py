@@ -15,6 +15,7 @@ import numpy as np
 
 from ._cells import GUARD_CELLS, check_guard_cell
 from ._cells import cutoff as _cell_cutoff
+from ._cells import inside as _inside
 from ._cells import nearest as _nearest
 from ._cells import voronoi as _voronoi_cell
 from .sensor import Sensor
@@ -114,8 +115,7 @@ def in_guard_cell(s: Sensor, wx, wy, *, guard_cell: str = "parallelogram"):
     (False, True)
     """
     if check_guard_cell(guard_cell) == "voronoi":
-        p, q, tied = _nearest(_voronoi(s), wx, wy)
-        return (p == 0) & (q == 0) & ~tied
+        return _inside(_voronoi(s), wx, wy)
     _, _, _, w1, w2 = _dots(s, wx, wy)
     return (np.abs(w1) < 0.5) & (np.abs(w2) < 0.5)
 

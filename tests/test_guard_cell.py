@@ -444,3 +444,21 @@ def test_fold_of_nan_and_inf_is_nan_and_outside():
     assert np.isnan(fx[:2]).all() and np.isnan(fy[:2]).all()
     assert_allclose([fx[2], fy[2]], [0.01, 0.02], rtol=1e-15)
     assert not theory.in_guard_cell(s, np.nan, 0.0, guard_cell="voronoi")
+
+
+@pytest.mark.parametrize("theta,alpha,pitch,spacing", [(45, 0, 1.0, 1.0 / math.sqrt(2)), (60, 20, 2.7, 3.3),
+                                                       (25, 290, 3.3, 2.7), (90, 0, 3.1, 2.3)])
+def test_open_cell_test_agrees_with_the_nearest_point(theta, alpha, pitch, spacing):
+    """`in_guard_cell` (three half-plane pairs) holds exactly the points whose only nearest point is w_00."""
+    s = _sensor(theta, alpha, pitch, spacing)
+    cell = _cells.voronoi(*s.reciprocal_vectors)
+    rng = np.random.default_rng(2)
+    ext = max(_cells.extent(cell))
+    wx, wy = rng.uniform(-2 * ext, 2 * ext, (2, 50000))
+    # and points on the corners and edge midpoints, exactly on the boundary
+    v = cell.vertices
+    wx = np.r_[wx, v[:, 0], 0.5 * (v[:, 0] + np.roll(v[:, 0], -1))]
+    wy = np.r_[wy, v[:, 1], 0.5 * (v[:, 1] + np.roll(v[:, 1], -1))]
+    p, q, tied = _cells.nearest(cell, wx, wy)
+    assert np.array_equal(theory.in_guard_cell(s, wx, wy, guard_cell="voronoi"), (p == 0) & (q == 0) & ~tied)
+    assert not theory.in_guard_cell(s, wx[-12:], wy[-12:], guard_cell="voronoi").any()
