@@ -29,9 +29,12 @@ faster there than the zone fold's low-rank expansion (docs/simulator.md).
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import scipy.fft as sfft
 
+from . import theory
 from ._folding import AliasFold, _folded_nufft, _Layout, fold_axis
 from ._sampling import StreamedSampler, czt, sample_series
 from ._spread_fold import SpreadFold
@@ -180,7 +183,7 @@ class _Coefficients:
 
 
 def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, lines: int, detectors: int,
-        restored: bool = True):
+        restored: bool = True, guard_cell: str = "parallelogram"):
     """Guard-off charge (and restored image) of one band.
 
     Parameters
@@ -195,6 +198,10 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
         The block of lattice points ``r0 + m r1 + n r2``.
     restored : bool, default True
         Also compute the aliased restored image.
+    guard_cell : {"parallelogram", "voronoi"}, default "parallelogram"
+        The cell the restored image folds every alias into; the charge does
+        not depend on it.  The Voronoi cell takes the finufft path from the
+        whole spectrum (the zone fold `AliasFold` is the parallelogram's).
 
     Returns
     -------
@@ -223,11 +230,16 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
     nA = coef.n_lines
     nB = coef.box.ny if A == 0 else coef.box.nx
     layout = _Layout(coef.box.ky0, coef.box.ny, coef.box.kx0, coef.box.nx, coef.period, coef.p)
-    fold = AliasFold(layout, sensor, origin=r0, out_shape=(H, W), dtype=cdt, axis=A) if restored else None
+    voronoi = restored and guard_cell == "voronoi"
+    fold = AliasFold(layout, sensor, origin=r0, out_shape=(H, W), dtype=cdt, axis=A) if restored and not voronoi \
+        else None
     # a rotated array: the zones' modulations along A are many, and finufft
     # type 1 from the whole spectrum is faster (docs/simulator.md)
     whole = None
-    if fold is not None and fold.lowrank:
+    if voronoi:                     # a hexagonal cell: finufft type 1 with its own fold
+        whole = np.empty((coef.box.ny, coef.box.nx), cdt)
+        fold = None
+    elif fold is not None and fold.lowrank:
         if cdt == np.complex64:     # float32: zone-wise spreading (docs/simulator.md)
             fold = SpreadFold(layout, sensor, origin=r0, out_shape=(H, W), dtype=cdt, axis=A)
         else:                       # float64: finufft type 1 from the whole spectrum at 1e-12
@@ -267,7 +279,8 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
         spec = HalfSpectrum(whole, coef.box.ky0, coef.box.kx0, coef.period, coef.p)
         if aligned is None:
             q = sample_series(spec, origin=r0, r1=r1, r2=r2, lines=lines, detectors=detectors, method="nufft")
-        rest = _folded_nufft(spec, sensor, r0, (H, W))
+        fold_fn = functools.partial(theory.fold, guard_cell="voronoi") if voronoi else None
+        rest = _folded_nufft(spec, sensor, r0, (H, W), fold=fold_fn)
         del spec, whole
     elif fold is not None:
         rest = fold.result()

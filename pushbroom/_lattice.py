@@ -81,6 +81,16 @@ class SimulationResult:
         The input's transform ``(a, b, c, d, e, f)`` (GDAL corner
         convention, `pushbroom.geo`), when `simulate` was given a
         DataArray with coordinates; else None.
+    guard_cell : str
+        The cell of the guard and recovery filters, ``"parallelogram"`` or
+        ``"voronoi"`` (docs/theory.md sec. 9).
+    band_sensors : tuple of Sensor or None
+        With one sensor per band (`pushbroom.bands`): each band's sensor
+        (`sensor` is then the first); None otherwise.
+    band_offsets : (bands, 2) ndarray or None
+        The bands' registration offsets ``delta_k``: band k's sample
+        ``(n, m)`` sits at ``positions[n, m] + delta_k``; None when none were
+        given (every band at `positions`).
     """
 
     charge: np.ndarray
@@ -95,6 +105,9 @@ class SimulationResult:
     detectors: int
     lattice_vectors: np.ndarray
     period_shape: tuple
+    guard_cell: str = "parallelogram"
+    band_sensors: tuple | None = None
+    band_offsets: np.ndarray | None = None
     crs: str | None = None
     transform: tuple | None = None
 
@@ -137,18 +150,19 @@ def _check_origin(origin):
     return r0
 
 
-def max_pixel_size(sensor: Sensor) -> float:
+def max_pixel_size(sensor: Sensor, guard_cell: str = "parallelogram") -> float:
     """Largest input pixel size whose Nyquist square contains the open guard cell.
 
     ``0.5 / max(|wx|, |wy|)`` over the cell's corners (eq. (13), docs/theory.md), in
-    the sensor's length unit.
+    the sensor's length unit; `guard_cell` ``"parallelogram"`` (default) or
+    ``"voronoi"`` (docs/theory.md sec. 9).
 
     Examples
     --------
     >>> max_pixel_size(Sensor(4.0, 4.0, 4.0, 1.0, 4.0, 4.0))   # pitch 4, vT 4
     4.0
     """
-    ex, ey = guard_extent(sensor)
+    ex, ey = guard_extent(sensor, guard_cell)
     return 0.5 / max(ex, ey)
 
 
@@ -165,14 +179,14 @@ def _check_flag(name, value) -> bool:
     return bool(value)
 
 
-def _check_fine_enough(sensor: Sensor, p: float, pixel_size) -> None:
+def _check_fine_enough(sensor: Sensor, p: float, pixel_size, guard_cell: str = "parallelogram") -> None:
     """The open guard cell must lie inside the input's Nyquist square (`max_pixel_size`).
 
     `p` is the checked pixel size, `pixel_size` the value as given (for the message).
     """
-    pmax = max_pixel_size(sensor)
+    pmax = max_pixel_size(sensor, guard_cell)
     if p > pmax * (1 + 1e-12):
-        ex, ey = guard_extent(sensor)
+        ex, ey = guard_extent(sensor, guard_cell)
         raise ValueError(
             f"pixel_size {pixel_size!r} is too coarse for this sensor: its guard cell reaches "
             f"{max(ex, ey):.6g} cycles per unit, beyond the input's Nyquist frequency {0.5 / p:.6g}; "
@@ -240,7 +254,8 @@ def _max_counts(cons, lines, detectors):
     return best
 
 
-def default_block(sensor: Sensor, shape, *, pixel_size: float = 1.0, lines=None, detectors=None, origin=None) -> LatticeBlock:
+def default_block(sensor: Sensor, shape, *, pixel_size: float = 1.0, lines=None, detectors=None, origin=None,
+                  offsets=None) -> LatticeBlock:
     """The block of lattice points `simulate` uses when some of its size or origin is not given.
 
     Parameters
@@ -255,6 +270,10 @@ def default_block(sensor: Sensor, shape, *, pixel_size: float = 1.0, lines=None,
         Fixed sizes; the missing ones are made as large as fits.
     origin : (2,) array_like, optional
         Fixed ``r0``; otherwise the block is centred in the frame.
+    offsets : (K, 2) array_like, optional
+        Shifts of copies of the block (the bands' registration offsets,
+        `pushbroom.bands`): all the shifted blocks must fit, and their union
+        is what is centred.
 
     Returns
     -------
@@ -281,17 +300,22 @@ def default_block(sensor: Sensor, shape, *, pixel_size: float = 1.0, lines=None,
     r1, r2 = sensor.lattice_vectors
     L = np.array([(W - 1) * p, (H - 1) * p])
     slack = _FIT_TOL * max(L.max(), np.abs(r1).max(), np.abs(r2).max())
+    if offsets is None:
+        dlo = dhi = np.zeros(2)
+    else:
+        off = np.asarray(offsets, dtype=float).reshape(-1, 2)
+        dlo, dhi = off.min(axis=0), off.max(axis=0)
     if origin is None:
-        cons = [(abs(r1[d]), abs(r2[d]), L[d] + slack) for d in range(2)]
+        cons = [(abs(r1[d]), abs(r2[d]), L[d] - (dhi[d] - dlo[d]) + slack) for d in range(2)]
     else:
         cons = []
         for d in range(2):
-            cons.append((max(r1[d], 0.0), max(r2[d], 0.0), L[d] - origin[d] + slack))
-            cons.append((max(-r1[d], 0.0), max(-r2[d], 0.0), origin[d] + slack))
+            cons.append((max(r1[d], 0.0), max(r2[d], 0.0), L[d] - origin[d] - dhi[d] + slack))
+            cons.append((max(-r1[d], 0.0), max(-r2[d], 0.0), origin[d] + dlo[d] + slack))
     M, N = _max_counts(cons, lines, detectors)
     if origin is None:
         lo, hi = _extent(r1, r2, max(M, 1), max(N, 1))
-        r0 = (L - (hi - lo)) / 2 - lo
+        r0 = (L - (hi - lo) - (dhi - dlo)) / 2 - lo - dlo
     else:
         r0 = np.asarray(origin, dtype=float)
     return LatticeBlock(np.asarray(r0, dtype=float), int(N), int(M))

@@ -17,7 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import _fourier, _guard_off, _memory
+from . import _cells, _fourier, _guard_off, _memory
+from .bands import check_band_offsets, check_bands
 from ._fourier import IndexBox
 
 # the block, the result type and the checks shared with pushbroom.scale,
@@ -117,6 +118,8 @@ def simulate(
     lines: int | None = None,
     origin=None,
     restored: bool = True,
+    guard_cell: str = "parallelogram",
+    band_offsets=None,
 ) -> SimulationResult:
     """Image `image` with the pushbroom `sensor`: charge at the lattice, restored image.
 
@@ -134,8 +137,12 @@ def simulate(
         An `xarray.DataArray` (dims ``y, x[, band]``) gives its pixel size,
         transform and CRS from its coordinates (`pushbroom.xarray_io`), and
         is simulated out of core when it is dask-backed.
-    sensor : Sensor
-        Lengths in the unit of `pixel_size`.
+    sensor : Sensor or sequence of Sensor
+        Lengths in the unit of `pixel_size`.  For an ``(H, W, bands)`` image,
+        one sensor per band may be given (`pushbroom.bands`): each with its
+        own factors (diffraction at its wavelength), photosite size and
+        integration time, all on one sampling lattice (same pitch, line
+        period, scan speed and angles).
     pixel_size : float, optional
         ``p``: length of one input pixel in the sensor's length unit; default
         1, or a DataArray's coordinate spacing.
@@ -158,6 +165,18 @@ def simulate(
         ``restored=False``: charge and positions only, faster (the guard-off
         aliased restored image is most of the cost); the result's
         ``restored`` is then None.
+    guard_cell : {"parallelogram", "voronoi"}, default "parallelogram"
+        The cell of the guard and recovery filters (docs/theory.md sec. 9):
+        the paper's parallelogram ``|w.r1| < 1/2, |w.r2| < 1/2`` or the
+        Voronoi cell of the reciprocal lattice.  With the guard, G is the
+        cell's indicator; without it, the restored image folds every alias
+        into the cell (`theory.fold`).  The charge without the guard does
+        not depend on it.  In-memory input only.
+    band_offsets : (bands, 2) array_like, optional
+        Each band's registration offset ``delta_k`` (x, y, length unit): band
+        k is sampled at ``r_mn + delta_k``.  ``positions`` stay the nominal
+        ``r_mn``; the default block is sized so that every band's block fits.
+        In-memory input only.
 
     Returns
     -------
@@ -173,7 +192,11 @@ def simulate(
         positive and finite or the input is too coarse (the guard cell must
         lie inside the input's Nyquist square; the message gives the largest
         pixel size that would do); if `boundary`, `guard` or `restored` is
-        invalid; if `detectors`/`lines` are not integers >= 2 or `origin` is
+        invalid; if `guard_cell` is not "parallelogram" or "voronoi", or is
+        "voronoi" for out-of-core input; if per-band sensors are not Sensors,
+        not one per band or not on one lattice, or `band_offsets` is not a
+        finite ``(bands, 2)`` array (or is given for a 2-D image, or with
+        out-of-core input); if `detectors`/`lines` are not integers >= 2 or `origin` is
         not a finite pair; if fewer than 2x2 samples fit; if the block leaves
         the frame with ``boundary="reflect"``; if a DataArray's coordinates
         are irregular, rotated, not square or disagree with `pixel_size`.
@@ -216,11 +239,20 @@ def simulate(
 
         given = read_dataarray(image, pixel_size=pixel_size)
         result = simulate(given.data, sensor, pixel_size=given.pixel_size, guard=guard, boundary=boundary,
-                          detectors=detectors, lines=lines, origin=origin, restored=restored)
+                          detectors=detectors, lines=lines, origin=origin, restored=restored,
+                          guard_cell=guard_cell, band_offsets=band_offsets)
         return dataclasses.replace(result, crs=given.crs, transform=given.transform)
     if pixel_size is None:
         pixel_size = 1.0
+    guard_cell = _cells.check_guard_cell(guard_cell)
+    per_band = isinstance(sensor, (list, tuple))
     if hasattr(image, "dask") or isinstance(image, str) or hasattr(image, "__fspath__"):
+        if guard_cell != "parallelogram":
+            raise ValueError(f"guard_cell={guard_cell!r} is for in-memory input; out-of-core input "
+                             f"(a dask array or a path) uses the parallelogram cell")
+        if per_band or band_offsets is not None:
+            raise ValueError("one sensor per band and band_offsets are for in-memory input; out-of-core "
+                             "input (a dask array or a path) takes one Sensor for every band")
         from ._extras import require
         from .scale import simulate_chunked  # out of core: a dask array, a zarr store, a tiled TIFF
 
@@ -228,7 +260,8 @@ def simulate(
 
         return simulate_chunked(image, sensor, pixel_size=pixel_size, guard=guard, boundary=boundary,
                                 detectors=detectors, lines=lines, origin=origin, restored=restored).lazy()
-    _check_sensor(sensor)
+    if not per_band:
+        _check_sensor(sensor)
     if boundary not in _BOUNDARIES:
         raise ValueError(f"boundary must be one of {', '.join(map(repr, _BOUNDARIES))}, got {boundary!r}")
     guard = _check_flag("guard", guard)
@@ -237,11 +270,15 @@ def simulate(
     detectors = _check_count("detectors", detectors)
     lines = _check_count("lines", lines)
     r0 = _check_origin(origin)
+    sensors, offsets = check_bands(sensor, band_offsets, np.ndim(image) == 3 and np.shape(image)[2] or None)
+    if per_band:
+        sensor = sensors[0]
     img = _check_image(_memory_guard(image, sensor, guard=guard, boundary=boundary, restored=want_restored))
-    _check_fine_enough(sensor, p, pixel_size)
+    _check_fine_enough(sensor, p, pixel_size, guard_cell)
     H, W = img.shape[:2]
     periodic = boundary == "periodic"
-    blk = default_block(sensor, (H, W), pixel_size=p, lines=lines, detectors=detectors, origin=r0)
+    blk = default_block(sensor, (H, W), pixel_size=p, lines=lines, detectors=detectors, origin=r0,
+                        offsets=offsets)
     if blk.lines < 2 or blk.detectors < 2:
         raise ValueError(
             f"fewer than 2x2 samples fit in the {H} x {W} frame at pixel_size {p!r}: "
@@ -249,16 +286,19 @@ def simulate(
         )
     r1, r2 = sensor.lattice_vectors
     positions = lattice_positions(blk.origin, r1, r2, blk.lines, blk.detectors)
+    blocks = [blk] * len(sensors) if offsets is None else [
+        LatticeBlock(blk.origin + d, blk.lines, blk.detectors) for d in offsets]
     if not periodic:
-        _check_block_fits(blk, r1, r2, (H, W), p)
+        for b in blocks:
+            _check_block_fits(b, r1, r2, (H, W), p)
     period = _fourier.period_shape_for((H, W), boundary)
     _check_value_range(img, period)
-    box = _fourier.guard_box(sensor, period, p) if guard else None
+    box = _fourier.guard_box(sensor, period, p, guard_cell) if guard else None
     bands = [img] if img.ndim == 2 else [img[:, :, k] for k in range(img.shape[2])]
     charges, restoreds = [], []
-    for band in bands:
-        q, rest = _simulate_band(np.ascontiguousarray(band), sensor, p, guard, boundary, box, blk, r1, r2,
-                                 want_restored)
+    for band, band_sensor, band_block in zip(bands, sensors, blocks):
+        q, rest = _simulate_band(np.ascontiguousarray(band), band_sensor, p, guard, boundary, box, band_block,
+                                 r1, r2, want_restored, guard_cell)
         charges.append(q)
         restoreds.append(rest)
     if img.ndim == 2:
@@ -280,19 +320,23 @@ def simulate(
         detectors=blk.detectors,
         lattice_vectors=np.array([r1, r2], dtype=float),
         period_shape=period,
+        guard_cell=guard_cell,
+        band_sensors=sensors if per_band else None,
+        band_offsets=offsets,
     )
 
 
 def _simulate_band(band, sensor, p, guard, boundary, box: IndexBox | None, blk: LatticeBlock, r1, r2,
-                   restored: bool = True):
+                   restored: bool = True, guard_cell: str = "parallelogram"):
     """``(charge, restored)`` of one band; ``(charge, None)`` with ``restored=False``."""
     if not guard:
         # every frequency reaches the samples: the spectrum is streamed into
         # the charge and the aliased restored image (pushbroom._guard_off)
         return _guard_off.run(band, sensor, boundary=boundary, pixel_size=p, origin=blk.origin,
-                              lines=blk.lines, detectors=blk.detectors, restored=restored)
+                              lines=blk.lines, detectors=blk.detectors, restored=restored,
+                              guard_cell=guard_cell)
     spec = _fourier.half_spectrum(band, boundary=boundary, pixel_size=p, box=box)
-    _fourier.apply_transfer(spec, sensor, guard=True)
+    _fourier.apply_transfer(spec, sensor, guard=True, guard_cell=guard_cell)
     q = _fourier.sample_series(spec, origin=blk.origin, r1=r1, r2=r2, lines=blk.lines, detectors=blk.detectors)
     return q, (_fourier.grid_series(spec, band.shape) if restored else None)
 
@@ -323,7 +367,8 @@ def _infer_lattice(positions):
     return r0, r1, r2
 
 
-def reconstruct(charge, positions, shape, *, pixel_size: float = 1.0, periodic: bool | None = None):
+def reconstruct(charge, positions, shape, *, pixel_size: float = 1.0, periodic: bool | None = None,
+                guard_cell: str = "parallelogram", band_offsets=None):
     """Rebuild an image on the grid from lattice samples with the recovery filter.
 
     Parameters
@@ -345,6 +390,11 @@ def reconstruct(charge, positions, shape, *, pixel_size: float = 1.0, periodic: 
         (it matches `simulate`'s ``restored`` with ``boundary="periodic"``).
         False: the finite block only.  None: True exactly when the block
         tiles the frame, False otherwise.
+    guard_cell : {"parallelogram", "voronoi"}, default "parallelogram"
+        The recovery filter's cell (docs/theory.md sec. 9), as in `simulate`.
+    band_offsets : (bands, 2) array_like, optional
+        Band k's samples sit at ``positions + band_offsets[k]`` (as
+        `simulate` records them); default: every band at `positions`.
 
     Returns
     -------
@@ -355,8 +405,8 @@ def reconstruct(charge, positions, shape, *, pixel_size: float = 1.0, periodic: 
     ------
     ValueError
         If the shapes disagree, positions are not a lattice, charge is not
-        finite, `pixel_size`, `shape` or `periodic` is invalid, or
-        ``periodic=True`` and the block does not tile the frame.
+        finite, `pixel_size`, `shape`, `periodic` or `guard_cell` is invalid,
+        or ``periodic=True`` and the block does not tile the frame.
 
     Notes
     -----
@@ -370,6 +420,14 @@ def reconstruct(charge, positions, shape, *, pixel_size: float = 1.0, periodic: 
     block's edge (docs/simulator.md).  With ``periodic=True`` the sum over
     the periodic images is done in the frequency domain: the block's DFT at
     the frame frequencies inside the open cell, times ``A / (H W p^2)``.
+
+    With ``guard_cell="voronoi"`` the impulse response is the transform of
+    the hexagon, ``A int_cell exp(i 2 pi w.x) dw``, the sum over the three
+    parallelograms that tile it of ``area exp(i 2 pi m.x) sinc(e_a.x)
+    sinc(e_b.x)`` (docs/theory.md sec. 9).  It is not separable in lattice
+    coordinates, so the finite-block sum costs ``H W M N`` kernel values
+    (done in blocks of output rows); the periodic sum is the same frequency
+    -domain product over the Voronoi cell's frame frequencies.
 
     Examples
     --------
@@ -400,14 +458,24 @@ def reconstruct(charge, positions, shape, *, pixel_size: float = 1.0, periodic: 
         )
     if not np.all(np.isfinite(q)):
         raise ValueError("charge must be finite, got NaN/Inf")
+    guard_cell = _cells.check_guard_cell(guard_cell)
     r0, r1, r2 = _infer_lattice(pos)
     if periodic is None:
         periodic = _tiling_problem(q.shape[0], q.shape[1], r1, r2, H, W, p) is None
     elif not isinstance(periodic, (bool, np.bool_)):
         raise ValueError(f"periodic must be True, False or None, got {periodic!r}")
     bands = [q] if q.ndim == 2 else [q[:, :, k] for k in range(q.shape[2])]
-    fn = _reconstruct_periodic if periodic else _reconstruct_block
-    outs = [fn(b.astype(np.float64), r0, r1, r2, H, W, p).astype(rdtype) for b in bands]
+    if band_offsets is None:
+        origins = [r0] * len(bands)
+    else:
+        origins = [r0 + d for d in check_band_offsets(band_offsets, q.shape[2] if q.ndim == 3 else None)]
+    if guard_cell == "voronoi":
+        fn = _reconstruct_periodic if periodic else _reconstruct_block_voronoi
+        outs = [fn(b.astype(np.float64), o, r1, r2, H, W, p, guard_cell="voronoi").astype(rdtype)
+                for b, o in zip(bands, origins)]
+    else:
+        fn = _reconstruct_periodic if periodic else _reconstruct_block
+        outs = [fn(b.astype(np.float64), o, r1, r2, H, W, p).astype(rdtype) for b, o in zip(bands, origins)]
     return outs[0] if q.ndim == 2 else np.stack(outs, axis=-1)
 
 
@@ -439,6 +507,24 @@ def _reconstruct_block(q, r0, r1, r2, H, W, p):
     return out
 
 
+def _reconstruct_block_voronoi(q, r0, r1, r2, H, W, p, guard_cell="voronoi"):
+    """``sum_{n, m} q_mn K(r - r_mn)`` with K the Voronoi cell's impulse response (`_cells.kernel`)."""
+    N, M = q.shape
+    cell = _cells.voronoi(*np.linalg.inv(np.column_stack([r1, r2])))
+    pts = lattice_positions(r0, r1, r2, N, M).reshape(-1, 2)
+    qf = q.ravel()
+    cols = np.arange(W) * p
+    out = np.empty((H, W))
+    rows_per = max(1, (1 << 21) // max(1, W * N * M))
+    for y0 in range(0, H, rows_per):
+        y1 = min(H, y0 + rows_per)
+        X = np.broadcast_to(cols[None, :], (y1 - y0, W)).reshape(-1)
+        Y = np.broadcast_to((np.arange(y0, y1) * p)[:, None], (y1 - y0, W)).reshape(-1)
+        K = _cells.kernel(cell, X[:, None] - pts[None, :, 0], Y[:, None] - pts[None, :, 1])
+        out[y0:y1] = (K @ qf).reshape(y1 - y0, W)
+    return out
+
+
 def _tiling_problem(N, M, r1, r2, H, W, p):
     """None when the N x M block tiles the H x W frame (commensurate lattice), else why not."""
     R = np.column_stack([r1, r2])
@@ -462,7 +548,7 @@ def _tiling_problem(N, M, r1, r2, H, W, p):
     return None
 
 
-def _reconstruct_periodic(q, r0, r1, r2, H, W, p):
+def _reconstruct_periodic(q, r0, r1, r2, H, W, p, guard_cell="parallelogram"):
     N, M = q.shape
     R = np.column_stack([r1, r2])
     problem = _tiling_problem(N, M, r1, r2, H, W, p)
@@ -474,7 +560,11 @@ def _reconstruct_periodic(q, r0, r1, r2, H, W, p):
     wx = kx[None, :] / (W * p)
     u1 = wx * r1[0] + wy * r1[1]
     u2 = wx * r2[0] + wy * r2[1]
-    inside = (np.abs(u1) < 0.5 - 1e-12) & (np.abs(u2) < 0.5 - 1e-12)
+    if guard_cell == "voronoi":
+        w1, w2 = np.linalg.inv(R)
+        inside = np.broadcast_to(_cells.inside(_cells.voronoi(w1, w2), wx, wy), u1.shape)
+    else:
+        inside = (np.abs(u1) < 0.5 - 1e-12) & (np.abs(u2) < 0.5 - 1e-12)
     iy, ix = np.nonzero(inside)
     w1 = u1[iy, ix]
     w2 = u2[iy, ix]
