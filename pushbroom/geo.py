@@ -24,8 +24,6 @@ works without it.
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -282,24 +280,25 @@ def _write(path, data, transform, crs, *, overwrite: bool, nodata=None) -> None:
         arr = arr.astype(np.float64)
     import warnings
 
-    from rasterio.errors import NotGeoreferencedWarning
+    from rasterio.errors import NotGeoreferencedWarning, RasterioError
 
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tif", dir=path.parent or ".")
-    os.close(fd)
-    try:
-        with warnings.catch_warnings():
-            # an identity transform is "no georeferencing": GDAL may drop it, as intended
-            warnings.simplefilter("ignore", NotGeoreferencedWarning)
-            ds = rasterio.open(
-                tmp, "w", driver="GTiff", width=arr.shape[2], height=arr.shape[1], count=arr.shape[0],
-                dtype=arr.dtype.name, crs=crs, transform=_affine(transform), nodata=nodata,
-            )
-            with ds:
-                ds.write(np.ascontiguousarray(arr))
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    from ._atomic import OutputFiles
+
+    with OutputFiles([path], overwrite=overwrite) as out:
+        tmp = out.temp(path)
+        try:
+            with warnings.catch_warnings():
+                # an identity transform is "no georeferencing": GDAL may drop it, as intended
+                warnings.simplefilter("ignore", NotGeoreferencedWarning)
+                ds = rasterio.open(
+                    tmp, "w", driver="GTiff", width=arr.shape[2], height=arr.shape[1], count=arr.shape[0],
+                    dtype=arr.dtype.name, crs=crs, transform=_affine(transform), nodata=nodata,
+                )
+                with ds:
+                    ds.write(np.ascontiguousarray(arr))
+        except RasterioError as exc:  # GDAL's I/O errors (full disk, quota)
+            raise OSError(str(exc)) from None
+        out.commit()
 
 
 def write_geotiff(path, data, *, transform, crs, overwrite: bool = False) -> None:

@@ -35,13 +35,13 @@ from __future__ import annotations
 
 import os
 import struct
-import tempfile
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from ._atomic import OutputFiles
 from .colour import linear_to_srgb, srgb_to_linear
 
 __all__ = ["Image", "read_image", "write_image", "READ_FORMATS", "WRITE_FORMATS"]
@@ -566,7 +566,10 @@ def _write_payload(tmp: str, fmt: str, data: np.ndarray, encoding: str) -> None:
         names = _exr_names(len(planes))
         channels = {nm: np.ascontiguousarray(pl, dtype=np.float32) for nm, pl in zip(names, planes)}
         header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage, "encoding": encoding}
-        OpenEXR.File(header, channels).write(tmp)
+        try:
+            OpenEXR.File(header, channels).write(tmp)
+        except RuntimeError as exc:  # OpenEXR reports I/O errors (full disk, quota) so
+            raise OSError(_exr_reason(str(exc))) from None
     else:
         if fmt == "png16":
             q = np.rint(np.clip(data, 0.0, 1.0) * 65535.0).astype(np.uint16)
@@ -576,10 +579,10 @@ def _write_payload(tmp: str, fmt: str, data: np.ndarray, encoding: str) -> None:
             f.write(_encode_png(q, encoding))
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
+def _exr_reason(message: str) -> str:
+    """The cause in an OpenEXR error message ("Failed to write ... "x.exr". File too large.")."""
+    tail = message.rsplit('". ', 1)
+    return tail[1].rstrip(".") if len(tail) == 2 and tail[1].strip() else message
 
 
 def write_image(path, data, *, format: str | None = None, encoding: str | None = None, overwrite: bool = False) -> Path:
@@ -624,7 +627,12 @@ def write_image(path, data, *, format: str | None = None, encoding: str | None =
         a band count other than 1, 3 or 4 or non-finite values, or the
         folder does not exist.
     FileExistsError
-        If `path` exists and `overwrite` is False.
+        If `path` exists and `overwrite` is False (decided at the rename, so
+        of two writers racing for one new `path` exactly one succeeds).
+    OSError
+        If the file cannot be written (full disk, quota, read-only folder,
+        file size limit; OpenEXR's errors included): one line naming `path`;
+        nothing is left behind.
 
     Notes
     -----
@@ -632,7 +640,7 @@ def write_image(path, data, *, format: str | None = None, encoding: str | None =
     ``round(255 clip(srgb(x), 0, 1))``: the quantisation step is 1/65535
     (linear) and 1/255 (encoded) respectively. The file is first written to a
     temporary file in the same folder and then renamed over `path`, so no
-    reader ever sees a partial file.
+    reader ever sees a partial file; it is created with the user's umask.
 
     Examples
     --------
@@ -692,24 +700,7 @@ def write_image(path, data, *, format: str | None = None, encoding: str | None =
     folder = p.parent if str(p.parent) else Path(".")
     if not folder.is_dir():
         raise ValueError(f"path {str(p)!r}: folder {str(folder)!r} does not exist")
-    if p.exists() and not overwrite:
-        raise FileExistsError(f"{str(p)!r} exists; pass overwrite=True to replace it")
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=folder)
-    os.close(fd)
-    try:
-        _write_payload(tmp, fmt, arr, encoding)
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual mode
-        if overwrite:
-            os.replace(tmp, p)
-        else:
-            try:
-                os.link(tmp, p)  # fails if p appeared meanwhile: never clobber
-            except FileExistsError:
-                raise FileExistsError(f"{str(p)!r} exists; pass overwrite=True to replace it") from None
-            except OSError:  # file system without hard links
-                if p.exists():
-                    raise FileExistsError(f"{str(p)!r} exists; pass overwrite=True to replace it") from None
-                os.replace(tmp, p)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
+    with OutputFiles([p], overwrite=overwrite) as out:
+        _write_payload(str(out.temp(p)), fmt, arr, encoding)
+        out.commit()
     return p

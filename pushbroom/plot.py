@@ -14,8 +14,6 @@ that angle. Lengths are in the sensor's unit, frequencies in cycles per it.
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -396,7 +394,8 @@ def overview(sensor: Sensor, *, guard: bool = True, frequencies=None, resolution
     return fig
 
 
-def save_overview(sensor: Sensor, path, *, guard: bool = True, dpi: float = 100.0, **kwargs) -> Path:
+def save_overview(sensor: Sensor, path, *, guard: bool = True, dpi: float = 100.0, overwrite: bool = True,
+                  **kwargs) -> Path:
     """Write `overview` to `path` atomically (a temporary file, then a rename).
 
     Parameters
@@ -409,6 +408,9 @@ def save_overview(sensor: Sensor, path, *, guard: bool = True, dpi: float = 100.
         Include the guard filter in the MTF panels.
     dpi : float, default 100
         Resolution of a PNG.
+    overwrite : bool, default True
+        Replace an existing `path`; with False an existing file is an error
+        (``FileExistsError``), decided at the rename.
     **kwargs
         Passed to `overview` (``frequencies``, ``resolution``, ``unit``).
 
@@ -423,6 +425,10 @@ def save_overview(sensor: Sensor, path, *, guard: bool = True, dpi: float = 100.
         If the suffix is not one of `SAVE_FORMATS`, the folder does not
         exist, `dpi` is not positive, or the figure arguments are invalid.
         No file is left behind on any error.
+    FileExistsError
+        If `path` exists and `overwrite` is False.
+    OSError
+        If the file cannot be written (one line naming `path`).
 
     Examples
     --------
@@ -442,14 +448,12 @@ def save_overview(sensor: Sensor, path, *, guard: bool = True, dpi: float = 100.
         raise ValueError(f"path {str(path)!r}: folder {str(folder)!r} does not exist")
     dpi = positive("dpi", dpi)
     fig = overview(sensor, guard=guard, **kwargs)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=folder)
-    try:
-        with os.fdopen(fd, "wb") as fh:
+    from ._atomic import OutputFiles
+
+    with OutputFiles([path], overwrite=overwrite) as out:
+        with open(out.temp(path), "wb") as fh:
             fig.savefig(fh, format=fmt, dpi=dpi)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+        out.commit()
     return path
 
 

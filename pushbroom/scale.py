@@ -37,8 +37,6 @@ the mirror's transform).
 from __future__ import annotations
 
 import os
-import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -669,13 +667,13 @@ class ChunkedSimulation:
         import dask.array as da
         import zarr
 
+        from ._atomic import OutputTree
+
         path = Path(path)
         if path.exists() and not overwrite:
             raise ValueError(f"path {str(path)!r} exists; pass overwrite=True to replace it")
-        parent = path.parent if str(path.parent) else Path(".")
-        tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=parent))
-        try:
-            group = zarr.open_group(str(tmp), mode="w")
+        with OutputTree(path, overwrite=overwrite) as out:
+            group = zarr.open_group(str(out.tmp), mode="w")
             group.attrs.update(self.metadata())
             targets, sources = [], []
             for name in ("charge", "restored", "positions"):
@@ -688,12 +686,7 @@ class ChunkedSimulation:
                 sources.append(arr)
             stored = da.store(sources, targets, lock=False, compute=False)
             compute(stored, progress=progress, scheduler=scheduler)
-            if path.exists():
-                shutil.rmtree(path)
-            os.replace(tmp, path)
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
+            out.commit()
         return path
 
     def metadata(self) -> dict:

@@ -625,18 +625,22 @@ def table_csv(report: VerifyReport) -> str:
     return "\n".join(out) + "\n"
 
 
-def write_report(report: VerifyReport, directory, *, plots: bool = True) -> list[Path]:
+def write_report(report: VerifyReport, directory, *, plots: bool = True, overwrite: bool = True) -> list[Path]:
     """Write ``verify.csv``, ``verify.md`` and (optionally) one plot per direction into `directory`.
 
     Parameters
     ----------
     report : VerifyReport
     directory : str or os.PathLike
-        Created if missing (its parent must exist); files of the same names
-        in it are replaced.
+        Created if missing (its parent must exist).
     plots : bool, default True
         Also write ``verify_phiDDD.DD.png`` per direction (matplotlib):
         measured against theory for each guard mode and source.
+    overwrite : bool, default True
+        Replace a report already in `directory`: the files its ``verify.md``
+        lists are removed and the new ones put in their place (other files
+        of the folder stay). With False a folder holding a report is an
+        error.
 
     Returns
     -------
@@ -645,13 +649,18 @@ def write_report(report: VerifyReport, directory, *, plots: bool = True) -> list
 
     Raises
     ------
+    FileExistsError
+        If `directory` holds a report and `overwrite` is False.
     OSError
-        If the folder cannot be created or written.
+        If the folder cannot be created or written (full disk, read-only):
+        one line naming it.
 
     Notes
     -----
-    Every file is written to a temporary name in `directory` and renamed
-    into place, so a failure never leaves a partial file.
+    The report is written into a temporary folder beside `directory` and
+    moved into place when complete, under a lock, so a failure leaves no
+    partial report and two writers never mix their files.
+    ``verify.md`` lists the report's files (its manifest).
 
     Examples
     --------
@@ -661,54 +670,70 @@ def write_report(report: VerifyReport, directory, *, plots: bool = True) -> list
     >>> [p.name for p in write_report(rep, tempfile.mkdtemp(), plots=False)]
     ['verify.md', 'verify.csv']
     """
-    import os
-    import tempfile
+    from ._atomic import OutputFolder
 
     d = Path(directory)
-    d.mkdir(parents=True, exist_ok=True)
-    written = []
+    names = ["verify.md", "verify.csv"] + ([_plot_name(phi) for phi in report.directions] if plots else [])
+    with OutputFolder(d, overwrite=overwrite, names=names, previous=report_files) as out:
+        s = report.sensor
+        head = (
+            f"# Edge-MTF verification\n\nsensor: {s.to_dict()}\n\n"
+            f"target: Gaussian-blurred edge, sigma {report.sigma:g} px, {report.size} x {report.size} px, "
+            f"pixel size {report.pixel_size:g}\n\nskipped (edge along a lattice row): "
+            f"{', '.join(f'{x:g}' for x in report.skipped) or 'none'}\n\n"
+            f"{window_summary(report)}\n\n"
+            f"result: {'PASS' if report.passed else 'FAIL'}\n\n"
+            f"{_FILES_LINE}{', '.join(names)}\n\n"
+        )
+        out.file("verify.md").write_text(head + table_markdown(report), encoding="utf-8")
+        out.file("verify.csv").write_text(table_csv(report), encoding="utf-8")
+        if plots:
+            import matplotlib
 
-    def put_text(name, text):
-        fd, tmp = tempfile.mkstemp(prefix=f".{name}.", dir=d)
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, d / name)
-        written.append(d / name)
+            matplotlib.use("Agg")
+            import matplotlib.pyplot as plt
 
-    s = report.sensor
-    head = (
-        f"# Edge-MTF verification\n\nsensor: {s.to_dict()}\n\n"
-        f"target: Gaussian-blurred edge, sigma {report.sigma:g} px, {report.size} x {report.size} px, "
-        f"pixel size {report.pixel_size:g}\n\nskipped (edge along a lattice row): "
-        f"{', '.join(f'{x:g}' for x in report.skipped) or 'none'}\n\n"
-        f"{window_summary(report)}\n\n"
-        f"result: {'PASS' if report.passed else 'FAIL'}\n\n"
-    )
-    put_text("verify.md", head + table_markdown(report))
-    put_text("verify.csv", table_csv(report))
-    if plots:
-        import matplotlib
+            for phi in report.directions:
+                rs = [r for r in report.results if r.direction == phi]
+                fig, axes = plt.subplots(1, len(rs), figsize=(4 * len(rs), 3.2), squeeze=False)
+                for ax, r in zip(axes[0], rs):
+                    ax.plot(r.frequency, r.theory, "k-", lw=1, label="theory")
+                    ax.plot(r.frequency, r.measured, "r--", lw=1, label="measured")
+                    ax.axvline(r.cutoff, color="0.6", lw=0.8)
+                    ax.set_title(f"phi {phi:g}, {r.source}, guard {'on' if r.guard else 'off'}", fontsize=8)
+                    ax.set_xlabel("cycles per length unit", fontsize=8)
+                    ax.set_ylim(-0.02, 1.05)
+                    ax.legend(fontsize=7)
+                fig.tight_layout()
+                try:
+                    fig.savefig(out.file(_plot_name(phi)), dpi=90)
+                finally:
+                    plt.close(fig)
+        # the manifest goes in last: a reader that sees it sees the whole report
+        out.commit(names[2:] + ["verify.csv", "verify.md"])
+    return [d / name for name in names]
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
 
-        for phi in report.directions:
-            rs = [r for r in report.results if r.direction == phi]
-            fig, axes = plt.subplots(1, len(rs), figsize=(4 * len(rs), 3.2), squeeze=False)
-            for ax, r in zip(axes[0], rs):
-                ax.plot(r.frequency, r.theory, "k-", lw=1, label="theory")
-                ax.plot(r.frequency, r.measured, "r--", lw=1, label="measured")
-                ax.axvline(r.cutoff, color="0.6", lw=0.8)
-                ax.set_title(f"phi {phi:g}, {r.source}, guard {'on' if r.guard else 'off'}", fontsize=8)
-                ax.set_xlabel("cycles per length unit", fontsize=8)
-                ax.set_ylim(-0.02, 1.05)
-                ax.legend(fontsize=7)
-            fig.tight_layout()
-            name = f"verify_phi{phi:06.2f}.png"
-            fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".png", dir=d)
-            os.close(fd)
-            fig.savefig(tmp, dpi=90)
-            plt.close(fig)
-            os.replace(tmp, d / name)
-            written.append(d / name)
-    return written
+#: The line of ``verify.md`` that lists the report's files.
+_FILES_LINE = "files: "
+
+
+def _plot_name(phi: float) -> str:
+    return f"verify_phi{phi:06.2f}.png"
+
+
+def report_files(directory) -> set[str]:
+    """The files of the report in `directory`, as its ``verify.md`` lists them (empty if none)."""
+    md = Path(directory) / "verify.md"
+    try:
+        with open(md, encoding="utf-8") as f:
+            head = f.read(1 << 16)
+    except (OSError, UnicodeDecodeError):
+        return set()
+    if not head.startswith("# Edge-MTF verification"):
+        return set()
+    for line in head.splitlines():
+        if line.startswith(_FILES_LINE):
+            names = {n.strip() for n in line[len(_FILES_LINE):].split(",")}
+            return {n for n in names if n and "/" not in n and n not in (".", "..")} | {"verify.md"}
+    return {"verify.md", "verify.csv"}  # a report of an earlier version: its tables
