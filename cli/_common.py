@@ -5,11 +5,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 
-from pushbroom import Sensor, load_sensor
+from pushbroom import Sensor, _atomic, load_sensor
 from pushbroom.sensor import SENSOR_FIELDS
 
 
@@ -89,19 +87,34 @@ def preset_pixel_size(args: argparse.Namespace) -> float | None:
     return presets.info(preset).default_pixel_size
 
 
+#: What an "exists" refusal of the command line suggests.
+OVERWRITE_HINT = "pass --overwrite to replace it"
+
+
+def output_files(paths, *, overwrite: bool, what=None) -> _atomic.OutputFiles:
+    """The files a command writes, checked now and committed together (`pushbroom._atomic.OutputFiles`)."""
+    return _atomic.OutputFiles(paths, overwrite=overwrite, what=what, hint=OVERWRITE_HINT)
+
+
+def output_folder(path, *, overwrite: bool, names=(), previous=None, what: str = "OUTDIR") -> _atomic.OutputFolder:
+    """The folder a command writes into, checked now and committed at the end (`pushbroom._atomic.OutputFolder`)."""
+    return _atomic.OutputFolder(path, overwrite=overwrite, names=names, previous=previous, what=what,
+                                hint="pass --overwrite to replace")
+
+
+def check_output_files(paths, *, overwrite: bool, what=None) -> None:
+    """Refuse, before any work, outputs that cannot be written (`pushbroom._atomic.check_file`)."""
+    whats = [what] * len(paths) if what is None or isinstance(what, str) else list(what)
+    for path, w in zip(paths, whats):
+        if path is not None:
+            _atomic.check_file(path, what=w or "path", overwrite=overwrite, hint=OVERWRITE_HINT)
+
+
 def write_text_atomic(path: Path, text: str, *, overwrite: bool = True) -> None:
-    """Write `text` to `path` through a temporary file in the same folder."""
-    path = Path(path)
-    if path.exists() and not overwrite:
-        raise UserError(f"{str(path)!r} exists; pass --overwrite to replace it")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent or ".")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """Write `text` to `path` through a temporary file in the same folder (exclusive unless `overwrite`)."""
+    with output_files([Path(path)], overwrite=overwrite) as out:
+        out.temp(path).write_text(text, encoding="utf-8")
+        out.commit()
 
 
 def dump_json(obj) -> str:

@@ -4,14 +4,12 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
-from ._common import UserError, dump_json, option_number, write_text_atomic
+from ._common import UserError, check_output_files, dump_json, option_number, output_files
 
 
 def register(sub) -> None:
@@ -78,10 +76,7 @@ def _check_out(path: str | None, suffixes, what: str, overwrite: bool) -> Path |
     p = Path(path)
     if p.suffix.lower() not in suffixes:
         raise UserError(f"{what} must end in {', '.join(suffixes)}, got {path!r}")
-    if p.exists() and not overwrite:
-        raise UserError(f"{str(p)!r} exists; pass --overwrite to replace it")
-    if not p.parent.is_dir() and str(p.parent) not in ("", "."):
-        raise UserError(f"folder of {what} {str(p.parent)!r} does not exist")
+    check_output_files([p], overwrite=overwrite, what=what)
     return p
 
 
@@ -112,8 +107,15 @@ def summary(m) -> dict:
     return out
 
 
-def save_plot(m, path: Path) -> None:
-    """Figure of ESF, LSF and MTF, written through a temporary file."""
+def save_plot(m, path: Path, *, overwrite: bool = True) -> None:
+    """Figure of ESF, LSF and MTF, written through a temporary file (an existing file only with `overwrite`)."""
+    with output_files([Path(path)], overwrite=overwrite, what="--plot") as files:
+        _draw_plot(m, files.temp(path))
+        files.commit()
+
+
+def _draw_plot(m, path: Path) -> None:
+    """Draw the figure of ESF, LSF and MTF into the file `path`."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -133,14 +135,8 @@ def save_plot(m, path: Path) -> None:
     ax[2].set_xlabel("cycles per length unit")
     ax[2].set_ylim(0, 1.05)
     fig.tight_layout()
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
     try:
-        fig.savefig(tmp, dpi=100)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+        fig.savefig(path, dpi=100)
     finally:
         plt.close(fig)
 
@@ -161,10 +157,15 @@ def run(args: argparse.Namespace) -> int:
         except (OSError, ValueError) as exc:
             raise UserError(f"--positions {args.positions!r} cannot be read as .npy: {exc}") from None
     m = edge.measure(data, positions=positions, pixel_size=p, roi=roi, window=window)
-    if csv_path is not None:
-        write_text_atomic(csv_path, curve_csv(m), overwrite=True)
-    if plot_path is not None:
-        save_plot(m, plot_path)
+    written = [p for p in (csv_path, plot_path) if p is not None]
+    if written:  # both or neither
+        labels = [w for w, p in (("--csv", csv_path), ("--plot", plot_path)) if p is not None]
+        with output_files(written, overwrite=args.overwrite, what=labels) as files:
+            if csv_path is not None:
+                files.temp(csv_path).write_text(curve_csv(m), encoding="utf-8")
+            if plot_path is not None:
+                _draw_plot(m, files.temp(plot_path))
+            files.commit()
     if args.json:
         out = summary(m)
         out["frequency"] = [float(x) for x in m.frequency]

@@ -5,9 +5,11 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import signal
 import sys
 
 import pushbroom
+from pushbroom import _atomic
 
 from ._common import UserError
 
@@ -47,16 +49,22 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
-        return int(args.func(args) or 0)
+        with _atomic.handle_termination():  # SIGTERM/SIGINT: temporaries removed on the way out
+            return int(args.func(args) or 0)
     except BrokenPipeError:  # output piped into a reader that stopped (e.g. head)
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
     except (UserError, ValueError, OSError) as exc:
-        print(f"pushbroom {args.command}: error: {exc}", file=sys.stderr)
+        text = " ".join(str(exc).split())
+        if isinstance(exc, _atomic.OutputExists):  # the library's wording, in options
+            text = text.replace("overwrite=True", "--overwrite")
+        print(f"pushbroom {args.command}: error: {text}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"pushbroom {args.command}: interrupted", file=sys.stderr)
-        return 130
+    except (KeyboardInterrupt, _atomic.Terminated) as exc:
+        signum = getattr(exc, "signum", signal.SIGINT)
+        what = "interrupted" if signum == signal.SIGINT else f"terminated by {signal.Signals(signum).name}"
+        print(f"pushbroom {args.command}: {what}", file=sys.stderr)
+        return 128 + int(signum)
 
 
 if __name__ == "__main__":  # pragma: no cover

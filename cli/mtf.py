@@ -10,7 +10,8 @@ import numpy as np
 
 from pushbroom import theory
 
-from ._common import UserError, add_sensor_arguments, default_sensor_path, dump_json, sensor_from_args
+from ._common import UserError, add_sensor_arguments, check_output_files, default_sensor_path, dump_json, \
+    sensor_from_args
 
 def register(sub) -> None:
     p = sub.add_parser(
@@ -30,6 +31,7 @@ def register(sub) -> None:
         help="print JSON instead of a table (mtf50 is null where the MTF never falls to 0.5)",
     )
     p.add_argument("--plot", metavar="OUT.png", help="write the MTF surface, polar cuts and lattice figure")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --plot file")
     p.set_defaults(func=run)
 
 
@@ -68,8 +70,7 @@ def run(args: argparse.Namespace) -> int:
     if args.plot is not None:
         if Path(args.plot).suffix.lower() not in (".png", ".pdf", ".svg"):
             raise UserError(f"--plot must end in .png, .pdf or .svg, got {args.plot!r}")
-        if not Path(args.plot).parent.is_dir():
-            raise UserError(f"--plot folder {str(Path(args.plot).parent)!r} does not exist")
+        check_output_files([Path(args.plot)], overwrite=args.overwrite, what="--plot")
     sensor = sensor_from_args(args, default=default_sensor_path())
     guard = not args.no_guard
     rows = summary(sensor, phi, guard=guard)
@@ -96,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
     if args.plot is not None:
         from pushbroom import plot
 
-        plot.save_overview(sensor, args.plot)
+        plot.save_overview(sensor, args.plot, overwrite=args.overwrite)
         if not args.json:
             print(f"wrote {args.plot}")
     return 0

@@ -6,8 +6,10 @@ the sample positions (``positions.npy``, (lines, detectors, 2): x, y in the
 sensor's length unit) and ``metadata.json``; with ``--charge-only`` no
 restored image (faster: without the guard filter the aliased restored image
 is most of the cost). Everything is written into a temporary folder next to
-OUTDIR first and moved into place at the end, so a failed run leaves OUTDIR
-as it was.
+OUTDIR first and moved into place at the end, under a lock, so a failed or
+killed run leaves OUTDIR as it was and two runs never mix their files; with
+``--overwrite`` only the files the previous run's ``metadata.json`` lists are
+replaced (`pushbroom._atomic.OutputFolder`).
 """
 
 from __future__ import annotations
@@ -15,17 +17,16 @@ from __future__ import annotations
 import argparse
 import datetime
 import hashlib
+import json
 import math
-import os
 import shlex
-import shutil
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 import pushbroom
+from pushbroom import _atomic
 from pushbroom.sensor import SENSOR_FIELDS
 
 from ._chain import add_radiometry_arguments, apply_radiometry, input_georeference, radiometry_from_args, \
@@ -37,6 +38,7 @@ from ._common import (
     dump_json,
     option_int,
     option_number,
+    output_folder,
     preset_pixel_size,
     sensor_from_args,
 )
@@ -116,12 +118,27 @@ def _origin(text: str | None) -> tuple[float, float] | None:
     return xy
 
 
-def _existing_outputs(outdir: Path) -> list[str]:
-    if not outdir.is_dir():
-        return []
-    names = set(os.listdir(outdir))
-    ours = {stem + ext for stem in IMAGE_STEMS for ext in FORMATS.values()} | set(OTHER_OUTPUTS)
-    return sorted(names & ours)
+def previous_outputs(outdir: Path) -> set[str]:
+    """The files a previous run wrote into `outdir`: those its ``metadata.json`` lists, and a
+    ``simulation.zarr`` store of a ``--chunks`` run. Nothing else of the folder is ever removed."""
+    from pushbroom._atomic import manifest_names
+
+    names = manifest_names(outdir)
+    try:
+        attrs = json.loads((outdir / "simulation.zarr" / "zarr.json").read_text(encoding="utf-8"))
+        if "pushbroom_version" in attrs.get("attributes", {}):
+            names.add("simulation.zarr")
+    except (OSError, ValueError, AttributeError):
+        pass
+    return names
+
+
+def _planned_outputs(fmt: str, args) -> list[str]:
+    """What this run writes into OUTDIR (known before the work; radiometry adds ``charge_dn``)."""
+    if args.chunks is not None or args.scheduler is not None:
+        return ["simulation.zarr"]
+    ext = FORMATS.get(fmt, ".tif")
+    return [f"charge{ext}"] + ([] if args.charge_only else [f"restored{ext}"]) + list(OTHER_OUTPUTS)
 
 
 def _sha256(path: Path) -> str:
@@ -204,13 +221,9 @@ def run(args: argparse.Namespace) -> int:
     lines = option_int("lines", args.lines)
     origin = _origin(args.origin)
     outdir = Path(args.outdir)
-    if outdir.exists() and not outdir.is_dir():
-        raise UserError(f"OUTDIR {str(outdir)!r} exists and is not a folder")
-    if not outdir.parent.is_dir():
-        raise UserError(f"the folder of OUTDIR {str(outdir.parent)!r} does not exist")
-    existing = _existing_outputs(outdir)
-    if existing and not args.overwrite:
-        raise UserError(f"OUTDIR {str(outdir)!r} already holds {', '.join(existing)}; pass --overwrite to replace")
+    planned = _planned_outputs(fmt, args)
+    _atomic.check_folder(outdir, what="OUTDIR", overwrite=args.overwrite, names=planned,
+                         previous=previous_outputs, hint="pass --overwrite to replace")
     try:
         sensor = sensor_from_args(args, default=default_sensor_path())
     except ValueError as exc:
@@ -222,7 +235,9 @@ def run(args: argparse.Namespace) -> int:
                             origin=origin, radiometry=radiometry)
 
     progress = _Progress(args.quiet)
-    tmpdir = None
+    # checked again and the temporary folder made now, before the work; staging.file(name) is where
+    # each output is written until the commit
+    staging = output_folder(outdir, overwrite=args.overwrite, names=planned, previous=previous_outputs)
     try:
         progress.stage("read")
         try:
@@ -262,7 +277,6 @@ def run(args: argparse.Namespace) -> int:
         restored = None if result.restored is None else np.asarray(result.restored)
         positions = np.asarray(result.positions, dtype=np.float64)
         ext = FORMATS.get(fmt, ".tif")
-        tmpdir = Path(tempfile.mkdtemp(prefix=f".{outdir.name}.tmp-", dir=outdir.parent))
         files = {"charge": f"charge{ext}"}
         if restored is not None:
             files["restored"] = f"restored{ext}"
@@ -275,20 +289,20 @@ def run(args: argparse.Namespace) -> int:
             from pushbroom import geo
 
             transform, crs = input_georeference(input_path)
-            geo.write_charge_geotiff(tmpdir / files["charge"], result, input_transform=transform, crs=crs)
+            geo.write_charge_geotiff(staging.file(files["charge"]), result, input_transform=transform, crs=crs)
             if restored is not None:
-                geo.write_restored_geotiff(tmpdir / files["restored"], restored, input_transform=transform, crs=crs)
+                geo.write_restored_geotiff(staging.file(files["restored"]), restored, input_transform=transform, crs=crs)
             if dn is not None:
-                geo.write_geotiff(tmpdir / files["charge_dn"], dn.dn, crs=crs, transform=geo.charge_transform(
+                geo.write_geotiff(staging.file(files["charge_dn"]), dn.dn, crs=crs, transform=geo.charge_transform(
                     positions, input_transform=transform, pixel_size=pixel_size))
         else:
-            write_image(tmpdir / files["charge"], charge, format=fmt, encoding="linear")
+            write_image(staging.file(files["charge"]), charge, format=fmt, encoding="linear")
             if restored is not None:
-                write_image(tmpdir / files["restored"], restored, format=fmt, encoding="linear")
+                write_image(staging.file(files["restored"]), restored, format=fmt, encoding="linear")
             if dn is not None:
-                with open(tmpdir / files["charge_dn"], "wb") as f:
+                with open(staging.file(files["charge_dn"]), "wb") as f:
                     np.save(f, dn.dn, allow_pickle=False)
-        with open(tmpdir / files["positions"], "wb") as f:
+        with open(staging.file(files["positions"]), "wb") as f:
             np.save(f, positions, allow_pickle=False)
         meta = _metadata(args, sensor, result, image, channels, dropped, checksum, files, fmt,
                          charge, restored, positions, pixel_size)
@@ -303,14 +317,15 @@ def run(args: argparse.Namespace) -> int:
                 "convention": "GDAL corner convention: the centre of charge cell (line n, detector m) "
                 "is at (m + 1/2, n + 1/2) and maps to the ground position of r_mn",
             }
-        (tmpdir / files["metadata"]).write_text(dump_json(meta), encoding="utf-8")
-        _move_into_place(tmpdir, outdir, list(files.values()), overwrite=args.overwrite)
-        tmpdir = None
+        staging.file(files["metadata"]).write_text(dump_json(meta), encoding="utf-8")
+        # the manifest last: a reader that sees metadata.json sees the whole run
+        staging.commit([name for key, name in files.items() if key != "metadata"] + [files["metadata"]])
         progress.done()
+    except OSError as exc:
+        raise staging.error(exc) from None
     finally:
         progress.close()
-        if tmpdir is not None:
-            shutil.rmtree(tmpdir, ignore_errors=True)
+        staging.discard()
 
     if not args.quiet:
         lines_, dets = charge.shape[:2]
@@ -332,8 +347,6 @@ def _run_chunked(args, sensor, *, radiometry, **block) -> int:
     chunks = option_int("chunks", args.chunks)
     outdir = Path(args.outdir)
     store = outdir / "simulation.zarr"
-    if store.exists() and not args.overwrite:
-        raise UserError(f"{str(store)!r} exists; pass --overwrite to replace it")
     suffix = Path(args.input).suffix.lower()
     try:
         if suffix in (".zarr", ".npy", ".tif", ".tiff") or Path(args.input).is_dir():
@@ -356,24 +369,24 @@ def _run_chunked(args, sensor, *, radiometry, **block) -> int:
             client = Client(args.scheduler, timeout="5s")
         except (OSError, TimeoutError, ValueError) as exc:
             raise UserError(f"--scheduler {args.scheduler!r}: cannot connect ({_one_line(exc)})") from None
-    created = not outdir.exists()
+    staging = None
     try:
-        outdir.mkdir(exist_ok=True)
-        result.to_zarr(store, overwrite=args.overwrite, progress=not args.quiet, scheduler=client)
-        try:
-            if radiometry is not None:
-                _chunked_radiometry(store, radiometry, sensor=sensor, args=args)
-            _chunked_georeference(store, args.input, result)
-        except BaseException:
-            shutil.rmtree(store, ignore_errors=True)   # no store without what was asked for
-            raise
+        staging = output_folder(outdir, overwrite=args.overwrite, names=["simulation.zarr"],
+                                previous=previous_outputs)
+        built = result.to_zarr(staging.file("simulation.zarr"), progress=not args.quiet, scheduler=client)
+        if radiometry is not None:   # no store without what was asked for: all in the temporary folder
+            _chunked_radiometry(built, radiometry, sensor=sensor, args=args)
+        _chunked_georeference(built, args.input, result)
+        staging.commit(["simulation.zarr"])
     except ValueError as exc:
         raise UserError(_one_line(exc)) from None
+    except OSError as exc:
+        raise (exc if staging is None else staging.error(exc)) from None
     finally:
         if client is not None:
             client.close()
-        if created and not store.exists():
-            shutil.rmtree(outdir, ignore_errors=True)
+        if staging is not None:
+            staging.discard()
     if not args.quiet:
         rest = ("" if result.restored is None
                 else f"restored {result.restored.shape[0]}x{result.restored.shape[1]}, ")
@@ -431,35 +444,6 @@ def _chunked_georeference(store: Path, input_path, result) -> None:
         "is at (m + 1/2, n + 1/2) and maps to the ground position of r_mn; the restored image "
         "has the input's transform",
     }
-
-
-def _move_into_place(tmpdir: Path, outdir: Path, names: list[str], *, overwrite: bool) -> None:
-    """Move the finished outputs from `tmpdir` into `outdir` (metadata last)."""
-    existing = _existing_outputs(outdir)
-    if existing and not overwrite:  # appeared while we worked
-        raise UserError(f"OUTDIR {str(outdir)!r} already holds {', '.join(existing)}; pass --overwrite to replace")
-    if not outdir.exists():
-        mode = 0o777 & ~_umask()
-        os.chmod(tmpdir, mode)
-        try:
-            os.rename(tmpdir, outdir)  # one atomic step
-            return
-        except OSError:
-            if not outdir.is_dir():
-                raise
-    # OUTDIR exists: replace file by file, stale images of another format first
-    for stale in existing:
-        if stale not in names:
-            (outdir / stale).unlink(missing_ok=True)
-    for name in names:
-        os.replace(tmpdir / name, outdir / name)
-    shutil.rmtree(tmpdir, ignore_errors=True)
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
 
 
 def _as_list(x):

@@ -9,7 +9,7 @@ import numpy as np
 
 from pushbroom import load_sensor
 
-from ._common import UserError, option_number, write_text_atomic
+from ._common import UserError, check_output_files, option_number, output_files
 
 _IMAGE_SUFFIXES = (".png", ".tif", ".tiff", ".exr", ".npy")
 
@@ -83,13 +83,10 @@ def run(args: argparse.Namespace) -> int:
     if sensor is not None and sigma < 0.7:
         raise UserError(f"--sigma must be at least 0.7 px with --through (a band-limited input), got {args.sigma!r}")
     outputs = [out, truth] + ([positions_path(out)] if sensor is not None else [])
-    for path in outputs:
-        if path.exists() and not args.overwrite:
-            raise UserError(f"{str(path)!r} exists; pass --overwrite to replace it")
-        if not path.parent.is_dir() and str(path.parent) not in ("", "."):
-            raise UserError(f"folder {str(path.parent)!r} does not exist")
     if len({str(p.resolve()) for p in outputs}) != len(outputs):
         raise UserError("-o and --truth must name different files")
+    whats = ["-o", "--truth", "the positions of -o"][:len(outputs)]
+    check_output_files(outputs, overwrite=args.overwrite, what=whats)  # before the work
 
     img = targets.edge(size, normal=normal, sigma=sigma, low=0.5 - contrast / 2, high=0.5 + contrast / 2,
                        offset=offset, sampling=args.sampling)
@@ -107,20 +104,12 @@ def run(args: argparse.Namespace) -> int:
     text = truth_csv(freq, mtf, normal=normal, sigma=sigma, through=args.through,
                      guard=None if sensor is None else not args.no_guard)
     fmt = "png16" if out.suffix.lower() == ".png" else None
-    write_image(out, np.asarray(data), format=fmt, overwrite=args.overwrite)
-    if positions is not None:
-        ppath = positions_path(out)
-        import os
-        import tempfile
-
-        fd, tmp = tempfile.mkstemp(prefix=f".{ppath.name}.", suffix=".npy", dir=ppath.parent)
-        os.close(fd)
-        try:
-            np.save(tmp, positions)
-            os.replace(tmp, ppath)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-    write_text_atomic(truth, text, overwrite=True)
+    with output_files(outputs, overwrite=args.overwrite, what=whats) as files:  # all or nothing
+        write_image(files.temp(out), np.asarray(data), format=fmt, overwrite=True)
+        if positions is not None:
+            with open(files.temp(positions_path(out)), "wb") as f:
+                np.save(f, positions, allow_pickle=False)
+        files.temp(truth).write_text(text, encoding="utf-8")
+        files.commit()
     print(f"wrote {out}" + (f", {positions_path(out)}" if positions is not None else "") + f", {truth}")
     return 0

@@ -6,6 +6,8 @@ import argparse
 import math
 from pathlib import Path
 
+from pushbroom import _atomic
+
 from ._common import (
     UserError,
     add_sensor_arguments,
@@ -68,13 +70,12 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--sigma must be a number of pixels, got {args.sigma!r}") from None
     report_dir = None
     if args.report is not None:
+        from pushbroom.verify import report_files
+
         report_dir = Path(args.report)
-        if report_dir.exists() and not report_dir.is_dir():
-            raise UserError(f"--report {args.report!r} exists and is not a folder")
-        if (report_dir / "verify.csv").exists() and not args.overwrite:
-            raise UserError(f"{str(report_dir / 'verify.csv')!r} exists; pass --overwrite to replace the report")
-        if not report_dir.parent.is_dir():
-            raise UserError(f"folder {str(report_dir.parent)!r} does not exist")
+        _atomic.check_folder(report_dir, what="--report", overwrite=args.overwrite,
+                             names=["verify.md", "verify.csv"], previous=report_files,
+                             hint="pass --overwrite to replace the report")
     sensor = sensor_from_args(args, default=default_sensor_path())
     # a preset is in physical units: image its edges at the preset's suggested input pixel size
     if args.pixel_size is not None:
@@ -98,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
         print(verify.table_markdown(rep), end="")
         print(f"result: {'PASS' if rep.passed else 'FAIL'}")
     if report_dir is not None:
-        files = verify.write_report(rep, report_dir, plots=not args.no_plots)
+        files = verify.write_report(rep, report_dir, plots=not args.no_plots, overwrite=args.overwrite)
         if not args.json:
             print(f"wrote {len(files)} files into {report_dir}")
     return 0 if rep.passed else 1

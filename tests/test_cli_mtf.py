@@ -196,7 +196,7 @@ def test_plot_failure_leaves_no_partial_file(capsys, tmp_path, monkeypatch):
         raise OSError(28, "No space left on device")
 
     monkeypatch.setattr(Figure, "savefig", fail)
-    rc, out, err = run(["mtf", "--sensor", str(SAMPLE), "--directions", "0", "--plot", str(target)], capsys)
+    rc, out, err = run(["mtf", "--sensor", str(SAMPLE), "--directions", "0", "--plot", str(target), "--overwrite"], capsys)
     _assert_one_line_error(rc, out, err, "No space left on device")
     assert target.read_bytes() == b"previous"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["mtf.png"]

@@ -526,7 +526,7 @@ def test_cli_chunks_writes_a_zarr_store(tmp_path, noise, capsys):
     assert rel_rms(g["charge"][...], ref.charge) <= EXACT_RTOL
     assert rel_rms(g["restored"][...], ref.restored) <= EXACT_RTOL
     assert main(["simulate", str(src), "-o", str(out), "--chunks", "64", "--quiet", *sensor]) == 2
-    assert "exists; pass --overwrite" in capsys.readouterr().err
+    assert "already holds simulation.zarr; pass --overwrite" in capsys.readouterr().err
     assert main(["simulate", str(src), "-o", str(out), "--chunks", "64", "--overwrite", *sensor]) == 0
     assert "wrote" in capsys.readouterr().out
 
