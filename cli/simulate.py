@@ -300,10 +300,8 @@ def run(args: argparse.Namespace) -> int:
             if restored is not None:
                 write_image(staging.file(files["restored"]), restored, format=fmt, encoding="linear")
             if dn is not None:
-                with open(staging.file(files["charge_dn"]), "wb") as f:
-                    np.save(f, dn.dn, allow_pickle=False)
-        with open(staging.file(files["positions"]), "wb") as f:
-            np.save(f, positions, allow_pickle=False)
+                _atomic.save_npy(staging.file(files["charge_dn"]), dn.dn)
+        _atomic.save_npy(staging.file(files["positions"]), positions)
         meta = _metadata(args, sensor, result, image, channels, dropped, checksum, files, fmt,
                          charge, restored, positions, pixel_size)
         meta["radiometry"] = {"applied": False} if dn is None else radiometry_metadata(

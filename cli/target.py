@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pushbroom import load_sensor
+from pushbroom import _atomic, load_sensor
 
 from ._common import UserError, check_output_files, option_number, output_files
 
@@ -107,8 +107,7 @@ def run(args: argparse.Namespace) -> int:
     with output_files(outputs, overwrite=args.overwrite, what=whats) as files:  # all or nothing
         write_image(files.temp(out), np.asarray(data), format=fmt, overwrite=True)
         if positions is not None:
-            with open(files.temp(positions_path(out)), "wb") as f:
-                np.save(f, positions, allow_pickle=False)
+            _atomic.save_npy(files.temp(positions_path(out)), positions)
         files.temp(truth).write_text(text, encoding="utf-8")
         files.commit()
     print(f"wrote {out}" + (f", {positions_path(out)}" if positions is not None else "") + f", {truth}")

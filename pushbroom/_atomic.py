@@ -373,6 +373,9 @@ def _ours(folder: Path, names, previous) -> list[str]:
 _TEMP_IN_TEXT = re.compile(r"\.([^/\\'\"]+?)\.pushbroom-tmp\.\d+@[A-Za-z0-9-]+\.[0-9a-f]{8}[^/\\'\"\s]*")
 
 
+_SHORT_WRITE = re.compile(r"\d+ requested and \d+ written")
+
+
 def _untemp(text: str, temps: dict) -> str:
     """`text` with temporary folders and names replaced by the destinations they stand for."""
     for tmp, dest in temps.items():
@@ -387,6 +390,8 @@ def _translate(exc: OSError, temps: dict, default: Path) -> OSError:
     filename = getattr(exc, "filename", None)
     user = default if filename is None else Path(_untemp(str(filename), temps))
     text = os.strerror(exc.errno) if exc.errno else _untemp(_one_line(str(exc)), temps)
+    if _SHORT_WRITE.fullmatch(text):  # numpy's report of a write the file system cut short
+        text = f"short write ({text}): the disk is full or a file size limit was reached"
     return OutputError(f"cannot write {str(user)!r}: {text}")
 
 
@@ -617,6 +622,29 @@ class OutputFolder:
             return False
         self.discard()
         return False
+
+
+class _Writes:
+    """A binary file seen only through ``write``: numpy then writes it in chunks through Python's file
+    object, which reports a short write (full disk, file size limit) as an OSError; given the file
+    itself, ``ndarray.tofile`` can lose the error and leave a truncated file."""
+
+    def __init__(self, file):
+        self.write = file.write
+
+
+def save_npy(path, array) -> None:
+    """``numpy.save`` of `array` to the file `path` (no pickles), every write checked.
+
+    Raises
+    ------
+    OSError
+        If the file cannot be written completely.
+    """
+    import numpy as np
+
+    with open(path, "wb") as f:
+        np.save(_Writes(f), np.asarray(array), allow_pickle=False)
 
 
 class OutputTree:

@@ -296,9 +296,30 @@ def _write(path, data, transform, crs, *, overwrite: bool, nodata=None) -> None:
                 )
                 with ds:
                     ds.write(np.ascontiguousarray(arr))
+                _check_complete(tmp, arr.shape)
         except RasterioError as exc:  # GDAL's I/O errors (full disk, quota)
             raise OSError(str(exc)) from None
         out.commit()
+
+
+def _check_complete(path, shape) -> None:
+    """Read back the last row of every band: GDAL reports a short write (full disk, file size limit)
+    only on its log and leaves a truncated file, which then cannot be read."""
+    import warnings
+
+    import rasterio
+    from rasterio.errors import NotGeoreferencedWarning, RasterioError
+    from rasterio.windows import Window
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", NotGeoreferencedWarning)
+            with rasterio.open(path) as ds:
+                ok = ds.count == shape[0] and ds.read(window=Window(0, ds.height - 1, ds.width, 1)).size > 0
+    except RasterioError:
+        ok = False
+    if not ok:
+        raise OSError("the file was cut short (the disk is full or a file size limit was reached)")
 
 
 def write_geotiff(path, data, *, transform, crs, overwrite: bool = False) -> None:

@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._atomic import OutputFiles
+from ._atomic import OutputFiles, save_npy
 from .colour import linear_to_srgb, srgb_to_linear
 
 __all__ = ["Image", "read_image", "write_image", "READ_FORMATS", "WRITE_FORMATS"]
@@ -544,8 +544,7 @@ def _exr_names(n: int) -> list:
 
 def _write_payload(tmp: str, fmt: str, data: np.ndarray, encoding: str) -> None:
     if fmt == "npy":
-        with open(tmp, "wb") as f:
-            np.save(f, data, allow_pickle=False)
+        save_npy(tmp, data)
     elif fmt == "tiff":
         import tifffile
 

@@ -341,11 +341,12 @@ def test_kills_at_random_points_never_leave_a_partial_outdir(tmp_path):
         time.sleep(rng.uniform(0.3, 1.0) * duration)
         proc.send_signal(signum)
         rc, _, err = _finish(proc)
-        assert rc in (0, -signal.SIGKILL, 128 + signal.SIGTERM), err
+        # -SIGTERM: it came before the command installed its handler (still importing): nothing to clean
+        assert rc in (0, -signal.SIGKILL, -signal.SIGTERM, 128 + signal.SIGTERM), err
         assert "Traceback" not in err
         if out.exists():  # the kill came after the commit: the whole run is there
             _check_one_run(out, scenes)
-        if rc == 128 + signal.SIGTERM:
+        if signum == signal.SIGTERM:
             assert _hidden(tmp_path) == []
     # whatever a SIGKILL left, the next run into each OUTDIR removes
     for k in range(RANDOM_KILLS):
@@ -374,6 +375,8 @@ def test_stale_temporaries_are_recognised_by_pid_and_host(tmp_path, capsys):
 
 
 # ---------------------------------------------------------------------- full disk
+#: What libtiff inside GDAL prints on stderr by itself when a write fails.
+LIBTIFF_MESSAGE = re.compile(r"_tiff\w+Proc: .*\.$")
 #: A file-size limit below every output of the tiny runs (the smallest, a charge EXR, is ~700 bytes).
 FSIZE_LIMIT = 256
 
@@ -388,19 +391,35 @@ def test_full_disk_is_one_line_naming_the_file_and_leaves_nothing(tmp_path):
         ["verify", "--scan-angle", "90", "--directions", "30", "--size", "128", "--report",
          str(tmp_path / "rep"), "--json"],
         ["simulate", str(src), "-o", str(tmp_path / "chunked"), "--quiet", "--chunks", "16"],
+        ["simulate", str(src), "-o", str(tmp_path / "npy"), "--quiet", "--format", "npy"],
     ]
+    try:  # a GeoTIFF input: GeoTIFF outputs, which GDAL would leave truncated without a word
+        from pushbroom import geo
+
+        geo.write_geotiff(tmp_path / "g.tif", np.load(src), transform=(500000, 2, 0, 4000000, 0, -2),
+                          crs="EPSG:32633")
+        runs.append(["simulate", str(tmp_path / "g.tif"), "-o", str(tmp_path / "geo"), "--quiet"])
+    except ValueError:  # no rasterio
+        pass
     before = sorted(os.listdir(tmp_path))
     results = _runs(runs, PB_FSIZE=FSIZE_LIMIT)
     for argv, (rc, err) in zip(runs, results):
         assert rc == 2, (argv, err)
+        # GDAL's libtiff prints its own "_tiffWriteProc: File too large." first (not ours to silence)
+        err = "".join(ln for ln in err.splitlines(keepends=True) if not LIBTIFF_MESSAGE.match(ln))
         line = _one_line_error(err, argv[0])
-        assert "File too large" in line, line
+        assert "File too large" in line or "a file size limit" in line, line
     assert sorted(os.listdir(tmp_path)) == before  # nothing partial, no temporaries
     # the error names the user's file, not a hidden one
     assert re.search(rf"cannot write '{re.escape(str(tmp_path / 'out'))}/(charge|restored)\.exr': File too large",
                      results[0][1]), results[0][1]
     assert f"cannot write {str(tmp_path / 'edge.exr')!r}: File too large" in results[1][1]
     assert f"cannot write '{tmp_path / 'rep'}/verify" in results[2][1], results[2][1]
+    assert re.search(rf"cannot write '{re.escape(str(tmp_path / 'npy'))}/(charge|restored)\.npy': File too large",
+                     results[4][1]), results[4][1]
+    if len(runs) > 5:
+        assert re.search(rf"cannot write '{re.escape(str(tmp_path / 'geo'))}/(charge|restored)\.tif': the file was "
+                         "cut short", results[5][1]), results[5][1]
 
 
 def test_exr_io_error_is_an_oserror_naming_the_file(tmp_path, monkeypatch):
