@@ -29,7 +29,10 @@ Termination: `handle_termination` (used by the command line) turns SIGTERM
 and SIGINT into a `Terminated` exception, so temporaries are removed on the
 way out; during the few renames of a commit the signal is held back until
 the commit is complete. A SIGKILL leaves its temporaries, which the next run
-removes as stale.
+removes as stale; one that lands within the renames of a folder's commit
+leaves a journal in the temporary folder, and the next run completes that
+commit before anything else, so the folder holds the killed run's outputs
+whole, never a part of them.
 """
 
 from __future__ import annotations
@@ -145,6 +148,8 @@ def remove_stale(path, *, quiet: bool = False) -> list[Path]:
         if m is None or m.group(2) != host or not _gone(int(m.group(1))):
             continue
         stale = folder / entry
+        if (stale / _JOURNAL).is_file():  # a commit cut short: complete it first
+            _roll_forward(stale, p, pid=m.group(1), quiet=quiet)
         try:
             if stale.is_dir() and not stale.is_symlink():
                 shutil.rmtree(stale)
@@ -159,6 +164,43 @@ def remove_stale(path, *, quiet: bool = False) -> list[Path]:
             print(f"pushbroom: removed the stale temporary {str(stale)!r} of process {m.group(1)}, "
                   "which is gone", file=sys.stderr)
     return removed
+
+
+#: The journal a folder's commit writes into its temporary folder before its first rename.
+_JOURNAL = ".pushbroom-commit.json"
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path)
+    else:
+        path.unlink()
+
+
+def _roll_forward(staging: Path, target: Path, *, pid: str, quiet: bool) -> None:
+    """Finish the commit of a process killed between its renames (its journal says which)."""
+    try:
+        journal = json.loads((staging / _JOURNAL).read_text(encoding="utf-8"))
+        held, names = [str(n) for n in journal["held"]], [str(n) for n in journal["names"]]
+    except (OSError, ValueError, KeyError, TypeError):
+        return
+    if any("/" in n or n in ("", ".", "..") for n in held + names) or not target.is_dir():
+        return
+    with _locked([target]):
+        if not (staging / _JOURNAL).is_file():  # another run finished it meanwhile
+            return
+        for name in held:  # old outputs the dead commit had still to move out
+            if name not in names and os.path.lexists(target / name):
+                _remove(target / name)
+        for name in names:  # a new output still here has not moved: the one in place is old
+            if os.path.lexists(staging / name):
+                if os.path.lexists(target / name):
+                    _remove(target / name)
+                os.rename(staging / name, target / name)
+        os.unlink(staging / _JOURNAL)
+    if not quiet:
+        print(f"pushbroom: completed in {str(target)!r} the commit that process {pid} began before it died",
+              file=sys.stderr)
 
 
 # ---------------------------------------------------------------------- locks and signals
@@ -579,6 +621,10 @@ class OutputFolder:
             held = _ours(self.target, names, self.previous)
             if held and not self.overwrite:
                 raise OutputExists(f"{self.what} {str(self.target)!r} already holds {', '.join(held)}; {self.hint}")
+            # the journal first (whole, by a rename): a run killed from here on is completed by the next one
+            journal = self.tmp / (_JOURNAL + ".part")
+            journal.write_text(json.dumps({"held": held, "names": names}), encoding="utf-8")
+            os.rename(journal, self.tmp / _JOURNAL)
             trash = None
             if held:
                 trash = temp_path(self.target, suffix="")

@@ -374,6 +374,68 @@ def test_stale_temporaries_are_recognised_by_pid_and_host(tmp_path, capsys):
     assert f"removed the stale temporary {str(stale)!r} of process {dead.pid}" in err
 
 
+class _Killed(BaseException):
+    """Stands for a SIGKILL: nothing of the process runs after it."""
+
+
+def _manifest(folder):
+    try:
+        return set(json.loads((folder / "manifest.json").read_text())["files"]) | {"manifest.json"}
+    except FileNotFoundError:  # in the middle of a commit: no manifest in place
+        return set()
+
+
+def test_a_commit_killed_between_its_renames_is_completed_by_the_next_run(tmp_path, monkeypatch, capsys):
+    """A kill between the renames of an overwrite: the next run finishes the commit (from its journal),
+    so the folder holds one whole run, whichever rename the kill came at."""
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    target = tmp_path / "out"
+    renames = 1 + 3 + 3  # the journal's; a, b and the manifest out; a, c and the manifest in
+    real_rename = os.rename
+    for k in range(renames + 1):
+        if target.exists():
+            shutil.rmtree(target)
+        target.mkdir()
+        for name in ("a.txt", "b.txt"):
+            (target / name).write_text("A")
+        (target / "manifest.json").write_text(json.dumps({"files": ["a.txt", "b.txt"]}))
+        (target / "mine.txt").write_text("user")
+        count = [0]
+
+        def rename(src, dst):
+            if count[0] == k:
+                raise _Killed
+            count[0] += 1
+            return real_rename(src, dst)
+
+        out = _atomic.OutputFolder(target, overwrite=True, previous=_manifest)
+        for name in ("a.txt", "c.txt"):
+            out.file(name).write_text("B")
+        out.file("manifest.json").write_text(json.dumps({"files": ["a.txt", "c.txt"]}))
+        monkeypatch.setattr(_atomic.os, "rename", rename)
+        try:
+            out.commit(["a.txt", "c.txt", "manifest.json"])
+        except _Killed:
+            pass
+        monkeypatch.setattr(_atomic.os, "rename", real_rename)
+        # what the killed process left now belongs to a process that is gone
+        for entry in _hidden(tmp_path):
+            real_rename(tmp_path / entry, tmp_path / entry.replace(f".{os.getpid()}@", f".{dead.pid}@"))
+        capsys.readouterr()
+        _atomic.OutputFolder(target, overwrite=True, previous=_manifest).discard()  # the next run
+        err = capsys.readouterr().err
+        content = {n: (target / n).read_text() for n in os.listdir(target)}
+        assert content.pop("mine.txt") == "user"
+        if k == 0:  # killed before its journal was complete: the folder is untouched
+            assert content == {"a.txt": "A", "b.txt": "A", "manifest.json": json.dumps({"files": ["a.txt", "b.txt"]})}
+        else:
+            assert content == {"a.txt": "B", "c.txt": "B", "manifest.json": json.dumps({"files": ["a.txt", "c.txt"]})}
+            if k < renames:
+                assert f"completed in {str(target)!r} the commit that process {dead.pid} began" in err
+        assert _hidden(tmp_path) == []
+
+
 # ---------------------------------------------------------------------- full disk
 #: What libtiff inside GDAL prints on stderr by itself when a write fails.
 LIBTIFF_MESSAGE = re.compile(r"_tiff\w+Proc: .*\.$")
