@@ -320,6 +320,12 @@ def _exists_error(what: str, path: Path, hint: str) -> OutputExists:
     return OutputExists(f"{what} {str(path)!r} exists; {hint}")
 
 
+def _named(path) -> Path:
+    """`path` as given, or absolute where it has no name of its own (``.``, ``..``, ``/``)."""
+    p = Path(os.fspath(path))
+    return Path(os.path.abspath(p)) if p.name in ("", ".", "..") else p
+
+
 def _check_parent(path: Path, what: str) -> Path:
     if os.path.islink(path) and not path.exists():
         raise OutputError(f"{what} {str(path)!r} is a symbolic link to {os.readlink(path)!r}, which does not exist")
@@ -361,7 +367,7 @@ def check_file(path, *, what: str = "path", overwrite: bool = False,
     OutputError
         For every other reason it cannot be written.
     """
-    p = Path(os.fspath(path))
+    p = _named(path)
     parent = _check_parent(p, what)
     if p.is_dir():
         raise OutputError(f"{what} {str(p)!r} is a folder; a file is written there")
@@ -389,7 +395,7 @@ def check_folder(path, *, what: str = "path", overwrite: bool = False, names=(),
     OutputExists, OutputError
         As in `check_file`.
     """
-    p = Path(os.fspath(path))
+    p = _named(path)
     parent = _check_parent(p, what)
     if p.exists() and not p.is_dir():
         raise OutputError(f"{what} {str(p)!r} exists and is not a folder")
@@ -472,7 +478,7 @@ class OutputFiles:
 
     def __init__(self, paths, *, overwrite: bool = False, what=None,
                  hint: str = "pass overwrite=True to replace it"):
-        self.paths = [Path(os.fspath(p)) for p in paths]
+        self.paths = [_named(p) for p in paths]
         whats = [what or "path"] * len(self.paths) if what is None or isinstance(what, str) else list(what)
         if len({os.path.abspath(p) for p in self.paths}) != len(self.paths):
             raise ValueError(f"the outputs must be different files, got {[str(p) for p in self.paths]}")
@@ -496,7 +502,7 @@ class OutputFiles:
 
     def temp(self, path) -> Path:
         """The temporary that stands for the destination `path` until the commit."""
-        return self._temps[Path(os.fspath(path))]
+        return self._temps[_named(path)]
 
     def commit(self) -> list[Path]:
         """Move every temporary into place (exclusively unless `overwrite`); returns the destinations."""
@@ -590,7 +596,7 @@ class OutputFolder:
 
     def __init__(self, path, *, overwrite: bool = False, names=(), previous=None, what: str = "path",
                  hint: str = "pass overwrite=True to replace them"):
-        self.target = Path(os.fspath(path))
+        self.target = _named(path)
         self.overwrite, self.previous, self.what, self.hint = bool(overwrite), previous, what, hint
         check_folder(self.target, what=what, overwrite=overwrite, names=names, previous=previous, hint=hint)
         remove_stale(self.target)
@@ -704,7 +710,7 @@ class OutputTree:
 
     def __init__(self, path, *, overwrite: bool = False, what: str = "path",
                  hint: str = "pass overwrite=True to replace it"):
-        self.target = Path(os.fspath(path))
+        self.target = _named(path)
         self.overwrite, self.what, self.hint = bool(overwrite), what, hint
         _check_parent(self.target, what)
         if os.path.lexists(self.target) and not overwrite:
