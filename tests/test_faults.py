@@ -444,6 +444,7 @@ FSIZE_LIMIT = 256
 
 
 def test_full_disk_is_one_line_naming_the_file_and_leaves_nothing(tmp_path):
+    import matplotlib.font_manager  # noqa: F401 - builds matplotlib's font cache, which the limit would stop
     src = tmp_path / "s.npy"
     _scene(src, 6)
     runs = [
