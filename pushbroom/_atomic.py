@@ -119,7 +119,7 @@ def _gone(pid: int) -> bool:
         return False
 
 
-def remove_stale(path, *, quiet: bool = False) -> list[Path]:
+def remove_stale(path, *, quiet: bool = False, owner=None) -> list[Path]:
     """Remove the temporaries of `path` left by processes of this host that are gone.
 
     Parameters
@@ -129,6 +129,9 @@ def remove_stale(path, *, quiet: bool = False) -> list[Path]:
         ``.NAME.pushbroom-tmp.PID@HOST.*`` entries.
     quiet : bool, default False
         Do not report the removals on stderr.
+    owner : path-like, optional
+        The output folder whose interrupted commits a stale temporary folder
+        may hold (default `path`).
 
     Returns
     -------
@@ -149,7 +152,7 @@ def remove_stale(path, *, quiet: bool = False) -> list[Path]:
             continue
         stale = folder / entry
         if (stale / _JOURNAL).is_file():  # a commit cut short: complete it first
-            _roll_forward(stale, p, pid=m.group(1), quiet=quiet)
+            _roll_forward(stale, Path(owner) if owner is not None else p, pid=m.group(1), quiet=quiet)
         try:
             if stale.is_dir() and not stale.is_symlink():
                 shutil.rmtree(stale)
@@ -170,6 +173,12 @@ def remove_stale(path, *, quiet: bool = False) -> list[Path]:
 _JOURNAL = ".pushbroom-commit.json"
 
 
+def _inside(folder: Path) -> Path:
+    """The name, inside an existing output folder, of its lock (and, where its parent is read-only,
+    of its temporaries): ``folder/.pushbroom-run.pushbroom-lock``, ``.pushbroom-run.pushbroom-tmp.*``."""
+    return folder / "pushbroom-run"
+
+
 def _remove(path: Path) -> None:
     if path.is_dir() and not path.is_symlink():
         shutil.rmtree(path)
@@ -186,7 +195,7 @@ def _roll_forward(staging: Path, target: Path, *, pid: str, quiet: bool) -> None
         return
     if any("/" in n or n in ("", ".", "..") for n in held + names) or not target.is_dir():
         return
-    with _locked([target]):
+    with _locked([_inside(target)]):
         if not (staging / _JOURNAL).is_file():  # another run finished it meanwhile
             return
         for name in held:  # old outputs the dead commit had still to move out
@@ -403,7 +412,8 @@ def check_folder(path, *, what: str = "path", overwrite: bool = False, names=(),
         held = _ours(p, names, previous)
         if held and not overwrite:
             raise OutputExists(f"{what} {str(p)!r} already holds {', '.join(held)}; {hint}")
-        _probe(p, what, p)
+        _probe(p, what, p)  # an existing folder is written into; its parent need not be writable
+        return p
     _probe(parent, what, p)
     return p
 
@@ -565,10 +575,15 @@ class OutputFolder:
     files there (`file`); `commit` moves them into `path` under a lock: a
     missing `path` is created by one rename of the whole folder, an existing
     one receives the files (the previous run's outputs, as `previous` lists
-    them, are moved out first with `overwrite`, refused without). Files of
-    `path` that neither `names` nor `previous` lists stay. Leaving the block
-    without `commit` removes `tmp`; inside it an `OSError` becomes an
+    them, are moved out first with `overwrite`, refused without), after a
+    journal that lets the next run complete a commit killed half-way. Files
+    of `path` that neither `names` nor `previous` lists stay. Leaving the
+    block without `commit` removes `tmp`; inside it an `OSError` becomes an
     `OutputError` naming the destination.
+
+    `tmp` is made beside `path`, so `path` is untouched until the commit;
+    only when `path` exists and its parent is read-only does it go inside
+    `path` (hidden, ``.pushbroom-run.pushbroom-tmp.*``).
 
     Parameters
     ----------
@@ -600,11 +615,19 @@ class OutputFolder:
         self.overwrite, self.previous, self.what, self.hint = bool(overwrite), previous, what, hint
         check_folder(self.target, what=what, overwrite=overwrite, names=names, previous=previous, hint=hint)
         remove_stale(self.target)
-        tmp = temp_path(self.target, suffix="")
+        if self.target.is_dir():
+            remove_stale(_inside(self.target), owner=self.target)
+        tmp = temp_path(self.target, suffix="")  # beside the folder: it stays untouched until the commit
         try:
             os.mkdir(tmp, 0o777)
         except OSError as exc:
-            raise OutputError(f"cannot write {what} {str(self.target)!r}: {exc.strerror or exc}") from None
+            if not self.target.is_dir():
+                raise OutputError(f"cannot write {what} {str(self.target)!r}: {exc.strerror or exc}") from None
+            tmp = temp_path(_inside(self.target), suffix="")  # a read-only parent: inside, hidden
+            try:
+                os.mkdir(tmp, 0o777)
+            except OSError as exc2:
+                raise OutputError(f"cannot write {what} {str(self.target)!r}: {exc2.strerror or exc2}") from None
         self.tmp: Path | None = tmp
         self._tmp_seen: Path | None = None
         self._current = None
@@ -617,32 +640,44 @@ class OutputFolder:
     def commit(self, names) -> Path:
         """Move the outputs `names` (in this order: put the manifest last) into place."""
         names = list(names)
-        with _locked([self.target]), _commit_section():
-            if not os.path.lexists(self.target):
-                os.rename(self.tmp, self.target)  # one step: the folder appears complete
-                self.tmp = None
-                return self.target
-            if not self.target.is_dir():
-                raise OutputError(f"{self.what} {str(self.target)!r} exists and is not a folder")
-            held = _ours(self.target, names, self.previous)
-            if held and not self.overwrite:
-                raise OutputExists(f"{self.what} {str(self.target)!r} already holds {', '.join(held)}; {self.hint}")
-            # the journal first (whole, by a rename): a run killed from here on is completed by the next one
-            journal = self.tmp / (_JOURNAL + ".part")
-            journal.write_text(json.dumps({"held": held, "names": names}), encoding="utf-8")
-            os.rename(journal, self.tmp / _JOURNAL)
-            trash = None
-            if held:
-                trash = temp_path(self.target, suffix="")
-                os.mkdir(trash, 0o700)
-                for name in held:
-                    os.rename(self.target / name, trash / name)
-            for name in names:
-                os.rename(self.tmp / name, self.target / name)
+        while True:  # an existing folder is locked inside (its parent may be read-only), a new one beside
+            existed = self.target.is_dir()
+            with _locked([_inside(self.target) if existed else self.target]), _commit_section():
+                if self.target.is_dir() != existed:  # created meanwhile: take the other lock
+                    continue
+                if self._commit_locked(names):
+                    return self.target
+            break
         self.discard()
+        return self.target
+
+    def _commit_locked(self, names) -> bool:
+        """The commit, under the lock; True when it was one rename of the whole folder."""
+        if not os.path.lexists(self.target):
+            os.rename(self.tmp, self.target)  # one step: the folder appears complete
+            self.tmp = None
+            return True
+        if not self.target.is_dir():
+            raise OutputError(f"{self.what} {str(self.target)!r} exists and is not a folder")
+        held = _ours(self.target, names, self.previous)
+        if held and not self.overwrite:
+            raise OutputExists(f"{self.what} {str(self.target)!r} already holds {', '.join(held)}; {self.hint}")
+        # the journal first (whole, by a rename): a run killed from here on is completed by the next one
+        journal = self.tmp / (_JOURNAL + ".part")
+        journal.write_text(json.dumps({"held": held, "names": names}), encoding="utf-8")
+        os.rename(journal, self.tmp / _JOURNAL)
+        trash = None
+        if held:  # the old outputs go where the temporary is (a stale one is removed like it)
+            inside = self.tmp.parent == self.target
+            trash = temp_path(_inside(self.target) if inside else self.target, suffix="")
+            os.mkdir(trash, 0o700)
+            for name in held:
+                os.rename(self.target / name, trash / name)
+        for name in names:
+            os.rename(self.tmp / name, self.target / name)
         if trash is not None:
             shutil.rmtree(trash, ignore_errors=True)
-        return self.target
+        return False
 
     def discard(self) -> None:
         """Remove the temporary folder."""

@@ -659,6 +659,33 @@ def test_read_only_parent_is_refused_before_work_naming_the_users_path(tmp_path)
         _make_writable(ro)
 
 
+def test_an_existing_folder_in_a_read_only_parent_is_written(tmp_path, capsys):
+    """The temporaries then go inside the folder (hidden), and nothing of them is left."""
+    src = tmp_path / "s.npy"
+    _scene(src, 11)
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    out = ro / "out"
+    out.mkdir()
+    (out / "mine.txt").write_text("user")
+    if not _make_read_only(ro):
+        _make_writable(ro)
+        pytest.skip("no way to make a read-only folder here (root without chattr)")
+    try:
+        assert main(["simulate", str(src), "-o", str(out), "--quiet"]) == 0
+        assert main(["simulate", str(src), "-o", str(out), "--quiet"]) == 2
+        assert "already holds" in _one_line_error(capsys.readouterr().err, "simulate")
+        assert main(["simulate", str(src), "-o", str(out), "--quiet", "--overwrite", "--format", "npy"]) == 0
+        assert sorted(os.listdir(out)) == ["charge.npy", "metadata.json", "mine.txt", "positions.npy",
+                                           "restored.npy"]
+        assert main(["verify", "--scan-angle", "90", "--directions", "30", "--size", "128", "--no-plots",
+                     "--report", str(out), "--json"]) in (0, 1)
+        assert {"verify.md", "verify.csv", "metadata.json"} <= set(os.listdir(out))
+        assert _hidden(out) == [] and os.listdir(ro) == ["out"]
+    finally:
+        _make_writable(ro)
+
+
 def test_outputs_are_checked_before_the_work(tmp_path, capsys, no_work):
     """The simulation never starts when its output cannot be written (seam `_simulate` fails the test)."""
     src = tmp_path / "s.npy"
