@@ -3,14 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import os
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
-from ._common import UserError, dump_json, option_number, write_text_atomic
+from ._common import UserError, check_output_files, dump_json, option_number, output_files
 
 
 def register(sub) -> None:
@@ -122,10 +120,7 @@ def _check_out(path: str | None, suffixes, what: str, overwrite: bool) -> Path |
     p = Path(path)
     if p.suffix.lower() not in suffixes:
         raise UserError(f"{what} must end in {', '.join(suffixes)}, got {path!r}")
-    if p.exists() and not overwrite:
-        raise UserError(f"{str(p)!r} exists; pass --overwrite to replace it")
-    if not p.parent.is_dir() and str(p.parent) not in ("", "."):
-        raise UserError(f"folder of {what} {str(p.parent)!r} does not exist")
+    check_output_files([p], overwrite=overwrite, what=what)
     return p
 
 
@@ -157,27 +152,27 @@ def summary(m) -> dict:
     return out
 
 
-def save_plot(m, path: Path, *, image=None, positions=None, pixel_size: float = 1.0, roi=None,
-              unit: str = "pixel") -> None:
-    """Figure of ESF (with the samples), LSF and MTF (`pushbroom.plot.edge_mtf`), written through a temporary file."""
+def save_plot(m, path: Path, *, overwrite: bool = True, **figure) -> None:
+    """Figure of ESF (with the samples), LSF and MTF, written through a temporary file (an existing file only with `overwrite`).
+
+    `figure`: keywords of `pushbroom.plot.edge_mtf` (image, positions, pixel_size, roi, unit).
+    """
+    with output_files([Path(path)], overwrite=overwrite, what="--plot") as files:
+        _draw_plot(m, files.temp(path), **figure)
+        files.commit()
+
+
+def _draw_plot(m, path: Path, *, image=None, **figure) -> None:
+    """Draw the figure (`pushbroom.plot.edge_mtf`) into the file `path`."""
+    import matplotlib.pyplot as plt
+
     from pushbroom import plot
 
-    fig = plot.edge_mtf(m, image, positions=positions, pixel_size=pixel_size, roi=roi, unit=unit)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
+    fig = plot.edge_mtf(m, image, **figure)
     try:
-        fig.savefig(tmp, dpi=100)
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual mode
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
+        fig.savefig(path, dpi=100)
+    finally:
+        plt.close(fig)
 
 
 def length_unit(args, *, positions, pixel_size: float, ground: str | None = None) -> str:
@@ -242,10 +237,16 @@ def run(args: argparse.Namespace) -> int:
         m = edge.measure(data, positions=positions, pixel_size=p, roi=roi, window=window)
     except ValueError as exc:  # name the option the library's parameter comes from
         raise UserError(f"--{exc}" if str(exc).startswith("window ") else str(exc)) from None
-    if csv_path is not None:
-        write_text_atomic(csv_path, curve_csv(m), overwrite=True)
-    if plot_path is not None:
-        save_plot(m, plot_path, image=data, positions=positions, pixel_size=p, roi=roi, unit=unit)
+    written = [p for p in (csv_path, plot_path) if p is not None]
+    if written:  # both or neither
+        labels = [w for w, p in (("--csv", csv_path), ("--plot", plot_path)) if p is not None]
+        with output_files(written, overwrite=args.overwrite, what=labels) as files:
+            if csv_path is not None:
+                files.temp(csv_path).write_text(curve_csv(m), encoding="utf-8")
+            if plot_path is not None:
+                _draw_plot(m, files.temp(plot_path), image=data, positions=positions, pixel_size=p, roi=roi,
+                           unit=unit)
+            files.commit()
     if args.json:
         out = summary(m)
         out["frequency"] = [float(x) for x in m.frequency]

@@ -24,8 +24,6 @@ works without it.
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -295,24 +293,46 @@ def _write(path, data, transform, crs, *, overwrite: bool, nodata=None) -> None:
         arr = arr.astype(np.float64)
     import warnings
 
-    from rasterio.errors import NotGeoreferencedWarning
+    from rasterio.errors import NotGeoreferencedWarning, RasterioError
 
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tif", dir=path.parent or ".")
-    os.close(fd)
+    from ._atomic import OutputFiles
+
+    with OutputFiles([path], overwrite=overwrite) as out:
+        tmp = out.temp(path)
+        try:
+            with warnings.catch_warnings():
+                # an identity transform is "no georeferencing": GDAL may drop it, as intended
+                warnings.simplefilter("ignore", NotGeoreferencedWarning)
+                ds = rasterio.open(
+                    tmp, "w", driver="GTiff", width=arr.shape[2], height=arr.shape[1], count=arr.shape[0],
+                    dtype=arr.dtype.name, crs=crs, transform=_affine(transform), nodata=nodata,
+                )
+                with ds:
+                    ds.write(np.ascontiguousarray(arr))
+                _check_complete(tmp, arr.shape)
+        except RasterioError as exc:  # GDAL's I/O errors (full disk, quota)
+            raise OSError(str(exc)) from None
+        out.commit()
+
+
+def _check_complete(path, shape) -> None:
+    """Read back the last row of every band: GDAL reports a short write (full disk, file size limit)
+    only on its log and leaves a truncated file, which then cannot be read."""
+    import warnings
+
+    import rasterio
+    from rasterio.errors import NotGeoreferencedWarning, RasterioError
+    from rasterio.windows import Window
+
     try:
         with warnings.catch_warnings():
-            # an identity transform is "no georeferencing": GDAL may drop it, as intended
             warnings.simplefilter("ignore", NotGeoreferencedWarning)
-            ds = rasterio.open(
-                tmp, "w", driver="GTiff", width=arr.shape[2], height=arr.shape[1], count=arr.shape[0],
-                dtype=arr.dtype.name, crs=crs, transform=_affine(transform), nodata=nodata,
-            )
-            with ds:
-                ds.write(np.ascontiguousarray(arr))
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+            with rasterio.open(path) as ds:
+                ok = ds.count == shape[0] and ds.read(window=Window(0, ds.height - 1, ds.width, 1)).size > 0
+    except RasterioError:
+        ok = False
+    if not ok:
+        raise OSError("the file was cut short (the disk is full or a file size limit was reached)")
 
 
 def write_geotiff(path, data, *, transform, crs, overwrite: bool = False) -> None:
