@@ -15,6 +15,30 @@ from ._common import UserError
 #: which adds its parser and sets ``func(args) -> int``.
 COMMANDS = ("mtf", "simulate", "presets", "edge_mtf", "target", "verify")
 
+#: The distribution (what ``pip install`` takes) that provides the import
+#: package ``pushbroom`` and this command. The name ``pushbroom`` alone on the
+#: package index belongs to an unrelated project with the same import name.
+DISTRIBUTION = "pushbroom-mtf"
+
+
+def version_text() -> str:
+    """What ``pushbroom --version`` prints: distribution, version, where it runs from.
+
+    A second distribution providing the import package ``pushbroom`` (the
+    unrelated ``pushbroom`` of the package index) overwrites this one's files
+    or is overwritten by them; the text says so when one is installed.
+    """
+    from importlib import metadata
+
+    text = f"{DISTRIBUTION} {pushbroom.__version__} (import package pushbroom from {os.path.dirname(pushbroom.__file__)})"
+    try:
+        other = metadata.version("pushbroom")
+    except metadata.PackageNotFoundError:
+        return text
+    return (text + f"\nwarning: the distribution 'pushbroom' {other} is installed too and provides the same "
+            f"import package and command; remove both and reinstall this one: pip uninstall -y pushbroom "
+            f"{DISTRIBUTION} && pip install {DISTRIBUTION}")
+
 
 class _Parser(argparse.ArgumentParser):
     """An argument parser whose usage errors are one line on stderr, exit 2."""
@@ -23,13 +47,24 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
 
 
+class _Version(argparse.Action):
+    """``--version``: `version_text` as it is (argparse's own action reflows it)."""
+
+    def __init__(self, option_strings, dest, help=None):
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(version_text())
+        parser.exit(0)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="pushbroom",
         description="What a pushbroom (line-array CCD) sensor sees: MTF theory, "
         "exact lattice simulation and slanted-edge measurement (Gu 1982).",
     )
-    parser.add_argument("--version", action="version", version=f"pushbroom {pushbroom.__version__}")
+    parser.add_argument("--version", action=_Version, help="print the distribution, its version and location, and exit")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for name in COMMANDS:
         importlib.import_module(f".{name}", __package__).register(sub)

@@ -123,7 +123,7 @@ def test_plot_writes_png(tmp_path, capsys):
 
 def test_version_and_help(capsys):
     rc, out, _ = run(["--version"], capsys)
-    assert rc == 0 and out.startswith("pushbroom ")
+    assert rc == 0 and out.startswith("pushbroom-mtf ")
     rc, out, _ = run(["mtf", "--help"], capsys)
     assert rc == 0 and "--directions" in out and "--plot" in out and "--json" in out
     rc, out, _ = run(["--help"], capsys)
