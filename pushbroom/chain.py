@@ -266,7 +266,7 @@ class Defocus:
     Parameters
     ----------
     distance : float
-        Axial focus error |dz| of the focal plane, length unit of the sensor.
+        Axial focus error ``|dz|`` of the focal plane, length unit of the sensor.
     f_number : float
         Working f-number N of the beam.
 

@@ -71,7 +71,7 @@ class Sensor:
     -----
     The sampling lattice is ``r_mn = m r1 + n r2`` with ``r1 = c i`` and
     ``r2 = T v`` (eq. (1)); **i** = (cos alpha, sin alpha), **j** = **i**
-    turned by +90 deg, **v** = |v| (cos theta **i** + sin theta **j**).
+    turned by +90 deg, ``v = |v| (cos theta i + sin theta j)``.
 
     Raises
     ------

@@ -63,7 +63,7 @@ def _dots(s: Sensor, wx, wy):
 
 
 def in_guard_cell(s: Sensor, wx, wy):
-    """True where w is inside the open guard cell |w.r1| < 1/2, |w.r2| < 1/2.
+    """True where w is inside the open guard cell ``|w.r1| < 1/2, |w.r2| < 1/2``.
 
     Parameters
     ----------
@@ -181,7 +181,7 @@ def _zero_at_infinity(h, infinite, nan):
 
 
 def mtf(s: Sensor, wx, wy, *, guard: bool = True):
-    """MTF(w) = |H(w)/H(0)| at image-frame frequencies, eq. (20).
+    """MTF(w) = ``|H(w)/H(0)|`` at image-frame frequencies, eq. (20).
 
     Parameters
     ----------

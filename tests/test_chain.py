@@ -333,9 +333,9 @@ def test_factors_from_list_errors(items, match):
 
 
 # --------------------------------------------------------------------------- in the simulator
-#: the simulator's exactness floor for float64 input (issue 3): 1e-9 relative RMS
+#: the simulator's exactness floor for float64 input (docs/simulator.md): 1e-9 relative RMS
 SIM_RTOL = 1e-9
-#: the verification floor of issue 4 on the edge MTF
+#: the verification floor on the edge MTF (pushbroom.verify.MAX_ERROR)
 VERIFY_MAX_ERROR = 0.01
 
 

@@ -10,7 +10,7 @@ from scipy.special import ndtr
 from pushbroom import Sensor, edge, targets, theory
 from pushbroom.chain import DiffractionOptics
 
-#: Accuracy floors of issue 4 on noise-free 16-bit edges, on [0, 0.5] cy/px.
+#: Accuracy floors (docs/edge.md) on noise-free 16-bit edges, on [0, 0.5] cy/px.
 FLOOR_GENERIC = 0.005
 FLOOR_CRITICAL = 0.01
 #: With additive noise of 1 % of the contrast (seeded).

@@ -89,7 +89,7 @@ def test_fig_presets_follow_eq_21_in_every_direction(name, theta):
 
 
 def test_fig5_and_fig7_isotropy_spread_of_theory_sec_8():
-    # THEORY.md sec. 8: the spread of MTF_phi(0.35/c) is 0.154 at theta 90 and 45
+    # docs/theory.md sec. 8: the spread of MTF_phi(0.35/c) is 0.154 at theta 90 and 45
     for name in ("fig5", "fig7"):
         assert_allclose(theory.isotropy(presets.load(name), 0.35).spread, 0.154, atol=5e-4)
 

@@ -1,4 +1,4 @@
-"""The sensor model: lattice of eq. (1), frames of THEORY.md sec. 6, validation, files."""
+"""The sensor model: lattice of eq. (1), frames of docs/theory.md sec. 6, validation, files."""
 
 from __future__ import annotations
 

@@ -211,7 +211,7 @@ def test_flat_field_gives_L_everywhere(guard, boundary, dtype, tol):
 
 
 def test_point_source_response_is_centred_half_a_smear_ahead():
-    """THEORY.md sec. 2: the sample at r_mn sees the scene centred at r_mn - v tau/2.
+    """docs/theory.md sec. 2: the sample at r_mn sees the scene centred at r_mn - v tau/2.
 
     A Gaussian spot (band-limited to ~1e-19) on a fine grid, a dense lattice,
     no guard: the charge-weighted centroid of the positions is r_s + v tau/2.

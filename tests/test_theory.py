@@ -37,7 +37,7 @@ GIBBS_ATOL = 0.01
 #: Discretised line-spread function (grid step h, smallest box 800 h): the
 #: box edges are resolved to h, a relative error of order h / width.
 GRID_RTOL = 5e-3
-#: isotropy() samples phi every 0.05 deg; THEORY.md sec. 8 quotes 3 digits.
+#: isotropy() samples phi every 0.05 deg; docs/theory.md sec. 8 quotes 3 digits.
 ISOTROPY_ATOL = 5e-4
 
 SINC_HALF_ROOT = brentq(lambda x: np.sinc(x) - 0.5, 0.1, 0.9, xtol=1e-15)  # 0.60335...
@@ -102,7 +102,7 @@ def test_eq22_without_guard_theta90(s):
 
 
 def test_eq21_oblique_closed_form():
-    """eq. (21) with the c restored in rect(w c cos phi) (THEORY.md sec. 4)."""
+    """eq. (21) with the c restored in rect(w c cos phi) (docs/theory.md sec. 4)."""
     s = make(c=2.0, a=1.7, b=1.1, v=1.5, tau=0.9, T=1.2, theta=55.0, alpha=12.0)
     w = np.linspace(0, 0.6, 201)[:, None]
     phi = np.array([0.0, 20.0, 55.0, 100.0, 145.0])[None, :]
@@ -236,7 +236,7 @@ def test_inverse_transform_of_smear_is_box_behind_readout():
     """With a negligible aperture, H along v is the smear alone; its inverse
     Fourier transform is the box [0, v tau] along v: a point at the origin is
     recorded by readouts up to v tau ahead, i.e. a readout at r sees the scene
-    over [r - v tau, r], centred at r - v tau / 2 (THEORY.md sec. 2)."""
+    over [r - v tau, r], centred at r - v tau / 2 (docs/theory.md sec. 2)."""
     s = make(c=1.0, a=1e-9, b=1e-9, v=1.0, tau=0.5, T=1.0, theta=90.0, alpha=0.0)
     vt = s.scan_speed * s.integration_time
     W = 400.0 / vt
