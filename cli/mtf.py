@@ -59,6 +59,23 @@ def summary(sensor, phi, *, guard: bool = True) -> list[dict]:
     return rows
 
 
+def nyquist_line(sensor) -> str:
+    """"MTF at Nyquist" across and along the track, and along and across the array where they differ.
+
+    Along-track is the scan direction theta (phi = theta from the array);
+    across-track is perpendicular to it. Only at theta = 90 are they the
+    array's own directions phi = 90 and phi = 0.
+    """
+    across, along = sensor.across_track_direction, sensor.along_track_direction
+    text = (f"MTF at Nyquist: across-track {float(theory.nyquist_mtf(sensor, across)):.4f}, "
+            f"along-track {float(theory.nyquist_mtf(sensor, along)):.4f}   ")
+    if across == 0.0 and along == 90.0:
+        return text + "(phi = 0 and 90 deg from the array: the scan is perpendicular to it)"
+    return text + (f"(phi = {across:g} and {along:g} deg from the array, the scan at theta = {sensor.scan_angle:g}); "
+                   f"along the array (phi = 0) {float(theory.nyquist_mtf(sensor, 0.0)):.4f}, "
+                   f"across it (phi = 90) {float(theory.nyquist_mtf(sensor, 90.0)):.4f}")
+
+
 def _fmt(x: float) -> str:
     return "      -" if math.isnan(x) else f"{x:8.4f}"
 
@@ -74,8 +91,12 @@ def run(args: argparse.Namespace) -> int:
     guard = not args.no_guard
     rows = summary(sensor, phi, guard=guard)
     if args.json:
-        nyq = {"across_track": float(theory.nyquist_mtf(sensor, 0.0)),
-               "along_track": float(theory.nyquist_mtf(sensor, 90.0))}
+        nyq = {"across_track": float(theory.nyquist_mtf(sensor, sensor.across_track_direction)),
+               "along_track": float(theory.nyquist_mtf(sensor, sensor.along_track_direction)),
+               "across_track_direction_deg": sensor.across_track_direction,
+               "along_track_direction_deg": sensor.along_track_direction,
+               "along_array": float(theory.nyquist_mtf(sensor, 0.0)),
+               "across_array": float(theory.nyquist_mtf(sensor, 90.0))}
         # strict JSON (RFC 8259) has no NaN: "never falls to 0.5" is null
         rows = [{k: (None if isinstance(x, float) and math.isnan(x) else x) for k, x in r.items()} for r in rows]
         print(dump_json({"sensor": sensor.to_dict(), "guard": guard, "mtf_at_nyquist": nyq,
@@ -83,10 +104,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(f"sensor: {sensor.to_dict()}")
         print(f"guard filter: {'on' if guard else 'off'}   (frequencies in cycles per length unit)")
-        print(
-            f"MTF at Nyquist: across-track {float(theory.nyquist_mtf(sensor, 0.0)):.4f}, "
-            f"along-track {float(theory.nyquist_mtf(sensor, 90.0)):.4f}   (phi = 0 and 90 deg from the array)"
-        )
+        print(nyquist_line(sensor))
         print(" phi(deg)   cutoff  MTF@cut    MTF50      N_e")
         for r in rows:
             print(

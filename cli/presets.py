@@ -14,7 +14,8 @@ def register(sub) -> None:
         "presets",
         help="list the bundled sensor presets (paper figures, published instruments)",
         description="List the bundled sensor presets: name, units, modelled MTF at Nyquist "
-        "(phi = 0 and 90 deg from the array) and the published value where known. "
+        "across and along the track (the scan direction theta; phi = 0 and 90 deg from the array when "
+        "theta = 90) and the published value where known. "
         "Use one with --preset NAME wherever a sensor is taken.",
     )
     p.add_argument("name", nargs="?", metavar="NAME", help="show this preset's file (sources, assumptions)")
@@ -30,8 +31,8 @@ def _row(name: str) -> dict:
         "length_unit": i.length_unit,
         "time_unit": i.time_unit,
         "default_pixel_size": i.default_pixel_size,
-        "mtf_nyquist_across": float(theory.nyquist_mtf(i.sensor, 0.0)),
-        "mtf_nyquist_along": float(theory.nyquist_mtf(i.sensor, 90.0)),
+        "mtf_nyquist_across": float(theory.nyquist_mtf(i.sensor, i.sensor.across_track_direction)),
+        "mtf_nyquist_along": float(theory.nyquist_mtf(i.sensor, i.sensor.along_track_direction)),
         "published_mtf": i.published_mtf,
         "published_mtf_note": i.published_mtf_note,
         "path": str(i.path),
@@ -51,11 +52,12 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(dump_json(rows), end="")
         return 0
-    print(f"{'preset':<14} {'MTF@Nyq 0deg':>12} {'90deg':>7} {'published':>9}  units / description")
+    print(f"{'preset':<14} {'MTF@Nyq across':>14} {'along':>7} {'published':>9}  units / description"
+          "   (across and along the track)")
     for r in rows:
         pub = "-" if r["published_mtf"] is None else f"{r['published_mtf']:.2f}"
         print(
-            f"{r['name']:<14} {r['mtf_nyquist_across']:12.3f} {r['mtf_nyquist_along']:7.3f} {pub:>9}  "
+            f"{r['name']:<14} {r['mtf_nyquist_across']:14.3f} {r['mtf_nyquist_along']:7.3f} {pub:>9}  "
             f"[{r['length_unit']}] {r['description']}"
         )
     return 0

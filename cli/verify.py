@@ -20,8 +20,9 @@ def register(sub) -> None:
     p = sub.add_parser(
         "verify",
         help="image edges at a sweep of directions, measure their MTF, compare with theory (exit 1 on failure)",
-        description="For a sensor, image a band-limited edge at each direction (default every 15 deg, "
-        "skipping edges along a lattice row) with the guard filter on and off, measure the MTF on the "
+        description="For a sensor, image a band-limited edge at each direction (default every 15 deg and "
+        "the across- and along-track directions, skipping edges along a lattice row: a track direction whose "
+        "edge runs along one is measured 5 deg off it, as ISO 12233 slants its edge) with the guard filter on and off, measure the MTF on the "
         "charge and on the restored image, and compare with theory.mtf_polar times the edge's own MTF. "
         "Floors: guard off, max error <= 0.01 on [0, 2 w_cut]; guard on, <= 0.01 on [0, 0.85 w_cut] and "
         "mean MTF <= 0.03 on [1.15, 1.5] w_cut. Exit status 1 if any direction fails.",
@@ -88,11 +89,14 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(dump_json({"sensor": sensor.to_dict(), "passed": rep.passed, "size": rep.size,
                          "tail_fraction": rep.tail_fraction, "skipped": list(rep.skipped),
+                         "track": [{"name": t.name, "direction_deg": t.direction, "measured_at_deg": t.measured_at,
+                                    "reason": t.reason} for t in rep.track],
                          "rows": rep.rows()}), end="")
     else:
         print(f"sensor: {sensor.to_dict()}")
         if rep.skipped:
             print(f"skipped (edge along a lattice row): {', '.join(f'{x:g}' for x in rep.skipped)}")
+        print(verify.track_summary(rep), end="")
         print(f"edge image: {rep.size} x {rep.size} px")
         print(verify.window_summary(rep))
         print(verify.table_markdown(rep), end="")

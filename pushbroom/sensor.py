@@ -324,6 +324,30 @@ class Sensor:
         """Distance between successive lines across the array: ``T |v| |sin theta|``."""
         return self.cell_area / self.pitch
 
+    @property
+    def along_track_direction(self) -> float:
+        """Direction phi of the scan (the track), degrees from **i** in [0, 180): ``theta mod 180``.
+
+        "Along-track" means along **v**; it is phi = 90 (perpendicular to the
+        array) only when ``theta = 90``. MTFs are even, so phi and phi + 180
+        are one direction.
+
+        Examples
+        --------
+        >>> s = Sensor(1, 1, 1, 1, 1, 1, scan_angle=60.0)
+        >>> s.along_track_direction, s.across_track_direction
+        (60.0, 150.0)
+        """
+        return float(self.scan_angle % 180.0)
+
+    @property
+    def across_track_direction(self) -> float:
+        """Direction phi perpendicular to the scan, degrees from **i** in [0, 180): ``(theta + 90) mod 180``.
+
+        It is phi = 0 (along the array) only when ``theta = 90``.
+        """
+        return float((self.scan_angle + 90.0) % 180.0)
+
     # ------------------------------------------------------------------ files
     def to_dict(self) -> dict[str, float]:
         """The numeric fields as a plain dict (what a sensor file holds)."""

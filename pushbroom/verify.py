@@ -39,7 +39,8 @@ import numpy as np
 from . import theory
 from .sensor import Sensor
 
-__all__ = ["DirectionResult", "VerifyReport", "run", "default_directions", "lsf_half_width", "window_summary",
+__all__ = ["DirectionResult", "VerifyReport", "TrackCheck", "run", "default_directions", "track_checks",
+           "track_summary", "lsf_half_width", "window_summary",
            "write_report", "table_markdown", "table_csv"]
 
 #: The floors of the verification (the accuracy the project holds it to).
@@ -53,6 +54,13 @@ GUARD_ON_BEYOND = (1.15, 1.5)
 #: Directions whose edge lies within this angle of a short lattice row (_ROWS)
 #: are skipped: the projected sample phases are degenerate there.
 _ROW_ALIGNED_DEG = 1.0
+
+#: A track direction (across- or along-track) whose edge runs along a lattice
+#: row is measured this far off it instead (and then twice, three times as
+#: far, both ways, while that runs along a row too): the 5 deg slant of the
+#: ISO 12233 edge.
+TRACK_SLANT_DEG = 5.0
+_TRACK_STEPS = (1, -1, 2, -2, 3, -3)
 
 #: Central fraction of the charge / restored image used as the ROI: the
 #: reflected boundary bends the edge near the frame's border.
@@ -150,6 +158,33 @@ class DirectionResult:
 
 
 @dataclass(frozen=True)
+class TrackCheck:
+    """How a sweep checks one track direction (`track_checks`).
+
+    Attributes
+    ----------
+    name : str
+        ``"across-track"`` or ``"along-track"``.
+    direction : float
+        phi of that direction, degrees from the array direction **i**:
+        ``Sensor.across_track_direction`` or ``Sensor.along_track_direction``
+        (the scan direction theta).
+    measured_at : float or None
+        The direction measured for it: `direction` itself, a direction
+        `TRACK_SLANT_DEG` (or a multiple) off it when its edge runs along a
+        lattice row, or None when it is not measured.
+    reason : str
+        Why it is measured elsewhere or not at all; empty when measured at
+        `direction`.
+    """
+
+    name: str
+    direction: float
+    measured_at: float | None
+    reason: str
+
+
+@dataclass(frozen=True)
 class VerifyReport:
     """The whole sweep (`run`).
 
@@ -170,6 +205,8 @@ class VerifyReport:
         Default directions left out because the edge ran along a lattice row.
     results : tuple of DirectionResult
         One per direction, guard mode and source, in that order.
+    track : tuple of TrackCheck
+        How the across- and along-track directions were checked.
     """
 
     sensor: Sensor
@@ -180,6 +217,7 @@ class VerifyReport:
     directions: tuple
     skipped: tuple
     results: tuple
+    track: tuple = ()
 
     @property
     def passed(self) -> bool:
@@ -240,6 +278,99 @@ def default_directions(sensor: Sensor, *, step: float = 15.0) -> tuple[tuple, tu
     used = tuple(float(p) for p in phis if not _row_aligned(sensor, p))
     skipped = tuple(float(p) for p in phis if _row_aligned(sensor, p))
     return used, skipped
+
+
+def _same_direction(a: float, b: float) -> bool:
+    return abs((a - b + 90.0) % 180.0 - 90.0) < 1e-9
+
+
+def track_checks(sensor: Sensor, directions=None) -> tuple[TrackCheck, TrackCheck]:
+    """How a sweep checks the across- and along-track directions of `sensor`.
+
+    Parameters
+    ----------
+    sensor : Sensor
+    directions : sequence of float, optional
+        The directions given to `run`; None for its default sweep.
+
+    Returns
+    -------
+    (TrackCheck, TrackCheck)
+        Across-track, then along-track. By default each is measured at its
+        own direction unless its edge runs along a short lattice row (the
+        projected sample phases are degenerate there: the slanted-edge
+        method cannot measure it); it is then measured `TRACK_SLANT_DEG` off
+        it, the slant ISO 12233 gives its edge, where the theory is compared
+        at that direction. With `directions` given, a track direction is
+        measured only if it is among them.
+
+    Examples
+    --------
+    >>> s = Sensor(1, 1, 1, 1, 1, 1, scan_angle=90.0)   # square lattice
+    >>> [(t.name, t.direction, t.measured_at) for t in track_checks(s)]
+    [('across-track', 0.0, 5.0), ('along-track', 90.0, 95.0)]
+    """
+    out = []
+    for name, phi in (("across-track", sensor.across_track_direction),
+                      ("along-track", sensor.along_track_direction)):
+        if directions is not None:
+            given = [float(d) for d in directions if _same_direction(float(d), phi)]
+            if not given:
+                out.append(TrackCheck(name, phi, None, "not among the directions given"))
+            elif _row_aligned(sensor, phi):
+                out.append(TrackCheck(name, phi, None, "its edge runs along a lattice row (degenerate sample "
+                                      "phases): the slanted-edge method cannot measure it"))
+            else:
+                out.append(TrackCheck(name, phi, given[0], ""))
+            continue
+        if not _row_aligned(sensor, phi):
+            out.append(TrackCheck(name, phi, phi, ""))
+            continue
+        for k in _TRACK_STEPS:
+            alt = float((phi + k * TRACK_SLANT_DEG) % 180.0)
+            if not _row_aligned(sensor, alt):
+                out.append(TrackCheck(name, phi, alt, f"its edge runs along a lattice row (degenerate sample "
+                                      f"phases), so it is measured {k * TRACK_SLANT_DEG:+g} deg off it, "
+                                      f"the slant of the ISO 12233 edge"))
+                break
+        else:
+            out.append(TrackCheck(name, phi, None, f"its edge and those up to {3 * TRACK_SLANT_DEG:g} deg off "
+                                  f"it run along lattice rows (degenerate sample phases)"))
+    return tuple(out)
+
+
+def track_summary(report: VerifyReport) -> str:
+    """One line per track direction: where it was measured, the result, why it was measured elsewhere.
+
+    Parameters
+    ----------
+    report : VerifyReport
+
+    Returns
+    -------
+    str
+        Lines ending in a newline; empty when the report has no track checks.
+
+    Examples
+    --------
+    >>> s = Sensor.from_fill_factors(4.0, fill_factor=0.9, duty_cycle=0.8)   # scan at 90 deg
+    >>> rep = run(s, directions=[30.0], size=128, guards=(False,), sources=("charge",))
+    >>> print(track_summary(rep), end="")
+    across-track (phi = 0, perpendicular to the scan): not checked: not among the directions given
+    along-track (phi = 90, the scan direction theta): not checked: not among the directions given
+    """
+    lines = []
+    for t in report.track:
+        what = "the scan direction theta" if t.name == "along-track" else "perpendicular to the scan"
+        head = f"{t.name} (phi = {t.direction:g}, {what}): "
+        if t.measured_at is None:
+            lines.append(head + f"not checked: {t.reason}")
+            continue
+        rows = [r for r in report.results if r.checked and _same_direction(r.direction, t.measured_at)]
+        result = "PASS" if rows and all(r.passed for r in rows) else "FAIL"
+        where = "" if not t.reason else f" at phi = {t.measured_at:g}: {t.reason}"
+        lines.append(head + result + where)
+    return "".join(line + "\n" for line in lines)
 
 
 def lsf_half_width(sensor: Sensor, phi, *, sigma: float, fraction: float = TAIL_FRACTION) -> float:
@@ -375,9 +506,12 @@ def run(sensor: Sensor, *, directions=None, size=None, sigma: float = 1.0, pixel
     sensor : Sensor
         Lengths in the unit of `pixel_size`.
     directions : sequence of float, optional
-        phi, degrees from the array direction. Default: every 15 deg. Either
-        way, directions whose edge runs along a short lattice row are skipped
-        (listed in ``skipped``; see `default_directions`).
+        phi, degrees from the array direction. Default: every 15 deg, and
+        the across- and along-track directions (or, where their edge runs
+        along a lattice row, a direction 5 deg off it; see `track_checks`,
+        recorded in ``track``). Either way, directions whose edge runs along
+        a short lattice row are skipped (listed in ``skipped``; see
+        `default_directions`).
     size : int, optional
         Side of the square input edge image, pixels. Default: from the
         sensor's line spread, the smallest multiple of 64 (at least 512) whose
@@ -446,8 +580,13 @@ def run(sensor: Sensor, *, directions=None, size=None, sigma: float = 1.0, pixel
             raise ValueError(f"sources must be 'charge' and/or 'restored', got {src!r}")
     # the restored image only when measured on (without the guard it is most of the cost)
     need_restored = "restored" in sources
+    track = track_checks(sensor, directions)
     if directions is None:
         used, skipped = default_directions(sensor)
+        # the track directions (or their stand-ins a slant off a lattice row) join the sweep
+        extra = [t.measured_at for t in track
+                 if t.measured_at is not None and not any(_same_direction(t.measured_at, u) for u in used)]
+        used = tuple(sorted(set(used) | set(extra)))
     else:
         given = tuple(float(d) for d in directions)
         if not all(math.isfinite(d) for d in given) or not given:
@@ -537,7 +676,8 @@ def run(sensor: Sensor, *, directions=None, size=None, sigma: float = 1.0, pixel
                     )
                 )
     return VerifyReport(
-        sensor=sensor, sigma=sg, size=n, pixel_size=p, tail_fraction=tf, directions=used, skipped=skipped, results=tuple(results)
+        sensor=sensor, sigma=sg, size=n, pixel_size=p, tail_fraction=tf, directions=used, skipped=skipped, results=tuple(results),
+        track=track,
     )
 
 
@@ -681,6 +821,7 @@ def write_report(report: VerifyReport, directory, *, plots: bool = True) -> list
         f"target: Gaussian-blurred edge, sigma {report.sigma:g} px, {report.size} x {report.size} px, "
         f"pixel size {report.pixel_size:g}\n\nskipped (edge along a lattice row): "
         f"{', '.join(f'{x:g}' for x in report.skipped) or 'none'}\n\n"
+        + "".join(f"- {line}\n" for line in track_summary(report).splitlines()) + "\n"
         f"{window_summary(report)}\n\n"
         f"result: {'PASS' if report.passed else 'FAIL'}\n\n"
     )

@@ -186,8 +186,9 @@ def test_cli_mtf_prints_nyquist_line(name, capsys):
     out = capsys.readouterr().out
     s = presets.load(name)
     line = [x for x in out.splitlines() if x.startswith("MTF at Nyquist:")][0]
-    across = float(theory.nyquist_mtf(s, 0.0))
-    along = float(theory.nyquist_mtf(s, 90.0))
+    # along-track is the scan direction theta, across-track perpendicular to it
+    across = float(theory.nyquist_mtf(s, s.scan_angle + 90.0))
+    along = float(theory.nyquist_mtf(s, s.scan_angle))
     assert f"across-track {across:.4f}, along-track {along:.4f}" in line
 
 
@@ -200,7 +201,8 @@ def test_cli_preset_fields_can_be_overridden(capsys):
     assert main(["mtf", "--preset", "fig5", "--scan-angle", "45", "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
     assert data["sensor"]["scan_angle"] == 45.0
-    assert_allclose(data["mtf_at_nyquist"]["across_track"], float(theory.nyquist_mtf(presets.load("fig7"), 0.0)))
+    assert_allclose(data["mtf_at_nyquist"]["across_track"], float(theory.nyquist_mtf(presets.load("fig7"), 135.0)))
+    assert_allclose(data["mtf_at_nyquist"]["along_array"], float(theory.nyquist_mtf(presets.load("fig7"), 0.0)))
 
 
 @pytest.mark.parametrize("name", ALL)
