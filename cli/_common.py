@@ -42,7 +42,10 @@ _HELP = {
 def add_sensor_arguments(parser: argparse.ArgumentParser, *, required: bool = False) -> None:
     """Add ``--sensor FILE`` and one option per sensor field (overrides the file)."""
     g = parser.add_argument_group("sensor (a TOML file, with options overriding its fields)")
-    g.add_argument("--sensor", metavar="FILE.toml", help="sensor file (TOML, fields as below)")
+    from ._explain import default_sensor_note
+
+    g.add_argument("--sensor", metavar="FILE.toml",
+                   help=f"sensor file (TOML, fields as below); {default_sensor_note(default_sensor_path())}")
     g.add_argument(
         "--preset", metavar="NAME",
         help="a bundled sensor instead of a file ('pushbroom presets' lists them); options override its fields",

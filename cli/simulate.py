@@ -40,6 +40,7 @@ from ._common import (
     preset_pixel_size,
     sensor_from_args,
 )
+from ._explain import block_note
 
 #: Output formats of the images, with the extension each writes.
 FORMATS = {"exr": ".exr", "tiff": ".tif", "png16": ".png", "npy": ".npy"}
@@ -322,6 +323,8 @@ def run(args: argparse.Namespace) -> int:
         written += ["positions.npy", "metadata.json"]
         note = " (no restored image: --charge-only)" if restored is None else ""
         print(f"wrote {outdir}/: {', '.join(written)}{note}")
+        if detectors is None and lines is None and origin is None:   # the block simulate chose
+            print(block_note(sensor, data.shape, pixel_size=pixel_size, lines=lines_, detectors=dets))
     return 0
 
 
@@ -343,7 +346,8 @@ def _run_chunked(args, sensor, *, radiometry, **block) -> int:
             from pushbroom.io import read_image
 
             source = read_image(args.input, linear=args.linear).data
-        result = scale.simulate_chunked(source, sensor, pixel_size=block.pop("pixel_size"),
+        pixel_size = block.pop("pixel_size")
+        result = scale.simulate_chunked(source, sensor, pixel_size=pixel_size,
                                         guard=not args.no_guard, boundary=args.boundary, chunks=chunks,
                                         restored=not args.charge_only, **block)
     except ValueError as exc:
@@ -379,6 +383,9 @@ def _run_chunked(args, sensor, *, radiometry, **block) -> int:
                 else f"restored {result.restored.shape[0]}x{result.restored.shape[1]}, ")
         note = " (no restored image: --charge-only)" if result.restored is None else ""
         print(f"wrote {store}: charge ({result.lines} lines x {result.detectors} detectors), {rest}positions{note}")
+        if block.get("detectors") is None and block.get("lines") is None and block.get("origin") is None:
+            print(block_note(sensor, source.shape, pixel_size=pixel_size, lines=result.lines,
+                             detectors=result.detectors))
     return 0
 
 

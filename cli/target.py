@@ -30,7 +30,15 @@ def register(sub) -> None:
     p.add_argument("--sampling", default="point", choices=("point", "area"),
                    help="point: value at the pixel centre (default); area: mean over the pixel")
     p.add_argument("--through", metavar="SENSOR.toml", help="image the edge with this sensor (lengths in pixels)")
-    p.add_argument("--no-guard", action="store_true", help="with --through: no guard filter (a real, aliasing sensor)")
+    p.add_argument("--preset", metavar="NAME",
+                   help="image the edge with a bundled sensor ('pushbroom presets' lists them), its input pixel "
+                   "the preset's default_pixel_size unless --pixel-size is given; positions and the truth's "
+                   "frequencies are then in pixels of the target image")
+    p.add_argument("--pixel-size", dest="pixel_size", metavar="X",
+                   help="with --through or --preset: the target's pixel size in the sensor's length unit "
+                   "(default 1 with --through, the preset's default_pixel_size with --preset)")
+    p.add_argument("--no-guard", action="store_true",
+                   help="with --through or --preset: no guard filter (a real, aliasing sensor)")
     p.add_argument("-o", "--output", required=True, metavar="EDGE", help="image file: .png (16-bit) .tif .exr .npy")
     p.add_argument("--truth", required=True, metavar="TRUTH.csv", help="theoretical MTF: frequency, mtf")
     p.add_argument("--overwrite", action="store_true", help="replace existing output files")
@@ -42,7 +50,7 @@ def positions_path(image_path: Path) -> Path:
     return image_path.with_name(image_path.stem + ".positions.npy")
 
 
-def truth_csv(freq, mtf, *, normal, sigma, through=None, guard=None) -> str:
+def truth_csv(freq, mtf, *, normal, sigma, through=None, guard=None, pixel_size=1.0) -> str:
     head = [
         "# theoretical MTF of the edge along its normal",
         f"# normal_angle_deg = {normal:.6f} (from image +x towards +y)",
@@ -51,6 +59,9 @@ def truth_csv(freq, mtf, *, normal, sigma, through=None, guard=None) -> str:
     ]
     if through is not None:
         head.append(f"# imaged by {through} (guard {'on' if guard else 'off'}): times theory.mtf_polar, eq. (21)")
+        if pixel_size != 1.0:
+            head.append(f"# target pixel = {pixel_size:g} sensor length units: theory.mtf_polar at frequency / "
+                        f"{pixel_size:g}; positions in target pixels")
     head.append("frequency,mtf")
     return "\n".join(head + [f"{f:.10g},{m:.10g}" for f, m in zip(freq, mtf)]) + "\n"
 
@@ -77,11 +88,26 @@ def run(args: argparse.Namespace) -> int:
     truth = Path(args.truth)
     if truth.suffix.lower() != ".csv":
         raise UserError(f"--truth must end in .csv, got {args.truth!r}")
-    if args.no_guard and args.through is None:
-        raise UserError("--no-guard needs --through SENSOR.toml")
-    sensor = load_sensor(args.through) if args.through is not None else None
+    if args.through is not None and args.preset is not None:
+        raise UserError("give either --through or --preset, not both")
+    if args.no_guard and args.through is None and args.preset is None:
+        raise UserError("--no-guard needs --through SENSOR.toml or --preset NAME")
+    if args.pixel_size is not None and args.through is None and args.preset is None:
+        raise UserError("--pixel-size needs --through SENSOR.toml or --preset NAME")
+    sensor, pixel_size, through = None, 1.0, args.through
+    if args.through is not None:
+        sensor = load_sensor(args.through)
+    elif args.preset is not None:
+        from pushbroom import presets
+
+        sensor = presets.load(args.preset)
+        pixel_size = presets.info(args.preset).default_pixel_size or 1.0
+        through = f"preset {args.preset}"
+    if args.pixel_size is not None:
+        pixel_size = option_number("pixel-size", args.pixel_size, kind="positive")
     if sensor is not None and sigma < 0.7:
-        raise UserError(f"--sigma must be at least 0.7 px with --through (a band-limited input), got {args.sigma!r}")
+        raise UserError(f"--sigma must be at least 0.7 px with --through or --preset (a band-limited input), "
+                        f"got {args.sigma!r}")
     outputs = [out, truth] + ([positions_path(out)] if sensor is not None else [])
     for path in outputs:
         if path.exists() and not args.overwrite:
@@ -101,11 +127,14 @@ def run(args: argparse.Namespace) -> int:
         from pushbroom.simulator import simulate
 
         guard = not args.no_guard
-        r = simulate(img, sensor, guard=guard)
-        data, positions = r.charge, r.positions
-        mtf = mtf * theory.mtf_polar(sensor, freq, normal - sensor.array_angle, guard=guard)
-    text = truth_csv(freq, mtf, normal=normal, sigma=sigma, through=args.through,
-                     guard=None if sensor is None else not args.no_guard)
+        try:
+            r = simulate(img, sensor, guard=guard, pixel_size=pixel_size)
+        except ValueError as exc:
+            raise UserError(" ".join(str(exc).split())) from None
+        data, positions = r.charge, np.asarray(r.positions) / pixel_size   # in target pixels
+        mtf = mtf * theory.mtf_polar(sensor, freq / pixel_size, normal - sensor.array_angle, guard=guard)
+    text = truth_csv(freq, mtf, normal=normal, sigma=sigma, through=through,
+                     guard=None if sensor is None else not args.no_guard, pixel_size=pixel_size)
     fmt = "png16" if out.suffix.lower() == ".png" else None
     write_image(out, np.asarray(data), format=fmt, overwrite=args.overwrite)
     if positions is not None:

@@ -109,3 +109,97 @@ def test_verify_with_directions_says_which_track_directions_it_left_out(capsys):
     assert rc in (0, 1)
     assert "across-track (phi = 150, perpendicular to the scan): not checked: not among the directions given" in out
     assert "along-track (phi = 60, the scan direction theta): not checked: not among the directions given" in out
+
+
+# ------------------------------------------------------------------ simulate names its default sensor and block
+def test_simulate_help_names_the_default_sensor(capsys):
+    with pytest.raises(SystemExit):
+        from pushbroom_cli.main import build_parser
+
+        build_parser().parse_args(["simulate", "--help"])
+    out = " ".join(capsys.readouterr().out.split())
+    s = SAMPLE
+    assert "default: the bundled sensor (samples/sensor.toml of the source tree), lengths in input pixels" in out
+    assert (f"pitch c = {s.pitch:g}, photosite a x b = {s.aperture_length:g} x {s.aperture_width:g}, "
+            f"speed |v| = {s.scan_speed:g}, integration tau = {s.integration_time:g}, line period T = "
+            f"{s.line_period:g}, scan theta = {s.scan_angle:g} deg from the array") in out
+
+
+def _fits(s, shape, m, n):
+    """Brute force: does the block of m detectors x n lines fit the frame (pixel centres 0 .. W-1, H-1)?"""
+    r1, r2 = s.lattice_vectors
+    extent = (m - 1) * np.abs(r1) + (n - 1) * np.abs(r2)
+    return bool(np.all(extent <= np.array([shape[1] - 1, shape[0] - 1]) + 1e-9))
+
+
+def test_simulate_summary_explains_the_block(tmp_path, capsys):
+    s = Sensor(3.7, 3.3, 3.5, 1.0, 2.9, 3.1, scan_angle=68.0)    # pitch and line step divide nothing
+    shape = (157, 230)
+    src = tmp_path / "scene.npy"
+    np.save(src, np.random.default_rng(3).random(shape))
+    toml = tmp_path / "s.toml"
+    toml.write_text("[sensor]\n" + "".join(f"{k} = {v!r}\n" for k, v in s.to_dict().items()))
+    assert main(["simulate", str(src), "-o", str(tmp_path / "out"), "--sensor", str(toml), "--charge-only"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    q = np.load(tmp_path / "out" / "positions.npy")
+    n, m = q.shape[:2]
+    note = next(x for x in out if x.startswith("block: "))
+    assert note.startswith(f"block: {m} detectors x {n} lines, the most samples whose lattice parallelogram fits "
+                           f"in the 157 x 230 frame")
+    # the rule it states, by brute force: no block with more samples fits
+    assert _fits(s, shape, m, n)
+    best = max(mm * nn for mm in range(1, 80) for nn in range(1, 80) if _fits(s, shape, mm, nn))
+    assert m * n == best
+    one_line = max(mm for mm in range(1, 80) if _fits(s, shape, mm, 1))
+    assert f"(one line alone would hold {one_line} detectors)" in note
+    r2 = s.lattice_vectors[1]
+    assert f"the {n - 1} offsets take {(n - 1) * abs(r2[0]):.4g} of the frame's 229 px along x" in note
+    assert note.endswith("--detectors and --lines choose other sizes")
+
+
+def test_simulate_summary_has_no_block_note_for_a_chosen_block(tmp_path, capsys):
+    src = tmp_path / "scene.npy"
+    np.save(src, np.random.default_rng(4).random((96, 96)))
+    assert main(["simulate", str(src), "-o", str(tmp_path / "out"), "--detectors", "8", "--lines", "8",
+                 "--charge-only"]) == 0
+    assert "block:" not in capsys.readouterr().out
+
+
+# ------------------------------------------------------------------ target --preset
+#: The slanted-edge measurement against the truth written with it, below 0.85 of the cutoff, on a
+#: noise-free 384 px target (the verify floor).
+TARGET_MAX_ERROR = 0.01
+
+
+def test_target_preset_images_the_edge_through_the_preset(tmp_path, capsys):
+    from pushbroom import edge, presets, targets
+
+    img, truth = tmp_path / "c.npy", tmp_path / "t.csv"
+    assert main(["target", "--normal", "20", "--size", "384", "--preset", "pleiades_pan", "-o", str(img),
+                 "--truth", str(truth)]) == 0
+    info = presets.info("pleiades_pan")
+    p = info.default_pixel_size
+    rows = [x for x in truth.read_text().splitlines() if not x.startswith("#")]
+    assert rows[0] == "frequency,mtf"
+    t = np.array([[float(v) for v in x.split(",")] for x in rows[1:]])
+    expect = targets.edge_mtf(t[:, 0], sigma=1.0) * theory.mtf_polar(info.sensor, t[:, 0] / p, 20.0, guard=True)
+    assert_allclose(t[:, 1], expect, rtol=1e-9, atol=1e-15)
+    assert "imaged by preset pleiades_pan (guard on)" in truth.read_text()
+    q, pos = np.load(img), np.load(tmp_path / "c.positions.npy")
+    r1 = info.sensor.lattice_vectors[0]
+    assert_allclose(pos[0, 1] - pos[0, 0], r1 / p, rtol=1e-12)          # positions in target pixels
+    m = edge.measure(q, positions=pos, frequencies=t[:, 0])
+    cut = float(theory.cutoff(info.sensor, 20.0)) * p                   # cycles per target pixel
+    below = t[:, 0] <= 0.85 * cut
+    assert np.max(np.abs(m.mtf[below] - t[below, 1])) <= TARGET_MAX_ERROR
+
+
+def test_target_preset_errors(tmp_path, capsys):
+    base = ["target", "--normal", "5", "--size", "64", "-o", str(tmp_path / "e.npy"), "--truth", str(tmp_path / "t.csv")]
+    assert main(base + ["--preset", "nope"]) == 2
+    assert "unknown preset 'nope'; valid presets are" in capsys.readouterr().err
+    assert main(base + ["--preset", "fig5", "--through", str(ROOT / "samples" / "sensor.toml")]) == 2
+    assert "give either --through or --preset, not both" in capsys.readouterr().err
+    assert main(base + ["--pixel-size", "2"]) == 2
+    assert "--pixel-size needs --through SENSOR.toml or --preset NAME" in capsys.readouterr().err
+    assert not (tmp_path / "e.npy").exists()
