@@ -78,9 +78,16 @@ def radiometry_from_args(args: argparse.Namespace):
     base = dict(base)
     base.update(overrides)
     try:
-        return Radiometry.from_dict(base, source=f"--radiometry {path}" if path else "radiometry options")
+        radiometry = Radiometry.from_dict(base, source=f"--radiometry {path}" if path else "radiometry options")
     except ValueError as exc:
         raise UserError(" ".join(str(exc).split())) from None
+    if radiometry.dark_current > 0 and integration_seconds(args) is None:
+        where = ("--dark-current" if "dark_current" in overrides else
+                 f"--radiometry {path}" if path is not None else f"--preset {args.preset}")
+        raise UserError(f"a dark current ({where}: {radiometry.dark_current:g} electrons per second) needs "
+                        f"--integration-seconds S, the integration time of one stage in seconds: the dark "
+                        f"charge is their product")
+    return radiometry
 
 
 def seed_from_args(args: argparse.Namespace) -> int | None:

@@ -23,8 +23,9 @@ stored values mean. One policy, applied in `read_image`:
 Data types: 8- and 16-bit integers and half floats are returned as float32,
 float32 as float32, float64 as float64, 32-bit integers as float64. Images
 are (H, W) for one band, (H, W, C) for C bands; the pixel (row, col) has its
-centre at x = col p, y = row p (docs/theory.md sec. 6). EXIF orientation tags of
-JPEG files are not applied: rows and columns are the stored ones.
+centre at x = col p, y = row p (docs/theory.md sec. 6). A JPEG file's EXIF
+orientation tag is applied as image viewers apply it: rows and columns are
+those of the picture as displayed, not as stored.
 
 `write_image` writes EXR (float32), TIFF (float32), PNG16 (16-bit),
 PNG8 (8-bit) and NPY, atomically (a temporary file in the destination folder,
@@ -197,12 +198,12 @@ def _png_info(p: Path) -> dict:
     return info
 
 
-def _cv2_decode(p: Path, fmt: str) -> np.ndarray:
+def _cv2_decode(p: Path, fmt: str, flags: int | None = None) -> np.ndarray:
     import cv2
 
     try:
         buf = np.fromfile(p, dtype=np.uint8)
-        arr = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+        arr = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED if flags is None else flags)
     except Exception as exc:  # OpenCV raises cv2.error on some corrupt streams
         raise ValueError(f"path {str(p)!r} is not a readable {fmt.upper()} file: {exc}") from None
     if arr is None:
@@ -247,7 +248,11 @@ def _read_png(p: Path):
 
 
 def _read_jpeg(p: Path):
-    arr = _cv2_decode(p, "jpeg")  # JPEG is display-referred: always sRGB
+    import cv2
+
+    # JPEG is display-referred: always sRGB. Any flags but IMREAD_UNCHANGED make
+    # OpenCV apply the EXIF orientation, as viewers do (native depth and bands kept).
+    arr = _cv2_decode(p, "jpeg", cv2.IMREAD_ANYDEPTH | cv2.IMREAD_ANYCOLOR)
     return arr, _rgb_names(1 if arr.ndim == 2 else arr.shape[2]), "srgb", {}
 
 

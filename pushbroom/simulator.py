@@ -75,6 +75,31 @@ def _check_image(image) -> np.ndarray:
     return out
 
 
+#: Image files `simulate` reads whole into memory (`pushbroom.io.read_image`);
+#: zarr stores, TIFF and .npy paths go out of core (`pushbroom.scale`).
+_IN_MEMORY_SUFFIXES = (".png", ".jpg", ".jpeg", ".exr")
+
+
+def _read_image_path(image):
+    """The linear radiance of an image file named by `image`, or None if it is no such path.
+
+    Decoded as `pushbroom.io.read_image` decodes it (8-bit sRGB, 16-bit and
+    float linear); an alpha channel is coverage, not radiance, and is dropped.
+    """
+    import os
+
+    if not isinstance(image, (str, os.PathLike)) or os.path.splitext(os.fspath(image))[1].lower() \
+            not in _IN_MEMORY_SUFFIXES:
+        return None
+    from .io import read_image
+
+    im = read_image(image)
+    if im.alpha is None:
+        return im.data
+    keep = [k for k in range(im.data.shape[2]) if k != im.alpha]
+    return im.data[..., keep[0]] if len(keep) == 1 else np.ascontiguousarray(im.data[..., keep])
+
+
 # ---------------------------------------------------------------------------- simulate
 
 def simulate(
@@ -99,9 +124,12 @@ def simulate(
         float32 outputs), float64 stays float64; integer, boolean and float16
         input are converted (integers and booleans to float64, float16 to
         float32).  Bands share one lattice.
-        A dask array, or the path of a zarr store, tiled TIFF or .npy file,
-        is simulated out of core (`pushbroom.scale.simulate_chunked`): the
-        result's charge, positions and restored image are then dask arrays.
+        The path of a PNG, JPEG or OpenEXR file is read with
+        `pushbroom.io.read_image` (8-bit values sRGB-decoded, alpha dropped)
+        and simulated in memory. A dask array, or the path of a zarr store,
+        TIFF or .npy file, is simulated out of core
+        (`pushbroom.scale.simulate_chunked`): the result's charge, positions
+        and restored image are then dask arrays.
     sensor : Sensor
         Lengths in the unit of `pixel_size`.
     pixel_size : float, default 1
@@ -140,7 +168,8 @@ def simulate(
         pixel size that would do); if `boundary`, `guard` or `restored` is
         invalid; if `detectors`/`lines` are not integers >= 2 or `origin` is
         not a finite pair; if fewer than 2x2 samples fit; if the block leaves
-        the frame with ``boundary="reflect"``.
+        the frame with ``boundary="reflect"``; if `image` names an image
+        file that `pushbroom.io.read_image` cannot read.
 
     Notes
     -----
@@ -166,7 +195,10 @@ def simulate(
     >>> r.charge.shape, bool(np.allclose(r.charge, 2.0)), bool(np.allclose(r.restored, 2.0))
     ((8, 8), True, True)
     """
-    if hasattr(image, "dask") or isinstance(image, str) or hasattr(image, "__fspath__"):
+    from_file = _read_image_path(image)
+    if from_file is not None:
+        image = from_file
+    elif hasattr(image, "dask") or isinstance(image, str) or hasattr(image, "__fspath__"):
         from .scale import simulate_chunked  # out of core: a dask array, a zarr store, a tiled TIFF
 
         return simulate_chunked(image, sensor, pixel_size=pixel_size, guard=guard, boundary=boundary,

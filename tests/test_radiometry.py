@@ -234,7 +234,7 @@ def test_cli_preset_radiometry_table_is_used(tmp_path):
         (["--read-noise", "x"], "--read-noise must be a number, got 'x'"),
         (["--adc-bits", "12.5"], "--adc-bits must be an integer, got '12.5'"),
         (["--prnu", "-0.1"], "prnu must be a non-negative finite number, got -0.1"),
-        (["--noise", "--dark-current", "5"], "integration_time (seconds per stage) is required"),
+        (["--noise", "--dark-current", "5"], "needs --integration-seconds S"),
         (["--noise", "--seed", "-2"], "--seed must be a non-negative integer, got '-2'"),
         (["--radiometry", "missing.toml"], "--radiometry 'missing.toml' cannot be read"),
     ],

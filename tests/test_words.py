@@ -203,3 +203,94 @@ def test_target_preset_errors(tmp_path, capsys):
     assert main(base + ["--pixel-size", "2"]) == 2
     assert "--pixel-size needs --through SENSOR.toml or --preset NAME" in capsys.readouterr().err
     assert not (tmp_path / "e.npy").exists()
+
+
+# ------------------------------------------------------------------ pushbroom.simulate reads an image path
+def test_simulate_reads_an_image_path_as_read_image_does(tmp_path):
+    import pushbroom
+    from pushbroom.io import read_image, write_image
+
+    rng = np.random.default_rng(5)
+    scene = rng.random((53, 61, 4))                       # RGBA: alpha is coverage, not imaged
+    path = write_image(tmp_path / "photo.png", scene, format="png8")
+    s = Sensor(3.3, 3.0, 3.1, 1.0, 2.5, 2.9, scan_angle=72.0, array_angle=8.0)
+    from_path = pushbroom.simulate(str(path), s)
+    im = read_image(path)
+    assert im.encoding == "srgb" and im.alpha == 3
+    from_array = pushbroom.simulate(im.data[..., :3], s)
+    assert isinstance(from_path.charge, np.ndarray) and from_path.charge.shape[2] == 3
+    assert_allclose(from_path.charge, from_array.charge, rtol=0, atol=0)
+    assert_allclose(from_path.restored, from_array.restored, rtol=0, atol=0)
+    # the Path object too, and a bad path is a clear error
+    assert_allclose(pushbroom.simulate(path, s, restored=False).charge, from_array.charge, rtol=0, atol=0)
+    with pytest.raises(ValueError, match="does not exist"):
+        pushbroom.simulate(tmp_path / "missing.jpg", s)
+
+
+# ------------------------------------------------------------------ JPEG EXIF orientation
+def _jpeg_with_orientation(stored: np.ndarray, orientation: int) -> bytes:
+    """A JPEG of `stored` with an EXIF APP1 segment holding only the Orientation tag (0x0112)."""
+    import struct
+
+    import cv2
+
+    ok, buf = cv2.imencode(".jpg", stored, [cv2.IMWRITE_JPEG_QUALITY, 95])
+    assert ok
+    tiff = (b"MM\x00*" + struct.pack(">I", 8) + struct.pack(">H", 1)
+            + struct.pack(">HHIHH", 0x0112, 3, 1, orientation, 0) + struct.pack(">I", 0))
+    app1 = b"Exif\x00\x00" + tiff
+    data = buf.tobytes()
+    return data[:2] + b"\xff\xe1" + struct.pack(">H", len(app1) + 2) + app1 + data[2:]
+
+
+#: What a viewer shows of the stored rows and columns for each EXIF orientation (TIFF 6.0 / EXIF 2.3).
+_DISPLAYED = {
+    1: lambda a: a,
+    2: lambda a: a[:, ::-1],                 # mirrored left-right
+    3: lambda a: a[::-1, ::-1],              # turned 180 deg
+    4: lambda a: a[::-1, :],                 # mirrored top-bottom
+    5: lambda a: np.swapaxes(a, 0, 1),       # transposed
+    6: lambda a: np.rot90(a, -1),            # turned 90 deg clockwise
+    7: lambda a: np.swapaxes(a, 0, 1)[::-1, ::-1],   # transversed
+    8: lambda a: np.rot90(a, 1),             # turned 90 deg anticlockwise
+}
+
+
+@pytest.mark.parametrize("orientation", range(1, 9))
+@pytest.mark.parametrize("bands", [1, 3])
+def test_jpeg_exif_orientation_is_applied_as_viewers_do(tmp_path, orientation, bands):
+    from pushbroom.io import read_image
+
+    rng = np.random.default_rng(orientation)
+    stored = (rng.random((24, 40) + ((3,) if bands == 3 else ())) * 255).astype(np.uint8)
+    plain = tmp_path / "plain.jpg"
+    plain.write_bytes(_jpeg_with_orientation(stored, 1))
+    tagged = tmp_path / "tagged.jpg"
+    tagged.write_bytes(_jpeg_with_orientation(stored, orientation))
+    as_stored = read_image(plain).data               # the same compressed pixels, no turn
+    shown = read_image(tagged).data
+    expect = _DISPLAYED[orientation](as_stored)
+    assert shown.shape == expect.shape
+    assert_allclose(shown, expect, rtol=0, atol=0)
+
+
+# ------------------------------------------------------------------ the dark current names its option
+@pytest.mark.parametrize("source", ["option", "file"])
+def test_dark_current_without_integration_seconds_names_the_option(tmp_path, capsys, source):
+    src = tmp_path / "scene.npy"
+    np.save(src, np.full((64, 64), 0.5))
+    out = tmp_path / "out"
+    if source == "option":
+        extra = ["--dark-current", "40"]
+    else:
+        rad = tmp_path / "rad.toml"
+        rad.write_text("[radiometry]\nelectrons_per_unit = 1000.0\ndark_current = 40.0\n")
+        extra = ["--radiometry", str(rad)]
+    assert main(["simulate", str(src), "-o", str(out)] + extra) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "needs --integration-seconds S" in err and "40 electrons per second" in err
+    assert not out.exists()
+    # given, the run goes through and records it
+    assert main(["simulate", str(src), "-o", str(out), "--integration-seconds", "0.002", "--seed", "1"] + extra) == 0
+    meta = json.loads((out / "metadata.json").read_text())
+    assert meta["radiometry"]["integration_seconds"] == 0.002
