@@ -294,3 +294,12 @@ def test_dark_current_without_integration_seconds_names_the_option(tmp_path, cap
     assert main(["simulate", str(src), "-o", str(out), "--integration-seconds", "0.002", "--seed", "1"] + extra) == 0
     meta = json.loads((out / "metadata.json").read_text())
     assert meta["radiometry"]["integration_seconds"] == 0.002
+
+
+def test_verify_json_records_the_track_checks(capsys):
+    rc = main(["verify", "--scan-angle", "90", "--directions", "5,40", "--size", "128", "--json"])
+    assert rc in (0, 1)
+    track = json.loads(capsys.readouterr().out)["track"]
+    assert [(t["name"], t["direction_deg"], t["measured_at_deg"]) for t in track] == [
+        ("across-track", 0.0, None), ("along-track", 90.0, None)]
+    assert all(t["reason"] == "not among the directions given" for t in track)
