@@ -75,14 +75,17 @@ def test_wheel_installs_under_its_own_name_in_a_fresh_venv(tmp_path):
             "pushbroom/presets/fig5.toml"} <= names
     assert "Name: pushbroom-mtf\n" in metadata and f"Version: {pushbroom.__version__}\n" in metadata
 
-    # a fresh venv; its dependencies come from this environment, after its own site-packages
+    # a fresh venv, the wheel installed into it; then its dependencies come from this
+    # environment, after its own site-packages (added after the install, so that pip does
+    # not take this environment's copy of the project for the one to install)
     venv = tmp_path / "venv"
     _run([sys.executable, "-m", "venv", "--without-pip", venv])
     python = venv / "bin" / "python"
     site = Path(_run([python, "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"]).stdout.strip())
+    _run([sys.executable, "-m", "pip", "--python", python, "install", "--no-deps", "--no-index", "--quiet", wheel])
+    assert (site / f"pushbroom_mtf-{pushbroom.__version__}.dist-info" / "RECORD").is_file()
     outer = {sysconfig.get_path("purelib"), sysconfig.get_path("platlib")}
     (site / "zz_outer_environment.pth").write_text("\n".join(sorted(outer)) + "\n", encoding="utf-8")
-    _run([sys.executable, "-m", "pip", "--python", python, "install", "--no-deps", "--no-index", "--quiet", wheel])
 
     probe = ("import importlib.metadata as m, pushbroom, pushbroom_cli.main as c; "
              "d = m.distribution('pushbroom-mtf'); "
