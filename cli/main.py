@@ -30,7 +30,8 @@ def version_text() -> str:
     """
     from importlib import metadata
 
-    text = f"{DISTRIBUTION} {pushbroom.__version__} (import package pushbroom from {os.path.dirname(pushbroom.__file__)})"
+    where = os.path.dirname(pushbroom.__file__)
+    text = f"{DISTRIBUTION} {pushbroom.__version__} (import package pushbroom from {where})"
     try:
         other = metadata.version("pushbroom")
     except metadata.PackageNotFoundError:

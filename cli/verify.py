@@ -22,8 +22,9 @@ def register(sub) -> None:
         help="image edges at a sweep of directions, measure their MTF, compare with theory (exit 1 on failure)",
         description="For a sensor, image a band-limited edge at each direction (default every 15 deg and "
         "the across- and along-track directions, skipping edges along a lattice row: a track direction whose "
-        "edge runs along one is measured 5 deg off it, as ISO 12233 slants its edge) with the guard filter on and off, measure the MTF on the "
-        "charge and on the restored image, and compare with theory.mtf_polar times the edge's own MTF. "
+        "edge runs along one is measured 5 deg off it, as ISO 12233 slants its edge) with the guard filter "
+        "on and off, measure the MTF on the charge and on the restored image, and compare with "
+        "theory.mtf_polar times the edge's own MTF. "
         "Floors: guard off, max error <= 0.01 on [0, 2 w_cut]; guard on, <= 0.01 on [0, 0.85 w_cut] and "
         "mean MTF <= 0.03 on [1.15, 1.5] w_cut. Exit status 1 if any direction fails.",
     )
