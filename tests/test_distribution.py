@@ -33,7 +33,10 @@ def test_pyproject_names_the_distribution():
     extras = meta["optional-dependencies"]
     assert {"geo", "dask", "test", "docs", "all"} <= set(extras)
     # `all` installs every other extra of this distribution, by its own name
-    assert extras["all"] == ["pushbroom-mtf[geo,dask,test,docs]"]
+    (requirement,) = extras["all"]
+    name, _, listed = requirement.partition("[")
+    assert name == "pushbroom-mtf" and listed.endswith("]")
+    assert set(listed[:-1].split(",")) == set(extras) - {"all"}
 
 
 def test_version_names_the_distribution(capsys):
