@@ -10,6 +10,7 @@ import sys
 
 import pushbroom
 from pushbroom import _atomic
+from pushbroom._extras import DISTRIBUTION
 
 from ._common import UserError
 
@@ -18,11 +19,43 @@ from ._common import UserError
 COMMANDS = ("mtf", "simulate", "presets", "edge_mtf", "target", "verify")
 
 
+
+def version_text() -> str:
+    """What ``pushbroom --version`` prints: distribution, version, where it runs from.
+
+    A second distribution providing the import package ``pushbroom`` (the
+    unrelated ``pushbroom`` of the package index) overwrites this one's files
+    or is overwritten by them; the text says so when one is installed.
+    """
+    from importlib import metadata
+
+    where = os.path.dirname(pushbroom.__file__)
+    text = f"{DISTRIBUTION} {pushbroom.__version__} (import package pushbroom from {where})"
+    try:
+        other = metadata.version("pushbroom")
+    except metadata.PackageNotFoundError:
+        return text
+    return (text + f"\nwarning: the distribution 'pushbroom' {other} is installed too and provides the same "
+            f"import package and command; remove both and reinstall this one: pip uninstall -y pushbroom "
+            f"{DISTRIBUTION} && pip install {DISTRIBUTION}")
+
+
 class _Parser(argparse.ArgumentParser):
     """An argument parser whose usage errors are one line on stderr, exit 2."""
 
     def error(self, message: str):  # noqa: D401 - argparse's hook
         self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
+class _Version(argparse.Action):
+    """``--version``: `version_text` as it is (argparse's own action reflows it)."""
+
+    def __init__(self, option_strings, dest, help=None):
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(version_text())
+        parser.exit(0)
 
 
 def _requested(argv) -> str | None:
@@ -43,7 +76,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
         description="What a pushbroom (line-array CCD) sensor sees: MTF theory, "
         "exact lattice simulation and slanted-edge measurement (Gu 1982).",
     )
-    parser.add_argument("--version", action="version", version=f"pushbroom {pushbroom.__version__}")
+    parser.add_argument("--version", action=_Version, help="print the distribution, its version and location, and exit")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for name in COMMANDS if only is None else (only,):
         importlib.import_module(f".{name}", __package__).register(sub)

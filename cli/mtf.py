@@ -72,6 +72,24 @@ def summary(sensor, phi, *, guard: bool = True, guard_cell: str = "parallelogram
 TABLE_DIGITS = 4
 
 
+def nyquist_line(sensor, guard_cell: str = "parallelogram") -> str:
+    """"MTF at Nyquist" across and along the track, and along and across the array where they differ.
+
+    Along-track is the scan direction theta (phi = theta from the array);
+    across-track is perpendicular to it. Only at theta = 90 are they the
+    array's own directions phi = 90 and phi = 0.
+    """
+    def nyq(phi):
+        return float(theory.nyquist_mtf(sensor, phi, guard_cell=guard_cell))
+
+    across, along = sensor.across_track_direction, sensor.along_track_direction
+    text = f"MTF at Nyquist: across-track {nyq(across):.4f}, along-track {nyq(along):.4f}   "
+    if across == 0.0 and along == 90.0:
+        return text + "(phi = 0 and 90 deg from the array: the scan is perpendicular to it)"
+    return text + (f"(phi = {across:g} and {along:g} deg from the array, the scan at theta = {sensor.scan_angle:g}); "
+                   f"along the array (phi = 0) {nyq(0.0):.4f}, across it (phi = 90) {nyq(90.0):.4f}")
+
+
 def _fmt(x: float) -> str:
     return f"{'-':>10}" if math.isnan(x) else f"{x:#10.{TABLE_DIGITS}g}"
 
@@ -88,10 +106,14 @@ def run(args: argparse.Namespace) -> int:
     guard = not args.no_guard
     cell = args.guard_cell
     rows = summary(sensor, phi, guard=guard, guard_cell=cell)
-    nyq_across = float(theory.nyquist_mtf(sensor, 0.0, guard_cell=cell))
-    nyq_along = float(theory.nyquist_mtf(sensor, 90.0, guard_cell=cell))
+    nyq_along_array = float(theory.nyquist_mtf(sensor, 0.0, guard_cell=cell))
+    nyq_across_array = float(theory.nyquist_mtf(sensor, 90.0, guard_cell=cell))
     if args.json:
-        nyq = {"across_track": nyq_across, "along_track": nyq_along}
+        nyq = {"across_track": float(theory.nyquist_mtf(sensor, sensor.across_track_direction, guard_cell=cell)),
+               "along_track": float(theory.nyquist_mtf(sensor, sensor.along_track_direction, guard_cell=cell)),
+               "across_track_direction_deg": sensor.across_track_direction,
+               "along_track_direction_deg": sensor.along_track_direction,
+               "along_array": nyq_along_array, "across_array": nyq_across_array}
         # strict JSON (RFC 8259) has no NaN: "never falls to 0.5" is null
         rows = [{k: (None if isinstance(x, float) and math.isnan(x) else x) for k, x in r.items()} for r in rows]
         print(dump_json({"sensor": sensor.to_dict(), "guard": guard, "guard_cell": cell, "mtf_at_nyquist": nyq,
@@ -100,10 +122,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"sensor: {sensor.to_dict()}")
         cell_text = "" if cell == "parallelogram" else f", {cell} cell"
         print(f"guard filter: {'on' if guard else 'off'}{cell_text}   (frequencies in cycles per length unit)")
-        print(
-            f"MTF at Nyquist: across-track {nyq_across:.4f}, "
-            f"along-track {nyq_along:.4f}   (phi = 0 and 90 deg from the array)"
-        )
+        print(nyquist_line(sensor, cell))
         print(f"{'phi(deg)':>9} {'cutoff':>10} {'MTF@cut':>10} {'MTF50':>10} {'N_e':>10}")
         for r in rows:
             print(

@@ -10,8 +10,10 @@ import importlib
 
 __all__ = ["DISTRIBUTION", "EXTRAS", "MissingExtra", "install_command", "installed", "require"]
 
-#: The distribution name (``pip install NAME``).
-DISTRIBUTION = "pushbroom"
+#: The distribution name (``pip install NAME``) that provides the import
+#: package ``pushbroom`` and the command.  ``pushbroom`` alone on the package
+#: index is an unrelated project with the same import name.
+DISTRIBUTION = "pushbroom-mtf"
 
 #: Each optional extra of pyproject.toml and the modules it brings.
 EXTRAS = {
@@ -34,7 +36,7 @@ def install_command(extra: str) -> str:
     Examples
     --------
     >>> install_command("geo")
-    "pip install 'pushbroom[geo]'"
+    "pip install 'pushbroom-mtf[geo]'"
     """
     return f"pip install '{DISTRIBUTION}[{extra}]'"
 

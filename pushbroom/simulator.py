@@ -105,6 +105,31 @@ def _check_finite_outputs(charge, restored) -> None:
             raise ValueError(f"the simulation overflowed: the {name} holds NaN/Inf values; scale the input down")
 
 
+#: Image files `simulate` reads whole into memory (`pushbroom.io.read_image`);
+#: zarr stores, TIFF and .npy paths go out of core (`pushbroom.scale`).
+_IN_MEMORY_SUFFIXES = (".png", ".jpg", ".jpeg", ".exr")
+
+
+def _read_image_path(image):
+    """The linear radiance of an image file named by `image`, or None if it is no such path.
+
+    Decoded as `pushbroom.io.read_image` decodes it (8-bit sRGB, 16-bit and
+    float linear); an alpha channel is coverage, not radiance, and is dropped.
+    """
+    import os
+
+    if not isinstance(image, (str, os.PathLike)) or os.path.splitext(os.fspath(image))[1].lower() \
+            not in _IN_MEMORY_SUFFIXES:
+        return None
+    from .io import read_image
+
+    im = read_image(image)
+    if im.alpha is None:
+        return im.data
+    keep = [k for k in range(im.data.shape[2]) if k != im.alpha]
+    return im.data[..., keep[0]] if len(keep) == 1 else np.ascontiguousarray(im.data[..., keep])
+
+
 # ---------------------------------------------------------------------------- simulate
 
 def simulate(
@@ -131,9 +156,12 @@ def simulate(
         float32 outputs), float64 stays float64; integer, boolean and float16
         input are converted (integers and booleans to float64, float16 to
         float32).  Bands share one lattice.
-        A dask array, or the path of a zarr store, tiled TIFF or .npy file,
-        is simulated out of core (`pushbroom.scale.simulate_chunked`): the
-        result's charge, positions and restored image are then dask arrays.
+        The path of a PNG, JPEG or OpenEXR file is read with
+        `pushbroom.io.read_image` (8-bit values sRGB-decoded, alpha dropped)
+        and simulated in memory. A dask array, or the path of a zarr store,
+        TIFF or .npy file, is simulated out of core
+        (`pushbroom.scale.simulate_chunked`): the result's charge, positions
+        and restored image are then dask arrays.
         An `xarray.DataArray` (dims ``y, x[, band]``) gives its pixel size,
         transform and CRS from its coordinates (`pushbroom.xarray_io`), and
         is simulated out of core when it is dask-backed.
@@ -199,7 +227,9 @@ def simulate(
         out-of-core input); if `detectors`/`lines` are not integers >= 2 or `origin` is
         not a finite pair; if fewer than 2x2 samples fit; if the block leaves
         the frame with ``boundary="reflect"``; if a DataArray's coordinates
-        are irregular, rotated, not square or disagree with `pixel_size`.
+        are irregular, rotated, not square or disagree with `pixel_size`; if
+        `image` names an image file that `pushbroom.io.read_image` cannot
+        read.
     pushbroom._memory.NotEnoughMemory
         (a ValueError and a MemoryError) If the run's estimated memory
         exceeds what the machine has available; checked before anything is
@@ -246,7 +276,10 @@ def simulate(
         pixel_size = 1.0
     guard_cell = _cells.check_guard_cell(guard_cell)
     per_band = isinstance(sensor, (list, tuple))
-    if hasattr(image, "dask") or isinstance(image, str) or hasattr(image, "__fspath__"):
+    from_file = _read_image_path(image)
+    if from_file is not None:
+        image = from_file
+    elif hasattr(image, "dask") or isinstance(image, str) or hasattr(image, "__fspath__"):
         if guard_cell != "parallelogram":
             raise ValueError(f"guard_cell={guard_cell!r} is for in-memory input; out-of-core input "
                              f"(a dask array or a path) uses the parallelogram cell")

@@ -270,7 +270,7 @@ def _zero_at_infinity(h, infinite, nan):
 
 
 def mtf(s: Sensor, wx, wy, *, guard: bool = True, guard_cell: str = "parallelogram"):
-    """MTF(w) = |H(w)/H(0)| at image-frame frequencies, eq. (20).
+    """MTF(w) = ``|H(w)/H(0)|`` at image-frame frequencies, eq. (20).
 
     Parameters
     ----------

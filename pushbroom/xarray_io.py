@@ -38,6 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._checks import positive
+from ._extras import install_command
 
 __all__ = ["to_dataset", "read_dataarray", "DataArrayInput", "SAMPLE_DIMS", "GRID_DIMS"]
 
@@ -61,7 +62,7 @@ def _xarray():
     try:
         import xarray
     except ImportError:  # pragma: no cover - depends on the environment
-        raise ValueError("xarray support needs xarray: install the 'xarray' extra (pip install 'pushbroom[xarray]')") \
+        raise ValueError(f"xarray support needs xarray: install the 'xarray' extra ({install_command('xarray')})") \
             from None
     return xarray
 

@@ -456,11 +456,11 @@ def test_format_geotiff_without_the_geo_extra(tmp_path, capsys, monkeypatch):
     _block(monkeypatch, "rasterio", "affine")
     assert main(["simulate", str(tmp_path / "in.npy"), "-o", str(tmp_path / "out"), "--format", "geotiff"]) == 2
     line = _one_line_error(capsys, "simulate")
-    assert "--format geotiff needs the optional extra 'geo'" in line and "pip install 'pushbroom[geo]'" in line
+    assert "--format geotiff needs the optional extra 'geo'" in line and "pip install 'pushbroom-mtf[geo]'" in line
     assert not (tmp_path / "out").exists()
     from pushbroom import geo
 
-    with pytest.raises(ValueError, match=re.escape("pip install 'pushbroom[geo]'")):
+    with pytest.raises(ValueError, match=re.escape("pip install 'pushbroom-mtf[geo]'")):
         geo.read_geotiff(tmp_path / "in.npy")
 
 
@@ -471,7 +471,7 @@ def test_chunks_without_the_dask_extra(tmp_path, capsys, monkeypatch, blocked):
     assert main(["simulate", str(tmp_path / "in.npy"), "-o", str(tmp_path / "out"), "--chunks", "32"]) == 2
     line = _one_line_error(capsys, "simulate")
     assert "--chunks / --scheduler (out-of-core simulation) needs the optional extra 'dask'" in line
-    assert "pip install 'pushbroom[dask]'" in line and not (tmp_path / "out").exists()
+    assert "pip install 'pushbroom-mtf[dask]'" in line and not (tmp_path / "out").exists()
     with pytest.raises(_extras.MissingExtra, match="pushbroom\\[dask\\]"):
         pushbroom.simulate(str(tmp_path / "in.npy"), SENSOR)
 
