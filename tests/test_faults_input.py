@@ -412,7 +412,10 @@ def test_noise_floor_warning_goes_to_stderr(tmp_path, capsys):
     assert main(["simulate", str(tmp_path / "in.npy"), "-o", str(tmp_path / "out"), "--noise", "--seed", "1",
                  "--read-noise", "20"]) == 0
     cap = capsys.readouterr()
-    assert cap.out.startswith("wrote ") and len(cap.out.splitlines()) == 1 and "warning:" not in cap.out
+    # results only: what was written and why the block has its size
+    lines = cap.out.splitlines()
+    assert lines[0].startswith("wrote ") and len(lines) == 2 and "leaving room for" in lines[1]
+    assert "warning:" not in cap.out
     # 0.5 e- of signal against sqrt(20^2 + 1/12) e- of floor
     floor = math.sqrt(400 + 1 / 12)
     assert f"the mean signal is 0.5 e- per sample, below its noise floor of {floor:.3g} e- RMS" in cap.err
@@ -432,7 +435,8 @@ def test_cli_chunked_progress_and_summary_streams(tmp_path, capfd):
     np.save(tmp_path / "in.npy", np.random.default_rng(3).random((96, 96)))
     assert main(["simulate", str(tmp_path / "in.npy"), "-o", str(tmp_path / "out"), "--chunks", "48"]) == 0
     out, err = capfd.readouterr()
-    assert out.startswith("wrote ") and len(out.strip().splitlines()) == 1  # results only
+    lines = out.strip().splitlines()   # results only: what was written and why the block has its size
+    assert lines[0].startswith("wrote ") and len(lines) == 2 and "leaving room for" in lines[1]
     assert "100%" in err
 
 
@@ -472,7 +476,7 @@ def test_chunks_without_the_dask_extra(tmp_path, capsys, monkeypatch, blocked):
     line = _one_line_error(capsys, "simulate")
     assert "--chunks / --scheduler (out-of-core simulation) needs the optional extra 'dask'" in line
     assert "pip install 'pushbroom-mtf[dask]'" in line and not (tmp_path / "out").exists()
-    with pytest.raises(_extras.MissingExtra, match="pushbroom\\[dask\\]"):
+    with pytest.raises(_extras.MissingExtra, match="pushbroom-mtf\\[dask\\]"):
         pushbroom.simulate(str(tmp_path / "in.npy"), SENSOR)
 
 

@@ -420,7 +420,9 @@ def test_cli_mtf_guard_cell(capsys):
     assert out["guard_cell"] == "voronoi"
     assert_allclose([r["cutoff"] for r in out["directions"]], theory.cutoff(s, [0.0, 90.0], guard_cell="voronoi"),
                     rtol=1e-15)
-    assert_allclose(out["mtf_at_nyquist"]["along_track"], theory.nyquist_mtf(s, 90.0, guard_cell="voronoi"))
+    # along-track is the scan direction theta = 45 deg; across the array phi = 90
+    assert_allclose(out["mtf_at_nyquist"]["along_track"], theory.nyquist_mtf(s, 45.0, guard_cell="voronoi"))
+    assert_allclose(out["mtf_at_nyquist"]["across_array"], theory.nyquist_mtf(s, 90.0, guard_cell="voronoi"))
     assert main(["mtf", "--preset", "fig7", "--guard-cell", "voronoi"]) == 0
     assert "guard filter: on, voronoi cell" in capsys.readouterr().out
     assert main(["mtf", "--preset", "fig7", "--guard-cell", "round"]) == 2
