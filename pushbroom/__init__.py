@@ -31,6 +31,7 @@ _LAZY = {
     "presets": ("presets", None),
     "geo": ("geo", None),
     "scale": ("scale", None),
+    "jitter": ("jitter", None),
     "simulate_chunked": ("scale", "simulate_chunked"),
     "open_chunked": ("scale", "open_chunked"),
 }

@@ -192,8 +192,8 @@ class AliasFold:
         self.wB = (self.kB0 + np.arange(self.nB)) / (self.PB * p)
         self.cdt = np.dtype(dtype)
         self.rdt = _real_dtype(self.cdt)
-        self.r1, self.r2 = sensor.lattice_vectors
-        self.w1, self.w2 = sensor.reciprocal_vectors
+        self.r1, self.r2 = sensor.sampling_vectors
+        self.w1, self.w2 = sensor.sampling_reciprocal_vectors
         self.r0 = np.asarray(origin, dtype=float)
         H, W = out_shape
         self.out_shape = (int(H), int(W))

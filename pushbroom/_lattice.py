@@ -74,6 +74,14 @@ class SimulationResult:
         Rows ``r1`` and ``r2`` (eq. (1)), length unit.
     period_shape : (int, int)
         The period of the scene in pixels: ``(H, W)`` periodic, ``(2H, 2W)`` reflect.
+    line_offsets, line_smear : (lines, 2) ndarray or None
+        The lines' moves and smears given to `simulate` (jitter), length unit.
+
+    Notes
+    -----
+    A sensor of K > 1 arrays (``Sensor.arrays``) gives ``charge`` of shape
+    ``(K, lines, detectors[, bands])`` and ``positions`` ``(K, lines,
+    detectors, 2)``; array ``k``'s samples are at ``origin + d_k + m r1 + n r2``.
     """
 
     charge: np.ndarray
@@ -88,6 +96,8 @@ class SimulationResult:
     detectors: int
     lattice_vectors: np.ndarray
     period_shape: tuple
+    line_offsets: np.ndarray | None = None
+    line_smear: np.ndarray | None = None
 
 
 # ---------------------------------------------------------------------------- checks

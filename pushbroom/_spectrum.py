@@ -278,7 +278,7 @@ def guard_extent(sensor: Sensor) -> tuple:
     >>> [round(e, 12) for e in guard_extent(s)]
     [0.25, 0.125]
     """
-    w1, w2 = sensor.reciprocal_vectors
+    w1, w2 = sensor.sampling_reciprocal_vectors
     ex = 0.5 * (abs(w1[0]) + abs(w2[0]))
     ey = 0.5 * (abs(w1[1]) + abs(w2[1]))
     return float(ex), float(ey)
@@ -380,7 +380,7 @@ def _transfer_factors(sensor: Sensor, wy, wx, *, guard: bool, dtype):
             amp = amp * f
     out.append(amp)
     if guard:
-        r1, r2 = sensor.lattice_vectors
+        r1, r2 = sensor.sampling_vectors
         gx, gy = wx[None, :], wy[:, None]
         inside = (np.abs(gx * r1[0] + gy * r1[1]) < 0.5) & (np.abs(gx * r2[0] + gy * r2[1]) < 0.5)
         out.append(inside.astype(rdt))

@@ -66,6 +66,12 @@ class Sensor:
         each an object with a ``transfer(wx, wy)`` method returning the complex
         transfer at image-frame frequencies, normalised to 1 at zero. They
         multiply eq. (18); the paper's model has none.
+    arrays : sequence of (s, t) pairs, default ((0, 0),)
+        The focal plane's line arrays, each by its offset ``s r1 + t r2`` in
+        lattice units (an integer part of ``t`` is a whole-line delay, as on a
+        real focal plane).  ``((0, 0), (0.5, 0.5))`` is SPOT 5's quincunx
+        (docs/sensors.md).  Offsets must differ modulo the lattice (two arrays
+        at a whole number of pitches and lines apart sample the same points).
 
     Notes
     -----
@@ -98,6 +104,7 @@ class Sensor:
     scan_angle: float = 90.0
     array_angle: float = 0.0
     factors: tuple = field(default=(), compare=True)
+    arrays: tuple = ((0.0, 0.0),)
 
     def __post_init__(self) -> None:
         for name in SENSOR_FIELDS[:6]:
@@ -126,6 +133,9 @@ class Sensor:
         # factors that depend on the sensor's geometry (TDI) take it from here
         factors = tuple(f.bind(self) if callable(getattr(f, "bind", None)) else f for f in factors)
         object.__setattr__(self, "factors", factors)
+        from ._arrays import check_arrays  # the focal plane of several arrays
+
+        object.__setattr__(self, "arrays", check_arrays(self.arrays))
 
     # ------------------------------------------------------------------ constructors
     @classmethod
@@ -324,9 +334,59 @@ class Sensor:
         """Distance between successive lines across the array: ``T |v| |sin theta|``."""
         return self.cell_area / self.pitch
 
+    # ------------------------------------------------------------------ focal plane of several arrays
+    @property
+    def array_offsets(self) -> np.ndarray:
+        """``(K, 2)``: each array's offset ``s r1 + t r2`` in image (x, y), length unit."""
+        st = np.asarray(self.arrays, dtype=float)
+        return st @ self.lattice_matrix.T
+
+    @property
+    def union_is_lattice(self) -> bool:
+        """True when the arrays' samples together form one lattice (always for one array)."""
+        from ._arrays import union_basis
+
+        return len(self.arrays) == 1 or union_basis(self.lattice_matrix, self.arrays) is not None
+
+    @property
+    def sampling_vectors(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(u1, u2)``: the lattice the guard cell, the fold and the cutoff refer to.
+
+        For one array, `lattice_vectors`.  For several whose union is a
+        lattice, its reduced basis (the two shortest independent vectors,
+        oriented like ``(r1, r2)``); for a union that is a lattice with a
+        basis, one array's lattice (docs/sensors.md).
+        """
+        if len(self.arrays) == 1:
+            return self.lattice_vectors
+        from ._arrays import union_basis
+
+        u = union_basis(self.lattice_matrix, self.arrays)
+        return self.lattice_vectors if u is None else u
+
+    @property
+    def sampling_reciprocal_vectors(self) -> tuple[np.ndarray, np.ndarray]:
+        """The reciprocal basis of `sampling_vectors` (eq. (11))."""
+        if len(self.arrays) == 1:
+            return self.reciprocal_vectors
+        W = np.linalg.inv(np.column_stack(self.sampling_vectors))
+        return W[0].copy(), W[1].copy()
+
+    @property
+    def sampling_cell_area(self) -> float:
+        """Area of one cell of `sampling_vectors`: `cell_area` / K for a union of K arrays."""
+        u1, u2 = self.sampling_vectors
+        return float(abs(u1[0] * u2[1] - u1[1] * u2[0]))
+
     # ------------------------------------------------------------------ files
     def to_dict(self) -> dict[str, float]:
         """The numeric fields as a plain dict (what a sensor file holds)."""
+        if len(self.arrays) > 1:
+            d = {name: getattr(self, name) for name in SENSOR_FIELDS}
+            d["arrays"] = [list(a) for a in self.arrays]
+            if self.factors:
+                d["factors"] = [f.to_dict() if hasattr(f, "to_dict") else repr(f) for f in self.factors]
+            return d
         if self.factors:
             d = {name: getattr(self, name) for name in SENSOR_FIELDS}
             d["factors"] = [f.to_dict() if hasattr(f, "to_dict") else repr(f) for f in self.factors]
@@ -343,7 +403,7 @@ class Sensor:
         if "sensor" in data and isinstance(data["sensor"], dict):
             data = data["sensor"]
         ignored = {"name", "description", "notes", "sources", "source", "units", "assumptions"}
-        unknown = sorted(set(data) - set(SENSOR_FIELDS) - ignored - {"factors"})
+        unknown = sorted(set(data) - set(SENSOR_FIELDS) - ignored - {"factors", "arrays"})
         if unknown:
             raise ValueError(
                 f"{source}: unknown sensor field(s) {', '.join(unknown)}; "
@@ -353,6 +413,8 @@ class Sensor:
         if missing:
             raise ValueError(f"{source}: missing sensor field(s) {', '.join(missing)}")
         kwargs = {n: data[n] for n in SENSOR_FIELDS if n in data}
+        if "arrays" in data:
+            kwargs["arrays"] = data["arrays"]
         if "factors" in data:
             from .chain import factors_from_list  # image-chain extension, optional
 
@@ -369,6 +431,8 @@ class Sensor:
         lines = ["[sensor]"]
         for name in SENSOR_FIELDS:
             lines.append(f"{name} = {getattr(self, name)!r}")
+        if len(self.arrays) > 1:
+            lines.append("arrays = [" + ", ".join(f"[{s!r}, {t!r}]" for s, t in self.arrays) + "]")
         for f in self.factors:
             if not hasattr(f, "to_dict"):
                 raise ValueError(f"factor {f!r} has no to_dict() and cannot be written to TOML")

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import _fourier, _guard_off
+from . import _focal, _fourier, _guard_off
 from ._fourier import IndexBox
 
 # the block, the result type and the checks shared with pushbroom.scale,
@@ -88,6 +88,8 @@ def simulate(
     lines: int | None = None,
     origin=None,
     restored: bool = True,
+    line_offsets=None,
+    line_smear=None,
 ) -> SimulationResult:
     """Image `image` with the pushbroom `sensor`: charge at the lattice, restored image.
 
@@ -125,6 +127,17 @@ def simulate(
         ``restored=False``: charge and positions only, faster (the guard-off
         aliased restored image is most of the cost); the result's
         ``restored`` is then None.
+    line_offsets : (lines, 2) array_like, optional
+        Line-of-sight jitter as data: line ``n`` (of every array) is moved by
+        ``(x, y)``, length unit, and its charge is sampled exactly at the moved
+        points (``positions`` holds them).  Fixes `lines`.  The moved samples
+        are not a lattice, so the result's ``restored`` is None
+        (`pushbroom.jitter` makes offsets from a model; docs/sensors.md).
+    line_smear : (lines, 2) array_like, optional
+        The line of sight's own motion during line ``n``'s integration (end
+        minus start), length unit: the photosite's path becomes
+        ``v tau + s_n``, a straight path (the approximation: the motion within
+        one integration is taken as linear).  ``restored`` is then None.
 
     Returns
     -------
@@ -140,7 +153,9 @@ def simulate(
         pixel size that would do); if `boundary`, `guard` or `restored` is
         invalid; if `detectors`/`lines` are not integers >= 2 or `origin` is
         not a finite pair; if fewer than 2x2 samples fit; if the block leaves
-        the frame with ``boundary="reflect"``.
+        the frame with ``boundary="reflect"``; if `line_offsets` or
+        `line_smear` is not a finite ``(lines, 2)`` array, or is given, or the
+        sensor has several arrays, with an out-of-core input.
 
     Notes
     -----
@@ -159,6 +174,14 @@ def simulate(
     the lattice points it equals the charge.  A sample at ``r_mn`` sees the scene
     centred at ``r_mn - v tau / 2`` (docs/theory.md sec. 2).
 
+    A sensor of K arrays (``Sensor.arrays``) gives charge
+    ``(K, lines, detectors[, bands])`` and positions
+    ``(K, lines, detectors, 2)``: array ``k`` samples the same spectrum at
+    ``r0 + d_k + m r1 + n r2`` with the exact machinery above, and the guard
+    cell and the restored image are those of the union's lattice
+    (``Sensor.sampling_vectors``, docs/sensors.md).  Moved lines are sampled
+    by finufft type 2 at the exact points.
+
     Examples
     --------
     >>> s = Sensor(4.0, 4.0, 4.0, 1.0, 4.0, 4.0)
@@ -167,6 +190,9 @@ def simulate(
     ((8, 8), True, True)
     """
     if hasattr(image, "dask") or isinstance(image, str) or hasattr(image, "__fspath__"):
+        if line_offsets is not None or line_smear is not None or len(getattr(sensor, "arrays", ())) > 1:
+            raise ValueError("line_offsets, line_smear and sensors of several arrays are simulated in memory "
+                             "only; pass a numpy array as the image")
         from .scale import simulate_chunked  # out of core: a dask array, a zarr store, a tiled TIFF
 
         return simulate_chunked(image, sensor, pixel_size=pixel_size, guard=guard, boundary=boundary,
@@ -184,6 +210,12 @@ def simulate(
     _check_fine_enough(sensor, p, pixel_size)
     H, W = img.shape[:2]
     periodic = boundary == "periodic"
+    line_offsets = _focal.check_line_vectors("line_offsets", line_offsets, lines)
+    line_smear = _focal.check_line_vectors("line_smear", line_smear,
+                                           lines if line_offsets is None else line_offsets.shape[0])
+    if line_offsets is not None or line_smear is not None or len(sensor.arrays) > 1:
+        return _simulate_focal_plane(img, sensor, p, guard, boundary, periodic, lines, detectors, r0,
+                                     want_restored, line_offsets, line_smear)
     blk = default_block(sensor, (H, W), pixel_size=p, lines=lines, detectors=detectors, origin=r0)
     if blk.lines < 2 or blk.detectors < 2:
         raise ValueError(
@@ -221,6 +253,45 @@ def simulate(
         detectors=blk.detectors,
         lattice_vectors=np.array([r1, r2], dtype=float),
         period_shape=period,
+    )
+
+
+def _simulate_focal_plane(img, sensor, p, guard, boundary, periodic, lines, detectors, r0, want_restored,
+                          line_offsets, line_smear):
+    """`simulate` for several arrays or moved lines (`pushbroom._focal`)."""
+    H, W = img.shape[:2]
+    moved = line_offsets if line_offsets is not None else line_smear
+    if moved is not None:
+        lines = moved.shape[0]
+    blk = _focal.focal_block(sensor, (H, W), pixel_size=p, lines=lines, detectors=detectors, origin=r0,
+                             line_offsets=line_offsets)
+    if blk.lines < 2 or blk.detectors < 2:
+        raise ValueError(
+            f"fewer than 2x2 samples fit in the {H} x {W} frame at pixel_size {p!r} with the sensor's arrays "
+            f"and line offsets: got {blk.lines} line(s) x {blk.detectors} detector(s); use a larger image"
+        )
+    pos = _focal.positions(sensor, blk, line_offsets)
+    if not periodic:
+        _focal.check_fits(pos, (H, W), p, blk)
+    period = _fourier.period_shape_for((H, W), boundary)
+    box = _fourier.guard_box(sensor, period, p) if guard else None
+    want_restored = want_restored and moved is None
+    bands = [img] if img.ndim == 2 else [img[:, :, k] for k in range(img.shape[2])]
+    outs = [_focal.simulate_focal(np.ascontiguousarray(b), sensor, p, guard, boundary, box, blk, pos,
+                                  want_restored, line_offsets, line_smear) for b in bands]
+    if img.ndim == 2:
+        charge, rest_image = outs[0]
+    else:
+        charge = np.stack([o[0] for o in outs], axis=-1)
+        rest_image = np.stack([o[1] for o in outs], axis=-1) if want_restored else None
+    if len(sensor.arrays) == 1:
+        charge, pos = charge[0], pos[0]
+    r1, r2 = sensor.lattice_vectors
+    return SimulationResult(
+        charge=charge, positions=pos, restored=rest_image, sensor=sensor, pixel_size=p, guard=guard,
+        boundary=boundary, origin=np.array(blk.origin, dtype=float), lines=blk.lines, detectors=blk.detectors,
+        lattice_vectors=np.array([r1, r2], dtype=float), period_shape=period,
+        line_offsets=line_offsets, line_smear=line_smear,
     )
 
 
@@ -269,11 +340,13 @@ def reconstruct(charge, positions, shape, *, pixel_size: float = 1.0, periodic: 
 
     Parameters
     ----------
-    charge : (lines, detectors[, bands]) array_like
-        Samples ``q(r_mn)``.
-    positions : (lines, detectors, 2) array_like
+    charge : (lines, detectors[, bands]) or (arrays, lines, detectors[, bands]) array_like
+        Samples ``q(r_mn)``; of each array for a focal plane of several.
+    positions : (lines, detectors, 2) or (arrays, lines, detectors, 2) array_like
         ``(x, y)`` of each sample, length unit; must be a lattice
         ``r0 + m r1 + n r2`` (inferred from the corners, then checked).
+        Several arrays: each a lattice with the same ``r1, r2``, their union
+        a lattice (``Sensor.sampling_vectors``), whose recovery filter is used.
     shape : (int, int)
         ``(H, W)`` of the output grid; pixel ``(row, col)`` at ``(col p, row p)``.
     pixel_size : float, default 1
@@ -319,6 +392,13 @@ def reconstruct(charge, positions, shape, *, pixel_size: float = 1.0, periodic: 
     >>> f = reconstruct(r.charge, r.positions, (32, 32), periodic=True)
     >>> bool(np.allclose(f, 1.0))
     True
+
+    Several arrays (a quincunx) reconstruct on their union's lattice:
+
+    >>> q = Sensor(4.0, 4.0, 4.0, 1.0, 4.0, 4.0, arrays=((0, 0), (0.5, 0.5)))
+    >>> r = simulate(np.full((32, 32), 1.0), q, boundary="periodic", origin=(0.0, 0.0))
+    >>> bool(np.allclose(reconstruct(r.charge, r.positions, (32, 32)), 1.0))
+    True
     """
     p = _check_pixel_size(pixel_size)
     try:
@@ -334,6 +414,8 @@ def reconstruct(charge, positions, shape, *, pixel_size: float = 1.0, periodic: 
     rdtype = np.float32 if q.dtype == np.float32 else np.float64
     q = q.astype(rdtype, copy=False)
     pos = np.asarray(positions, dtype=float)
+    if pos.ndim == 4:
+        return _reconstruct_union(q, pos, H, W, p, periodic, rdtype)
     if q.ndim not in (2, 3) or pos.ndim != 3 or q.shape[:2] != pos.shape[:2]:
         raise ValueError(
             f"charge must be (lines, detectors[, bands]) matching positions (lines, detectors, 2), "
@@ -350,6 +432,72 @@ def reconstruct(charge, positions, shape, *, pixel_size: float = 1.0, periodic: 
     fn = _reconstruct_periodic if periodic else _reconstruct_block
     outs = [fn(b.astype(np.float64), r0, r1, r2, H, W, p).astype(rdtype) for b in bands]
     return outs[0] if q.ndim == 2 else np.stack(outs, axis=-1)
+
+
+def _reconstruct_union(q, pos, H, W, p, periodic, rdtype):
+    """`reconstruct` for ``(arrays, lines, detectors[, bands])`` samples: the union's recovery filter."""
+    from ._arrays import union_basis
+
+    if q.ndim not in (3, 4) or pos.shape[-1] != 2 or q.shape[:3] != pos.shape[:3]:
+        raise ValueError(
+            f"charge must be (arrays, lines, detectors[, bands]) matching positions (arrays, lines, detectors, 2), "
+            f"got charge shape {q.shape} and positions shape {pos.shape}"
+        )
+    if not np.all(np.isfinite(q)):
+        raise ValueError("charge must be finite, got NaN/Inf")
+    lat = [_infer_lattice(pk) for pk in pos]
+    r1, r2 = lat[0][1], lat[0][2]
+    scale = max(np.abs(r1).max(), np.abs(r2).max())
+    for _, a1, a2 in lat[1:]:
+        if max(np.abs(a1 - r1).max(), np.abs(a2 - r2).max()) > _LATTICE_TOL * scale:
+            raise ValueError("positions of every array must form lattices with the same r1 and r2")
+    R = np.column_stack([r1, r2])
+    st = np.linalg.solve(R, np.array([lk[0] - lat[0][0] for lk in lat]).T).T
+    u = union_basis(R, st)
+    if u is None:
+        raise ValueError(
+            f"positions of the {len(lat)} arrays together are not a lattice (offsets {st.round(6).tolist()} in "
+            f"lattice units): a lattice with a basis has no single recovery filter; reconstruct one array at a time"
+        )
+    u1, u2 = u
+    N, M = q.shape[1:3]
+    if periodic is None:
+        periodic = _tiling_problem(N, M, r1, r2, H, W, p) is None
+    elif not isinstance(periodic, (bool, np.bool_)):
+        raise ValueError(f"periodic must be True, False or None, got {periodic!r}")
+    if periodic:
+        problem = _tiling_problem(N, M, r1, r2, H, W, p)
+        if problem:
+            raise ValueError(problem)
+    bands = [q] if q.ndim == 3 else [q[..., k] for k in range(q.shape[3])]
+    outs = []
+    for b in bands:
+        b = b.astype(np.float64)
+        if periodic:
+            # each array's block tiles the frame on (r1, r2); their sum is the union's DFT
+            f = sum(_reconstruct_periodic(b[k], lat[k][0], r1, r2, H, W, p, cell=(u1, u2)) for k in range(len(lat)))
+        else:
+            f = _reconstruct_scattered(b.ravel(), pos.reshape(-1, 2), u1, u2, H, W, p)
+        outs.append(f.astype(rdtype))
+    return outs[0] if q.ndim == 3 else np.stack(outs, axis=-1)
+
+
+def _reconstruct_scattered(qv, pts, u1, u2, H, W, p):
+    """``sum_j q_j sinc(u_j) sinc(v_j)``, ``(u_j, v_j) = U^{-1} (r - p_j)``: the recovery filter of the
+    lattice ``(u1, u2)`` from samples at points of it (a finite block: eq. (14) truncated)."""
+    Uinv = np.linalg.inv(np.column_stack([u1, u2]))
+    a = pts @ Uinv.T                                   # (J, 2) sample points in union coordinates
+    cols = np.arange(W) * p
+    out = np.empty((H, W))
+    rows_per = max(1, (1 << 21) // max(1, W * qv.size))
+    for y0 in range(0, H, rows_per):
+        y1 = min(H, y0 + rows_per)
+        X, Y = np.meshgrid(cols, np.arange(y0, y1) * p)
+        uu = Uinv[0, 0] * X + Uinv[0, 1] * Y
+        vv = Uinv[1, 0] * X + Uinv[1, 1] * Y
+        K = np.sinc(uu[..., None] - a[:, 0]) * np.sinc(vv[..., None] - a[:, 1])
+        out[y0:y1] = K @ qv
+    return out
 
 
 def _reconstruct_block(q, r0, r1, r2, H, W, p):
@@ -403,27 +551,30 @@ def _tiling_problem(N, M, r1, r2, H, W, p):
     return None
 
 
-def _reconstruct_periodic(q, r0, r1, r2, H, W, p):
+def _reconstruct_periodic(q, r0, r1, r2, H, W, p, cell=None):
+    """`cell`: the basis of the lattice whose recovery filter is used (default ``(r1, r2)``;
+    one array of a union, whose arrays' results add)."""
     N, M = q.shape
     R = np.column_stack([r1, r2])
     problem = _tiling_problem(N, M, r1, r2, H, W, p)
     if problem:
         raise ValueError(problem)
+    g1, g2 = (r1, r2) if cell is None else cell
     ky = np.fft.fftfreq(H) * H
     kx = np.fft.fftfreq(W) * W
     wy = ky[:, None] / (H * p)
     wx = kx[None, :] / (W * p)
-    u1 = wx * r1[0] + wy * r1[1]
-    u2 = wx * r2[0] + wy * r2[1]
+    u1 = wx * g1[0] + wy * g1[1]
+    u2 = wx * g2[0] + wy * g2[1]
     inside = (np.abs(u1) < 0.5 - 1e-12) & (np.abs(u2) < 0.5 - 1e-12)
     iy, ix = np.nonzero(inside)
-    w1 = u1[iy, ix]
-    w2 = u2[iy, ix]
+    w1 = (wx * r1[0] + wy * r1[1])[iy, ix]
+    w2 = (wx * r2[0] + wy * r2[1])[iy, ix]
     e1 = np.exp(-2j * np.pi * np.outer(w1, np.arange(M)))   # (K, M)
     e2 = np.exp(-2j * np.pi * np.outer(w2, np.arange(N)))   # (K, N)
     ck = np.einsum("kn,nm,km->k", e2, q, e1, optimize=True)
     ck *= np.exp(-2j * np.pi * (wx[0, ix] * r0[0] + wy[iy, 0] * r0[1]))
-    A = abs(np.linalg.det(R))
+    A = abs(g1[0] * g2[1] - g1[1] * g2[0])
     Z = np.zeros((H, W), complex)
     Z[iy, ix] = ck * (A / (H * W * p * p))
     return np.fft.ifft2(Z, norm="forward").real

@@ -52,7 +52,7 @@ def _dots(s: Sensor, wx, wy):
     wy = np.asarray(wy, dtype=float)
     i, j = s.array_direction, s.cross_direction
     vt = s.smear_vector
-    r1, r2 = s.lattice_vectors
+    r1, r2 = s.sampling_vectors   # (r1, r2) for one array; the union's lattice for several
     with np.errstate(invalid="ignore"):  # inf * 0 (an infinite frequency on an axis) -> nan
         wi = wx * i[0] + wy * i[1]
         wj = wx * j[0] + wy * j[1]
@@ -123,7 +123,7 @@ def fold(s: Sensor, wx, wy):
     _, _, _, u1, u2 = _dots(s, wx, wy)
     p = np.floor(u1 + 0.5)
     q = np.floor(u2 + 0.5)
-    w1, w2 = s.reciprocal_vectors
+    w1, w2 = s.sampling_reciprocal_vectors
     return wx - p * w1[0] - q * w2[0], wy - p * w1[1] - q * w2[1]
 
 
@@ -229,6 +229,8 @@ def direction_factors(s: Sensor, phi):
     -----
     The lengths of eq. (21): frequency ``w`` along the direction meets them
     as ``sinc(w * length)`` (first three) and ``rect(w * length)`` (last two).
+    For a focal plane of several arrays the last two are the projections of
+    the sampling lattice's ``u1``, ``u2`` (``Sensor.sampling_vectors``).
 
     Examples
     --------
@@ -243,6 +245,12 @@ def direction_factors(s: Sensor, phi):
     cpt = np.cos(ph - th)
     vtau = s.scan_speed * s.integration_time
     vT = s.scan_speed * s.line_period
+    if len(s.arrays) > 1:
+        # several arrays: the cell of their sampling lattice (docs/sensors.md), u1 and u2 projected
+        u = np.array(s.sampling_vectors)
+        ang = ph + math.radians(s.array_angle)
+        proj = [u[k, 0] * np.cos(ang) + u[k, 1] * np.sin(ang) for k in (0, 1)]
+        return s.aperture_length * cph, s.aperture_width * sph, vtau * cpt, proj[0], proj[1]
     return s.aperture_length * cph, s.aperture_width * sph, vtau * cpt, s.pitch * cph, vT * cpt
 
 

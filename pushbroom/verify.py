@@ -215,7 +215,7 @@ def _row_aligned(sensor: Sensor, phi: float) -> bool:
     """True if the edge of normal `phi` (deg from i) runs within 1 deg of a short lattice row."""
     ang = math.radians(phi + sensor.array_angle)
     t = np.array([-math.sin(ang), math.cos(ang)])
-    r1, r2 = sensor.lattice_vectors
+    r1, r2 = sensor.sampling_vectors
     for m, k in _ROWS:
         r = m * r1 + k * r2
         c = min(1.0, abs(float(t @ r)) / float(np.hypot(*r)))
@@ -297,7 +297,7 @@ def lsf_half_width(sensor: Sensor, phi, *, sigma: float, fraction: float = TAIL_
         raise ValueError(f"sigma must be a positive finite length, got {sigma!r}")
     ang = math.radians(float(phi) + sensor.array_angle)
     cs, sn = math.cos(ang), math.sin(ang)
-    spacing = math.sqrt(sensor.cell_area)
+    spacing = math.sqrt(sensor.sampling_cell_area)
     # the band to integrate: the target's Gaussian is below 1e-12 beyond 1.18 / sigma
     fmax = 1.18 / sg
     h0 = 1e-7 * fmax
