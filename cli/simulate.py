@@ -217,6 +217,11 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(_one_line(exc)) from None
     input_path = Path(args.input)
     radiometry = radiometry_from_args(args)
+    arrays = len(sensor.arrays)
+    if arrays > 1 and (fmt == GEOTIFF or radiometry is not None):
+        what = "--format geotiff" if fmt == GEOTIFF else "radiometry and noise options"
+        raise UserError(f"a sensor of {arrays} arrays is written as charge.npy (arrays, lines, detectors); "
+                        f"{what} need a single array: use --format exr, tiff, png16 or npy without them")
     if args.chunks is not None or args.scheduler is not None:
         return _run_chunked(args, sensor, pixel_size=pixel_size, detectors=detectors, lines=lines,
                             origin=origin, radiometry=radiometry)
@@ -263,7 +268,8 @@ def run(args: argparse.Namespace) -> int:
         positions = np.asarray(result.positions, dtype=np.float64)
         ext = FORMATS.get(fmt, ".tif")
         tmpdir = Path(tempfile.mkdtemp(prefix=f".{outdir.name}.tmp-", dir=outdir.parent))
-        files = {"charge": f"charge{ext}"}
+        # several arrays: one (arrays, lines, detectors[, bands]) array, which no image format holds
+        files = {"charge": f"charge{ext}" if arrays == 1 else "charge.npy"}
         if restored is not None:
             files["restored"] = f"restored{ext}"
         files.update(positions="positions.npy", metadata="metadata.json")
@@ -282,7 +288,11 @@ def run(args: argparse.Namespace) -> int:
                 geo.write_geotiff(tmpdir / files["charge_dn"], dn.dn, crs=crs, transform=geo.charge_transform(
                     positions, input_transform=transform, pixel_size=pixel_size))
         else:
-            write_image(tmpdir / files["charge"], charge, format=fmt, encoding="linear")
+            if arrays == 1:
+                write_image(tmpdir / files["charge"], charge, format=fmt, encoding="linear")
+            else:
+                with open(tmpdir / files["charge"], "wb") as f:
+                    np.save(f, charge, allow_pickle=False)
             if restored is not None:
                 write_image(tmpdir / files["restored"], restored, format=fmt, encoding="linear")
             if dn is not None:
@@ -313,8 +323,9 @@ def run(args: argparse.Namespace) -> int:
             shutil.rmtree(tmpdir, ignore_errors=True)
 
     if not args.quiet:
-        lines_, dets = charge.shape[:2]
-        written = [f"{files['charge']} ({lines_} lines x {dets} detectors)"]
+        lines_, dets = charge.shape[:2] if arrays == 1 else charge.shape[1:3]
+        per = "" if arrays == 1 else f"{arrays} arrays x "
+        written = [f"{files['charge']} ({per}{lines_} lines x {dets} detectors)"]
         if restored is not None:
             written.append(f"{files['restored']} {restored.shape[0]}x{restored.shape[1]}")
         if "charge_dn" in files:
@@ -523,8 +534,11 @@ def _metadata(args, sensor, result, image, channels, dropped, checksum, files, f
             "positions": list(positions.shape),
         },
         "axes": {
-            "charge": "(lines, detectors[, bands]): line n, photosite m",
-            "positions": "(lines, detectors, 2): x, y of sample r_mn = origin + m r1 + n r2",
+            "charge": "(lines, detectors[, bands]): line n, photosite m" if len(sensor.arrays) == 1 else
+                      "(arrays, lines, detectors[, bands]): array k, line n, photosite m",
+            "positions": "(lines, detectors, 2): x, y of sample r_mn = origin + m r1 + n r2"
+                         if len(sensor.arrays) == 1 else
+                         "(arrays, lines, detectors, 2): x, y of sample origin + d_k + m r1 + n r2",
         },
         "dtype": {
             "charge": str(charge.dtype),

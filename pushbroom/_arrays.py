@@ -138,8 +138,8 @@ def union_basis(R, arrays):
     Examples
     --------
     >>> u1, u2 = union_basis(np.eye(2), ((0, 0), (0.5, 0.5)))
-    >>> sorted(map(tuple, (u1.round(12) + 0.0, u2.round(12) + 0.0)))
-    [(0.5, -0.5), (0.5, 0.5)]
+    >>> sorted([(u1.round(12) + 0.0).tolist(), (u2.round(12) + 0.0).tolist()])
+    [[-0.5, 0.5], [0.5, 0.5]]
     >>> union_basis(np.eye(2), ((0, 0), (0.3, 0.5))) is None
     True
     """

@@ -168,7 +168,8 @@ def simulate_focal(band, sensor: Sensor, p, guard, boundary, box, blk: LatticeBl
     streamed run of `pushbroom._guard_off` once per array, the aliased restored
     image from the first (the fold is the union's).  With `line_offsets` or
     `line_smear`: the series at the moved points (`sample_points`), one H per
-    distinct smear; no restored image (the samples are not a lattice).
+    distinct smear (a pass over the spectrum and a NUFFT each: random smears
+    cost one per line); no restored image (the samples are not a lattice).
     """
     r1, r2 = sensor.lattice_vectors
     d = sensor.array_offsets

@@ -58,7 +58,8 @@ class SimulationResult:
         filter eq. (14), ``G H F`` transformed back; without it the aliased
         image (components at their folded frequencies, phases referred to
         the lattice origin).  None when simulated with ``restored=False``
-        (charge and positions only).
+        (charge and positions only), or with moved lines (``line_offsets``,
+        ``line_smear``: the samples are then not a lattice).
     sensor : Sensor
     pixel_size : float
         ``p``: length unit per input pixel.

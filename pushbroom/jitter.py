@@ -101,11 +101,10 @@ def sinusoidal(sensor: Sensor, lines: int, *, amplitude, frequency, phase=0.0) -
     f = np.atleast_1d(np.asarray(frequency, dtype=float))
     if f.ndim != 1 or not np.all(np.isfinite(f)) or np.any(f <= 0):
         raise ValueError(f"frequency must be positive finite cycles per time unit, got {frequency!r}")
-    A = _pairs("amplitude", amplitude, f.size)
-    ph = np.radians(_pairs("phase", np.broadcast_to(np.asarray(phase, float), (2,)) if np.ndim(phase) == 0
-                           else phase, f.size))
-    A = np.broadcast_to(A, (f.size, 2))
-    ph = np.broadcast_to(ph, (f.size, 2))
+    A = np.broadcast_to(_pairs("amplitude", amplitude, f.size), (f.size, 2))
+    if np.ndim(phase) == 0:
+        phase = (phase, phase)
+    ph = np.broadcast_to(np.radians(_pairs("phase", phase, f.size)), (f.size, 2))
     t = np.arange(n) * sensor.line_period
 
     def o(tt):
@@ -117,7 +116,7 @@ def sinusoidal(sensor: Sensor, lines: int, *, amplitude, frequency, phase=0.0) -
 
 
 def random(sensor: Sensor, lines: int, *, psd, seed, max_frequency: float | None = None,
-           components: int | None = None) -> Jitter:
+           oversample: int = 4) -> Jitter:
     """A seeded Gaussian pointing error of one-sided power spectral density `psd`, per axis.
 
     Parameters
@@ -134,9 +133,9 @@ def random(sensor: Sensor, lines: int, *, psd, seed, max_frequency: float | None
         Highest frequency, cycles per time unit; default the line rate's
         Nyquist ``1 / (2 T)`` raised to ``1 / tau`` (so the smear of one
         integration sees the motion within it).
-    components : int, optional
-        Number of frequencies (default ``4 lines``), spaced
-        ``max_frequency / components`` from that spacing up.
+    oversample : int, default 4
+        The frequencies are spaced ``1 / (oversample lines T)``: the lowest
+        one's period is `oversample` times the run.
 
     Returns
     -------
@@ -145,16 +144,19 @@ def random(sensor: Sensor, lines: int, *, psd, seed, max_frequency: float | None
     Raises
     ------
     ValueError
-        If `lines` or `components` is not an integer >= 2, `max_frequency`
-        is not positive and finite, or `psd` returns a negative or
-        non-finite value.
+        If `lines` is not an integer >= 2 or `oversample` >= 1,
+        `max_frequency` is not positive and finite or below the spacing, or
+        `psd` returns a negative or non-finite value.
 
     Notes
     -----
     ``o(t) = sum_k sqrt(S(f_k) df) (a_k cos 2 pi f_k t + b_k sin 2 pi f_k t)``
-    with ``a_k, b_k`` independent standard normals: a stationary Gaussian
-    process with the PSD sampled at ``f_k``; evaluated exactly at every
-    ``t_n`` and ``t_n - tau``.
+    with ``a_k, b_k`` independent standard normals and ``f_k = k df``: a
+    stationary Gaussian process with the PSD sampled at ``f_k``.  With
+    ``df T = 1 / L`` (``L = oversample lines``) the values at ``t_n = n T``
+    are a DFT of length L of the coefficients folded modulo L, and those at
+    ``t_n - tau`` the same with each coefficient times
+    ``exp(-i 2 pi f_k tau)``: exact, in ``O(L log L)``.
 
     Examples
     --------
@@ -165,19 +167,20 @@ def random(sensor: Sensor, lines: int, *, psd, seed, max_frequency: float | None
     """
     n = _lines(lines)
     T, tau = sensor.line_period, sensor.integration_time
+    if isinstance(oversample, bool) or not isinstance(oversample, (int, np.integer)) or oversample < 1:
+        raise ValueError(f"oversample must be an integer >= 1, got {oversample!r}")
+    L = int(oversample) * n
+    df = 1.0 / (L * T)
     fmax = max(0.5 / T, 1.0 / tau) if max_frequency is None else float(max_frequency)
-    if not (math.isfinite(fmax) and fmax > 0):
-        raise ValueError(f"max_frequency must be positive and finite, got {max_frequency!r}")
-    nc = 4 * n if components is None else components
-    if isinstance(nc, bool) or not isinstance(nc, (int, np.integer)) or nc < 2:
-        raise ValueError(f"components must be an integer >= 2, got {components!r}")
+    if not (math.isfinite(fmax) and fmax >= df):
+        raise ValueError(f"max_frequency must be finite and at least the spacing {df:.6g}, got {max_frequency!r}")
     fns = (psd, psd) if callable(psd) else tuple(psd)
     if len(fns) != 2 or not all(callable(g) for g in fns):
         raise ValueError(f"psd must be a callable or a pair of callables (x, y), got {psd!r}")
-    df = fmax / nc
-    f = df * np.arange(1, nc + 1)
+    k = np.arange(1, int(math.floor(fmax / df * (1 + 1e-12))) + 1)
+    f = k * df
+    delay = np.exp(-2j * np.pi * f * tau)
     rng = np.random.default_rng(seed)
-    t = np.arange(n) * T
     off = np.empty((n, 2))
     smear = np.empty((n, 2))
     for ax, g in enumerate(fns):
@@ -185,15 +188,13 @@ def random(sensor: Sensor, lines: int, *, psd, seed, max_frequency: float | None
         if not np.all(np.isfinite(S)) or np.any(S < 0):
             raise ValueError("psd must return finite non-negative values")
         amp = np.sqrt(S * df)
-        a, b = rng.standard_normal(nc) * amp, rng.standard_normal(nc) * amp
-
-        def o(tt):
-            arg = 2 * np.pi * np.outer(tt, f)
-            return np.cos(arg) @ a + np.sin(arg) @ b
-
-        off[:, ax] = o(t)
-        smear[:, ax] = off[:, ax] - o(t - tau)
-    return Jitter(offsets=off, smear=smear, times=t)
+        z = (rng.standard_normal(k.size) - 1j * rng.standard_normal(k.size)) * amp   # o = Re sum z e^{i 2 pi f t}
+        now, before = (np.fft.ifft(np.bincount(k % L, weights=c.real, minlength=L)
+                                   + 1j * np.bincount(k % L, weights=c.imag, minlength=L), norm="forward")[:n].real
+                       for c in (z, z * delay))
+        off[:, ax] = now
+        smear[:, ax] = now - before
+    return Jitter(offsets=off, smear=smear, times=np.arange(n) * T)
 
 
 def sinusoidal_mtf(w, amplitude):

@@ -1277,6 +1277,9 @@ def simulate_chunked(
     import dask.array as da
 
     _check_sensor(sensor)
+    if len(sensor.arrays) > 1:
+        raise ValueError(f"sensor must have one array out of core (a focal plane of several is simulated in "
+                         f"memory), got arrays={sensor.arrays!r}")
     _check_boundary(boundary)
     guard = _check_flag("guard", guard)
     want_restored = _check_flag("restored", restored)

@@ -84,8 +84,9 @@ class Sensor:
     ValueError
         If a length, time or speed is not positive and finite, if an angle is
         not finite, if ``aperture_length > pitch``, if ``integration_time >
-        line_period``, or if ``sin(scan_angle)`` is about zero (the lattice
-        collapses).
+        line_period``, if ``sin(scan_angle)`` is about zero (the lattice
+        collapses), or if `arrays` is not a non-empty sequence of finite
+        ``(s, t)`` pairs distinct modulo the lattice.
 
     Examples
     --------

@@ -28,6 +28,7 @@ __all__ = [
     "Isotropy",
     "in_guard_cell",
     "fold",
+    "alias_weight",
 ]
 
 #: N_e with the guard filter on is integrated by composite Gauss-Legendre:
@@ -635,3 +636,43 @@ def isotropy(s: Sensor, w: float, *, guard: bool = False, samples: int = 3600) -
         minimum=float(m[k_lo]),
         maximum=float(m[k_hi]),
     )
+
+
+def alias_weight(s: Sensor, p, q):
+    """Weight of the alias at ``g = p w1 + q w2`` in the spectrum of a focal plane's samples.
+
+    Parameters
+    ----------
+    s : Sensor
+        Its ``arrays`` give the offsets ``d_k = s_k r1 + t_k r2``.
+    p, q : array_like of int
+        Orders along the array lattice's reciprocal vectors ``w1, w2`` (eq. (11)); broadcast.
+
+    Returns
+    -------
+    ndarray of complex
+        ``(1/K) sum_k exp(-i 2 pi g . d_k) = (1/K) sum_k exp(-i 2 pi (p s_k + q t_k))``.
+
+    Notes
+    -----
+    The K arrays sample ``Lambda + {d_k}``; the Fourier transform of that set
+    of Dirac impulses is ``(K/A) sum_g alias_weight(g) delta(w - g)`` over the
+    array lattice's reciprocal lattice, so a scene component at ``w`` is
+    sampled as copies at ``w - g`` weighted by it (the structure factor of a
+    lattice with a basis).  1 at ``g = 0``; when the union is a lattice, 1 on
+    its reciprocal lattice and 0 elsewhere (the quincunx:
+    ``(1 + (-1)^(p+q)) / 2``), which is why its cell is K times larger
+    (docs/sensors.md sec. 6).  For a single array its modulus is 1 everywhere.
+
+    Examples
+    --------
+    >>> s = Sensor(1, 1, 1, 1, 1, 1, arrays=((0, 0), (0.5, 0.5)))
+    >>> np.round(alias_weight(s, [0, 1, 1], [0, 0, 1]).real, 12) + 0.0
+    array([1., 0., 1.])
+    """
+    st = np.asarray(s.arrays, dtype=float)
+    p = np.asarray(p, dtype=float)[..., None]
+    q = np.asarray(q, dtype=float)[..., None]
+    ph = p * st[:, 0] + q * st[:, 1]
+    ph = ph - np.floor(ph)
+    return np.exp(-2j * np.pi * ph).mean(axis=-1)

@@ -359,6 +359,13 @@ def _window(width, half):
     return w, t
 
 
+def _interleaved(charge, positions):
+    """``(K, N, M)`` charge and positions of K arrays as ``(N, M K)``: line n holds every array's line n."""
+    K, N, M = charge.shape
+    return (np.moveaxis(charge, 0, -1).reshape(N, M * K),
+            np.moveaxis(positions, 0, 2).reshape(N, M * K, 2))
+
+
 def _half_extent(pos, roi, nvec):
     x0, y0, w, h = roi
     pr = pos[y0:y0 + h, x0:x0 + w].reshape(-1, 2) @ nvec
@@ -481,6 +488,8 @@ def run(sensor: Sensor, *, directions=None, size=None, sigma: float = 1.0, pixel
             for src in sources:
                 if src == "charge":
                     data, pos, px = sim.charge, sim.positions, None
+                    if data.ndim == 3:      # several arrays: their union's samples, interleaved per line
+                        data, pos = _interleaved(data, pos)
                 else:
                     data, pos = sim.restored, None
                     px = p

@@ -339,6 +339,17 @@ def test_random_offsets_have_the_psd_variance_and_the_gaussian_mtf():
     assert_allclose(again.offsets, j.offsets, rtol=0, atol=0)
 
 
+def test_random_smear_is_the_path_over_one_integration():
+    """With tau = T the path of line n ends where line n-1's began: smear = o_n - o_(n-1) exactly."""
+    s = Sensor(1.0, 1.0, 1.0, 1.0, 1.0, 1.0)
+    j = jitter.random(s, 300, psd=lambda f: 0.02 / (1 + (f / 0.05) ** 2), seed=2)
+    assert_allclose(j.smear[1:], np.diff(j.offsets, axis=0), atol=1e-13)
+    with pytest.raises(ValueError, match="oversample"):
+        jitter.random(s, 10, psd=lambda f: f, seed=1, oversample=0)
+    with pytest.raises(ValueError, match="non-negative"):
+        jitter.random(s, 10, psd=lambda f: -f, seed=1)
+
+
 #: slanted-edge measurement against closed forms: the edge method's own
 #: accuracy on noise-free lattice samples (docs/edge.md) plus the finite
 #: number of jittered lines
@@ -366,3 +377,64 @@ def test_measured_edge_mtf_of_a_jittered_sensor_is_theory_times_the_jitter_mtf()
     jm = np.abs(np.exp(-2j * np.pi * np.outer(f, j.offsets[10:-10] @ e)).mean(axis=1))
     assert_allclose(m.mtf, truth * jm, atol=EDGE_TOL)
     assert np.max(np.abs(jm - jitter.sinusoidal_mtf(f, A))) < 0.1
+
+
+def test_out_of_core_refuses_several_arrays_and_moved_lines():
+    from pushbroom.scale import simulate_chunked
+
+    da = pytest.importorskip("dask.array")
+    s = Sensor(4.0, 4.0, 4.0, 1.0, 4.0, 4.0, arrays=QUINCUNX)
+    with pytest.raises(ValueError, match="one array out of core"):
+        simulate_chunked(np.zeros((32, 32)), s)
+    img = da.zeros((32, 32), chunks=16)
+    with pytest.raises(ValueError, match="in memory only"):
+        simulate(img, s)
+    with pytest.raises(ValueError, match="in memory only"):
+        simulate(img, s.replace(arrays=((0, 0),)), line_offsets=np.zeros((4, 2)))
+
+
+def test_alias_weights_of_a_lattice_union_vanish_off_its_reciprocal_lattice():
+    """Sampling sum_k sum_lambda delta(r - d_k - lambda) directly: the weight is 1 on the union's
+    reciprocal lattice, 0 elsewhere; a basis that is not a lattice leaves copies of modulus |cos|."""
+    s = _sensor(60, 20, 4.7, 3.3, ((0, 0), (1 / 3, 2 / 3), (2 / 3, 1 / 3)))
+    p, q = np.meshgrid(np.arange(-4, 5), np.arange(-4, 5))
+    w1, w2 = s.reciprocal_vectors
+    g = p[..., None] * w1 + q[..., None] * w2
+    u1, u2 = s.sampling_vectors
+    on_union = np.all(np.abs(np.stack([g @ u1, g @ u2]) - np.rint(np.stack([g @ u1, g @ u2]))) < 1e-9, axis=0)
+    assert_allclose(theory.alias_weight(s, p, q), on_union.astype(float), atol=1e-12)
+    b = _sensor(60, 20, 4.7, 3.3, ((0, 0), (0.3, 0.5)))
+    assert_allclose(np.abs(theory.alias_weight(b, p, q)), np.abs(np.cos(np.pi * (0.3 * p + 0.5 * q))), atol=1e-12)
+    assert_allclose(theory.alias_weight(b.replace(arrays=((0.2, 0.7),)), p, q), 1.0 * np.exp(
+        -2j * np.pi * (0.2 * p + 0.7 * q)), atol=1e-12)
+
+
+def test_cli_writes_the_arrays_charge_as_one_npy(tmp_path, capsys):
+    from pushbroom_cli.main import main
+
+    src = tmp_path / "in.npy"
+    np.save(src, np.random.default_rng(1).random((96, 96)))
+    out = tmp_path / "out"
+    assert main(["simulate", str(src), "-o", str(out), "--preset", "spot5_hrg_thr", "--format", "exr"]) == 0
+    assert "2 arrays x" in capsys.readouterr().out
+    charge = np.load(out / "charge.npy")
+    positions = np.load(out / "positions.npy")
+    assert charge.ndim == 3 and charge.shape[0] == 2 and positions.shape == charge.shape + (2,)
+    assert (out / "restored.exr").exists()
+    assert main(["simulate", str(src), "-o", str(tmp_path / "g"), "--preset", "spot5_hrg_thr",
+                 "--format", "geotiff"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "2 arrays" in err and not (tmp_path / "g").exists()
+    assert main(["simulate", str(src), "-o", str(tmp_path / "c"), "--preset", "spot5_hrg_thr", "--chunks", "48"]) == 2
+    assert "one array out of core" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("guard", [True, False])
+def test_a_union_that_is_not_a_lattice_restores_as_its_first_array(guard):
+    s = _sensor(60, 0, 4.7, 3.3, ((0, 0), (0.3, 0.5)))
+    one = s.replace(arrays=((0.0, 0.0),))
+    img = np.random.default_rng(8).normal(size=(30, 31))
+    r = simulate(img, s, guard=guard, boundary="periodic", origin=(1.0, 2.0), lines=3, detectors=3)
+    a = simulate(img, one, guard=guard, boundary="periodic", origin=(1.0, 2.0), lines=3, detectors=3)
+    assert_allclose(r.restored, a.restored, atol=1e-12)
+    assert_allclose(r.charge[0], a.charge, atol=1e-12)

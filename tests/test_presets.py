@@ -221,7 +221,8 @@ def test_cli_simulate_runs_end_to_end_for_every_preset(name, tmp_path, capsys):
     meta = json.loads((out / "metadata.json").read_text())
     assert meta["pixel_size"] == presets.info(name).default_pixel_size
     charge = np.load(out / "charge.npy")
-    assert charge.ndim == 2 and charge.shape[0] >= 2 and charge.shape[1] >= 2
+    arrays = len(presets.load(name).arrays)      # several arrays: (arrays, lines, detectors)
+    assert charge.ndim == 2 + (arrays > 1) and charge.shape[-2] >= 2 and charge.shape[-1] >= 2
     assert np.all(np.isfinite(charge))
 
 
@@ -230,3 +231,23 @@ def test_cli_verify_takes_a_preset_at_its_pixel_size(capsys):
     assert main(["verify", "--preset", "spot5_hrs", "--directions", "30", "--size", "256", "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
     assert data["passed"] and data["sensor"]["pitch"] == 6.5
+
+
+def test_spot5_hrg_thr_is_a_quincunx_of_two_5m_arrays():
+    """The union samples 2.5 m along the diagonals: a cell of half the area, cutoff 1/c along the axes."""
+    i = presets.info("spot5_hrg_thr")
+    s = i.sensor
+    assert s.arrays == ((0.0, 0.0), (0.5, 0.5)) and s.pitch == 5.0 and s.line_spacing == 5.0
+    assert s.sampling_cell_area == pytest.approx(12.5, rel=1e-14)
+    assert sorted(abs(float(v)) for u in s.sampling_vectors for v in u) == [2.5] * 4
+    assert theory.cutoff(s, 0.0) == pytest.approx(0.2, rel=1e-12)        # 1/c: twice one array's 0.1
+    assert theory.cutoff(s, 45.0) == pytest.approx(0.2 / 2 ** 0.5, rel=1e-12)
+    assert "4881" in i.sources["reference"]
+
+
+def test_verify_passes_on_spot5_hrg_thr():
+    from pushbroom import verify
+
+    rep = verify.run(presets.load("spot5_hrg_thr"), directions=[30.0, 60.0], size=320,
+                     pixel_size=presets.info("spot5_hrg_thr").default_pixel_size)
+    assert rep.passed, [(r.direction, r.guard, r.source, r.max_error, r.mean_beyond) for r in rep.results]
