@@ -86,6 +86,15 @@ def register(sub) -> None:
     p.add_argument("--detectors", metavar="N", help="photosites per line (default: the largest block in the frame)")
     p.add_argument("--lines", metavar="N", help="number of lines (default: the largest block in the frame)")
     p.add_argument("--origin", metavar="X,Y", help="position of sample (0, 0), in the sensor's length unit")
+    p.add_argument(
+        "--line-offsets", dest="line_offsets", metavar="FILE",
+        help="line-of-sight jitter: a (lines, 2) .npy or .csv of each line's (x, y) offset in the sensor's "
+        "length unit (fixes the number of lines; no restored image: the samples are not a lattice)",
+    )
+    p.add_argument(
+        "--line-smear", dest="line_smear", metavar="FILE",
+        help="a (lines, 2) .npy or .csv of each line's own motion during its integration (length unit)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress and no summary")
     p.add_argument(
         "--chunks", metavar="N",
@@ -101,6 +110,18 @@ def register(sub) -> None:
 # ---------------------------------------------------------------------- option parsing
 def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split())
+
+
+def _line_vectors(option: str, path: str | None):
+    """A (lines, 2) array from a .npy or .csv file (checked by `simulate`), or None."""
+    if path is None:
+        return None
+    try:
+        if str(path).lower().endswith(".npy"):
+            return np.load(path, allow_pickle=False)
+        return np.loadtxt(path, delimiter=",", ndmin=2)
+    except (OSError, ValueError) as exc:
+        raise UserError(f"--{option} {str(path)!r} cannot be read as a (lines, 2) .npy or .csv: {_one_line(exc)}") from None
 
 
 def _origin(text: str | None) -> tuple[float, float] | None:
@@ -147,9 +168,9 @@ def _command(args: argparse.Namespace) -> str:
     for flag in ("no_guard", "charge_only", "linear", "overwrite", "quiet"):
         if getattr(args, flag):
             cmd.append("--" + flag.replace("_", "-"))
-    for opt in ("detectors", "lines", "origin"):
-        if getattr(args, opt) is not None:
-            cmd += ["--" + opt, str(getattr(args, opt))]
+    for opt in ("detectors", "lines", "origin", "line_offsets", "line_smear"):
+        if getattr(args, opt, None) is not None:
+            cmd += ["--" + opt.replace("_", "-"), str(getattr(args, opt))]
     return shlex.join(cmd)
 
 
@@ -217,11 +238,16 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(_one_line(exc)) from None
     input_path = Path(args.input)
     radiometry = radiometry_from_args(args)
+    moved = {name: _line_vectors(name.replace("_", "-"), getattr(args, name, None))
+             for name in ("line_offsets", "line_smear")}
+    moved = {k: v for k, v in moved.items() if v is not None}
     arrays = len(sensor.arrays)
     if arrays > 1 and (fmt == GEOTIFF or radiometry is not None):
         what = "--format geotiff" if fmt == GEOTIFF else "radiometry and noise options"
         raise UserError(f"a sensor of {arrays} arrays is written as charge.npy (arrays, lines, detectors); "
                         f"{what} need a single array: use --format exr, tiff, png16 or npy without them")
+    if moved and (args.chunks is not None or args.scheduler is not None):
+        raise UserError("--line-offsets and --line-smear are simulated in memory only: drop --chunks")
     if args.chunks is not None or args.scheduler is not None:
         return _run_chunked(args, sensor, pixel_size=pixel_size, detectors=detectors, lines=lines,
                             origin=origin, radiometry=radiometry)
@@ -251,7 +277,8 @@ def run(args: argparse.Namespace) -> int:
 
         progress.stage("simulate")
         options = dict(pixel_size=pixel_size, guard=not args.no_guard, boundary=args.boundary,
-                       detectors=detectors, lines=lines, origin=origin, restored=not args.charge_only)
+                       detectors=detectors, lines=lines, origin=origin, restored=not args.charge_only,
+                       **moved)
         try:
             result = _simulate(data, sensor, **options)
         except ValueError as exc:
@@ -331,7 +358,8 @@ def run(args: argparse.Namespace) -> int:
         if "charge_dn" in files:
             written.append(files["charge_dn"])
         written += ["positions.npy", "metadata.json"]
-        note = " (no restored image: --charge-only)" if restored is None else ""
+        why = "--charge-only" if args.charge_only else "moved lines are not a lattice"
+        note = f" (no restored image: {why})" if restored is None else ""
         print(f"wrote {outdir}/: {', '.join(written)}{note}")
     return 0
 

@@ -438,3 +438,63 @@ def test_a_union_that_is_not_a_lattice_restores_as_its_first_array(guard):
     a = simulate(img, one, guard=guard, boundary="periodic", origin=(1.0, 2.0), lines=3, detectors=3)
     assert_allclose(r.restored, a.restored, atol=1e-12)
     assert_allclose(r.charge[0], a.charge, atol=1e-12)
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@settings(max_examples=60, deadline=None)
+@given(K=st.integers(2, 6), a=st.integers(0, 11), b=st.integers(0, 11), shift=st.integers(-3, 3),
+       theta=st.sampled_from([35.0, 60.0, 90.0, 125.0]), alpha=st.sampled_from([0.0, 20.0, 90.0, 137.0]))
+def test_a_cyclic_group_of_offsets_gives_a_reduced_basis_of_the_union(K, a, b, shift, theta, alpha):
+    """Offsets j (a, b) / K (a cyclic group when gcd(a, b, K) = 1), some shifted by whole lines: the union
+    is a lattice of cell A / K holding every array's samples, and its basis is Lagrange-reduced."""
+    from math import gcd
+
+    if gcd(gcd(a, b), K) != 1:
+        return
+    arrays = tuple(((j * a / K) % 1.0, (j * b / K) % 1.0 + (shift if j % 2 else 0)) for j in range(K))
+    s = _sensor(theta, alpha, 4.7, 3.3, arrays)
+    assert s.union_is_lattice
+    assert s.sampling_cell_area == pytest.approx(s.cell_area / K, rel=1e-9)
+    U = np.column_stack(s.sampling_vectors)
+    pts = np.vstack([s.array_offsets, np.array(s.lattice_vectors)])
+    coords = np.linalg.solve(U, pts.T)
+    assert_allclose(coords, np.rint(coords), atol=1e-8)
+    u1, u2 = s.sampling_vectors
+    # reduced (the two shortest independent vectors; u1 is the one nearer r1's direction)
+    assert abs(u1 @ u2) <= 0.5 * min(u1 @ u1, u2 @ u2) * (1 + 1e-9)
+    r1 = s.lattice_vectors[0]
+    assert abs(u1 @ r1) / np.hypot(*u1) >= abs(u2 @ r1) / np.hypot(*u2) * (1 - 1e-9) and u1 @ r1 >= 0
+    # one point more, off the group: a lattice with a basis
+    extra = s.replace(arrays=arrays + ((0.5 / K + 0.013, 0.29),))
+    assert not extra.union_is_lattice
+
+
+def test_cli_line_offsets_from_a_csv(tmp_path, capsys):
+    from pushbroom_cli.main import main
+
+    img = np.random.default_rng(4).random((64, 64))
+    src = tmp_path / "in.npy"
+    np.save(src, img)
+    off = np.column_stack([0.3 * np.sin(np.arange(10)), 0.2 * np.cos(np.arange(10))])
+    csv = tmp_path / "off.csv"
+    np.savetxt(csv, off, delimiter=",")
+    out = tmp_path / "out"
+    args = ["simulate", str(src), "-o", str(out), "--pitch", "4", "--aperture-length", "4", "--aperture-width", "4",
+            "--scan-speed", "1", "--integration-time", "4", "--line-period", "4", "--format", "npy",
+            "--line-offsets", str(csv), "--detectors", "12"]
+    assert main(args) == 0
+    assert "moved lines are not a lattice" in capsys.readouterr().out
+    ref = simulate(img, Sensor(4.0, 4.0, 4.0, 1.0, 4.0, 4.0), line_offsets=off, detectors=12)
+    assert_allclose(np.load(out / "positions.npy"), ref.positions, atol=1e-12)
+    assert_allclose(np.load(out / "charge.npy"), ref.charge, atol=1e-6)
+    assert not (out / "restored.npy").exists()
+    bad = tmp_path / "bad.csv"
+    bad.write_text("1,2,3\n4,5,6\n")
+    assert main(args[:-4] + ["--line-offsets", str(bad), "-o", str(tmp_path / "o2")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "line_offsets must be a (lines, 2)" in err
+    assert main(args[:-4] + ["--line-offsets", str(tmp_path / "none.npy"), "-o", str(tmp_path / "o3")]) == 2
+    assert "--line-offsets" in capsys.readouterr().err
