@@ -8,8 +8,9 @@ own lattice ``r0 + d_k + m r1 + n r2`` (`pushbroom._sampling.sample_series`,
 `pushbroom._guard_off.run`), and the guard cell, the fold and the restored
 image are those of the union's lattice (``Sensor.sampling_vectors``).  Moved
 lines are not a lattice: their charge is the series evaluated by finufft
-type 2 at the exact moved positions, and a per-line smear gives each group
-of lines of one smear its own H (docs/sensors.md).
+type 2 at the exact moved positions; a per-line smear is the average of the
+motion-free series along each line's path, by a Gauss-Legendre rule exact
+to `PATH_TOL` (docs/sensors.md).
 
 Contents: :func:`focal_block` (the block that fits with every array and
 offset), :func:`sample_points` (the series at arbitrary points),
@@ -17,6 +18,8 @@ offset), :func:`sample_points` (the series at arbitrary points),
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -27,6 +30,12 @@ from ._spectrum import HalfSpectrum, _cis, _frac, _real_dtype
 from .sensor import Sensor
 
 __all__ = ["focal_block", "sample_points", "simulate_focal", "check_line_vectors"]
+
+#: Below this many modes plus points finufft runs on one thread: a small
+#: transform is dominated by the threads' start-up (measured 4 ms on one
+#: thread against 130 ms on two for 129 x 65 modes and 140 points, on a
+#: loaded 2-core machine); larger ones take finufft's default.
+_NUFFT_ONE_THREAD = 1 << 18
 
 
 def check_line_vectors(name, value, lines):
@@ -134,28 +143,30 @@ def sample_points(spec: HalfSpectrum, points) -> np.ndarray:
     sx = spec.kx0 + nx // 2
     eps, up = NUFFT_OPTS[np.dtype(S.dtype)]
     f = np.ascontiguousarray(S, dtype=np.complex128)
-    c = finufft.nufft2d2(2 * np.pi * ty, 2 * np.pi * tx, f, eps=eps, isign=1, modeord=0, upsampfac=up)
+    threads = 1 if S.size + ty.size < _NUFFT_ONE_THREAD else 0
+    c = finufft.nufft2d2(2 * np.pi * ty, 2 * np.pi * tx, f, eps=eps, isign=1, modeord=0, upsampfac=up,
+                         nthreads=threads)
     c *= _cis(sy * ty + sx * tx, np.complex128)
     return np.ascontiguousarray(c.real.reshape(out_shape), dtype=rdtype)
 
 
-class _SmearedSensor(Sensor):
-    """A `Sensor` whose photosite path during one integration is ``v tau + extra`` (one line's smear).
+class _MotionlessSensor(Sensor):
+    """A `Sensor` whose photosite does not move during the integration (smear vector zero).
 
     Only `smear_vector` differs, which is all that eqs. (18)-(19) take from the
-    motion; the lattice, the guard cell and the other factors are the sensor's.
+    motion (``exp(-i pi w.v tau) sinc(w.v tau)`` becomes 1); the lattice, the
+    guard cell and the other factors (bound to the sensor) are the sensor's.
     """
 
     @property
     def smear_vector(self) -> np.ndarray:
-        return self.velocity * self.integration_time + self._extra_smear
+        return np.zeros(2)
 
 
-def smeared(sensor: Sensor, extra) -> Sensor:
-    """`sensor` with the extra smear vector `extra` (length unit) added to ``v tau``."""
-    obj = object.__new__(_SmearedSensor)
+def motionless(sensor: Sensor) -> Sensor:
+    """`sensor` without the motion factor of H (`_MotionlessSensor`)."""
+    obj = object.__new__(_MotionlessSensor)
     obj.__dict__.update(sensor.__dict__)
-    object.__setattr__(obj, "_extra_smear", np.asarray(extra, dtype=float))
     return obj
 
 
@@ -167,9 +178,10 @@ def simulate_focal(band, sensor: Sensor, p, guard, boundary, box, blk: LatticeBl
     each array's lattice, the restored image eq. (14) on it; guard off, the
     streamed run of `pushbroom._guard_off` once per array, the aliased restored
     image from the first (the fold is the union's).  With `line_offsets` or
-    `line_smear`: the series at the moved points (`sample_points`), one H per
-    distinct smear (a pass over the spectrum and a NUFFT each: random smears
-    cost one per line); no restored image (the samples are not a lattice).
+    `line_smear`: the series at the moved points (`sample_points`); with a
+    smear, the motion-free series averaged along each line's path
+    (`path_nodes`: a few to a few tens of nodes per sample, one NUFFT for
+    all); no restored image (the samples are not a lattice).
     """
     r1, r2 = sensor.lattice_vectors
     d = sensor.array_offsets
@@ -191,19 +203,62 @@ def simulate_focal(band, sensor: Sensor, p, guard, boundary, box, blk: LatticeBl
                 charges.append(q)
                 rest = r if k == 0 else rest
         return np.stack(charges), rest
-    full = _fourier.half_spectrum(band, boundary=boundary, pixel_size=p, box=box)
-    rdtype = _real_dtype(full.coeffs.dtype)
-    q = np.empty(pos.shape[:-1], rdtype)
+    spec = _fourier.half_spectrum(band, boundary=boundary, pixel_size=p, box=box)
+    rdtype = _real_dtype(spec.coeffs.dtype)
     if line_smear is None:
-        _fourier.apply_transfer(full, sensor, guard=guard)
-        q[...] = sample_points(full, pos)
-        return q, None
-    # one H per distinct smear vector: the lines that share it are sampled together
-    uniq, inverse = np.unique(line_smear, axis=0, return_inverse=True)
-    inverse = np.asarray(inverse).ravel()
-    for g in range(uniq.shape[0]):
-        rows = np.nonzero(inverse == g)[0]
-        spec = HalfSpectrum(full.coeffs.copy(), full.ky0, full.kx0, full.period_shape, full.pixel_size)
-        _fourier.apply_transfer(spec, smeared(sensor, uniq[g]), guard=guard)
-        q[:, rows] = sample_points(spec, pos[:, rows])
+        _fourier.apply_transfer(spec, sensor, guard=guard)
+        return _sample_blocks(spec, pos, rdtype), None
+    # H without the motion factor; the motion is the average along each line's path P_n
+    _fourier.apply_transfer(spec, motionless(sensor), guard=guard)
+    path = sensor.smear_vector + line_smear                       # (lines, 2)
+    u, weights = path_nodes(spec, float(np.hypot(path[:, 0], path[:, 1]).max()))
+    K, N, M = pos.shape[:3]
+    q = np.empty((K, N, M), rdtype)
+    step = max(1, _POINTS_PER_CALL // max(1, K * M * u.size))
+    for n0 in range(0, N, step):     # every node's points of a block of lines in one NUFFT
+        n1 = min(N, n0 + step)
+        pts = pos[None, :, n0:n1] - u[:, None, None, None, None] * path[None, None, n0:n1, None, :]
+        q[:, n0:n1] = np.tensordot(weights, sample_points(spec, pts).astype(np.float64), axes=(0, 0))
     return q, None
+
+
+#: Points per finufft call (bounds its memory: about 40 bytes per point).
+_POINTS_PER_CALL = 1 << 22
+
+#: The path quadrature's error bound relative to a mode's amplitude.
+PATH_TOL = 1e-15
+
+
+def _sample_blocks(spec, pos, rdtype):
+    """`sample_points` over the lines of ``pos (K, lines, detectors, 2)`` in blocks of lines."""
+    K, N, M = pos.shape[:3]
+    out = np.empty((K, N, M), rdtype)
+    step = max(1, _POINTS_PER_CALL // max(1, K * M))
+    for n0 in range(0, N, step):
+        out[:, n0:n0 + step] = sample_points(spec, pos[:, n0:n0 + step])
+    return out
+
+
+def path_nodes(spec: HalfSpectrum, length: float):
+    """Gauss-Legendre nodes and weights on [0, 1] that integrate ``exp(-i 2 pi u w.P)`` to `PATH_TOL`.
+
+    The charge of a line whose photosite moves along ``P`` during the
+    integration is ``int_0^1 q0(r - u P) du`` with ``q0`` the series without
+    the motion factor (eq. (4)-(6): ``exp(-i pi w.P) sinc(w.P)`` is that
+    average of plane waves).  For ``a = 2 pi |w| |P|`` at most over the
+    spectrum's block, the Q-node rule's error is at most
+    ``(Q!)^4 a^(2Q) / ((2Q + 1) ((2Q)!)^3)`` (the Gauss-Legendre remainder on
+    [0, 1]); the smallest Q below `PATH_TOL` is used.
+    """
+    wy, wx = spec.frequencies()
+    wmax = math.hypot(float(np.abs(wx).max(initial=0.0)), float(np.abs(wy).max(initial=0.0)))
+    a = 2 * math.pi * wmax * length
+    Q = 1
+    while a > 0 and Q < 200:
+        log_err = (4 * math.lgamma(Q + 1) + 2 * Q * math.log(a) - math.log(2 * Q + 1)
+                   - 3 * math.lgamma(2 * Q + 1))
+        if log_err < math.log(PATH_TOL):
+            break
+        Q += 1
+    x, w = np.polynomial.legendre.leggauss(Q)
+    return (x + 1) / 2, w / 2
