@@ -498,3 +498,27 @@ def test_cli_line_offsets_from_a_csv(tmp_path, capsys):
     assert err.count("\n") == 1 and "line_offsets must be a (lines, 2)" in err
     assert main(args[:-4] + ["--line-offsets", str(tmp_path / "none.npy"), "-o", str(tmp_path / "o3")]) == 2
     assert "--line-offsets" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("guard", [True, False])
+def test_a_long_smear_is_still_exact(guard):
+    """A path of 7 px across an oblique lattice: the quadrature takes more nodes and stays at 1e-10."""
+    s = _sensor(60, 20, 4.7, 3.3, ((0.0, 0.0),))
+    img = np.random.default_rng(30).normal(size=(36, 34))
+    smear = np.array([[5.0, -4.9], [-6.1, 3.0], [0.0, 0.0]])
+    r = simulate(img, s, guard=guard, boundary="periodic", line_smear=smear, detectors=4, origin=(9.0, 11.0))
+    Fk, wx, wy = _spectrum(img)
+    for n in range(3):
+        c = _transfer(s, wx, wy, guard, smear[n]) * Fk
+        assert _rel_rms(r.charge[n], _series(c, wx, wy, r.positions[n])) < TOL64
+    r32 = simulate(img.astype(np.float32), s, guard=guard, boundary="periodic", line_smear=smear, detectors=4,
+                   origin=(9.0, 11.0))
+    assert r32.charge.dtype == np.float32 and _rel_rms(r32.charge, r.charge) < TOL32_VS_64
+
+
+def test_flat_field_with_jitter_and_smear_gives_L():
+    s = _sensor(75, 90, 4.7, 3.3, QUINCUNX)
+    j = jitter.sinusoidal(s, 5, amplitude=(0.9, 0.4), frequency=0.07)
+    for guard in (True, False):
+        r = simulate(np.full((40, 40), 2.5), s, guard=guard, line_offsets=j.offsets, line_smear=j.smear)
+        assert_allclose(r.charge, 2.5, atol=ROUND64 * 2.5)
