@@ -154,8 +154,9 @@ def simulate(
         invalid; if `detectors`/`lines` are not integers >= 2 or `origin` is
         not a finite pair; if fewer than 2x2 samples fit; if the block leaves
         the frame with ``boundary="reflect"``; if `line_offsets` or
-        `line_smear` is not a finite ``(lines, 2)`` array, or is given, or the
-        sensor has several arrays, with an out-of-core input.
+        `line_smear` is not a finite ``(lines, 2)`` array with one row per
+        line; if moved lines or several arrays are asked of an out-of-core
+        input.
 
     Notes
     -----
@@ -180,7 +181,9 @@ def simulate(
     ``r0 + d_k + m r1 + n r2`` with the exact machinery above, and the guard
     cell and the restored image are those of the union's lattice
     (``Sensor.sampling_vectors``, docs/sensors.md).  Moved lines are sampled
-    by finufft type 2 at the exact points.
+    by finufft type 2 at the exact points; a line's smear averages the
+    motion-free series along its path ``v tau + s_n`` (eqs. (4)-(6)) by a
+    Gauss-Legendre rule exact to 1e-15.
 
     Examples
     --------

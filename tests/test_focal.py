@@ -522,3 +522,9 @@ def test_flat_field_with_jitter_and_smear_gives_L():
     for guard in (True, False):
         r = simulate(np.full((40, 40), 2.5), s, guard=guard, line_offsets=j.offsets, line_smear=j.smear)
         assert_allclose(r.charge, 2.5, atol=ROUND64 * 2.5)
+
+
+def test_arrays_too_far_apart_for_the_frame():
+    s = Sensor(4.0, 4.0, 4.0, 1.0, 4.0, 4.0, arrays=((0, 0), (0.5, 30.5)))
+    with pytest.raises(ValueError, match="fewer than 2x2 samples fit .* with the sensor's arrays"):
+        simulate(np.zeros((64, 64)), s)
