@@ -151,6 +151,7 @@ class Sensor:
         scan_angle: float = 90.0,
         array_angle: float = 0.0,
         scan_speed: float = 1.0,
+        arrays=((0.0, 0.0),),
     ) -> "Sensor":
         """A sensor from its pitch and dimensionless ratios.
 
@@ -172,6 +173,8 @@ class Sensor:
             As in `Sensor`, degrees.
         scan_speed : float, default 1
             ``|v|``; only fixes the time unit.
+        arrays : sequence of (s, t) pairs, default ((0, 0),)
+            The focal plane's arrays, as in `Sensor`.
 
         Returns
         -------
@@ -222,6 +225,7 @@ class Sensor:
             line_period=T,
             scan_angle=scan_angle,
             array_angle=array_angle,
+            arrays=arrays,
         )
 
     def replace(self, **changes: Any) -> "Sensor":

@@ -528,3 +528,10 @@ def test_arrays_too_far_apart_for_the_frame():
     s = Sensor(4.0, 4.0, 4.0, 1.0, 4.0, 4.0, arrays=((0, 0), (0.5, 30.5)))
     with pytest.raises(ValueError, match="fewer than 2x2 samples fit .* with the sensor's arrays"):
         simulate(np.zeros((64, 64)), s)
+
+
+def test_from_fill_factors_and_scaled_keep_the_arrays():
+    s = Sensor.from_fill_factors(5.0, fill_factor=0.9, arrays=[(0, 0), (0.5, 0.5)])
+    assert s.arrays == ((0.0, 0.0), (0.5, 0.5))
+    t = s.scaled(0.2)
+    assert t.arrays == s.arrays and t.sampling_cell_area == pytest.approx(s.sampling_cell_area * 0.04)
