@@ -94,6 +94,12 @@ class Sensor:
     ...            scan_speed=1.0, integration_time=1.0, line_period=1.0)
     >>> s.cell_area
     1.0
+
+    Two arrays offset by half a pixel both ways sample a quincunx, whose cell is half as large:
+
+    >>> q = s.replace(arrays=((0, 0), (0.5, 0.5)))
+    >>> q.sampling_cell_area, [v.tolist() for v in q.sampling_vectors]
+    (0.5, [[0.5, 0.5], [-0.5, 0.5]])
     """
 
     pitch: float
