@@ -103,6 +103,15 @@ def register(sub) -> None:
     p.add_argument("--detectors", metavar="N", help="photosites per line (default: the largest block in the frame)")
     p.add_argument("--lines", metavar="N", help="number of lines (default: the largest block in the frame)")
     p.add_argument("--origin", metavar="X,Y", help="position of sample (0, 0), in the sensor's length unit")
+    p.add_argument(
+        "--line-offsets", dest="line_offsets", metavar="FILE",
+        help="line-of-sight jitter: a (lines, 2) .npy or .csv of each line's (x, y) offset in the sensor's "
+        "length unit (fixes the number of lines; no restored image: the samples are not a lattice)",
+    )
+    p.add_argument(
+        "--line-smear", dest="line_smear", metavar="FILE",
+        help="a (lines, 2) .npy or .csv of each line's own motion during its integration (length unit)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress and no summary")
     p.add_argument(
         "--chunks", metavar="N",
@@ -118,6 +127,18 @@ def register(sub) -> None:
 # ---------------------------------------------------------------------- option parsing
 def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split())
+
+
+def _line_vectors(option: str, path: str | None):
+    """A (lines, 2) array from a .npy or .csv file (checked by `simulate`), or None."""
+    if path is None:
+        return None
+    try:
+        if str(path).lower().endswith(".npy"):
+            return np.load(path, allow_pickle=False)
+        return np.loadtxt(path, delimiter=",", ndmin=2)
+    except (OSError, ValueError) as exc:
+        raise UserError(f"--{option} {str(path)!r} cannot be read as a (lines, 2) .npy or .csv: {_one_line(exc)}") from None
 
 
 def _origin(text: str | None) -> tuple[float, float] | None:
@@ -181,9 +202,9 @@ def _command(args: argparse.Namespace) -> str:
     for flag in ("no_guard", "charge_only", "linear", "overwrite", "quiet"):
         if getattr(args, flag):
             cmd.append("--" + flag.replace("_", "-"))
-    for opt in ("detectors", "lines", "origin"):
-        if getattr(args, opt) is not None:
-            cmd += ["--" + opt, str(getattr(args, opt))]
+    for opt in ("detectors", "lines", "origin", "line_offsets", "line_smear"):
+        if getattr(args, opt, None) is not None:
+            cmd += ["--" + opt.replace("_", "-"), str(getattr(args, opt))]
     if getattr(args, "guard_cell", "parallelogram") != "parallelogram":
         cmd += ["--guard-cell", args.guard_cell]
     return shlex.join(cmd)
@@ -298,6 +319,18 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--guard-cell must be parallelogram or voronoi, got {args.guard_cell!r}")
     if args.guard_cell != "parallelogram" and (args.chunks is not None or args.scheduler is not None):
         raise UserError(f"--guard-cell {args.guard_cell} is for in-memory runs; --chunks uses the parallelogram cell")
+    moved = {name: _line_vectors(name.replace("_", "-"), getattr(args, name, None))
+             for name in ("line_offsets", "line_smear")}
+    moved = {k: v for k, v in moved.items() if v is not None}
+    arrays = len(sensor.arrays)
+    if arrays > 1 and (fmt == GEOTIFF or radiometry is not None):
+        what = "--format geotiff" if fmt == GEOTIFF else "radiometry and noise options"
+        raise UserError(f"a sensor of {arrays} arrays is written as charge.npy (arrays, lines, detectors); "
+                        f"{what} need a single array: use --format exr, tiff, png16 or npy without them")
+    if moved and chunked:
+        raise UserError("--line-offsets and --line-smear are simulated in memory only: drop --chunks")
+    if arrays > 1:   # the charge of several arrays is one .npy
+        planned = ["charge.npy" if n == f"charge{FORMATS.get(fmt, '.tif')}" else n for n in planned]
     if chunked:
         return _run_chunked(args, sensor, pixel_size=pixel_size, detectors=detectors, lines=lines,
                             origin=origin, radiometry=radiometry)
@@ -330,7 +363,8 @@ def run(args: argparse.Namespace) -> int:
 
         progress.stage("simulate")
         options = dict(pixel_size=pixel_size, guard=not args.no_guard, boundary=args.boundary,
-                       detectors=detectors, lines=lines, origin=origin, restored=not args.charge_only)
+                       detectors=detectors, lines=lines, origin=origin, restored=not args.charge_only,
+                       **moved)
         if args.guard_cell != "parallelogram":
             options["guard_cell"] = args.guard_cell
         try:
@@ -348,7 +382,8 @@ def run(args: argparse.Namespace) -> int:
         restored = None if result.restored is None else np.asarray(result.restored)
         positions = np.asarray(result.positions, dtype=np.float64)
         ext = FORMATS.get(fmt, ".tif")
-        files = {"charge": f"charge{ext}"}
+        # several arrays: one (arrays, lines, detectors[, bands]) array, which no image format holds
+        files = {"charge": f"charge{ext}" if arrays == 1 else "charge.npy"}
         if restored is not None:
             files["restored"] = f"restored{ext}"
         files.update(positions="positions.npy", metadata="metadata.json")
@@ -367,13 +402,17 @@ def run(args: argparse.Namespace) -> int:
                 geo.write_geotiff(staging.file(files["charge_dn"]), dn.dn, crs=crs, transform=geo.charge_transform(
                     positions, input_transform=transform, pixel_size=pixel_size))
         else:
-            write_image(staging.file(files["charge"]), charge, format=fmt, encoding="linear")
+            if arrays == 1:
+                write_image(staging.file(files["charge"]), charge, format=fmt, encoding="linear")
+            else:
+                _atomic.save_npy(staging.file(files["charge"]), charge)
             if restored is not None:
                 write_image(staging.file(files["restored"]), restored, format=fmt, encoding="linear")
             if dn is not None:
                 _atomic.save_npy(staging.file(files["charge_dn"]), dn.dn)
         _atomic.save_npy(staging.file(files["positions"]), positions)
-        looks, quicklook_meta = _write_quicklooks(staging.file, charge=charge, restored=restored)
+        looks, quicklook_meta = _write_quicklooks(staging.file, charge=charge if arrays == 1 else charge[0],
+                                                  restored=restored)
         files.update(looks)
         meta = _metadata(args, sensor, result, image, channels, dropped, checksum, files, fmt,
                          charge, restored, positions, pixel_size)
@@ -400,14 +439,16 @@ def run(args: argparse.Namespace) -> int:
         staging.discard()
 
     if not args.quiet:
-        lines_, dets = charge.shape[:2]
-        written = [f"{files['charge']} ({lines_} lines x {dets} detectors)"]
+        lines_, dets = charge.shape[:2] if arrays == 1 else charge.shape[1:3]
+        per = "" if arrays == 1 else f"{arrays} arrays x "
+        written = [f"{files['charge']} ({per}{lines_} lines x {dets} detectors)"]
         if restored is not None:
             written.append(f"{files['restored']} {restored.shape[0]}x{restored.shape[1]}")
         if "charge_dn" in files:
             written.append(files["charge_dn"])
         written += ["positions.npy", "metadata.json", *looks.values()]
-        note = " (no restored image: --charge-only)" if restored is None else ""
+        why = "--charge-only" if args.charge_only else "moved lines are not a lattice"
+        note = f" (no restored image: {why})" if restored is None else ""
         print(f"wrote {outdir}/: {', '.join(written)}{note}")
         if detectors is None and lines is None and origin is None:   # the block simulate chose
             print(block_note(sensor, data.shape, pixel_size=pixel_size, lines=lines_, detectors=dets))
@@ -617,8 +658,11 @@ def _metadata(args, sensor, result, image, channels, dropped, checksum, files, f
             "positions": list(positions.shape),
         },
         "axes": {
-            "charge": "(lines, detectors[, bands]): line n, photosite m",
-            "positions": "(lines, detectors, 2): x, y of sample r_mn = origin + m r1 + n r2",
+            "charge": "(lines, detectors[, bands]): line n, photosite m" if len(sensor.arrays) == 1 else
+                      "(arrays, lines, detectors[, bands]): array k, line n, photosite m",
+            "positions": "(lines, detectors, 2): x, y of sample r_mn = origin + m r1 + n r2"
+                         if len(sensor.arrays) == 1 else
+                         "(arrays, lines, detectors, 2): x, y of sample origin + d_k + m r1 + n r2",
         },
         "dtype": {
             "charge": str(charge.dtype),

@@ -58,7 +58,8 @@ class SimulationResult:
         filter eq. (14), ``G H F`` transformed back; without it the aliased
         image (components at their folded frequencies, phases referred to
         the lattice origin).  None when simulated with ``restored=False``
-        (charge and positions only).
+        (charge and positions only), or with moved lines (``line_offsets``,
+        ``line_smear``: the samples are then not a lattice).
     sensor : Sensor
     pixel_size : float
         ``p``: length unit per input pixel.
@@ -91,6 +92,14 @@ class SimulationResult:
         The bands' registration offsets ``delta_k``: band k's sample
         ``(n, m)`` sits at ``positions[n, m] + delta_k``; None when none were
         given (every band at `positions`).
+    line_offsets, line_smear : (lines, 2) ndarray or None
+        The lines' moves and smears given to `simulate` (jitter), length unit.
+
+    Notes
+    -----
+    A sensor of K > 1 arrays (``Sensor.arrays``) gives ``charge`` of shape
+    ``(K, lines, detectors[, bands])`` and ``positions`` ``(K, lines,
+    detectors, 2)``; array ``k``'s samples are at ``origin + d_k + m r1 + n r2``.
     """
 
     charge: np.ndarray
@@ -110,6 +119,9 @@ class SimulationResult:
     band_offsets: np.ndarray | None = None
     crs: str | None = None
     transform: tuple | None = None
+
+    line_offsets: np.ndarray | None = None
+    line_smear: np.ndarray | None = None
 
     def to_xarray(self, *, crs=None, transform=None):
         """The result as an `xarray.Dataset`: charge, restored image, sensor and lattice (extra ``xarray``).

@@ -281,8 +281,8 @@ def guard_extent(sensor: Sensor, guard_cell: str = "parallelogram") -> tuple:
     [0.25, 0.125]
     """
     if guard_cell == "voronoi":
-        return _cells.extent(_cells.voronoi(*sensor.reciprocal_vectors))
-    w1, w2 = sensor.reciprocal_vectors
+        return _cells.extent(_cells.voronoi(*sensor.sampling_reciprocal_vectors))
+    w1, w2 = sensor.sampling_reciprocal_vectors
     ex = 0.5 * (abs(w1[0]) + abs(w2[0]))
     ey = 0.5 * (abs(w1[1]) + abs(w2[1]))
     return float(ex), float(ey)
@@ -386,10 +386,10 @@ def _transfer_factors(sensor: Sensor, wy, wx, *, guard: bool, dtype, guard_cell:
             amp = amp * f
     out.append(amp)
     if guard and guard_cell == "voronoi":
-        cell = _cells.voronoi(*sensor.reciprocal_vectors)
+        cell = _cells.voronoi(*sensor.sampling_reciprocal_vectors)
         out.append(_cells.inside(cell, wx[None, :], wy[:, None]).astype(rdt))
     elif guard:
-        r1, r2 = sensor.lattice_vectors
+        r1, r2 = sensor.sampling_vectors
         gx, gy = wx[None, :], wy[:, None]
         inside = (np.abs(gx * r1[0] + gy * r1[1]) < 0.5) & (np.abs(gx * r2[0] + gy * r2[1]) < 0.5)
         out.append(inside.astype(rdt))

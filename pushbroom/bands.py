@@ -14,7 +14,7 @@ offsets (``band_offsets``); build the sensors with `band_sensors` or by hand.
 The theory of each band is that of its own sensor (`pushbroom.theory`); seen
 from the nominal lattice, a band's transfer carries the linear phase of its
 offset (`band_transfer`): the MTF is unchanged, the band is shifted by
-``-delta_k`` (docs/sensors.md sec. 6).
+``-delta_k`` (docs/sensors.md sec. 8).
 
 Examples
 --------

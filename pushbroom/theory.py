@@ -35,6 +35,7 @@ __all__ = [
     "fold",
     "guard_cell_vertices",
     "GUARD_CELLS",
+    "alias_weight",
 ]
 
 #: N_e with the guard filter on is integrated by composite Gauss-Legendre:
@@ -59,7 +60,7 @@ def _dots(s: Sensor, wx, wy):
     wy = np.asarray(wy, dtype=float)
     i, j = s.array_direction, s.cross_direction
     vt = s.smear_vector
-    r1, r2 = s.lattice_vectors
+    r1, r2 = s.sampling_vectors   # (r1, r2) for one array; the union's lattice for several
     with np.errstate(invalid="ignore"):  # inf * 0 (an infinite frequency on an axis) -> nan
         wi = wx * i[0] + wy * i[1]
         wj = wx * j[0] + wy * j[1]
@@ -70,7 +71,7 @@ def _dots(s: Sensor, wx, wy):
 
 
 def _voronoi(s: Sensor):
-    return _voronoi_cell(*s.reciprocal_vectors)
+    return _voronoi_cell(*s.sampling_reciprocal_vectors)
 
 
 def in_guard_cell(s: Sensor, wx, wy, *, guard_cell: str = "parallelogram"):
@@ -148,7 +149,7 @@ def guard_cell_vertices(s: Sensor, *, guard_cell: str = "parallelogram") -> np.n
     """
     if check_guard_cell(guard_cell) == "voronoi":
         return _voronoi(s).vertices.copy()
-    w1, w2 = s.reciprocal_vectors
+    w1, w2 = s.sampling_reciprocal_vectors
     v = 0.5 * np.array([-w1 - w2, w1 - w2, w1 + w2, -w1 + w2])
     if w1[0] * w2[1] - w1[1] * w2[0] < 0:
         v = v[::-1]
@@ -202,7 +203,7 @@ def fold(s: Sensor, wx, wy, *, guard_cell: str = "parallelogram"):
         _, _, _, u1, u2 = _dots(s, wx, wy)
         p = np.floor(u1 + 0.5)
         q = np.floor(u2 + 0.5)
-    w1, w2 = s.reciprocal_vectors
+    w1, w2 = s.sampling_reciprocal_vectors
     return wx - p * w1[0] - q * w2[0], wy - p * w1[1] - q * w2[1]
 
 
@@ -326,6 +327,8 @@ def direction_factors(s: Sensor, phi):
     -----
     The lengths of eq. (21): frequency ``w`` along the direction meets them
     as ``sinc(w * length)`` (first three) and ``rect(w * length)`` (last two).
+    For a focal plane of several arrays the last two are the projections of
+    the sampling lattice's ``u1``, ``u2`` (``Sensor.sampling_vectors``).
 
     Examples
     --------
@@ -340,6 +343,12 @@ def direction_factors(s: Sensor, phi):
     cpt = np.cos(ph - th)
     vtau = s.scan_speed * s.integration_time
     vT = s.scan_speed * s.line_period
+    if len(s.arrays) > 1:
+        # several arrays: the cell of their sampling lattice (docs/sensors.md), u1 and u2 projected
+        u = np.array(s.sampling_vectors)
+        ang = ph + math.radians(s.array_angle)
+        proj = [u[k, 0] * np.cos(ang) + u[k, 1] * np.sin(ang) for k in (0, 1)]
+        return s.aperture_length * cph, s.aperture_width * sph, vtau * cpt, proj[0], proj[1]
     return s.aperture_length * cph, s.aperture_width * sph, vtau * cpt, s.pitch * cph, vT * cpt
 
 
@@ -769,3 +778,43 @@ def isotropy(s: Sensor, w: float, *, guard: bool = False, samples: int = 3600,
         minimum=float(m[k_lo]),
         maximum=float(m[k_hi]),
     )
+
+
+def alias_weight(s: Sensor, p, q):
+    """Weight of the alias at ``g = p w1 + q w2`` in the spectrum of a focal plane's samples.
+
+    Parameters
+    ----------
+    s : Sensor
+        Its ``arrays`` give the offsets ``d_k = s_k r1 + t_k r2``.
+    p, q : array_like of int
+        Orders along the array lattice's reciprocal vectors ``w1, w2`` (eq. (11)); broadcast.
+
+    Returns
+    -------
+    ndarray of complex
+        ``(1/K) sum_k exp(-i 2 pi g . d_k) = (1/K) sum_k exp(-i 2 pi (p s_k + q t_k))``.
+
+    Notes
+    -----
+    The K arrays sample ``Lambda + {d_k}``; the Fourier transform of that set
+    of Dirac impulses is ``(K/A) sum_g alias_weight(g) delta(w - g)`` over the
+    array lattice's reciprocal lattice, so a scene component at ``w`` is
+    sampled as copies at ``w - g`` weighted by it (the structure factor of a
+    lattice with a basis).  1 at ``g = 0``; when the union is a lattice, 1 on
+    its reciprocal lattice and 0 elsewhere (the quincunx:
+    ``(1 + (-1)^(p+q)) / 2``), which is why its cell is K times larger
+    (docs/sensors.md sec. 6).  For a single array its modulus is 1 everywhere.
+
+    Examples
+    --------
+    >>> s = Sensor(1, 1, 1, 1, 1, 1, arrays=((0, 0), (0.5, 0.5)))
+    >>> np.round(alias_weight(s, [0, 1, 1], [0, 0, 1]).real, 12) + 0.0
+    array([1., 0., 1.])
+    """
+    st = np.asarray(s.arrays, dtype=float)
+    p = np.asarray(p, dtype=float)[..., None]
+    q = np.asarray(q, dtype=float)[..., None]
+    ph = p * st[:, 0] + q * st[:, 1]
+    ph = ph - np.floor(ph)
+    return np.exp(-2j * np.pi * ph).mean(axis=-1)

@@ -253,7 +253,7 @@ def _row_aligned(sensor: Sensor, phi: float) -> bool:
     """True if the edge of normal `phi` (deg from i) runs within 1 deg of a short lattice row."""
     ang = math.radians(phi + sensor.array_angle)
     t = np.array([-math.sin(ang), math.cos(ang)])
-    r1, r2 = sensor.lattice_vectors
+    r1, r2 = sensor.sampling_vectors
     for m, k in _ROWS:
         r = m * r1 + k * r2
         c = min(1.0, abs(float(t @ r)) / float(np.hypot(*r)))
@@ -428,7 +428,7 @@ def lsf_half_width(sensor: Sensor, phi, *, sigma: float, fraction: float = TAIL_
         raise ValueError(f"sigma must be a positive finite length, got {sigma!r}")
     ang = math.radians(float(phi) + sensor.array_angle)
     cs, sn = math.cos(ang), math.sin(ang)
-    spacing = math.sqrt(sensor.cell_area)
+    spacing = math.sqrt(sensor.sampling_cell_area)
     # the band to integrate: the target's Gaussian is below 1e-12 beyond 1.18 / sigma
     fmax = 1.18 / sg
     h0 = 1e-7 * fmax
@@ -488,6 +488,13 @@ def _window(width, half):
         k = min(1.0, _REACH * half / (w + t))
         w, t = k * w, k * t
     return w, t
+
+
+def _interleaved(charge, positions):
+    """``(K, N, M)`` charge and positions of K arrays as ``(N, M K)``: line n holds every array's line n."""
+    K, N, M = charge.shape
+    return (np.moveaxis(charge, 0, -1).reshape(N, M * K),
+            np.moveaxis(positions, 0, 2).reshape(N, M * K, 2))
 
 
 def _half_extent(pos, roi, nvec):
@@ -627,6 +634,8 @@ def run(sensor: Sensor, *, directions=None, size=None, sigma: float = 1.0, pixel
             for src in sources:
                 if src == "charge":
                     data, pos, px = sim.charge, sim.positions, None
+                    if data.ndim == 3:      # several arrays: their union's samples, interleaved per line
+                        data, pos = _interleaved(data, pos)
                 else:
                     data, pos = sim.restored, None
                     px = p
