@@ -15,8 +15,7 @@ ROOT = Path(__file__).resolve().parent.parent
 #: The user guide pages that the Sphinx index must include.
 GUIDE = ("theory", "simulator", "edge", "sensors", "scale", "reliability")
 #: Public modules, each with an API page.
-API_MODULES = ("theory", "sensor", "simulator", "chain", "radiometry", "presets", "edge", "targets",
-               "verify", "scale", "io", "geo", "plot", "colour", "bands", "quicklook", "xarray_io")
+API_MODULES = ("theory", "sensor", "simulator", "chain", "radiometry", "presets", "edge", "targets", "verify", "scale", "io", "geo", "plot", "colour", "bands", "quicklook", "xarray_io", "jitter")
 #: Citations of what users do not have: the project's internal theory notes,
 #: the shared folder of its developers, its issue tracker.
 #: (docs/theory.md is the users' reference; the notes were THEORY.md, in capitals.)

@@ -123,7 +123,8 @@ def test_spot5_hrs_reports_the_model_at_the_published_frequency_too(capsys):
 def test_presets_without_optics_are_marked_plainly(capsys):
     assert main(["presets", "--json"]) == 0
     rows = {r["name"]: r for r in json.loads(capsys.readouterr().out)}
-    assert {n for n, r in rows.items() if not r["has_optics"]} == {"fig5", "fig7", "landsat8_pan", "spot5_hrs"}
+    assert {n for n, r in rows.items() if not r["has_optics"]} == {"fig5", "fig7", "landsat8_pan", "spot5_hrs",
+                                                                "spot5_hrg_thr"}
     assert rows["pleiades_pan"]["optics"] == "diffraction (eps 0), tdi"
     assert main(["presets"]) == 0
     lines = {ln.split()[0]: ln for ln in capsys.readouterr().out.splitlines() if ln.split()}
