@@ -28,6 +28,7 @@ _LAZY = {
     "plot": ("plot", None),
     "chain": ("chain", None),
     "radiometry": ("radiometry", None),
+    "restore": ("restore", None),
     "presets": ("presets", None),
     "geo": ("geo", None),
     "scale": ("scale", None),
