@@ -13,7 +13,7 @@ from ._common import UserError
 
 #: Subcommand modules of this package; each has ``register(subparsers)``
 #: which adds its parser and sets ``func(args) -> int``.
-COMMANDS = ("mtf", "simulate", "presets", "edge_mtf", "target", "verify")
+COMMANDS = ("mtf", "simulate", "presets", "edge_mtf", "target", "verify", "restore")
 
 
 class _Parser(argparse.ArgumentParser):

@@ -37,6 +37,15 @@ def register(sub) -> None:
     p.add_argument("--no-plots", action="store_true", help="with --report: tables only")
     p.add_argument("--overwrite", action="store_true", help="replace an existing report in DIR")
     p.add_argument("--json", action="store_true", help="print the table as JSON")
+    g = p.add_argument_group("--restore: the ground-segment product instead of the charge (pushbroom restore)")
+    g.add_argument("--restore", action="store_true",
+                   help="restore each edge (guard off) and check the product's measured MTF against the predicted "
+                   "product MTF on [0, Nyquist] in eight directions, and a noisy flat field's noise against the "
+                   "predicted gain (within 5 %%)")
+    g.add_argument("--kernel", default="exact", metavar="NAME", help="with --restore: exact, keys, spline, linear")
+    g.add_argument("--spacing", metavar="X", help="with --restore: product pixel size (default: holds the cell)")
+    g.add_argument("--target-nyquist", dest="target_nyquist", default="0.2", metavar="M",
+                   help="with --restore: target MTF at the product's Nyquist (default 0.2)")
     p.set_defaults(func=run)
 
 
@@ -84,6 +93,11 @@ def run(args: argparse.Namespace) -> int:
             raise UserError(f"--pixel-size must be a positive number, got {args.pixel_size!r}") from None
     else:
         pixel_size = preset_pixel_size(args) or 1.0
+    if args.restore:
+        from .restore import run_verify
+
+        return run_verify(args, sensor, directions=directions, size=size, sigma=sigma, pixel_size=pixel_size,
+                          report_dir=report_dir)
     rep = verify.run(sensor, directions=directions, size=size, sigma=sigma, pixel_size=pixel_size)
     if args.json:
         print(dump_json({"sensor": sensor.to_dict(), "passed": rep.passed, "size": rep.size,

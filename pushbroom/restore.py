@@ -1055,6 +1055,9 @@ class EdgeCheck:
         ``max |measured - predicted|`` over the checked frequencies.
     predicted_nyquist : float
         The predicted product MTF at Nyquist (without the edge's own MTF).
+    predicted_edge : float
+        The same just inside ``min(w_cut, Nyquist)``: where the cell edge
+        comes first, the value before the step.
     passed : bool
     warnings : tuple of str
     """
@@ -1068,6 +1071,7 @@ class EdgeCheck:
     cutoff: float
     max_error: float
     predicted_nyquist: float
+    predicted_edge: float
     passed: bool
     warnings: tuple
 
@@ -1142,6 +1146,7 @@ class RestoreReport:
         out = [{"check": "edge", "direction_deg": e.direction, "normal_deg": e.normal_angle,
                 "cutoff": e.cutoff, "nyquist": 0.5 / self.spacing, "max_error": e.max_error,
                 "floor": MAX_ERROR, "predicted_mtf_nyquist": e.predicted_nyquist,
+                "predicted_mtf_inside_edge": e.predicted_edge,
                 "result": "pass" if e.passed else "FAIL"} for e in self.edges]
         n = self.noise
         out.append({"check": "flat field", "level": n.level, "sample_noise": n.sample_noise,
@@ -1152,11 +1157,13 @@ class RestoreReport:
 
     def table_markdown(self) -> str:
         """The edge rows and the flat-field row as two GitHub markdown tables."""
-        lines = ["| direction (deg from i) | normal (deg from x) | w_cut | max error | predicted MTF at Nyquist | result |",
-                 "|---|---|---|---|---|---|"]
+        lines = ["| direction (deg from i) | normal (deg from x) | w_cut | Nyquist | max error | predicted MTF at "
+                 "Nyquist | just inside min(w_cut, Nyquist) | result |",
+                 "|---|---|---|---|---|---|---|---|"]
         for e in self.edges:
-            lines.append(f"| {e.direction:g} | {e.normal_angle:g} | {e.cutoff:.4g} | {e.max_error:.4f} | "
-                         f"{e.predicted_nyquist:.4f} | {'pass' if e.passed else 'FAIL'} |")
+            lines.append(f"| {e.direction:g} | {e.normal_angle:g} | {e.cutoff:.4g} | {0.5 / self.spacing:.4g} | "
+                         f"{e.max_error:.4f} | {e.predicted_nyquist:.4f} | {e.predicted_edge:.4f} | "
+                         f"{'pass' if e.passed else 'FAIL'} |")
         n = self.noise
         lines += ["", "| flat field | sample noise | measured input noise | product noise measured | predicted | "
                   "relative error | result |", "|---|---|---|---|---|---|---|",
@@ -1318,6 +1325,7 @@ def verify(sensor: Sensor, *, directions=None, size: int = 1024, sigma: float = 
         edges.append(EdgeCheck(direction=float(phi), normal_angle=float(nang), frequency=f, measured=m.mtf,
                                predicted=pred, checked=checked, cutoff=wc, max_error=err,
                                predicted_nyquist=float(prod.mtf_polar(0.5 / X, phi)),
+                               predicted_edge=float(prod.mtf_polar(min(wc, 0.5 / X) * (1 - 1e-9), phi)),
                                passed=err <= MAX_ERROR, warnings=m.warnings))
     # the flat field: the same block, noisy, back in charge units
     r1, r2 = sensor.lattice_vectors

@@ -1,0 +1,410 @@
+"""``pushbroom restore``: a simulation's lattice samples to a product image (resample, deconvolve, denoise).
+
+Reads a ``pushbroom simulate`` OUTDIR (``metadata.json``, the charge image,
+``positions.npy``; the DN when the run applied the radiometry) and writes
+into PRODUCT_DIR the product image (``product.<ext>``), an 8-bit quick look
+(``quicklook.png``) and ``metadata.json`` (the chain's parameters, the
+predicted product MTF in every direction and the predicted noise). The
+outputs are made in a temporary folder next to PRODUCT_DIR and moved into
+place at the end, so a failed run leaves PRODUCT_DIR as it was.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import shlex
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+import pushbroom
+
+from ._common import UserError, dump_json, option_number, write_text_atomic
+
+#: Image formats of the product, with their extension (as ``simulate``).
+FORMATS = {"exr": ".exr", "tiff": ".tif", "png16": ".png", "npy": ".npy", "geotiff": ".tif"}
+#: Every name this command writes into PRODUCT_DIR (any format).
+OUTPUTS = tuple(f"product{e}" for e in sorted(set(FORMATS.values()))) + ("quicklook.png", "metadata.json")
+#: Names of a simulation's outputs: PRODUCT_DIR must not hold them.
+SIMULATION_NAMES = ("positions.npy", "charge.exr", "charge.tif", "charge.png", "charge.npy")
+#: Without a noise model in the simulation (noise-free run) and without
+#: --noise, the filter assumes this fraction of the mean charge as the
+#: samples' noise (a 60 dB signal-to-noise ratio).
+DEFAULT_RELATIVE_NOISE = 1e-3
+#: Directions (deg from the array direction) and frequencies of the MTF table in metadata.json.
+_TABLE_DIRECTIONS = tuple(float(d) for d in range(0, 180, 15))
+_TABLE_FREQUENCIES = 33
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "restore",
+        help="turn a simulation's lattice samples into a product image: resample, deconvolve, denoise",
+        description="Read a 'pushbroom simulate' OUTDIR and write into PRODUCT_DIR the product image "
+        "(product.<ext>: the samples resampled onto a square grid, deconvolved to a target MTF by a Wiener "
+        "filter driven by the noise model, optionally wavelet-denoised), quicklook.png and metadata.json "
+        "with the predicted product MTF in every direction and the predicted noise gain. "
+        "When the simulation applied the radiometry (--noise), its DN are restored and its noise model "
+        "drives the filter.",
+    )
+    p.add_argument("simulation", metavar="SIMULATE_OUTDIR", help="output folder of 'pushbroom simulate'")
+    p.add_argument("-o", "--output", dest="outdir", metavar="PRODUCT_DIR", required=True, help="output folder")
+    p.add_argument("--spacing", metavar="X",
+                   help="product pixel size in the sensor's length unit (default: the coarsest grid holding "
+                   "the samples' cell)")
+    p.add_argument("--kernel", default="exact", metavar="NAME",
+                   help="resampling: exact (band-limited, default), keys (cubic convolution), spline (cubic "
+                   "B-spline), linear")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--target-nyquist", dest="target_nyquist", metavar="M",
+                   help="deconvolve to the Gaussian MTF that is M at the product's Nyquist frequency, e.g. 0.2")
+    g.add_argument("--target-gaussian", dest="target_gaussian", metavar="SIGMA",
+                   help="deconvolve to the Gaussian MTF of PSF standard deviation SIGMA (length unit)")
+    p.add_argument("--noise", dest="noise_sigma", metavar="SIGMA",
+                   help="noise of one sample, charge units (default: the simulation's radiometric model at the "
+                   "mean charge; for a noise-free simulation 1e-3 of the mean charge)")
+    p.add_argument("--scene-power", dest="scene_power", metavar="P",
+                   help="scene spectrum at the product's Nyquist frequency (default: estimated from the samples)")
+    p.add_argument("--denoise", action="store_true",
+                   help="wavelet denoising after the deconvolution (skimage.restoration.denoise_wavelet)")
+    p.add_argument("--format", default=None, metavar="FMT",
+                   help="product format: exr, tiff, png16, npy, geotiff (default: the simulation's)")
+    p.add_argument("--overwrite", action="store_true", help="replace a product already in PRODUCT_DIR")
+    p.add_argument("--quiet", action="store_true", help="no summary")
+    p.set_defaults(func=run)
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())
+
+
+def _read_simulation(folder: Path) -> dict:
+    """metadata, sensor, charge (charge units), positions of a simulate OUTDIR; UserError if unusable."""
+    from pushbroom import Sensor
+    from pushbroom.io import read_image
+
+    if not folder.is_dir():
+        raise UserError(f"SIMULATE_OUTDIR {str(folder)!r} is not a folder")
+    meta_path = folder / "metadata.json"
+    if not meta_path.is_file():
+        if (folder / "simulation.zarr").exists():
+            raise UserError(f"SIMULATE_OUTDIR {str(folder)!r} holds a --chunks run (simulation.zarr); "
+                            "restore reads an in-memory run's metadata.json, charge and positions.npy")
+        raise UserError(f"SIMULATE_OUTDIR {str(folder)!r} has no metadata.json: not a 'pushbroom simulate' output")
+    try:
+        meta = json.loads(meta_path.read_text(encoding="utf-8"))
+        files = meta["files"]
+        sensor = Sensor.from_dict(meta["sensor"], source=str(meta_path))
+        pixel_size = float(meta["pixel_size"])
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise UserError(f"{str(meta_path)!r} is not valid JSON: {_one_line(exc)}") from None
+    except (KeyError, TypeError) as exc:
+        raise UserError(f"{str(meta_path)!r} lacks {exc} (not a 'pushbroom simulate' metadata.json)") from None
+    except ValueError as exc:
+        raise UserError(f"{str(meta_path)!r}: {_one_line(exc)}") from None
+    try:
+        positions = np.load(folder / files["positions"], allow_pickle=False)
+    except (OSError, ValueError, KeyError) as exc:
+        raise UserError(f"SIMULATE_OUTDIR {str(folder)!r}: cannot read positions.npy ({_one_line(exc)})") from None
+    rad = meta.get("radiometry") or {}
+    noise = None
+    if rad.get("applied") and "charge_dn" in files:
+        from pushbroom import restore
+        from pushbroom.radiometry import Radiometry
+
+        try:
+            r = Radiometry.from_dict(rad["parameters"], source=str(meta_path))
+            stages = int(rad.get("tdi_stages", 1))
+            seconds = float(rad.get("integration_seconds") or 0.0)
+            dn = _read_array(folder / files["charge_dn"])
+            charge = restore.charge_from_dn(dn, r, tdi_stages=stages, integration_time=seconds)
+            noise = (r, stages, seconds)
+        except (KeyError, TypeError, ValueError, OSError) as exc:
+            raise UserError(f"SIMULATE_OUTDIR {str(folder)!r}: cannot read the DN ({_one_line(exc)})") from None
+        source = files["charge_dn"]
+    else:
+        try:
+            charge = read_image(folder / files["charge"], linear=True).data
+        except (OSError, ValueError, KeyError) as exc:
+            raise UserError(f"SIMULATE_OUTDIR {str(folder)!r}: cannot read the charge ({_one_line(exc)})") from None
+        source = files["charge"]
+    charge = np.asarray(charge, dtype=np.float64)
+    if charge.ndim == 3 and charge.shape[2] == 1:
+        charge = charge[..., 0]
+    return {"meta": meta, "sensor": sensor, "pixel_size": pixel_size, "charge": charge, "positions": positions,
+            "noise_model": noise, "source": source}
+
+
+def _read_array(path: Path) -> np.ndarray:
+    if path.suffix == ".npy":
+        return np.load(path, allow_pickle=False)
+    from pushbroom.io import read_image
+
+    return read_image(path, linear=True).data
+
+
+def _target(args, spacing):
+    from pushbroom import restore
+
+    if args.target_nyquist is not None:
+        v = option_number("target-nyquist", args.target_nyquist, kind="positive")
+        if not v < 1:
+            raise UserError(f"--target-nyquist must be in (0, 1) (the MTF at the product's Nyquist), "
+                            f"got {args.target_nyquist!r}")
+        return restore.target_nyquist(v, spacing)
+    if args.target_gaussian is not None:
+        return restore.target_gaussian(option_number("target-gaussian", args.target_gaussian, kind="non-negative"))
+    return None
+
+
+def _check_outdir(outdir: Path, simulation: Path, overwrite: bool) -> None:
+    if outdir.exists() and not outdir.is_dir():
+        raise UserError(f"PRODUCT_DIR {str(outdir)!r} exists and is not a folder")
+    if not outdir.parent.is_dir():
+        raise UserError(f"the folder of PRODUCT_DIR {str(outdir.parent)!r} does not exist")
+    if outdir.exists() and outdir.resolve() == simulation.resolve():
+        raise UserError("PRODUCT_DIR must not be SIMULATE_OUTDIR: give the product its own folder")
+    if outdir.is_dir():
+        sims = [n for n in SIMULATION_NAMES if (outdir / n).exists()]
+        if sims:
+            raise UserError(f"PRODUCT_DIR {str(outdir)!r} holds a simulation ({', '.join(sims)}); "
+                            "give the product its own folder")
+        ours = [n for n in OUTPUTS if (outdir / n).exists()]
+        if ours and not overwrite:
+            raise UserError(f"PRODUCT_DIR {str(outdir)!r} already holds {', '.join(ours)}; pass --overwrite to replace")
+
+
+def _quicklook(image) -> np.ndarray:
+    """The product stretched from its 1st to its 99th percentile into [0, 1] (RGB for 3 bands, else band 0)."""
+    img = np.asarray(image, float)
+    if img.ndim == 3:
+        img = img[..., :3] if img.shape[2] >= 3 else img[..., 0]
+    lo, hi = np.percentile(img, [1, 99])
+    if not hi > lo:
+        return np.full(img.shape, 0.5)
+    return np.clip((img - lo) / (hi - lo), 0.0, 1.0)
+
+
+def _mtf_table(product, sensor) -> dict:
+    from pushbroom import theory
+
+    f = np.linspace(0.0, product.nyquist, _TABLE_FREQUENCIES)
+    phis = np.array(_TABLE_DIRECTIONS)
+    prod = product.mtf_polar(f[None, :], phis[:, None])
+    sens = theory.mtf_polar(sensor, f[None, :], phis[:, None], guard=False)
+    cut = product.cutoff(phis)
+    inside = np.minimum(cut, product.nyquist) * (1 - 1e-9)
+    return {
+        "frequency": f.tolist(),
+        "directions_deg": phis.tolist(),
+        "product": np.round(prod, 6).tolist(),
+        "sensor": np.round(sens, 6).tolist(),
+        "cutoff": cut.tolist(),
+        "product_at_nyquist": np.round(product.mtf_polar(product.nyquist, phis), 6).tolist(),
+        "product_inside_edge": np.round(product.mtf_polar(inside, phis), 6).tolist(),
+        "sensor_at_cutoff": np.round(theory.nyquist_mtf(sensor, phis), 6).tolist(),
+        "note": "MTF along directions phi from the array direction i (degrees); frequencies in cycles per the "
+                "sensor's length unit on [0, Nyquist of the product grid]; 'product' is the predicted transfer "
+                "|H K D_X| of the linear chain (resampling and deconvolution), 'sensor' eq. (21) without the "
+                "guard filter; 'product_inside_edge' is taken just inside min(w_cut, Nyquist) (w_cut: the samples' cell edge, where the product's transfer steps to zero)",
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    from pushbroom import restore
+    from pushbroom.io import write_image
+
+    simulation = Path(args.simulation)
+    outdir = Path(args.outdir)
+    if args.kernel not in restore.KERNELS:
+        raise UserError(f"--kernel must be one of {', '.join(restore.KERNELS)}, got {args.kernel!r}")
+    spacing = None if args.spacing is None else option_number("spacing", args.spacing, kind="positive")
+    noise_opt = None if args.noise_sigma is None else option_number("noise", args.noise_sigma, kind="positive")
+    power = None if args.scene_power is None else option_number("scene-power", args.scene_power, kind="positive")
+    _check_outdir(outdir, simulation, args.overwrite)
+    sim = _read_simulation(simulation)
+    fmt = args.format if args.format is not None else str(sim["meta"].get("format", "exr"))
+    fmt = fmt.lower()
+    if fmt not in FORMATS:
+        raise UserError(f"--format must be one of {', '.join(FORMATS)}, got {args.format!r}")
+    if fmt == "geotiff" and "georeference" not in sim["meta"]:
+        raise UserError("--format geotiff needs a simulation of a GeoTIFF input (its metadata has no georeference)")
+    sensor, charge, positions = sim["sensor"], sim["charge"], sim["positions"]
+    if args.denoise:
+        try:
+            import pywt  # noqa: F401
+        except ImportError:
+            raise UserError("--denoise needs PyWavelets: pip install 'pushbroom[restore]'") from None
+    if spacing is None:
+        try:
+            spacing = restore.default_spacing(restore.union_lattice(charge, positions).vectors)
+        except ValueError as exc:
+            raise UserError(f"SIMULATE_OUTDIR {str(simulation)!r}: {_one_line(exc)}") from None
+    target = _target(args, spacing)
+    mean = float(np.mean(charge))
+    if noise_opt is not None:
+        sigma, noise_source = noise_opt, "--noise"
+    elif sim["noise_model"] is not None:
+        r, stages, seconds = sim["noise_model"]
+        sigma = restore.noise_sigma(max(mean, 0.0), r, tdi_stages=stages, integration_time=seconds)
+        noise_source = "the simulation's radiometric model at the mean charge (pushbroom.radiometry.noise_variance)"
+    else:
+        sigma = DEFAULT_RELATIVE_NOISE * abs(mean) if mean != 0 else DEFAULT_RELATIVE_NOISE
+        noise_source = f"a noise-free simulation: {DEFAULT_RELATIVE_NOISE:g} of the mean charge"
+        if target is not None and not args.quiet:
+            print(f"pushbroom restore: the simulation is noise-free; the filter assumes a noise of {sigma:.4g} "
+                  f"({noise_source}); pass --noise to change it", file=sys.stderr)
+    try:
+        product = restore.restore(charge, positions, sensor, spacing=spacing, kernel=args.kernel, target=target,
+                                  noise=sigma, scene_power=power, denoise="wavelet" if args.denoise else None)
+    except ValueError as exc:
+        raise UserError(_one_line(exc)) from None
+    except MemoryError:
+        raise UserError(f"not enough memory for a product of spacing {spacing!r}; use a coarser --spacing") from None
+
+    ext = FORMATS[fmt]
+    files = {"product": f"product{ext}", "quicklook": "quicklook.png", "metadata": "metadata.json"}
+    tmpdir = Path(tempfile.mkdtemp(prefix=f".{outdir.name}.tmp-", dir=outdir.parent))
+    try:
+        if fmt == "geotiff":
+            _write_geotiff(tmpdir / files["product"], product, sim)
+        else:
+            write_image(tmpdir / files["product"], product.image, format=fmt, encoding="linear")
+        write_image(tmpdir / files["quicklook"], _quicklook(product.image), format="png8", encoding="srgb")
+        meta = _metadata(args, sim, product, files, fmt, sigma, noise_source, simulation)
+        (tmpdir / files["metadata"]).write_text(dump_json(meta), encoding="utf-8")
+        _check_outdir(outdir, simulation, args.overwrite)        # appeared while we worked?
+        from .simulate import _move_into_place
+
+        _move_into_place(tmpdir, outdir, list(files.values()), overwrite=args.overwrite)
+        tmpdir = None
+    finally:
+        if tmpdir is not None:
+            shutil.rmtree(tmpdir, ignore_errors=True)
+    if not args.quiet:
+        h, w = product.image.shape[:2]
+        print(f"wrote {outdir}/: {files['product']} {h}x{w} at {product.pixel_size:.6g}, quicklook.png, "
+              f"metadata.json; noise gain {product.noise_gain:.4g}")
+    return 0
+
+
+def _write_geotiff(path: Path, product, sim) -> None:
+    """The product as a GeoTIFF: the input's transform composed with the product grid (GDAL corners)."""
+    from affine import Affine
+
+    from pushbroom import geo
+
+    g = sim["meta"]["georeference"]
+    t_in = Affine(*g["input_transform"])
+    p, X = sim["pixel_size"], product.pixel_size
+    x0, y0 = product.origin
+    # product pixel (c, r) has its centre at (x0 + c X, y0 + r X); input pixel (col, row)
+    # has its centre at (col p, row p) and its corner-convention coordinates at +1/2
+    t = t_in * Affine.translation(x0 / p + 0.5 - 0.5 * X / p, y0 / p + 0.5 - 0.5 * X / p) * Affine.scale(X / p)
+    geo.write_geotiff(path, product.image.astype(np.float32), transform=t, crs=g.get("crs"))
+
+
+def _command(args) -> str:
+    cmd = ["pushbroom", "restore", str(args.simulation), "-o", str(args.outdir), "--kernel", args.kernel]
+    for opt in ("spacing", "target_nyquist", "target_gaussian", "noise_sigma", "scene_power", "format"):
+        v = getattr(args, opt)
+        if v is not None:
+            name = {"noise_sigma": "noise"}.get(opt, opt).replace("_", "-")
+            cmd += ["--" + name, str(v)]
+    for flag in ("denoise", "overwrite", "quiet"):
+        if getattr(args, flag):
+            cmd.append("--" + flag)
+    return shlex.join(cmd)
+
+
+def _metadata(args, sim, product, files, fmt, sigma, noise_source, simulation) -> dict:
+    sensor = sim["sensor"]
+    m = product.metadata()
+    return {
+        "pushbroom_version": pushbroom.__version__,
+        "created_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "command": _command(args),
+        "simulation": {"path": str(simulation), "samples": sim["source"],
+                       "created_utc": sim["meta"].get("created_utc"), "command": sim["meta"].get("command"),
+                       "guard": sim["meta"].get("guard")},
+        "sensor": sensor.to_dict(),
+        "product": m,
+        "resampling": {"kernel": product.kernel,
+                       "method": {"exact": "band-limited recovery filter (eq. (13)), finite sum over the samples",
+                                  "keys": "Keys cubic convolution, a = -1/2, in lattice coordinates",
+                                  "spline": "cubic B-spline interpolation (scipy.ndimage.map_coordinates, order 3)",
+                                  "linear": "bilinear in lattice coordinates"}[product.kernel]},
+        "deconvolution": None if product.target is None else {
+            "filter": "Wiener: D = T S* / (|S|^2 + N / P) inside the samples' cell, S = H K",
+            "target": m["target"],
+            "noise_sigma": sigma,
+            "noise_source": noise_source,
+            "scene_power": product.scene_power,
+            "scene_exponent": product.scene_exponent,
+            "scene_power_source": "--scene-power" if args.scene_power is not None else "estimated from the samples",
+        },
+        "denoise": None if product.denoise is None else {
+            "method": "skimage.restoration.denoise_wavelet", "wavelet": "db2", "mode": "soft",
+            "threshold": "BayesShrink", "sigma": product.noise_gain * sigma,
+            "note": "not linear: the predicted MTF and noise gain describe the chain before it"},
+        "noise": {"sample_sigma": sigma, "noise_gain": product.noise_gain,
+                  "product_sigma_predicted": product.noise_gain * sigma,
+                  "note": "temporal noise, charge units; the gain is that of the linear chain"},
+        "predicted_mtf": _mtf_table(product, sensor),
+        "format": fmt,
+        "files": files,
+        "units": "Lengths (pixel_size, origin, lattice vectors) in the sensor's length unit, in the frame of the "
+                 "simulation's positions; product pixel (row, col) centred at origin + (col, row) * pixel_size; "
+                 "frequencies in cycles per that unit; values in charge units (the input's radiance units).",
+    }
+
+
+def run_verify(args, sensor, *, directions, size, sigma, pixel_size, report_dir) -> int:
+    """``pushbroom verify --restore``: `pushbroom.restore.verify`, printed (and written with --report)."""
+    from pushbroom import restore
+
+    if args.kernel not in restore.KERNELS:
+        raise UserError(f"--kernel must be one of {', '.join(restore.KERNELS)}, got {args.kernel!r}")
+    spacing = None if args.spacing is None else option_number("spacing", args.spacing, kind="positive")
+    m = option_number("target-nyquist", args.target_nyquist, kind="positive")
+    if not m < 1:
+        raise UserError(f"--target-nyquist must be in (0, 1), got {args.target_nyquist!r}")
+    kw = {} if size is None else {"size": size}
+    try:
+        rep = restore.verify(sensor, directions=directions, sigma=sigma, pixel_size=pixel_size, spacing=spacing,
+                             kernel=args.kernel, target_nyquist_mtf=m, **kw)
+    except ValueError as exc:
+        raise UserError(_one_line(exc)) from None
+    head = (f"sensor: {sensor.to_dict()}\nproduct: kernel {rep.kernel}, spacing {rep.spacing:.6g}, target MTF "
+            f"{m:g} at Nyquist {0.5 / rep.spacing:.6g}, noise gain {rep.noise_gain:.4g}\n"
+            f"edge images: {rep.size} x {rep.size} px, guard off; checked: max |measured - predicted| <= "
+            f"{restore.MAX_ERROR:g} on [0, Nyquist] without [{restore.STEP_BAND[0]:g}, {restore.STEP_BAND[1]:g}] "
+            f"w_cut; flat-field noise within {100 * restore.MAX_NOISE_ERROR:g} %\n"
+            + (f"moved off a lattice row: {', '.join(f'{x:g}' for x in rep.skipped)}\n" if rep.skipped else ""))
+    result = f"result: {'PASS' if rep.passed else 'FAIL'}\n"
+    if args.json:
+        print(dump_json({"sensor": sensor.to_dict(), "passed": rep.passed, "kernel": rep.kernel,
+                         "spacing": rep.spacing, "noise_gain": rep.noise_gain, "size": rep.size,
+                         "rows": rep.rows()}), end="")
+    else:
+        print(head + rep.table_markdown() + result, end="")
+    if report_dir is not None:
+        report_dir.mkdir(exist_ok=True)
+        write_text_atomic(report_dir / "verify_restore.md",
+                          "# Restored-product verification\n\n" + head + "\n" + rep.table_markdown() + "\n" + result,
+                          overwrite=True)
+        rows = rep.rows()
+        cols = sorted({k for r in rows for k in r}, key=lambda k: (k != "check", k))
+        csv = ",".join(cols) + "\n" + "".join(",".join(str(r.get(c, "")) for c in cols) + "\n" for r in rows)
+        write_text_atomic(report_dir / "verify_restore.csv", csv, overwrite=True)
+        if not args.json:
+            print(f"wrote verify_restore.md and verify_restore.csv into {report_dir}")
+    return 0 if rep.passed else 1
+
+
+__all__ = ["register", "run", "run_verify", "FORMATS"]

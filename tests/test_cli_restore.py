@@ -1,0 +1,177 @@
+"""``pushbroom restore`` and ``pushbroom verify --restore``: outputs, metadata, refusals, one-line errors."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from pushbroom import restore as R
+from pushbroom.io import read_image
+from pushbroom.sensor import Sensor
+from pushbroom_cli.main import main
+
+#: A generic lattice (pitch and line spacing dividing nothing, rotated array, oblique scan), input pixels.
+SENSOR = ["--pitch", "4.3", "--aperture-length", "3.87", "--aperture-width", "3.9", "--scan-speed", "1",
+          "--integration-time", "3.0", "--line-period", "3.83", "--scan-angle", "75", "--array-angle", "20"]
+#: EXR stores float32.
+F32 = 2e-7
+
+
+def _sensor():
+    return Sensor(4.3, 3.87, 3.9, 1.0, 3.0, 3.83, 75.0, 20.0)
+
+
+@pytest.fixture(scope="module")
+def simulation(tmp_path_factory):
+    """A guard-off, charge-only simulation of a smooth random scene (and one with noise)."""
+    base = tmp_path_factory.mktemp("sim")
+    rng = np.random.default_rng(5)
+    from scipy.ndimage import gaussian_filter
+
+    scene = 0.5 + 2.0 * gaussian_filter(rng.normal(size=(160, 160)), 2.0)
+    np.save(base / "scene.npy", scene)
+    out = base / "plain"
+    assert main(["simulate", str(base / "scene.npy"), "-o", str(out), "--no-guard", "--charge-only", "--quiet",
+                 *SENSOR]) == 0
+    noisy = base / "noisy"
+    assert main(["simulate", str(base / "scene.npy"), "-o", str(noisy), "--no-guard", "--charge-only", "--quiet",
+                 "--noise", "--electrons-per-unit", "20000", "--read-noise", "30", "--adc-gain", "8",
+                 "--adc-bits", "16", "--seed", "3", *SENSOR]) == 0
+    return {"plain": out, "noisy": noisy, "base": base}
+
+
+def test_writes_product_quicklook_and_metadata(simulation, tmp_path, capsys):
+    out = tmp_path / "prod"
+    assert main(["restore", str(simulation["plain"]), "-o", str(out), "--target-nyquist", "0.2",
+                 "--noise", "0.002", "--scene-power", "0.05"]) == 0
+    captured = capsys.readouterr()
+    assert captured.out.startswith(f"wrote {out}/: product.exr") and captured.err == ""
+    assert sorted(os.listdir(out)) == ["metadata.json", "product.exr", "quicklook.png"]
+    meta = json.loads((out / "metadata.json").read_text())
+    assert meta["product"]["kernel"] == "exact"
+    assert meta["deconvolution"]["noise_source"] == "--noise"
+    assert meta["deconvolution"]["scene_power_source"] == "--scene-power"
+    # the product is the library's, for the same samples
+    charge = read_image(simulation["plain"] / "charge.exr", linear=True).data
+    pos = np.load(simulation["plain"] / "positions.npy")
+    X = R.default_spacing(_sensor().lattice_vectors)
+    lib = R.restore(charge, pos, _sensor(), target=R.target_nyquist(0.2, X), noise=0.002, scene_power=0.05)
+    img = read_image(out / "product.exr", linear=True).data
+    assert img.shape == lib.image.shape
+    assert_allclose(img, lib.image, rtol=F32, atol=F32)
+    assert meta["product"]["pixel_size"] == pytest.approx(X)
+    assert meta["noise"]["noise_gain"] == pytest.approx(lib.noise_gain, rel=1e-12)
+    # the MTF table: the predicted product MTF on [0, Nyquist] in 12 directions, 1 at 0
+    t = meta["predicted_mtf"]
+    assert len(t["directions_deg"]) == 12 and t["frequency"][-1] == pytest.approx(0.5 / X)
+    assert [row[0] for row in t["product"]] == pytest.approx([1.0] * 12)
+    assert t["product"][3][10] == pytest.approx(float(lib.mtf_polar(t["frequency"][10], 45.0)), abs=1e-6)
+    ql = read_image(out / "quicklook.png")
+    assert ql.bit_depth == 8 and ql.data.shape == img.shape
+
+
+def test_noisy_simulation_restores_the_dn_with_its_noise_model(simulation, tmp_path):
+    out = tmp_path / "prod"
+    assert main(["restore", str(simulation["noisy"]), "-o", str(out), "--target-nyquist", "0.2", "--quiet"]) == 0
+    meta = json.loads((out / "metadata.json").read_text())
+    assert meta["simulation"]["samples"] == "charge_dn.npy"
+    assert "radiometric model" in meta["deconvolution"]["noise_source"]
+    sim = json.loads((simulation["noisy"] / "metadata.json").read_text())
+    from pushbroom.radiometry import Radiometry
+
+    r = Radiometry.from_dict(sim["radiometry"]["parameters"])
+    dn = np.load(simulation["noisy"] / "charge_dn.npy")
+    q = R.charge_from_dn(dn, r)
+    assert meta["deconvolution"]["noise_sigma"] == pytest.approx(R.noise_sigma(float(q.mean()), r), rel=1e-12)
+
+
+def test_noise_free_simulation_says_what_noise_it_assumes(simulation, tmp_path, capsys):
+    assert main(["restore", str(simulation["plain"]), "-o", str(tmp_path / "p"), "--target-gaussian", "2.0",
+                 "--kernel", "keys"]) == 0
+    err = capsys.readouterr().err
+    assert "noise-free" in err and "--noise" in err
+    meta = json.loads((tmp_path / "p" / "metadata.json").read_text())
+    assert meta["product"]["kernel"] == "keys" and meta["product"]["target"]["sigma"] == 2.0
+
+
+def test_refuses_to_overwrite_and_touches_nothing(simulation, tmp_path, capsys):
+    out = tmp_path / "prod"
+    assert main(["restore", str(simulation["plain"]), "-o", str(out), "--quiet"]) == 0
+    before = {n: (out / n).read_bytes() for n in os.listdir(out)}
+    capsys.readouterr()
+    assert main(["restore", str(simulation["plain"]), "-o", str(out), "--quiet", "--spacing", "2.0"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "pass --overwrite" in err
+    assert {n: (out / n).read_bytes() for n in os.listdir(out)} == before
+    assert not [n for n in os.listdir(tmp_path) if n.startswith(".")]        # no temporary folder left
+    assert main(["restore", str(simulation["plain"]), "-o", str(out), "--quiet", "--spacing", "2.0",
+                 "--overwrite"]) == 0
+    assert json.loads((out / "metadata.json").read_text())["product"]["pixel_size"] == 2.0
+
+
+def test_user_file_of_the_same_name_is_not_replaced(simulation, tmp_path, capsys):
+    out = tmp_path / "prod"
+    out.mkdir()
+    (out / "quicklook.png").write_bytes(b"mine")
+    assert main(["restore", str(simulation["plain"]), "-o", str(out), "--quiet"]) == 2
+    assert (out / "quicklook.png").read_bytes() == b"mine"
+
+
+@pytest.mark.parametrize("extra, fragment", [
+    (["--spacing", "-2"], "--spacing must be a positive number, got '-2'"),
+    (["--spacing", "abc"], "--spacing must be a positive number, got 'abc'"),
+    (["--target-nyquist", "1.5"], "--target-nyquist must be in (0, 1)"),
+    (["--target-nyquist", "0.2", "--target-gaussian", "1"], "not allowed with argument"),
+    (["--kernel", "cubic"], "--kernel must be one of exact, keys, spline, linear, got 'cubic'"),
+    (["--format", "gif"], "--format must be one of"),
+    (["--format", "geotiff"], "needs a simulation of a GeoTIFF input"),
+    (["--noise", "0"], "--noise must be a positive number, got '0'"),
+    (["--spacing", "1e5"], "too coarse"),
+])
+def test_bad_options_are_one_line_exit_2(simulation, tmp_path, capsys, extra, fragment):
+    out = tmp_path / "prod"
+    assert main(["restore", str(simulation["plain"]), "-o", str(out), *extra]) == 2
+    err = capsys.readouterr().err
+    assert fragment in err and err.count("\n") == 1
+    assert not out.exists()
+    assert not [n for n in os.listdir(tmp_path) if n.startswith(".")]
+
+
+def test_bad_folders(simulation, tmp_path, capsys):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    cases = [
+        ([str(tmp_path / "none"), "-o", str(tmp_path / "p")], "is not a folder"),
+        ([str(empty), "-o", str(tmp_path / "p")], "has no metadata.json"),
+        ([str(simulation["plain"]), "-o", str(simulation["plain"])], "must not be SIMULATE_OUTDIR"),
+        ([str(simulation["plain"]), "-o", str(simulation["noisy"])], "holds a simulation"),
+        ([str(simulation["plain"]), "-o", str(tmp_path / "no" / "such")], "does not exist"),
+    ]
+    (tmp_path / "bad").mkdir()
+    (tmp_path / "bad" / "metadata.json").write_text("{not json")
+    cases.append(([str(tmp_path / "bad"), "-o", str(tmp_path / "p")], "is not valid JSON"))
+    for argv, fragment in cases:
+        assert main(["restore", *argv]) == 2
+        err = capsys.readouterr().err
+        assert fragment in err and err.count("\n") == 1, (argv, err)
+
+
+def test_verify_restore_passes_and_reports(tmp_path, capsys):
+    rep = tmp_path / "rep"
+    code = main(["verify", "--restore", *SENSOR, "--size", "384", "--directions", "12.5", "--report", str(rep)])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    assert "result: PASS" in out and "flat field" in out
+    assert sorted(os.listdir(rep)) == ["verify_restore.csv", "verify_restore.md"]
+    assert main(["verify", "--restore", *SENSOR, "--size", "384", "--directions", "12.5", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["passed"] and data["rows"][-1]["check"] == "flat field"
+
+
+def test_verify_restore_bad_kernel(capsys):
+    assert main(["verify", "--restore", *SENSOR, "--kernel", "nearest"]) == 2
+    assert "--kernel must be one of" in capsys.readouterr().err
