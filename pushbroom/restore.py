@@ -19,7 +19,9 @@ chain and predicts what the product's MTF and noise are:
 
        D(w) = T(w) S*(w) / (|S(w)|^2 + N(w) / P(w)),   S = H K,
 
-   with the noise spectrum ``N = sigma^2 A |K|^2`` of white noise of standard
+   inside the samples' open cell (eq. (13)) and 0 outside it (where a
+   kernel's interpolant holds only replicas of the cell's content), with the
+   noise spectrum ``N = sigma^2 A |K|^2`` of white noise of standard
    deviation ``sigma`` per sample (cell area ``A``, from the noise model of
    `pushbroom.radiometry`) and a power-law scene spectrum
    ``P(w) = P_ref (|w| / w_ref)^(-beta)`` (``beta = 2`` for natural scenes,
@@ -644,6 +646,8 @@ class _Chain:
         n = _GAIN_GRID if self.kernel == "exact" else int(2 * reach * _GAIN_PER_UNIT)
         u = ((np.arange(n) + 0.5) / n - 0.5) * 2 * reach
         k2 = kernel_transfer(self.kernel, u) ** 2
+        if self.target is None:       # D = 1: the integral separates, gain = int k^2 du
+            return float(np.sum(k2) * (2 * reach / n))
         W = np.linalg.inv(np.asarray(self.vectors, float).T)     # rows w1, w2
         acc = 0.0
         for i0 in range(0, n, _GAIN_ROWS):
@@ -844,7 +848,7 @@ def _scene_power(u: UnionLattice, chain_args, noise):
     """The scene spectrum at ``w_ref`` from the samples' periodogram (charge^2 length^2).
 
     ``P(w) ~ (S_obs(w) - sigma^2 A) / |H(w)|^2`` on the ring ``[0.25, 0.5] w_cut`` of the
-    cell's inscribed circle, scaled by ``(|w| / w_ref)^beta`` to ``w_ref``; the median over the ring.
+    cell's inscribed circle, scaled by ``(|w| / w_ref)^beta`` to ``w_ref``; the mean over the ring.
     """
     sensor, beta, X = chain_args
     q = u.block
@@ -873,7 +877,7 @@ def _scene_power(u: UnionLattice, chain_args, noise):
     h2 = np.abs(theory.transfer(sensor, wx[ring], wy[ring], guard=False)) ** 2
     p = (per[ring] - noise ** 2 * A) / np.maximum(h2, 1e-12)
     p = p * (rad[ring] * 2.0 * X) ** beta
-    return float(max(np.median(p), _MIN_SCENE_RATIO * max(noise, 1e-300) ** 2 * A))
+    return float(max(np.mean(p), _MIN_SCENE_RATIO * max(noise, 1e-300) ** 2 * A))
 
 
 def _denoise(img, sigma, method):
@@ -948,7 +952,7 @@ def restore(charge, positions, sensor: Sensor, *, spacing=None, kernel: str = "e
     The filter and the predictions are those of the module docstring:
     ``D = T S* / (|S|^2 + N / P)``, product transfer ``H K D_X``, noise gain
     ``sqrt(A int |K|^2 |D_X|^2)``. The scene power, when not given, is the
-    median over the ring ``[0.25, 0.5]`` of the cell's inscribed radius of
+    mean over the ring ``[0.25, 0.5]`` of the cell's inscribed radius of
     ``(|Q(w)|^2 A - sigma^2 A) / |H(w)|^2 (|w| / w_ref)^beta``, ``Q`` the
     Hann-windowed DFT of the samples (power per unit frequency area). The
     deconvolution is done on the product grid by FFT after a symmetric
@@ -1202,7 +1206,8 @@ def _default_directions(sensor: Sensor):
 
 def verify(sensor: Sensor, *, directions=None, size: int = 1024, sigma: float = 1.0, pixel_size: float = 1.0,
            spacing=None, kernel: str = "exact", target_nyquist_mtf: float = 0.2, snr: float = 30.0,
-           radiometry=None, level: float = 0.5, seed: int = 0) -> RestoreReport:
+           radiometry=None, level: float = 0.5, seed: int = 0, scene_power=None,
+           tdi_stages: int = 1) -> RestoreReport:
     """Check the predicted product MTF and noise against measurements (guard off).
 
     Parameters
@@ -1235,6 +1240,11 @@ def verify(sensor: Sensor, *, directions=None, size: int = 1024, sigma: float = 
         Charge of the flat field.
     seed : int, default 0
         Seed of the flat field's noise.
+    scene_power : float, optional
+        The Wiener filter's scene power (`restore`), instead of the one
+        `snr` gives: e.g. the one estimated from a real scene.
+    tdi_stages : int, default 1
+        TDI stages of the flat field's radiometry (`pushbroom.radiometry.apply`).
 
     Returns
     -------
@@ -1297,8 +1307,8 @@ def verify(sensor: Sensor, *, directions=None, size: int = 1024, sigma: float = 
         raise ValueError(f"size {size!r} holds only {N} lines x {M} detectors of this sensor; use a larger size")
     X = default_spacing(sensor.lattice_vectors) if spacing is None else positive("spacing", spacing)
     target = target_nyquist(target_nyquist_mtf, X)
-    sigma_n = noise_sigma(lvl, radiometry)
-    power = snr ** 2 * sigma_n ** 2 * sensor.cell_area
+    sigma_n = noise_sigma(lvl, radiometry, tdi_stages=tdi_stages)
+    power = snr ** 2 * sigma_n ** 2 * sensor.cell_area if scene_power is None else positive("scene_power", scene_power)
     options = dict(spacing=X, kernel=kernel, target=target, noise=sigma_n, scene_power=power)
     edges = []
     gain = math.nan
@@ -1330,8 +1340,8 @@ def verify(sensor: Sensor, *, directions=None, size: int = 1024, sigma: float = 
     # the flat field: the same block, noisy, back in charge units
     r1, r2 = sensor.lattice_vectors
     pos = lattice_positions(np.zeros(2), r1, r2, N, M)
-    dn = apply(np.full((N, M), lvl), radiometry, seed=seed).dn
-    q = charge_from_dn(dn, radiometry)
+    dn = apply(np.full((N, M), lvl), radiometry, tdi_stages=tdi_stages, seed=seed).dn
+    q = charge_from_dn(dn, radiometry, tdi_stages=tdi_stages)
     prod = restore(q, pos, sensor, **options)
     x0, y0, w, h = _verify._roi(prod.image.shape)
     measured = float(np.std(prod.image[y0:y0 + h, x0:x0 + w]))

@@ -1,0 +1,224 @@
+"""Figures and tables of docs/restore.md: a Pleiades-like PAN product, and the resampling kernels' errors.
+
+    python docs/make_restore_figures.py            # figures (docs/figures/restore_*.png) and tables
+    python docs/make_restore_figures.py --tables   # tables only
+
+Every number in docs/restore.md comes from this script (about two minutes on
+one core).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pushbroom import presets, restore, simulate, theory
+from pushbroom.chain import GaussianBlur
+from pushbroom.io import read_image
+from pushbroom.radiometry import Radiometry, apply
+
+HERE = Path(__file__).resolve().parent
+SCENE = HERE.parent / "samples" / "calibration_site.png"
+#: Ground metres per focal-plane micrometre of the preset (0.7 m / 13 um).
+M_PER_UM = 0.7 / 13.0
+#: Published MTF at Nyquist (pleiades_pan's [ISPRS2004]): instrument and restored product.
+PUBLISHED = (0.09, 0.2)
+#: A Pleiades-like radiometry: SNR about 150 at a 0.3 reflectance (shot-limited,
+#: 13 TDI stages), 12-bit ADC. Not published as such: an assumption of this example.
+RADIOMETRY = Radiometry(electrons_per_unit=5770.0, read_noise=50.0, adc_gain=20.0, adc_bits=12)
+STAGES = 13
+
+
+def matched_sensor():
+    """The preset with a Gaussian blur (aberrations, jitter, diffusion) bringing the geometric mean of the
+    MTF at Nyquist along and across the array to the published instrument value 0.09."""
+    from scipy.optimize import brentq
+
+    base = presets.load("pleiades_pan")
+
+    def gap(sigma):
+        s = base.replace(factors=base.factors + (GaussianBlur(sigma),))
+        return math.sqrt(float(theory.nyquist_mtf(s, 0.0) * theory.nyquist_mtf(s, 90.0))) - PUBLISHED[0]
+
+    sigma = brentq(gap, 0.0, 13.0, xtol=1e-10)
+    return base.replace(factors=base.factors + (GaussianBlur(sigma),)), sigma
+
+
+def pleiades(figures: bool):
+    info = presets.info("pleiades_pan")
+    p = info.default_pixel_size
+    sensor, blur = matched_sensor()
+    scene = read_image(SCENE).data.astype(np.float64)
+    sim = simulate(scene, sensor, pixel_size=p, guard=False, restored=False)
+    dn = apply(sim.charge, RADIOMETRY, tdi_stages=STAGES, seed=1).dn
+    q = restore.charge_from_dn(dn, RADIOMETRY, tdi_stages=STAGES)
+    sigma = restore.noise_sigma(float(q.mean()), RADIOMETRY, tdi_stages=STAGES)
+    X = sensor.pitch                                     # a 0.7 m product: its Nyquist is the sampling's
+    target = restore.target_nyquist(PUBLISHED[1], X)
+    prod = restore.restore(q, sim.positions, sensor, spacing=X, target=target, noise=sigma)
+    resampled = restore.restore(q, sim.positions, sensor, spacing=X)
+    den = restore.restore(q, sim.positions, sensor, spacing=X, target=target, noise=sigma, denoise="wavelet")
+    # the same filter on slanted edges and on a flat field at the scene's mean
+    rep = restore.verify(sensor, pixel_size=p, size=1024, scene_power=prod.scene_power, radiometry=RADIOMETRY,
+                         level=float(q.mean()), tdi_stages=STAGES)
+    flat_q = restore.charge_from_dn(apply(np.full(q.shape, float(q.mean())), RADIOMETRY, tdi_stages=STAGES,
+                                          seed=7).dn, RADIOMETRY, tdi_stages=STAGES)
+    flat = restore.restore(flat_q, sim.positions, sensor, spacing=X, target=target, noise=sigma,
+                           scene_power=prod.scene_power)
+    flat_den = restore.restore(flat_q, sim.positions, sensor, spacing=X, target=target, noise=sigma,
+                               scene_power=prod.scene_power, denoise="wavelet")
+    H, W = flat.image.shape
+    c = (slice(H // 10, H - H // 10), slice(W // 10, W - W // 10))
+    noise = {"samples": float(np.std(flat_q)), "predicted_samples": sigma,
+             "product": float(np.std(flat.image[c])), "predicted_product": flat.noise_gain * sigma,
+             "denoised": float(np.std(flat_den.image[c])), "gain": flat.noise_gain}
+
+    phis = (0.0, 45.0, 90.0)
+    nyq = 0.5 / X
+    print("\n### Pleiades-like PAN (0.7 m), preset + Gaussian blur sigma = %.3f um matched to 0.09\n" % blur)
+    print(f"noise sigma per sample {sigma:.5g} (charge units), scene power {prod.scene_power:.4g}, "
+          f"noise gain {prod.noise_gain:.4f}")
+    print("\n| direction | sensor MTF at Nyquist (eq. (21)) | target | product MTF at Nyquist (predicted) |")
+    print("|---|---|---|---|")
+    for phi in phis:
+        print(f"| {phi:g} deg | {float(theory.mtf_polar(sensor, nyq * (1 - 1e-9), phi, guard=False)):.4f} | "
+              f"{float(target.transfer(nyq, 0.0)):.4f} | {float(prod.mtf_polar(nyq * (1 - 1e-9), phi)):.4f} |")
+    print("\nslanted edges on the product (restore.verify, guard off, same filter):\n")
+    print(rep.table_markdown())
+    print("| noise (charge units) | samples | product | product, wavelet-denoised |")
+    print("|---|---|---|---|")
+    print(f"| measured (flat field at the scene mean) | {noise['samples']:.5g} | {noise['product']:.5g} | "
+          f"{noise['denoised']:.5g} |")
+    print(f"| predicted | {noise['predicted_samples']:.5g} | {noise['predicted_product']:.5g} "
+          f"(gain {noise['gain']:.4f}) | - |")
+    preset = presets.load("pleiades_pan")
+    print("\nthe preset alone (no matched blur), MTF at Nyquist along / across / 45 deg: "
+          + ", ".join(f"{float(theory.nyquist_mtf(preset, ph)):.4f}" for ph in (0.0, 90.0, 45.0)))
+    if not figures:
+        return
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    # images: one tarp of the calibration site, on the ground
+    x0, y0, half = 128 * p, 128 * p, 90 * p            # input-frame window, um
+    fig, ax = plt.subplots(1, 4, figsize=(12, 3.3))
+    ext = [(x0 - half) * M_PER_UM, (x0 + half) * M_PER_UM, (y0 + half) * M_PER_UM, (y0 - half) * M_PER_UM]
+    r = slice(int((y0 - half) / p), int((y0 + half) / p))
+    cc = slice(int((x0 - half) / p), int((x0 + half) / p))
+    ax[0].imshow(scene[r, cc], cmap="gray", vmin=0, vmax=0.9, extent=ext)
+    ax[0].set_title("input (0.175 m pixels)", fontsize=9)
+    # the lattice is along the image axes here: the charge is an image of c x vT cells centred on r_mn
+    pos = sim.positions
+    c = sensor.pitch
+    ax[1].imshow(q, cmap="gray", vmin=0, vmax=0.9,
+                 extent=[(pos[0, 0, 0] - c / 2) * M_PER_UM, (pos[0, -1, 0] + c / 2) * M_PER_UM,
+                         (pos[-1, 0, 1] + c / 2) * M_PER_UM, (pos[0, 0, 1] - c / 2) * M_PER_UM])
+    ax[1].set_xlim(ext[0], ext[1])
+    ax[1].set_ylim(ext[2], ext[3])
+    ax[1].set_title("charge (0.7 m samples, noisy)", fontsize=9)
+    for a, img, title in ((ax[2], prod.image, "product: to MTF 0.2 at Nyquist"),
+                          (ax[3], den.image, "product, wavelet-denoised")):
+        ox, oy = prod.origin
+        e2 = [(ox - X / 2) * M_PER_UM, (ox + (img.shape[1] - 0.5) * X) * M_PER_UM,
+              (oy + (img.shape[0] - 0.5) * X) * M_PER_UM, (oy - X / 2) * M_PER_UM]
+        a.imshow(img, cmap="gray", vmin=0, vmax=0.9, extent=e2)
+        a.set_xlim(ext[0], ext[1])
+        a.set_ylim(ext[2], ext[3])
+        a.set_title(title, fontsize=9)
+    for a in ax:
+        a.tick_params(labelsize=7)
+        a.set_xlabel("x (m)", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(HERE / "figures" / "restore_pleiades_images.png", dpi=80)
+    plt.close(fig)
+
+    # MTF before / after
+    f = np.linspace(0.0, nyq, 200)
+    fig, ax = plt.subplots(1, 1, figsize=(6, 4))
+    for phi, col in zip(phis, ("C0", "C1", "C2")):
+        ax.plot(f / M_PER_UM, theory.mtf_polar(sensor, f, phi, guard=False), "--", color=col, lw=1,
+                label=f"sensor, {phi:g} deg")
+        ax.plot(f / M_PER_UM, prod.mtf_polar(f, phi), "-", color=col, lw=1.5, label=f"product, {phi:g} deg")
+    e = rep.edges[0]
+    ax.plot(e.frequency / M_PER_UM, e.measured / np.maximum(e.predicted / np.maximum(
+        prod.mtf_polar(e.frequency, e.direction), 1e-12), 1e-12), ":", color="k", lw=1,
+        label=f"measured on the product, {e.direction:g} deg (edge MTF removed)")
+    ax.plot(f / M_PER_UM, target.transfer(f, 0.0), color="0.6", lw=1, label="target")
+    ax.plot([nyq / M_PER_UM] * 2, PUBLISHED, "ks", ms=5, label="published at Nyquist: 0.09 / 0.2")
+    ax.set_xlabel("cycles per metre on the ground")
+    ax.set_ylabel("MTF")
+    ax.set_ylim(0, 1.02)
+    ax.legend(fontsize=6.5)
+    fig.tight_layout()
+    fig.savefig(HERE / "figures" / "restore_pleiades_mtf.png", dpi=80)
+    plt.close(fig)
+
+    # noise before / after: flat-field crops on one scale
+    fig, ax = plt.subplots(1, 3, figsize=(9, 3.2))
+    m = float(q.mean())
+    lim = 4 * noise["samples"]
+    for a, img, title in ((ax[0], flat_q[40:100, 40:100], f"samples: std {noise['samples']:.4f}"),
+                          (ax[1], flat.image[40:100, 40:100], f"product: std {noise['product']:.4f}"),
+                          (ax[2], flat_den.image[40:100, 40:100], f"denoised: std {noise['denoised']:.4f}")):
+        a.imshow(img - m, cmap="gray", vmin=-lim, vmax=lim)
+        a.set_title(title, fontsize=9)
+        a.set_xticks([])
+        a.set_yticks([])
+    fig.tight_layout()
+    fig.savefig(HERE / "figures" / "restore_pleiades_noise.png", dpi=80)
+    plt.close(fig)
+
+
+def kernels():
+    """RMS and largest error of each kernel's product against the exact one, with and without a target."""
+    from pushbroom import Sensor
+
+    cases = {
+        "generic (pitch 4.3 px, line 3.7 px, scan 75 deg, array 20 deg)": (
+            Sensor.from_fill_factors(4.3, fill_factor=0.9, duty_cycle=0.8, line_spacing=3.7, scan_angle=75.0,
+                                     array_angle=20.0), 1.0),
+        "Pleiades-like (preset)": (presets.load("pleiades_pan"), presets.info("pleiades_pan").default_pixel_size),
+    }
+    scene = read_image(SCENE).data.astype(np.float64)
+    print("\n### Resampling kernels against the exact resampling (calibration_site.png, guard off)\n")
+    print("| lattice | kernel | deconvolution | RMS error / scene std | largest error / scene std | "
+          "k(1/4), k(1/2) | time / exact (resampling only) |")
+    print("|---|---|---|---|---|---|---|")
+    for name, (s, p) in cases.items():
+        sim = simulate(scene, s, pixel_size=p, guard=False, restored=False)
+        X = restore.default_spacing(s.lattice_vectors)
+        for label, kw in (("none", {}), ("to 0.2 at Nyquist", dict(target=restore.target_nyquist(0.2, X),
+                                                                   noise=2e-3, scene_power=2e-3 * s.cell_area))):
+            t0 = time.perf_counter()
+            ref = restore.restore(sim.charge, sim.positions, s, spacing=X, **kw).image
+            t_ref = time.perf_counter() - t0
+            std = float(np.std(ref))
+            for k in ("keys", "spline", "linear"):
+                t0 = time.perf_counter()
+                img = restore.restore(sim.charge, sim.positions, s, spacing=X, kernel=k, **kw).image
+                t = time.perf_counter() - t0
+                d = img - ref
+                H, W = d.shape
+                d = d[H // 10:H - H // 10, W // 10:W - W // 10]
+                kk = restore.kernel_transfer(k, np.array([0.25, 0.5]))
+                speed = f"{t / t_ref:.2f}" if not kw else "-"
+                print(f"| {name} | {k} | {label} | {np.sqrt(np.mean(d * d)) / std:.4f} | "
+                      f"{np.abs(d).max() / std:.4f} | {kk[0]:.3f}, {kk[1]:.3f} | {speed} |")
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--tables", action="store_true", help="tables only, no figures")
+    args = ap.parse_args()
+    pleiades(not args.tables)
+    kernels()
+
+
+if __name__ == "__main__":
+    main()
