@@ -683,7 +683,7 @@ class Product:
     scene_power, scene_exponent : float
         The scene spectrum model ``P_ref (|w| / w_ref)^(-beta)`` of the Wiener
         filter, ``w_ref = 1/(2X)``; `scene_power` in charge units^2 times
-        length units^2.
+        length units^2 (nan without a target: no filter).
     noise_gain : float
         Product noise standard deviation per sample noise standard deviation,
         for the linear chain (resampling and deconvolution).
@@ -748,7 +748,7 @@ class Product:
             "target": None if self.target is None else (
                 self.target.to_dict() if hasattr(self.target, "to_dict") else repr(self.target)),
             "noise_sigma": self.noise,
-            "scene_power": self.scene_power,
+            "scene_power": None if math.isnan(self.scene_power) else self.scene_power,
             "scene_exponent": self.scene_exponent,
             "noise_gain": self.noise_gain,
             "denoise": self.denoise,
@@ -987,7 +987,7 @@ def restore(charge, positions, sensor: Sensor, *, spacing=None, kernel: str = "e
     X = default_spacing(lat0.vectors) if spacing is None else positive("spacing", spacing)
     A = lat0.cell_area
     if scene_power is None:
-        P = _scene_power(lat0, (sensor, beta, X), sigma_n) if target is not None else 1.0
+        P = _scene_power(lat0, (sensor, beta, X), sigma_n) if target is not None else math.nan
     else:
         P = positive("scene_power", scene_power)
     chain = _Chain(sensor=sensor, vectors=lat0.vectors, kernel=kernel, spacing=X, target=target,
