@@ -213,10 +213,11 @@ def test_noise_gain_closed_forms_without_a_target():
     assert R.restore(q, pos, GENERIC, kernel="keys").noise_gain == pytest.approx(keys2, rel=1e-4)
 
 
-def test_noise_gain_of_the_wiener_filter_against_a_polar_integral():
-    # Gaussian H on a square lattice whose cell holds the filter's support:
-    # gain^2 = A int_cell |D|^2 dw, D radial -> A 2 pi int_0 |D(r)|^2 r dr
-    # (the corners beyond the inscribed circle added on a fine grid)
+def test_noise_gain_of_the_wiener_filter_against_a_direct_integral():
+    # Gaussian H on a unit square lattice (A = 1, cell = the product's Nyquist
+    # square at X = 1): gain^2 = int_cell |D|^2 dw with D in closed form, here
+    # on a 2000^2 midpoint grid of image-frame frequencies (the restore's
+    # integral runs in lattice coordinates on its own grid)
     s = _gaussian_sensor(0.5)
     pos = _block(s, 20, 20)
     T, sigma, P = R.target_gaussian(0.35), 0.05, 0.3
@@ -229,7 +230,7 @@ def test_noise_gain_of_the_wiener_filter_against_a_polar_integral():
         t = np.exp(-2 * np.pi ** 2 * 0.35 ** 2 * r2)
         return (t * g / (g * g + sigma ** 2 / P)) ** 2
 
-    f = (np.arange(4000) + 0.5) / 4000 - 0.5
+    f = (np.arange(2000) + 0.5) / 2000 - 0.5
     wx, wy = np.meshgrid(f, f)
     direct = float(np.mean(d2(wx, wy)))
     assert p.noise_gain == pytest.approx(math.sqrt(direct), rel=1e-5)
