@@ -370,6 +370,8 @@ def run_verify(args, sensor, *, directions, size, sigma, pixel_size, report_dir)
 
     if args.kernel not in restore.KERNELS:
         raise UserError(f"--kernel must be one of {', '.join(restore.KERNELS)}, got {args.kernel!r}")
+    if report_dir is not None and (report_dir / "verify_restore.csv").exists() and not args.overwrite:
+        raise UserError(f"{str(report_dir / 'verify_restore.csv')!r} exists; pass --overwrite to replace the report")
     spacing = None if args.spacing is None else option_number("spacing", args.spacing, kind="positive")
     m = option_number("target-nyquist", args.target_nyquist, kind="positive")
     if not m < 1:

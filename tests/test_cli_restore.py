@@ -167,6 +167,9 @@ def test_verify_restore_passes_and_reports(tmp_path, capsys):
     assert code == 0, out
     assert "result: PASS" in out and "flat field" in out
     assert sorted(os.listdir(rep)) == ["verify_restore.csv", "verify_restore.md"]
+    capsys.readouterr()
+    assert main(["verify", "--restore", *SENSOR, "--size", "384", "--directions", "12.5", "--report", str(rep)]) == 2
+    assert "pass --overwrite" in capsys.readouterr().err
     assert main(["verify", "--restore", *SENSOR, "--size", "384", "--directions", "12.5", "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
     assert data["passed"] and data["rows"][-1]["check"] == "flat field"
