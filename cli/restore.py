@@ -305,7 +305,7 @@ def _write_geotiff(path: Path, product, sim) -> None:
     x0, y0 = product.origin
     # product pixel (c, r) has its centre at (x0 + c X, y0 + r X); input pixel (col, row)
     # has its centre at (col p, row p) and its corner-convention coordinates at +1/2
-    t = t_in * Affine.translation(x0 / p + 0.5 - 0.5 * X / p, y0 / p + 0.5 - 0.5 * X / p) * Affine.scale(X / p)
+    t = t_in @ Affine.translation(x0 / p + 0.5 - 0.5 * X / p, y0 / p + 0.5 - 0.5 * X / p) @ Affine.scale(X / p)
     geo.write_geotiff(path, product.image.astype(np.float32), transform=t, crs=g.get("crs"))
 
 

@@ -178,3 +178,30 @@ def test_verify_restore_passes_and_reports(tmp_path, capsys):
 def test_verify_restore_bad_kernel(capsys):
     assert main(["verify", "--restore", *SENSOR, "--kernel", "nearest"]) == 2
     assert "--kernel must be one of" in capsys.readouterr().err
+
+
+def test_geotiff_product_puts_each_pixel_at_its_ground_position(tmp_path):
+    pytest.importorskip("rasterio")
+    import rasterio
+    from affine import Affine
+    from scipy.ndimage import gaussian_filter
+
+    from pushbroom import geo
+
+    rng = np.random.default_rng(1)
+    img = (0.4 + gaussian_filter(rng.normal(size=(120, 130)), 2.0)).astype(np.float32)
+    t_in = Affine(0.5, 0.0, 1000.0, 0.0, -0.5, 2000.0)
+    geo.write_geotiff(tmp_path / "g.tif", img, transform=t_in, crs="EPSG:32631")
+    sim, prod = tmp_path / "sim", tmp_path / "prod"
+    assert main(["simulate", str(tmp_path / "g.tif"), "-o", str(sim), "--no-guard", "--charge-only", "--quiet",
+                 *SENSOR]) == 0
+    assert main(["restore", str(sim), "-o", str(prod), "--quiet"]) == 0
+    meta = json.loads((prod / "metadata.json").read_text())
+    assert meta["format"] == "geotiff"
+    (x0, y0), X = meta["product"]["origin"], meta["product"]["pixel_size"]
+    with rasterio.open(prod / "product.tif") as ds:
+        t = ds.transform
+        assert ds.crs.to_epsg() == 32631
+    # the centre of product pixel (row 3, col 5) is at (x0 + 5 X, y0 + 3 X) in input pixels, whose
+    # centres are at corner coordinates + 1/2
+    assert t @ (5.5, 3.5) == pytest.approx(t_in @ ((x0 + 5 * X) + 0.5, (y0 + 3 * X) + 0.5), abs=1e-9)
