@@ -205,3 +205,24 @@ def test_geotiff_product_puts_each_pixel_at_its_ground_position(tmp_path):
     # the centre of product pixel (row 3, col 5) is at (x0 + 5 X, y0 + 3 X) in input pixels, whose
     # centres are at corner coordinates + 1/2
     assert t @ (5.5, 3.5) == pytest.approx(t_in @ ((x0 + 5 * X) + 0.5, (y0 + 3 * X) + 0.5), abs=1e-9)
+
+
+def test_bands_and_denoise(tmp_path):
+    pytest.importorskip("pywt")
+    from scipy.ndimage import gaussian_filter
+
+    rng = np.random.default_rng(2)
+    img = 0.5 + gaussian_filter(rng.normal(size=(110, 110, 3)), (2.0, 2.0, 0.0))
+    np.save(tmp_path / "rgb.npy", img)
+    sim, prod = tmp_path / "sim", tmp_path / "prod"
+    assert main(["simulate", str(tmp_path / "rgb.npy"), "-o", str(sim), "--no-guard", "--charge-only", "--quiet",
+                 "--format", "npy", *SENSOR]) == 0
+    assert main(["restore", str(sim), "-o", str(prod), "--quiet", "--target-nyquist", "0.3", "--noise", "0.01",
+                 "--denoise"]) == 0
+    out = np.load(prod / "product.npy")
+    assert out.ndim == 3 and out.shape[2] == 3
+    meta = json.loads((prod / "metadata.json").read_text())
+    assert meta["denoise"]["method"] == "skimage.restoration.denoise_wavelet"
+    assert meta["product"]["denoise"] == "wavelet"
+    ql = read_image(prod / "quicklook.png")
+    assert ql.data.shape == out.shape
