@@ -1035,6 +1035,15 @@ _BASE_NORMAL = 10.0
 _NUDGE = 2.5
 _GRID_ROWS = (0.0, 45.0, 90.0, 135.0, 26.565, 63.435, 116.565, 153.435, 18.435, 71.565, 108.435, 161.565)
 _GRID_CLEARANCE = 3.0
+#: A default direction is also moved when a reciprocal lattice vector
+#: p w1 + q w2 with |p|, |q| <= _ROW_ORDER lies within _ROW_DEG of the edge
+#: normal (the edge then runs along the lattice row m r1 + k r2 with
+#: |m|, |k| <= _ROW_ORDER): the alias of the edge's spectrum by that vector
+#: lands near the normal and the averaging along the edge does not cancel it
+#: (measured: 0.02 above the prediction beyond w_cut, normal 0.8 deg from a
+#: (2, 3) row; `pushbroom.verify` skips the rows up to order 2).
+_ROW_ORDER = 3
+_ROW_DEG = 1.0
 _FREQS = 151
 
 
@@ -1184,6 +1193,21 @@ def _square_block(sensor: Sensor, n: int, p: float):
     return int(L / np.hypot(*r1)) + 1, int(L / np.hypot(*r2)) + 1
 
 
+def _along_a_row(sensor: Sensor, normal_deg: float) -> bool:
+    """True when a reciprocal vector of order <= _ROW_ORDER lies within _ROW_DEG of the normal."""
+    n = np.array([math.cos(math.radians(normal_deg)), math.sin(math.radians(normal_deg))])
+    w1, w2 = sensor.reciprocal_vectors
+    for p in range(0, _ROW_ORDER + 1):
+        for q in range(-_ROW_ORDER, _ROW_ORDER + 1):
+            if p == 0 and q <= 0:
+                continue
+            w = p * w1 + q * w2
+            c = min(1.0, abs(float(w @ n)) / float(np.hypot(*w)))
+            if math.degrees(math.acos(c)) < _ROW_DEG:
+                return True
+    return False
+
+
 def _default_directions(sensor: Sensor):
     from .verify import _row_aligned
 
@@ -1194,7 +1218,7 @@ def _default_directions(sensor: Sensor):
         for _ in range(8):
             phi = nang - sensor.array_angle
             grid_ok = min(abs((nang - g + 90.0) % 180.0 - 90.0) for g in _GRID_ROWS) >= _GRID_CLEARANCE
-            if grid_ok and not _row_aligned(sensor, phi):
+            if grid_ok and not _row_aligned(sensor, phi) and not _along_a_row(sensor, nang):
                 break
             if first:
                 skipped.append(float((phi + 180.0) % 360.0 - 180.0))

@@ -337,6 +337,17 @@ def test_product_mtf_is_the_chain_at_any_frequency():
     assert float(q.mtf_polar(0.05, 40.0)) == pytest.approx(float(T.transfer(0.05, 0.0)), rel=1e-6)
 
 
+def test_default_directions_move_off_lattice_rows_of_order_three():
+    # scan 120 deg, array 137 deg: the image-frame normal at 100 deg lies 0.8 deg from the
+    # reciprocal vector 2 w1 - 3 w2 (the edge along a (3, 2) lattice row): moved by 2.5 deg
+    s = Sensor(3.7, 3.5, 3.2, 1.0, 3.314, 4.734, 120.0, 137.0)
+    w = 2 * s.reciprocal_vectors[0] - 3 * s.reciprocal_vectors[1]
+    assert abs(abs(math.degrees(math.atan2(w[1], w[0])) % 180 - 100.0)) < 1.0
+    used, skipped = R._default_directions(s)
+    assert 100.0 - s.array_angle in skipped and 102.5 - s.array_angle in used
+    assert len(used) == 8
+
+
 @pytest.mark.slow
 def test_verify_eight_directions_and_flat_field_generic_lattice():
     rep = R.verify(GENERIC, size=1024)
