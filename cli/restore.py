@@ -118,7 +118,9 @@ def _read_simulation(folder: Path) -> dict:
         from pushbroom.radiometry import Radiometry
 
         try:
-            r = Radiometry.from_dict(rad["parameters"], source=str(meta_path))
+            # strict JSON writes an infinite full well as null: a missing field takes its default (inf)
+            params = {k: v for k, v in rad["parameters"].items() if v is not None}
+            r = Radiometry.from_dict(params, source=str(meta_path))
             stages = int(rad.get("tdi_stages", 1))
             seconds = float(rad.get("integration_seconds") or 0.0)
             dn = _read_array(folder / files["charge_dn"])
@@ -269,28 +271,58 @@ def run(args: argparse.Namespace) -> int:
 
     ext = FORMATS[fmt]
     files = {"product": f"product{ext}", "quicklook": "quicklook.png", "metadata": "metadata.json"}
-    tmpdir = Path(tempfile.mkdtemp(prefix=f".{outdir.name}.tmp-", dir=outdir.parent))
-    try:
-        if fmt == "geotiff":
-            _write_geotiff(tmpdir / files["product"], product, sim)
-        else:
-            write_image(tmpdir / files["product"], product.image, format=fmt, encoding="linear")
-        write_image(tmpdir / files["quicklook"], _quicklook(product.image), format="png8", encoding="srgb")
-        meta = _metadata(args, sim, product, files, fmt, sigma, noise_source, simulation)
-        (tmpdir / files["metadata"]).write_text(dump_json(meta), encoding="utf-8")
-        _check_outdir(outdir, simulation, args.overwrite)        # appeared while we worked?
-        from .simulate import _move_into_place
 
-        _move_into_place(tmpdir, outdir, list(files.values()), overwrite=args.overwrite)
-        tmpdir = None
-    finally:
-        if tmpdir is not None:
-            shutil.rmtree(tmpdir, ignore_errors=True)
+    def write(path_of) -> None:
+        if fmt == "geotiff":
+            _write_geotiff(path_of(files["product"]), product, sim)
+        else:
+            write_image(path_of(files["product"]), product.image, format=fmt, encoding="linear")
+        write_image(path_of(files["quicklook"]), _quicklook(product.image), format="png8", encoding="srgb")
+        meta = _metadata(args, sim, product, files, fmt, sigma, noise_source, simulation)
+        path_of(files["metadata"]).write_text(dump_json(meta), encoding="utf-8")
+
+    _write_outputs(outdir, list(files.values()), write, simulation=simulation, overwrite=args.overwrite)
     if not args.quiet:
         h, w = product.image.shape[:2]
         print(f"wrote {outdir}/: {files['product']} {h}x{w} at {product.pixel_size:.6g}, quicklook.png, "
               f"metadata.json; noise gain {product.noise_gain:.4g}")
     return 0
+
+
+def _write_outputs(outdir: Path, names, write, *, simulation: Path, overwrite: bool) -> None:
+    """Write the outputs `names` (metadata last) with `write(path_of)` and move them into PRODUCT_DIR.
+
+    The command line's shared mechanism does the commit: ``_common.output_folder``
+    where it exists (exclusive, under a lock; ``--overwrite`` replaces only what
+    a previous run's metadata.json lists), otherwise simulate's temporary
+    folder and ``_move_into_place``.
+    """
+    from . import _common
+
+    if hasattr(_common, "output_folder"):
+        from pushbroom._atomic import manifest_names
+
+        staging = _common.output_folder(outdir, overwrite=overwrite, names=names, previous=manifest_names,
+                                        what="PRODUCT_DIR")
+        try:
+            write(staging.file)
+            staging.commit(names)
+        except OSError as exc:
+            raise staging.error(exc) from None
+        finally:
+            staging.discard()
+        return
+    from .simulate import _move_into_place
+
+    tmpdir = Path(tempfile.mkdtemp(prefix=f".{outdir.name}.tmp-", dir=outdir.parent))
+    try:
+        write(lambda name: tmpdir / name)
+        _check_outdir(outdir, simulation, overwrite)        # appeared while we worked?
+        _move_into_place(tmpdir, outdir, names, overwrite=overwrite)
+        tmpdir = None
+    finally:
+        if tmpdir is not None:
+            shutil.rmtree(tmpdir, ignore_errors=True)
 
 
 def _write_geotiff(path: Path, product, sim) -> None:

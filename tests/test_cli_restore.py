@@ -83,7 +83,7 @@ def test_noisy_simulation_restores_the_dn_with_its_noise_model(simulation, tmp_p
     sim = json.loads((simulation["noisy"] / "metadata.json").read_text())
     from pushbroom.radiometry import Radiometry
 
-    r = Radiometry.from_dict(sim["radiometry"]["parameters"])
+    r = Radiometry.from_dict({k: v for k, v in sim["radiometry"]["parameters"].items() if v is not None})
     dn = np.load(simulation["noisy"] / "charge_dn.npy")
     q = R.charge_from_dn(dn, r)
     assert meta["deconvolution"]["noise_sigma"] == pytest.approx(R.noise_sigma(float(q.mean()), r), rel=1e-12)
