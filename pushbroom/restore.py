@@ -15,7 +15,7 @@ chain and predicts what the product's MTF and noise are:
    ``K(w) = k(w.r1) k(w.r2)`` the kernel's transfer in lattice coordinates
    (the open cell's rect for the exact resampling; `kernel_transfer`).
 2. **Deconvolution** to a target MTF ``T`` (a Gaussian, e.g. the one with a
-   given value at the product's Nyquist frequency) by the Wiener filter
+   given value at the product's Nyquist frequency) by the Wiener filter::
 
        D(w) = T(w) S*(w) / (|S(w)|^2 + N(w) / P(w)),   S = H K,
 
@@ -38,7 +38,7 @@ a field with transfer ``H(w) K(w) D_X(w)``, ``D_X`` the filter's periodic
 response on the grid (``D`` at ``w`` folded into the grid's Nyquist square);
 a slanted edge measures it along its normal (docs/theory.md sec. 7). Its
 noise (`Product.noise_gain`): the white sample noise becomes a product noise
-of standard deviation ``gain sigma`` with
+of standard deviation ``gain sigma`` with::
 
     gain^2 = A integral |K(w)|^2 |D_X(w)|^2 dw   (over the whole plane).
 
