@@ -44,6 +44,15 @@ def register(sub) -> None:
     p.add_argument("--guard-cell", default="parallelogram", metavar="CELL",
                    help="cell of the guard and recovery filters: parallelogram (default) or voronoi "
                    "(docs/theory.md sec. 9)")
+    g = p.add_argument_group("--restore: the ground-segment product instead of the charge (pushbroom restore)")
+    g.add_argument("--restore", action="store_true",
+                   help="restore each edge (guard off) and check the product's measured MTF against the predicted "
+                   "product MTF on [0, Nyquist] in eight directions, and a noisy flat field's noise against the "
+                   "predicted gain (within 5 %%)")
+    g.add_argument("--kernel", default="exact", metavar="NAME", help="with --restore: exact, keys, spline, linear")
+    g.add_argument("--spacing", metavar="X", help="with --restore: product pixel size (default: holds the cell)")
+    g.add_argument("--target-nyquist", dest="target_nyquist", default="0.2", metavar="M",
+                   help="with --restore: target MTF at the product's Nyquist (default 0.2)")
     p.set_defaults(func=run)
 
 
@@ -92,6 +101,11 @@ def run(args: argparse.Namespace) -> int:
         pixel_size = preset_pixel_size(args) or 1.0
     if args.guard_cell not in ("parallelogram", "voronoi"):
         raise UserError(f"--guard-cell must be parallelogram or voronoi, got {args.guard_cell!r}")
+    if args.restore:
+        from .restore import run_verify
+
+        return run_verify(args, sensor, directions=directions, size=size, sigma=sigma, pixel_size=pixel_size,
+                          report_dir=report_dir)
     rep = verify.run(sensor, directions=directions, size=size, sigma=sigma, pixel_size=pixel_size,
                      guard_cell=args.guard_cell)
     if args.json:
