@@ -231,8 +231,13 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
     nB = coef.box.ny if A == 0 else coef.box.nx
     layout = _Layout(coef.box.ky0, coef.box.ny, coef.box.kx0, coef.box.nx, coef.period, coef.p)
     voronoi = restored and guard_cell == "voronoi"
-    fold = AliasFold(layout, sensor, origin=r0, out_shape=(H, W), dtype=cdt, axis=A) if restored and not voronoi \
-        else None
+    # reflect, rotated array, float32, one array: the charge is read from the
+    # restored image's cell grid (a quarter of the period-2H x 2W modes), so
+    # the cell grid is made even for the charge alone
+    from_cell = (aligned is None and not voronoi and cdt == np.complex64 and boundary == "reflect"
+                 and len(getattr(sensor, "arrays", ((0, 0),))) == 1)
+    fold = AliasFold(layout, sensor, origin=r0, out_shape=(H, W), dtype=cdt, axis=A) \
+        if (restored or from_cell) and not voronoi else None
     # a rotated array: the zones' modulations along A are many, and finufft
     # type 1 from the whole spectrum is faster (docs/simulator.md)
     whole = None
@@ -249,7 +254,7 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
         vec_a, vec_b, a_is_r1 = aligned
         na_pts, nb_pts = (detectors, lines) if a_is_r1 else (lines, detectors)
         G1 = np.empty((nA, nb_pts), cdt)        # first pass: lines along A x points along B
-    elif whole is None:
+    elif whole is None and not from_cell:
         sampler = StreamedSampler(ky0=coef.box.ky0, ny=coef.box.ny, kx0=coef.box.kx0, period_shape=coef.period,
                                   pixel_size=p, origin=r0, r1=r1, r2=r2, lines=lines, detectors=detectors,
                                   block_cols=_nufft_block_cols(coef.box.ny, coef.box.nx), dtype=cdt)
@@ -267,13 +272,17 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
                 whole[a0:a1] = view
         if aligned is not None:
             G1[a0:a1] = czt(blk, axis=1, k0=k0s[B], t0=r0[B], step=vec_b[B], period=periods[B], n_out=nb_pts)
-        elif whole is None:
+        elif whole is None and not from_cell:
             sampler.add(view)
         if fold is not None:
             fold.add(blk)
         del blk, view
     rest = None
-    if aligned is None and whole is None:
+    if from_cell:
+        q = fold.sample(r1=r1, r2=r2, lines=lines, detectors=detectors)
+        if not restored:
+            fold = None
+    elif aligned is None and whole is None:
         q = sampler.result()
     if whole is not None:
         spec = HalfSpectrum(whole, coef.box.ky0, coef.box.kx0, coef.period, coef.p)

@@ -69,6 +69,11 @@ OVERSAMPLING = 2
 _BLOCK_B = 16
 _BLOCK_A = 8
 
+#: Spacing of the table of the kernel's transform read at arbitrary points
+#: (`_FineAxis.transform_at`), cycles per fine bin: the transform varies on a
+#: scale of about 1 / (pi w), so linear interpolation errs by ~1e-9.
+_TABLE_STEP = 1e-5
+
 #: Lines per spreading chunk: a zone's lines are spread in chunks whose
 #: bounding box along B is tight (a zone's edges are slanted).
 _CHUNK_LINES = 48
@@ -95,6 +100,14 @@ class _FineAxis:
         self.period = period
         # room past the cell for the zero tails of the last spreading blocks
         self.slack = 3 * self.sigma * max(_BLOCK_A, _BLOCK_B) + self.w + 2
+
+    def transform_at(self, nu):
+        """The kernel's transform at any `nu` (cycles per fine bin): linear interpolation in a table
+        of spacing `_TABLE_STEP` (error below 1e-8 of the peak)."""
+        nu = np.asarray(nu, dtype=np.float64)
+        lo, hi = float(nu.min(initial=0.0)), float(nu.max(initial=0.0))
+        grid = np.arange(math.floor(lo / _TABLE_STEP) - 1, math.ceil(hi / _TABLE_STEP) + 2) * _TABLE_STEP
+        return np.interp(nu, grid, self._ft(grid))
 
     def phi(self, z):
         z = np.asarray(z, dtype=np.float64)
@@ -250,6 +263,48 @@ class SpreadFold(AliasFold):
         del tmpT
         _spread_rows(self.F[:, cb : cb + nfb].view(self.rdt), fa.lo, tmp, fa,
                      fa.sigma * (self.kA0 + ilo - tA), _BLOCK_A)
+
+    # ---------------------------------------------------------------- samples
+    def sample(self, *, r1, r2, lines: int, detectors: int):
+        """The series at the lattice points ``origin + m r1 + n r2`` (the charge), from the cell grid.
+
+        Read at a lattice point the restored image is the charge (every alias
+        moves by a reciprocal-lattice vector, whose phase there is that of
+        ``r0``).  The cell grid holds its spectrum convolved with the kernel:
+        finufft type 2 on the grid (`StreamedSampler`, centred fine indices
+        ``-h .. h``) at the points' centred positions, divided by the
+        kernel's transform there.  Call after the last `add` and before
+        `result`.
+        """
+        from ._sampling import StreamedSampler
+
+        fa, fb, p = self.fa, self.fb, self.p
+        if self.next_line != self.nA:
+            raise ValueError(f"fed {self.next_line} of {self.nA} lines")
+        F = self.F if self.F is not None else np.zeros((fa.n, fb.n), self.cdt)
+        # outputs along A are at t' = t - shift (t in pixels): the origin moves by the shifts
+        sx, sy = (fa.shift, fb.shift) if self.A == 0 else (fb.shift, fa.shift)
+        (My, ny, ly), (Mx, nx, lx) = ((fb.M, fb.n, fb.lo), (fa.M, fa.n, fa.lo)) if self.A == 0 else \
+            ((fa.M, fa.n, fa.lo), (fb.M, fb.n, fb.lo))
+        r0 = self.r0 - p * np.array([sx, sy], dtype=float)
+        smp = StreamedSampler(ky0=ly, ny=ny, kx0=lx, period_shape=(My, Mx), pixel_size=p, origin=r0, r1=r1,
+                              r2=r2, lines=lines, detectors=detectors,
+                              block_cols=max(1, (1 << 22) // max(1, ny)), dtype=self.cdt)
+        step = max(1, (1 << 20) // max(1, ny))
+        if self.A == 0:       # F is (fine x, fine y): its rows are the sampler's columns
+            for a0 in range(0, nx, step):
+                smp.add(F[a0 : min(nx, a0 + step), :ny].T)
+        else:
+            for a0 in range(0, nx, step):
+                smp.add(F[:ny, a0 : min(nx, a0 + step)])
+        q = smp.result().astype(np.float64)
+        m = np.arange(detectors)
+        n = np.arange(lines)[:, None]
+        tx = (self.r0[0] + m * r1[0] + n * r2[0]) / p - sx      # centred positions, pixels
+        ty = (self.r0[1] + m * r1[1] + n * r2[1]) / p - sy
+        ax, ay = (fa, fb) if self.A == 0 else (fb, fa)
+        q /= ax.transform_at(tx / ax.M) * ay.transform_at(ty / ay.M)
+        return q.astype(self.rdt)
 
     # ---------------------------------------------------------------- transforms
     def result(self):
