@@ -289,7 +289,7 @@ class SpreadFold(AliasFold):
         r0 = self.r0 - p * np.array([sx, sy], dtype=float)
         smp = StreamedSampler(ky0=ly, ny=ny, kx0=lx, period_shape=(My, Mx), pixel_size=p, origin=r0, r1=r1,
                               r2=r2, lines=lines, detectors=detectors,
-                              block_cols=max(1, (1 << 22) // max(1, ny)), dtype=self.cdt)
+                              block_cols=min(nx, max(1, (1 << 22) // max(1, ny))), dtype=self.cdt)
         step = max(1, (1 << 20) // max(1, ny))
         if self.A == 0:       # F is (fine x, fine y): its rows are the sampler's columns
             for a0 in range(0, nx, step):

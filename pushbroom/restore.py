@@ -579,6 +579,9 @@ class _Chain:
     noise: float
     scene_power: float
     scene_exponent: float
+    #: grid origin minus a lattice point (length units): the phase of the
+    #: replicas that the grid folds onto their own frequency (`coincident`)
+    offset: tuple | None = None
 
     @property
     def cell_area(self) -> float:
@@ -628,12 +631,46 @@ class _Chain:
         r1, r2 = self.vectors
         return (np.abs(wx * r1[0] + wy * r1[1]) < 0.5) & (np.abs(wx * r2[0] + wy * r2[1]) < 0.5)
 
+    def coincident(self):
+        """Reciprocal vectors ``g != 0`` of the samples' lattice that are also the grid's, with their phases.
+
+        When the grid is commensurate with the lattice (e.g. SPOT 5's quincunx
+        on a grid of half the pitch, or ``X = c``), the kernel's replica of a
+        scene frequency ``w`` at ``w + g`` lands, on the grid, on ``w`` itself:
+        it adds to the direct term with the phase ``exp(2 pi i g.offset)``
+        instead of aliasing elsewhere. Only ``|g.r'| <= _KERNEL_REACH`` (the
+        kernels' reach; the exact kernel's rect has no replica in the cell).
+        """
+        if self.kernel == "exact" or self.offset is None:
+            return ()
+        W = np.linalg.inv(np.asarray(self.vectors, float).T)      # rows w1', w2'
+        X = self.spacing
+        n = int(math.ceil(_KERNEL_REACH)) + 1
+        out = []
+        for a in range(-n, n + 1):
+            for b in range(-n, n + 1):
+                if a == 0 and b == 0:
+                    continue
+                g = a * W[0] + b * W[1]
+                if np.abs(g * X - np.rint(g * X)).max() < 1e-9:
+                    out.append((g, complex(np.exp(2j * math.pi * float(g @ np.asarray(self.offset, float))))))
+        return tuple(out)
+
     def transfer(self, wx, wy):
-        """The product's transfer ``H K D_X`` at any image-frame frequency."""
+        """The product's transfer at image-frame frequencies, as the grid samples see it.
+
+        ``H(w) D_X(w) [K(w) + sum_g K(w + g) exp(2 pi i g.offset)]``, the sum
+        over `coincident` replicas (none for the exact resampling or a grid
+        that is not commensurate with the lattice: then ``H K D_X``).
+        """
         wx = np.asarray(wx, float)
         wy = np.asarray(wy, float)
         fx, fy = self.fold(wx, wy)
-        return self.system(wx, wy) * self.filter(fx, fy)
+        h = theory.transfer(self.sensor, wx, wy, guard=False)
+        k = self.kernel_response(wx, wy).astype(complex)
+        for g, ph in self.coincident():
+            k = k + ph * self.kernel_response(wx + g[0], wy + g[1])
+        return h * k * self.filter(fx, fy)
 
     def noise_gain(self) -> float:
         """``sqrt(A int |K|^2 |D_X|^2 dw)``, integrated in lattice coordinates ``u = (w.r1, w.r2)``.
@@ -642,6 +679,8 @@ class _Chain:
         over ``|u| < 1/2`` (exact) or ``|u| <= _KERNEL_REACH`` (kernels), by
         the midpoint rule.
         """
+        if self.coincident() and self.target is not None:
+            return self._noise_gain_coincident()
         reach = 0.5 if self.kernel == "exact" else _KERNEL_REACH
         n = _GAIN_GRID if self.kernel == "exact" else int(2 * reach * _GAIN_PER_UNIT)
         u = ((np.arange(n) + 0.5) / n - 0.5) * 2 * reach
@@ -658,6 +697,49 @@ class _Chain:
             d2 = np.abs(self.filter(fx, fy)) ** 2
             acc += float(k2[i0:i0 + _GAIN_ROWS] @ (d2 @ k2))
         return math.sqrt(acc * (2 * reach / n) ** 2)
+
+
+    def _noise_gain_coincident(self) -> float:
+        """The gain on a grid commensurate with the lattice (`coincident` replicas).
+
+        The sample noise at ``w`` and ``w + g`` (``g`` in the samples'
+        reciprocal lattice) is one random variable, so the replicas that the
+        grid folds onto ``w`` add coherently: ``gain^2 = A int_F |K_c|^2
+        |D_X|^2 dw`` with ``K_c(w) = K(w) + sum_g K(w + g) exp(2 pi i
+        g.offset)`` over the coincident ``g``, ``F`` a fundamental domain of
+        their lattice ``C``: the cell ``|u| < 1/2`` (lattice coordinates)
+        translated by one representative of each class of ``Z^2 / C``.
+        """
+        W = np.linalg.inv(np.asarray(self.vectors, float).T)      # rows w1', w2'
+        co = self.coincident()
+        gens = [tuple(int(v) for v in np.rint(np.linalg.solve(W.T, g))) for g, _ in co]
+        b1, b2 = _integer_basis(gens)
+        B = np.column_stack([b1, b2])
+        index = int(round(abs(np.linalg.det(B))))
+        reps, keys = [], set()
+        for r in range(0, index + 1):
+            for i in range(-r, r + 1):
+                for j in range(-r, r + 1):
+                    frac = np.linalg.solve(B, [i, j])
+                    key = tuple(int(v) for v in np.rint((frac - np.floor(frac + 1e-9)) * index) % index)
+                    if key not in keys:
+                        keys.add(key)
+                        reps.append((i, j))
+            if len(reps) == index:
+                break
+        n = _GAIN_PER_UNIT
+        u = (np.arange(n) + 0.5) / n - 0.5
+        uu1, uu2 = np.meshgrid(u, u)
+        acc = 0.0
+        for t1, t2 in reps:
+            wx = (uu1 + t1) * W[0, 0] + (uu2 + t2) * W[1, 0]
+            wy = (uu1 + t1) * W[0, 1] + (uu2 + t2) * W[1, 1]
+            k = self.kernel_response(wx, wy).astype(complex)
+            for g, ph in co:
+                k = k + ph * self.kernel_response(wx + g[0], wy + g[1])
+            fx, fy = self.fold(wx, wy)
+            acc += float(np.sum(np.abs(k) ** 2 * np.abs(self.filter(fx, fy)) ** 2))
+        return math.sqrt(acc / (n * n))
 
 
 # ---------------------------------------------------------------------------- the product
@@ -1004,6 +1086,9 @@ def restore(charge, positions, sensor: Sensor, *, spacing=None, kernel: str = "e
     gy0 = 0.5 * (y0 + y1) - 0.5 * (rows - 1) * X
     xs = gx0 + np.arange(cols) * X
     ys = gy0 + np.arange(rows) * X
+    from dataclasses import replace as _replace
+
+    chain = _replace(chain, offset=(float(gx0 - lat0.origin[0]), float(gy0 - lat0.origin[1])))
     gain = chain.noise_gain()
     outs = []
     for b in range(bands):
@@ -1196,7 +1281,7 @@ def _square_block(sensor: Sensor, n: int, p: float):
 def _along_a_row(sensor: Sensor, normal_deg: float) -> bool:
     """True when a reciprocal vector of order <= _ROW_ORDER lies within _ROW_DEG of the normal."""
     n = np.array([math.cos(math.radians(normal_deg)), math.sin(math.radians(normal_deg))])
-    w1, w2 = sensor.reciprocal_vectors
+    w1, w2 = sensor.sampling_reciprocal_vectors
     for p in range(0, _ROW_ORDER + 1):
         for q in range(-_ROW_ORDER, _ROW_ORDER + 1):
             if p == 0 and q <= 0:
@@ -1329,10 +1414,10 @@ def verify(sensor: Sensor, *, directions=None, size: int = 1024, sigma: float = 
     M, N = _square_block(sensor, n, p)
     if M < 16 or N < 16:
         raise ValueError(f"size {size!r} holds only {N} lines x {M} detectors of this sensor; use a larger size")
-    X = default_spacing(sensor.lattice_vectors) if spacing is None else positive("spacing", spacing)
+    X = default_spacing(sensor.sampling_vectors) if spacing is None else positive("spacing", spacing)
     target = target_nyquist(target_nyquist_mtf, X)
     sigma_n = noise_sigma(lvl, radiometry, tdi_stages=tdi_stages)
-    power = snr ** 2 * sigma_n ** 2 * sensor.cell_area if scene_power is None else positive("scene_power", scene_power)
+    power = snr ** 2 * sigma_n ** 2 * sensor.sampling_cell_area if scene_power is None else positive("scene_power", scene_power)
     options = dict(spacing=X, kernel=kernel, target=target, noise=sigma_n, scene_power=power)
     edges = []
     gain = math.nan
@@ -1361,11 +1446,15 @@ def verify(sensor: Sensor, *, directions=None, size: int = 1024, sigma: float = 
                                predicted_nyquist=float(prod.mtf_polar(0.5 / X, phi)),
                                predicted_edge=float(prod.mtf_polar(min(wc, 0.5 / X) * (1 - 1e-9), phi)),
                                passed=err <= MAX_ERROR, warnings=m.warnings))
-    # the flat field: the same block, noisy, back in charge units
+    # the flat field: the same block (every array of a staggered focal plane), noisy, back in charge units
     r1, r2 = sensor.lattice_vectors
-    pos = lattice_positions(np.zeros(2), r1, r2, N, M)
-    dn = apply(np.full((N, M), lvl), radiometry, tdi_stages=tdi_stages, seed=seed).dn
+    pos = np.stack([lattice_positions(np.asarray(r1) * s_ + np.asarray(r2) * t_, r1, r2, N, M)
+                    for s_, t_ in sensor.arrays])
+    K = pos.shape[0]
+    dn = apply(np.full((K * N, M), lvl), radiometry, tdi_stages=tdi_stages, seed=seed).dn.reshape(K, N, M)
     q = charge_from_dn(dn, radiometry, tdi_stages=tdi_stages)
+    if K == 1:
+        pos, q = pos[0], q[0]
     prod = restore(q, pos, sensor, **options)
     x0, y0, w, h = _verify._roi(prod.image.shape)
     measured = float(np.std(prod.image[y0:y0 + h, x0:x0 + w]))
