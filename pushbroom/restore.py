@@ -42,6 +42,14 @@ of standard deviation ``gain sigma`` with::
 
     gain^2 = A integral |K(w)|^2 |D_X(w)|^2 dw   (over the whole plane).
 
+On a grid commensurate with the lattice (reciprocal vectors ``g`` common to
+both, e.g. ``X = c``, or SPOT 5's quincunx on a grid of half the pitch) a
+kernel's replica at ``w + g`` lands on ``w`` itself, with the phase
+``exp(2 pi i g.d)`` (``d``: grid origin minus a sample): the edge measures
+``H K_c D_X`` with ``K_c(w) = sum_g K(w + g) exp(2 pi i g.d)``, and the
+replicas' noise adds coherently (`_Chain.coincident_kernel`; nothing changes
+for the exact resampling, whose rect has no replica in the cell).
+
 Staggered focal planes (several arrays, each a lattice with the same ``r1,
 r2``, offset by rational fractions of a cell, e.g. SPOT 5's quincunx) are
 accepted as a leading axis of `charge` and `positions`: their union is
@@ -221,6 +229,30 @@ def _keys_quadrature(f):
     for i in range(0, flat.size, step):
         out[i:i + step] = 2.0 * (np.cos(2.0 * math.pi * flat[i:i + step, None] * x) @ k)
     return out.reshape(f.shape)
+
+
+#: The cubic spline's cardinal (interpolating) kernel is cut beyond this many
+#: samples: it decays as (2 - sqrt 3)^|x|, below 2e-7 there.
+_SPLINE_REACH = 12
+
+
+def _bspline3(x):
+    x = np.abs(np.asarray(x, float))
+    return np.where(x < 1, 2 / 3 - x * x + x ** 3 / 2, np.where(x < 2, (2 - x) ** 3 / 6, 0.0))
+
+
+def _kernel_value(kernel: str, x):
+    """The interpolation kernel in real space, 1-D (1 at 0, 0 at the other integers)."""
+    x = np.asarray(x, float)
+    if kernel == "linear":
+        return np.maximum(0.0, 1.0 - np.abs(x))
+    if kernel == "keys":
+        return _keys(x)
+    if kernel == "spline":     # cardinal cubic spline: sum_k sqrt(3) (sqrt(3) - 2)^|k| beta3(x - k)
+        z = math.sqrt(3.0) - 2.0
+        ks = np.arange(-_SPLINE_REACH - 2, _SPLINE_REACH + 3)
+        return np.sum(math.sqrt(3.0) * z ** np.abs(ks) * _bspline3(x[..., None] - ks), axis=-1)
+    raise ValueError(f"no real-space kernel for {kernel!r}")
 
 
 def kernel_transfer(kernel: str, f):
@@ -667,10 +699,48 @@ class _Chain:
         wy = np.asarray(wy, float)
         fx, fy = self.fold(wx, wy)
         h = theory.transfer(self.sensor, wx, wy, guard=False)
-        k = self.kernel_response(wx, wy).astype(complex)
-        for g, ph in self.coincident():
-            k = k + ph * self.kernel_response(wx + g[0], wy + g[1])
-        return h * k * self.filter(fx, fy)
+        return h * self.coincident_kernel(wx, wy) * self.filter(fx, fy)
+
+    def coincident_kernel(self, wx, wy):
+        """``K_c(w) = sum_c K(w + c) exp(2 pi i c.offset)`` over ``c`` in ``C`` (0 and `coincident`).
+
+        By Poisson summation a finite sum in real space (the kernels have
+        compact support; the cubic spline's cardinal kernel decays as
+        ``0.268^|x|`` and is cut at _SPLINE_REACH samples):
+        ``K_c(w) = sum_z kappa(z + d) exp(-2 pi i w.(z + d)) / (A vol(C))``
+        over ``z`` in the dual lattice of ``C``, ``d`` the offset and
+        ``kappa(x) = k(x.w1') k(x.w2')`` the kernel in lattice coordinates
+        (1 at the sample, 0 at the others). Without coincident replicas, ``K``.
+        """
+        wx = np.asarray(wx, float)
+        wy = np.asarray(wy, float)
+        co = self.coincident()
+        if not co:
+            return self.kernel_response(wx, wy).astype(complex)
+        Wr = np.linalg.inv(np.asarray(self.vectors, float).T)      # rows w1', w2'
+        Bc = np.column_stack(_integer_basis(
+            [tuple(int(v) for v in np.rint(np.linalg.solve(Wr.T, g))) for g, _ in co]))
+        Cb = Wr.T @ Bc                                              # columns: a basis of C (frequencies)
+        vol = abs(float(np.linalg.det(Cb)))
+        Z = np.linalg.inv(Cb).T                                     # columns: the dual basis
+        reach = {"linear": 1.0, "keys": 2.0, "spline": float(_SPLINE_REACH)}[self.kernel]
+        d = np.asarray(self.offset, float)
+        R = np.asarray(self.vectors, float)
+        # lattice coordinates of z + d: a = (z + d).w1', b = (z + d).w2'; bound i, j by the support box
+        corners = np.array([[sa * reach, sb * reach] for sa in (-1, 1) for sb in (-1, 1)]) @ R   # positions
+        ij = np.linalg.solve(Z, (corners - d).T).T
+        lo, hi = np.floor(ij.min(0)) - 1, np.ceil(ij.max(0)) + 1
+        out = np.zeros(np.broadcast(wx, wy).shape, complex)
+        for i in range(int(lo[0]), int(hi[0]) + 1):
+            for j in range(int(lo[1]), int(hi[1]) + 1):
+                x = Z[:, 0] * i + Z[:, 1] * j + d
+                a, b = float(x @ Wr[0]), float(x @ Wr[1])
+                if abs(a) >= reach or abs(b) >= reach:
+                    continue
+                kap = float(_kernel_value(self.kernel, a) * _kernel_value(self.kernel, b))
+                if kap != 0.0:
+                    out = out + kap * np.exp(-2j * math.pi * (wx * x[0] + wy * x[1]))
+        return out / (self.cell_area * vol)
 
     def noise_gain(self) -> float:
         """``sqrt(A int |K|^2 |D_X|^2 dw)``, integrated in lattice coordinates ``u = (w.r1, w.r2)``.
@@ -734,9 +804,7 @@ class _Chain:
         for t1, t2 in reps:
             wx = (uu1 + t1) * W[0, 0] + (uu2 + t2) * W[1, 0]
             wy = (uu1 + t1) * W[0, 1] + (uu2 + t2) * W[1, 1]
-            k = self.kernel_response(wx, wy).astype(complex)
-            for g, ph in co:
-                k = k + ph * self.kernel_response(wx + g[0], wy + g[1])
+            k = self.coincident_kernel(wx, wy)
             fx, fy = self.fold(wx, wy)
             acc += float(np.sum(np.abs(k) ** 2 * np.abs(self.filter(fx, fy)) ** 2))
         return math.sqrt(acc / (n * n))
@@ -1375,7 +1443,8 @@ def verify(sensor: Sensor, *, directions=None, size: int = 1024, sigma: float = 
     ``[0, 1/(2X)]``, leaving out ``[0.85, 1.15] w_cut`` where the cell's
     step (the exact resampling's rect, and the filter's) lies in the range. The flat field is the same lattice
     block at `level`, through `pushbroom.radiometry.apply`, back to charge
-    units (`charge_from_dn`) and restored with the same filter; its
+    units (`charge_from_dn`; every array of a staggered focal plane, at
+    its offset) and restored with the same filter; its
     standard deviation must be within 5 % of ``noise_gain * noise_sigma``.
 
     Examples

@@ -226,3 +226,33 @@ def test_bands_and_denoise(tmp_path):
     assert meta["product"]["denoise"] == "wavelet"
     ql = read_image(prod / "quicklook.png")
     assert ql.data.shape == out.shape
+
+
+def test_restores_a_spot5_thr_simulation_of_two_arrays(tmp_path):
+    # `pushbroom simulate --preset spot5_hrg_thr` writes charge.npy as (arrays, lines, detectors)
+    from pushbroom import presets
+
+    rng = np.random.default_rng(11)
+    from scipy.ndimage import gaussian_filter
+
+    scene = 0.4 + gaussian_filter(rng.normal(size=(320, 320)), 3.0)
+    np.save(tmp_path / "scene.npy", scene)
+    sim = tmp_path / "sim"
+    assert main(["simulate", str(tmp_path / "scene.npy"), "-o", str(sim), "--preset", "spot5_hrg_thr",
+                 "--no-guard", "--charge-only", "--quiet"]) == 0
+    charge = np.load(sim / "charge.npy")
+    pos = np.load(sim / "positions.npy")
+    assert charge.shape[0] == 2 and pos.shape == (*charge.shape, 2)
+    out = tmp_path / "prod"
+    assert main(["restore", str(sim), "-o", str(out), "--target-nyquist", "0.2", "--noise", "0.003",
+                 "--kernel", "keys", "--quiet"]) == 0
+    meta = json.loads((out / "metadata.json").read_text())
+    s = presets.load("spot5_hrg_thr")
+    # the default grid of the quincunx: half the 5 m pitch
+    assert meta["product"]["pixel_size"] == pytest.approx(2.5, rel=1e-12)
+    assert meta["product"]["arrays"] == 2
+    lib = R.restore(charge, pos, s, kernel="keys", target=R.target_nyquist(0.2, 2.5), noise=0.003)
+    img = read_image(out / "product.exr", linear=True).data
+    assert img.shape == lib.image.shape
+    assert_allclose(img, lib.image, rtol=F32, atol=F32)
+    assert meta["noise"]["noise_gain"] == pytest.approx(lib.noise_gain, rel=1e-12)

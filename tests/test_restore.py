@@ -411,3 +411,85 @@ def test_bands_are_restored_alike():
     assert two.shape == one.shape + (2,)
     assert_allclose(two[..., 0], one, atol=1e-12)
     assert_allclose(two[..., 1] - 2 * q.mean(), 2 * (one - q.mean()), atol=1e-9)
+
+
+# ---------------------------------------------------------------------------- SPOT 5 THR (quincunx preset)
+#: The spot5_hrg_thr edges, as `verify` images them: 512^2 frames at 1.25 m
+#: per pixel (a quarter of the 5 m pitch, the preset's default), a 2.5 m product.
+THR_PIXEL = 1.25
+THR_SIZE = 512
+THR_SPACING = 2.5
+#: Edge normals (deg from the array): near the across-track (array) and
+#: along-track axes and on both sides of the diagonal, which is a row of the
+#: quincunx (an edge along a lattice row cannot be measured: its alias stays
+#: on the normal) and the diagonal of the product grid.
+THR_DIRECTIONS = (10.0, 32.5, 55.0, 100.0)
+#: Measured against predicted product MTF on [0, 1/(2X)], the step band
+#: around the diamond cell's edge left out (`restore.MAX_ERROR`, as `verify`).
+THR_MTF_TOL = R.MAX_ERROR
+#: Measured against predicted product noise of the flat field (relative).
+#: The estimate's own scatter over ~0.8 * 244^2 pixels is ~0.2 %; 2 % leaves
+#: margin yet is five times tighter than the error of leaving out the
+#: replicas that the commensurate grid folds onto themselves (Keys' kernel:
+#: +11 %, measured).
+THR_NOISE_TOL = 0.02
+
+
+@pytest.fixture(scope="module")
+def thr():
+    from pushbroom import presets
+
+    return presets.load("spot5_hrg_thr")
+
+
+@pytest.mark.parametrize("kernel", ["exact", "keys"])
+def test_spot5_thr_product_mtf_and_noise_are_predicted(thr, kernel):
+    rep = R.verify(thr, directions=THR_DIRECTIONS, size=THR_SIZE, pixel_size=THR_PIXEL, spacing=THR_SPACING,
+                   kernel=kernel)
+    assert rep.spacing == THR_SPACING
+    for e in rep.edges:
+        assert e.frequency[-1] == pytest.approx(0.5 / THR_SPACING)      # up to the 2.5 m grid's Nyquist
+        err = np.abs(e.measured - e.predicted)[e.checked]
+        assert err.max() <= THR_MTF_TOL, (e.direction, float(err.max()))
+        # the band left out is only the one around the cell edge
+        assert not np.any(~e.checked & (e.frequency < R.STEP_BAND[0] * e.cutoff))
+        # the product holds frequencies no single 5 m array resolves (its cutoff 0.1 cycles/m along the axes)
+        inside = (e.frequency > 0.11) & (e.frequency < R.STEP_BAND[0] * e.cutoff)
+        if e.direction in (10.0, 100.0):
+            assert np.all(e.predicted[inside] > 0.15)
+    assert abs(rep.noise.relative_error) <= THR_NOISE_TOL
+
+
+@pytest.mark.parametrize("kernel", ["exact", "keys"])
+def test_spot5_thr_flat_field_stays_flat(thr, kernel):
+    from pushbroom import simulate
+
+    r = simulate(np.full((384, 384), 0.42), thr, pixel_size=THR_PIXEL, guard=False, restored=False)
+    assert r.charge.shape[0] == 2 and r.positions.shape[:2] == (2, r.charge.shape[1])
+    p = R.restore(r.charge, r.positions, thr, spacing=THR_SPACING, kernel=kernel,
+                  target=R.target_nyquist(0.2, THR_SPACING), noise=0.004)
+    assert p.arrays == 2 and p.pixel_size == THR_SPACING
+    assert_allclose(p.image, 0.42, rtol=0, atol=1e-10)
+    assert float(p.mtf(0.0, 0.0)) == pytest.approx(1.0, abs=1e-12)
+
+
+def test_coincident_replicas_of_linear_interpolation_on_the_quincunx(thr):
+    # the 2.5 m grid is commensurate with the quincunx: its reciprocal
+    # lattice (0.4 Z)^2 lies in the quincunx's, so the kernel's replicas at
+    # w + g land on w. With a grid point on a sample, the four grid
+    # neighbours at 2.5 m are cell centres where linear interpolation
+    # weighs 1/4: K_c(w) = (1 + (cos(2 pi 2.5 wx) + cos(2 pi 2.5 wy)) / 2) / 2
+    import dataclasses
+
+    r1, r2 = thr.lattice_vectors
+    a = lattice_positions(np.zeros(2), r1, r2, 20, 20)
+    pos = np.stack([a, a + 0.5 * (np.asarray(r1) + np.asarray(r2))])
+    p = R.restore(np.ones((2, 20, 20)), pos, thr, spacing=THR_SPACING, kernel="linear")
+    ch = dataclasses.replace(p._chain, offset=(0.0, 0.0))
+    wx, wy = np.meshgrid(np.linspace(-0.2, 0.2, 9), np.linspace(-0.2, 0.2, 7))
+    want = 0.5 * (1 + 0.5 * (np.cos(2 * np.pi * 2.5 * wx) + np.cos(2 * np.pi * 2.5 * wy)))
+    assert_allclose(ch.coincident_kernel(wx, wy), want, rtol=0, atol=1e-12)
+    # an incommensurate grid has none: K_c = K
+    q = R.restore(np.ones((2, 20, 20)), pos, thr, spacing=2.37, kernel="linear")
+    assert q._chain.coincident() == ()
+    assert_allclose(q._chain.coincident_kernel(wx, wy), q._chain.kernel_response(wx, wy), rtol=0, atol=0)
