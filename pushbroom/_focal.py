@@ -24,7 +24,7 @@ import math
 import numpy as np
 
 from . import _fourier, _guard_off
-from ._lattice import _FIT_TOL, LatticeBlock, _extent, _max_counts
+from ._lattice import _FIT_TOL, LatticeBlock, default_block
 from ._sampling import NUFFT_OPTS
 from ._spectrum import HalfSpectrum, _cis, _frac, _real_dtype
 from .sensor import Sensor
@@ -64,31 +64,14 @@ def focal_block(sensor: Sensor, shape, *, pixel_size: float, lines=None, detecto
     (componentwise) range, so the frame is shrunk by it.  Same rule as
     `default_block`: the most samples, then centred (or from a fixed `origin`).
     """
-    H, W = shape[:2]
-    p = pixel_size
-    r1, r2 = sensor.lattice_vectors
     d = sensor.array_offsets
     e_lo, e_hi = d.min(axis=0), d.max(axis=0)
     if line_offsets is not None:
         e_lo = e_lo + line_offsets.min(axis=0)
         e_hi = e_hi + line_offsets.max(axis=0)
-    L = np.array([(W - 1) * p, (H - 1) * p])
-    slack = _FIT_TOL * max(L.max(), np.abs(r1).max(), np.abs(r2).max())
-    if origin is None:
-        Le = L - (e_hi - e_lo)
-        cons = [(abs(r1[k]), abs(r2[k]), Le[k] + slack) for k in range(2)]
-    else:
-        cons = []
-        for k in range(2):
-            cons.append((max(r1[k], 0.0), max(r2[k], 0.0), L[k] - origin[k] - e_hi[k] + slack))
-            cons.append((max(-r1[k], 0.0), max(-r2[k], 0.0), origin[k] + e_lo[k] + slack))
-    M, N = _max_counts(cons, lines, detectors)
-    if origin is None:
-        lo, hi = _extent(r1, r2, max(M, 1), max(N, 1))
-        r0 = (L - (hi - lo) - (e_hi - e_lo)) / 2 - lo - e_lo
-    else:
-        r0 = np.asarray(origin, dtype=float)
-    return LatticeBlock(np.asarray(r0, dtype=float), int(N), int(M))
+    # default_block fits every offset copy of the block: only their range counts
+    return default_block(sensor, shape, pixel_size=pixel_size, lines=lines, detectors=detectors, origin=origin,
+                         offsets=np.array([e_lo, e_hi]))
 
 
 def positions(sensor: Sensor, blk: LatticeBlock, line_offsets=None) -> np.ndarray:

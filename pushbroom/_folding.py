@@ -345,14 +345,19 @@ class AliasFold:
             mirror[(c, d)].append((i, j, 1.0 - s))
 
     # ---------------------------------------------------------------- passes
-    def add(self, T):
-        """Feed the next block of lines: ``T[l, j]`` is the coefficient of line ``next_line + l``, entry ``j``."""
+    def _take(self, T):
+        """Check the next block of lines `T` and move past it: ``(T as an array, its first line)``."""
         T = np.asarray(T)
         i0 = self.next_line
         if T.shape[1] != self.nB or i0 + T.shape[0] > self.nA:
             raise ValueError(f"block of shape {T.shape} does not fit lines {i0}..{i0 + T.shape[0] - 1} "
                              f"of {self.nA} x {self.nB}")
         self.next_line = i0 + T.shape[0]
+        return T, i0
+
+    def add(self, T):
+        """Feed the next block of lines: ``T[l, j]`` is the coefficient of line ``next_line + l``, entry ``j``."""
+        T, i0 = self._take(T)
         if T.shape[0] == 0:
             return
         if self.buffers is None:

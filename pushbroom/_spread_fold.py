@@ -195,15 +195,11 @@ class SpreadFold(AliasFold):
 
     # ---------------------------------------------------------------- spreading
     def add(self, T):
-        T = np.asarray(T)
-        i0 = self.next_line
-        if T.shape[1] != self.nB or i0 + T.shape[0] > self.nA:
-            raise ValueError(f"block of shape {T.shape} does not fit lines {i0}..{i0 + T.shape[0] - 1} "
-                             f"of {self.nA} x {self.nB}")
-        self.next_line = i0 + T.shape[0]
+        """Feed the next block of lines (as `AliasFold.add`): spread its zones onto the cell grid."""
+        T, i0 = self._take(T)
         if T.shape[0] == 0:
             return
-        if self.F is None:      # the cell's fine grid, real and imaginary parts, with room for block tails
+        if self.F is None:      # the cell's fine grid, with room for the block tails
             self.F = np.zeros((self.fa.n + self.fa.slack, self.fb.n + self.fb.slack), self.cdt)
         pieces, scale, mirror = self._plan(np.arange(i0, i0 + T.shape[0]))
         for z in set(pieces) | set(mirror):
