@@ -1,10 +1,11 @@
-"""Figures and tables of docs/restore.md: a Pleiades-like PAN product, and the resampling kernels' errors.
+"""Figures and tables of docs/restore.md: a Pleiades-like PAN product, SPOT 5 THR, the kernels' errors.
 
     python docs/make_restore_figures.py            # figures (docs/figures/restore_*.png) and tables
     python docs/make_restore_figures.py --tables   # tables only
+    python docs/make_restore_figures.py --spot5    # the SPOT 5 THR example only (restore_spot5_*.png)
 
-Every number in docs/restore.md comes from this script (about two minutes on
-one core).
+Every number in docs/restore.md comes from this script (about three minutes
+on one core).
 """
 
 from __future__ import annotations
@@ -175,6 +176,167 @@ def pleiades(figures: bool):
     plt.close(fig)
 
 
+#: A SPOT 5 HRG-like radiometry for the THR example (no TDI): SNR about 150 at
+#: a 0.3 reflectance per 5 m sample, 12-bit ADC. Not a published figure: an
+#: assumption of this example.
+SPOT5_RADIOMETRY = Radiometry(electrons_per_unit=80000.0, read_noise=60.0, adc_gain=20.0, adc_bits=12)
+#: The THR product: 2.5 m, deconvolved to this MTF at its Nyquist frequency (0.2 cycles/m).
+SPOT5_SPACING = 2.5
+SPOT5_TARGET = 0.2
+
+
+def spot5(figures: bool):
+    """SPOT 5 HRG THR: two 5 m arrays in quincunx, restored to a 2.5 m product (guard off, noisy)."""
+    info = presets.info("spot5_hrg_thr")
+    p = info.default_pixel_size                          # 1.25 m per input pixel
+    sensor = presets.load("spot5_hrg_thr")
+    scene = read_image(SCENE).data.astype(np.float64)
+    sim = simulate(scene, sensor, pixel_size=p, guard=False, restored=False)
+    K, N, M = sim.charge.shape
+    rad = SPOT5_RADIOMETRY
+    dn = apply(sim.charge.reshape(K * N, M), rad, seed=2).dn.reshape(K, N, M)
+    q = restore.charge_from_dn(dn, rad)
+    sigma = restore.noise_sigma(float(q.mean()), rad)
+    X = SPOT5_SPACING
+    target = restore.target_nyquist(SPOT5_TARGET, X)
+    t0 = time.perf_counter()
+    prod = restore.restore(q, sim.positions, sensor, spacing=X, target=target, noise=sigma)
+    t_exact = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    prod_keys = restore.restore(q, sim.positions, sensor, spacing=X, kernel="keys", target=target, noise=sigma,
+                                scene_power=prod.scene_power)
+    t_keys = time.perf_counter() - t0
+    den = restore.restore(q, sim.positions, sensor, spacing=X, target=target, noise=sigma,
+                          scene_power=prod.scene_power, denoise="wavelet")
+    H, W = prod.image.shape
+    c = (slice(H // 10, H - H // 10), slice(W // 10, W - W // 10))
+    d = (prod_keys.image - prod.image)[c]
+    # the same filter on slanted edges and on a flat field at the scene's mean
+    directions = (10.0, 32.5, 55.0, 100.0)
+    reps = {k: restore.verify(sensor, directions=directions, pixel_size=p, size=1024, spacing=X, kernel=k,
+                              scene_power=prod.scene_power, radiometry=rad, level=float(q.mean()))
+            for k in ("exact", "keys")}
+    flat_dn = apply(np.full((K * N, M), float(q.mean())), rad, seed=7).dn.reshape(K, N, M)
+    flat_q = restore.charge_from_dn(flat_dn, rad)
+    opts = dict(spacing=X, target=target, noise=sigma, scene_power=prod.scene_power)
+    flat = restore.restore(flat_q, sim.positions, sensor, **opts)
+    flat_den = restore.restore(flat_q, sim.positions, sensor, denoise="wavelet", **opts)
+    noise = {"samples": float(np.std(flat_q)), "predicted_samples": sigma,
+             "product": float(np.std(flat.image[c])), "predicted_product": flat.noise_gain * sigma,
+             "denoised": float(np.std(flat_den.image[c])), "gain": flat.noise_gain}
+
+    nyq = 0.5 / X
+    one = sensor.replace(arrays=((0.0, 0.0),))
+    print("\n### SPOT 5 HRG THR (spot5_hrg_thr, guard off): two 5 m arrays -> 2.5 m product\n")
+    print(f"input {scene.shape[0]}^2 at {p} m; charge {sim.charge.shape} (arrays, lines, detectors); "
+          f"product {prod.image.shape} at {X} m; lattice vectors {np.round(prod.lattice_vectors, 3).tolist()}")
+    print(f"noise sigma per sample {sigma:.5g} (charge units), scene mean {float(q.mean()):.4f}, "
+          f"scene power {prod.scene_power:.4g}, noise gain exact {prod.noise_gain:.4f}, keys {prod_keys.noise_gain:.4f}")
+    print(f"resampling + deconvolution time: exact {t_exact:.2f} s, keys {t_keys:.2f} s; keys against exact "
+          f"(central 80 %): RMS {np.sqrt(np.mean(d * d)) / np.std(prod.image[c]):.4f} of the product's std")
+    print("\n| direction | one 5 m array: MTF at its Nyquist 0.1 cycles/m | quincunx cutoff w_cut (cycles/m) | "
+          "sensor MTF at min(w_cut, 0.2) (eq. (21)) | sensor MTF at 0.1 | product MTF at 0.1 (predicted) | "
+          "product MTF just inside min(w_cut, 0.2) | target there |")
+    print("|---|---|---|---|---|---|---|---|")
+    for phi, name in ((0.0, "across track (along the array), 0 deg"), (45.0, "45 deg"),
+                      (90.0, "along track, 90 deg")):
+        wc = float(theory.cutoff(sensor, phi))
+        we = min(wc, nyq) * (1 - 1e-6)
+        ang = math.radians(phi)
+        print(f"| {name} | {float(theory.mtf_polar(one, 0.1, phi, guard=False)):.4f} | {wc:.4f} | "
+              f"{float(theory.mtf_polar(sensor, we, phi, guard=False)):.4f} | "
+              f"{float(theory.mtf_polar(sensor, 0.1, phi, guard=False)):.4f} | "
+              f"{float(prod.mtf_polar(0.1, phi)):.4f} | {float(prod.mtf_polar(we, phi)):.4f} | "
+              f"{float(target.transfer(we * math.cos(ang), we * math.sin(ang))):.4f} |")
+    for k, rep in reps.items():
+        print(f"\nslanted edges on the product, kernel {k} (restore.verify, guard off, same filter; cycles/m):\n")
+        print(rep.table_markdown())
+    print("| noise (charge units) | samples (both arrays) | product | product, wavelet-denoised |")
+    print("|---|---|---|---|")
+    print(f"| measured (flat field at the scene mean) | {noise['samples']:.5g} | {noise['product']:.5g} | "
+          f"{noise['denoised']:.5g} |")
+    print(f"| predicted | {noise['predicted_samples']:.5g} | {noise['predicted_product']:.5g} "
+          f"(gain {noise['gain']:.4f}) | - |")
+    if not figures:
+        return
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    # images: input, the two arrays' charge, product, denoised product; one window on the ground
+    cx, cy, half = 128 * p * 4 / 4 * 1.0 * 2, 128 * p * 2, 60 * p
+    ext = [cx - half, cx + half, cy + half, cy - half]
+    fig, ax = plt.subplots(1, 5, figsize=(14, 3.2))
+    r = slice(int((cy - half) / p), int((cy + half) / p))
+    cc = slice(int((cx - half) / p), int((cx + half) / p))
+    ax[0].imshow(scene[r, cc], cmap="gray", vmin=0, vmax=0.9, extent=ext)
+    ax[0].set_title(f"input ({p:g} m pixels)", fontsize=9)
+    pos = sim.positions
+    cpx = sensor.pitch
+    for k in range(2):
+        ax[1 + k].imshow(q[k], cmap="gray", vmin=0, vmax=0.9,
+                         extent=[pos[k, 0, 0, 0] - cpx / 2, pos[k, 0, -1, 0] + cpx / 2,
+                                 pos[k, -1, 0, 1] + cpx / 2, pos[k, 0, 0, 1] - cpx / 2])
+        ax[1 + k].set_title(f"charge, array {k} (5 m, offset {sensor.arrays[k][0]:g}, {sensor.arrays[k][1]:g})",
+                            fontsize=8)
+    for a, img, title in ((ax[3], prod.image, f"product 2.5 m: to MTF {SPOT5_TARGET:g} at Nyquist"),
+                          (ax[4], den.image, "product, wavelet-denoised")):
+        ox, oy = prod.origin
+        a.imshow(img, cmap="gray", vmin=0, vmax=0.9,
+                 extent=[ox - X / 2, ox + (img.shape[1] - 0.5) * X, oy + (img.shape[0] - 0.5) * X, oy - X / 2])
+        a.set_title(title, fontsize=9)
+    for a in ax:
+        a.set_xlim(ext[0], ext[1])
+        a.set_ylim(ext[2], ext[3])
+        a.tick_params(labelsize=7)
+        a.set_xlabel("x (m), across track", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(HERE / "figures" / "restore_spot5_images.png", dpi=70)
+    plt.close(fig)
+
+    # MTF before / after, across, along and at 45 deg
+    f = np.linspace(0.0, nyq, 300)
+    fig, ax = plt.subplots(1, 1, figsize=(6, 4))
+    for phi, col, name in ((0.0, "C0", "across track"), (45.0, "C1", "45 deg"), (90.0, "C2", "along track")):
+        wc = float(theory.cutoff(sensor, phi))
+        inside = f < wc
+        ax.plot(f[inside], theory.mtf_polar(sensor, f[inside], phi, guard=False), "--", color=col, lw=1,
+                label=f"sensor (quincunx cell), {name}")
+        ax.plot(f, prod.mtf_polar(f, phi), "-", color=col, lw=1.5, label=f"product, {name}")
+    rep = reps["exact"]
+    for e, col in ((rep.edges[0], "C0"), (rep.edges[-1], "C2")):
+        base = np.maximum(e.predicted / np.maximum(prod.mtf_polar(e.frequency, e.direction), 1e-12), 1e-12)
+        ax.plot(e.frequency, e.measured / base, ":", color="k", lw=1)
+    ax.plot([], [], ":", color="k", lw=1, label="edges measured on the product at 10 and 100 deg")
+    ax.plot(f, target.transfer(f, 0.0), color="0.6", lw=1, label=f"target ({SPOT5_TARGET:g} at 2.5 m Nyquist)")
+    ax.axvline(0.1, color="0.8", lw=0.8)
+    ax.text(0.101, 0.95, "Nyquist of one\n5 m array", fontsize=6.5, color="0.4", va="top")
+    ax.set_xlabel("cycles per metre on the ground")
+    ax.set_ylabel("MTF")
+    ax.set_xlim(0, nyq)
+    ax.set_ylim(0, 1.02)
+    ax.legend(fontsize=6.2, loc="upper right")
+    fig.tight_layout()
+    fig.savefig(HERE / "figures" / "restore_spot5_mtf.png", dpi=80)
+    plt.close(fig)
+
+    # noise before / after: flat-field crops on one scale (one array's samples)
+    fig, ax = plt.subplots(1, 3, figsize=(9, 3.2))
+    m = float(q.mean())
+    lim = 4 * noise["samples"]
+    for a, img, title in ((ax[0], flat_q[0, 40:100, 40:100], f"samples (array 0): std {noise['samples']:.4f}"),
+                          (ax[1], flat.image[80:200, 80:200], f"product: std {noise['product']:.4f}"),
+                          (ax[2], flat_den.image[80:200, 80:200], f"denoised: std {noise['denoised']:.4f}")):
+        a.imshow(img - m, cmap="gray", vmin=-lim, vmax=lim)
+        a.set_title(title, fontsize=9)
+        a.set_xticks([])
+        a.set_yticks([])
+    fig.tight_layout()
+    fig.savefig(HERE / "figures" / "restore_spot5_noise.png", dpi=70)
+    plt.close(fig)
+
+
 def kernels():
     """RMS and largest error of each kernel's product against the exact one, with and without a target."""
     from pushbroom import Sensor
@@ -215,8 +377,13 @@ def kernels():
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--tables", action="store_true", help="tables only, no figures")
+    ap.add_argument("--spot5", action="store_true", help="the SPOT 5 THR example only")
     args = ap.parse_args()
+    if args.spot5:
+        spot5(not args.tables)
+        return
     pleiades(not args.tables)
+    spot5(not args.tables)
     kernels()
 
 
