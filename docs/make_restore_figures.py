@@ -248,6 +248,10 @@ def spot5(figures: bool):
               f"{float(theory.mtf_polar(sensor, 0.1, phi, guard=False)):.4f} | "
               f"{float(prod.mtf_polar(0.1, phi)):.4f} | {float(prod.mtf_polar(we, phi)):.4f} | "
               f"{float(target.transfer(we * math.cos(ang), we * math.sin(ang))):.4f} |")
+    fine = np.linspace(0.0, nyq, 2001)
+    for phi in (0.0, 90.0):
+        short = np.nonzero(target.transfer(fine, 0.0) - prod.mtf_polar(fine, phi) > 0.02)[0]
+        print(f"product within 0.02 of the target at {phi:g} deg up to {fine[short[0]]:.3f} cycles/m")
     for k, rep in reps.items():
         print(f"\nslanted edges on the product, kernel {k} (restore.verify, guard off, same filter; cycles/m):\n")
         print(rep.table_markdown())
@@ -265,7 +269,7 @@ def spot5(figures: bool):
     import matplotlib.pyplot as plt
 
     # images: input, the two arrays' charge, product, denoised product; one window on the ground
-    cx, cy, half = 128 * p * 4 / 4 * 1.0 * 2, 128 * p * 2, 60 * p
+    cx, cy, half = 256 * p, 256 * p, 60 * p             # a tarp cross, metres
     ext = [cx - half, cx + half, cy + half, cy - half]
     fig, ax = plt.subplots(1, 5, figsize=(14, 3.2))
     r = slice(int((cy - half) / p), int((cy + half) / p))
@@ -307,11 +311,12 @@ def spot5(figures: bool):
     rep = reps["exact"]
     for e, col in ((rep.edges[0], "C0"), (rep.edges[-1], "C2")):
         base = np.maximum(e.predicted / np.maximum(prod.mtf_polar(e.frequency, e.direction), 1e-12), 1e-12)
-        ax.plot(e.frequency, e.measured / base, ":", color="k", lw=1)
+        ok = e.frequency < restore.STEP_BAND[0] * e.cutoff     # below the cell's step (0 / 0 beyond it)
+        ax.plot(e.frequency[ok], (e.measured / base)[ok], ":", color="k", lw=1)
     ax.plot([], [], ":", color="k", lw=1, label="edges measured on the product at 10 and 100 deg")
     ax.plot(f, target.transfer(f, 0.0), color="0.6", lw=1, label=f"target ({SPOT5_TARGET:g} at 2.5 m Nyquist)")
     ax.axvline(0.1, color="0.8", lw=0.8)
-    ax.text(0.101, 0.95, "Nyquist of one\n5 m array", fontsize=6.5, color="0.4", va="top")
+    ax.text(0.101, 0.03, "Nyquist of one\n5 m array", fontsize=6.5, color="0.4", va="bottom")
     ax.set_xlabel("cycles per metre on the ground")
     ax.set_ylabel("MTF")
     ax.set_xlim(0, nyq)
