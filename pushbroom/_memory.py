@@ -54,6 +54,15 @@ for _b in ("periodic", "reflect"):
     for _r in (True, False):
         _SIMULATE_PEAK[(True, True, _b, _r)] = _SIMULATE_PEAK[(True, False, _b, _r)]
 
+#: float32 guard-off runs of a rotated array go through the spread fold
+#: (docs/simulator.md), not finufft type 1: their own multiples, by
+#: (boundary, restored), the larger of the peak resident memory at 4096^2
+#: (5.8x, 4.8x, 6.6x, 5.5x) and numpy's peak at 2048^2 (7.25x, 6.1x, 5.6x,
+#: 5.6x), plus about 10 %.  float64 keeps the finufft figures above.
+_SIMULATE_PEAK_ROTATED_FLOAT32 = {
+    ("periodic", True): 8.0, ("periodic", False): 6.7, ("reflect", True): 7.3, ("reflect", False): 6.2,
+}
+
 #: Buffers of the simulator whose size is capped, not proportional to the
 #: image (blocks of 2^20 complex coefficients, chirp-z and fold scratch), bytes.
 _SIMULATE_FIXED = 64e6
@@ -157,6 +166,21 @@ def check(needed: float, *, what: str, advice: str) -> None:
         )
 
 
+def peak_multiple(dtype, *, guard: bool, boundary: str, restored: bool, rotated: bool) -> float:
+    """The peak of one band's run in units of that band's bytes (float32 or float64 `dtype`).
+
+    Examples
+    --------
+    >>> peak_multiple(np.float32, guard=False, boundary="reflect", restored=True, rotated=True)
+    7.3
+    >>> peak_multiple(np.float64, guard=False, boundary="reflect", restored=True, rotated=True)
+    55.0
+    """
+    if rotated and not guard and np.dtype(dtype) == np.float32:
+        return _SIMULATE_PEAK_ROTATED_FLOAT32[(boundary, bool(restored))]
+    return _SIMULATE_PEAK[(bool(guard), bool(rotated), boundary, bool(restored))]
+
+
 def simulate_bytes(shape, dtype, *, guard: bool, boundary: str, restored: bool, rotated: bool) -> float:
     """Estimated peak bytes of `pushbroom.simulate` on an image of `shape` and `dtype`.
 
@@ -168,13 +192,13 @@ def simulate_bytes(shape, dtype, *, guard: bool, boundary: str, restored: bool, 
     guard, boundary, restored : as for `pushbroom.simulate`
     rotated : bool
         Neither lattice vector lies along an image axis (the guard-off run then
-        goes through finufft: several times the memory).
+        goes through the spread fold in float32, finufft in float64).
 
     Returns
     -------
     float
         Bytes: the peak of one band's run (measured multiples of its bytes,
-        `_SIMULATE_PEAK`, and the capped buffers, `_SIMULATE_FIXED`), plus the other bands, their restored images (each
+        `peak_multiple`, and the capped buffers, `_SIMULATE_FIXED`), plus the other bands, their restored images (each
         the size of an input band, and again when stacked; the charge is small)
         and the caller's array beside its converted copy for a non-float input.
 
@@ -189,7 +213,7 @@ def simulate_bytes(shape, dtype, *, guard: bool, boundary: str, restored: bool, 
     H, W = int(shape[0]), int(shape[1])
     bands = int(shape[2]) if len(shape) == 3 else 1
     band = float(H) * float(W) * work.itemsize
-    peak = _SIMULATE_PEAK[(bool(guard), bool(rotated), boundary, bool(restored))]
+    peak = peak_multiple(work, guard=guard, boundary=boundary, restored=restored, rotated=rotated)
     rest = float(bool(restored))
     total = band * peak + _SIMULATE_FIXED
     if bands > 1:  # the other input bands, the finished restored bands and their stack

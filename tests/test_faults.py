@@ -787,8 +787,8 @@ def test_simulate_estimate_bounds_numpys_peak(guard, boundary, restored, sensor)
     assert peak <= est
     # and the proportional part is the measured multiple of the band
     band = img.nbytes
-    assert est == pytest.approx(band * _memory._SIMULATE_PEAK[(guard, rotated, boundary, restored)]
-                                + _memory._SIMULATE_FIXED, rel=1e-12)
+    multiple = _memory.peak_multiple(img.dtype, guard=guard, boundary=boundary, restored=restored, rotated=rotated)
+    assert est == pytest.approx(band * multiple + _memory._SIMULATE_FIXED, rel=1e-12)
 
 
 def test_simulate_estimate_orders_and_bands():
@@ -798,7 +798,12 @@ def test_simulate_estimate_orders_and_bands():
         return _memory.simulate_bytes((4000, 3000), np.float32, **base) - _memory._SIMULATE_FIXED
 
     band = 4000 * 3000 * 4
-    assert est(rotated=True) > est() > est(boundary="periodic", restored=False)
+    assert est() > est(boundary="periodic", restored=False)
+    # a rotated array: finufft in float64 costs more than the zone fold; the float32 spread fold less
+    f64 = dict(guard=False, boundary="reflect", restored=True)
+    assert (_memory.simulate_bytes((4000, 3000), np.float64, rotated=True, **f64)
+            > _memory.simulate_bytes((4000, 3000), np.float64, rotated=False, **f64))
+    assert est(rotated=True) == pytest.approx(band * 7.3)
     assert est(restored=False) < est()
     # float64 doubles the band; an integer input is converted to float64 and kept beside it
     assert _memory.simulate_bytes((4000, 3000), np.float64, guard=True, boundary="periodic", restored=True,
