@@ -60,6 +60,13 @@ __all__ = ["run"]
 #: memory is about 40 bytes per coefficient (complex128 modes and fine grid).
 _NUFFT_BLOCK = 1 << 22
 
+#: Most finufft executions of one charge: each interpolates every point, so
+#: with a fixed block size the work grows as the square of the image's size
+#: (8 blocks: 15.3 s at 8192^2, rotated, periodic, against 2.1 s at 4096^2).
+#: Measured at 8192^2: 2 blocks 11.4 s and 6.5x the input's memory, 3 blocks
+#: 11.9 s and 5.7x.
+_NUFFT_MAX_BLOCKS = 3
+
 
 def weighted_block(raw, transposed: bool, ky, kx, *, shape, periodic: bool, sensor: Sensor, period,
                    pixel_size: float, dtype):
@@ -331,6 +338,7 @@ def _multiply_line_phases(G, delta, k, *, n0: int = 0, rows_per_table: int = 32)
 
 
 def _nufft_block_cols(ny: int, nx: int) -> int:
-    """Columns per finufft execution of the rotated charge: at most `_NUFFT_BLOCK` coefficients."""
-    blocks = -(-ny * nx // _NUFFT_BLOCK)
+    """Columns per finufft execution of the rotated charge: `_NUFFT_BLOCK` coefficients, in at most
+    `_NUFFT_MAX_BLOCKS` executions (each interpolates every point, and the points grow with the image)."""
+    blocks = min(-(-ny * nx // _NUFFT_BLOCK), _NUFFT_MAX_BLOCKS)
     return -(-nx // blocks)

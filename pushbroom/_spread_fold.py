@@ -94,10 +94,7 @@ class _FineAxis:
         self.lo, self.n = -self.h, 2 * self.h + 1
         # outputs t = 0 .. n_out - 1 are evaluated at t' = t - shift (centred)
         self.shift = n_out // 2
-        tc = np.arange(n_out) - self.shift
-        self.out_index = np.mod(tc, self.M)
-        self.deconv = self._ft(tc / self.M)
-        self.period = period
+        self.deconv = self._ft((np.arange(n_out) - self.shift) / self.M)
         # room past the cell for the zero tails of the last spreading blocks
         self.slack = 3 * self.sigma * max(_BLOCK_A, _BLOCK_B) + self.w + 2
 
@@ -272,6 +269,7 @@ class SpreadFold(AliasFold):
         kernel's transform there.  Call after the last `add` and before
         `result`.
         """
+        from ._guard_off import _nufft_block_cols
         from ._sampling import StreamedSampler
 
         fa, fb, p = self.fa, self.fb, self.p
@@ -285,7 +283,7 @@ class SpreadFold(AliasFold):
         r0 = self.r0 - p * np.array([sx, sy], dtype=float)
         smp = StreamedSampler(ky0=ly, ny=ny, kx0=lx, period_shape=(My, Mx), pixel_size=p, origin=r0, r1=r1,
                               r2=r2, lines=lines, detectors=detectors,
-                              block_cols=min(nx, max(1, (1 << 22) // max(1, ny))), dtype=self.cdt)
+                              block_cols=_nufft_block_cols(ny, nx), dtype=self.cdt)
         step = max(1, (1 << 20) // max(1, ny))
         if self.A == 0:       # F is (fine x, fine y): its rows are the sampler's columns
             for a0 in range(0, nx, step):
