@@ -64,6 +64,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import theory
+from ._arrays import _reduce
 from ._checks import non_negative, positive
 from .sensor import Sensor
 
@@ -407,20 +408,6 @@ class UnionLattice:
         i = np.arange(self.block.shape[0])[:, None, None] + self.start[1]
         j = np.arange(self.block.shape[1])[None, :, None] + self.start[0]
         return self.origin + j * r1 + i * r2
-
-
-def _reduce(b1, b2):
-    """Lagrange-Gauss reduction of a 2-D basis (shortest vectors first)."""
-    b1, b2 = np.asarray(b1, float), np.asarray(b2, float)
-    if b1 @ b1 > b2 @ b2:
-        b1, b2 = b2, b1
-    for _ in range(64):
-        k = round(float(b1 @ b2) / float(b1 @ b1))
-        b2 = b2 - k * b1
-        if b2 @ b2 >= b1 @ b1:
-            break
-        b1, b2 = b2, b1
-    return b1, b2
 
 
 def _integer_basis(gens):
