@@ -25,18 +25,11 @@ import numpy as np
 
 from . import _fourier, _guard_off
 from ._lattice import _FIT_TOL, LatticeBlock, default_block
-from ._sampling import NUFFT_OPTS
+from . import _nufft
 from ._spectrum import HalfSpectrum, _cis, _frac, _real_dtype
 from .sensor import Sensor
 
 __all__ = ["focal_block", "sample_points", "simulate_focal", "check_line_vectors"]
-
-#: Below this many modes plus points finufft runs on one thread: a small
-#: transform is dominated by the threads' start-up (measured 4 ms on one
-#: thread against 130 ms on two for 129 x 65 modes and 140 points, on a
-#: loaded 2-core machine); larger ones take finufft's default.
-_NUFFT_ONE_THREAD = 1 << 18
-
 
 def check_line_vectors(name, value, lines):
     """`value` as a finite ``(lines, 2)`` float64 array (or None); `lines` may be None (then any length >= 2)."""
@@ -103,14 +96,13 @@ def check_fits(pos, shape, p, blk: LatticeBlock) -> None:
 
 
 def sample_points(spec: HalfSpectrum, points) -> np.ndarray:
-    """The real series of `spec` at arbitrary points ``(..., 2)`` (x, y), by finufft type 2.
+    """The real series of `spec` at arbitrary points ``(..., 2)`` (x, y), by a type-2 NUFFT.
 
     Same convention as the lattice sampler's NUFFT path (`pushbroom._sampling`):
     points reduced modulo the period, centred modes, the block's index offset
-    a phase per point; the precision of ``NUFFT_OPTS``.
+    a phase per point; the precision of `pushbroom._nufft` (that of the
+    coefficients).
     """
-    import finufft
-
     pts = np.asarray(points, dtype=float)
     S = spec.coeffs
     rdtype = _real_dtype(S.dtype)
@@ -124,12 +116,8 @@ def sample_points(spec: HalfSpectrum, points) -> np.ndarray:
     tx = _frac(pts[..., 0].ravel() / (Px * p))
     sy = spec.ky0 + ny // 2
     sx = spec.kx0 + nx // 2
-    eps, up = NUFFT_OPTS[np.dtype(S.dtype)]
-    f = np.ascontiguousarray(S, dtype=np.complex128)
-    threads = 1 if S.size + ty.size < _NUFFT_ONE_THREAD else 0
-    c = finufft.nufft2d2(2 * np.pi * ty, 2 * np.pi * tx, f, eps=eps, isign=1, modeord=0, upsampfac=up,
-                         nthreads=threads)
-    c *= _cis(sy * ty + sx * tx, np.complex128)
+    c = _nufft.type2(S, ty, tx)
+    c *= _cis(sy * ty + sx * tx, c.dtype)
     return np.ascontiguousarray(c.real.reshape(out_shape), dtype=rdtype)
 
 

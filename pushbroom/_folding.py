@@ -63,7 +63,7 @@ import scipy.fft as sfft
 from scipy.linalg import blas as _blas
 
 from . import theory
-from ._sampling import NUFFT_OPTS
+from . import _nufft
 from ._spectrum import (
     _BLOCK_ELEMENTS,
     WORKERS,
@@ -573,9 +573,9 @@ def folded_grid_series(spec: HalfSpectrum, sensor: Sensor, *, origin, out_shape,
         ``0 <= col < W``.
     method : {"auto", "zones", "nufft"}
         ``"zones"``: `AliasFold`, exact for any lattice; ``"nufft"``:
-        finufft type 1 (as exact as its tolerance, `NUFFT_OPTS`);
+        a type-1 NUFFT (as exact as its tolerance, `pushbroom._nufft`);
         ``"auto"``: zones where the sub-bin modulations along the second
-        axis are few (a lattice vector along an image axis), finufft
+        axis are few (a lattice vector along an image axis), the NUFFT
         otherwise (a rotated array: there the expansion costs more than the
         NUFFT, measured).
     fold : callable, optional
@@ -625,9 +625,7 @@ def folded_grid_series(spec: HalfSpectrum, sensor: Sensor, *, origin, out_shape,
 
 
 def _folded_nufft(spec, sensor, r0, out_shape, fold=None):
-    """finufft type 1 from the folded frequencies; `fold` as in `folded_grid_series`."""
-    import finufft
-
+    """A type-1 NUFFT from the folded frequencies; `fold` as in `folded_grid_series`."""
     fold = theory.fold if fold is None else fold
     S = spec.coeffs
     H, W = out_shape
@@ -641,7 +639,7 @@ def _folded_nufft(spec, sensor, r0, out_shape, fold=None):
     M = ny * nx
     X = np.empty(M, np.float64)
     Y = np.empty(M, np.float64)
-    c = np.empty(M, np.complex128)
+    c = np.empty(M, S.dtype)
     extra = []
     step = max(1, _BLOCK_ELEMENTS // nx)
     for a0 in range(0, ny, step):
@@ -665,15 +663,14 @@ def _folded_nufft(spec, sensor, r0, out_shape, fold=None):
             extra.append((ex, ey, ce * _cis(phe, np.complex128)))
         ph = (gx - fx) * r0[0] + (gy - fy) * r0[1] + (W // 2) * fx * p + (H // 2) * fy * p
         sl = slice(a0 * nx, a1 * nx)
-        c[sl] = (coef * _cis(ph, np.complex128)).ravel()
-        X[sl] = (2 * np.pi * p * fx).ravel()
-        Y[sl] = (2 * np.pi * p * fy).ravel()
+        c[sl] = (coef * _cis(ph, S.dtype)).ravel()
+        X[sl] = (p * fx).ravel()          # cycles per pixel
+        Y[sl] = (p * fy).ravel()
     if extra:
-        X = np.concatenate([X] + [2 * np.pi * p * e[0] for e in extra])
-        Y = np.concatenate([Y] + [2 * np.pi * p * e[1] for e in extra])
-        c = np.concatenate([c] + [e[2] for e in extra])
-    eps, up = NUFFT_OPTS[np.dtype(S.dtype)]
-    f = finufft.nufft2d1(Y, X, c, (H, W), eps=eps, isign=1, modeord=0, upsampfac=up)
+        X = np.concatenate([X] + [p * e[0] for e in extra])
+        Y = np.concatenate([Y] + [p * e[1] for e in extra])
+        c = np.concatenate([c] + [e[2].astype(S.dtype) for e in extra])
+    f = _nufft.type1(c, Y, X, (H, W))
     del X, Y, c
     return np.ascontiguousarray(f.real, dtype=rdtype)
 

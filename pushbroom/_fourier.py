@@ -12,7 +12,7 @@ each:
   `period_shape_for`, `guard_extent`, `guard_box`, `apply_transfer`,
   `transfer_grid`, and the series on the input grid, `grid_series`;
 - `pushbroom._sampling`: the series at the lattice points — `sample_series`
-  and the chirp-z transform `czt` (plus ``NUFFT_OPTS``);
+  and the chirp-z transform `czt`;
 - `pushbroom._folding`: the guard-off (aliased) restored image,
   `AliasFold` and `folded_grid_series`;
 - `pushbroom._guard_off`: the guard-off run, `guard_off_run` (charge and
@@ -59,7 +59,7 @@ from __future__ import annotations
 # pushbroom.scale and the tests use through this module.
 from ._folding import AliasFold, folded_grid_series
 from ._guard_off import run as guard_off_run
-from ._sampling import NUFFT_OPTS, czt, sample_series
+from ._sampling import czt, sample_series
 from ._spectrum import (
     WORKERS,
     HalfSpectrum,

@@ -356,7 +356,7 @@ def _check_value_range(values: np.ndarray, period, *, where: str = "") -> None:
     if not values.size:
         return
     dtype = values.dtype if values.dtype in (np.float32, np.float64) else np.dtype(np.float64)
-    amax = float(np.max(np.abs(values)))
+    amax = max(-float(values.min()), float(values.max()))    # no image-sized temporary
     Py, Px = period
     limit = float(np.finfo(dtype).max) / (float(Py) * float(Px) * float(Py + Px))
     if amax > limit:

@@ -5,11 +5,12 @@ is stated in `pushbroom._fourier`).  This module holds:
 
 - :func:`sample_series`: the real series of a `HalfSpectrum` at the lattice
   points ``r_mn = r0 + m r1 + n r2`` of eq. (1), by two separable chirp-z
-  passes when a lattice vector lies along an image axis, else by finufft
-  type 2;
+  passes when a lattice vector lies along an image axis, else by a NUFFT
+  of type 2 (`pushbroom._nufft`);
 - :func:`czt`: the batched Bluestein chirp-z transform underneath (one FFT
   of length ``|P|`` when the points divide the period evenly);
-- ``NUFFT_OPTS``: the finufft settings per coefficient dtype.
+- :class:`StreamedSampler`: the NUFFT path for a spectrum that arrives in
+  blocks of columns.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import functools
 import numpy as np
 import scipy.fft as sfft
 
+from . import _nufft
 from ._spectrum import (
     _BLOCK_ELEMENTS,
     WORKERS,
@@ -30,16 +32,8 @@ from ._spectrum import (
     _wrap_rows,
 )
 
-__all__ = ["czt", "sample_series", "NUFFT_OPTS", "StreamedSampler"]
+__all__ = ["czt", "sample_series", "StreamedSampler"]
 
-#: finufft settings per coefficient dtype: ``(eps, upsampfac)``.  finufft
-#: always runs in double precision: in single precision the points carry a
-#: rounding of ~1e-7 rad that multiplies the mode index (errors grow with the
-#: image size), and single precision with upsampfac 1.25 reaches only ~2e-5.
-#: float64 data: eps 1e-12 (the 1e-9 target with margin), upsampfac 2.
-#: float32 data: eps 1e-7 with upsampfac 1.25 (measured 7e-8 relative RMS;
-#: the fine grid is 1.56x the modes instead of 4x).
-NUFFT_OPTS = {np.dtype(np.complex128): (1e-12, 2.0), np.dtype(np.complex64): (1e-7, 1.25)}
 
 
 # ---------------------------------------------------------------------------- chirp-z
@@ -196,7 +190,8 @@ def sample_series(spec: HalfSpectrum, *, origin, r1, r2, lines: int, detectors: 
     method : {"auto", "czt", "nufft"}
         ``"czt"``: two separable chirp-z passes, possible when r1 or r2 lies
         along an image axis (an axis-aligned array, or a scan along an axis);
-        ``"nufft"``: finufft type 2 (any lattice); ``"auto"`` picks chirp-z
+        ``"nufft"``: a type-2 NUFFT (any lattice, `pushbroom._nufft`);
+        ``"auto"`` picks chirp-z
         when possible.
 
     Returns
@@ -263,8 +258,6 @@ def sample_series(spec: HalfSpectrum, *, origin, r1, r2, lines: int, detectors: 
 
 
 def _sample_nufft(spec: HalfSpectrum, r0, r1, r2, lines, detectors):
-    import finufft
-
     S = spec.coeffs
     rdtype = _real_dtype(S.dtype)
     ny, nx = S.shape
@@ -276,23 +269,21 @@ def _sample_nufft(spec: HalfSpectrum, r0, r1, r2, lines, detectors):
     tx = _frac((r0[0] + m * r1[0] + n * r2[0]) / (Px * p)).ravel()
     sy = spec.ky0 + ny // 2
     sx = spec.kx0 + nx // 2
-    shift = _cis(sy * ty + sx * tx, S.dtype)
-    # centred finufft modes: first axis of f pairs with the first coordinate
-    eps, up = NUFFT_OPTS[np.dtype(S.dtype)]
-    f = np.ascontiguousarray(S, dtype=np.complex128)
-    c = finufft.nufft2d2(2 * np.pi * ty, 2 * np.pi * tx, f, eps=eps, isign=1, modeord=0, upsampfac=up)
-    del f
-    return np.ascontiguousarray((c * shift).real.reshape(lines, detectors), dtype=rdtype)
+    # centred modes: the block's index offset is a phase per point
+    c = _nufft.type2(S, ty, tx)
+    c *= _cis(sy * ty + sx * tx, c.dtype)
+    return np.ascontiguousarray(c.real.reshape(lines, detectors), dtype=rdtype)
 
 
 class StreamedSampler:
-    """finufft type 2 at the lattice points, fed with consecutive blocks of columns (``k_x``).
+    """A type-2 NUFFT at the lattice points, fed with consecutive blocks of columns (``k_x``).
 
     The same sum as `sample_series` (NUFFT path) for a spectrum that arrives
-    in column blocks: the columns are gathered into blocks of `block_cols`
-    (complex128), and each full block is one execution of a single finufft
-    plan (points set once), its offset ``k_x0`` a phase per point.  Memory:
-    one block and its fine grid, not the whole spectrum.
+    in column blocks: the columns are gathered into blocks of `block_cols`,
+    and each full block is one execution of a single plan
+    (`pushbroom._nufft.Type2Plan`, points set once), its offset ``k_x0`` a
+    phase per point.  Memory: one block and its oversampled grid, not the
+    whole spectrum.
 
     Parameters
     ----------
@@ -306,14 +297,11 @@ class StreamedSampler:
         The lattice block, as in `sample_series`.
     block_cols : int
     dtype : complex64 or complex128
-        Precision of the coefficients (the NUFFT runs in double precision
-        at `NUFFT_OPTS`).
+        Precision of the coefficients and of the NUFFT (`pushbroom._nufft`).
     """
 
     def __init__(self, *, ky0, ny, kx0, period_shape, pixel_size, origin, r1, r2, lines, detectors,
                  block_cols, dtype):
-        import finufft
-
         Py, Px = period_shape
         p = float(pixel_size)
         r0 = np.asarray(origin, dtype=float)
@@ -326,12 +314,10 @@ class StreamedSampler:
         self.ky0, self.ny = int(ky0), int(ny)
         self.bc = max(1, int(block_cols))
         self.next_kx = self.block_kx = int(kx0)
-        self.buf = np.zeros((self.ny, self.bc), np.complex128)
+        self.buf = np.zeros((self.ny, self.bc), self.cdt)
         self.fill = 0
         self.q = np.zeros(self.ty.size, np.float64)
-        eps, up = NUFFT_OPTS[self.cdt]
-        self.plan = finufft.Plan(2, (self.ny, self.bc), eps=eps, isign=1, modeord=0, upsampfac=up)
-        self.plan.setpts(2 * np.pi * self.ty, 2 * np.pi * self.tx)
+        self.plan = _nufft.Type2Plan(self.ty, self.tx, (self.ny, self.bc), self.cdt)
 
     def add(self, cols):
         """Feed the next columns: ``cols[j, l]`` is row ``ky0 + j``, column ``next_kx + l``."""
@@ -352,7 +338,7 @@ class StreamedSampler:
         c = self.plan.execute(self.buf)
         sy = self.ky0 + self.ny // 2
         sx = self.block_kx + self.bc // 2
-        c *= _cis(sy * self.ty + sx * self.tx, np.complex128)
+        c *= _cis(sy * self.ty + sx * self.tx, self.cdt)
         self.q += c.real
         self.block_kx += self.bc
         self.fill = 0

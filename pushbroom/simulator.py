@@ -69,8 +69,9 @@ def _check_image(image) -> np.ndarray:
         out = img.astype(np.float32)
     else:
         out = img.astype(np.float64)
-    bad = ~np.isfinite(out)
-    if bad.any():
+    # min and max carry any NaN or Inf and need no image-sized temporary
+    if out.size and not (np.isfinite(out.min()) and np.isfinite(out.max())):
+        bad = ~np.isfinite(out)
         k = int(np.count_nonzero(bad))
         first = tuple(int(i) for i in np.argwhere(bad)[0])
         raise ValueError(f"image must be finite, got {k} NaN/Inf pixel(s) (first at {first})")
@@ -101,7 +102,8 @@ def _memory_guard(image, sensor: Sensor, *, guard: bool, boundary: str, restored
 def _check_finite_outputs(charge, restored) -> None:
     """The outputs are finite for a finite input in range; never hand back NaN/Inf silently."""
     for name, arr in (("charge", charge), ("restored image", restored)):
-        if arr is not None and not np.all(np.isfinite(arr)):  # pragma: no cover - guarded by _check_value_range
+        # a sum is NaN/Inf if any value is (and needs no array-sized temporary)
+        if arr is not None and arr.size and not np.isfinite(np.sum(arr, dtype=np.float64)):  # pragma: no cover
             raise ValueError(f"the simulation overflowed: the {name} holds NaN/Inf values; scale the input down")
 
 
