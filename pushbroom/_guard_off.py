@@ -68,6 +68,12 @@ _NUFFT_BLOCK = 1 << 22
 _NUFFT_MAX_BLOCKS = 3
 
 
+#: Coefficients per block when `charge_nufft` weights the half spectrum: the
+#: chain of products over a block of 2^17 stays in the cache (measured 0.095 s
+#: of CPU at 4096^2, rotated array, against 0.111 s with blocks of 2^20).
+_WEIGHT_BLOCK = 1 << 17
+
+
 def weighted_block(raw, transposed: bool, ky, kx, *, shape, periodic: bool, sensor: Sensor, period,
                    pixel_size: float, dtype):
     """``c = S H(w)`` from a block of the image's transform at rows `ky` and columns `kx`.
@@ -216,13 +222,17 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
     """
     img = np.asarray(image)
     H, W = img.shape
+    r1, r2 = sensor.lattice_vectors
+    if not restored and boundary == "periodic" and all(_axis_aligned(v) is None for v in (r1, r2)):
+        # the charge alone of a rotated array: one NUFFT from the whole half spectrum
+        return charge_nufft(img, sensor, pixel_size=pixel_size, origin=origin, lines=lines,
+                            detectors=detectors), None
     A = fold_axis(sensor)
     B = 1 - A
     coef = _Coefficients(img, sensor, boundary, pixel_size, A)
     cdt = coef.cdt
     rdt = _real_dtype(cdt)
     r0 = np.asarray(origin, dtype=float)
-    r1, r2 = sensor.lattice_vectors
     Py, Px = coef.period
     p = coef.p
     periods = (Px * p, Py * p)
@@ -304,6 +314,38 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
         q = charge_rows(np.ascontiguousarray(G1.T), aligned=aligned, A=A, k0=k0s[A], origin=r0,
                         periods=periods, n_out=na_pts, rdtype=rdt)
     return q, rest
+
+
+def charge_nufft(image, sensor: Sensor, *, pixel_size: float, origin, lines: int, detectors: int):
+    """The periodic guard-off charge of any lattice by one type-2 NUFFT (`pushbroom._nufft`).
+
+    The image's rfft2 is weighted into the half-plane box of `full_box`
+    (rows in centred order, eqs. (18)-(19) applied block by block), the
+    transform is released, and one NUFFT evaluates the series at every
+    lattice point.  Memory: the input, the box (about the input's size in
+    float32) and the NUFFT's oversampled grid (3-4x the box).
+    """
+    img = np.asarray(image)
+    H, W = img.shape
+    cdt = _complex_dtype(img.dtype)
+    fb = full_box(img.shape, "periodic")
+    p = float(pixel_size)
+    ky = fb.ky0 + np.arange(fb.ny)
+    kx = fb.kx0 + np.arange(fb.nx)
+    src = sfft.rfft2(img, workers=WORKERS)
+    box = np.empty((fb.ny, fb.nx), cdt)
+    step = max(1, _WEIGHT_BLOCK // max(1, fb.nx))
+    for a0 in range(0, fb.ny, step):
+        a1 = min(fb.ny, a0 + step)
+        rows = np.mod(ky[a0:a1], H)
+        np.take(src, rows, axis=0, out=box[a0:a1])
+        weighted_block(box[a0:a1], False, ky[a0:a1], kx, shape=(H, W), periodic=True, sensor=sensor,
+                       period=(H, W), pixel_size=p, dtype=cdt)
+    del src
+    spec = HalfSpectrum(box, fb.ky0, fb.kx0, (H, W), p)
+    r1, r2 = sensor.lattice_vectors
+    return sample_series(spec, origin=np.asarray(origin, dtype=float), r1=r1, r2=r2, lines=lines,
+                         detectors=detectors, method="nufft")
 
 
 def charge_rows(G1, *, aligned, A: int, k0: int, origin, periods, n_out: int, rdtype, n0: int = 0):

@@ -13,8 +13,11 @@ Precision follows the coefficients' dtype:
 - complex128: double precision at ``eps = 1e-12`` (the 1e-10 target of
   float64 runs with margin);
 - complex64: a single-precision grid with float64 coordinates at
-  ``eps = 2e-6``: measured 1.7e-7 to 2.7e-7 relative RMS at 4096^2
-  (a float32 run must stay within 2e-6 of the float64 one).  Coordinates in
+  ``eps = 2e-6``: measured 2.5e-7 relative RMS at 4096^2 on an
+  aperture-weighted spectrum of white noise, and at most 7.8e-7 on the
+  small zero-mean charges of the test suite (a float32 run must stay within
+  2e-6 of the float64 one; 3e-6 and 5e-6 saved 9% and 19% of the CPU but
+  reached 1.2e-6 and 4.2e-6 there).  Coordinates in
   float32 would not do: their rounding multiplies the mode index (8e-5 at
   4096^2).
 
