@@ -36,6 +36,7 @@ import scipy.fft as sfft
 
 from . import theory
 from ._folding import AliasFold, _folded_nufft, _Layout, fold_axis
+from ._nufft import Type2Plan
 from ._sampling import StreamedSampler, czt, sample_series
 from ._spread_fold import SpreadFold
 from ._spectrum import (
@@ -46,6 +47,7 @@ from ._spectrum import (
     _axis_aligned,
     _cis,
     _complex_dtype,
+    _frac,
     _real_dtype,
     _transfer_factors,
     full_box,
@@ -75,13 +77,14 @@ _WEIGHT_BLOCK = 1 << 17
 
 
 def weighted_block(raw, transposed: bool, ky, kx, *, shape, periodic: bool, sensor: Sensor, period,
-                   pixel_size: float, dtype):
+                   pixel_size: float, dtype, out=None):
     """``c = S H(w)`` from a block of the image's transform at rows `ky` and columns `kx`.
 
     `raw` holds the 2-D transform's values (``rfft2`` for periodic, DCT-II
     for reflect, already gathered at ``ky mod H`` or ``|ky|``), as
     ``(ky, kx)`` or, with `transposed`, ``(kx, ky)``; the result has the same
-    layout (the periodic block is weighted in place).  The half-plane
+    layout (the periodic block is weighted in place); with `out` (the
+    block's shape and layout, complex) the result is written there.  The half-plane
     weights and the separable factors of H (phases, sincs along an axis, the
     reflect phases) are applied as one vector per axis, only the rest in 2-D.
     """
@@ -100,14 +103,19 @@ def weighted_block(raw, transposed: bool, ky, kx, *, shape, periodic: bool, sens
         else:
             full.append(f)
     if periodic:
-        blk = raw if raw.dtype == cdt else raw.astype(cdt)
+        if out is not None:
+            if out is not raw:
+                np.copyto(out, raw)
+            blk = out
+        else:
+            blk = raw if raw.dtype == cdt else raw.astype(cdt)
         view = blk.T if transposed else blk          # (ky, kx) view of the block
         fy *= _apply_periodic_weights(view, ky, kx, H, W, interior=False)
         view *= fy[:, None]
     else:             # real DCT rows: the complex block is made by the first product
         fy *= np.exp(1j * np.pi * ky / (2 * H)).astype(cdt)
         fx *= (np.exp(1j * np.pi * kx / (2 * W)) * np.where(kx > 0, 2.0, 1.0) / (4 * H * W)).astype(cdt)
-        blk = np.empty(raw.shape, cdt)
+        blk = np.empty(raw.shape, cdt) if out is None else out
         view = blk.T if transposed else blk
         np.multiply(raw.T if transposed else raw, fy[:, None], out=view)
     view *= fx[None, :]
@@ -223,10 +231,10 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
     img = np.asarray(image)
     H, W = img.shape
     r1, r2 = sensor.lattice_vectors
-    if not restored and boundary == "periodic" and all(_axis_aligned(v) is None for v in (r1, r2)):
-        # the charge alone of a rotated array: one NUFFT from the whole half spectrum
-        return charge_nufft(img, sensor, pixel_size=pixel_size, origin=origin, lines=lines,
-                            detectors=detectors), None
+    if not restored and all(_axis_aligned(v) is None for v in (r1, r2)):
+        # the charge alone of a rotated array: NUFFTs straight from the weighted half spectrum
+        return charge_nufft(img, sensor, boundary=boundary, pixel_size=pixel_size, origin=origin,
+                            lines=lines, detectors=detectors), None
     A = fold_axis(sensor)
     B = 1 - A
     coef = _Coefficients(img, sensor, boundary, pixel_size, A)
@@ -316,36 +324,70 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
     return q, rest
 
 
-def charge_nufft(image, sensor: Sensor, *, pixel_size: float, origin, lines: int, detectors: int):
-    """The periodic guard-off charge of any lattice by one type-2 NUFFT (`pushbroom._nufft`).
+def charge_nufft(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, lines: int,
+                 detectors: int):
+    """The guard-off charge of any lattice by type-2 NUFFTs (`pushbroom._nufft`) from the half spectrum.
 
-    The image's rfft2 is weighted into the half-plane box of `full_box`
-    (rows in centred order, eqs. (18)-(19) applied block by block), the
-    transform is released, and one NUFFT evaluates the series at every
-    lattice point.  Memory: the input, the box (about the input's size in
-    float32) and the NUFFT's oversampled grid (3-4x the box).
+    Periodic: the image's rfft2 is weighted into the half-plane box of
+    `full_box` (rows in centred order, eqs. (18)-(19) applied in blocks of
+    `_WEIGHT_BLOCK`), the transform is released, and one NUFFT evaluates the
+    series at every lattice point.  Memory: the input, the box (the input's
+    size in float32) and the NUFFT's oversampled grid (3-4x the box).
+
+    Reflect: the period is ``2H x 2W`` and the box ``(2H - 1) x W``, four
+    times the periodic one; it is made from the DCT-II in blocks of columns
+    of about the input's size, one NUFFT each, summed.
     """
     img = np.asarray(image)
     H, W = img.shape
     cdt = _complex_dtype(img.dtype)
-    fb = full_box(img.shape, "periodic")
+    periodic = boundary == "periodic"
+    fb = full_box(img.shape, boundary)
+    period = period_shape_for(img.shape, boundary)
     p = float(pixel_size)
+    r0 = np.asarray(origin, dtype=float)
+    r1, r2 = sensor.lattice_vectors
     ky = fb.ky0 + np.arange(fb.ny)
     kx = fb.kx0 + np.arange(fb.nx)
-    src = sfft.rfft2(img, workers=WORKERS)
-    box = np.empty((fb.ny, fb.nx), cdt)
-    step = max(1, _WEIGHT_BLOCK // max(1, fb.nx))
-    for a0 in range(0, fb.ny, step):
-        a1 = min(fb.ny, a0 + step)
-        rows = np.mod(ky[a0:a1], H)
-        np.take(src, rows, axis=0, out=box[a0:a1])
-        weighted_block(box[a0:a1], False, ky[a0:a1], kx, shape=(H, W), periodic=True, sensor=sensor,
-                       period=(H, W), pixel_size=p, dtype=cdt)
-    del src
-    spec = HalfSpectrum(box, fb.ky0, fb.kx0, (H, W), p)
-    r1, r2 = sensor.lattice_vectors
-    return sample_series(spec, origin=np.asarray(origin, dtype=float), r1=r1, r2=r2, lines=lines,
-                         detectors=detectors, method="nufft")
+    if periodic:
+        src = sfft.rfft2(img, workers=WORKERS)
+        rows = np.mod(ky, H)
+        cols = fb.nx
+    else:
+        src = sfft.dctn(img, type=2, workers=WORKERS)
+        rows = np.abs(ky)
+        # a block of columns holds about the input's bytes (the whole box is 4x them)
+        cols = max(1, (img.nbytes // np.dtype(cdt).itemsize) // max(1, fb.ny))
+    Py, Px = period
+    m = np.arange(detectors)
+    n = np.arange(lines)[:, None]
+    ty = _frac((r0[1] + m * r1[1] + n * r2[1]) / (Py * p)).ravel()
+    tx = _frac((r0[0] + m * r1[0] + n * r2[0]) / (Px * p)).ravel()
+    plan = Type2Plan(ty, tx, (fb.ny, cols), cdt)     # the last block is padded to the plan's shape
+    q = np.zeros(ty.size, np.float64)
+    for c0 in range(0, fb.nx, cols):
+        c1 = min(fb.nx, c0 + cols)
+        box = np.zeros((fb.ny, cols), cdt) if c1 - c0 < cols else np.empty((fb.ny, cols), cdt)
+        step = max(1, _WEIGHT_BLOCK // cols)
+        for a0 in range(0, fb.ny, step):
+            a1 = min(fb.ny, a0 + step)
+            out = box[a0:a1, : c1 - c0]
+            if periodic:
+                np.take(src, rows[a0:a1], axis=0, out=out)
+                raw = out
+            else:
+                raw = src[rows[a0:a1], c0:c1]
+            weighted_block(raw, False, ky[a0:a1], kx[c0:c1], shape=(H, W), periodic=periodic, sensor=sensor,
+                           period=period, pixel_size=p, dtype=cdt, out=out)
+        if c1 == fb.nx:
+            del src
+        c = plan.execute(box)
+        del box
+        # centred modes: the block's index offset is a phase per point
+        c *= _cis((fb.ky0 + fb.ny // 2) * ty + (c0 + cols // 2) * tx, cdt)
+        q += c.real
+        del c
+    return np.ascontiguousarray(q.reshape(lines, detectors), dtype=_real_dtype(cdt))
 
 
 def charge_rows(G1, *, aligned, A: int, k0: int, origin, periods, n_out: int, rdtype, n0: int = 0):

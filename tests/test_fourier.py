@@ -404,7 +404,8 @@ def test_guard_off_run_equals_the_spectrum_run(alpha, theta, pitch, spacing, bou
     rest = F.folded_grid_series(spec, s, origin=kw["origin"], out_shape=img.shape)
     assert q_run.dtype == dtype and rest_run.dtype == dtype and none is None
     assert _rel_rms(q_run, q) < tol and _rel_rms(rest_run, rest) < tol
-    assert_allclose(q_only, q_run, rtol=0, atol=0)
+    # the charge alone may take another path (a rotated array: NUFFTs from the half spectrum)
+    assert q_only.dtype == dtype and _rel_rms(q_only, q) < tol
 
 
 @pytest.mark.parametrize("boundary", ["periodic", "reflect"])
