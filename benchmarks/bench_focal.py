@@ -10,7 +10,7 @@ timed interleaved in the same process so both see the same machine load).
 Expected: guard on, a second array adds one lattice sampling of the guard
 box (ratio a little above 1); guard off, each array is one streamed run
 (ratio about K, the restored image once); moved lines evaluate the series
-by finufft at every sample from the whole (guard off) or boxed (guard on)
+by the NUFFT at every sample from the whole (guard off) or boxed (guard on)
 spectrum; a smear per line adds one pass over the spectrum per line.
 
 Usage::

@@ -6,7 +6,7 @@ over the best time of one ``scipy.fft.rfft2`` + ``irfft2`` pair of the same
 image (column "x pair", timed interleaved with the cases so that both see
 the same machine load), and the Voronoi cell's time over the parallelogram's
 (column "voronoi / parallelogram").  The guard-off Voronoi restored image
-goes through finufft from the whole spectrum (docs/theory.md sec. 9); the
+goes through the NUFFT from the whole spectrum (docs/theory.md sec. 9); the
 parallelogram's through the zone fold.
 
 Usage::

@@ -7,7 +7,7 @@ For each guard / boundary / restored combination the run is made once to
 warm the caches, then again under `tracemalloc`: the peak of numpy's
 allocations plus the input, over the input's bytes, is printed beside
 `pushbroom._memory.simulate_bytes` over the same bytes (the table
-`_SIMULATE_PEAK` and the capped buffers). tracemalloc does not see finufft's
+`_SIMULATE_PEAK` and the capped buffers). tracemalloc does not see the NUFFT library's
 own buffers (rotated arrays, guard off): docs/simulator.md's resident-memory
 figures cover those. Generic sensor: pitch 4, a = b = 3.6, v = 1, tau = 3.2,
 T = 4 input pixels, scan 60 deg (line spacing 3.464 px).

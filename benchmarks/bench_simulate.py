@@ -16,7 +16,14 @@ How:
   same child, interleaved with the case, so both see the same machine load
   (column "x pair"); the result is freed between runs;
 - memory: (peak RSS after the case's first run - RSS after imports and
-  warm-up) / input bytes (column "mem/input"; the input itself counts as 1).
+  warm-up) / input bytes (column "mem/input"; the input itself counts as 1);
+- after that first run, and before the timed runs, the child asks glibc to
+  keep freed memory in the process (``mallopt``: no trimming, no mmap), so
+  that the timed runs measure the computation and not the operating
+  system's page faults.  On some virtual machines memory handed back is
+  returned to the host within a second or two, and touching it again then
+  costs about 10 ms per MB (64 MB: 0.6 s, more than a whole 4096^2 run);
+  ``--no-retain`` times without it.
 
 Each ratio is printed beside its floor (the project's targets, `FLOORS`); a
 ratio that misses its floor is marked with ``!``.  The machine may be busy
@@ -149,7 +156,22 @@ def _timed(fn, image) -> float:
     return seconds
 
 
-def child(lattice: str, mode: str, size: int, pitch: float, repeat: int) -> dict:
+def _retain_freed_memory() -> bool:
+    """Keep freed memory in this process from now on (glibc only): no heap trimming, no mmap."""
+    import ctypes
+    import ctypes.util
+
+    name = ctypes.util.find_library("c")
+    try:
+        libc = ctypes.CDLL(name)
+        mallopt = libc.mallopt
+    except (OSError, AttributeError, TypeError):
+        return False
+    M_TRIM_THRESHOLD, M_MMAP_MAX = -1, -4          # <malloc.h>
+    return bool(mallopt(M_TRIM_THRESHOLD, 2**31 - 1)) and bool(mallopt(M_MMAP_MAX, 0))
+
+
+def child(lattice: str, mode: str, size: int, pitch: float, repeat: int, retain: bool = True) -> dict:
     """Time and memory of one case; runs in its own process."""
     import numpy as np
 
@@ -173,6 +195,7 @@ def child(lattice: str, mode: str, size: int, pitch: float, repeat: int) -> dict
 
     _timed(case, image)
     peak = _rss_peak_bytes()  # the case alone: the pair runs after this
+    retained = _retain_freed_memory() if retain else False
     t_case, t_pair = [], []
     for _ in range(repeat):  # interleaved: both see the same load
         t_pair.append(_timed(_fft_pair, image))
@@ -183,12 +206,13 @@ def child(lattice: str, mode: str, size: int, pitch: float, repeat: int) -> dict
         "pair_min": min(t_pair),
         "ratio": min(t_case) / min(t_pair),
         "peak_over_input": (peak - baseline) / image.nbytes,
+        "retained": retained,
     }
 
 
 # ---------------------------------------------------------------- parent: run and report
 def run_case(lattice: str, mode: str, size: int, pitch: float, repeat: int,
-             timeout: float | None, has_restored: bool) -> dict:
+             timeout: float | None, has_restored: bool, retain: bool = True) -> dict:
     """One row: the child's figures, or status "n/a" / "failed" with the reason."""
     time_floor, mem_floor = floors(lattice, mode)
     row = {"lattice": lattice, "theta": LATTICES[lattice][1], "alpha": LATTICES[lattice][2],
@@ -197,7 +221,7 @@ def run_case(lattice: str, mode: str, size: int, pitch: float, repeat: int,
     if "restored" in MODES[mode] and not has_restored:
         return {**row, "status": "n/a", "reason": "simulate() has no restored= keyword"}
     cmd = [sys.executable, __file__, "--child", lattice, mode, str(size), str(pitch),
-           "--repeat", str(repeat)]
+           "--repeat", str(repeat)] + ([] if retain else ["--no-retain"])
     try:
         res = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
     except subprocess.TimeoutExpired:
@@ -282,7 +306,7 @@ def growth_table(rows: list[dict], pitches: list[float]) -> str:
 
 def run_all(args) -> list[dict]:
     has_restored = simulate_has_restored()
-    print(f"cores: {os.cpu_count()}; best of {args.repeat}; ratios over their floors "
+    print(f"cores: {os.cpu_count()}; best of {args.repeat}{'' if args.retain else ', --no-retain'}; ratios over their floors "
           f"('!' misses the floor); simulate restored=: {'yes' if has_restored else 'no (charge modes n/a)'}")
     rows = []
     for size in args.sizes:
@@ -291,7 +315,8 @@ def run_all(args) -> list[dict]:
         for pitch in args.pitch:
             for lattice in args.lattices:
                 for mode in args.modes:
-                    row = run_case(lattice, mode, size, pitch, args.repeat, args.timeout, has_restored)
+                    row = run_case(lattice, mode, size, pitch, args.repeat, args.timeout, has_restored,
+                                   retain=args.retain)
                     row["load_after_case"] = os.getloadavg()[0]
                     print(format_row(row), flush=True)
                     rows.append(row)
@@ -341,6 +366,8 @@ def parse_args(argv):
     ap.add_argument("--pitch", type=float, nargs="+", default=[BASE_PITCH],
                     help="pitch in px; scales every length of the sensors by pitch / 4 (default 4)")
     ap.add_argument("--timeout", type=float, default=None, help="seconds per case before it counts as failed")
+    ap.add_argument("--no-retain", dest="retain", action="store_false",
+                    help="time without keeping freed memory in the process (see the module docstring)")
     ap.add_argument("--json", metavar="FILE", help="also write all rows as JSON to FILE")
     ap.add_argument("--markdown", action="store_true", help="also print a markdown table of all rows")
     ap.add_argument("--reconstruct-table", action="store_true",
@@ -356,7 +383,7 @@ def main(argv=None) -> int:
         return 0
     if args.child:
         lattice, mode, size, pitch = args.child
-        print(json.dumps(child(lattice, mode, int(size), float(pitch), args.repeat)))
+        print(json.dumps(child(lattice, mode, int(size), float(pitch), args.repeat, retain=args.retain)))
         return 0
     rows = run_all(args)
     if len(args.pitch) > 1:

@@ -7,8 +7,8 @@ the same H-multiplied spectrum sampled by the existing exact machinery at its
 own lattice ``r0 + d_k + m r1 + n r2`` (`pushbroom._sampling.sample_series`,
 `pushbroom._guard_off.run`), and the guard cell, the fold and the restored
 image are those of the union's lattice (``Sensor.sampling_vectors``).  Moved
-lines are not a lattice: their charge is the series evaluated by finufft
-type 2 at the exact moved positions; a per-line smear is the average of the
+lines are not a lattice: their charge is the series evaluated by a type-2
+NUFFT at the exact moved positions; a per-line smear is the average of the
 motion-free series along each line's path, by a Gauss-Legendre rule exact
 to `PATH_TOL` (docs/sensors.md).
 
@@ -193,7 +193,7 @@ def simulate_focal(band, sensor: Sensor, p, guard, boundary, box, blk: LatticeBl
     return q, None
 
 
-#: Points per finufft call (bounds its memory: about 40 bytes per point).
+#: Points per NUFFT call (bounds its memory: about 40 bytes per point).
 _POINTS_PER_CALL = 1 << 22
 
 #: The path quadrature's error bound relative to a mode's amplitude.

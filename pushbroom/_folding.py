@@ -14,7 +14,7 @@ on the input grid.  This module evaluates it exactly:
   H-multiplied half-plane coefficients line by line (so that a caller can
   stream the spectrum, see `pushbroom._guard_off`);
 - :func:`folded_grid_series`: the same from a whole `HalfSpectrum`, or by
-  finufft type 1 (``method="nufft"``, an independent reference).
+  a type-1 NUFFT (``method="nufft"``, an independent reference).
 
 The method (``AliasFold``)
 --------------------------

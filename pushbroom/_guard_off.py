@@ -17,14 +17,15 @@ first pass of the restored image at once.  Memory: the input, its transform
 cell, the charge's intermediate (lines x frequencies) and one block.
 
 Charge: two batched chirp-z passes (`pushbroom._sampling.czt`) when a
-lattice vector lies along an image axis; otherwise finufft type 2
-(`pushbroom._sampling.sample_series`) on a few large blocks of the spectrum,
-summed (the NUFFT's memory is that of its block).
+lattice vector lies along an image axis; otherwise a type-2 NUFFT
+(`pushbroom._nufft`) on a few large blocks of the spectrum, summed (the
+NUFFT's memory is that of its block).  The charge alone of a rotated array
+(`charge_nufft`) skips the streamed machinery.
 
 Restored image: the zone fold when a lattice vector lies along an image axis
-(few classes of sub-bin modulation); for a rotated array the whole spectrum
-is kept and finufft type 1 runs from the folded frequencies, which measured
-faster there than the zone fold's low-rank expansion (docs/simulator.md).
+(few classes of sub-bin modulation); for a rotated array the spread fold
+(`pushbroom._spread_fold`) in float32, and in float64 a type-1 NUFFT from
+the folded frequencies of the whole spectrum (docs/simulator.md).
 """
 
 from __future__ import annotations
@@ -57,16 +58,16 @@ from .sensor import Sensor
 
 __all__ = ["run"]
 
-#: Coefficients per finufft execution of the charge on a rotated lattice:
-#: each execution interpolates every lattice point, so few large ones; its
-#: memory is about 40 bytes per coefficient (complex128 modes and fine grid).
+#: Coefficients per NUFFT execution of the streamed charge on a rotated
+#: lattice: each execution interpolates every lattice point, so few large
+#: ones; its memory is about 36 bytes per coefficient in float32 (the block
+#: and the NUFFT's grid), twice that in float64.
 _NUFFT_BLOCK = 1 << 22
 
-#: Most finufft executions of one charge: each interpolates every point, so
-#: with a fixed block size the work grows as the square of the image's size
-#: (8 blocks: 15.3 s at 8192^2, rotated, periodic, against 2.1 s at 4096^2).
-#: Measured at 8192^2: 2 blocks 11.4 s and 6.5x the input's memory, 3 blocks
-#: 11.9 s and 5.7x.
+#: Most NUFFT executions of one streamed charge: each interpolates every
+#: point, so with a fixed block size the work would grow as the square of the
+#: image's size (8 blocks took 15.3 s at 8192^2, rotated, periodic, against
+#: 11.9 s with 3).
 _NUFFT_MAX_BLOCKS = 3
 
 
@@ -74,6 +75,14 @@ _NUFFT_MAX_BLOCKS = 3
 #: chain of products over a block of 2^17 stays in the cache (measured 0.095 s
 #: of CPU at 4096^2, rotated array, against 0.111 s with blocks of 2^20).
 _WEIGHT_BLOCK = 1 << 17
+
+
+#: Column blocks of `charge_nufft`'s box, one NUFFT each (each interpolates
+#: every lattice point again): the periodic box is the input's size in
+#: float32, two blocks keep the NUFFT's grid (3.5x a block) at 1.75x the
+#: input (peak 4.3x instead of 6.4x at 4096^2); the reflect box is 4x the
+#: input, four blocks give 7.4x.
+_CHARGE_BLOCKS = {"periodic": 2, "reflect": 4}
 
 
 def weighted_block(raw, transposed: bool, ky, kx, *, shape, periodic: bool, sensor: Sensor, period,
@@ -221,7 +230,7 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
         Also compute the aliased restored image.
     guard_cell : {"parallelogram", "voronoi"}, default "parallelogram"
         The cell the restored image folds every alias into; the charge does
-        not depend on it.  The Voronoi cell takes the finufft path from the
+        not depend on it.  The Voronoi cell takes the NUFFT path from the
         whole spectrum (the zone fold `AliasFold` is the parallelogram's).
 
     Returns
@@ -263,16 +272,16 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
                  and len(getattr(sensor, "arrays", ((0, 0),))) == 1)
     fold = AliasFold(layout, sensor, origin=r0, out_shape=(H, W), dtype=cdt, axis=A) \
         if (restored or from_cell) and not voronoi else None
-    # a rotated array: the zones' modulations along A are many, and finufft
-    # type 1 from the whole spectrum is faster (docs/simulator.md)
+    # a rotated array: the zones' modulations along A are many; the spread fold
+    # (float32) or a type-1 NUFFT from the whole spectrum (float64) instead
     whole = None
-    if voronoi:                     # a hexagonal cell: finufft type 1 with its own fold
+    if voronoi:                     # a hexagonal cell: a type-1 NUFFT with its own fold
         whole = np.empty((coef.box.ny, coef.box.nx), cdt)
         fold = None
     elif fold is not None and fold.lowrank:
         if cdt == np.complex64:     # float32: zone-wise spreading (docs/simulator.md)
             fold = SpreadFold(layout, sensor, origin=r0, out_shape=(H, W), dtype=cdt, axis=A)
-        else:                       # float64: finufft type 1 from the whole spectrum at 1e-12
+        else:                       # float64: a type-1 NUFFT from the whole spectrum at 1e-12
             whole = np.empty((coef.box.ny, coef.box.nx), cdt)
             fold = None
     if aligned is not None:
@@ -330,13 +339,14 @@ def charge_nufft(image, sensor: Sensor, *, boundary: str, pixel_size: float, ori
 
     Periodic: the image's rfft2 is weighted into the half-plane box of
     `full_box` (rows in centred order, eqs. (18)-(19) applied in blocks of
-    `_WEIGHT_BLOCK`), the transform is released, and one NUFFT evaluates the
-    series at every lattice point.  Memory: the input, the box (the input's
-    size in float32) and the NUFFT's oversampled grid (3-4x the box).
+    `_WEIGHT_BLOCK`), and a NUFFT evaluates the series at every lattice
+    point; the transform is released after the last block.  Memory: the
+    input, its transform, one block and the NUFFT's oversampled grid (3-4x
+    the block).
 
     Reflect: the period is ``2H x 2W`` and the box ``(2H - 1) x W``, four
-    times the periodic one; it is made from the DCT-II in blocks of columns
-    of about the input's size, one NUFFT each, summed.
+    times the periodic one, made from the DCT-II.  Both go in blocks of
+    columns (`_CHARGE_BLOCKS`), one NUFFT each, summed.
     """
     img = np.asarray(image)
     H, W = img.shape
@@ -352,12 +362,10 @@ def charge_nufft(image, sensor: Sensor, *, boundary: str, pixel_size: float, ori
     if periodic:
         src = sfft.rfft2(img, workers=WORKERS)
         rows = np.mod(ky, H)
-        cols = fb.nx
     else:
         src = sfft.dctn(img, type=2, workers=WORKERS)
         rows = np.abs(ky)
-        # a block of columns holds about the input's bytes (the whole box is 4x them)
-        cols = max(1, (img.nbytes // np.dtype(cdt).itemsize) // max(1, fb.ny))
+    cols = -(-fb.nx // _CHARGE_BLOCKS[boundary])
     Py, Px = period
     m = np.arange(detectors)
     n = np.arange(lines)[:, None]
@@ -372,11 +380,7 @@ def charge_nufft(image, sensor: Sensor, *, boundary: str, pixel_size: float, ori
         for a0 in range(0, fb.ny, step):
             a1 = min(fb.ny, a0 + step)
             out = box[a0:a1, : c1 - c0]
-            if periodic:
-                np.take(src, rows[a0:a1], axis=0, out=out)
-                raw = out
-            else:
-                raw = src[rows[a0:a1], c0:c1]
+            raw = src[rows[a0:a1], c0:c1]
             weighted_block(raw, False, ky[a0:a1], kx[c0:c1], shape=(H, W), periodic=periodic, sensor=sensor,
                            period=period, pixel_size=p, dtype=cdt, out=out)
         if c1 == fb.nx:
@@ -422,7 +426,7 @@ def _multiply_line_phases(G, delta, k, *, n0: int = 0, rows_per_table: int = 32)
 
 
 def _nufft_block_cols(ny: int, nx: int) -> int:
-    """Columns per finufft execution of the rotated charge: `_NUFFT_BLOCK` coefficients, in at most
+    """Columns per NUFFT execution of the streamed rotated charge: `_NUFFT_BLOCK` coefficients, in at most
     `_NUFFT_MAX_BLOCKS` executions (each interpolates every point, and the points grow with the image)."""
     blocks = min(-(-ny * nx // _NUFFT_BLOCK), _NUFFT_MAX_BLOCKS)
     return -(-nx // blocks)

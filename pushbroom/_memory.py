@@ -55,12 +55,13 @@ for _b in ("periodic", "reflect"):
         _SIMULATE_PEAK[(True, True, _b, _r)] = _SIMULATE_PEAK[(True, False, _b, _r)]
 
 #: float32 guard-off runs of a rotated array go through the spread fold
-#: (docs/simulator.md), not finufft type 1: their own multiples, by
-#: (boundary, restored), the larger of the peak resident memory at 4096^2
-#: (5.8x, 4.8x, 6.6x, 5.5x) and numpy's peak at 2048^2 (7.25x, 6.1x, 5.6x,
-#: 5.6x), plus about 10 %.  float64 keeps the finufft figures above.
+#: (docs/simulator.md), or for the charge alone through NUFFTs straight from
+#: the half spectrum, not a type-1 NUFFT over every coefficient: their own
+#: multiples, by (boundary, restored), the larger of the peak resident memory
+#: at 4096^2 (5.8x, 5.2x, 6.6x, 7.4x) and numpy's peak at 2048^2 (7.25x,
+#: 6.1x, 5.6x, 5.6x), plus about 10 %.  float64 keeps the figures above.
 _SIMULATE_PEAK_ROTATED_FLOAT32 = {
-    ("periodic", True): 8.0, ("periodic", False): 6.7, ("reflect", True): 7.3, ("reflect", False): 6.2,
+    ("periodic", True): 8.0, ("periodic", False): 6.7, ("reflect", True): 7.3, ("reflect", False): 8.2,
 }
 
 #: Buffers of the simulator whose size is capped, not proportional to the
@@ -192,7 +193,7 @@ def simulate_bytes(shape, dtype, *, guard: bool, boundary: str, restored: bool, 
     guard, boundary, restored : as for `pushbroom.simulate`
     rotated : bool
         Neither lattice vector lies along an image axis (the guard-off run then
-        goes through the spread fold in float32, finufft in float64).
+        goes through the spread fold in float32, a type-1 NUFFT in float64).
 
     Returns
     -------

@@ -34,7 +34,7 @@ exponential-of-semicircle kernel at tolerance ``eps`` and oversampling
 ``eps = 1e-7`` (w = 8) the complex64 result is within float32 rounding of the
 exact one (measured 1e-7 to 3e-7 relative RMS); complex128 reaches 2e-12 at
 ``eps = 1e-12``.  `pushbroom._guard_off` uses it for complex64 (float32
-images); float64 keeps finufft type 1 at 1e-12.
+images); float64 keeps a type-1 NUFFT at 1e-12.
 """
 
 from __future__ import annotations
@@ -264,7 +264,7 @@ class SpreadFold(AliasFold):
         Read at a lattice point the restored image is the charge (every alias
         moves by a reciprocal-lattice vector, whose phase there is that of
         ``r0``).  The cell grid holds its spectrum convolved with the kernel:
-        finufft type 2 on the grid (`StreamedSampler`, centred fine indices
+        a type-2 NUFFT on the grid (`StreamedSampler`, centred fine indices
         ``-h .. h``) at the points' centred positions, divided by the
         kernel's transform there.  Call after the last `add` and before
         `result`.

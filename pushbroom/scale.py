@@ -27,7 +27,7 @@ Guard filter off (exact)
     per block of lattice lines the charge's second pass, and per block of
     output rows the fold's pass 2. The results equal `pushbroom.simulate`
     with ``guard=False`` up to rounding. For a lattice vector along y the
-    axes swap; for a rotated array the charge is finufft type 2 per slab,
+    axes swap; for a rotated array the charge is a type-2 NUFFT per slab,
     summed.
 
 Neither path stores the boundary's extension ("reflect": the DCT-II is
@@ -983,7 +983,7 @@ def _off_slab(slab, *, g: _OffGeometry, lo: int, hi: int, fold, plan):
 
     Returns a dict: ``"g1"`` (aligned lattice: the slab's columns of the first
     chirp-z pass, ``(nb, hi - lo)``) or ``"q"`` (rotated: the slab's share of
-    the charge, finufft type 2), and, with `fold`, ``(target, chunk)`` ->
+    the charge, a type-2 NUFFT), and, with `fold`, ``(target, chunk)`` ->
     ``(row0, partial buffer)`` for the buffer rows the slab touched
     (target: the class key, or None for the low-rank basis buffers).
     """
@@ -1268,7 +1268,7 @@ def simulate_chunked(
     charge); (5) the fold's buffers summed per chunk of rows, rechunked to
     blocks of output rows and put through pass 2 (`AliasFold.rows`), the
     rows of the restored image. A lattice vector along y swaps the axes; a
-    rotated array takes finufft type 2 per slab for the charge (summed by a
+    rotated array takes a type-2 NUFFT per slab for the charge (summed by a
     tree) and the low-rank fold. Held between stages: the first stage's
     transform (the size of the image's spectrum), the charge's first pass
     and the fold's buffers, all chunked (a distributed cluster spills them).

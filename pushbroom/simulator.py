@@ -260,14 +260,16 @@ def simulate(
     eqs. (18)-(19) from `theory.transfer` (with ``sensor.factors``): the
     moving photosite's integral of eqs. (4)-(6) evaluated in the frequency
     domain.  It is evaluated exactly: two separable Bluestein chirp-z passes
-    when ``r1`` or ``r2`` lies along an image axis, finufft type 2 otherwise.
+    when ``r1`` or ``r2`` lies along an image axis, a type-2 NUFFT otherwise
+    (float64 at 1e-12, float32 on a single-precision grid with float64
+    coordinates, docs/simulator.md).
     With the guard filter only the block of indices holding the guard cell is
     transformed; the restored image is eq. (14).  Without it, the restored
     image puts every component at its folded frequency ``w - w_pq`` with the
     phase referred to ``r0`` (docs/theory.md sec. 6): by the alias zones' exact
     shifts and two FFT passes when a lattice vector lies along an axis, by
     zone-wise spreading onto the cell's fine grid for a rotated array (and for
-    reflect) in float32, by finufft type 1 for a rotated array in float64;
+    reflect) in float32, by a type-1 NUFFT for a rotated array in float64;
     read at the lattice points it equals the charge.  A sample at ``r_mn`` sees the scene
     centred at ``r_mn - v tau / 2`` (docs/theory.md sec. 2).
 
@@ -277,7 +279,7 @@ def simulate(
     ``r0 + d_k + m r1 + n r2`` with the exact machinery above, and the guard
     cell and the restored image are those of the union's lattice
     (``Sensor.sampling_vectors``, docs/sensors.md).  Moved lines are sampled
-    by finufft type 2 at the exact points; a line's smear averages the
+    by a type-2 NUFFT at the exact points; a line's smear averages the
     motion-free series along its path ``v tau + s_n`` (eqs. (4)-(6)) by a
     Gauss-Legendre rule exact to 1e-15.
 

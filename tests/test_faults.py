@@ -726,7 +726,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 #: The generic sensor of docs/simulator.md: a 60 deg scan, line spacing 3.464 px (divides nothing).
 SENSOR = pushbroom.Sensor(4.0, 3.6, 3.6, 1.0, 3.2, 4.0, scan_angle=60.0)
-#: The same sensor with its array rotated by 20 deg (the finufft paths).
+#: The same sensor with its array rotated by 20 deg (the NUFFT paths).
 ROTATED = SENSOR.replace(array_angle=20.0)
 
 #: A machine with 1 GB free, for refusals that must not depend on the test machine.
@@ -772,7 +772,7 @@ def _edge_file(tmp_path, normal=5.0, size=64, sigma=1.0, name="e.npy"):
                                                                          (True, False))))
 @pytest.mark.parametrize("sensor", [SENSOR, ROTATED], ids=["aligned", "rotated"])
 def test_simulate_estimate_bounds_numpys_peak(guard, boundary, restored, sensor):
-    # tracemalloc sees every numpy allocation (not finufft's own): the estimate must cover their peak
+    # tracemalloc sees every numpy allocation (not the NUFFT library's own): the estimate must cover their peak
     img = np.random.default_rng(1).random((150, 187)).astype(np.float32)
     pushbroom.simulate(img, sensor, guard=guard, boundary=boundary, restored=restored)  # warm caches
     tracemalloc.start()
@@ -799,7 +799,7 @@ def test_simulate_estimate_orders_and_bands():
 
     band = 4000 * 3000 * 4
     assert est() > est(boundary="periodic", restored=False)
-    # a rotated array: finufft in float64 costs more than the zone fold; the float32 spread fold less
+    # a rotated array: the NUFFT in float64 costs more than the zone fold; the float32 spread fold less
     f64 = dict(guard=False, boundary="reflect", restored=True)
     assert (_memory.simulate_bytes((4000, 3000), np.float64, rotated=True, **f64)
             > _memory.simulate_bytes((4000, 3000), np.float64, rotated=False, **f64))

@@ -9,7 +9,7 @@ from numpy.testing import assert_allclose
 from pushbroom import Sensor, jitter, reconstruct, simulate, theory
 
 #: float64 against the brute-force sum over the input's spectrum: chirp-z and
-#: finufft (eps 1e-12) both stay near 1e-12 relative RMS on these sizes.
+#: the NUFFT (eps 1e-12) both stay near 1e-12 relative RMS on these sizes.
 TOL64 = 1e-10
 #: float32 input against the float64 run (complex64 spectra).
 TOL32_VS_64 = 2e-6
@@ -267,7 +267,7 @@ def test_moved_lines_are_sampled_exactly(k, boundary, guard):
 
 
 def test_a_constant_offset_is_a_moved_origin():
-    """Two code paths (finufft at moved points, chirp-z on the lattice) agree."""
+    """Two code paths (the NUFFT at moved points, chirp-z on the lattice) agree."""
     s = _sensor(90, 0, 4.7, 3.3, ((0.0, 0.0),))
     img = np.random.default_rng(5).normal(size=(40, 40))
     o = np.array([0.37, -0.61])

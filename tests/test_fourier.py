@@ -17,7 +17,7 @@ TOL64 = 1e-11
 #: complex64 Bluestein: chirp values are rounded to float32 (6e-8) and the
 #: FFT convolution adds ~1e-7 log2(n); 2e-5 holds for the sizes used here.
 TOL32 = 2e-5
-#: finufft at eps 1e-12 (float64 data): measured ~1e-12 relative RMS.
+#: the NUFFT at eps 1e-12 (float64 data): measured ~1e-12 relative RMS.
 TOL_NUFFT = 1e-10
 
 
@@ -222,7 +222,7 @@ def _fold_sensor(alpha, theta, pitch, spacing):
 @pytest.mark.parametrize("boundary", ["periodic", "reflect"])
 @pytest.mark.parametrize("shape,alpha,theta,pitch,spacing", _FOLD_LATTICES)
 def test_zone_fold_equals_the_nufft_fold(boundary, shape, alpha, theta, pitch, spacing):
-    """The zone method (`AliasFold`, every lattice) against finufft type 1, float64."""
+    """The zone method (`AliasFold`, every lattice) against a type-1 NUFFT, float64."""
     s = _fold_sensor(alpha, theta, pitch, spacing)
     img = np.random.default_rng(11).normal(size=shape)
     spec = F.apply_transfer(F.half_spectrum(img, boundary=boundary), s, guard=False)
@@ -320,7 +320,7 @@ def test_spread_kernel_transform_is_its_fourier_integral(period):
 @pytest.mark.parametrize("dtype,tol", [(np.complex128, 1e-11), (np.complex64, 2e-6)])
 @pytest.mark.parametrize("block_cols", [1, 4, 5, 100])
 def test_streamed_sampler_is_the_whole_spectrum_nufft(block_cols, dtype, tol):
-    """Column blocks of any size (a last partial one too) give the one-call finufft charge."""
+    """Column blocks of any size (a last partial one too) give the one-call NUFFT charge."""
     s = _fold_sensor(20, 75, 2.7, 3.3)
     img = np.random.default_rng(17).normal(size=(23, 26))
     spec = F.apply_transfer(F.half_spectrum(img), s, guard=False)

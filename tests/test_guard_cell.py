@@ -17,7 +17,7 @@ ROUND = 1e-12
 #: Midpoint rule on a 601^2 grid over the cell: the boundary's pixels give an
 #: error of at most about (cell perimeter x grid step) / area, ~1e-2.
 GRID_QUAD = 1e-2
-#: The guard-off Voronoi restored image goes through finufft (eps 1e-12).
+#: The guard-off Voronoi restored image goes through the NUFFT (eps 1e-12).
 NUFFT_ROUND = 1e-10
 
 

@@ -36,7 +36,7 @@ EXACT_RTOL_F32 = 1e-5
 #: Guard off, chunked vs in-memory (`pushbroom.simulate(..., guard=False)`):
 #: the same stages in another order of FFTs (row and column transforms
 #: split by a transpose), so only rounding differs: measured ~3e-7 for
-#: float32 (complex64) and ~1e-15 (aligned) to ~1e-12 (rotated: finufft at
+#: float32 (complex64) and ~1e-15 (aligned) to ~1e-12 (rotated: the NUFFT at
 #: eps 1e-12) for float64. 1e-4 leaves room and still catches any
 #: misplaced zone or coefficient (those give 1e-2 and more).
 GUARD_OFF_RTOL = 1e-4
@@ -175,7 +175,7 @@ _S60 = np.sin(np.radians(60.0))
 OFF_SENSORS = {
     # a lattice vector along x, nothing commensurate with the frame
     "aligned": Sensor(2.7, 2.2, 1.9, 1.0, 2.5, 3.3 / _S60, scan_angle=60.0, array_angle=0.0),
-    # no lattice vector along an axis: finufft charge, low-rank fold
+    # no lattice vector along an axis: NUFFT charge, low-rank fold
     "rotated": Sensor(2.7, 2.2, 1.9, 1.0, 2.5, 3.3 / _S60, scan_angle=60.0, array_angle=20.0),
     # photosites of one input pixel (the tiles' worst case)
     "one-pixel": Sensor(2.7, 1.0, 1.0, 1.0, 2.5, 3.3 / _S60, scan_angle=60.0, array_angle=0.0),
