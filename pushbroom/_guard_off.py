@@ -49,6 +49,7 @@ from ._spectrum import (
     _cis,
     _complex_dtype,
     _frac,
+    _layout,
     _real_dtype,
     _transfer_factors,
     full_box,
@@ -104,13 +105,17 @@ def weighted_block(raw, transposed: bool, ky, kx, *, shape, periodic: bool, sens
     fy = np.ones(ky.size, cdt)
     fx = np.ones(kx.size, cdt)
     full = []
-    for f in _transfer_factors(sensor, ky / (Py * pixel_size), kx / (Px * pixel_size), guard=False, dtype=cdt):
-        if f.shape[1] == 1:
-            fy *= f[:, 0]
-        elif f.shape[0] == 1:
-            fx *= f[0]
+    # the factors come in the block's own layout, so that every product runs along memory
+    yax, xax = (0, 1) if transposed else (1, 0)      # the axis of length 1 of a y (x) vector
+    for f in _transfer_factors(sensor, ky / (Py * pixel_size), kx / (Px * pixel_size), guard=False, dtype=cdt,
+                               transposed=transposed):
+        if f.shape[yax] == 1:
+            fy *= f.ravel()
+        elif f.shape[xax] == 1:
+            fx *= f.ravel()
         else:
             full.append(f)
+    ycol, xrow = _layout(transposed)
     if periodic:
         if out is not None:
             if out is not raw:
@@ -118,18 +123,16 @@ def weighted_block(raw, transposed: bool, ky, kx, *, shape, periodic: bool, sens
             blk = out
         else:
             blk = raw if raw.dtype == cdt else raw.astype(cdt)
-        view = blk.T if transposed else blk          # (ky, kx) view of the block
-        fy *= _apply_periodic_weights(view, ky, kx, H, W, interior=False)
-        view *= fy[:, None]
+        fy *= _apply_periodic_weights(blk.T if transposed else blk, ky, kx, H, W, interior=False)
+        blk *= ycol(fy)
     else:             # real DCT rows: the complex block is made by the first product
         fy *= np.exp(1j * np.pi * ky / (2 * H)).astype(cdt)
         fx *= (np.exp(1j * np.pi * kx / (2 * W)) * np.where(kx > 0, 2.0, 1.0) / (4 * H * W)).astype(cdt)
         blk = np.empty(raw.shape, cdt) if out is None else out
-        view = blk.T if transposed else blk
-        np.multiply(raw.T if transposed else raw, fy[:, None], out=view)
-    view *= fx[None, :]
+        np.multiply(raw, ycol(fy), out=blk)
+    blk *= xrow(fx)
     for f in full:
-        view *= f
+        blk *= f
     return blk
 
 
@@ -159,15 +162,16 @@ class _Coefficients:
         self.periodic = boundary == "periodic"
         if self.periodic:
             self.rows = np.mod(self.ky, H)
-            if A == 0:     # (kx, ky mod H)
-                t = np.ascontiguousarray(sfft.rfft(img, axis=1, workers=WORKERS).T)
+            if A == 0:     # (kx, ky mod H): the transform along x of the transposed view comes out
+                # with kx rows (no transposed copy of the spectrum)
+                t = np.ascontiguousarray(sfft.rfft(img.T, axis=0, workers=WORKERS))
                 self.src = sfft.fft(t, axis=1, overwrite_x=True, workers=WORKERS)
             else:          # (ky mod H, kx)
                 self.src = sfft.rfft2(img, workers=WORKERS)
         else:
             self.rows = np.abs(self.ky)
-            if A == 0:     # (kx, |ky|)
-                t = np.ascontiguousarray(sfft.dct(img, type=2, axis=1, workers=WORKERS).T)
+            if A == 0:     # (kx, |ky|), as above
+                t = np.ascontiguousarray(sfft.dct(img.T, type=2, axis=0, workers=WORKERS))
                 self.src = sfft.dct(t, type=2, axis=1, overwrite_x=True, workers=WORKERS)
             else:          # (|ky|, kx)
                 self.src = sfft.dctn(img, type=2, workers=WORKERS)

@@ -345,18 +345,20 @@ def lattice_positions(origin, r1, r2, lines: int, detectors: int) -> np.ndarray:
     return np.asarray(origin, float) + m * np.asarray(r1, float) + n * np.asarray(r2, float)
 
 
-def _check_value_range(values: np.ndarray, period, *, where: str = "") -> None:
+def _check_value_range(values: np.ndarray, period, *, where: str = "", amax: float | None = None) -> None:
     """Refuse values whose spectrum would overflow the working precision.
 
     A DFT coefficient of the ``Py x Px`` period is at most ``Py Px max|x|``
     and the chirp-z passes sum up to ``Py + Px`` such terms again; beyond the
     dtype's largest value the outputs would be inf/NaN. `where` names the
-    block (the out-of-core run checks each as it is read).
+    block (the out-of-core run checks each as it is read); `amax`, the
+    largest ``|value|`` when the caller has it already.
     """
     if not values.size:
         return
     dtype = values.dtype if values.dtype in (np.float32, np.float64) else np.dtype(np.float64)
-    amax = max(-float(values.min()), float(values.max()))    # no image-sized temporary
+    if amax is None:
+        amax = max(-float(values.min()), float(values.max()))    # no image-sized temporary
     Py, Px = period
     limit = float(np.finfo(dtype).max) / (float(Py) * float(Px) * float(Py + Px))
     if amax > limit:

@@ -354,47 +354,62 @@ def _sinc(u):
     return out
 
 
-def _sinc_1d_or_2d(length, d, wy, wx, rdt):
-    """sinc(length * (wx d[0] + wy d[1])) as (ny, 1), (1, nx) or (ny, nx)."""
+def _sinc_1d_or_2d(length, d, wy, wx, rdt, transposed: bool = False):
+    """sinc(length * (wx d[0] + wy d[1])) as (ny, 1), (1, nx) or (ny, nx); `transposed`: (x, y) layout."""
     L = math.hypot(d[0], d[1])
+    ycol, xrow = _layout(transposed)
     if abs(d[1]) <= _AXIS_TOL * L:
-        return _sinc(((length * d[0]) * wx).astype(rdt))[None, :]
+        return xrow(_sinc(((length * d[0]) * wx).astype(rdt)))
     if abs(d[0]) <= _AXIS_TOL * L:
-        return _sinc(((length * d[1]) * wy).astype(rdt))[:, None]
-    u = ((length * d[0]) * wx).astype(rdt)[None, :] + ((length * d[1]) * wy).astype(rdt)[:, None]
+        return ycol(_sinc(((length * d[1]) * wy).astype(rdt)))
+    u = xrow(((length * d[0]) * wx).astype(rdt)) + ycol(((length * d[1]) * wy).astype(rdt))
     return _sinc(u)
 
 
-def _transfer_factors(sensor: Sensor, wy, wx, *, guard: bool, dtype, guard_cell: str = "parallelogram"):
-    """Factors whose product (broadcast to ``(ny, nx)``) is H: phases, sincs, guard, extras."""
+def _layout(transposed: bool):
+    """Two functions that place a y vector and an x vector on the axes of a (y, x) or (x, y) array."""
+    if transposed:
+        return (lambda a: a[None, :]), (lambda a: a[:, None])
+    return (lambda a: a[:, None]), (lambda a: a[None, :])
+
+
+def _transfer_factors(sensor: Sensor, wy, wx, *, guard: bool, dtype, guard_cell: str = "parallelogram",
+                      transposed: bool = False):
+    """Factors whose product (broadcast to ``(ny, nx)``) is H: phases, sincs, guard, extras.
+
+    With `transposed` they are laid out ``(x, y)``: broadcast to ``(nx, ny)``
+    (the 2-D ones made in that layout, so that a product with a block of
+    that layout runs along memory).
+    """
     cdt = np.dtype(dtype)
     rdt = _real_dtype(cdt)
     wy = np.asarray(wy, dtype=np.float64)
     wx = np.asarray(wx, dtype=np.float64)
     vt = sensor.smear_vector
     i, j = sensor.array_direction, sensor.cross_direction
+    ycol, xrow = _layout(transposed)
     out = [
-        np.exp(-1j * np.pi * vt[1] * wy).astype(cdt)[:, None],
-        np.exp(-1j * np.pi * vt[0] * wx).astype(cdt)[None, :],
+        ycol(np.exp(-1j * np.pi * vt[1] * wy).astype(cdt)),
+        xrow(np.exp(-1j * np.pi * vt[0] * wx).astype(cdt)),
     ]
-    amp = _sinc_1d_or_2d(1.0, vt, wy, wx, rdt)
+    amp = _sinc_1d_or_2d(1.0, vt, wy, wx, rdt, transposed)
     for length, d in ((sensor.aperture_length, i), (sensor.aperture_width, j)):
-        f = _sinc_1d_or_2d(length, d, wy, wx, rdt)
+        f = _sinc_1d_or_2d(length, d, wy, wx, rdt, transposed)
         if f.shape[0] == 1 or f.shape[1] == 1:
             out.append(f)          # a 1-D factor: cheap to apply on its own
         else:
             amp = amp * f
     out.append(amp)
+    gx, gy = xrow(wx), ycol(wy)
     if guard and guard_cell == "voronoi":
         cell = _cells.voronoi(*sensor.sampling_reciprocal_vectors)
-        out.append(_cells.inside(cell, wx[None, :], wy[:, None]).astype(rdt))
+        out.append(_cells.inside(cell, gx, gy).astype(rdt))
     elif guard:
         r1, r2 = sensor.sampling_vectors
-        gx, gy = wx[None, :], wy[:, None]
         inside = (np.abs(gx * r1[0] + gy * r1[1]) < 0.5) & (np.abs(gx * r2[0] + gy * r2[1]) < 0.5)
         out.append(inside.astype(rdt))
     for f in sensor.factors:
-        out.append(np.asarray(f.transfer(*np.broadcast_arrays(wx[None, :], wy[:, None]))).astype(cdt, copy=False))
+        out.append(np.asarray(f.transfer(*np.broadcast_arrays(gx, gy))).astype(cdt, copy=False))
     return out
 
 

@@ -53,7 +53,8 @@ _LATTICE_TOL = 1e-7
 
 # ---------------------------------------------------------------------------- checks
 
-def _check_image(image) -> np.ndarray:
+def _check_image(image) -> tuple[np.ndarray, float]:
+    """The image as float32/float64, checked, and its largest magnitude (for `_check_value_range`)."""
     img = np.asarray(image)
     if img.ndim not in (2, 3):
         raise ValueError(f"image must be (H, W) or (H, W, bands), got shape {img.shape}")
@@ -70,12 +71,13 @@ def _check_image(image) -> np.ndarray:
     else:
         out = img.astype(np.float64)
     # min and max carry any NaN or Inf and need no image-sized temporary
-    if out.size and not (np.isfinite(out.min()) and np.isfinite(out.max())):
+    lo, hi = float(out.min()), float(out.max())
+    if not (np.isfinite(lo) and np.isfinite(hi)):
         bad = ~np.isfinite(out)
         k = int(np.count_nonzero(bad))
         first = tuple(int(i) for i in np.argwhere(bad)[0])
         raise ValueError(f"image must be finite, got {k} NaN/Inf pixel(s) (first at {first})")
-    return out
+    return out, max(-lo, hi)
 
 
 def _memory_guard(image, sensor: Sensor, *, guard: bool, boundary: str, restored: bool) -> np.ndarray:
@@ -339,7 +341,7 @@ def simulate(
     sensors, offsets = check_bands(sensor, band_offsets, np.ndim(image) == 3 and np.shape(image)[2] or None)
     if per_band:
         sensor = sensors[0]
-    img = _check_image(_memory_guard(image, sensor, guard=guard, boundary=boundary, restored=want_restored))
+    img, amax = _check_image(_memory_guard(image, sensor, guard=guard, boundary=boundary, restored=want_restored))
     _check_fine_enough(sensor, p, pixel_size, guard_cell)
     H, W = img.shape[:2]
     periodic = boundary == "periodic"
@@ -367,7 +369,7 @@ def simulate(
         for b in blocks:
             _check_block_fits(b, r1, r2, (H, W), p)
     period = _fourier.period_shape_for((H, W), boundary)
-    _check_value_range(img, period)
+    _check_value_range(img, period, amax=amax)
     box = _fourier.guard_box(sensor, period, p, guard_cell) if guard else None
     bands = [img] if img.ndim == 2 else [img[:, :, k] for k in range(img.shape[2])]
     charges, restoreds = [], []
