@@ -53,6 +53,7 @@ from ._spectrum import (
     _real_dtype,
     _transfer_factors,
     full_box,
+    parallel_blocks,
     period_shape_for,
 )
 from .sensor import Sensor
@@ -72,10 +73,11 @@ _NUFFT_BLOCK = 1 << 22
 _NUFFT_MAX_BLOCKS = 3
 
 
-#: Coefficients per block when `charge_nufft` weights the half spectrum: the
-#: chain of products over a block of 2^17 stays in the cache (measured 0.095 s
-#: of CPU at 4096^2, rotated array, against 0.111 s with blocks of 2^20).
-_WEIGHT_BLOCK = 1 << 17
+#: Coefficients per block when `charge_nufft` weights the half spectrum, the
+#: blocks shared among the cores: at 4096^2, rotated array, 2 cores, the
+#: weighting took 0.060-0.065 s in blocks of 2^18 (0.070-0.081 s in blocks of
+#: 2^17, 0.10 s of 2^16; 0.093-0.10 s on one core).
+_WEIGHT_BLOCK = 1 << 18
 
 
 #: Column blocks of `charge_nufft`'s box, one NUFFT each (each interpolates
@@ -381,12 +383,13 @@ def charge_nufft(image, sensor: Sensor, *, boundary: str, pixel_size: float, ori
         c1 = min(fb.nx, c0 + cols)
         box = np.zeros((fb.ny, cols), cdt) if c1 - c0 < cols else np.empty((fb.ny, cols), cdt)
         step = max(1, _WEIGHT_BLOCK // cols)
-        for a0 in range(0, fb.ny, step):
+
+        def weigh(a0, c0=c0, c1=c1, box=box, step=step):
             a1 = min(fb.ny, a0 + step)
-            out = box[a0:a1, : c1 - c0]
-            raw = src[rows[a0:a1], c0:c1]
-            weighted_block(raw, False, ky[a0:a1], kx[c0:c1], shape=(H, W), periodic=periodic, sensor=sensor,
-                           period=period, pixel_size=p, dtype=cdt, out=out)
+            weighted_block(src[rows[a0:a1], c0:c1], False, ky[a0:a1], kx[c0:c1], shape=(H, W), periodic=periodic,
+                           sensor=sensor, period=period, pixel_size=p, dtype=cdt, out=box[a0:a1, : c1 - c0])
+
+        parallel_blocks(weigh, range(0, fb.ny, step))     # disjoint rows of the box, on every core
         if c1 == fb.nx:
             del src
         c = plan.execute(box)
