@@ -201,18 +201,34 @@ class _Coefficients:
         return self.box.nx if self.A == 0 else self.box.ny
 
     def lines(self, a0: int, a1: int) -> np.ndarray:
-        """Lines ``a0 .. a1-1`` along A: ``(a1 - a0, n_B)``, contiguous (``(kx, ky)`` for A = 0)."""
-        sl = slice(a0, a1)
-        if self.A == 0:
-            src = self.src[sl]
-            blk = np.concatenate([src[:, a:b:s] for a, b, s in self.row_runs], axis=1)
-            rsel, csel = slice(None), sl
-        else:
-            blk = self.src[self.rows[sl]]
-            rsel, csel = sl, slice(None)
-        return weighted_block(blk, self.A == 0, self.ky[rsel], self.kx[csel], shape=self.shape,
-                              periodic=self.periodic, sensor=self.sensor, period=self.period,
-                              pixel_size=self.p, dtype=self.cdt)
+        """Lines ``a0 .. a1-1`` along A: ``(a1 - a0, n_B)``, contiguous (``(kx, ky)`` for A = 0).
+
+        The lines are gathered and weighted in sub-blocks shared among the
+        cores (`parallel_blocks`).
+        """
+        nB = self.box.ny if self.A == 0 else self.box.nx
+        out = np.empty((a1 - a0, nB), self.cdt)
+        step = max(1, _WEIGHT_BLOCK // max(1, nB))
+
+        def weigh(b0):
+            b1 = min(a1, b0 + step)
+            sl = slice(b0, b1)
+            dst = out[b0 - a0 : b1 - a0]
+            # periodic: gathered straight into the output and weighted there; reflect: real DCT rows
+            into = dst if self.periodic else None
+            if self.A == 0:
+                src = self.src[sl]
+                blk = np.concatenate([src[:, a:b:s] for a, b, s in self.row_runs], axis=1, out=into)
+                rsel, csel = slice(None), sl
+            else:
+                blk = np.take(self.src, self.rows[sl], axis=0, out=into)
+                rsel, csel = sl, slice(None)
+            weighted_block(blk, self.A == 0, self.ky[rsel], self.kx[csel], shape=self.shape,
+                           periodic=self.periodic, sensor=self.sensor, period=self.period,
+                           pixel_size=self.p, dtype=self.cdt, out=dst)
+
+        parallel_blocks(weigh, range(a0, a1, step))
+        return out
 
     def release(self):
         self.src = None
