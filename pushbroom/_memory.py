@@ -41,14 +41,16 @@ _NO_LIMIT = 1 << 60
 #: benchmarks/bench_simulate.py at 4096^2 and 8192^2 (docs/simulator.md,
 #: "Speed and memory") and the peak of numpy's allocations (tracemalloc) at
 #: 2048^2 (1024^2 rotated), plus about 10 %. Guard on, the guard box is small
-#: whatever the lattice.
+#: whatever the lattice. A rotated array's float64 guard-off run (the type-1
+#: NUFFT over every coefficient, double precision): the peak resident memory
+#: at 2048^2, 14.1x, 33.1x, 4.4x and 6.9x, plus about 10 %.
 _SIMULATE_PEAK = {
     (True, False, "periodic", True): 3.9, (True, False, "reflect", True): 5.5,
     (True, False, "periodic", False): 2.5, (True, False, "reflect", False): 4.5,
     (False, False, "periodic", True): 8.5, (False, False, "reflect", True): 8.5,
     (False, False, "periodic", False): 4.0, (False, False, "reflect", False): 4.2,
-    (False, True, "periodic", True): 20.0, (False, True, "reflect", True): 55.0,
-    (False, True, "periodic", False): 10.0, (False, True, "reflect", False): 21.0,
+    (False, True, "periodic", True): 16.0, (False, True, "reflect", True): 37.0,
+    (False, True, "periodic", False): 5.0, (False, True, "reflect", False): 7.6,
 }
 for _b in ("periodic", "reflect"):
     for _r in (True, False):
