@@ -177,7 +177,7 @@ def peak_multiple(dtype, *, guard: bool, boundary: str, restored: bool, rotated:
     >>> peak_multiple(np.float32, guard=False, boundary="reflect", restored=True, rotated=True)
     7.3
     >>> peak_multiple(np.float64, guard=False, boundary="reflect", restored=True, rotated=True)
-    55.0
+    37.0
     """
     if rotated and not guard and np.dtype(dtype) == np.float32:
         return _SIMULATE_PEAK_ROTATED_FLOAT32[(boundary, bool(restored))]
