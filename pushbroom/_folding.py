@@ -242,6 +242,18 @@ class AliasFold:
             return np.zeros((self.basis.shape[0],) + shape, self.cdt)
         return {k: np.zeros(shape, self.cdt) for k in self.keys}
 
+    @property
+    def transforms_per_line(self) -> float:
+        """About how many inverse FFTs pass 1 makes per line: one per alias zone of the line
+        (``1 + (|r1_B| + |r2_B|) / p``, the fold orders a line crosses over the band), or one when
+        every zone has the same sub-bin shift along B (a lattice commensurate with the period along B).
+        """
+        B, PB, p = self.B, self.PB, self.p
+        shifts = (self.w1[B] * PB * p, self.w2[B] * PB * p)
+        if all(abs(s - round(s)) <= 1e-9 * max(1.0, abs(s)) for s in shifts):
+            return 1.0
+        return 1.0 + (abs(self.r1[B]) + abs(self.r2[B])) / p
+
     # ---------------------------------------------------------------- zones
     def _u(self, r, i, j):
         """w.r with theory.fold's arithmetic (``wx r[0] + wy r[1]``) at lines i, entries j."""

@@ -80,6 +80,18 @@ _NUFFT_MAX_BLOCKS = 3
 _WEIGHT_BLOCK = 1 << 18
 
 
+#: float32 restored images of an array along an axis go through the spread
+#: fold (`SpreadFold`) rather than the zone fold (`AliasFold`) when the zone
+#: fold would make more than this many inverse FFTs per line
+#: (`AliasFold.transforms_per_line`). Measured at 4096^2, scan 60 deg, pitch
+#: 4 and 16 px (4.5 and 15 transforms per line): reflect 2.51 -> 1.76 s and
+#: 5.33 -> 2.62 s, periodic 0.81 -> 0.82 s and 1.53 -> 0.91 s (pitch 8, 7.9
+#: transforms: 1.10 s either way); commensurate
+#: (one transform per line) the zone fold stays faster (1.1 s against 2.2 s
+#: periodic, 1.9 against 2.1 s reflect).
+_SPREAD_ABOVE_TRANSFORMS = {"periodic": 8.0, "reflect": 1.5}
+
+
 #: Column blocks of `charge_nufft`'s box, one NUFFT each (each interpolates
 #: every lattice point again): the periodic box is the input's size in
 #: float32, two blocks keep the NUFFT's grid (3.5x a block) at 1.75x the
@@ -300,12 +312,14 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
     if voronoi:                     # a hexagonal cell: a type-1 NUFFT with its own fold
         whole = np.empty((coef.box.ny, coef.box.nx), cdt)
         fold = None
+    elif fold is not None and cdt == np.complex64 and (
+            fold.lowrank or fold.transforms_per_line > _SPREAD_ABOVE_TRANSFORMS[boundary]):
+        # float32: zone-wise spreading (docs/simulator.md)
+        fold = SpreadFold(layout, sensor, origin=r0, out_shape=(H, W), dtype=cdt, axis=A)
     elif fold is not None and fold.lowrank:
-        if cdt == np.complex64:     # float32: zone-wise spreading (docs/simulator.md)
-            fold = SpreadFold(layout, sensor, origin=r0, out_shape=(H, W), dtype=cdt, axis=A)
-        else:                       # float64: a type-1 NUFFT from the whole spectrum at 1e-12
-            whole = np.empty((coef.box.ny, coef.box.nx), cdt)
-            fold = None
+        # float64, rotated: a type-1 NUFFT from the whole spectrum at 1e-12
+        whole = np.empty((coef.box.ny, coef.box.nx), cdt)
+        fold = None
     if aligned is not None:
         vec_a, vec_b, a_is_r1 = aligned
         na_pts, nb_pts = (detectors, lines) if a_is_r1 else (lines, detectors)

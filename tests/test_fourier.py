@@ -289,8 +289,12 @@ def _spread(spec, s, dtype, **kw):
 @pytest.mark.parametrize("shape,alpha,theta,pitch,spacing", [_FOLD_LATTICES[8], _FOLD_LATTICES[9],
                                                              ((24, 36), 20, 60, 2.7, 3.3),
                                                              ((27, 33), 200, 110, 3.1, 2.3),
-                                                             ((96, 110), 20, 75, 2.7, 3.3)])
-def test_spread_fold_of_a_rotated_array_is_the_zone_fold(boundary, shape, alpha, theta, pitch, spacing, monkeypatch):
+                                                             ((96, 110), 20, 75, 2.7, 3.3),
+                                                             # arrays along an axis (float32 reflect
+                                                             # and long pitches take the spread fold)
+                                                             _FOLD_LATTICES[5], _FOLD_LATTICES[6],
+                                                             _FOLD_LATTICES[4], _FOLD_LATTICES[10]])
+def test_spread_fold_is_the_zone_fold(boundary, shape, alpha, theta, pitch, spacing, monkeypatch):
     """`SpreadFold` against `AliasFold` (exact): complex128 at a tight kernel, complex64 at its own."""
     s = _fold_sensor(alpha, theta, pitch, spacing)
     img = np.random.default_rng(16).normal(size=shape)
@@ -301,6 +305,22 @@ def test_spread_fold_of_a_rotated_array_is_the_zone_fold(boundary, shape, alpha,
     spec32 = F.apply_transfer(F.half_spectrum(img.astype(np.float32), boundary=boundary), s, guard=False)
     got = _spread(spec32, s, np.complex64, **kw)
     assert got.dtype == np.float32 and _rel_rms(got, exact) < TOL32_VS_64
+
+
+@pytest.mark.parametrize(
+    "alpha,theta,pitch,spacing,expected",
+    [(0, 60, 4.0, 4.0 * np.sin(np.radians(60)), 1 + 4.0 * np.sin(np.radians(60)) / 1.0),
+     (0, 60, 2.7, 3.3, 1 + 3.3),            # lines of constant kx: r1 has no y part, r2's is the spacing
+     (0, 90, 4.0, 4.0, 1.0)],               # commensurate with the 24-row period: one transform per line
+)
+def test_zone_fold_transforms_per_line(alpha, theta, pitch, spacing, expected):
+    """The count that picks the spread fold for an array along an axis: 1 + (|r1_B| + |r2_B|) / p."""
+    from pushbroom._folding import AliasFold, _Layout
+
+    s = _fold_sensor(alpha, theta, pitch, spacing)
+    layout = _Layout(-12, 25, 0, 13, (24, 24), 1.0)
+    fold = AliasFold(layout, s, origin=(0.0, 0.0), out_shape=(24, 24), dtype=np.complex64, axis=0)
+    assert fold.transforms_per_line == pytest.approx(expected, rel=1e-12)
 
 
 @pytest.mark.parametrize("period", [24, 25, 27, 36])
