@@ -299,13 +299,8 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
     nB = coef.box.ny if A == 0 else coef.box.nx
     layout = _Layout(coef.box.ky0, coef.box.ny, coef.box.kx0, coef.box.nx, coef.period, coef.p)
     voronoi = restored and guard_cell == "voronoi"
-    # reflect, rotated array, float32, one array: the charge is read from the
-    # restored image's cell grid (a quarter of the period-2H x 2W modes), so
-    # the cell grid is made even for the charge alone
-    from_cell = (aligned is None and not voronoi and cdt == np.complex64 and boundary == "reflect"
-                 and len(getattr(sensor, "arrays", ((0, 0),))) == 1)
     fold = AliasFold(layout, sensor, origin=r0, out_shape=(H, W), dtype=cdt, axis=A) \
-        if (restored or from_cell) and not voronoi else None
+        if restored and not voronoi else None
     # a rotated array: the zones' modulations along A are many; the spread fold
     # (float32) or a type-1 NUFFT from the whole spectrum (float64) instead
     whole = None
@@ -320,6 +315,16 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
         # float64, rotated: a type-1 NUFFT from the whole spectrum at 1e-12
         whole = np.empty((coef.box.ny, coef.box.nx), cdt)
         fold = None
+    # reflect, spread fold, one array, every point in the frame: the charge is
+    # read from the restored image's cell grid (a NUFFT on a quarter of the
+    # period-2H x 2W modes), cheaper than chirp-z or a NUFFT over the whole
+    # (2H - 1) x W box.  The grid's deconvolution holds over the frame only
+    # (simulate's reflect blocks always fit in it).
+    from_cell = (isinstance(fold, SpreadFold) and boundary == "reflect" and not fold.wraps
+                 and len(getattr(sensor, "arrays", ((0, 0),))) == 1
+                 and _block_in_frame(r0, r1, r2, lines, detectors, (H * p, W * p)))
+    if from_cell:
+        aligned = None
     if aligned is not None:
         vec_a, vec_b, a_is_r1 = aligned
         na_pts, nb_pts = (detectors, lines) if a_is_r1 else (lines, detectors)
@@ -429,6 +434,16 @@ def charge_nufft(image, sensor: Sensor, *, boundary: str, pixel_size: float, ori
         q += c.real
         del c
     return np.ascontiguousarray(q.reshape(lines, detectors), dtype=_real_dtype(cdt))
+
+
+def _block_in_frame(r0, r1, r2, lines: int, detectors: int, frame) -> bool:
+    """Whether every point ``r0 + m r1 + n r2`` lies in ``[0, frame_x] x [0, frame_y]`` (frame = (Ly, Lx))."""
+    Ly, Lx = frame
+    corners = np.array([r0 + m * np.asarray(r1) + n * np.asarray(r2)
+                        for m in (0, max(0, detectors - 1)) for n in (0, max(0, lines - 1))])
+    slack = 1e-9 * max(Lx, Ly)
+    return bool(np.all(corners >= -slack) and np.all(corners[:, 0] <= Lx + slack)
+                and np.all(corners[:, 1] <= Ly + slack))
 
 
 def charge_rows(G1, *, aligned, A: int, k0: int, origin, periods, n_out: int, rdtype, n0: int = 0):

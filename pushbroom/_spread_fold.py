@@ -258,6 +258,11 @@ class SpreadFold(AliasFold):
                      fa.sigma * (self.kA0 + ilo - tA), _BLOCK_A)
 
     # ---------------------------------------------------------------- samples
+    @property
+    def wraps(self) -> bool:
+        """Whether the cell's fine grid wraps around its period (small frames): then `sample` does not apply."""
+        return not (2 * self.fa.h < self.fa.M and 2 * self.fb.h < self.fb.M)
+
     def sample(self, *, r1, r2, lines: int, detectors: int):
         """The series at the lattice points ``origin + m r1 + n r2`` (the charge), from the cell grid.
 

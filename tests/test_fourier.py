@@ -462,3 +462,22 @@ def test_chirp_z_lengths_are_short_products_of_2_3_5_7(n):
     assert L >= n and m in _sampling._ODD_PARTS
     # no admissible length lies between n and L
     assert not any(n <= odd * 2**e < L for odd in _sampling._ODD_PARTS for e in range(40))
+
+
+@pytest.mark.parametrize("alpha,theta,pitch,spacing", [(180, 120, 4.0, 2.0), (160, 60, 2.7, 3.3),
+                                                        (200, 110, 3.1, 2.3), (0, 60, 2.7, 3.3)])
+def test_reflect_charge_read_from_the_cell_grid_is_the_direct_sum(alpha, theta, pitch, spacing):
+    """float32, reflect, restored: the charge read from the spread fold's grid, for blocks inside the frame
+    (every lattice vector's sign; the origin is put where the block fits, as `simulate` does)."""
+    s = _fold_sensor(alpha, theta, pitch, spacing)
+    shape = (48, 56)
+    img = np.random.default_rng(19).normal(size=shape)
+    r1, r2 = s.lattice_vectors
+    lines, detectors = 4, 5
+    e = np.array([(detectors - 1) * np.asarray(r1), (lines - 1) * np.asarray(r2)])
+    lo = np.minimum(e, 0).sum(0)
+    origin = np.array([shape[1], shape[0]]) / 2.0 - (lo + np.maximum(e, 0).sum(0)) / 2.0   # centred block
+    kw = dict(origin=origin, lines=lines, detectors=detectors)
+    q32, rest = F.guard_off_run(img.astype(np.float32), s, boundary="reflect", pixel_size=1.0, **kw)
+    spec = F.apply_transfer(F.half_spectrum(img, boundary="reflect"), s, guard=False)
+    assert rest is not None and _rel_rms(q32, F.sample_series(spec, r1=r1, r2=r2, **kw)) < TOL32_VS_64
