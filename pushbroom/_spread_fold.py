@@ -166,6 +166,11 @@ def _spread_rows(dst, row0: int, src, fine: _FineAxis, u0: float, b: int):
         view[:, :pw] += part
 
 
+
+#: Blocks of the cell grid's rows in `SpreadFold.sample`, one NUFFT each
+#: (the NUFFT's own grid is about 3.5x its block).
+_SAMPLE_BLOCKS = 2
+
 class SpreadFold(AliasFold):
     """`AliasFold`'s zones, spread onto an oversampled cell grid (complex64; see the module docstring).
 
@@ -269,13 +274,12 @@ class SpreadFold(AliasFold):
         Read at a lattice point the restored image is the charge (every alias
         moves by a reciprocal-lattice vector, whose phase there is that of
         ``r0``).  The cell grid holds its spectrum convolved with the kernel:
-        a type-2 NUFFT on the grid (`StreamedSampler`, centred fine indices
-        ``-h .. h``) at the points' centred positions, divided by the
-        kernel's transform there.  Call after the last `add` and before
+        a type-2 NUFFT on the grid (in `_SAMPLE_BLOCKS` contiguous blocks of
+        its rows) at the points' centred positions, divided by the kernel's
+        transform there.  Call after the last `add` and before
         `result`.
         """
-        from ._guard_off import _nufft_block_cols
-        from ._sampling import StreamedSampler
+        from . import _nufft
 
         fa, fb, p = self.fa, self.fb, self.p
         if self.next_line != self.nA:
@@ -283,26 +287,24 @@ class SpreadFold(AliasFold):
         F = self.F if self.F is not None else np.zeros((fa.n, fb.n), self.cdt)
         # outputs along A are at t' = t - shift (t in pixels): the origin moves by the shifts
         sx, sy = (fa.shift, fb.shift) if self.A == 0 else (fb.shift, fa.shift)
-        (My, ny, ly), (Mx, nx, lx) = ((fb.M, fb.n, fb.lo), (fa.M, fa.n, fa.lo)) if self.A == 0 else \
-            ((fa.M, fa.n, fa.lo), (fb.M, fb.n, fb.lo))
-        r0 = self.r0 - p * np.array([sx, sy], dtype=float)
-        smp = StreamedSampler(ky0=ly, ny=ny, kx0=lx, period_shape=(My, Mx), pixel_size=p, origin=r0, r1=r1,
-                              r2=r2, lines=lines, detectors=detectors,
-                              block_cols=_nufft_block_cols(ny, nx), dtype=self.cdt)
-        step = max(1, (1 << 20) // max(1, ny))
-        if self.A == 0:       # F is (fine x, fine y): its rows are the sampler's columns
-            for a0 in range(0, nx, step):
-                smp.add(F[a0 : min(nx, a0 + step), :ny].T)
-        else:
-            for a0 in range(0, nx, step):
-                smp.add(F[:ny, a0 : min(nx, a0 + step)])
-        q = smp.result().astype(np.float64)
         m = np.arange(detectors)
         n = np.arange(lines)[:, None]
-        tx = (self.r0[0] + m * r1[0] + n * r2[0]) / p - sx      # centred positions, pixels
-        ty = (self.r0[1] + m * r1[1] + n * r2[1]) / p - sy
-        ax, ay = (fa, fb) if self.A == 0 else (fb, fa)
-        q /= ax.transform_at(tx / ax.M) * ay.transform_at(ty / ay.M)
+        tx = ((self.r0[0] + m * r1[0] + n * r2[0]) / p - sx).ravel()     # centred positions, pixels
+        ty = ((self.r0[1] + m * r1[1] + n * r2[1]) / p - sy).ravel()
+        tA, tB = (tx, ty) if self.A == 0 else (ty, tx)
+        cA, cB = tA / fa.M, tB / fb.M                                    # cycles of the fine periods
+        # F's rows (fine bins along A) in a few contiguous blocks, one NUFFT each: the
+        # grid of a block is a few times its size (the cell grid is about the input's)
+        nrows, ncols = F.shape
+        rows = -(-nrows // _SAMPLE_BLOCKS)
+        q = np.zeros(tx.size, np.float64)
+        for i0 in range(0, nrows, rows):
+            blk = F[i0 : i0 + rows]
+            c = _nufft.type2(blk, cA, cB)
+            c *= _cis((fa.lo + i0 + blk.shape[0] // 2) * cA + (fb.lo + ncols // 2) * cB, c.dtype)
+            q += c.real
+        q /= fa.transform_at(cA) * fb.transform_at(cB)
+        q = q.reshape(lines, detectors)
         return q.astype(self.rdt)
 
     # ---------------------------------------------------------------- transforms
