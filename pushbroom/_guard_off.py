@@ -86,9 +86,9 @@ _WEIGHT_BLOCK = 1 << 18
 #: (`AliasFold.transforms_per_line`). Measured at 4096^2, scan 60 deg, pitch
 #: 4 and 16 px (4.5 and 15 transforms per line): reflect 2.51 -> 1.76 s and
 #: 5.33 -> 2.62 s, periodic 0.81 -> 0.82 s and 1.53 -> 0.91 s (pitch 8, 7.9
-#: transforms: 1.10 s either way); commensurate
-#: (one transform per line) the zone fold stays faster (1.1 s against 2.2 s
-#: periodic, 1.9 against 2.1 s reflect).
+#: transforms: 1.10 s either way). On a commensurate lattice (one transform
+#: per line) the zone fold stays faster: 1.1 s against 2.2 s periodic, 1.9 s
+#: against 2.1 s reflect.
 _SPREAD_ABOVE_TRANSFORMS = {"periodic": 8.0, "reflect": 1.5}
 
 
@@ -108,9 +108,10 @@ def weighted_block(raw, transposed: bool, ky, kx, *, shape, periodic: bool, sens
     for reflect, already gathered at ``ky mod H`` or ``|ky|``), as
     ``(ky, kx)`` or, with `transposed`, ``(kx, ky)``; the result has the same
     layout (the periodic block is weighted in place); with `out` (the
-    block's shape and layout, complex) the result is written there.  The half-plane
-    weights and the separable factors of H (phases, sincs along an axis, the
-    reflect phases) are applied as one vector per axis, only the rest in 2-D.
+    block's shape and layout, complex) the result is written there.  The
+    half-plane weights and the separable factors of H (phases, sincs along
+    an axis, the reflect phases) are applied as one vector per axis, only the
+    rest in 2-D.
     """
     H, W = shape
     Py, Px = period

@@ -56,6 +56,10 @@ def cores() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+#: Whether `parallel_blocks` uses a thread per core (False: one thread).
+PARALLEL_BLOCKS = True
+
+
 def parallel_blocks(fn, starts) -> None:
     """``fn(s)`` for every ``s`` of `starts`, on a thread per core.
 
@@ -63,7 +67,7 @@ def parallel_blocks(fn, starts) -> None:
     releases the GIL inside its loops, so the blocks run side by side.
     """
     starts = list(starts)
-    n = min(cores(), len(starts))
+    n = min(cores(), len(starts)) if PARALLEL_BLOCKS else 1
     if n <= 1:
         for s in starts:
             fn(s)
