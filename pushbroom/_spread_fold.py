@@ -166,10 +166,10 @@ def _spread_rows(dst, row0: int, src, fine: _FineAxis, u0: float, b: int):
         view[:, :pw] += part
 
 
-
 #: Blocks of the cell grid's rows in `SpreadFold.sample`, one NUFFT each
 #: (the NUFFT's own grid is about 3.5x its block).
 _SAMPLE_BLOCKS = 2
+
 
 class SpreadFold(AliasFold):
     """`AliasFold`'s zones, spread onto an oversampled cell grid (complex64; see the module docstring).
