@@ -134,6 +134,11 @@ _NYQ_INSIDE = (0.8, 0.98)
 #: Frequencies in the default output grid.
 _N_FREQ = 129
 
+#: Relative convergence tolerance of the erf fit's second pass, and of its
+#: first (which only places the second's band of samples and starts it).
+_ERF_TOL = 1e-12
+_ERF_TOL_FIRST = 1e-8
+
 _SQRT_HALF = math.sqrt(0.5)
 _INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
 
@@ -356,44 +361,40 @@ def _banded_ldl(band):
     n = band.shape[1]
     m0, m1, m2, m3 = (band[3 - k].tolist() for k in range(4))
     l1, l2, l3, dd = [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n
+    # rows before the first are unit rows (d = 1, L = 0): no cases at the start
+    d1 = d2 = d3 = 1.0          # dd[j-1], dd[j-2], dd[j-3]
+    p1 = p2 = q1 = 0.0          # l1[j-1], l2[j-1], l1[j-2]
     for j in range(n):
         # L[j, j-3], L[j, j-2], L[j, j-1] from M[j-k, j] and the earlier rows
-        a3 = a2 = a1 = 0.0
-        if j >= 3:
-            a3 = m3[j] / dd[j - 3]
-        if j >= 2:
-            a2 = (m2[j] - a3 * dd[j - 3] * l1[j - 2]) / dd[j - 2] if j >= 3 else m2[j] / dd[j - 2]
-        if j >= 1:
-            s = m1[j]
-            if j >= 2:
-                s -= a2 * dd[j - 2] * l1[j - 1]
-            if j >= 3:
-                s -= a3 * dd[j - 3] * l2[j - 1]
-            a1 = s / dd[j - 1]
-        dj = m0[j]
-        if j >= 1:
-            dj -= a1 * a1 * dd[j - 1]
-        if j >= 2:
-            dj -= a2 * a2 * dd[j - 2]
-        if j >= 3:
-            dj -= a3 * a3 * dd[j - 3]
+        a3 = m3[j] / d3 if j >= 3 else 0.0
+        a2 = ((m2[j] - a3 * d3 * q1) / d2) if j >= 2 else 0.0
+        a1 = ((m1[j] - a2 * d2 * p1 - a3 * d3 * p2) / d1) if j >= 1 else 0.0
+        dj = m0[j] - a1 * a1 * d1 - a2 * a2 * d2 - a3 * a3 * d3
         l1[j], l2[j], l3[j], dd[j] = a1, a2, a3, dj
+        d3, d2, d1 = d2, d1, dj
+        q1, p1, p2 = p1, a1, a2
     return (l1, l2, l3), dd
 
 
-def _ldl_forward(factor, rhs):
-    """``y = L^-1 rhs`` for an `_banded_ldl` factor; `rhs` is (n,) or (n, K)."""
+def _ldl_forward(factor, rhs, *, overwrite=False):
+    """``y = L^-1 rhs`` for an `_banded_ldl` factor; `rhs` is (n,) or (n, K).
+
+    With `overwrite`, a float (n, K) `rhs` is solved in place (one pass over
+    it: the rows are read and written once, which is what costs at
+    K ~ 260 columns).
+    """
     (l1, l2, l3), _ = factor
-    y = np.array(rhs, dtype=np.result_type(rhs, float), copy=True)
+    if overwrite and isinstance(rhs, np.ndarray) and rhs.dtype == float and rhs.ndim == 2:
+        y = rhs
+    else:
+        y = np.array(rhs, dtype=np.result_type(rhs, float), copy=True)
     if y.ndim == 1:
         yl = y.tolist()
-        for j in range(1, len(yl)):
-            s = yl[j] - l1[j] * yl[j - 1]
-            if j >= 2:
-                s -= l2[j] * yl[j - 2]
-            if j >= 3:
-                s -= l3[j] * yl[j - 3]
-            yl[j] = s
+        y1 = y2 = y3 = 0.0   # y[j-1], y[j-2], y[j-3] (zero before the first row)
+        for j in range(len(yl)):
+            yj = yl[j] - l1[j] * y1 - l2[j] * y2 - l3[j] * y3
+            yl[j] = yj
+            y3, y2, y1 = y2, y1, yj
         return np.array(yl)
     n = y.shape[0]
     if n > 1:
@@ -413,24 +414,30 @@ def _ldl_solve(factor, rhs):
     (l1, l2, l3), dd = factor
     y = _ldl_forward(factor, rhs).tolist()
     n = len(y)
-    x = [yi / di for yi, di in zip(y, dd)]
-    for j in range(n - 2, -1, -1):
-        s = x[j] - l1[j + 1] * x[j + 1]
-        if j + 2 < n:
-            s -= l2[j + 2] * x[j + 2]
-        if j + 3 < n:
-            s -= l3[j + 3] * x[j + 3]
-        x[j] = s
+    x = [0.0] * n
+    x1 = x2 = x3 = 0.0   # x[j+1], x[j+2], x[j+3] (zero past the last row)
+    r1 = r2 = r3 = 0.0   # l1[j+1], l2[j+2], l3[j+3]
+    for j in range(n - 1, -1, -1):
+        xj = y[j] / dd[j] - r1 * x1 - r2 * x2 - r3 * x3
+        x[j] = xj
+        x3, x2, x1 = x2, x1, xj
+        r1 = l1[j]
+        r2 = l2[j + 1] if j + 1 < n else 0.0
+        r3 = l3[j + 2] if j + 2 < n else 0.0
     return np.array(x)
 
 
-def _ldl_quadratic(factor, g):
-    """``g^H M^-1 g`` for every column of `g` (n, K), real or complex."""
+def _ldl_quadratic(factor, g, *, overwrite=False):
+    """``g^H M^-1 g`` for every column of `g` (n, K), real or complex.
+
+    With `overwrite` a C-contiguous float or complex `g` is used as the
+    solve's work space (its values are lost).
+    """
     g = np.asarray(g)
     cplx = np.iscomplexobj(g)
     if cplx:  # real and imaginary parts as interleaved real columns (n, 2K)
         g = np.ascontiguousarray(g, dtype=complex).view(float)
-    y = _ldl_forward(factor, g)
+    y = _ldl_forward(factor, g, overwrite=overwrite and g.flags.c_contiguous)
     q = (1.0 / np.asarray(factor[1])) @ (y * y)
     return q[0::2] + q[1::2] if cplx else q
 
@@ -463,59 +470,77 @@ _PHI_TABLE = []
 
 
 def _phi_table():
+    """Values and slopes (per node step) of the standard normal CDF at the nodes."""
     if not _PHI_TABLE:
         z = np.arange(-_PHI_RANGE, _PHI_RANGE + 0.5 * _PHI_STEP, _PHI_STEP)
         val = np.array([0.5 * math.erfc(-zi * _SQRT_HALF) for zi in z.tolist()])
-        _PHI_TABLE.append((val, _PHI_STEP * _INV_SQRT_2PI * np.exp(-0.5 * z * z)))
+        slope = _PHI_STEP * _INV_SQRT_2PI * np.exp(-0.5 * z * z)
+        # the cubic Hermite interpolant on each interval as a polynomial in t (Horner form)
+        dv = val[1:] - val[:-1]
+        poly = (val[:-1], slope[:-1], 3.0 * dv - 2.0 * slope[:-1] - slope[1:], slope[:-1] + slope[1:] - 2.0 * dv)
+        _PHI_TABLE.append((val, slope, poly))
     return _PHI_TABLE[0]
 
 
 def _norm_cdf(z):
     """Standard normal CDF (absolute error below 2e-11; see `_PHI_STEP`)."""
-    val, slope = _phi_table()
-    u = (np.clip(np.asarray(z, dtype=float), -_PHI_RANGE, _PHI_RANGE) + _PHI_RANGE) / _PHI_STEP
-    k = np.minimum(u.astype(np.intp), val.size - 2)
-    t = u - k
-    t2 = t * t
-    t3 = t2 * t
-    h01 = 3.0 * t2 - 2.0 * t3
-    return ((1.0 - h01) * val[k] + h01 * val[k + 1] + (t3 - 2.0 * t2 + t) * slope[k]
-            + (t3 - t2) * slope[k + 1])
+    val, _, (c0, c1, c2, c3) = _phi_table()
+    u = np.asarray(z, dtype=float) * (1.0 / _PHI_STEP) + _PHI_RANGE / _PHI_STEP
+    np.clip(u, 0.0, val.size - 1.0, out=u)
+    k = u.astype(np.intp)
+    np.minimum(k, val.size - 2, out=k)
+    u -= k
+    out = c3.take(k)
+    out *= u
+    out += c2.take(k)
+    out *= u
+    out += c1.take(k)
+    out *= u
+    out += c0.take(k)
+    return out
 
 
-def _erf_fit(xy, v, phi, rho, lo, hi, s):
+def _erf_fit(xy, v, phi, rho, lo, hi, s, *, tol=1e-12):
     """Least-squares fit of lo + (hi - lo) Phi(d / s), d = n(phi).xy - rho.
 
     Levenberg-Marquardt on the five parameters with the analytic Jacobian
     (Marquardt's diagonal scaling), stopped when a step changes the
-    parameters or the cost by less than 1e-12 relative.
+    parameters or the cost by less than `tol` relative.
     """
     x, y = xy
+    J = np.empty((5, v.size))
 
     def evaluate(p):
         ph, rh, l, h, ss = p
         sa = abs(ss) + 1e-12
         c, sn = math.cos(ph), math.sin(ph)
-        d = c * x + sn * y - rh
-        z = d / sa
+        z = x * (c / sa)
+        z += y * (sn / sa)
+        z -= rh / sa
         cdf = _norm_cdf(z)
-        r = l + (h - l) * cdf - v
-        dm = (h - l) * np.exp(-0.5 * z * z) * (_INV_SQRT_2PI / sa)
-        J = np.empty((5, v.size))
-        J[0] = dm * (-sn * x + c * y)
-        J[1] = -dm
-        J[2] = 1.0 - cdf
+        r = cdf * (h - l)
+        r += l
+        r -= v
+        dm = z * z
+        dm *= -0.5
+        np.exp(dm, out=dm)
+        dm *= (h - l) * (_INV_SQRT_2PI / sa)
+        tt = y * c
+        tt -= x * sn
+        np.multiply(dm, tt, out=J[0])
+        np.negative(dm, out=J[1])
+        np.subtract(1.0, cdf, out=J[2])
         J[3] = cdf
-        J[4] = -dm * z * (1.0 if ss >= 0 else -1.0)
-        return r, J
+        np.multiply(dm, z, out=J[4])
+        if ss >= 0:
+            J[4] *= -1.0
+        return r, J @ J.T, J @ r
 
     p = np.array([phi, rho, lo, hi, s], dtype=float)
-    r, J = evaluate(p)
+    r, A, g = evaluate(p)
     cost = float(r @ r)
     lam = 1e-3
     for _ in range(200):
-        A = J @ J.T
-        g = J @ r
         dA = np.diag(A).copy()
         dA[dA <= 0] = 1.0
         try:
@@ -523,19 +548,25 @@ def _erf_fit(xy, v, phi, rho, lo, hi, s):
         except np.linalg.LinAlgError:
             lam *= 10.0
             continue
+        # the fall of the cost the linear model predicts for this step: when it
+        # is negligible with little damping, the fit has converged (no evaluation needed)
+        predicted = float(-(step @ g)) - 0.5 * float(step @ (A @ step))
+        if lam <= 1e-3 and predicted <= tol * cost:
+            break
         p_new = p + step
-        r_new, J_new = evaluate(p_new)
+        r_new, A_new, g_new = evaluate(p_new)
         cost_new = float(r_new @ r_new)
         if cost_new <= cost:
             # converged: the step is negligible, or the cost no longer falls and
             # the linear model predicts no further fall (MINPACK's xtol, ftol)
-            predicted = float(-(step @ g)) - 0.5 * float(step @ (A @ step))
-            small = bool(np.all(np.abs(step) <= 1e-12 * (np.abs(p) + 1e-12))) or (
-                cost - cost_new <= 1e-12 * cost and predicted <= 1e-12 * cost)
-            p, r, J, cost = p_new, r_new, J_new, cost_new
+            small = bool(np.all(np.abs(step) <= tol * (np.abs(p) + 1e-12))) or (
+                cost - cost_new <= tol * cost and predicted <= tol * cost)
+            p, r, A, g, cost = p_new, r_new, A_new, g_new, cost_new
             lam = max(lam * 0.1, 1e-15)
             if small:
                 break
+        elif predicted <= tol * cost:
+            break  # at the minimum to rounding: the step's rise is the cost's rounding error
         else:
             lam *= 10.0
             if lam > 1e15:
@@ -737,7 +768,8 @@ def _samples(V, P, *, grid, origin=None, pixel_size=1.0, int_limits=None):
     """Gather the ROI's samples and the lattice they sit on.
 
     `P` holds (h, w, 2) positions; on a pixel grid `origin` and `pixel_size`
-    give the lattice directly, otherwise it is an affine fit to `P`.
+    give the lattice directly (and `P` may be None: the positions are
+    ``origin + (col, row) pixel_size``), otherwise it is an affine fit to `P`.
     """
     h, w = V.shape
     if grid:
@@ -750,8 +782,17 @@ def _samples(V, P, *, grid, origin=None, pixel_size=1.0, int_limits=None):
         raise ValueError("positions must span a 2-D region (they are collinear)")
     spacing = float(pixel_size) if grid else math.sqrt(area)
     lattice = resid <= 1e-6 * spacing * max(1.0, math.sqrt(w * h))
-    cen = P.reshape(-1, 2).mean(axis=0)
-    return _Samples(V=V, X=P[..., 0].ravel() - cen[0], Y=P[..., 1].ravel() - cen[1], v=V.ravel(),
+    if grid and P is None:
+        cen = o + 0.5 * p * np.array([w - 1.0, h - 1.0])
+        X = np.tile(o[0] + p * np.arange(w) - cen[0], h)
+        Y = np.repeat(o[1] + p * np.arange(h) - cen[1], w)
+    else:
+        # the centroid as two dot products (a strided mean over (n, 2) is several times slower)
+        Pf = P.reshape(-1, 2)
+        ones = np.full(Pf.shape[0], 1.0 / Pf.shape[0])
+        cen = np.array([ones @ Pf[:, 0], ones @ Pf[:, 1]])
+        X, Y = Pf[:, 0] - cen[0], Pf[:, 1] - cen[1]
+    return _Samples(V=V, X=X, Y=Y, v=V.ravel(),
                     centroid=cen, origin=o, r1=r1, r2=r2, spacing=spacing, lattice=bool(lattice),
                     grid=bool(grid), int_limits=int_limits)
 
@@ -846,14 +887,16 @@ def _fit_edge(S, loc):
         `_MAX_WIDTH_FRACTION` (a gradient, not an edge).
     """
     spacing = S.spacing
-    phi, rho, s = loc.phi, loc.rho, spacing
+    phi, rho, s, lo, hi = loc.phi, loc.rho, spacing, loc.low, loc.high
     d = _distance(S, phi, rho)
-    for band in (3.0 * s + 4.0 * spacing, None):
+    # the first pass only places the second's band (and starts it): a looser tolerance
+    for band, tol in ((3.0 * s + 4.0 * spacing, _ERF_TOL_FIRST), (None, _ERF_TOL)):
         lim = band if band is not None else 4.0 * s + 2.0 * spacing
         sel = np.abs(d) < lim
-        if sel.sum() < 20:
-            raise ValueError(f"edge too short: only {int(sel.sum())} samples lie near it")
-        phi, rho, lo, hi, s = _erf_fit((S.X[sel], S.Y[sel]), S.v[sel], phi, rho, loc.low, loc.high, s)
+        n_sel = int(np.count_nonzero(sel))
+        if n_sel < 20:
+            raise ValueError(f"edge too short: only {n_sel} samples lie near it")
+        phi, rho, lo, hi, s = _erf_fit((S.X[sel], S.Y[sel]), S.v[sel], phi, rho, lo, hi, s, tol=tol)
         d = _distance(S, phi, rho)
     if hi < lo:
         phi, rho, lo, hi = phi + math.pi, -rho, hi, lo
@@ -1088,14 +1131,18 @@ class _Transfer:
         if not debias:
             z2 = np.abs(_dtft(diffs, knot, f) * s3) ** 2
         else:
-            # var z = noise^2 g^H M^-1 g, g the map from coefficients to z(f)
-            ph = _phases(mids.size, knot, f)
-            z2 = np.abs((diffs[:, None] * ph).sum(axis=0) * s3) ** 2
-            ph *= self._wmid[:, None] * s3[None, :]
-            g = np.zeros((mids.size + 1, f.size), complex)
-            g[1:] += ph
-            g[:-1] -= ph
-            z2 = np.maximum(z2 - noise ** 2 * _ldl_quadratic(esf.factor, g), 0.0)
+            # var z = noise^2 g^H M^-1 g, g the map from coefficients to z(f):
+            # g = s3 (w ph shifted down one row - w ph), s3 applied to the quadratic
+            z2 = np.abs(_dtft(diffs, knot, f) * s3) ** 2
+            n = mids.size
+            ph = _phases(n, knot, f)
+            ph *= self._wmid[:, None]
+            g = np.empty((n + 1, f.size), complex)
+            np.negative(ph[0], out=g[0])
+            np.subtract(ph[:-1], ph[1:], out=g[1:n])
+            g[n] = ph[n - 1]
+            del ph
+            z2 = np.maximum(z2 - noise ** 2 * (s3 * s3) * _ldl_quadratic(esf.factor, g, overwrite=True), 0.0)
         return np.sqrt(z2) / abs(diffs.sum())
 
 
@@ -1317,17 +1364,15 @@ def measure(image, *, positions=None, pixel_size=1.0, roi=None, window=None, tap
     if np.issubdtype(V_all.dtype, np.integer):
         ii = np.iinfo(V_all.dtype)
         int_limits = (float(ii.min), float(ii.max))
-    V_all = V_all.astype(float)
     x0, y0, w, h = _parse_roi(roi, V_all.shape)
     if w < 8 or h < 8:
         raise ValueError(f"the ROI must hold at least 8 x 8 samples, got {w} x {h}")
-    V = V_all[y0:y0 + h, x0:x0 + w]
+    V = V_all[y0:y0 + h, x0:x0 + w].astype(float)  # the ROI only: no float copy of the whole image
     if not np.all(np.isfinite(V)):
         raise ValueError("image must be finite: the ROI holds NaN or Inf values")
     if positions is None:
         p = positive("pixel_size", pixel_size if np.isscalar(pixel_size) else math.nan)
-        rows, cols = np.mgrid[y0:y0 + h, x0:x0 + w]
-        P = np.stack([cols * p, rows * p], axis=-1).astype(float)
+        P = None  # the pixel grid: `_samples` builds the positions from the origin and the pitch
         grid = True
     else:
         P_all = np.asarray(positions, dtype=float)
