@@ -49,6 +49,10 @@ _ALIGNED_ALIAS = 0.01
 _DEBIAS_BYTES = 64
 #: Bytes per sample of the ROI for the fit's full-size temporaries.
 _SAMPLE_BYTES = 200
+#: Estimates up to this many bytes are not checked against the memory
+#: available (reading it costs more than a small fit): a process that has
+#: imported numpy holds more than this already.
+_CHECK_ABOVE = 32e6
 
 
 def _roi(roi, shape):
@@ -135,11 +139,14 @@ def entry(measure, image, *, positions, pixel_size, roi, window, taper, frequenc
         reach = W + (float(taper) if taper is not None else max(0.25 * W, 0.25 * diag + spacing))
     n_coef = 2.0 * reach / knot_min + 3.0
     n_freq = 129 if freqs is None else freqs.size
-    _memory.check(
-        _DEBIAS_BYTES * n_coef * n_freq + _SAMPLE_BYTES * float(w) * float(h),
-        what=f"the slanted-edge fit of a {w} x {h} ROI with {n_coef:.3g} spline coefficients at {n_freq} frequencies",
-        advice="give a shorter window, fewer or lower frequencies, or a smaller ROI",
-    )
+    need = _DEBIAS_BYTES * n_coef * n_freq + _SAMPLE_BYTES * float(w) * float(h)
+    if need > _CHECK_ABOVE:
+        _memory.check(
+            need,
+            what=f"the slanted-edge fit of a {w} x {h} ROI with {n_coef:.3g} spline coefficients at {n_freq} "
+            "frequencies",
+            advice="give a shorter window, fewer or lower frequencies, or a smaller ROI",
+        )
 
     # ---- an edge exactly along the rows or columns of the samples, not band-limited
     lo, hi = float(V.min()), float(V.max())

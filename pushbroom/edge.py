@@ -575,26 +575,38 @@ def _erf_fit(xy, v, phi, rho, lo, hi, s, *, tol=1e-12):
     return float(ph), float(rh), float(l), float(h), float(abs(ss))
 
 
-def _initial_edge(V):
+def _initial_edge(V, dx=None, abs_dx_sum=None):
     """Per-row gradient centroids and a robust line fit, in index space.
 
+    `dx` may give ``np.diff(V, axis=1)`` and `abs_dx_sum` the sum of its
+    magnitudes (computed otherwise).
     Returns (transposed, a, b, n_rows, i_first, i_last): the edge runs along
     j = a + b i in the (possibly transposed) array, fitted on n_rows rows
     from i_first to i_last.
     """
-    gx = np.abs(np.diff(V, axis=1)).sum() / max(V.shape[1] - 1, 1) / V.shape[0]
-    gy = np.abs(np.diff(V, axis=0)).sum() / max(V.shape[0] - 1, 1) / V.shape[1]
+    dx = np.diff(V, axis=1) if dx is None else dx
+    if abs_dx_sum is None:
+        abs_dx_sum = float(np.abs(dx).sum())
+    dy = np.diff(V, axis=0)
+    gx = abs_dx_sum / max(V.shape[1] - 1, 1) / V.shape[0]
+    gy = float(np.add.reduce(np.abs(dy).ravel())) / max(V.shape[0] - 1, 1) / V.shape[1]
     transposed = bool(gy > gx)
     A = V.T if transposed else V
     R, C = A.shape
     if C < 4 or R < 2:
         raise ValueError(f"the ROI is too small to hold an edge: {V.shape[1]} x {V.shape[0]} samples")
-    D = np.diff(A, axis=1)
-    sign = 1.0 if D.sum() >= 0 else -1.0
-    D = sign * D
+    D = dy.T if transposed else dx   # np.diff(A, axis=1)
+    del dx, dy
+    if D.sum() < 0:
+        D = -D
     Ds = D.copy()
     if C > 4:
-        Ds[:, 1:-1] = 0.25 * D[:, :-2] + 0.5 * D[:, 1:-1] + 0.25 * D[:, 2:]
+        # 1-2-1 smoothing along the row: Ds = (D[:-2] + 2 D[1:-1] + D[2:]) / 4
+        mid = Ds[:, 1:-1]
+        mid += D[:, :-2]
+        mid += D[:, 1:-1]
+        mid += D[:, 2:]
+        mid *= 0.25
     k = np.argmax(Ds, axis=1)
     peak = Ds[np.arange(R), k]
     hw = 4
@@ -605,7 +617,7 @@ def _initial_edge(V):
     tot = wts.sum(axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
         jc = (wts * (idxc + 0.5)).sum(axis=1) / tot
-    good = (tot > 0) & (peak > 0.3 * np.median(peak[peak > 0])) if np.any(peak > 0) else np.zeros(R, bool)
+    good = (tot > 0) & (peak > 0.3 * _median(peak[peak > 0])) if np.any(peak > 0) else np.zeros(R, bool)
     good &= (k >= 1) & (k <= C - 3)
     rows = np.nonzero(good)[0]
     if rows.size < _MIN_EDGE_ROWS:
@@ -619,7 +631,7 @@ def _initial_edge(V):
     for _ in range(3):
         b, a = _line_fit(i[keep], j[keep])
         r = j - (a + b * i)
-        mad = 1.4826 * np.median(np.abs(r[keep] - np.median(r[keep])))
+        mad = 1.4826 * _median(np.abs(r[keep] - _median(r[keep])))
         new = np.abs(r) <= max(3.0 * mad, 0.75)
         if new.sum() < _MIN_EDGE_ROWS or np.array_equal(new, keep):
             break
@@ -651,12 +663,19 @@ def _tail_extent(d, v, w0, spacing, contrast, noise):
     extent = w0
     # the noise of the tails from samples adjacent in distance: smooth (and
     # ringing) structure in d cancels there, white noise does not
-    out = np.abs(d) > w0
-    if out.sum() >= 20:
-        order = np.argsort(d[out])
-        noise = float(1.4826 * np.median(np.abs(np.diff(v[out][order]))) / math.sqrt(2.0))
+    out = (d > w0) | (d < -w0)
+    if np.count_nonzero(out) >= 20:
+        # (one ROI-sized temporary at a time: fresh memory is what costs here)
+        vo = v[out]
+        order = _order(d[out])
+        vs = vo[order]
+        del vo, order
+        dv = np.diff(vs)
+        del vs
+        noise = float(1.4826 * _median(np.abs(dv, out=dv), overwrite=True) / math.sqrt(2.0))
+        del dv
     for sgn in (1.0, -1.0):
-        sel = sgn * d > w0
+        sel = d > w0 if sgn > 0 else d < -w0
         a, va = sgn * d[sel], v[sel]
         if a.size < 20:
             continue
@@ -727,6 +746,56 @@ def _dtft(a, step, f):
     return np.sum(part * outer, axis=0)
 
 
+def _percentiles(a, qs):
+    """``np.percentile(a, qs)`` (linear interpolation) of a 1-D array, from one partition."""
+    n = a.size
+    pos = [q / 100.0 * (n - 1) for q in qs]
+    ks = sorted({min(int(p) + i, n - 1) for p in pos for i in (0, 1)})
+    part = np.partition(a, ks)
+    out = []
+    for p in pos:
+        k = int(p)
+        lo, hi = float(part[k]), float(part[min(k + 1, n - 1)])
+        out.append(lo + (hi - lo) * (p - k))
+    return out
+
+
+def _median(a, *, overwrite=False):
+    """``np.median`` of a 1-D array (a copy is partitioned, or `a` itself with `overwrite`)."""
+    n = a.size
+    k = n // 2
+    if overwrite:
+        a.partition(k)
+        part = a
+    else:
+        part = np.partition(a, k)
+    if n % 2:
+        return float(part[k])
+    return 0.5 * (float(part[:k].max()) + float(part[k]))  # the k-1st is the largest below the kth
+
+
+def _order(a):
+    """A permutation that sorts the 1-D float array `a` (as ``np.argsort``, ties in index order).
+
+    The values (to 2^-40 of their range, or finer) and their indices are
+    packed into one int64 key, whose sort is several times faster than an
+    argsort; values closer than that resolution count as ties.
+    """
+    n = a.size
+    bits = max(1, (n - 1).bit_length())
+    lo, hi = float(a.min()), float(a.max())
+    if n < 2 or not hi > lo or bits > 22:
+        return np.argsort(a)
+    key = a - lo
+    key *= (2.0 ** (62 - bits) - 1.0) / (hi - lo)
+    key = key.astype(np.int64)
+    key <<= bits
+    key |= np.arange(n, dtype=np.int64)
+    key.sort()
+    key &= (1 << bits) - 1
+    return key
+
+
 def _line_fit(x, y):
     """Least-squares y = a + b x; returns (b, a)."""
     xm, ym = x.mean(), y.mean()
@@ -762,6 +831,7 @@ class _Samples:
     lattice: bool          # positions on a lattice (within 1e-6 spacing)
     grid: bool             # the pixel grid of an ordinary image
     int_limits: tuple | None
+    XY: np.ndarray | None = None   # (2, h*w): X and Y as the rows of one array (one product per distance)
 
 
 def _samples(V, P, *, grid, origin=None, pixel_size=1.0, int_limits=None):
@@ -782,19 +852,21 @@ def _samples(V, P, *, grid, origin=None, pixel_size=1.0, int_limits=None):
         raise ValueError("positions must span a 2-D region (they are collinear)")
     spacing = float(pixel_size) if grid else math.sqrt(area)
     lattice = resid <= 1e-6 * spacing * max(1.0, math.sqrt(w * h))
+    XY = np.empty((2, h * w))
     if grid and P is None:
         cen = o + 0.5 * p * np.array([w - 1.0, h - 1.0])
-        X = np.tile(o[0] + p * np.arange(w) - cen[0], h)
-        Y = np.repeat(o[1] + p * np.arange(h) - cen[1], w)
+        XY[0].reshape(h, w)[:] = o[0] + p * np.arange(w) - cen[0]
+        XY[1].reshape(h, w)[:] = (o[1] + p * np.arange(h) - cen[1])[:, None]
     else:
         # the centroid as two dot products (a strided mean over (n, 2) is several times slower)
         Pf = P.reshape(-1, 2)
         ones = np.full(Pf.shape[0], 1.0 / Pf.shape[0])
         cen = np.array([ones @ Pf[:, 0], ones @ Pf[:, 1]])
-        X, Y = Pf[:, 0] - cen[0], Pf[:, 1] - cen[1]
-    return _Samples(V=V, X=X, Y=Y, v=V.ravel(),
+        np.subtract(Pf[:, 0], cen[0], out=XY[0])
+        np.subtract(Pf[:, 1], cen[1], out=XY[1])
+    return _Samples(V=V, X=XY[0], Y=XY[1], v=V.ravel(),
                     centroid=cen, origin=o, r1=r1, r2=r2, spacing=spacing, lattice=bool(lattice),
-                    grid=bool(grid), int_limits=int_limits)
+                    grid=bool(grid), int_limits=int_limits, XY=XY)
 
 
 @dataclass(frozen=True)
@@ -823,8 +895,12 @@ def _locate(S):
         times the noise, or the edge is too short.
     """
     V = S.V
-    lo0, hi0 = np.percentile(V, [2.0, 98.0])
-    noise0 = 1.4826 * np.median(np.abs(np.diff(V, axis=1))) / math.sqrt(2.0)
+    lo0, hi0 = _percentiles(V.ravel(), (2.0, 98.0))
+    dx = np.diff(V, axis=1)
+    adx = np.abs(dx).ravel()
+    adx_sum = float(adx.sum())
+    noise0 = 1.4826 * _median(adx, overwrite=True) / math.sqrt(2.0)
+    del adx
     if not hi0 - lo0 > 0:
         raise ValueError("no edge in the ROI: it is flat")
     if hi0 - lo0 < _MIN_CONTRAST_TO_NOISE * noise0:
@@ -832,7 +908,8 @@ def _locate(S):
             f"no edge in the ROI: contrast {hi0 - lo0:.4g} is below {_MIN_CONTRAST_TO_NOISE:g}x "
             f"the noise {noise0:.4g}"
         )
-    transposed, a, b, n_rows, i_lo, i_hi = _initial_edge(V)
+    transposed, a, b, n_rows, i_lo, i_hi = _initial_edge(V, dx, adx_sum)
+    del dx
 
     def to_xy(i, j):
         if transposed:  # the array analysed was V.T: its rows are V's columns
@@ -844,10 +921,11 @@ def _locate(S):
     t = t / np.hypot(*t)
     nrm = np.array([-t[1], t[0]])
     rho = float(nrm @ (pa - S.centroid))
-    d = nrm[0] * S.X + nrm[1] * S.Y - rho
-    if not (np.any(d > 0) and np.any(d < 0)):
+    d = _distance(S, math.atan2(nrm[1], nrm[0]), rho)
+    pos, neg = d > 0, d < 0
+    if not (pos.any() and neg.any()):
         raise ValueError("edge too short: no line through the ROI separates two sides")
-    if S.v[d > 0].mean() < S.v[d < 0].mean():
+    if S.v[pos].mean() < S.v[neg].mean():
         nrm, rho = -nrm, -rho
     return _Located(phi=math.atan2(nrm[1], nrm[0]), rho=rho, rows=n_rows, low=float(lo0), high=float(hi0),
                     noise=float(noise0))
@@ -870,7 +948,20 @@ class _Edge:
 
 def _distance(S, phi, rho):
     """Signed distance of every sample to the line n(phi).(x - centroid) = rho."""
-    return math.cos(phi) * S.X + math.sin(phi) * S.Y - rho
+    if S.XY is not None:  # one product, one array
+        d = np.array([math.cos(phi), math.sin(phi)]) @ S.XY
+    else:
+        d = math.cos(phi) * S.X
+        d += math.sin(phi) * S.Y
+    d -= rho
+    return d
+
+
+def _within(d, lim):
+    """``|d| < lim`` without a float temporary the size of `d`."""
+    m = d < lim
+    m &= d > -lim
+    return m
 
 
 def _fit_edge(S, loc):
@@ -892,7 +983,7 @@ def _fit_edge(S, loc):
     # the first pass only places the second's band (and starts it): a looser tolerance
     for band, tol in ((3.0 * s + 4.0 * spacing, _ERF_TOL_FIRST), (None, _ERF_TOL)):
         lim = band if band is not None else 4.0 * s + 2.0 * spacing
-        sel = np.abs(d) < lim
+        sel = _within(d, lim)
         n_sel = int(np.count_nonzero(sel))
         if n_sel < 20:
             raise ValueError(f"edge too short: only {n_sel} samples lie near it")
@@ -972,7 +1063,8 @@ def _check_single_edge(S, fit, d):
         beyond ``4 s + 2 p`` from the edge, deviate from that side's level by
         more than `_TWO_EDGE_LEVEL` of the contrast.
     """
-    far = np.abs(d) > 4.0 * fit.width + 2.0 * S.spacing
+    lim = 4.0 * fit.width + 2.0 * S.spacing
+    far = (d > lim) | (d < -lim)
     for side, level in ((d > 0, fit.high), (d < 0, fit.low)):
         m = far & side
         if m.sum() >= 20:
@@ -1019,7 +1111,7 @@ def _phase_regime(dd, flat, total, spacing, knot_min):
     Returns (degenerate, h, max_gap): h the smallest distinct gap, max_gap
     the largest gap inside the flat part.
     """
-    inw = np.sort(dd[np.abs(dd) < total])
+    inw = np.sort(dd[_within(dd, total)])
     gaps = np.diff(inw)
     tol = _CLUSTER_TOL * spacing
     distinct = gaps[gaps > tol]
@@ -1044,7 +1136,7 @@ def _fit_esf(S, d, win, knot_min):
     `_KNOT_MAX` p].
     """
     degenerate, hh, maxgap = _phase_regime(d, win.flat, win.total, S.spacing, knot_min)
-    sel = np.abs(d) < win.total
+    sel = _within(d, win.total)
     ds, vs = d[sel], S.v[sel]
     if degenerate:
         ref = ds[np.argmin(np.abs(ds))]
@@ -1078,7 +1170,7 @@ def _refine_line(S, phi, rho, d, esf, flat):
     edge in the angle and the offset; the step is skipped when its 2 x 2
     system is ill-conditioned. Returns the new (phi, rho).
     """
-    inner = np.abs(d) < flat
+    inner = _within(d, flat)
     g = esf(d[inner], derivative=True)
     r = S.v[inner] - esf(d[inner])
     tt = -math.sin(phi) * S.X[inner] + math.cos(phi) * S.Y[inner]
@@ -1236,7 +1328,7 @@ def _quality(S, fit, d, esf, win, *, oversampling, noise, rows):
         warnings.append(
             f"low contrast-to-noise ratio {contrast / noise:.1f} (< {_LOW_CNR:g}): the upper MTF is noise-dominated"
         )
-    band_sel = np.abs(d) < 2.0 * s + spacing
+    band_sel = _within(d, 2.0 * s + spacing)
     if S.int_limits is not None:
         lo_i, hi_i = S.int_limits
         clip_frac = np.mean((v[band_sel] <= lo_i) | (v[band_sel] >= hi_i)) if band_sel.any() else 0.0
@@ -1435,7 +1527,7 @@ def _measure_located(S, loc, *, window=None, taper=None, freq_req=None):
     # noise about the fitted ESF (robust)
     sel = esf.selected
     resid_v = S.v[sel] - esf(d[sel])
-    noise = float(1.4826 * np.median(np.abs(resid_v - np.median(resid_v))))
+    noise = float(1.4826 * _median(np.abs(resid_v - _median(resid_v))))
 
     transfer = _transfer(esf, win, fit.contrast, noise)
     warnings: list[str] = []
