@@ -186,10 +186,11 @@ def _frame(image, positions, pixel_size):
     if np.issubdtype(V.dtype, np.integer):
         ii = np.iinfo(V.dtype)
         int_limits = (float(ii.min), float(ii.max))
-    V = V.astype(float)
+    # kept in its own dtype (a float64 copy of a whole chart is what costs): each band is
+    # converted on its own, and the detector's 8-bit copy is made without one
     if V.shape[0] < 16 or V.shape[1] < 16:
         raise ValueError(f"image must hold at least 16 x 16 samples, got {V.shape[1]} x {V.shape[0]}")
-    if not np.all(np.isfinite(V)):
+    if V.dtype.kind == "f" and not (np.isfinite(V.min()) and np.isfinite(V.max())):  # NaN propagates
         raise ValueError("image must be finite: it holds NaN or Inf values")
     if positions is None:
         p = positive("pixel_size", pixel_size if np.isscalar(pixel_size) else math.nan)
@@ -223,7 +224,7 @@ def _segments(V):
         lo, hi = float(V.min()), float(V.max())
     if not hi > lo:
         return np.zeros((0, 4))
-    img8 = np.clip((V - lo) * (255.0 / (hi - lo)) + 0.5, 0, 255).astype(np.uint8)
+    img8 = _to_uint8(V, lo, hi)
     ed = cv2.ximgproc.createEdgeDrawing()
     params = cv2.ximgproc_EdgeDrawing_Params()
     params.GradientThresholdValue = 8
@@ -234,6 +235,28 @@ def _segments(V):
     if lines is None or len(lines) == 0:
         return np.zeros((0, 4))
     return np.asarray(lines, dtype=float).reshape(-1, 4)
+
+
+def _to_uint8(V, lo, hi):
+    """``clip((V - lo) 255 / (hi - lo) + 1/2, 0, 255)`` as uint8, without an image-sized float temporary.
+
+    Integers of up to 16 bits go through a lookup table of every code; other
+    data is converted in blocks of rows.
+    """
+    scale = 255.0 / (hi - lo)
+    if V.dtype.kind in "ui" and V.dtype.itemsize <= 2:
+        info = np.iinfo(V.dtype)
+        codes = np.arange(int(info.min), int(info.max) + 1, dtype=float)
+        lut = np.clip((codes - lo) * scale + 0.5, 0, 255).astype(np.uint8)
+        if info.min:  # signed: the offset code as the unsigned view with its top bit flipped
+            unsigned = np.dtype(f"u{V.dtype.itemsize}")
+            return lut[V.view(unsigned) ^ unsigned.type(-int(info.min))]
+        return lut[V]
+    out = np.empty(V.shape, np.uint8)
+    step = max(1, 65536 // max(V.shape[1], 1))
+    for r in range(0, V.shape[0], step):
+        out[r:r + step] = np.clip((V[r:r + step] - lo) * scale + 0.5, 0, 255)
+    return out
 
 
 def _lattice_segments(fr):
@@ -448,7 +471,7 @@ def _vet(fr, seg_xy, k, others, opts):
     if got is None:
         return fields, "too short: no samples in its band"
     (r0, r1, c0, c1), P, mask, pt, pd = got
-    V = fr.V[r0:r1, c0:c1]
+    V = fr.V[r0:r1, c0:c1].astype(float)
     v = V[mask]
     outer = np.abs(pd[mask]) > 0.5 * half
     side = pd[mask] > 0
@@ -541,7 +564,12 @@ def find_edges(image, *, positions=None, pixel_size=1.0, min_length=None, max_ha
     >>> len(found.edges), sorted(round(e.normal_angle) for e in found.edges)
     (4, [-172, -82, 8, 98])
     """
-    fr = _frame(image, positions, pixel_size)
+    return _find(_frame(image, positions, pixel_size), min_length=min_length, max_half_width=max_half_width,
+                 min_cnr=min_cnr)
+
+
+def _find(fr, *, min_length=None, max_half_width=None, min_cnr=_MIN_CNR):
+    """`find_edges` on a `_frame`."""
     sp = fr.spacing
     opts = dict(
         min_length=_MIN_LENGTH * sp if min_length is None else positive("min_length", min_length),
@@ -602,7 +630,7 @@ def _measure_one(fr, e, window, frequencies):
     n = np.array([-t[1], t[0]])
     got = _in_band(fr, a, t, n, 0.0, L, e.half_width)
     (r0, r1, c0, c1), P, mask, _, pd = got
-    V = fr.V[r0:r1, c0:c1]
+    V = fr.V[r0:r1, c0:c1].astype(float)
     if fr.grid:
         rr, cc = np.nonzero(mask)
         Pm = np.column_stack([(cc + c0) * fr.pixel_size, (rr + r0) * fr.pixel_size])
@@ -700,7 +728,7 @@ def measure_edges(image, found=None, *, positions=None, pixel_size=1.0, window=N
     """
     fr = _frame(image, positions, pixel_size)
     if found is None:
-        found = find_edges(image, positions=positions, pixel_size=pixel_size, **find_options)
+        found = _find(fr, **find_options)
     if window is not None:
         positive("window", window)
     edges = list(found.edges)
