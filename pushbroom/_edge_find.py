@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import os
+import signal
 from dataclasses import dataclass
 
 import numpy as np
@@ -639,17 +640,19 @@ def _measure_one(fr, e, window, frequencies):
         Pm = P[mask]
         origin, r1v, r2v = fr.origin + c0 * fr.r1 + r0 * fr.r2, fr.r1, fr.r2
         lattice = fr.lattice
-    cen = Pm.mean(axis=0)
-    S = _edge._Samples(V=V, X=Pm[:, 0] - cen[0], Y=Pm[:, 1] - cen[1], v=V[mask], centroid=cen, origin=origin,
-                       r1=r1v, r2=r2v, spacing=fr.spacing, lattice=lattice, grid=fr.grid, int_limits=fr.int_limits)
+    XY = np.ascontiguousarray(Pm.T)
+    cen = XY.mean(axis=1)
+    XY -= cen[:, None]
+    S = _edge._Samples(V=V, X=XY[0], Y=XY[1], v=V[mask], centroid=cen, origin=origin,
+                       r1=r1v, r2=r2v, spacing=fr.spacing, lattice=lattice, grid=fr.grid, int_limits=fr.int_limits,
+                       XY=XY)
     phi = math.radians(e.normal_angle)
     nrm = np.array([math.cos(phi), math.sin(phi)])
     rho = float(nrm @ (a - cen))
     pair = mask[:, 1:] & mask[:, :-1]
     dv = np.diff(V, axis=1)[pair]
-    noise0 = float(1.4826 * np.median(np.abs(dv)) / math.sqrt(2.0)) if dv.size else 0.0
-    vv = S.v
-    lo0, hi0 = np.percentile(vv, [2.0, 98.0])
+    noise0 = float(1.4826 * _edge._median(np.abs(dv), overwrite=True) / math.sqrt(2.0)) if dv.size else 0.0
+    lo0, hi0 = _edge._percentiles(S.v, (2.0, 98.0))
     loc = _edge._Located(phi=phi, rho=rho, rows=int(L / fr.spacing), low=float(lo0), high=float(hi0),
                          noise=noise0)
     freq = None if frequencies is None else np.asarray(frequencies, dtype=float).ravel()
@@ -659,12 +662,32 @@ def _measure_one(fr, e, window, frequencies):
 _WORK = {}
 
 
+def _worker_signals():
+    """In a forked worker: SIGTERM kills (the parent's handler, such as the CLI's, would turn it into an
+    exception in a process that must not clean up the parent's files), SIGINT is left to the parent."""
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def _work(i):
     fr, edges, window, frequencies = _WORK["args"]
     try:
         return i, _measure_one(fr, edges[i], window, frequencies), None
     except ValueError as exc:
         return i, None, str(exc)
+
+
+def _busy_tasks():
+    """Tasks running on the machine now, this one excluded (``/proc/loadavg``; else the load average)."""
+    try:
+        with open("/proc/loadavg", encoding="ascii") as f:
+            running = int(f.read().split()[3].split("/")[0])
+        return max(0, running - 1)
+    except (OSError, ValueError, IndexError):
+        try:
+            return os.getloadavg()[0]
+        except OSError:  # pragma: no cover
+            return 0.0
 
 
 def _workers(requested, n_edges):
@@ -677,10 +700,9 @@ def _workers(requested, n_edges):
         cpus = len(os.sched_getaffinity(0))
     except AttributeError:  # pragma: no cover - not Linux
         cpus = os.cpu_count() or 1
-    try:  # cores other jobs leave free: more workers than that only contend
-        free = cpus - os.getloadavg()[0]
-    except OSError:  # pragma: no cover
-        free = cpus
+    # cores other jobs leave free (more workers than that only contend): the tasks running
+    # now, this one aside; not the load average, which counts this process's own past runs
+    free = cpus - _busy_tasks()
     return max(1, min(cpus, int(math.floor(free + 0.5)), n_edges // _PARALLEL_MIN))
 
 
@@ -701,7 +723,7 @@ def measure_edges(image, found=None, *, positions=None, pixel_size=1.0, window=N
         As `pushbroom.edge.measure`, for every edge.
     workers : int, optional
         Worker processes (fork). Default: one per core that other jobs leave
-        free (the 1-minute load average), at most one per 8 edges (one
+        free (the tasks running now), at most one per 8 edges (one
         process for fewer than 16 edges).
 
     Returns
@@ -739,8 +761,15 @@ def measure_edges(image, found=None, *, positions=None, pixel_size=1.0, window=N
             import multiprocessing
 
             ctx = multiprocessing.get_context("fork")
-            with ctx.Pool(nw) as pool:
+            pool = ctx.Pool(nw, initializer=_worker_signals)
+            try:
                 out = pool.map(_work, range(len(edges)), chunksize=max(1, len(edges) // (4 * nw)))
+                pool.close()
+            except BaseException:
+                pool.terminate()
+                raise
+            finally:
+                pool.join()
         else:
             out = [_work(i) for i in range(len(edges))]
     finally:
