@@ -10,8 +10,11 @@ irfft2 pair on a 128 x 128 image. Whole-process speed is the median wall
 time of `pushbroom edge-mtf` runs (targets: 0.3 s for one ROI, 0.6 s for
 ``--auto`` on a 1024 x 1024 16-bit chart of 16 rotated dark squares, 64
 edges at 2-43 deg, Gaussian sigma 0.7 px), in absolute seconds beside the
-floor of ``python -c pass`` measured in the same run. Compare ratios, not
-absolute times, across machines.
+floor of ``python -c pass`` measured in the same run. The runs use a
+bytecode cache (in a temporary ``PYTHONPYCACHEPREFIX``, after one untimed
+run), as an installed package has: where ``PYTHONDONTWRITEBYTECODE`` is set,
+every run would otherwise compile the package's modules again (~40 ms).
+Compare ratios, not absolute times, across machines.
 Accuracy: max |measured - exp(-2 pi^2 sigma^2 f^2)| on [0, 0.5] cycles/px for
 point-sampled Gaussian-blurred 16-bit edges (targets.edge), noise-free and
 with additive Gaussian noise of 1 % of the contrast (seeded).
@@ -90,8 +93,8 @@ def speed(repeat: int = 51) -> None:
     rows += [(f"guard-on lattice edge, normal {n:g}", t, 0.010) for n, t in t_lat]
     for name, (t, best), target in rows:
         print(f"  {name:34s} {1e3 * t:7.2f} ms (best {1e3 * best:6.2f})  {t / floor:6.1f} x floor "
-              f"(best {best / floor_best:5.1f})  ({'meets' if best <= target else 'misses'} the "
-              f"{1e3 * target:g} ms target at best)")
+              f"(best {best / floor_best:5.1f})  ({'meets' if t <= target else 'misses'} the "
+              f"{1e3 * target:g} ms target as a median)")
 
 
 def _cli():
@@ -100,14 +103,23 @@ def _cli():
     return [str(script)] if script.is_file() else [sys.executable, "-m", "pushbroom_cli.main"]
 
 
-def _wall(cmd, repeat):
-    """(median, best) wall time of running `cmd`."""
+def _wall(cmd, repeat, env=None):
+    """(median, best) wall time of running `cmd` (after one untimed run)."""
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
     ts = []
     for _ in range(repeat):
         t = time.perf_counter()
-        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
         ts.append(time.perf_counter() - t)
     return statistics.median(ts), min(ts)
+
+
+def _cached_env(folder):
+    """The environment with a bytecode cache under `folder` (as an installed package has its .pyc files)."""
+    env = dict(os.environ)
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    env["PYTHONPYCACHEPREFIX"] = str(Path(folder) / "pycache")
+    return env
 
 
 def reference_chart():
@@ -124,9 +136,10 @@ def whole_process(repeat: int = 7) -> None:
         chart = Path(d) / "chart.png"
         img, rects = reference_chart()
         write_image(chart, img.astype(float) / 65535.0, encoding="linear")
-        floor = _wall([sys.executable, "-c", "pass"], repeat)
-        t_roi = _wall(_cli() + ["edge-mtf", str(one), "--roi", "192,192,128,128"], repeat)
-        t_auto = _wall(_cli() + ["edge-mtf", str(chart), "--auto"], repeat)
+        env = _cached_env(d)
+        floor = _wall([sys.executable, "-c", "pass"], repeat, env)
+        t_roi = _wall(_cli() + ["edge-mtf", str(one), "--roi", "192,192,128,128"], repeat, env)
+        t_auto = _wall(_cli() + ["edge-mtf", str(chart), "--auto"], repeat, env)
         out = subprocess.run(_cli() + ["edge-mtf", str(chart), "--auto", "--json"], check=True,
                              capture_output=True, text=True).stdout
     import json
@@ -137,13 +150,13 @@ def whole_process(repeat: int = 7) -> None:
         f, m = np.array(e["frequency"]), np.array(e["mtf"], dtype=float)
         sel = f <= 0.5
         worst = max(worst, float(np.max(np.abs(m - targets.edge_mtf(f, sigma=0.7))[sel])))
-    print(f"\nWhole process (median and best of {repeat} runs, wall clock; {os.cpu_count()} cores, "
-          f"load average {os.getloadavg()[0]:.1f})")
+    print(f"\nWhole process (median and best of {repeat} runs, wall clock, bytecode cached; {os.cpu_count()} "
+          f"cores, load average {os.getloadavg()[0]:.1f})")
     rows = [("floor: python -c pass", floor, None), ("edge-mtf IMAGE --roi (one 128^2 ROI of 512^2)", t_roi, 0.3),
             ("edge-mtf CHART --auto (1024^2, 16 squares)", t_auto, 0.6)]
     for name, (t, best), target in rows:
-        verdict = "" if target is None else (f"  ({'meets' if best <= target else 'misses'} the {target:g} s "
-                                             "target at best)")
+        verdict = "" if target is None else (f"  ({'meets' if t <= target else 'misses'} the {target:g} s "
+                                             "target as a median)")
         print(f"  {name:46s} {t:6.3f} s (best {best:6.3f}){verdict}")
     print(f"  --auto found {len(res['edges'])} of 64 edges ({len(res['rejected'])} rejected); "
           f"max |MTF - truth| on [0, 0.5] c/px: {worst:.5f} (target 0.0005)")

@@ -137,7 +137,7 @@ _N_FREQ = 129
 #: Relative convergence tolerance of the erf fit's second pass, and of its
 #: first (which only places the second's band of samples and starts it).
 _ERF_TOL = 1e-12
-_ERF_TOL_FIRST = 1e-8
+_ERF_TOL_FIRST = 1e-6
 
 _SQRT_HALF = math.sqrt(0.5)
 _INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
