@@ -220,7 +220,7 @@ def _segments(V):
     import cv2
 
     sub = V[::4, ::4] if V.size > 65536 else V
-    lo, hi = np.percentile(sub, [0.5, 99.5])
+    lo, hi = _edge._percentiles(sub.ravel(), (0.5, 99.5))  # a sort: see edge._percentiles
     if not hi > lo:
         lo, hi = float(V.min()), float(V.max())
     if not hi > lo:
@@ -478,11 +478,11 @@ def _vet(fr, seg_xy, k, others, opts):
     side = pd[mask] > 0
     if (outer & side).sum() < 10 or (outer & ~side).sum() < 10:
         return fields, "too short: too few samples on its sides"
-    lv, rv = float(np.median(v[outer & ~side])), float(np.median(v[outer & side]))
+    lv, rv = _edge._median(v[outer & ~side]), _edge._median(v[outer & side])
     contrast = abs(rv - lv)
     pair = mask[:, 1:] & mask[:, :-1]
     dv = np.diff(V, axis=1)[pair]
-    noise = float(1.4826 * np.median(np.abs(dv)) / math.sqrt(2.0)) if dv.size else 0.0
+    noise = float(1.4826 * _edge._median(np.abs(dv), overwrite=True) / math.sqrt(2.0)) if dv.size else 0.0
     # quantisation of integer data sets a floor to the noise figure
     noise = max(noise, 1.0 / math.sqrt(12.0) if fr.int_limits is not None else 0.0)
     cnr = contrast / noise if noise > 0 else math.inf

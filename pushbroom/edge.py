@@ -747,11 +747,14 @@ def _dtft(a, step, f):
 
 
 def _percentiles(a, qs):
-    """``np.percentile(a, qs)`` (linear interpolation) of a 1-D array, from one partition."""
+    """``np.percentile(a, qs)`` (linear interpolation) of a 1-D array, from one sort.
+
+    A sort, not a partition: numpy's introselect slows down ~20x on data with
+    many equal values (the plateaus of a noise-free edge), its SIMD sort does not.
+    """
     n = a.size
     pos = [q / 100.0 * (n - 1) for q in qs]
-    ks = sorted({min(int(p) + i, n - 1) for p in pos for i in (0, 1)})
-    part = np.partition(a, ks)
+    part = np.sort(a)
     out = []
     for p in pos:
         k = int(p)
@@ -761,17 +764,20 @@ def _percentiles(a, qs):
 
 
 def _median(a, *, overwrite=False):
-    """``np.median`` of a 1-D array (a copy is partitioned, or `a` itself with `overwrite`)."""
+    """``np.median`` of a 1-D array (a sorted copy, or `a` sorted in place with `overwrite`).
+
+    Sorted, not partitioned: see `_percentiles`.
+    """
     n = a.size
     k = n // 2
     if overwrite:
-        a.partition(k)
+        a.sort()
         part = a
     else:
-        part = np.partition(a, k)
+        part = np.sort(a)
     if n % 2:
         return float(part[k])
-    return 0.5 * (float(part[:k].max()) + float(part[k]))  # the k-1st is the largest below the kth
+    return 0.5 * (float(part[k - 1]) + float(part[k]))
 
 
 def _order(a):
