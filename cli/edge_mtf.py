@@ -88,6 +88,30 @@ def _read(path: str, *, linear: bool, band: str | None) -> np.ndarray:
     return data
 
 
+#: TIFF tags that georeference an image: ModelPixelScale, ModelTiepoint,
+#: ModelTransformation, GeoKeyDirectory.
+_GEOTIFF_TAGS = (33550, 33922, 34264, 34735)
+
+
+def _may_be_georeferenced(path: str) -> bool:
+    """False when `path` is surely not georeferenced: not a TIFF, or a TIFF without GeoTIFF tags
+    and without a sidecar (world file, .aux.xml) that GDAL would read."""
+    pp = Path(path)
+    if pp.suffix.lower() not in (".tif", ".tiff"):
+        return False
+    sidecars = [pp.with_suffix(s) for s in (".tfw", ".tifw", ".tiffw", ".wld")] + [Path(str(pp) + ".aux.xml")]
+    if any(s.exists() for s in sidecars):
+        return True
+    try:
+        import tifffile
+
+        with tifffile.TiffFile(pp) as tf:
+            tags = tf.pages[0].tags
+            return any(code in tags for code in _GEOTIFF_TAGS)
+    except Exception:  # unreadable here: let the GeoTIFF reader decide
+        return True
+
+
 def _ground_units(path: str, shape, p: float):
     """(pixel_size, positions, unit name) of a GeoTIFF from its geotransform, else (p, None, None).
 
@@ -95,6 +119,8 @@ def _ground_units(path: str, shape, p: float):
     own frame, cycles per CRS unit); any other affine geotransform gives the
     world position of every pixel centre, ``A (col + 1/2, row + 1/2)``.
     """
+    if not _may_be_georeferenced(path):  # no rasterio (~0.1 s to import) for a plain image
+        return p, None, None
     from pushbroom import geo
 
     if not geo.is_geotiff(path):

@@ -172,3 +172,22 @@ def test_auto_on_lattice_samples_beside_the_theory(tmp_path, capsys):
         cut = float(theory.cutoff(s, phi))
         sel = f <= 2 * cut
         assert np.max(np.abs(m - truth)[sel]) <= FLOOR, (e["id"], e["warnings"])
+
+
+def test_plain_tiff_needs_no_rasterio(tmp_path):
+    # a TIFF without GeoTIFF tags or sidecars is measured in pixels without importing rasterio
+    import subprocess
+    import sys
+
+    import tifffile
+
+    path = tmp_path / "plain.tif"
+    tifffile.imwrite(path, targets.edge(64, normal=5.0, sigma=1.0).astype(np.float32))
+    code = ("import sys; from pushbroom_cli.edge_mtf import _ground_units; "
+            f"print(_ground_units({str(path)!r}, (64, 64), 1.0)[2], 'rasterio' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["None", "False"]
+    (tmp_path / "plain.tfw").write_text("1\n0\n0\n-1\n0\n0\n")  # a world file: GDAL's to read
+    from pushbroom_cli.edge_mtf import _may_be_georeferenced
+
+    assert _may_be_georeferenced(str(path))
