@@ -677,10 +677,10 @@ def _work(i):
         return i, None, str(exc)
 
 
-def _busy_tasks():
+def _busy_tasks(path="/proc/loadavg"):
     """Tasks running on the machine now, this one excluded (``/proc/loadavg``; else the load average)."""
     try:
-        with open("/proc/loadavg", encoding="ascii") as f:
+        with open(path, encoding="ascii") as f:
             running = int(f.read().split()[3].split("/")[0])
         return max(0, running - 1)
     except (OSError, ValueError, IndexError):
