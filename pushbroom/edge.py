@@ -791,7 +791,7 @@ def _order(a):
     bits = max(1, (n - 1).bit_length())
     lo, hi = float(a.min()), float(a.max())
     if n < 2 or not hi > lo or bits > 22:
-        return np.argsort(a)
+        return np.argsort(a, kind="stable")
     key = a - lo
     key *= (2.0 ** (62 - bits) - 1.0) / (hi - lo)
     key = key.astype(np.int64)
