@@ -1206,8 +1206,12 @@ class _Transfer:
     _esf: _ESF
     _noise: float
 
-    def __call__(self, f, *, debias=False):
-        """The MTF at frequencies `f`; `debias` subtracts the noise power."""
+    def __call__(self, f, *, debias=False, plain=None):
+        """The MTF at frequencies `f`; `debias` subtracts the noise power.
+
+        With `debias`, a list `plain` receives the MTF without the
+        subtraction as well (the same transform: no second evaluation).
+        """
         f = np.asarray(f, dtype=float)
         esf, diffs, mids, knot, noise = self._esf, self._diffs, self._mids, self._esf.knot, self._noise
         if esf.method == "degenerate":
@@ -1232,6 +1236,8 @@ class _Transfer:
             # var z = noise^2 g^H M^-1 g, g the map from coefficients to z(f):
             # g = s3 (w ph shifted down one row - w ph), s3 applied to the quadratic
             z2 = np.abs(_dtft(diffs, knot, f) * s3) ** 2
+            if plain is not None:
+                plain.append(np.sqrt(z2) / abs(diffs.sum()))
             n = mids.size
             ph = _phases(n, knot, f)
             ph *= self._wmid[:, None]
@@ -1269,14 +1275,15 @@ def _transfer(esf, win, contrast, noise):
                      _mids=mids, _diffs=dc * wmid, _wmid=wmid, _esf=esf, _noise=noise)
 
 
-def _mtf50(mtf_at, fmax):
+def _mtf50(mtf_at, fmax, *, scan=None):
     """Lowest frequency in [0, fmax] where ``mtf_at`` falls to 0.5 (nan if none).
 
     A 129-point scan, then 33 points within the bracketing interval and
-    linear interpolation (error ~ (df/32)^2).
+    linear interpolation (error ~ (df/32)^2). `scan` may give ``mtf_at``
+    on the scan's grid ``linspace(0, fmax, 129)`` (computed otherwise).
     """
     coarse = np.linspace(0.0, fmax, 129)
-    mc = mtf_at(coarse)
+    mc = mtf_at(coarse) if scan is None else scan
     below = np.nonzero(mc <= 0.5)[0]
     if not (below.size and below[0] > 0):
         return math.nan
@@ -1540,7 +1547,8 @@ def _measure_located(S, loc, *, window=None, taper=None, freq_req=None):
     if degenerate:
         fmax_default = min(fmax_default, transfer.fold)
     freq = freq_req if freq_req is not None else np.linspace(0.0, fmax_default, _N_FREQ)
-    mtf = transfer(freq, debias=True)
+    plain = []
+    mtf = transfer(freq, debias=True, plain=plain)
     if degenerate and np.any(freq > transfer.fold * (1 + 1e-12)):
         warnings.append(
             f"frequencies above {transfer.fold:.4g} (half the inverse spacing of the projected samples) cannot be "
@@ -1548,21 +1556,26 @@ def _measure_located(S, loc, *, window=None, taper=None, freq_req=None):
         )
 
     # one-number figures
-    mtf50 = _mtf50(transfer, fmax_default)
+    # the default grid is the MTF50 scan's own (spline ESF: its plain MTF came with the debiased one)
+    scan = plain[0] if plain and freq_req is None and _N_FREQ == 129 else None
+    mtf50 = _mtf50(transfer, fmax_default, scan=scan)
     nvec = np.array([math.cos(phi), math.sin(phi)])
     cut = _cell_cutoff(nvec, S.r1, S.r2) if S.lattice else math.nan
     nyq = 0.5 / spacing if grid else cut
     if grid:
-        mtf_nyq, nyq_label = float(transfer([nyq])[0]), f"at 1/(2p) = {nyq:.6g}"
+        f_read, nyq_label = nyq, f"at 1/(2p) = {nyq:.6g}"
     elif math.isfinite(cut):
         # just inside the cutoff, where the window resolves the guard's drop
         f_read = cut * float(np.clip(1.0 - 2.0 / (cut * win.total), _NYQ_INSIDE[0], _NYQ_INSIDE[1]))
-        mtf_nyq = float(transfer([f_read])[0])
         nyq_label = (f"just inside the sampling cutoff {cut:.6g}: read at {f_read:.6g} "
                      f"({f_read / cut:.3f} of it)")
     else:
-        mtf_nyq, nyq_label = math.nan, "no sampling lattice"
-    mtf_cut = float(transfer([cut])[0]) if math.isfinite(cut) else math.nan
+        f_read, nyq_label = math.nan, "no sampling lattice"
+    # the two one-number readings in one evaluation
+    reads = [x for x in (f_read, cut) if math.isfinite(x)]
+    vals = transfer(reads).tolist() if reads else []
+    mtf_nyq = vals.pop(0) if math.isfinite(f_read) else math.nan
+    mtf_cut = vals.pop(0) if math.isfinite(cut) else math.nan
     tdir = np.array([-nvec[1], nvec[0]])
     oversampling = float(spacing / (esf.step if degenerate else max(esf.max_gap, 1e-12 * spacing)))
     warnings += _quality(S, fit, d, esf, win, oversampling=oversampling, noise=noise, rows=loc.rows)
