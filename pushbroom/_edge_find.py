@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import os
+import signal
 from dataclasses import dataclass
 
 import numpy as np
@@ -186,10 +187,11 @@ def _frame(image, positions, pixel_size):
     if np.issubdtype(V.dtype, np.integer):
         ii = np.iinfo(V.dtype)
         int_limits = (float(ii.min), float(ii.max))
-    V = V.astype(float)
+    # kept in its own dtype (a float64 copy of a whole chart is what costs): each band is
+    # converted on its own, and the detector's 8-bit copy is made without one
     if V.shape[0] < 16 or V.shape[1] < 16:
         raise ValueError(f"image must hold at least 16 x 16 samples, got {V.shape[1]} x {V.shape[0]}")
-    if not np.all(np.isfinite(V)):
+    if V.dtype.kind == "f" and not (np.isfinite(V.min()) and np.isfinite(V.max())):  # NaN propagates
         raise ValueError("image must be finite: it holds NaN or Inf values")
     if positions is None:
         p = positive("pixel_size", pixel_size if np.isscalar(pixel_size) else math.nan)
@@ -218,12 +220,12 @@ def _segments(V):
     import cv2
 
     sub = V[::4, ::4] if V.size > 65536 else V
-    lo, hi = np.percentile(sub, [0.5, 99.5])
+    lo, hi = _edge._percentiles(sub.ravel(), (0.5, 99.5))  # a sort: see edge._percentiles
     if not hi > lo:
         lo, hi = float(V.min()), float(V.max())
     if not hi > lo:
         return np.zeros((0, 4))
-    img8 = np.clip((V - lo) * (255.0 / (hi - lo)) + 0.5, 0, 255).astype(np.uint8)
+    img8 = _to_uint8(V, lo, hi)
     ed = cv2.ximgproc.createEdgeDrawing()
     params = cv2.ximgproc_EdgeDrawing_Params()
     params.GradientThresholdValue = 8
@@ -234,6 +236,28 @@ def _segments(V):
     if lines is None or len(lines) == 0:
         return np.zeros((0, 4))
     return np.asarray(lines, dtype=float).reshape(-1, 4)
+
+
+def _to_uint8(V, lo, hi):
+    """``clip((V - lo) 255 / (hi - lo) + 1/2, 0, 255)`` as uint8, without an image-sized float temporary.
+
+    Integers of up to 16 bits go through a lookup table of every code; other
+    data is converted in blocks of rows.
+    """
+    scale = 255.0 / (hi - lo)
+    if V.dtype.kind in "ui" and V.dtype.itemsize <= 2:
+        info = np.iinfo(V.dtype)
+        codes = np.arange(int(info.min), int(info.max) + 1, dtype=float)
+        lut = np.clip((codes - lo) * scale + 0.5, 0, 255).astype(np.uint8)
+        if info.min:  # signed: the offset code as the unsigned view with its top bit flipped
+            unsigned = np.dtype(f"u{V.dtype.itemsize}")
+            return lut[V.view(unsigned) ^ unsigned.type(-int(info.min))]
+        return lut[V]
+    out = np.empty(V.shape, np.uint8)
+    step = max(1, 65536 // max(V.shape[1], 1))
+    for r in range(0, V.shape[0], step):
+        out[r:r + step] = np.clip((V[r:r + step] - lo) * scale + 0.5, 0, 255)
+    return out
 
 
 def _lattice_segments(fr):
@@ -448,17 +472,17 @@ def _vet(fr, seg_xy, k, others, opts):
     if got is None:
         return fields, "too short: no samples in its band"
     (r0, r1, c0, c1), P, mask, pt, pd = got
-    V = fr.V[r0:r1, c0:c1]
+    V = fr.V[r0:r1, c0:c1].astype(float)
     v = V[mask]
     outer = np.abs(pd[mask]) > 0.5 * half
     side = pd[mask] > 0
     if (outer & side).sum() < 10 or (outer & ~side).sum() < 10:
         return fields, "too short: too few samples on its sides"
-    lv, rv = float(np.median(v[outer & ~side])), float(np.median(v[outer & side]))
+    lv, rv = _edge._median(v[outer & ~side]), _edge._median(v[outer & side])
     contrast = abs(rv - lv)
     pair = mask[:, 1:] & mask[:, :-1]
     dv = np.diff(V, axis=1)[pair]
-    noise = float(1.4826 * np.median(np.abs(dv)) / math.sqrt(2.0)) if dv.size else 0.0
+    noise = float(1.4826 * _edge._median(np.abs(dv), overwrite=True) / math.sqrt(2.0)) if dv.size else 0.0
     # quantisation of integer data sets a floor to the noise figure
     noise = max(noise, 1.0 / math.sqrt(12.0) if fr.int_limits is not None else 0.0)
     cnr = contrast / noise if noise > 0 else math.inf
@@ -541,7 +565,12 @@ def find_edges(image, *, positions=None, pixel_size=1.0, min_length=None, max_ha
     >>> len(found.edges), sorted(round(e.normal_angle) for e in found.edges)
     (4, [-172, -82, 8, 98])
     """
-    fr = _frame(image, positions, pixel_size)
+    return _find(_frame(image, positions, pixel_size), min_length=min_length, max_half_width=max_half_width,
+                 min_cnr=min_cnr)
+
+
+def _find(fr, *, min_length=None, max_half_width=None, min_cnr=_MIN_CNR):
+    """`find_edges` on a `_frame`."""
     sp = fr.spacing
     opts = dict(
         min_length=_MIN_LENGTH * sp if min_length is None else positive("min_length", min_length),
@@ -602,7 +631,7 @@ def _measure_one(fr, e, window, frequencies):
     n = np.array([-t[1], t[0]])
     got = _in_band(fr, a, t, n, 0.0, L, e.half_width)
     (r0, r1, c0, c1), P, mask, _, pd = got
-    V = fr.V[r0:r1, c0:c1]
+    V = fr.V[r0:r1, c0:c1].astype(float)
     if fr.grid:
         rr, cc = np.nonzero(mask)
         Pm = np.column_stack([(cc + c0) * fr.pixel_size, (rr + r0) * fr.pixel_size])
@@ -611,17 +640,19 @@ def _measure_one(fr, e, window, frequencies):
         Pm = P[mask]
         origin, r1v, r2v = fr.origin + c0 * fr.r1 + r0 * fr.r2, fr.r1, fr.r2
         lattice = fr.lattice
-    cen = Pm.mean(axis=0)
-    S = _edge._Samples(V=V, X=Pm[:, 0] - cen[0], Y=Pm[:, 1] - cen[1], v=V[mask], centroid=cen, origin=origin,
-                       r1=r1v, r2=r2v, spacing=fr.spacing, lattice=lattice, grid=fr.grid, int_limits=fr.int_limits)
+    XY = np.ascontiguousarray(Pm.T)
+    cen = XY.mean(axis=1)
+    XY -= cen[:, None]
+    S = _edge._Samples(V=V, X=XY[0], Y=XY[1], v=V[mask], centroid=cen, origin=origin,
+                       r1=r1v, r2=r2v, spacing=fr.spacing, lattice=lattice, grid=fr.grid, int_limits=fr.int_limits,
+                       XY=XY)
     phi = math.radians(e.normal_angle)
     nrm = np.array([math.cos(phi), math.sin(phi)])
     rho = float(nrm @ (a - cen))
     pair = mask[:, 1:] & mask[:, :-1]
     dv = np.diff(V, axis=1)[pair]
-    noise0 = float(1.4826 * np.median(np.abs(dv)) / math.sqrt(2.0)) if dv.size else 0.0
-    vv = S.v
-    lo0, hi0 = np.percentile(vv, [2.0, 98.0])
+    noise0 = float(1.4826 * _edge._median(np.abs(dv), overwrite=True) / math.sqrt(2.0)) if dv.size else 0.0
+    lo0, hi0 = _edge._percentiles(S.v, (2.0, 98.0))
     loc = _edge._Located(phi=phi, rho=rho, rows=int(L / fr.spacing), low=float(lo0), high=float(hi0),
                          noise=noise0)
     freq = None if frequencies is None else np.asarray(frequencies, dtype=float).ravel()
@@ -631,12 +662,32 @@ def _measure_one(fr, e, window, frequencies):
 _WORK = {}
 
 
+def _worker_signals():
+    """In a forked worker: SIGTERM kills (the parent's handler, such as the CLI's, would turn it into an
+    exception in a process that must not clean up the parent's files), SIGINT is left to the parent."""
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def _work(i):
     fr, edges, window, frequencies = _WORK["args"]
     try:
         return i, _measure_one(fr, edges[i], window, frequencies), None
     except ValueError as exc:
         return i, None, str(exc)
+
+
+def _busy_tasks(path="/proc/loadavg"):
+    """Tasks running on the machine now, this one excluded (``/proc/loadavg``; else the load average)."""
+    try:
+        with open(path, encoding="ascii") as f:
+            running = int(f.read().split()[3].split("/")[0])
+        return max(0, running - 1)
+    except (OSError, ValueError, IndexError):
+        try:
+            return os.getloadavg()[0]
+        except OSError:  # pragma: no cover
+            return 0.0
 
 
 def _workers(requested, n_edges):
@@ -649,10 +700,9 @@ def _workers(requested, n_edges):
         cpus = len(os.sched_getaffinity(0))
     except AttributeError:  # pragma: no cover - not Linux
         cpus = os.cpu_count() or 1
-    try:  # cores other jobs leave free: more workers than that only contend
-        free = cpus - os.getloadavg()[0]
-    except OSError:  # pragma: no cover
-        free = cpus
+    # cores other jobs leave free (more workers than that only contend): the tasks running
+    # now, this one aside; not the load average, which counts this process's own past runs
+    free = cpus - _busy_tasks()
     return max(1, min(cpus, int(math.floor(free + 0.5)), n_edges // _PARALLEL_MIN))
 
 
@@ -673,7 +723,7 @@ def measure_edges(image, found=None, *, positions=None, pixel_size=1.0, window=N
         As `pushbroom.edge.measure`, for every edge.
     workers : int, optional
         Worker processes (fork). Default: one per core that other jobs leave
-        free (the 1-minute load average), at most one per 8 edges (one
+        free (the tasks running now), at most one per 8 edges (one
         process for fewer than 16 edges).
 
     Returns
@@ -700,7 +750,7 @@ def measure_edges(image, found=None, *, positions=None, pixel_size=1.0, window=N
     """
     fr = _frame(image, positions, pixel_size)
     if found is None:
-        found = find_edges(image, positions=positions, pixel_size=pixel_size, **find_options)
+        found = _find(fr, **find_options)
     if window is not None:
         positive("window", window)
     edges = list(found.edges)
@@ -711,8 +761,15 @@ def measure_edges(image, found=None, *, positions=None, pixel_size=1.0, window=N
             import multiprocessing
 
             ctx = multiprocessing.get_context("fork")
-            with ctx.Pool(nw) as pool:
+            pool = ctx.Pool(nw, initializer=_worker_signals)
+            try:
                 out = pool.map(_work, range(len(edges)), chunksize=max(1, len(edges) // (4 * nw)))
+                pool.close()
+            except BaseException:
+                pool.terminate()
+                raise
+            finally:
+                pool.join()
         else:
             out = [_work(i) for i in range(len(edges))]
     finally:

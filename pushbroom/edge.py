@@ -134,6 +134,11 @@ _NYQ_INSIDE = (0.8, 0.98)
 #: Frequencies in the default output grid.
 _N_FREQ = 129
 
+#: Relative convergence tolerance of the erf fit's second pass, and of its
+#: first (which only places the second's band of samples and starts it).
+_ERF_TOL = 1e-12
+_ERF_TOL_FIRST = 1e-6
+
 _SQRT_HALF = math.sqrt(0.5)
 _INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
 
@@ -356,44 +361,40 @@ def _banded_ldl(band):
     n = band.shape[1]
     m0, m1, m2, m3 = (band[3 - k].tolist() for k in range(4))
     l1, l2, l3, dd = [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n
+    # rows before the first are unit rows (d = 1, L = 0): no cases at the start
+    d1 = d2 = d3 = 1.0          # dd[j-1], dd[j-2], dd[j-3]
+    p1 = p2 = q1 = 0.0          # l1[j-1], l2[j-1], l1[j-2]
     for j in range(n):
         # L[j, j-3], L[j, j-2], L[j, j-1] from M[j-k, j] and the earlier rows
-        a3 = a2 = a1 = 0.0
-        if j >= 3:
-            a3 = m3[j] / dd[j - 3]
-        if j >= 2:
-            a2 = (m2[j] - a3 * dd[j - 3] * l1[j - 2]) / dd[j - 2] if j >= 3 else m2[j] / dd[j - 2]
-        if j >= 1:
-            s = m1[j]
-            if j >= 2:
-                s -= a2 * dd[j - 2] * l1[j - 1]
-            if j >= 3:
-                s -= a3 * dd[j - 3] * l2[j - 1]
-            a1 = s / dd[j - 1]
-        dj = m0[j]
-        if j >= 1:
-            dj -= a1 * a1 * dd[j - 1]
-        if j >= 2:
-            dj -= a2 * a2 * dd[j - 2]
-        if j >= 3:
-            dj -= a3 * a3 * dd[j - 3]
+        a3 = m3[j] / d3 if j >= 3 else 0.0
+        a2 = ((m2[j] - a3 * d3 * q1) / d2) if j >= 2 else 0.0
+        a1 = ((m1[j] - a2 * d2 * p1 - a3 * d3 * p2) / d1) if j >= 1 else 0.0
+        dj = m0[j] - a1 * a1 * d1 - a2 * a2 * d2 - a3 * a3 * d3
         l1[j], l2[j], l3[j], dd[j] = a1, a2, a3, dj
+        d3, d2, d1 = d2, d1, dj
+        q1, p1, p2 = p1, a1, a2
     return (l1, l2, l3), dd
 
 
-def _ldl_forward(factor, rhs):
-    """``y = L^-1 rhs`` for an `_banded_ldl` factor; `rhs` is (n,) or (n, K)."""
+def _ldl_forward(factor, rhs, *, overwrite=False):
+    """``y = L^-1 rhs`` for an `_banded_ldl` factor; `rhs` is (n,) or (n, K).
+
+    With `overwrite`, a float (n, K) `rhs` is solved in place (one pass over
+    it: the rows are read and written once, which is what costs at
+    K ~ 260 columns).
+    """
     (l1, l2, l3), _ = factor
-    y = np.array(rhs, dtype=np.result_type(rhs, float), copy=True)
+    if overwrite and isinstance(rhs, np.ndarray) and rhs.dtype == float and rhs.ndim == 2:
+        y = rhs
+    else:
+        y = np.array(rhs, dtype=np.result_type(rhs, float), copy=True)
     if y.ndim == 1:
         yl = y.tolist()
-        for j in range(1, len(yl)):
-            s = yl[j] - l1[j] * yl[j - 1]
-            if j >= 2:
-                s -= l2[j] * yl[j - 2]
-            if j >= 3:
-                s -= l3[j] * yl[j - 3]
-            yl[j] = s
+        y1 = y2 = y3 = 0.0   # y[j-1], y[j-2], y[j-3] (zero before the first row)
+        for j in range(len(yl)):
+            yj = yl[j] - l1[j] * y1 - l2[j] * y2 - l3[j] * y3
+            yl[j] = yj
+            y3, y2, y1 = y2, y1, yj
         return np.array(yl)
     n = y.shape[0]
     if n > 1:
@@ -413,24 +414,30 @@ def _ldl_solve(factor, rhs):
     (l1, l2, l3), dd = factor
     y = _ldl_forward(factor, rhs).tolist()
     n = len(y)
-    x = [yi / di for yi, di in zip(y, dd)]
-    for j in range(n - 2, -1, -1):
-        s = x[j] - l1[j + 1] * x[j + 1]
-        if j + 2 < n:
-            s -= l2[j + 2] * x[j + 2]
-        if j + 3 < n:
-            s -= l3[j + 3] * x[j + 3]
-        x[j] = s
+    x = [0.0] * n
+    x1 = x2 = x3 = 0.0   # x[j+1], x[j+2], x[j+3] (zero past the last row)
+    r1 = r2 = r3 = 0.0   # l1[j+1], l2[j+2], l3[j+3]
+    for j in range(n - 1, -1, -1):
+        xj = y[j] / dd[j] - r1 * x1 - r2 * x2 - r3 * x3
+        x[j] = xj
+        x3, x2, x1 = x2, x1, xj
+        r1 = l1[j]
+        r2 = l2[j + 1] if j + 1 < n else 0.0
+        r3 = l3[j + 2] if j + 2 < n else 0.0
     return np.array(x)
 
 
-def _ldl_quadratic(factor, g):
-    """``g^H M^-1 g`` for every column of `g` (n, K), real or complex."""
+def _ldl_quadratic(factor, g, *, overwrite=False):
+    """``g^H M^-1 g`` for every column of `g` (n, K), real or complex.
+
+    With `overwrite` a C-contiguous float or complex `g` is used as the
+    solve's work space (its values are lost).
+    """
     g = np.asarray(g)
     cplx = np.iscomplexobj(g)
     if cplx:  # real and imaginary parts as interleaved real columns (n, 2K)
         g = np.ascontiguousarray(g, dtype=complex).view(float)
-    y = _ldl_forward(factor, g)
+    y = _ldl_forward(factor, g, overwrite=overwrite and g.flags.c_contiguous)
     q = (1.0 / np.asarray(factor[1])) @ (y * y)
     return q[0::2] + q[1::2] if cplx else q
 
@@ -463,59 +470,77 @@ _PHI_TABLE = []
 
 
 def _phi_table():
+    """Values and slopes (per node step) of the standard normal CDF at the nodes."""
     if not _PHI_TABLE:
         z = np.arange(-_PHI_RANGE, _PHI_RANGE + 0.5 * _PHI_STEP, _PHI_STEP)
         val = np.array([0.5 * math.erfc(-zi * _SQRT_HALF) for zi in z.tolist()])
-        _PHI_TABLE.append((val, _PHI_STEP * _INV_SQRT_2PI * np.exp(-0.5 * z * z)))
+        slope = _PHI_STEP * _INV_SQRT_2PI * np.exp(-0.5 * z * z)
+        # the cubic Hermite interpolant on each interval as a polynomial in t (Horner form)
+        dv = val[1:] - val[:-1]
+        poly = (val[:-1], slope[:-1], 3.0 * dv - 2.0 * slope[:-1] - slope[1:], slope[:-1] + slope[1:] - 2.0 * dv)
+        _PHI_TABLE.append((val, slope, poly))
     return _PHI_TABLE[0]
 
 
 def _norm_cdf(z):
     """Standard normal CDF (absolute error below 2e-11; see `_PHI_STEP`)."""
-    val, slope = _phi_table()
-    u = (np.clip(np.asarray(z, dtype=float), -_PHI_RANGE, _PHI_RANGE) + _PHI_RANGE) / _PHI_STEP
-    k = np.minimum(u.astype(np.intp), val.size - 2)
-    t = u - k
-    t2 = t * t
-    t3 = t2 * t
-    h01 = 3.0 * t2 - 2.0 * t3
-    return ((1.0 - h01) * val[k] + h01 * val[k + 1] + (t3 - 2.0 * t2 + t) * slope[k]
-            + (t3 - t2) * slope[k + 1])
+    val, _, (c0, c1, c2, c3) = _phi_table()
+    u = np.asarray(z, dtype=float) * (1.0 / _PHI_STEP) + _PHI_RANGE / _PHI_STEP
+    np.clip(u, 0.0, val.size - 1.0, out=u)
+    k = u.astype(np.intp)
+    np.minimum(k, val.size - 2, out=k)
+    u -= k
+    out = c3.take(k)
+    out *= u
+    out += c2.take(k)
+    out *= u
+    out += c1.take(k)
+    out *= u
+    out += c0.take(k)
+    return out
 
 
-def _erf_fit(xy, v, phi, rho, lo, hi, s):
+def _erf_fit(xy, v, phi, rho, lo, hi, s, *, tol=1e-12):
     """Least-squares fit of lo + (hi - lo) Phi(d / s), d = n(phi).xy - rho.
 
     Levenberg-Marquardt on the five parameters with the analytic Jacobian
     (Marquardt's diagonal scaling), stopped when a step changes the
-    parameters or the cost by less than 1e-12 relative.
+    parameters or the cost by less than `tol` relative.
     """
     x, y = xy
+    J = np.empty((5, v.size))
 
     def evaluate(p):
         ph, rh, l, h, ss = p
         sa = abs(ss) + 1e-12
         c, sn = math.cos(ph), math.sin(ph)
-        d = c * x + sn * y - rh
-        z = d / sa
+        z = x * (c / sa)
+        z += y * (sn / sa)
+        z -= rh / sa
         cdf = _norm_cdf(z)
-        r = l + (h - l) * cdf - v
-        dm = (h - l) * np.exp(-0.5 * z * z) * (_INV_SQRT_2PI / sa)
-        J = np.empty((5, v.size))
-        J[0] = dm * (-sn * x + c * y)
-        J[1] = -dm
-        J[2] = 1.0 - cdf
+        r = cdf * (h - l)
+        r += l
+        r -= v
+        dm = z * z
+        dm *= -0.5
+        np.exp(dm, out=dm)
+        dm *= (h - l) * (_INV_SQRT_2PI / sa)
+        tt = y * c
+        tt -= x * sn
+        np.multiply(dm, tt, out=J[0])
+        np.negative(dm, out=J[1])
+        np.subtract(1.0, cdf, out=J[2])
         J[3] = cdf
-        J[4] = -dm * z * (1.0 if ss >= 0 else -1.0)
-        return r, J
+        np.multiply(dm, z, out=J[4])
+        if ss >= 0:
+            J[4] *= -1.0
+        return r, J @ J.T, J @ r
 
     p = np.array([phi, rho, lo, hi, s], dtype=float)
-    r, J = evaluate(p)
+    r, A, g = evaluate(p)
     cost = float(r @ r)
     lam = 1e-3
     for _ in range(200):
-        A = J @ J.T
-        g = J @ r
         dA = np.diag(A).copy()
         dA[dA <= 0] = 1.0
         try:
@@ -523,19 +548,25 @@ def _erf_fit(xy, v, phi, rho, lo, hi, s):
         except np.linalg.LinAlgError:
             lam *= 10.0
             continue
+        # the fall of the cost the linear model predicts for this step: when it
+        # is negligible with little damping, the fit has converged (no evaluation needed)
+        predicted = float(-(step @ g)) - 0.5 * float(step @ (A @ step))
+        if lam <= 1e-3 and predicted <= tol * cost:
+            break
         p_new = p + step
-        r_new, J_new = evaluate(p_new)
+        r_new, A_new, g_new = evaluate(p_new)
         cost_new = float(r_new @ r_new)
         if cost_new <= cost:
             # converged: the step is negligible, or the cost no longer falls and
             # the linear model predicts no further fall (MINPACK's xtol, ftol)
-            predicted = float(-(step @ g)) - 0.5 * float(step @ (A @ step))
-            small = bool(np.all(np.abs(step) <= 1e-12 * (np.abs(p) + 1e-12))) or (
-                cost - cost_new <= 1e-12 * cost and predicted <= 1e-12 * cost)
-            p, r, J, cost = p_new, r_new, J_new, cost_new
+            small = bool(np.all(np.abs(step) <= tol * (np.abs(p) + 1e-12))) or (
+                cost - cost_new <= tol * cost and predicted <= tol * cost)
+            p, r, A, g, cost = p_new, r_new, A_new, g_new, cost_new
             lam = max(lam * 0.1, 1e-15)
             if small:
                 break
+        elif predicted <= tol * cost:
+            break  # at the minimum to rounding: the step's rise is the cost's rounding error
         else:
             lam *= 10.0
             if lam > 1e15:
@@ -544,26 +575,38 @@ def _erf_fit(xy, v, phi, rho, lo, hi, s):
     return float(ph), float(rh), float(l), float(h), float(abs(ss))
 
 
-def _initial_edge(V):
+def _initial_edge(V, dx=None, abs_dx_sum=None):
     """Per-row gradient centroids and a robust line fit, in index space.
 
+    `dx` may give ``np.diff(V, axis=1)`` and `abs_dx_sum` the sum of its
+    magnitudes (computed otherwise).
     Returns (transposed, a, b, n_rows, i_first, i_last): the edge runs along
     j = a + b i in the (possibly transposed) array, fitted on n_rows rows
     from i_first to i_last.
     """
-    gx = np.abs(np.diff(V, axis=1)).sum() / max(V.shape[1] - 1, 1) / V.shape[0]
-    gy = np.abs(np.diff(V, axis=0)).sum() / max(V.shape[0] - 1, 1) / V.shape[1]
+    dx = np.diff(V, axis=1) if dx is None else dx
+    if abs_dx_sum is None:
+        abs_dx_sum = float(np.abs(dx).sum())
+    dy = np.diff(V, axis=0)
+    gx = abs_dx_sum / max(V.shape[1] - 1, 1) / V.shape[0]
+    gy = float(np.add.reduce(np.abs(dy).ravel())) / max(V.shape[0] - 1, 1) / V.shape[1]
     transposed = bool(gy > gx)
     A = V.T if transposed else V
     R, C = A.shape
     if C < 4 or R < 2:
         raise ValueError(f"the ROI is too small to hold an edge: {V.shape[1]} x {V.shape[0]} samples")
-    D = np.diff(A, axis=1)
-    sign = 1.0 if D.sum() >= 0 else -1.0
-    D = sign * D
+    D = dy.T if transposed else dx   # np.diff(A, axis=1)
+    del dx, dy
+    if D.sum() < 0:
+        D = -D
     Ds = D.copy()
     if C > 4:
-        Ds[:, 1:-1] = 0.25 * D[:, :-2] + 0.5 * D[:, 1:-1] + 0.25 * D[:, 2:]
+        # 1-2-1 smoothing along the row: Ds = (D[:-2] + 2 D[1:-1] + D[2:]) / 4
+        mid = Ds[:, 1:-1]
+        mid += D[:, :-2]
+        mid += D[:, 1:-1]
+        mid += D[:, 2:]
+        mid *= 0.25
     k = np.argmax(Ds, axis=1)
     peak = Ds[np.arange(R), k]
     hw = 4
@@ -574,7 +617,7 @@ def _initial_edge(V):
     tot = wts.sum(axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
         jc = (wts * (idxc + 0.5)).sum(axis=1) / tot
-    good = (tot > 0) & (peak > 0.3 * np.median(peak[peak > 0])) if np.any(peak > 0) else np.zeros(R, bool)
+    good = (tot > 0) & (peak > 0.3 * _median(peak[peak > 0])) if np.any(peak > 0) else np.zeros(R, bool)
     good &= (k >= 1) & (k <= C - 3)
     rows = np.nonzero(good)[0]
     if rows.size < _MIN_EDGE_ROWS:
@@ -588,7 +631,7 @@ def _initial_edge(V):
     for _ in range(3):
         b, a = _line_fit(i[keep], j[keep])
         r = j - (a + b * i)
-        mad = 1.4826 * np.median(np.abs(r[keep] - np.median(r[keep])))
+        mad = 1.4826 * _median(np.abs(r[keep] - _median(r[keep])))
         new = np.abs(r) <= max(3.0 * mad, 0.75)
         if new.sum() < _MIN_EDGE_ROWS or np.array_equal(new, keep):
             break
@@ -620,12 +663,19 @@ def _tail_extent(d, v, w0, spacing, contrast, noise):
     extent = w0
     # the noise of the tails from samples adjacent in distance: smooth (and
     # ringing) structure in d cancels there, white noise does not
-    out = np.abs(d) > w0
-    if out.sum() >= 20:
-        order = np.argsort(d[out])
-        noise = float(1.4826 * np.median(np.abs(np.diff(v[out][order]))) / math.sqrt(2.0))
+    out = (d > w0) | (d < -w0)
+    if np.count_nonzero(out) >= 20:
+        # (one ROI-sized temporary at a time: fresh memory is what costs here)
+        vo = v[out]
+        order = _order(d[out])
+        vs = vo[order]
+        del vo, order
+        dv = np.diff(vs)
+        del vs
+        noise = float(1.4826 * _median(np.abs(dv, out=dv), overwrite=True) / math.sqrt(2.0))
+        del dv
     for sgn in (1.0, -1.0):
-        sel = sgn * d > w0
+        sel = d > w0 if sgn > 0 else d < -w0
         a, va = sgn * d[sel], v[sel]
         if a.size < 20:
             continue
@@ -696,6 +746,62 @@ def _dtft(a, step, f):
     return np.sum(part * outer, axis=0)
 
 
+def _percentiles(a, qs):
+    """``np.percentile(a, qs)`` (linear interpolation) of a 1-D array, from one sort.
+
+    A sort, not a partition: numpy's introselect slows down ~20x on data with
+    many equal values (the plateaus of a noise-free edge), its SIMD sort does not.
+    """
+    n = a.size
+    pos = [q / 100.0 * (n - 1) for q in qs]
+    part = np.sort(a)
+    out = []
+    for p in pos:
+        k = int(p)
+        lo, hi = float(part[k]), float(part[min(k + 1, n - 1)])
+        out.append(lo + (hi - lo) * (p - k))
+    return out
+
+
+def _median(a, *, overwrite=False):
+    """``np.median`` of a 1-D array (a sorted copy, or `a` sorted in place with `overwrite`).
+
+    Sorted, not partitioned: see `_percentiles`.
+    """
+    n = a.size
+    k = n // 2
+    if overwrite:
+        a.sort()
+        part = a
+    else:
+        part = np.sort(a)
+    if n % 2:
+        return float(part[k])
+    return 0.5 * (float(part[k - 1]) + float(part[k]))
+
+
+def _order(a):
+    """A permutation that sorts the 1-D float array `a` (as ``np.argsort``, ties in index order).
+
+    The values (to 2^-40 of their range, or finer) and their indices are
+    packed into one int64 key, whose sort is several times faster than an
+    argsort; values closer than that resolution count as ties.
+    """
+    n = a.size
+    bits = max(1, (n - 1).bit_length())
+    lo, hi = float(a.min()), float(a.max())
+    if n < 2 or not hi > lo or bits > 22:
+        return np.argsort(a, kind="stable")
+    key = a - lo
+    key *= (2.0 ** (62 - bits) - 1.0) / (hi - lo)
+    key = key.astype(np.int64)
+    key <<= bits
+    key |= np.arange(n, dtype=np.int64)
+    key.sort()
+    key &= (1 << bits) - 1
+    return key
+
+
 def _line_fit(x, y):
     """Least-squares y = a + b x; returns (b, a)."""
     xm, ym = x.mean(), y.mean()
@@ -731,13 +837,15 @@ class _Samples:
     lattice: bool          # positions on a lattice (within 1e-6 spacing)
     grid: bool             # the pixel grid of an ordinary image
     int_limits: tuple | None
+    XY: np.ndarray | None = None   # (2, h*w): X and Y as the rows of one array (one product per distance)
 
 
 def _samples(V, P, *, grid, origin=None, pixel_size=1.0, int_limits=None):
     """Gather the ROI's samples and the lattice they sit on.
 
     `P` holds (h, w, 2) positions; on a pixel grid `origin` and `pixel_size`
-    give the lattice directly, otherwise it is an affine fit to `P`.
+    give the lattice directly (and `P` may be None: the positions are
+    ``origin + (col, row) pixel_size``), otherwise it is an affine fit to `P`.
     """
     h, w = V.shape
     if grid:
@@ -750,10 +858,21 @@ def _samples(V, P, *, grid, origin=None, pixel_size=1.0, int_limits=None):
         raise ValueError("positions must span a 2-D region (they are collinear)")
     spacing = float(pixel_size) if grid else math.sqrt(area)
     lattice = resid <= 1e-6 * spacing * max(1.0, math.sqrt(w * h))
-    cen = P.reshape(-1, 2).mean(axis=0)
-    return _Samples(V=V, X=P[..., 0].ravel() - cen[0], Y=P[..., 1].ravel() - cen[1], v=V.ravel(),
+    XY = np.empty((2, h * w))
+    if grid and P is None:
+        cen = o + 0.5 * p * np.array([w - 1.0, h - 1.0])
+        XY[0].reshape(h, w)[:] = o[0] + p * np.arange(w) - cen[0]
+        XY[1].reshape(h, w)[:] = (o[1] + p * np.arange(h) - cen[1])[:, None]
+    else:
+        # the centroid as two dot products (a strided mean over (n, 2) is several times slower)
+        Pf = P.reshape(-1, 2)
+        ones = np.full(Pf.shape[0], 1.0 / Pf.shape[0])
+        cen = np.array([ones @ Pf[:, 0], ones @ Pf[:, 1]])
+        np.subtract(Pf[:, 0], cen[0], out=XY[0])
+        np.subtract(Pf[:, 1], cen[1], out=XY[1])
+    return _Samples(V=V, X=XY[0], Y=XY[1], v=V.ravel(),
                     centroid=cen, origin=o, r1=r1, r2=r2, spacing=spacing, lattice=bool(lattice),
-                    grid=bool(grid), int_limits=int_limits)
+                    grid=bool(grid), int_limits=int_limits, XY=XY)
 
 
 @dataclass(frozen=True)
@@ -782,8 +901,12 @@ def _locate(S):
         times the noise, or the edge is too short.
     """
     V = S.V
-    lo0, hi0 = np.percentile(V, [2.0, 98.0])
-    noise0 = 1.4826 * np.median(np.abs(np.diff(V, axis=1))) / math.sqrt(2.0)
+    lo0, hi0 = _percentiles(V.ravel(), (2.0, 98.0))
+    dx = np.diff(V, axis=1)
+    adx = np.abs(dx).ravel()
+    adx_sum = float(adx.sum())
+    noise0 = 1.4826 * _median(adx, overwrite=True) / math.sqrt(2.0)
+    del adx
     if not hi0 - lo0 > 0:
         raise ValueError("no edge in the ROI: it is flat")
     if hi0 - lo0 < _MIN_CONTRAST_TO_NOISE * noise0:
@@ -791,7 +914,8 @@ def _locate(S):
             f"no edge in the ROI: contrast {hi0 - lo0:.4g} is below {_MIN_CONTRAST_TO_NOISE:g}x "
             f"the noise {noise0:.4g}"
         )
-    transposed, a, b, n_rows, i_lo, i_hi = _initial_edge(V)
+    transposed, a, b, n_rows, i_lo, i_hi = _initial_edge(V, dx, adx_sum)
+    del dx
 
     def to_xy(i, j):
         if transposed:  # the array analysed was V.T: its rows are V's columns
@@ -803,10 +927,11 @@ def _locate(S):
     t = t / np.hypot(*t)
     nrm = np.array([-t[1], t[0]])
     rho = float(nrm @ (pa - S.centroid))
-    d = nrm[0] * S.X + nrm[1] * S.Y - rho
-    if not (np.any(d > 0) and np.any(d < 0)):
+    d = _distance(S, math.atan2(nrm[1], nrm[0]), rho)
+    pos, neg = d > 0, d < 0
+    if not (pos.any() and neg.any()):
         raise ValueError("edge too short: no line through the ROI separates two sides")
-    if S.v[d > 0].mean() < S.v[d < 0].mean():
+    if S.v[pos].mean() < S.v[neg].mean():
         nrm, rho = -nrm, -rho
     return _Located(phi=math.atan2(nrm[1], nrm[0]), rho=rho, rows=n_rows, low=float(lo0), high=float(hi0),
                     noise=float(noise0))
@@ -829,7 +954,20 @@ class _Edge:
 
 def _distance(S, phi, rho):
     """Signed distance of every sample to the line n(phi).(x - centroid) = rho."""
-    return math.cos(phi) * S.X + math.sin(phi) * S.Y - rho
+    if S.XY is not None:  # one product, one array
+        d = np.array([math.cos(phi), math.sin(phi)]) @ S.XY
+    else:
+        d = math.cos(phi) * S.X
+        d += math.sin(phi) * S.Y
+    d -= rho
+    return d
+
+
+def _within(d, lim):
+    """``|d| < lim`` without a float temporary the size of `d`."""
+    m = d < lim
+    m &= d > -lim
+    return m
 
 
 def _fit_edge(S, loc):
@@ -846,14 +984,16 @@ def _fit_edge(S, loc):
         `_MAX_WIDTH_FRACTION` (a gradient, not an edge).
     """
     spacing = S.spacing
-    phi, rho, s = loc.phi, loc.rho, spacing
+    phi, rho, s, lo, hi = loc.phi, loc.rho, spacing, loc.low, loc.high
     d = _distance(S, phi, rho)
-    for band in (3.0 * s + 4.0 * spacing, None):
+    # the first pass only places the second's band (and starts it): a looser tolerance
+    for band, tol in ((3.0 * s + 4.0 * spacing, _ERF_TOL_FIRST), (None, _ERF_TOL)):
         lim = band if band is not None else 4.0 * s + 2.0 * spacing
-        sel = np.abs(d) < lim
-        if sel.sum() < 20:
-            raise ValueError(f"edge too short: only {int(sel.sum())} samples lie near it")
-        phi, rho, lo, hi, s = _erf_fit((S.X[sel], S.Y[sel]), S.v[sel], phi, rho, loc.low, loc.high, s)
+        sel = _within(d, lim)
+        n_sel = int(np.count_nonzero(sel))
+        if n_sel < 20:
+            raise ValueError(f"edge too short: only {n_sel} samples lie near it")
+        phi, rho, lo, hi, s = _erf_fit((S.X[sel], S.Y[sel]), S.v[sel], phi, rho, lo, hi, s, tol=tol)
         d = _distance(S, phi, rho)
     if hi < lo:
         phi, rho, lo, hi = phi + math.pi, -rho, hi, lo
@@ -929,7 +1069,8 @@ def _check_single_edge(S, fit, d):
         beyond ``4 s + 2 p`` from the edge, deviate from that side's level by
         more than `_TWO_EDGE_LEVEL` of the contrast.
     """
-    far = np.abs(d) > 4.0 * fit.width + 2.0 * S.spacing
+    lim = 4.0 * fit.width + 2.0 * S.spacing
+    far = (d > lim) | (d < -lim)
     for side, level in ((d > 0, fit.high), (d < 0, fit.low)):
         m = far & side
         if m.sum() >= 20:
@@ -976,7 +1117,7 @@ def _phase_regime(dd, flat, total, spacing, knot_min):
     Returns (degenerate, h, max_gap): h the smallest distinct gap, max_gap
     the largest gap inside the flat part.
     """
-    inw = np.sort(dd[np.abs(dd) < total])
+    inw = np.sort(dd[_within(dd, total)])
     gaps = np.diff(inw)
     tol = _CLUSTER_TOL * spacing
     distinct = gaps[gaps > tol]
@@ -1001,7 +1142,7 @@ def _fit_esf(S, d, win, knot_min):
     `_KNOT_MAX` p].
     """
     degenerate, hh, maxgap = _phase_regime(d, win.flat, win.total, S.spacing, knot_min)
-    sel = np.abs(d) < win.total
+    sel = _within(d, win.total)
     ds, vs = d[sel], S.v[sel]
     if degenerate:
         ref = ds[np.argmin(np.abs(ds))]
@@ -1035,7 +1176,7 @@ def _refine_line(S, phi, rho, d, esf, flat):
     edge in the angle and the offset; the step is skipped when its 2 x 2
     system is ill-conditioned. Returns the new (phi, rho).
     """
-    inner = np.abs(d) < flat
+    inner = _within(d, flat)
     g = esf(d[inner], derivative=True)
     r = S.v[inner] - esf(d[inner])
     tt = -math.sin(phi) * S.X[inner] + math.cos(phi) * S.Y[inner]
@@ -1065,8 +1206,12 @@ class _Transfer:
     _esf: _ESF
     _noise: float
 
-    def __call__(self, f, *, debias=False):
-        """The MTF at frequencies `f`; `debias` subtracts the noise power."""
+    def __call__(self, f, *, debias=False, plain=None):
+        """The MTF at frequencies `f`; `debias` subtracts the noise power.
+
+        With `debias`, a list `plain` receives the MTF without the
+        subtraction as well (the same transform: no second evaluation).
+        """
         f = np.asarray(f, dtype=float)
         esf, diffs, mids, knot, noise = self._esf, self._diffs, self._mids, self._esf.knot, self._noise
         if esf.method == "degenerate":
@@ -1088,14 +1233,20 @@ class _Transfer:
         if not debias:
             z2 = np.abs(_dtft(diffs, knot, f) * s3) ** 2
         else:
-            # var z = noise^2 g^H M^-1 g, g the map from coefficients to z(f)
-            ph = _phases(mids.size, knot, f)
-            z2 = np.abs((diffs[:, None] * ph).sum(axis=0) * s3) ** 2
-            ph *= self._wmid[:, None] * s3[None, :]
-            g = np.zeros((mids.size + 1, f.size), complex)
-            g[1:] += ph
-            g[:-1] -= ph
-            z2 = np.maximum(z2 - noise ** 2 * _ldl_quadratic(esf.factor, g), 0.0)
+            # var z = noise^2 g^H M^-1 g, g the map from coefficients to z(f):
+            # g = s3 (w ph shifted down one row - w ph), s3 applied to the quadratic
+            z2 = np.abs(_dtft(diffs, knot, f) * s3) ** 2
+            if plain is not None:
+                plain.append(np.sqrt(z2) / abs(diffs.sum()))
+            n = mids.size
+            ph = _phases(n, knot, f)
+            ph *= self._wmid[:, None]
+            g = np.empty((n + 1, f.size), complex)
+            np.negative(ph[0], out=g[0])
+            np.subtract(ph[:-1], ph[1:], out=g[1:n])
+            g[n] = ph[n - 1]
+            del ph
+            z2 = np.maximum(z2 - noise ** 2 * (s3 * s3) * _ldl_quadratic(esf.factor, g, overwrite=True), 0.0)
         return np.sqrt(z2) / abs(diffs.sum())
 
 
@@ -1124,14 +1275,15 @@ def _transfer(esf, win, contrast, noise):
                      _mids=mids, _diffs=dc * wmid, _wmid=wmid, _esf=esf, _noise=noise)
 
 
-def _mtf50(mtf_at, fmax):
+def _mtf50(mtf_at, fmax, *, scan=None):
     """Lowest frequency in [0, fmax] where ``mtf_at`` falls to 0.5 (nan if none).
 
     A 129-point scan, then 33 points within the bracketing interval and
-    linear interpolation (error ~ (df/32)^2).
+    linear interpolation (error ~ (df/32)^2). `scan` may give ``mtf_at``
+    on the scan's grid ``linspace(0, fmax, 129)`` (computed otherwise).
     """
     coarse = np.linspace(0.0, fmax, 129)
-    mc = mtf_at(coarse)
+    mc = mtf_at(coarse) if scan is None else scan
     below = np.nonzero(mc <= 0.5)[0]
     if not (below.size and below[0] > 0):
         return math.nan
@@ -1189,7 +1341,7 @@ def _quality(S, fit, d, esf, win, *, oversampling, noise, rows):
         warnings.append(
             f"low contrast-to-noise ratio {contrast / noise:.1f} (< {_LOW_CNR:g}): the upper MTF is noise-dominated"
         )
-    band_sel = np.abs(d) < 2.0 * s + spacing
+    band_sel = _within(d, 2.0 * s + spacing)
     if S.int_limits is not None:
         lo_i, hi_i = S.int_limits
         clip_frac = np.mean((v[band_sel] <= lo_i) | (v[band_sel] >= hi_i)) if band_sel.any() else 0.0
@@ -1317,17 +1469,15 @@ def measure(image, *, positions=None, pixel_size=1.0, roi=None, window=None, tap
     if np.issubdtype(V_all.dtype, np.integer):
         ii = np.iinfo(V_all.dtype)
         int_limits = (float(ii.min), float(ii.max))
-    V_all = V_all.astype(float)
     x0, y0, w, h = _parse_roi(roi, V_all.shape)
     if w < 8 or h < 8:
         raise ValueError(f"the ROI must hold at least 8 x 8 samples, got {w} x {h}")
-    V = V_all[y0:y0 + h, x0:x0 + w]
+    V = V_all[y0:y0 + h, x0:x0 + w].astype(float)  # the ROI only: no float copy of the whole image
     if not np.all(np.isfinite(V)):
         raise ValueError("image must be finite: the ROI holds NaN or Inf values")
     if positions is None:
         p = positive("pixel_size", pixel_size if np.isscalar(pixel_size) else math.nan)
-        rows, cols = np.mgrid[y0:y0 + h, x0:x0 + w]
-        P = np.stack([cols * p, rows * p], axis=-1).astype(float)
+        P = None  # the pixel grid: `_samples` builds the positions from the origin and the pitch
         grid = True
     else:
         P_all = np.asarray(positions, dtype=float)
@@ -1390,14 +1540,15 @@ def _measure_located(S, loc, *, window=None, taper=None, freq_req=None):
     # noise about the fitted ESF (robust)
     sel = esf.selected
     resid_v = S.v[sel] - esf(d[sel])
-    noise = float(1.4826 * np.median(np.abs(resid_v - np.median(resid_v))))
+    noise = float(1.4826 * _median(np.abs(resid_v - _median(resid_v))))
 
     transfer = _transfer(esf, win, fit.contrast, noise)
     warnings: list[str] = []
     if degenerate:
         fmax_default = min(fmax_default, transfer.fold)
     freq = freq_req if freq_req is not None else np.linspace(0.0, fmax_default, _N_FREQ)
-    mtf = transfer(freq, debias=True)
+    plain = []
+    mtf = transfer(freq, debias=True, plain=plain)
     if degenerate and np.any(freq > transfer.fold * (1 + 1e-12)):
         warnings.append(
             f"frequencies above {transfer.fold:.4g} (half the inverse spacing of the projected samples) cannot be "
@@ -1405,21 +1556,26 @@ def _measure_located(S, loc, *, window=None, taper=None, freq_req=None):
         )
 
     # one-number figures
-    mtf50 = _mtf50(transfer, fmax_default)
+    # the default grid is the MTF50 scan's own (spline ESF: its plain MTF came with the debiased one)
+    scan = plain[0] if plain and freq_req is None and _N_FREQ == 129 else None
+    mtf50 = _mtf50(transfer, fmax_default, scan=scan)
     nvec = np.array([math.cos(phi), math.sin(phi)])
     cut = _cell_cutoff(nvec, S.r1, S.r2) if S.lattice else math.nan
     nyq = 0.5 / spacing if grid else cut
     if grid:
-        mtf_nyq, nyq_label = float(transfer([nyq])[0]), f"at 1/(2p) = {nyq:.6g}"
+        f_read, nyq_label = nyq, f"at 1/(2p) = {nyq:.6g}"
     elif math.isfinite(cut):
         # just inside the cutoff, where the window resolves the guard's drop
         f_read = cut * float(np.clip(1.0 - 2.0 / (cut * win.total), _NYQ_INSIDE[0], _NYQ_INSIDE[1]))
-        mtf_nyq = float(transfer([f_read])[0])
         nyq_label = (f"just inside the sampling cutoff {cut:.6g}: read at {f_read:.6g} "
                      f"({f_read / cut:.3f} of it)")
     else:
-        mtf_nyq, nyq_label = math.nan, "no sampling lattice"
-    mtf_cut = float(transfer([cut])[0]) if math.isfinite(cut) else math.nan
+        f_read, nyq_label = math.nan, "no sampling lattice"
+    # the two one-number readings in one evaluation
+    reads = [x for x in (f_read, cut) if math.isfinite(x)]
+    vals = transfer(reads).tolist() if reads else []
+    mtf_nyq = vals.pop(0) if math.isfinite(f_read) else math.nan
+    mtf_cut = vals.pop(0) if math.isfinite(cut) else math.nan
     tdir = np.array([-nvec[1], nvec[0]])
     oversampling = float(spacing / (esf.step if degenerate else max(esf.max_gap, 1e-12 * spacing)))
     warnings += _quality(S, fit, d, esf, win, oversampling=oversampling, noise=noise, rows=loc.rows)
