@@ -53,7 +53,6 @@ from ._spectrum import (
     _real_dtype,
     _transfer_factors,
     full_box,
-    parallel_blocks,
     period_shape_for,
 )
 from .sensor import Sensor
@@ -73,11 +72,12 @@ _NUFFT_BLOCK = 1 << 22
 _NUFFT_MAX_BLOCKS = 3
 
 
-#: Coefficients per block when `charge_nufft` weights the half spectrum, the
-#: blocks shared among the cores: at 4096^2, rotated array, 2 cores, the
-#: weighting took 0.060-0.065 s in blocks of 2^18 (0.070-0.081 s in blocks of
-#: 2^17, 0.10 s of 2^16; 0.093-0.10 s on one core).
-_WEIGHT_BLOCK = 1 << 18
+#: Coefficients per block when the guard-off run weights the half spectrum:
+#: the chain of products over a block of 2^17 stays in the cache (0.095 s of
+#: CPU at 4096^2, rotated array, against 0.111 s in blocks of 2^20).  Sharing
+#: the blocks among the 2 cores by threads was measured no faster in whole
+#: runs (the products are bound by memory).
+_WEIGHT_BLOCK = 1 << 17
 
 
 #: float32 restored images of an array along an axis go through the spread
@@ -216,14 +216,14 @@ class _Coefficients:
     def lines(self, a0: int, a1: int) -> np.ndarray:
         """Lines ``a0 .. a1-1`` along A: ``(a1 - a0, n_B)``, contiguous (``(kx, ky)`` for A = 0).
 
-        The lines are gathered and weighted in sub-blocks shared among the
-        cores (`parallel_blocks`).
+        The lines are gathered and weighted in cache-sized sub-blocks
+        (`_WEIGHT_BLOCK`), straight into the result.
         """
         nB = self.box.ny if self.A == 0 else self.box.nx
         out = np.empty((a1 - a0, nB), self.cdt)
         step = max(1, _WEIGHT_BLOCK // max(1, nB))
 
-        def weigh(b0):
+        for b0 in range(a0, a1, step):
             b1 = min(a1, b0 + step)
             sl = slice(b0, b1)
             dst = out[b0 - a0 : b1 - a0]
@@ -239,8 +239,6 @@ class _Coefficients:
             weighted_block(blk, self.A == 0, self.ky[rsel], self.kx[csel], shape=self.shape,
                            periodic=self.periodic, sensor=self.sensor, period=self.period,
                            pixel_size=self.p, dtype=self.cdt, out=dst)
-
-        parallel_blocks(weigh, range(a0, a1, step))
         return out
 
     def release(self):
@@ -420,12 +418,10 @@ def charge_nufft(image, sensor: Sensor, *, boundary: str, pixel_size: float, ori
         box = np.zeros((fb.ny, cols), cdt) if c1 - c0 < cols else np.empty((fb.ny, cols), cdt)
         step = max(1, _WEIGHT_BLOCK // cols)
 
-        def weigh(a0, c0=c0, c1=c1, box=box, step=step):
+        for a0 in range(0, fb.ny, step):
             a1 = min(fb.ny, a0 + step)
             weighted_block(src[rows[a0:a1], c0:c1], False, ky[a0:a1], kx[c0:c1], shape=(H, W), periodic=periodic,
                            sensor=sensor, period=period, pixel_size=p, dtype=cdt, out=box[a0:a1, : c1 - c0])
-
-        parallel_blocks(weigh, range(0, fb.ny, step))     # disjoint rows of the box, on every core
         if c1 == fb.nx:
             del src
         c = plan.execute(box)

@@ -22,7 +22,6 @@ is stated in `pushbroom._fourier`).  This module holds:
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -47,36 +46,6 @@ __all__ = [
 #: FFT worker threads for scipy.fft (-1: all cores).
 WORKERS = -1
 
-
-def cores() -> int:
-    """The cores this process may run on (its CPU affinity where the OS tells it)."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except (AttributeError, OSError):
-        return max(1, os.cpu_count() or 1)
-
-
-#: Whether `parallel_blocks` uses a thread per core (False: one thread).
-PARALLEL_BLOCKS = True
-
-
-def parallel_blocks(fn, starts) -> None:
-    """``fn(s)`` for every ``s`` of `starts`, on a thread per core.
-
-    For blocks of elementwise numpy work that write disjoint outputs: numpy
-    releases the GIL inside its loops, so the blocks run side by side.
-    """
-    starts = list(starts)
-    n = min(cores(), len(starts)) if PARALLEL_BLOCKS else 1
-    if n <= 1:
-        for s in starts:
-            fn(s)
-        return
-    from concurrent.futures import ThreadPoolExecutor
-
-    with ThreadPoolExecutor(max_workers=n) as ex:
-        for _ in ex.map(fn, starts):
-            pass
 
 #: A lattice-vector component below this fraction of the vector's length is
 #: taken as zero when choosing the separable chirp-z path (cos 90 deg in
