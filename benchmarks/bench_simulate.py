@@ -13,8 +13,9 @@ How:
   (imports, plans, thread pools) is not counted;
 - time: the case's best time over the best time of one ``scipy.fft.rfft2`` +
   ``irfft2`` pair of the same float32 image with ``workers=-1``, timed in the
-  same child, interleaved with the case, so both see the same machine load
-  (column "x pair"); the result is freed between runs;
+  same child, interleaved with the case (three pairs per case run), so both
+  see the same machine load (column "x pair"); the result is freed between
+  runs;
 - memory: (peak RSS after the case's first run - RSS after imports and
   warm-up) / input bytes (column "mem/input"; the input itself counts as 1);
 - after that first run, and before the timed runs, the child asks glibc to
@@ -198,7 +199,8 @@ def child(lattice: str, mode: str, size: int, pitch: float, repeat: int, retain:
     retained = _retain_freed_memory() if retain else False
     t_case, t_pair = [], []
     for _ in range(repeat):  # interleaved: both see the same load
-        t_pair.append(_timed(_fft_pair, image))
+        # the pair is cheap: three of them per case run, so that its best is not one unlucky run
+        t_pair.extend(_timed(_fft_pair, image) for _ in range(3))
         t_case.append(_timed(case, image))
     return {
         "min": min(t_case),
