@@ -178,15 +178,7 @@ class _Frame:
 
 
 def _frame(image, positions, pixel_size):
-    V = np.asarray(image)
-    if V.ndim != 2:
-        raise ValueError(f"image must be a 2-D array (one band), got shape {V.shape}")
-    if not np.issubdtype(V.dtype, np.number) or np.iscomplexobj(V):
-        raise ValueError(f"image must hold real numbers, got dtype {V.dtype}")
-    int_limits = None
-    if np.issubdtype(V.dtype, np.integer):
-        ii = np.iinfo(V.dtype)
-        int_limits = (float(ii.min), float(ii.max))
+    V, int_limits = _edge._one_band(image)
     # kept in its own dtype (a float64 copy of a whole chart is what costs): each band is
     # converted on its own, and the detector's 8-bit copy is made without one
     if V.shape[0] < 16 or V.shape[1] < 16:

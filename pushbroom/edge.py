@@ -1372,6 +1372,21 @@ def _quality(S, fit, d, esf, win, *, oversampling, noise, rows):
 
 
 # ----------------------------------------------------------------------------- main
+
+def _one_band(image):
+    """`image` as an array of one band, checked, and its integer codes' range (None for floats)."""
+    V = np.asarray(image)
+    if V.ndim != 2:
+        raise ValueError(f"image must be a 2-D array (one band), got shape {V.shape}")
+    if not np.issubdtype(V.dtype, np.number) or np.iscomplexobj(V):
+        raise ValueError(f"image must hold real numbers, got dtype {V.dtype}")
+    int_limits = None
+    if np.issubdtype(V.dtype, np.integer):
+        ii = np.iinfo(V.dtype)
+        int_limits = (float(ii.min), float(ii.max))
+    return V, int_limits
+
+
 def measure(image, *, positions=None, pixel_size=1.0, roi=None, window=None, taper=None, frequencies=None):
     """Measure the MTF along the normal of a straight edge (slanted-edge method).
 
@@ -1460,15 +1475,7 @@ def measure(image, *, positions=None, pixel_size=1.0, roi=None, window=None, tap
                     taper=taper, frequencies=frequencies)
     if guarded is not None:
         return guarded
-    V_all = np.asarray(image)
-    if V_all.ndim != 2:
-        raise ValueError(f"image must be a 2-D array (one band), got shape {V_all.shape}")
-    if not np.issubdtype(V_all.dtype, np.number) or np.iscomplexobj(V_all):
-        raise ValueError(f"image must hold real numbers, got dtype {V_all.dtype}")
-    int_limits = None
-    if np.issubdtype(V_all.dtype, np.integer):
-        ii = np.iinfo(V_all.dtype)
-        int_limits = (float(ii.min), float(ii.max))
+    V_all, int_limits = _one_band(image)
     x0, y0, w, h = _parse_roi(roi, V_all.shape)
     if w < 8 or h < 8:
         raise ValueError(f"the ROI must hold at least 8 x 8 samples, got {w} x {h}")
