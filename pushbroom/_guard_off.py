@@ -93,11 +93,11 @@ _SPREAD_ABOVE_TRANSFORMS = {"periodic": 8.0, "reflect": 1.5}
 
 
 #: Column blocks of `charge_nufft`'s box, one NUFFT each (each interpolates
-#: every lattice point again): the periodic box is the input's size in
-#: float32, two blocks keep the NUFFT's grid (3.5x a block) at 1.75x the
-#: input (peak 4.3x instead of 6.4x at 4096^2); the reflect box is 4x the
-#: input, four blocks give 7.4x.
-_CHARGE_BLOCKS = {"periodic": 2, "reflect": 4}
+#: every lattice point again, about 0.05 s at 4096^2). The periodic box is
+#: the input's size in float32 and goes whole: peak 6.1-6.4x the input at
+#: 4096^2, 0.39-0.41 s (two blocks: 5.1x, 0.45-0.56 s). The reflect box is
+#: 4x the input; four blocks give 7.4x.
+_CHARGE_BLOCKS = {"periodic": 1, "reflect": 4}
 
 
 def weighted_block(raw, transposed: bool, ky, kx, *, shape, periodic: bool, sensor: Sensor, period,
@@ -412,6 +412,7 @@ def charge_nufft(image, sensor: Sensor, *, boundary: str, pixel_size: float, ori
     ty = _frac((r0[1] + m * r1[1] + n * r2[1]) / (Py * p)).ravel()
     tx = _frac((r0[0] + m * r1[0] + n * r2[0]) / (Px * p)).ravel()
     plan = Type2Plan(ty, tx, (fb.ny, cols), cdt)     # the last block is padded to the plan's shape
+    ty, tx = plan.ty, plan.tx                        # the plan's (centred) copies: the same phases
     q = np.zeros(ty.size, np.float64)
     for c0 in range(0, fb.nx, cols):
         c1 = min(fb.nx, c0 + cols)

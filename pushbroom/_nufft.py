@@ -116,6 +116,16 @@ class Type2Plan:
             self._plan = ducc0.nufft.plan(nu2u=False, coord=self._coord, grid_shape=self.shape,
                                           epsilon=EPS[self.cdt], periodicity=1.0, nthreads=self._nthreads)
 
+    @property
+    def ty(self) -> np.ndarray:
+        """The points' first coordinates, centred (`centred`), a view of the plan's own array."""
+        return self._coord[:, 0]
+
+    @property
+    def tx(self) -> np.ndarray:
+        """The points' second coordinates, centred."""
+        return self._coord[:, 1]
+
     def execute(self, modes) -> np.ndarray:
         import ducc0
 
