@@ -60,10 +60,10 @@ for _b in ("periodic", "reflect"):
 #: (docs/simulator.md), or for the charge alone through NUFFTs straight from
 #: the half spectrum, not a type-1 NUFFT over every coefficient: their own
 #: multiples, by (boundary, restored), the larger of the peak resident memory
-#: at 4096^2 (5.8x, 5.2x, 6.6x, 7.4x) and numpy's peak at 2048^2 (7.25x,
+#: at 4096^2 (5.8x, 6.2x, 6.6x, 7.4x) and numpy's peak at 2048^2 (7.25x,
 #: 6.1x, 5.6x, 5.6x), plus about 10 %.  float64 keeps the figures above.
 _SIMULATE_PEAK_ROTATED_FLOAT32 = {
-    ("periodic", True): 8.0, ("periodic", False): 6.7, ("reflect", True): 7.3, ("reflect", False): 8.2,
+    ("periodic", True): 8.0, ("periodic", False): 6.8, ("reflect", True): 7.3, ("reflect", False): 8.2,
 }
 
 #: Buffers of the simulator whose size is capped, not proportional to the
