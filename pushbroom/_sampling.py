@@ -93,7 +93,8 @@ def czt(f, *, axis: int, k0: int, t0: float, step: float, period: float, n_out: 
         step_b = max(1, _BLOCK_ELEMENTS // L)
         for b0 in range(0, f2.shape[0], step_b):
             b1 = min(f2.shape[0], b0 + step_b)
-            a = np.zeros((b1 - b0, L), cdtype)
+            a = np.empty((b1 - b0, L), cdtype)       # only the padding needs zeros
+            a[:, K:] = 0
             np.multiply(f2[b0:b1], pre.T, out=a[:, :K])
             a = sfft.fft(a, axis=1, overwrite_x=True, workers=WORKERS)
             a *= Hf.T
@@ -106,7 +107,8 @@ def czt(f, *, axis: int, k0: int, t0: float, step: float, period: float, n_out: 
     step_b = max(1, _BLOCK_ELEMENTS // L)
     for b0 in range(0, B, step_b):
         b1 = min(B, b0 + step_b)
-        a = np.zeros((L, b1 - b0), cdtype)
+        a = np.empty((L, b1 - b0), cdtype)
+        a[K:] = 0
         np.multiply(f2[:, b0:b1], pre, out=a[:K])
         a = sfft.fft(a, axis=0, overwrite_x=True, workers=WORKERS)
         a *= Hf
