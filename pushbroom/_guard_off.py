@@ -38,7 +38,7 @@ import scipy.fft as sfft
 from . import theory
 from ._folding import AliasFold, _folded_nufft, _Layout, fold_axis
 from ._nufft import Type2Plan
-from ._sampling import StreamedSampler, czt, sample_series
+from ._sampling import StreamedSampler, czt, lattice_cycles, sample_series
 from ._spread_fold import SpreadFold
 from ._spectrum import (
     _BLOCK_ELEMENTS,
@@ -48,7 +48,6 @@ from ._spectrum import (
     _axis_aligned,
     _cis,
     _complex_dtype,
-    _frac,
     _layout,
     _real_dtype,
     _transfer_factors,
@@ -406,11 +405,7 @@ def charge_nufft(image, sensor: Sensor, *, boundary: str, pixel_size: float, ori
         src = sfft.dctn(img, type=2, workers=WORKERS)
         rows = np.abs(ky)
     cols = -(-fb.nx // _CHARGE_BLOCKS[boundary])
-    Py, Px = period
-    m = np.arange(detectors)
-    n = np.arange(lines)[:, None]
-    ty = _frac((r0[1] + m * r1[1] + n * r2[1]) / (Py * p)).ravel()
-    tx = _frac((r0[0] + m * r1[0] + n * r2[0]) / (Px * p)).ravel()
+    ty, tx = lattice_cycles(r0, r1, r2, lines, detectors, period, p)
     plan = Type2Plan(ty, tx, (fb.ny, cols), cdt)     # the last block is padded to the plan's shape
     ty, tx = plan.ty, plan.tx                        # the plan's (centred) copies: the same phases
     q = np.zeros(ty.size, np.float64)

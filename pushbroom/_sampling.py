@@ -259,16 +259,27 @@ def sample_series(spec: HalfSpectrum, *, origin, r1, r2, lines: int, detectors: 
     return _sample_nufft(spec, r0, r1, r2, lines, detectors)
 
 
-def _sample_nufft(spec: HalfSpectrum, r0, r1, r2, lines, detectors):
-    S = spec.coeffs
-    rdtype = _real_dtype(S.dtype)
-    ny, nx = S.shape
-    Py, Px = spec.period_shape
-    p = spec.pixel_size
+def lattice_cycles(origin, r1, r2, lines: int, detectors: int, period_shape, pixel_size):
+    """The points ``r_mn = origin + m r1 + n r2`` in cycles of the period, reduced modulo one.
+
+    Returns ``(ty, tx)``, float64, flattened in ``(lines, detectors)`` order: the NUFFT
+    coordinates of the lattice (``exp(i 2 pi (k_y ty + k_x tx))``).
+    """
+    Py, Px = period_shape
+    p = float(pixel_size)
+    r0 = np.asarray(origin, dtype=float)
     m = np.arange(detectors)
     n = np.arange(lines)[:, None]
     ty = _frac((r0[1] + m * r1[1] + n * r2[1]) / (Py * p)).ravel()
     tx = _frac((r0[0] + m * r1[0] + n * r2[0]) / (Px * p)).ravel()
+    return ty, tx
+
+
+def _sample_nufft(spec: HalfSpectrum, r0, r1, r2, lines, detectors):
+    S = spec.coeffs
+    rdtype = _real_dtype(S.dtype)
+    ny, nx = S.shape
+    ty, tx = lattice_cycles(r0, r1, r2, lines, detectors, spec.period_shape, spec.pixel_size)
     sy = spec.ky0 + ny // 2
     sx = spec.kx0 + nx // 2
     # centred modes: the block's index offset is a phase per point
@@ -304,13 +315,7 @@ class StreamedSampler:
 
     def __init__(self, *, ky0, ny, kx0, period_shape, pixel_size, origin, r1, r2, lines, detectors,
                  block_cols, dtype):
-        Py, Px = period_shape
-        p = float(pixel_size)
-        r0 = np.asarray(origin, dtype=float)
-        m = np.arange(detectors)
-        n = np.arange(lines)[:, None]
-        self.ty = _frac((r0[1] + m * r1[1] + n * r2[1]) / (Py * p)).ravel()
-        self.tx = _frac((r0[0] + m * r1[0] + n * r2[0]) / (Px * p)).ravel()
+        self.ty, self.tx = lattice_cycles(origin, r1, r2, lines, detectors, period_shape, pixel_size)
         self.shape = (lines, detectors)
         self.cdt = np.dtype(dtype)
         self.ky0, self.ny = int(ky0), int(ny)

@@ -180,7 +180,7 @@ class SpreadFold(AliasFold):
 
     def __init__(self, layout, sensor, *, origin, out_shape, dtype, axis=None, eps: float = SPREAD_EPS):
         super().__init__(layout, sensor, origin=origin, out_shape=out_shape, dtype=dtype, axis=axis)
-        A, B = self.A, self.B
+        B = self.B
         extB = 0.5 * (abs(self.w1[B]) + abs(self.w2[B]))
         KB = int(math.ceil(extB * self.PB * self.p)) + 1
         self.fa = _FineAxis(self.PA, self.K, self.nA_out, eps)
@@ -350,7 +350,7 @@ class SpreadFold(AliasFold):
         out = np.empty(self.out_shape, self.rdt)
         nh = MA // 2 + 1
         invA = (1.0 / fa.deconv).astype(self.rdt)
-        sh, nA_out = fa.shift, self.nA_out
+        sh = fa.shift
         step = max(1, (1 << 21) // MA)
         for b0 in range(0, nB_out, step):
             b1 = min(nB_out, b0 + step)
@@ -399,7 +399,7 @@ class SpreadFold(AliasFold):
         M = fa.M
         nh = M // 2 + 1
         invA = (1.0 / fa.deconv).astype(self.rdt)
-        sh, nA_out = fa.shift, self.nA_out
+        sh = fa.shift
         runs = _periodic_runs(fa.lo, fa.n, M)
         step = max(1, (1 << 21) // M)
         for b0 in range(0, self.nB_out, step):
