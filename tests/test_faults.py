@@ -18,6 +18,7 @@ case and names its test).
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import json
 import math
@@ -647,15 +648,24 @@ def _make_writable(folder: Path) -> None:
     os.chmod(folder, 0o755)
 
 
+@contextlib.contextmanager
+def _read_only(folder: Path):
+    """`folder` refuses new entries inside the block (the test is skipped where nothing binds), and is
+    writable again after it."""
+    try:
+        if not _make_read_only(folder):
+            pytest.skip("no way to make a read-only folder here (root without chattr)")
+        yield folder
+    finally:
+        _make_writable(folder)
+
+
 def test_read_only_parent_is_refused_before_work_naming_the_users_path(tmp_path):
     src = tmp_path / "s.npy"
     _scene(src, 9)
     ro = tmp_path / "ro"
     ro.mkdir()
-    if not _make_read_only(ro):
-        _make_writable(ro)
-        pytest.skip("no way to make a read-only folder here (root without chattr)")
-    try:
+    with _read_only(ro):
         runs = [
             ["simulate", str(src), "-o", str(ro / "out"), "--quiet"],
             ["simulate", str(src), "-o", str(ro / "out"), "--quiet", "--chunks", "16"],
@@ -669,8 +679,6 @@ def test_read_only_parent_is_refused_before_work_naming_the_users_path(tmp_path)
             line = _one_line_error(err, argv[0])
             assert ("Permission denied" in line or "Operation not permitted" in line) and str(ro) in line, line
         assert os.listdir(ro) == []
-    finally:
-        _make_writable(ro)
 
 
 def test_an_existing_folder_in_a_read_only_parent_is_written(tmp_path, capsys):
@@ -682,10 +690,7 @@ def test_an_existing_folder_in_a_read_only_parent_is_written(tmp_path, capsys):
     out = ro / "out"
     out.mkdir()
     (out / "mine.txt").write_text("user")
-    if not _make_read_only(ro):
-        _make_writable(ro)
-        pytest.skip("no way to make a read-only folder here (root without chattr)")
-    try:
+    with _read_only(ro):
         assert main(["simulate", str(src), "-o", str(out), "--quiet"]) == 0
         assert main(["simulate", str(src), "-o", str(out), "--quiet"]) == 2
         assert "already holds" in _one_line_error(capsys.readouterr().err, "simulate")
@@ -696,8 +701,6 @@ def test_an_existing_folder_in_a_read_only_parent_is_written(tmp_path, capsys):
                      "--report", str(out), "--json"]) in (0, 1)
         assert {"verify.md", "verify.csv", "metadata.json"} <= set(os.listdir(out))
         assert _hidden(out) == [] and os.listdir(ro) == ["out"]
-    finally:
-        _make_writable(ro)
 
 
 def test_outputs_are_checked_before_the_work(tmp_path, capsys, no_work):
@@ -706,15 +709,10 @@ def test_outputs_are_checked_before_the_work(tmp_path, capsys, no_work):
     _scene(src, 9)
     ro = tmp_path / "ro"
     ro.mkdir()
-    if not _make_read_only(ro):
-        _make_writable(ro)
-        pytest.skip("no way to make a read-only folder here (root without chattr)")
-    try:
+    with _read_only(ro):
         assert main(["simulate", str(src), "-o", str(ro / "out"), "--quiet"]) == 2
         line = _one_line_error(capsys.readouterr().err, "simulate")
         assert f"cannot write OUTDIR {str(ro / 'out')!r}" in line
-    finally:
-        _make_writable(ro)
 
 
 # ---------------------------------------------------------------------------- input, resources, numeric range, streams
