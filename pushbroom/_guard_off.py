@@ -19,8 +19,9 @@ cell, the charge's intermediate (lines x frequencies) and one block.
 Charge: two batched chirp-z passes (`pushbroom._sampling.czt`) when a
 lattice vector lies along an image axis; otherwise a type-2 NUFFT
 (`pushbroom._nufft`) on a few large blocks of the spectrum, summed (the
-NUFFT's memory is that of its block).  The charge alone of a rotated array
-(`charge_nufft`) skips the streamed machinery.
+NUFFT's memory is that of its block).  The charge alone skips the streamed
+machinery: `charge_aligned` (chirp-z passes straight from the transform,
+no weighted block) or, for a rotated array, `charge_nufft`.
 
 Restored image: the zone fold when a lattice vector lies along an image axis
 (few classes of sub-bin modulation); for a rotated array the spread fold
@@ -38,7 +39,7 @@ import scipy.fft as sfft
 from . import theory
 from ._folding import AliasFold, _folded_nufft, _Layout, fold_axis
 from ._nufft import Type2Plan
-from ._sampling import StreamedSampler, czt, lattice_cycles, sample_series
+from ._sampling import StreamedSampler, czt, czt_chirps, czt_finish, czt_work, lattice_cycles, sample_series
 from ._spread_fold import SpreadFold
 from ._spectrum import (
     _BLOCK_ELEMENTS,
@@ -112,6 +113,41 @@ def weighted_block(raw, transposed: bool, ky, kx, *, shape, periodic: bool, sens
     an axis, the reflect phases) are applied as one vector per axis, only the
     rest in 2-D.
     """
+    cdt = np.dtype(dtype)
+    ky, kx = np.asarray(ky), np.asarray(kx)
+    fy, fx, full = separable_factors(sensor, ky, kx, shape=shape, periodic=periodic, period=period,
+                                     pixel_size=pixel_size, dtype=cdt, transposed=transposed)
+    H, W = shape
+    ycol, xrow = _layout(transposed)
+    if periodic:
+        if out is not None:
+            if out is not raw:
+                np.copyto(out, raw)
+            blk = out
+        else:
+            blk = raw if raw.dtype == cdt else raw.astype(cdt)
+        fy *= _apply_periodic_weights(blk.T if transposed else blk, ky, kx, H, W, interior=False)
+        blk *= ycol(fy)
+    else:             # real DCT rows: the complex block is made by the first product
+        blk = np.empty(raw.shape, cdt) if out is None else out
+        np.multiply(raw, ycol(fy), out=blk)
+    blk *= xrow(fx)
+    for f in full:
+        blk *= f
+    return blk
+
+
+def separable_factors(sensor: Sensor, ky, kx, *, shape, periodic: bool, period, pixel_size: float, dtype,
+                      transposed: bool = False):
+    """H(w) at rows `ky` and columns `kx` as ``(fy, fx, full)``: one vector per axis and the 2-D rest.
+
+    ``fy`` (along ky) and ``fx`` (along kx) hold every factor of H that
+    depends on one axis only (phases, sincs along an axis) and, with
+    reflect, the DCT-II's phases and weights; ``full`` lists the 2-D
+    factors, laid out ``(ky, kx)`` or, with `transposed`, ``(kx, ky)``.  The
+    periodic half-plane weights depend on the block's special rows and
+    columns and are left to `_apply_periodic_weights`.
+    """
     H, W = shape
     Py, Px = period
     cdt = np.dtype(dtype)
@@ -129,25 +165,37 @@ def weighted_block(raw, transposed: bool, ky, kx, *, shape, periodic: bool, sens
             fx *= f.ravel()
         else:
             full.append(f)
-    ycol, xrow = _layout(transposed)
-    if periodic:
-        if out is not None:
-            if out is not raw:
-                np.copyto(out, raw)
-            blk = out
-        else:
-            blk = raw if raw.dtype == cdt else raw.astype(cdt)
-        fy *= _apply_periodic_weights(blk.T if transposed else blk, ky, kx, H, W, interior=False)
-        blk *= ycol(fy)
-    else:             # real DCT rows: the complex block is made by the first product
+    if not periodic:
         fy *= np.exp(1j * np.pi * ky / (2 * H)).astype(cdt)
         fx *= (np.exp(1j * np.pi * kx / (2 * W)) * np.where(kx > 0, 2.0, 1.0) / (4 * H * W)).astype(cdt)
-        blk = np.empty(raw.shape, cdt) if out is None else out
-        np.multiply(raw, ycol(fy), out=blk)
-    blk *= xrow(fx)
-    for f in full:
-        blk *= f
-    return blk
+    return fy, fx, full
+
+
+def _index_runs(idx):
+    """An index vector as runs ``(start, stop, step, n)`` of step +-1 (a gather by slices beats fancy indexing)."""
+    r = np.asarray(idx).tolist()
+    runs, i = [], 0
+    while i < len(r):
+        j, step = i + 1, 1
+        if j < len(r) and abs(r[j] - r[i]) == 1:
+            step = r[j] - r[i]
+            while j < len(r) and r[j] - r[j - 1] == step:
+                j += 1
+        stop = r[j - 1] + step
+        runs.append((r[i], stop if stop >= 0 else None, step, j - i))
+        i = j
+    return runs
+
+
+def _run_pieces(runs, a0: int, a1: int):
+    """``(dst, src)`` slice pairs that gather entries ``a0 .. a1-1`` of an index vector given as `_index_runs`."""
+    d = 0
+    for start, _, step, n in runs:
+        lo, hi = max(a0, d), min(a1, d + n)
+        if lo < hi:
+            s0, s1 = start + (lo - d) * step, start + (hi - d) * step
+            yield slice(lo - a0, hi - a0), slice(s0, s1 if s1 >= 0 else None, step)
+        d += n
 
 
 class _Coefficients:
@@ -194,18 +242,7 @@ class _Coefficients:
     def row_runs(self):
         """`rows` as slices ``(start, stop, step)`` (a gather by slices beats fancy indexing)."""
         if not hasattr(self, "_row_runs"):
-            r = self.rows.tolist()
-            runs, i = [], 0
-            while i < len(r):
-                j, step = i + 1, 1
-                if j < len(r) and abs(r[j] - r[i]) == 1:
-                    step = r[j] - r[i]
-                    while j < len(r) and r[j] - r[j - 1] == step:
-                        j += 1
-                stop = r[j - 1] + step
-                runs.append((r[i], stop if stop >= 0 else None, step))
-                i = j
-            self._row_runs = runs
+            self._row_runs = [(a, b, st) for a, b, st, _ in _index_runs(self.rows)]
         return self._row_runs
 
     @property
@@ -272,10 +309,11 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
     img = np.asarray(image)
     H, W = img.shape
     r1, r2 = sensor.lattice_vectors
-    if not restored and all(_axis_aligned(v) is None for v in (r1, r2)):
-        # the charge alone of a rotated array: NUFFTs straight from the weighted half spectrum
-        return charge_nufft(img, sensor, boundary=boundary, pixel_size=pixel_size, origin=origin,
-                            lines=lines, detectors=detectors), None
+    if not restored:
+        # the charge alone: chirp-z passes or NUFFTs straight from the image's transform
+        charge = charge_nufft if _aligned_vector(r1, r2) is None else charge_aligned
+        return charge(img, sensor, boundary=boundary, pixel_size=pixel_size, origin=origin,
+                      lines=lines, detectors=detectors), None
     A = fold_axis(sensor)
     B = 1 - A
     coef = _Coefficients(img, sensor, boundary, pixel_size, A)
@@ -288,11 +326,7 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
     k0s = (coef.box.kx0, coef.box.ky0)
     # the chirp-z charge needs a lattice vector along an axis: the same axis
     # as the fold's second pass (both take r1 first)
-    aligned = None
-    for vec_a, vec_b, a_is_r1 in ((r1, r2, True), (r2, r1, False)):
-        if _axis_aligned(vec_a) is not None:
-            aligned = (vec_a, vec_b, a_is_r1)
-            break
+    aligned = _aligned_vector(r1, r2)
     nA = coef.n_lines
     nB = coef.box.ny if A == 0 else coef.box.nx
     layout = _Layout(coef.box.ky0, coef.box.ny, coef.box.kx0, coef.box.nx, coef.period, coef.p)
@@ -372,6 +406,103 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
     return q, rest
 
 
+def _aligned_vector(r1, r2):
+    """``(vec_a, vec_b, a_is_r1)``: the first lattice vector along an image axis and the other, or None."""
+    for vec_a, vec_b, a_is_r1 in ((r1, r2, True), (r2, r1, False)):
+        if _axis_aligned(vec_a) is not None:
+            return vec_a, vec_b, a_is_r1
+    return None
+
+
+def charge_aligned(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, lines: int,
+                   detectors: int):
+    """The guard-off charge alone of a lattice with a vector along an image axis A: two chirp-z passes.
+
+    The image's rfft2 (periodic) or DCT-II (reflect) is laid out with the
+    lines of constant ``k_A`` on rows (for A = x the transform along x of the
+    transposed view gives them with no transposed copy).  The first pass runs
+    along each row: a block of rows is gathered into the chirp-z's work array
+    by one product with the pre-chirp times H's factors along B, and
+    multiplied there by H's 2-D factors (eqs. (18)-(19)).  H's factors along
+    A ride on the second pass's line phases (`charge_rows`).  No weighted
+    block is made, and the first pass's output chirp writes it transposed,
+    as the second pass reads it.  Memory: the input, its transform, the
+    first pass's ``(points along B) x (lines along A)`` and one work block.
+    """
+    img = np.asarray(image)
+    H, W = img.shape
+    cdt = _complex_dtype(img.dtype)
+    periodic = boundary == "periodic"
+    fb = full_box(img.shape, boundary)
+    period = period_shape_for(img.shape, boundary)
+    Py, Px = period
+    p = float(pixel_size)
+    r0 = np.asarray(origin, dtype=float)
+    aligned = _aligned_vector(*sensor.lattice_vectors)
+    vec_a, vec_b, a_is_r1 = aligned
+    A = _axis_aligned(vec_a)
+    B = 1 - A
+    transposed = A == 0                  # rows of constant kx: the spectrum as (kx, ky)
+    na_pts, nb_pts = (detectors, lines) if a_is_r1 else (lines, detectors)
+    periods = (Px * p, Py * p)
+    ky = fb.ky0 + np.arange(fb.ny)
+    kx = fb.kx0 + np.arange(fb.nx)       # kx0 = 0: the transform's own columns
+    if periodic:
+        if transposed:
+            src = sfft.fft(np.ascontiguousarray(sfft.rfft(img.T, axis=0, workers=WORKERS)), axis=1,
+                           overwrite_x=True, workers=WORKERS)
+        else:
+            src = sfft.rfft2(img, workers=WORKERS)
+        runs = _index_runs(np.mod(ky, H))
+    else:
+        if transposed:
+            src = sfft.dct(np.ascontiguousarray(sfft.dct(img.T, type=2, axis=0, workers=WORKERS)), type=2, axis=1,
+                           overwrite_x=True, workers=WORKERS)
+        else:
+            src = sfft.dctn(img, type=2, workers=WORKERS)
+        runs = _index_runs(np.abs(ky))
+    nA, nB = (fb.nx, fb.ny) if transposed else (fb.ny, fb.nx)
+    k0B = (fb.kx0, fb.ky0)[B]
+    chirps = czt_chirps(nB, nb_pts, k0=k0B, t0=r0[B], step=vec_b[B], period=periods[B], dtype=cdt)
+    # the first pass, written transposed by its output chirp: points along B x lines along A
+    G = np.empty((nb_pts, nA), cdt)
+    along_a = np.empty(nA, cdt)          # H's factors along A, for the second pass
+    step = max(1, _BLOCK_ELEMENTS // (chirps[0] if chirps is not None else nB))
+    for a0 in range(0, nA, step):
+        a1 = min(nA, a0 + step)
+        kyb, kxb = (ky, kx[a0:a1]) if transposed else (ky[a0:a1], kx)
+        fy, fx, full = separable_factors(sensor, kyb, kxb, shape=(H, W), periodic=periodic, period=period,
+                                         pixel_size=p, dtype=cdt, transposed=transposed)
+        f_b, f_a = (fy, fx) if transposed else (fx, fy)
+        if chirps is None:               # the points divide the period: `czt` folds the modes
+            work = np.empty((a1 - a0, nB), cdt)
+            pre = f_b
+        else:
+            L, pre0, post, Hf = chirps
+            work = czt_work((a1 - a0, L), nB, axis=1, dtype=cdt)
+            pre = pre0[:, 0] * f_b
+        coef = work[:, :nB]
+        if transposed:  # rows a0 .. a1-1, the box's ky gathered along them
+            for dst, cols in _run_pieces(runs, 0, nB):
+                np.multiply(src[a0:a1, cols], pre[None, dst], out=coef[:, dst])
+        else:           # the box's rows a0 .. a1-1, every column
+            for dst, rows in _run_pieces(runs, a0, a1):
+                np.multiply(src[rows], pre[None, :], out=coef[dst])
+        if periodic:
+            f_a *= _apply_periodic_weights(coef.T if transposed else coef, kyb, kxb, H, W, interior=False)
+        for f in full:
+            coef *= f
+        along_a[a0:a1] = f_a
+        if chirps is None:
+            G[:, a0:a1] = czt(coef, axis=1, k0=k0B, t0=r0[B], step=vec_b[B], period=periods[B], n_out=nb_pts).T
+        else:
+            czt_finish(work, axis=1, Hf=Hf, post=post, out=G[:, a0:a1].T)
+        del work, coef
+    del src
+    return charge_rows(G, aligned=aligned, A=A, k0=(fb.kx0, fb.ky0)[A], origin=r0,
+                       periods=periods, n_out=na_pts, rdtype=_real_dtype(cdt), scale=along_a)
+
+
 def charge_nufft(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, lines: int,
                  detectors: int):
     """The guard-off charge of any lattice by type-2 NUFFTs (`pushbroom._nufft`) from the half spectrum.
@@ -439,31 +570,35 @@ def _block_in_frame(r0, r1, r2, lines: int, detectors: int, frame) -> bool:
                 and np.all(corners[:, 1] <= Ly + slack))
 
 
-def charge_rows(G1, *, aligned, A: int, k0: int, origin, periods, n_out: int, rdtype, n0: int = 0):
+def charge_rows(G1, *, aligned, A: int, k0: int, origin, periods, n_out: int, rdtype, n0: int = 0, scale=None):
     """The charge's second pass for first-pass rows ``n0 ..`` (points along r_b x lines along A).
 
-    The phase ``exp(i 2 pi n r_bA k_A / P_A)`` of each row, then the chirp-z
-    along the aligned vector to its `n_out` points; ``(lines, detectors)``
-    rows of the charge (transposed when the aligned vector is r2).
+    The phase ``exp(i 2 pi n r_bA k_A / P_A)`` of each row (times `scale`,
+    a vector along A, if given), then the chirp-z along the aligned vector to
+    its `n_out` points; ``(lines, detectors)`` rows of the charge
+    (transposed when the aligned vector is r2).
     """
     vec_a, vec_b, a_is_r1 = aligned
     kA = k0 + np.arange(G1.shape[1])
-    _multiply_line_phases(G1, vec_b[A] / periods[A], kA, n0=n0)
+    _multiply_line_phases(G1, vec_b[A] / periods[A], kA, n0=n0, scale=scale)
     Q = czt(G1, axis=1, k0=k0, t0=origin[A], step=vec_a[A], period=periods[A], n_out=n_out).real
     return np.ascontiguousarray(Q if a_is_r1 else Q.T, dtype=rdtype)
 
 
-def _multiply_line_phases(G, delta, k, *, n0: int = 0, rows_per_table: int = 32):
-    """``G[n, j] *= exp(i 2 pi (n0 + n) delta k[j])`` in place, from two small exact tables.
+def _multiply_line_phases(G, delta, k, *, n0: int = 0, rows_per_table: int = 32, scale=None):
+    """``G[n, j] *= exp(i 2 pi (n0 + n) delta k[j]) scale[j]`` in place, from two small exact tables.
 
     ``n = R q + r``: the factor is ``T1[q, j] T2[r, j]`` with both tables
     computed from phases reduced modulo one cycle (`_cis`), so each entry is
-    one complex product instead of one exponential (``R = rows_per_table``).
+    one complex product instead of one exponential (``R = rows_per_table``);
+    `scale` rides on ``T2``.
     """
     n = G.shape[0]
     R = max(1, int(rows_per_table))
     k = np.asarray(k, dtype=np.float64)
     T2 = _cis(np.outer(np.arange(R) * delta, k), G.dtype)
+    if scale is not None:
+        T2 *= np.asarray(scale, G.dtype)[None, :]
     for q0 in range(0, n, R):
         q1 = min(n, q0 + R)
         T1 = _cis((n0 + q0) * delta * k, G.dtype)

@@ -32,7 +32,7 @@ from ._spectrum import (
     _wrap_rows,
 )
 
-__all__ = ["czt", "sample_series", "StreamedSampler"]
+__all__ = ["czt", "czt_chirps", "czt_work", "czt_finish", "sample_series", "StreamedSampler"]
 
 
 
@@ -83,9 +83,7 @@ def czt(f, *, axis: int, k0: int, t0: float, step: float, period: float, n_out: 
     beta = step / period
     Pb = period / step
     if abs(Pb - round(Pb)) <= 1e-12 * abs(Pb) and abs(round(Pb)) >= 1:
-        if axis == 1:
-            return _czt_commensurate(f.T, k0=k0, t0=t0, period=period, P=int(round(Pb)), n_out=n_out).T
-        return _czt_commensurate(f, k0=k0, t0=t0, period=period, P=int(round(Pb)), n_out=n_out)
+        return _czt_commensurate(f, axis=axis, k0=k0, t0=t0, period=period, P=int(round(Pb)), n_out=n_out)
     L, pre, post, Hf = _chirps(K, n_out, int(k0), float(t0), float(beta), float(period), np.dtype(cdtype))
     if axis == 1:      # along the contiguous axis: the transforms run on rows
         f2 = f.reshape(-1, K)
@@ -93,13 +91,9 @@ def czt(f, *, axis: int, k0: int, t0: float, step: float, period: float, n_out: 
         step_b = max(1, _BLOCK_ELEMENTS // L)
         for b0 in range(0, f2.shape[0], step_b):
             b1 = min(f2.shape[0], b0 + step_b)
-            a = np.empty((b1 - b0, L), cdtype)       # only the padding needs zeros
-            a[:, K:] = 0
+            a = czt_work((b1 - b0, L), K, axis=1, dtype=cdtype)
             np.multiply(f2[b0:b1], pre.T, out=a[:, :K])
-            a = sfft.fft(a, axis=1, overwrite_x=True, workers=WORKERS)
-            a *= Hf.T
-            a = sfft.ifft(a, axis=1, overwrite_x=True, workers=WORKERS)
-            np.multiply(a[:, :n_out], post.T, out=out[b0:b1])
+            czt_finish(a, axis=1, Hf=Hf, post=post, out=out[b0:b1])
         return out
     B = f.shape[1] if f.ndim > 1 else 1
     f2 = f.reshape(K, B)
@@ -107,14 +101,55 @@ def czt(f, *, axis: int, k0: int, t0: float, step: float, period: float, n_out: 
     step_b = max(1, _BLOCK_ELEMENTS // L)
     for b0 in range(0, B, step_b):
         b1 = min(B, b0 + step_b)
-        a = np.empty((L, b1 - b0), cdtype)
-        a[K:] = 0
+        a = czt_work((L, b1 - b0), K, axis=0, dtype=cdtype)
         np.multiply(f2[:, b0:b1], pre, out=a[:K])
+        czt_finish(a, axis=0, Hf=Hf, post=post, out=out[:, b0:b1])
+    return out.reshape((n_out,) + f.shape[1:])
+
+
+def czt_chirps(K: int, n_out: int, *, k0: int, t0: float, step: float, period: float, dtype):
+    """``(L, pre, post, Hf)`` of a `czt` of `K` coefficients to `n_out` points, for callers that fill the
+    transform's work array themselves (`czt_work`, then `czt_finish`).
+
+    ``pre`` (K, 1) multiplies the coefficients into the first `K` entries of
+    the work array (length `L` along the transform's axis); ``post`` and
+    ``Hf`` are the output chirp and the chirp's transform.  None when the
+    points divide the period evenly (`czt` then takes one FFT of the period;
+    call `czt` itself).  The arrays are cached and read-only.
+    """
+    Pb = period / step
+    if abs(Pb - round(Pb)) <= 1e-12 * abs(Pb) and abs(round(Pb)) >= 1:
+        return None
+    return _chirps(int(K), int(n_out), int(k0), float(t0), float(step / period), float(period), np.dtype(dtype))
+
+
+def czt_work(shape, K: int, *, axis: int, dtype):
+    """An empty work array for `czt_finish` with its padding (entries ``K ..`` along `axis`) zeroed."""
+    a = np.empty(shape, dtype)
+    if axis == 1:
+        a[:, K:] = 0
+    else:
+        a[K:] = 0
+    return a
+
+
+def czt_finish(a, *, axis: int, Hf, post, out):
+    """The convolution and output chirp of a `czt` whose work array `a` holds the pre-chirped coefficients.
+
+    `a` is overwritten; ``out`` receives the first ``len(post)`` points along `axis`.
+    """
+    n_out = post.shape[0]
+    if axis == 1:
+        a = sfft.fft(a, axis=1, overwrite_x=True, workers=WORKERS)
+        a *= Hf.T
+        a = sfft.ifft(a, axis=1, overwrite_x=True, workers=WORKERS)
+        np.multiply(a[:, :n_out], post.T, out=out)
+    else:
         a = sfft.fft(a, axis=0, overwrite_x=True, workers=WORKERS)
         a *= Hf
         a = sfft.ifft(a, axis=0, overwrite_x=True, workers=WORKERS)
-        np.multiply(a[:n_out], post, out=out[:, b0:b1])
-    return out.reshape((n_out,) + f.shape[1:])
+        np.multiply(a[:n_out], post, out=out)
+    return out
 
 
 #: Odd parts of the transform lengths `czt` picks (times a power of two):
@@ -155,20 +190,36 @@ def _chirps(K, n_out, k0, t0, beta, period, cdtype):
     return L, pre, post, Hf
 
 
-def _czt_commensurate(f, *, k0, t0, period, P, n_out):
+def _czt_commensurate(f, *, axis, k0, t0, period, P, n_out):
     """`czt` when ``period / step = P`` is an integer: fold the modes modulo |P|, one FFT.
 
     ``exp(i 2 pi k n / P)`` depends on ``k mod |P|`` only, so the sum is a
     DFT of length ``|P|`` of the folded, pre-phased coefficients; outputs
-    repeat with period ``|P|``.  Exact.
+    repeat with period ``|P|``.  Exact.  Along ``axis = 1`` the fold and the
+    FFT run on rows (no transposed copies).
     """
     cdtype = f.dtype
-    K = f.shape[0]
+    K = f.shape[axis]
+    Pa = abs(P)
+    pre = _cis((k0 + np.arange(K, dtype=np.int64)) * (t0 / period), cdtype)
+    if axis == 1:
+        f2 = f.reshape(-1, K)
+        A = np.zeros((f2.shape[0], Pa), cdtype)
+        a = 0
+        while a < K:
+            start = (k0 + a) % Pa
+            length = min(K - a, Pa - start)
+            A[:, start : start + length] += f2[:, a : a + length] * pre[a : a + length]
+            a += length
+        if P > 0:
+            g = sfft.ifft(A, axis=1, norm="forward", overwrite_x=True, workers=WORKERS)
+        else:
+            g = sfft.fft(A, axis=1, overwrite_x=True, workers=WORKERS)
+        out = g[:, np.arange(n_out) % Pa] if n_out > Pa else g[:, :n_out]
+        return np.ascontiguousarray(out).reshape(f.shape[:-1] + (n_out,))
     B = f.shape[1] if f.ndim > 1 else 1
     f2 = f.reshape(K, B)
-    Pa = abs(P)
-    pre = _cis((k0 + np.arange(K, dtype=np.int64)) * (t0 / period), cdtype)[:, None]
-    A = _wrap_rows(f2 * pre, k0, Pa)
+    A = _wrap_rows(f2 * pre[:, None], k0, Pa)
     if P > 0:
         g = sfft.ifft(A, axis=0, norm="forward", overwrite_x=True, workers=WORKERS)
     else:

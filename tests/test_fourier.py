@@ -66,13 +66,16 @@ def test_czt_matches_direct_sum(dtype, tol, step):
     assert np.sqrt(np.mean(abs(g - ref) ** 2) / np.mean(abs(ref) ** 2)) < tol
 
 
-def test_czt_axis_one_is_the_transpose():
+@pytest.mark.parametrize("step,n_out", [(0.8, 4), (1.25, 3), (1.25, 9), (-2.5, 5)])  # 1.25, -2.5: period/step 4, -2
+def test_czt_axis_one_is_the_transpose(step, n_out):
     rng = np.random.default_rng(4)
     f = rng.normal(size=(3, 7)) + 1j * rng.normal(size=(3, 7))
-    a = F.czt(f, axis=1, k0=2, t0=0.3, step=0.8, period=5.0, n_out=4)
-    b = F.czt(f.T, axis=0, k0=2, t0=0.3, step=0.8, period=5.0, n_out=4).T
-    assert a.shape == (3, 4)
+    a = F.czt(f, axis=1, k0=2, t0=0.3, step=step, period=5.0, n_out=n_out)
+    b = F.czt(f.T, axis=0, k0=2, t0=0.3, step=step, period=5.0, n_out=n_out).T
+    ref = f @ np.exp(2j * np.pi * np.outer(2 + np.arange(7), 0.3 + step * np.arange(n_out)) / 5.0)
+    assert a.shape == (3, n_out)
     assert_allclose(a, b, rtol=0, atol=1e-13)
+    assert_allclose(a, ref, rtol=0, atol=1e-12)
 
 
 # ---------------------------------------------------------------------------- half spectrum
@@ -426,6 +429,46 @@ def test_guard_off_run_equals_the_spectrum_run(alpha, theta, pitch, spacing, bou
     assert _rel_rms(q_run, q) < tol and _rel_rms(rest_run, rest) < tol
     # the charge alone may take another path (a rotated array: NUFFTs from the half spectrum)
     assert q_only.dtype == dtype and _rel_rms(q_only, q) < tol
+
+
+#: the charge alone of an array along an axis against the direct sum over
+#: every fftfreq coefficient: float64 rounding; float32 within its rounding
+#: (measured 2-4e-7 relative RMS).
+CHARGE_ALIGNED_TOL = {np.float64: 1e-12, np.float32: 2e-6}
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.parametrize("boundary", ["periodic", "reflect"])
+@pytest.mark.parametrize(
+    "alpha,theta,pitch,spacing",
+    [(0, 60, 2.7, 3.3), (90, 75, 2.3, 3.1), (180, 115, 2.9, 2.6), (270, 40, 3.0, 1.7), (0, 90, 3.0, 4.0)],
+)
+def test_charge_alone_of_an_aligned_array_is_the_direct_sum(alpha, theta, pitch, spacing, boundary, dtype,
+                                                           monkeypatch):
+    """`simulate(..., restored=False)`'s chirp-z charge, in several blocks, against the brute-force series.
+
+    Odd frame sizes; pitch and line spacing divide neither the frame nor its
+    reflect period (the last case: lines 4 px apart on a 28 px frame, so the
+    first pass folds its modes).  Reflect: the direct sum of the mirrored
+    image of twice the size.
+    """
+    _set_block_elements(monkeypatch, 300)
+    s = _fold_sensor(alpha, theta, pitch, spacing)
+    img = np.random.default_rng(31).normal(size=(28, 23)).astype(dtype)
+    r1, r2 = s.lattice_vectors
+    r0 = np.array([2.1, 1.4])
+    lines, detectors = 4, 5
+    q, none = F.guard_off_run(img, s, boundary=boundary, pixel_size=1.0, origin=r0, lines=lines,
+                              detectors=detectors, restored=False)
+    m = np.arange(detectors)[None, :]
+    n = np.arange(lines)[:, None]
+    x = r0[0] + m * r1[0] + n * r2[0]
+    y = r0[1] + m * r1[1] + n * r2[1]
+    ext = img.astype(float) if boundary == "periodic" else np.block(
+        [[img, img[:, ::-1]], [img[::-1], img[::-1, ::-1]]]).astype(float)
+    ref = _direct_series(ext, x, y, transfer=lambda wx, wy: theory.transfer(s, wx, wy, guard=False))
+    assert none is None and q.dtype == dtype and q.shape == (lines, detectors)
+    assert _rel_rms(q, ref) < CHARGE_ALIGNED_TOL[dtype]
 
 
 @pytest.mark.parametrize("boundary", ["periodic", "reflect"])
