@@ -83,13 +83,18 @@ _WEIGHT_BLOCK = 1 << 17
 #: float32 restored images of an array along an axis go through the spread
 #: fold (`SpreadFold`) rather than the zone fold (`AliasFold`) when the zone
 #: fold would make more than this many inverse FFTs per line
-#: (`AliasFold.transforms_per_line`). Measured at 4096^2, scan 60 deg, pitch
-#: 4 and 16 px (4.5 and 15 transforms per line): reflect 2.51 -> 1.76 s and
-#: 5.33 -> 2.62 s, periodic 0.81 -> 0.82 s and 1.53 -> 0.91 s (pitch 8, 7.9
-#: transforms: 1.10 s either way). On a commensurate lattice (one transform
-#: per line) the zone fold stays faster: 1.1 s against 2.2 s periodic, 1.9 s
+#: (`AliasFold.transforms_per_line`), or when its zones carry more than one
+#: sub-bin modulation along A (a pitch that does not divide the period: each
+#: class adds two transforms per output line in its second pass).  Measured
+#: at scan 60 deg, periodic, best of 4: 4096^2 at pitch 4, 6 and 8 px (4.5,
+#: 6.2 and 7.9 transforms per line, one class) 0.76 / 1.03-1.25 / 1.03-1.17 s
+#: by zones against 0.91 / 0.82 / 0.82 s spread; at pitch 5 (5 classes)
+#: 1.33-1.59 s against 0.82-0.86 s; 4093^2 at pitch 4 (4 classes) 2.0-2.5 s
+#: against 1.1-1.2 s.  Reflect at 4096^2, pitch 4 and 16 px: 2.51 -> 1.76 s
+#: and 5.33 -> 2.62 s.  On a commensurate lattice (one transform per line,
+#: one class) the zone fold stays faster: 1.1 s against 2.2 s periodic, 1.9 s
 #: against 2.1 s reflect.
-_SPREAD_ABOVE_TRANSFORMS = {"periodic": 8.0, "reflect": 1.5}
+_SPREAD_ABOVE_TRANSFORMS = {"periodic": 5.0, "reflect": 1.5}
 
 
 #: Column blocks of `charge_nufft`'s box, one NUFFT each (each interpolates
@@ -340,7 +345,7 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
         whole = np.empty((coef.box.ny, coef.box.nx), cdt)
         fold = None
     elif fold is not None and cdt == np.complex64 and (
-            fold.lowrank or fold.transforms_per_line > _SPREAD_ABOVE_TRANSFORMS[boundary]):
+            fold.lowrank or len(fold.keys) > 1 or fold.transforms_per_line > _SPREAD_ABOVE_TRANSFORMS[boundary]):
         # float32: zone-wise spreading (docs/simulator.md)
         fold = SpreadFold(layout, sensor, origin=r0, out_shape=(H, W), dtype=cdt, axis=A)
     elif fold is not None and fold.lowrank:
