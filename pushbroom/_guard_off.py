@@ -365,7 +365,8 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
     if aligned is not None:
         vec_a, vec_b, a_is_r1 = aligned
         na_pts, nb_pts = (detectors, lines) if a_is_r1 else (lines, detectors)
-        G1 = np.empty((nA, nb_pts), cdt)        # first pass: lines along A x points along B
+        # first pass, written transposed by its output chirp: points along B x lines along A
+        G = np.empty((nb_pts, nA), cdt)
     elif whole is None and not from_cell:
         sampler = StreamedSampler(ky0=coef.box.ky0, ny=coef.box.ny, kx0=coef.box.kx0, period_shape=coef.period,
                                   pixel_size=p, origin=r0, r1=r1, r2=r2, lines=lines, detectors=detectors,
@@ -383,7 +384,8 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
             else:
                 whole[a0:a1] = view
         if aligned is not None:
-            G1[a0:a1] = czt(blk, axis=1, k0=k0s[B], t0=r0[B], step=vec_b[B], period=periods[B], n_out=nb_pts)
+            czt(blk, axis=1, k0=k0s[B], t0=r0[B], step=vec_b[B], period=periods[B], n_out=nb_pts,
+                out=G[:, a0:a1].T)
         elif whole is None and not from_cell:
             sampler.add(view)
         if fold is not None:
@@ -406,7 +408,7 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
     elif fold is not None:
         rest = fold.result()
     if aligned is not None:
-        q = charge_rows(np.ascontiguousarray(G1.T), aligned=aligned, A=A, k0=k0s[A], origin=r0,
+        q = charge_rows(G, aligned=aligned, A=A, k0=k0s[A], origin=r0,
                         periods=periods, n_out=na_pts, rdtype=rdt)
     return q, rest
 
@@ -499,7 +501,7 @@ def charge_aligned(image, sensor: Sensor, *, boundary: str, pixel_size: float, o
             coef *= f
         along_a[a0:a1] = f_a
         if chirps is None:
-            G[:, a0:a1] = czt(coef, axis=1, k0=k0B, t0=r0[B], step=vec_b[B], period=periods[B], n_out=nb_pts).T
+            czt(coef, axis=1, k0=k0B, t0=r0[B], step=vec_b[B], period=periods[B], n_out=nb_pts, out=G[:, a0:a1].T)
         else:
             czt_finish(work, axis=1, Hf=Hf, post=post, out=G[:, a0:a1].T)
         del work, coef

@@ -38,7 +38,7 @@ __all__ = ["czt", "czt_chirps", "czt_work", "czt_finish", "sample_series", "Stre
 
 # ---------------------------------------------------------------------------- chirp-z
 
-def czt(f, *, axis: int, k0: int, t0: float, step: float, period: float, n_out: int):
+def czt(f, *, axis: int, k0: int, t0: float, step: float, period: float, n_out: int, out=None):
     """Batched Bluestein chirp-z: a 1-D band-limited series at uniformly spaced points.
 
     ``g[n] = sum_j f[j] exp(i 2 pi (k0 + j) (t0 + n step) / period)`` for
@@ -55,11 +55,14 @@ def czt(f, *, axis: int, k0: int, t0: float, step: float, period: float, n_out: 
         First point, spacing and period, one length unit (any real step).
     n_out : int
         Number of output points.
+    out : ndarray, optional
+        Where to write the result (its shape, any strides: a transposed view
+        makes the output chirp write the transpose).
 
     Returns
     -------
     ndarray
-        Same dtype as `f`, with `n_out` points along `axis`.
+        Same dtype as `f`, with `n_out` points along `axis` (`out` if given).
 
     Notes
     -----
@@ -83,11 +86,16 @@ def czt(f, *, axis: int, k0: int, t0: float, step: float, period: float, n_out: 
     beta = step / period
     Pb = period / step
     if abs(Pb - round(Pb)) <= 1e-12 * abs(Pb) and abs(round(Pb)) >= 1:
-        return _czt_commensurate(f, axis=axis, k0=k0, t0=t0, period=period, P=int(round(Pb)), n_out=n_out)
+        g = _czt_commensurate(f, axis=axis, k0=k0, t0=t0, period=period, P=int(round(Pb)), n_out=n_out)
+        if out is None:
+            return g
+        out[...] = g
+        return out
     L, pre, post, Hf = _chirps(K, n_out, int(k0), float(t0), float(beta), float(period), np.dtype(cdtype))
     if axis == 1:      # along the contiguous axis: the transforms run on rows
         f2 = f.reshape(-1, K)
-        out = np.empty((f2.shape[0], n_out), cdtype)
+        if out is None:
+            out = np.empty((f2.shape[0], n_out), cdtype)
         step_b = max(1, _BLOCK_ELEMENTS // L)
         for b0 in range(0, f2.shape[0], step_b):
             b1 = min(f2.shape[0], b0 + step_b)
@@ -97,14 +105,14 @@ def czt(f, *, axis: int, k0: int, t0: float, step: float, period: float, n_out: 
         return out
     B = f.shape[1] if f.ndim > 1 else 1
     f2 = f.reshape(K, B)
-    out = np.empty((n_out, B), cdtype)
+    o2 = np.empty((n_out, B), cdtype) if out is None else (out if out.ndim == 2 else out.reshape(n_out, B))
     step_b = max(1, _BLOCK_ELEMENTS // L)
     for b0 in range(0, B, step_b):
         b1 = min(B, b0 + step_b)
         a = czt_work((L, b1 - b0), K, axis=0, dtype=cdtype)
         np.multiply(f2[:, b0:b1], pre, out=a[:K])
-        czt_finish(a, axis=0, Hf=Hf, post=post, out=out[:, b0:b1])
-    return out.reshape((n_out,) + f.shape[1:])
+        czt_finish(a, axis=0, Hf=Hf, post=post, out=o2[:, b0:b1])
+    return o2.reshape((n_out,) + f.shape[1:]) if out is None else out
 
 
 def czt_chirps(K: int, n_out: int, *, k0: int, t0: float, step: float, period: float, dtype):

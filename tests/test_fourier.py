@@ -76,6 +76,13 @@ def test_czt_axis_one_is_the_transpose(step, n_out):
     assert a.shape == (3, n_out)
     assert_allclose(a, b, rtol=0, atol=1e-13)
     assert_allclose(a, ref, rtol=0, atol=1e-12)
+    # out=: a transposed view receives the transpose (both axes)
+    into = np.full((n_out, 3), np.nan, complex)
+    assert F.czt(f, axis=1, k0=2, t0=0.3, step=step, period=5.0, n_out=n_out, out=into.T) is not None
+    assert_allclose(into.T, a, rtol=0, atol=1e-13)
+    into = np.full((3, n_out), np.nan, complex)
+    F.czt(f.T, axis=0, k0=2, t0=0.3, step=step, period=5.0, n_out=n_out, out=into.T)
+    assert_allclose(into, a, rtol=0, atol=1e-13)
 
 
 # ---------------------------------------------------------------------------- half spectrum
