@@ -29,7 +29,10 @@ How:
 Each ratio is printed beside its floor (the project's targets, `FLOORS`); a
 ratio that misses its floor is marked with ``!``.  The machine may be busy
 with other work, and figures taken under load move: the load average is
-printed before and after each size.
+printed before and after each size.  On a machine whose speed moves within
+seconds, a child's own pairs can all land in a slow spell and flatter its
+ratio; the run therefore ends with a second table against the best pair of
+the whole run at that size (column "x run pair"), the stricter figure.
 
 Usage::
 
@@ -326,6 +329,25 @@ def run_all(args) -> list[dict]:
     return rows
 
 
+def run_pair_table(rows: list[dict]) -> str:
+    """Each row's best time over the best pair of every child of its size (sets ``ratio_run_pair``)."""
+    out = []
+    for size in sorted({r["size"] for r in rows}):
+        ok = [r for r in rows if r["size"] == size and r["status"] == "ok"]
+        if not ok:
+            continue
+        best = min(r["pair_min"] for r in ok)
+        out.append(f"{size} x {size}: the run's best pair {best:.3f} s")
+        out.append(f"{'lattice':12s} {'mode':19s} {'pitch':>5s} {'best s':>8s} {'x run pair':>10s} {'floor':>6s}")
+        for r in ok:
+            r["run_pair_min"] = best
+            r["ratio_run_pair"] = r["min"] / best
+            out.append(f"{r['lattice']:12s} {r['mode']:19s} {r['pitch']:>5g} {r['min']:>8.3f} "
+                       f"{mark(r['ratio_run_pair'], r['ratio_run_pair'] <= r['time_floor']):>10s} "
+                       f"{'<= ' + format(r['time_floor'], 'g'):>6s}")
+    return "\n".join(out)
+
+
 # ---------------------------------------------------------------- reconstruct table
 def reconstruct_table(size: int = 192) -> None:
     """RMS error of `reconstruct` (finite block) against `restored`, by distance from the block's edge."""
@@ -388,6 +410,7 @@ def main(argv=None) -> int:
         print(json.dumps(child(lattice, mode, int(size), float(pitch), args.repeat, retain=args.retain)))
         return 0
     rows = run_all(args)
+    print("\nagainst the run's best pair\n" + run_pair_table(rows))
     if len(args.pitch) > 1:
         print("\ngrowth with pitch\n" + growth_table(rows, args.pitch))
     if args.markdown:
