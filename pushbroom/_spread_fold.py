@@ -74,6 +74,10 @@ _BLOCK_A = 8
 #: scale of about 1 / (pi w), so linear interpolation errs by ~1e-9.
 _TABLE_STEP = 1e-5
 
+#: Block weight matrices kept per fine axis (`_FineAxis.block_matrix`): one
+#: per zone's sub-bin fraction, a few hundred at most on a 4096^2 frame.
+_MATRIX_CACHE = 4096
+
 #: Lines per spreading chunk: a zone's lines are spread in chunks whose
 #: bounding box along B is tight (a zone's edges are slanted).
 _CHUNK_LINES = 48
@@ -97,6 +101,7 @@ class _FineAxis:
         self.deconv = self._ft((np.arange(n_out) - self.shift) / self.M)
         # room past the cell for the zero tails of the last spreading blocks
         self.slack = 3 * self.sigma * max(_BLOCK_A, _BLOCK_B) + self.w + 2
+        self._matrices = {}
 
     def transform_at(self, nu):
         """The kernel's transform at any `nu` (cycles per fine bin): linear interpolation in a table
@@ -125,18 +130,32 @@ class _FineAxis:
         nf = int(math.ceil(self.sigma * (b - 1) + self.w)) + 1
         return (-(-n // b) + -(-nf // step)) * step
 
-    def block_matrix(self, u0: float, b: int):
+    def block_matrix(self, u0: float, b: int, dtype=np.float64):
         """Weights of a block of `b` uniform points ``u = u0 + sigma s``, ``s < b``.
 
-        Returns ``(f0, S)``: ``S[s, f]`` is the weight of point ``s`` on fine
-        index ``f0 + f``.  The next block (``u0 + sigma b``) has the same
-        weights shifted by ``step = sigma b`` fine indices (an integer).
+        Returns ``(f0, ST)``: ``ST[f, s]`` (in `dtype`, contiguous, read-only)
+        is the weight of point ``s`` on fine index ``f0 + f``.  The next block
+        (``u0 + sigma b``) has the same weights shifted by ``step = sigma b``
+        fine indices (an integer).  The weights depend on the fraction of
+        `u0` only, so a zone's chunks (whose `u0` differ by whole fine bins)
+        share one matrix from a small cache; fractions within 1e-13 share it
+        (the kernel then moves by less than 1e-11 of its peak).
         """
         w = self.w
-        f0 = int(math.floor(u0 - w / 2.0)) + 1
-        nf = int(math.floor(u0 + self.sigma * (b - 1) + w / 2.0)) - f0 + 1
-        z = f0 + np.arange(nf)[None, :] - (u0 + self.sigma * np.arange(b))[:, None]
-        return f0, self.phi(z)
+        whole = math.floor(u0)
+        frac = u0 - whole
+        key = (round(frac, 13), b, np.dtype(dtype).str)
+        hit = self._matrices.get(key)
+        if hit is None:
+            f0 = int(math.floor(frac - w / 2.0)) + 1
+            nf = int(math.floor(frac + self.sigma * (b - 1) + w / 2.0)) - f0 + 1
+            z = f0 + np.arange(nf)[:, None] - (frac + self.sigma * np.arange(b))[None, :]
+            ST = np.ascontiguousarray(self.phi(z), dtype=dtype)
+            ST.setflags(write=False)
+            if len(self._matrices) >= _MATRIX_CACHE:
+                self._matrices.clear()
+            hit = self._matrices[key] = (f0, ST)
+        return int(whole) + hit[0], hit[1]
 
 
 def _spread_rows(dst, row0: int, src, fine: _FineAxis, u0: float, b: int):
@@ -151,11 +170,11 @@ def _spread_rows(dst, row0: int, src, fine: _FineAxis, u0: float, b: int):
     nblk = -(-n // b)
     if nblk * b != n:
         src = np.concatenate([src, np.zeros((nblk * b - n,) + src.shape[1:], src.dtype)])
-    f0, S = fine.block_matrix(u0, b)
+    f0, ST = fine.block_matrix(u0, b, src.dtype)
     step = fine.sigma * b
-    nf = S.shape[1]
+    nf = ST.shape[0]
     tail = src.shape[1:]
-    R = (S.T.astype(src.dtype) @ src.reshape(nblk, b, -1)).reshape((nblk, nf) + tail)
+    R = (ST @ src.reshape(nblk, b, -1)).reshape((nblk, nf) + tail)
     start = f0 - row0
     if start < 0 or start + (nblk + -(-nf // step)) * step > dst.shape[0]:
         raise AssertionError("folded bin outside the cell")   # the cell lies in [-K, K]
