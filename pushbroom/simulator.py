@@ -15,6 +15,8 @@ Conventions: pixel ``(row, col)`` has its centre at ``x = col p``,
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from . import _cells, _focal, _fourier, _guard_off, _memory
@@ -54,7 +56,7 @@ _LATTICE_TOL = 1e-7
 # ---------------------------------------------------------------------------- checks
 
 def _check_image(image) -> tuple[np.ndarray, float]:
-    """The image as float32/float64, checked, and its largest magnitude (for `_check_value_range`)."""
+    """The image as float32/float64, checked, and a bound on its largest magnitude (for `_check_value_range`)."""
     img = np.asarray(image)
     if img.ndim not in (2, 3):
         raise ValueError(f"image must be (H, W) or (H, W, bands), got shape {img.shape}")
@@ -70,7 +72,19 @@ def _check_image(image) -> tuple[np.ndarray, float]:
         out = img.astype(np.float32)
     else:
         out = img.astype(np.float64)
-    # min and max carry any NaN or Inf and need no image-sized temporary
+    # one pass where it settles both checks: the sum of squares is finite only
+    # if every pixel is, and bounds max |x| from above (amax^2 <= sum x^2; twice
+    # the root for the sum's rounding); it settles `_check_value_range` when the
+    # bound is below that check's smallest limit (the reflect period 2H x 2W)
+    if out.flags.c_contiguous and out.size:
+        flat = out.reshape(-1)
+        with np.errstate(over="ignore", invalid="ignore"):     # inf / NaN: decided below
+            bound = 2.0 * math.sqrt(float(np.dot(flat, flat)))
+        H, W = out.shape[:2]
+        if bound <= float(np.finfo(out.dtype).max) / (4.0 * H * W * 2.0 * (H + W)):
+            return out, bound
+    # not finite, or squares beyond the dtype: min and max carry any NaN or Inf
+    # and need no image-sized temporary
     lo, hi = float(out.min()), float(out.max())
     if not (np.isfinite(lo) and np.isfinite(hi)):
         bad = ~np.isfinite(out)

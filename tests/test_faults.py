@@ -1040,6 +1040,24 @@ def test_simulate_refuses_values_whose_spectrum_overflows(tmp_path, capsys, valu
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_image_check_bounds_the_largest_magnitude_in_one_pass(dtype):
+    """The sum-of-squares bound is never below max |x|, and every NaN/Inf is still found, by position."""
+    from pushbroom.simulator import _check_image
+
+    img = np.random.default_rng(3).normal(size=(40, 30)).astype(dtype) * 1e3
+    img[7, 11] = -5e4
+    out, bound = _check_image(img)
+    assert out is img and 5e4 <= bound <= 2 * 5e4 * np.sqrt(img.size)
+    _, exact = _check_image(img[:, ::2])           # not contiguous: the exact min and max
+    assert exact == pytest.approx(float(np.abs(img[:, ::2]).max()), rel=0)
+    for bad in (np.nan, np.inf, -np.inf):
+        dirty = img.copy()
+        dirty[3, 4] = bad
+        with pytest.raises(ValueError, match=r"got 1 NaN/Inf pixel\(s\) \(first at \(3, 4\)\)"):
+            _check_image(dirty)
+
+
 def test_simulate_large_values_in_range_stay_exact():
     # the flat field in, flat field out at 1e290: no overflow, the same relative accuracy as at 1
     r = pushbroom.simulate(np.full((64, 64), 1e290), SENSOR)
