@@ -421,6 +421,13 @@ def _aligned_vector(r1, r2):
     return None
 
 
+def _charge_inputs(image, boundary: str, pixel_size: float, origin):
+    """``(image, complex dtype, full_box, period, pixel size, origin)`` of a charge-only run."""
+    img = np.asarray(image)
+    return (img, _complex_dtype(img.dtype), full_box(img.shape, boundary), period_shape_for(img.shape, boundary),
+            float(pixel_size), np.asarray(origin, dtype=float))
+
+
 def charge_aligned(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, lines: int,
                    detectors: int):
     """The guard-off charge alone of a lattice with a vector along an image axis A: two chirp-z passes.
@@ -436,15 +443,10 @@ def charge_aligned(image, sensor: Sensor, *, boundary: str, pixel_size: float, o
     as the second pass reads it.  Memory: the input, its transform, the
     first pass's ``(points along B) x (lines along A)`` and one work block.
     """
-    img = np.asarray(image)
+    img, cdt, fb, period, p, r0 = _charge_inputs(image, boundary, pixel_size, origin)
     H, W = img.shape
-    cdt = _complex_dtype(img.dtype)
     periodic = boundary == "periodic"
-    fb = full_box(img.shape, boundary)
-    period = period_shape_for(img.shape, boundary)
     Py, Px = period
-    p = float(pixel_size)
-    r0 = np.asarray(origin, dtype=float)
     aligned = _aligned_vector(*sensor.lattice_vectors)
     vec_a, vec_b, a_is_r1 = aligned
     A = _axis_aligned(vec_a)
@@ -525,14 +527,9 @@ def charge_nufft(image, sensor: Sensor, *, boundary: str, pixel_size: float, ori
     times the periodic one, made from the DCT-II.  Both go in blocks of
     columns (`_CHARGE_BLOCKS`), one NUFFT each, summed.
     """
-    img = np.asarray(image)
+    img, cdt, fb, period, p, r0 = _charge_inputs(image, boundary, pixel_size, origin)
     H, W = img.shape
-    cdt = _complex_dtype(img.dtype)
     periodic = boundary == "periodic"
-    fb = full_box(img.shape, boundary)
-    period = period_shape_for(img.shape, boundary)
-    p = float(pixel_size)
-    r0 = np.asarray(origin, dtype=float)
     r1, r2 = sensor.lattice_vectors
     ky = fb.ky0 + np.arange(fb.ny)
     kx = fb.kx0 + np.arange(fb.nx)
