@@ -176,6 +176,21 @@ def separable_factors(sensor: Sensor, ky, kx, *, shape, periodic: bool, period, 
     return fy, fx, full
 
 
+def _transform(img, periodic: bool, *, transposed: bool):
+    """The image's rfft2 (periodic) or DCT-II (reflect): rows ``ky mod H`` (``|ky|``) by ``kx``, or with
+    `transposed` rows of constant ``kx`` (the transform along x of the transposed view comes out with kx
+    rows: no transposed copy of the spectrum)."""
+    if periodic:
+        if transposed:
+            t = np.ascontiguousarray(sfft.rfft(img.T, axis=0, workers=WORKERS))
+            return sfft.fft(t, axis=1, overwrite_x=True, workers=WORKERS)
+        return sfft.rfft2(img, workers=WORKERS)
+    if transposed:
+        t = np.ascontiguousarray(sfft.dct(img.T, type=2, axis=0, workers=WORKERS))
+        return sfft.dct(t, type=2, axis=1, overwrite_x=True, workers=WORKERS)
+    return sfft.dctn(img, type=2, workers=WORKERS)
+
+
 def _index_runs(idx):
     """An index vector as runs ``(start, stop, step, n)`` of step +-1 (a gather by slices beats fancy indexing)."""
     r = np.asarray(idx).tolist()
@@ -227,21 +242,8 @@ class _Coefficients:
         self.kx = fb.kx0 + np.arange(fb.nx)
         self.shape = (H, W)
         self.periodic = boundary == "periodic"
-        if self.periodic:
-            self.rows = np.mod(self.ky, H)
-            if A == 0:     # (kx, ky mod H): the transform along x of the transposed view comes out
-                # with kx rows (no transposed copy of the spectrum)
-                t = np.ascontiguousarray(sfft.rfft(img.T, axis=0, workers=WORKERS))
-                self.src = sfft.fft(t, axis=1, overwrite_x=True, workers=WORKERS)
-            else:          # (ky mod H, kx)
-                self.src = sfft.rfft2(img, workers=WORKERS)
-        else:
-            self.rows = np.abs(self.ky)
-            if A == 0:     # (kx, |ky|), as above
-                t = np.ascontiguousarray(sfft.dct(img.T, type=2, axis=0, workers=WORKERS))
-                self.src = sfft.dct(t, type=2, axis=1, overwrite_x=True, workers=WORKERS)
-            else:          # (|ky|, kx)
-                self.src = sfft.dctn(img, type=2, workers=WORKERS)
+        self.rows = np.mod(self.ky, H) if self.periodic else np.abs(self.ky)
+        self.src = _transform(img, self.periodic, transposed=A == 0)
 
     @property
     def row_runs(self):
@@ -456,20 +458,8 @@ def charge_aligned(image, sensor: Sensor, *, boundary: str, pixel_size: float, o
     periods = (Px * p, Py * p)
     ky = fb.ky0 + np.arange(fb.ny)
     kx = fb.kx0 + np.arange(fb.nx)       # kx0 = 0: the transform's own columns
-    if periodic:
-        if transposed:
-            src = sfft.fft(np.ascontiguousarray(sfft.rfft(img.T, axis=0, workers=WORKERS)), axis=1,
-                           overwrite_x=True, workers=WORKERS)
-        else:
-            src = sfft.rfft2(img, workers=WORKERS)
-        runs = _index_runs(np.mod(ky, H))
-    else:
-        if transposed:
-            src = sfft.dct(np.ascontiguousarray(sfft.dct(img.T, type=2, axis=0, workers=WORKERS)), type=2, axis=1,
-                           overwrite_x=True, workers=WORKERS)
-        else:
-            src = sfft.dctn(img, type=2, workers=WORKERS)
-        runs = _index_runs(np.abs(ky))
+    src = _transform(img, periodic, transposed=transposed)
+    runs = _index_runs(np.mod(ky, H) if periodic else np.abs(ky))
     nA, nB = (fb.nx, fb.ny) if transposed else (fb.ny, fb.nx)
     k0B = (fb.kx0, fb.ky0)[B]
     chirps = czt_chirps(nB, nb_pts, k0=k0B, t0=r0[B], step=vec_b[B], period=periods[B], dtype=cdt)

@@ -84,9 +84,9 @@ def czt(f, *, axis: int, k0: int, t0: float, step: float, period: float, n_out: 
     cdtype = f.dtype
     K = f.shape[axis]
     beta = step / period
-    Pb = period / step
-    if abs(Pb - round(Pb)) <= 1e-12 * abs(Pb) and abs(round(Pb)) >= 1:
-        g = _czt_commensurate(f, axis=axis, k0=k0, t0=t0, period=period, P=int(round(Pb)), n_out=n_out)
+    P = _points_per_period(period, step)
+    if P is not None:
+        g = _czt_commensurate(f, axis=axis, k0=k0, t0=t0, period=period, P=P, n_out=n_out)
         if out is None:
             return g
         out[...] = g
@@ -115,6 +115,14 @@ def czt(f, *, axis: int, k0: int, t0: float, step: float, period: float, n_out: 
     return o2.reshape((n_out,) + f.shape[1:]) if out is None else out
 
 
+def _points_per_period(period: float, step: float):
+    """``period / step`` when it is a whole number of points (of either sign, not 0), else None."""
+    Pb = period / step
+    if abs(Pb - round(Pb)) <= 1e-12 * abs(Pb) and abs(round(Pb)) >= 1:
+        return int(round(Pb))
+    return None
+
+
 def czt_chirps(K: int, n_out: int, *, k0: int, t0: float, step: float, period: float, dtype):
     """``(L, pre, post, Hf)`` of a `czt` of `K` coefficients to `n_out` points, for callers that fill the
     transform's work array themselves (`czt_work`, then `czt_finish`).
@@ -125,8 +133,7 @@ def czt_chirps(K: int, n_out: int, *, k0: int, t0: float, step: float, period: f
     points divide the period evenly (`czt` then takes one FFT of the period;
     call `czt` itself).  The arrays are cached and read-only.
     """
-    Pb = period / step
-    if abs(Pb - round(Pb)) <= 1e-12 * abs(Pb) and abs(round(Pb)) >= 1:
+    if _points_per_period(period, step) is not None:
         return None
     return _chirps(int(K), int(n_out), int(k0), float(t0), float(step / period), float(period), np.dtype(dtype))
 
