@@ -98,7 +98,7 @@ class _FineAxis:
         self.lo, self.n = -self.h, 2 * self.h + 1
         # outputs t = 0 .. n_out - 1 are evaluated at t' = t - shift (centred)
         self.shift = n_out // 2
-        self.deconv = self._ft((np.arange(n_out) - self.shift) / self.M)
+        self.deconv = self._ft_uniform(-self.shift / self.M, 1.0 / self.M, n_out)
         # room past the cell for the zero tails of the last spreading blocks
         self.slack = 3 * self.sigma * max(_BLOCK_A, _BLOCK_B) + self.w + 2
         self._matrices = {}
@@ -108,8 +108,9 @@ class _FineAxis:
         of spacing `_TABLE_STEP` (error below 1e-8 of the peak)."""
         nu = np.asarray(nu, dtype=np.float64)
         lo, hi = float(nu.min(initial=0.0)), float(nu.max(initial=0.0))
-        grid = np.arange(math.floor(lo / _TABLE_STEP) - 1, math.ceil(hi / _TABLE_STEP) + 2) * _TABLE_STEP
-        return np.interp(nu, grid, self._ft(grid))
+        i0, i1 = math.floor(lo / _TABLE_STEP) - 1, math.ceil(hi / _TABLE_STEP) + 2
+        grid = np.arange(i0, i1) * _TABLE_STEP
+        return np.interp(nu, grid, self._ft_uniform(i0 * _TABLE_STEP, _TABLE_STEP, i1 - i0))
 
     def phi(self, z):
         z = np.asarray(z, dtype=np.float64)
@@ -117,12 +118,28 @@ class _FineAxis:
         inside = np.abs(x) < 1.0
         return np.where(inside, np.exp(self.beta * (np.sqrt(np.clip(1.0 - x * x, 0.0, None)) - 1.0)), 0.0)
 
+    def _nodes(self):
+        """Gauss-Legendre nodes ``z`` on ``[0, w/2]`` and the weights ``phi(z) dz`` of `_ft`."""
+        x, wt = np.polynomial.legendre.leggauss(2 * self.w + 40)
+        z = 0.25 * self.w * (x + 1.0)
+        return z, self.phi(z) * wt * (0.25 * self.w)
+
     def _ft(self, nu):
         """``int phi(z) exp(i 2 pi z nu) dz`` (real, even) by Gauss-Legendre quadrature."""
-        x, wt = np.polynomial.legendre.leggauss(2 * self.w + 40)
-        z = 0.25 * self.w * (x + 1.0)               # [0, w/2]
-        f = self.phi(z) * wt * (0.25 * self.w)
+        z, f = self._nodes()
         return 2.0 * (np.cos(2 * np.pi * np.outer(nu, z)) @ f)
+
+    def _ft_uniform(self, nu0: float, dnu: float, n: int):
+        """`_ft` at ``nu0 + i dnu``, ``i < n``, by angle addition: ``i = b T + t`` gives
+        ``cos(a_b + c_t) = cos a_b cos c_t - sin a_b sin c_t``, so two small products replace
+        ``n`` cosines per node (the same quadrature, to float64 rounding)."""
+        z, f = self._nodes()
+        T = max(1, math.isqrt(max(n, 1)))
+        nb = -(-n // T)
+        a = 2 * np.pi * np.outer(nu0 + np.arange(nb) * (T * dnu), z)      # (blocks, nodes)
+        c = 2 * np.pi * np.outer(np.arange(T) * dnu, z)                  # (T, nodes)
+        out = (np.cos(a) * f) @ np.cos(c).T - (np.sin(a) * f) @ np.sin(c).T
+        return 2.0 * out.reshape(-1)[:n]
 
     def span(self, n: int, b: int) -> int:
         """Fine bins that `_spread_rows` writes for `n` points in blocks of `b` (block tails included)."""
