@@ -345,6 +345,9 @@ def test_spread_kernel_transform_is_its_fourier_integral(period):
         nu = (np.arange(n_out) - fa.shift) / fa.M
         ref = np.trapezoid(fa.phi(z)[None, :] * np.cos(2 * np.pi * np.outer(nu, z)), z, axis=1)
         assert_allclose(fa.deconv, ref, rtol=1e-7)
+        # at any points (the charge read from the cell grid): its table, against the quadrature itself
+        nu = np.random.default_rng(period).uniform(-0.3, 0.3, 500)
+        assert_allclose(fa.transform_at(nu), fa._ft(nu), rtol=0, atol=1e-8 * fa._ft(np.zeros(1))[0])
 
 
 @pytest.mark.parametrize("dtype,tol", [(np.complex128, 1e-11), (np.complex64, 2e-6)])
