@@ -316,8 +316,16 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
     img = np.asarray(image)
     H, W = img.shape
     r1, r2 = sensor.lattice_vectors
-    if not restored:
-        # the charge alone: chirp-z passes or NUFFTs straight from the image's transform
+    # the charge alone: with reflect, a rotated array and float32, read from the spread fold's
+    # cell grid when it applies (below: about 10 % faster than the NUFFT over the (2H - 1) x W box
+    # and half its memory at 4096^2); otherwise chirp-z passes or NUFFTs straight from the
+    # image's transform
+    cell_charge = (not restored and boundary == "reflect" and _aligned_vector(r1, r2) is None
+                   and _complex_dtype(img.dtype) == np.complex64
+                   and len(getattr(sensor, "arrays", ((0, 0),))) == 1
+                   and _block_in_frame(np.asarray(origin, dtype=float), r1, r2, lines, detectors,
+                                       (H * float(pixel_size), W * float(pixel_size))))
+    if not restored and not cell_charge:
         charge = charge_nufft if _aligned_vector(r1, r2) is None else charge_aligned
         return charge(img, sensor, boundary=boundary, pixel_size=pixel_size, origin=origin,
                       lines=lines, detectors=detectors), None
@@ -339,7 +347,7 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
     layout = _Layout(coef.box.ky0, coef.box.ny, coef.box.kx0, coef.box.nx, coef.period, coef.p)
     voronoi = restored and guard_cell == "voronoi"
     fold = AliasFold(layout, sensor, origin=r0, out_shape=(H, W), dtype=cdt, axis=A) \
-        if restored and not voronoi else None
+        if (restored or cell_charge) and not voronoi else None
     # a rotated array: the zones' modulations along A are many; the spread fold
     # (float32) or a type-1 NUFFT from the whole spectrum (float64) instead
     whole = None
@@ -362,6 +370,9 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
     from_cell = (isinstance(fold, SpreadFold) and boundary == "reflect" and not fold.wraps
                  and len(getattr(sensor, "arrays", ((0, 0),))) == 1
                  and _block_in_frame(r0, r1, r2, lines, detectors, (H * p, W * p)))
+    if cell_charge and not from_cell:      # a small frame, whose fine cell grid wraps
+        return charge_nufft(img, sensor, boundary=boundary, pixel_size=pixel_size, origin=origin,
+                            lines=lines, detectors=detectors), None
     if from_cell:
         aligned = None
     if aligned is not None:

@@ -481,6 +481,39 @@ def test_charge_alone_of_an_aligned_array_is_the_direct_sum(alpha, theta, pitch,
     assert _rel_rms(q, ref) < CHARGE_ALIGNED_TOL[dtype]
 
 
+@pytest.mark.parametrize("alpha,theta", [(20, 75), (160, 40), (200, 110), (300, 130)])
+def test_reflect_charge_alone_of_a_rotated_array_reads_the_cell_grid(alpha, theta, monkeypatch):
+    """float32, reflect, rotated: the charge alone comes from the spread fold's cell grid (no NUFFT over
+    the (2H - 1) x W box) and is the direct sum to float32 rounding; a block reaching past the frame
+    falls back to that NUFFT, as exact."""
+    s = _fold_sensor(alpha, theta, 2.7, 3.3)
+    img = np.random.default_rng(33).normal(size=(40, 37))
+    r1, r2 = s.lattice_vectors
+    lines, detectors = 3, 4
+    box_nufft = []
+    real_nufft = _guard_off.charge_nufft
+
+    def counting(*a, **k):
+        box_nufft.append(1)
+        return real_nufft(*a, **k)
+
+    monkeypatch.setattr(_guard_off, "charge_nufft", counting)
+    m = np.arange(detectors)[None, :]
+    n = np.arange(lines)[:, None]
+    ext = np.block([[img, img[:, ::-1]], [img[::-1], img[::-1, ::-1]]])
+    corners = [m0 * np.asarray(r1) + n0 * np.asarray(r2) for m0 in (0, detectors - 1) for n0 in (0, lines - 1)]
+    inside = np.array([18.0, 20.0]) - 0.5 * (np.min(corners, axis=0) + np.max(corners, axis=0))
+    for r0, via_cell in ((inside, True), (np.array([-3.0, 1.0]), False)):
+        box_nufft.clear()
+        q, none = F.guard_off_run(img.astype(np.float32), s, boundary="reflect", pixel_size=1.0, origin=r0,
+                                  lines=lines, detectors=detectors, restored=False)
+        ref = _direct_series(ext, r0[0] + m * r1[0] + n * r2[0], r0[1] + m * r1[1] + n * r2[1],
+                             transfer=lambda wx, wy: theory.transfer(s, wx, wy, guard=False))
+        assert none is None and q.dtype == np.float32
+        assert bool(box_nufft) is not via_cell
+        assert _rel_rms(q, ref) < CHARGE_ALIGNED_TOL[np.float32]
+
+
 @pytest.mark.parametrize("boundary", ["periodic", "reflect"])
 @pytest.mark.parametrize("H", [2, 3, 6, 7, 24, 25])
 def test_guard_off_rows_gathered_by_slices_are_the_indexed_rows(H, boundary):
