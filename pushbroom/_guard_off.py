@@ -316,17 +316,22 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
     img = np.asarray(image)
     H, W = img.shape
     r1, r2 = sensor.lattice_vectors
+    r0 = np.asarray(origin, dtype=float)
+    p = float(pixel_size)
+    # the chirp-z charge needs a lattice vector along an axis: the same axis
+    # as the fold's second pass (both take r1 first)
+    aligned = _aligned_vector(r1, r2)
+    # the spread fold's cell grid holds the charge of one array's block inside the frame (below)
+    one_block_in_frame = (len(getattr(sensor, "arrays", ((0, 0),))) == 1
+                          and _block_in_frame(r0, r1, r2, lines, detectors, (H * p, W * p)))
     # the charge alone: with reflect, a rotated array and float32, read from the spread fold's
     # cell grid when it applies (below: about 10 % faster than the NUFFT over the (2H - 1) x W box
     # and half its memory at 4096^2); otherwise chirp-z passes or NUFFTs straight from the
     # image's transform
-    cell_charge = (not restored and boundary == "reflect" and _aligned_vector(r1, r2) is None
-                   and _complex_dtype(img.dtype) == np.complex64
-                   and len(getattr(sensor, "arrays", ((0, 0),))) == 1
-                   and _block_in_frame(np.asarray(origin, dtype=float), r1, r2, lines, detectors,
-                                       (H * float(pixel_size), W * float(pixel_size))))
+    cell_charge = (not restored and boundary == "reflect" and aligned is None
+                   and _complex_dtype(img.dtype) == np.complex64 and one_block_in_frame)
     if not restored and not cell_charge:
-        charge = charge_nufft if _aligned_vector(r1, r2) is None else charge_aligned
+        charge = charge_nufft if aligned is None else charge_aligned
         return charge(img, sensor, boundary=boundary, pixel_size=pixel_size, origin=origin,
                       lines=lines, detectors=detectors), None
     A = fold_axis(sensor)
@@ -334,14 +339,9 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
     coef = _Coefficients(img, sensor, boundary, pixel_size, A)
     cdt = coef.cdt
     rdt = _real_dtype(cdt)
-    r0 = np.asarray(origin, dtype=float)
     Py, Px = coef.period
-    p = coef.p
     periods = (Px * p, Py * p)
     k0s = (coef.box.kx0, coef.box.ky0)
-    # the chirp-z charge needs a lattice vector along an axis: the same axis
-    # as the fold's second pass (both take r1 first)
-    aligned = _aligned_vector(r1, r2)
     nA = coef.n_lines
     nB = coef.box.ny if A == 0 else coef.box.nx
     layout = _Layout(coef.box.ky0, coef.box.ny, coef.box.kx0, coef.box.nx, coef.period, coef.p)
@@ -367,9 +367,7 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
     # period-2H x 2W modes), cheaper than chirp-z or a NUFFT over the whole
     # (2H - 1) x W box.  The grid's deconvolution holds over the frame only
     # (simulate's reflect blocks always fit in it).
-    from_cell = (isinstance(fold, SpreadFold) and boundary == "reflect" and not fold.wraps
-                 and len(getattr(sensor, "arrays", ((0, 0),))) == 1
-                 and _block_in_frame(r0, r1, r2, lines, detectors, (H * p, W * p)))
+    from_cell = isinstance(fold, SpreadFold) and boundary == "reflect" and not fold.wraps and one_block_in_frame
     if cell_charge and not from_cell:      # a small frame, whose fine cell grid wraps
         return charge_nufft(img, sensor, boundary=boundary, pixel_size=pixel_size, origin=origin,
                             lines=lines, detectors=detectors), None
