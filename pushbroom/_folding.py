@@ -63,7 +63,7 @@ import scipy.fft as sfft
 from scipy.linalg import blas as _blas
 
 from . import theory
-from . import _nufft
+from . import _fft, _nufft
 from ._spectrum import (
     _BLOCK_ELEMENTS,
     WORKERS,
@@ -452,7 +452,7 @@ class AliasFold:
             for z, i, j, sh in mlist:
                 mB, c = info[z]
                 layer[rix[i], (self.kB0 + j - mB) % PB] += sh * c * T[i - i0, j]
-            Y = sfft.ifft(layer, axis=1, norm="forward", overwrite_x=True, workers=WORKERS)[:, : self.nB_out]
+            Y = _fft.ifft(layer, axis=1, norm="forward")[:, : self.nB_out]
             if keyB != 0.0:
                 Y *= _cis(-keyB * jB / PB, cdt)[None, :]
             idx = self.kA0 + np.asarray(rows) - nA_ + K

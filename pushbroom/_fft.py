@@ -1,0 +1,56 @@
+"""In-place complex FFTs along one axis, for the simulator's batched 1-D passes.
+
+The chirp-z passes (`pushbroom._sampling`) and the folds' first passes
+(`pushbroom._folding`, `pushbroom._spread_fold`) transform many rows of a
+work array that is theirs to overwrite.  ducc0 (already the NUFFT library of
+`pushbroom._nufft`, and the successor of the pocketfft that scipy.fft wraps)
+writes the transform into the same array; measured in place along rows of
+complex64, 2 threads: 1.3x (4096 points), 1.4-1.7x (5280 / 5292) and 1.4x
+(8192) faster than ``scipy.fft`` with ``overwrite_x=True``.  Along a strided
+axis, and for the real transforms, the two are on par, and scipy.fft stays.
+
+Conventions are scipy.fft's: ``fft`` has the exponent ``-1``, ``ifft`` ``+1``;
+``norm="backward"`` divides the inverse by the length, ``norm="forward"``
+divides neither (the two used here).
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+__all__ = ["fft", "ifft"]
+
+#: Below this many complex entries one thread is faster (thread start-up dominates).
+_ONE_THREAD = 1 << 16
+
+
+def _threads(size: int) -> int:
+    if size < _ONE_THREAD:
+        return 1
+    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
+
+
+def _c2c(a, axis, forward, inorm):
+    import ducc0
+
+    a = np.asarray(a)
+    if a.dtype not in (np.complex64, np.complex128) or not a.flags.writeable:
+        raise TypeError(f"an in-place FFT needs a writable complex64/complex128 array, got {a.dtype}")
+    return ducc0.fft.c2c(a, axes=(axis,), forward=forward, inorm=inorm, out=a, nthreads=_threads(a.size))
+
+
+def fft(a, axis: int = -1):
+    """``scipy.fft.fft(a, axis=axis)``, written into `a` (complex64 or complex128); returns `a`."""
+    return _c2c(a, axis, True, 0)
+
+
+def ifft(a, axis: int = -1, norm: str = "backward"):
+    """``scipy.fft.ifft(a, axis=axis, norm=norm)``, written into `a`; returns `a`.
+
+    ``norm`` is ``"backward"`` (divided by the length) or ``"forward"`` (not divided).
+    """
+    if norm not in ("backward", "forward"):
+        raise ValueError(f"norm must be 'backward' or 'forward', got {norm!r}")
+    return _c2c(a, axis, False, 2 if norm == "backward" else 0)
