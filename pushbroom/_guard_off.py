@@ -39,7 +39,17 @@ import scipy.fft as sfft
 from . import theory
 from ._folding import AliasFold, _folded_nufft, _Layout, fold_axis
 from ._nufft import Type2Plan
-from ._sampling import StreamedSampler, czt, czt_chirps, czt_finish, czt_work, lattice_cycles, sample_series
+from ._sampling import (
+    StreamedSampler,
+    aligned_vector,
+    charge_rows,
+    czt,
+    czt_chirps,
+    czt_finish,
+    czt_work,
+    lattice_cycles,
+    sample_series,
+)
 from ._spread_fold import SpreadFold
 from ._spectrum import (
     _BLOCK_ELEMENTS,
@@ -320,7 +330,7 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
     p = float(pixel_size)
     # the chirp-z charge needs a lattice vector along an axis: the same axis
     # as the fold's second pass (both take r1 first)
-    aligned = _aligned_vector(r1, r2)
+    aligned = aligned_vector(r1, r2)
     # the spread fold's cell grid holds the charge of one array's block inside the frame (below)
     one_block_in_frame = (len(getattr(sensor, "arrays", ((0, 0),))) == 1
                           and _block_in_frame(r0, r1, r2, lines, detectors, (H * p, W * p)))
@@ -424,14 +434,6 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
     return q, rest
 
 
-def _aligned_vector(r1, r2):
-    """``(vec_a, vec_b, a_is_r1)``: the first lattice vector along an image axis and the other, or None."""
-    for vec_a, vec_b, a_is_r1 in ((r1, r2, True), (r2, r1, False)):
-        if _axis_aligned(vec_a) is not None:
-            return vec_a, vec_b, a_is_r1
-    return None
-
-
 def _charge_inputs(image, boundary: str, pixel_size: float, origin):
     """``(image, complex dtype, full_box, period, pixel size, origin)`` of a charge-only run."""
     img = np.asarray(image)
@@ -458,7 +460,7 @@ def charge_aligned(image, sensor: Sensor, *, boundary: str, pixel_size: float, o
     H, W = img.shape
     periodic = boundary == "periodic"
     Py, Px = period
-    aligned = _aligned_vector(*sensor.lattice_vectors)
+    aligned = aligned_vector(*sensor.lattice_vectors)
     vec_a, vec_b, a_is_r1 = aligned
     A = _axis_aligned(vec_a)
     B = 1 - A
@@ -571,41 +573,6 @@ def _block_in_frame(r0, r1, r2, lines: int, detectors: int, frame) -> bool:
     slack = 1e-9 * max(Lx, Ly)
     return bool(np.all(corners >= -slack) and np.all(corners[:, 0] <= Lx + slack)
                 and np.all(corners[:, 1] <= Ly + slack))
-
-
-def charge_rows(G1, *, aligned, A: int, k0: int, origin, periods, n_out: int, rdtype, n0: int = 0, scale=None):
-    """The charge's second pass for first-pass rows ``n0 ..`` (points along r_b x lines along A).
-
-    The phase ``exp(i 2 pi n r_bA k_A / P_A)`` of each row (times `scale`,
-    a vector along A, if given), then the chirp-z along the aligned vector to
-    its `n_out` points; ``(lines, detectors)`` rows of the charge
-    (transposed when the aligned vector is r2).
-    """
-    vec_a, vec_b, a_is_r1 = aligned
-    kA = k0 + np.arange(G1.shape[1])
-    _multiply_line_phases(G1, vec_b[A] / periods[A], kA, n0=n0, scale=scale)
-    Q = czt(G1, axis=1, k0=k0, t0=origin[A], step=vec_a[A], period=periods[A], n_out=n_out).real
-    return np.ascontiguousarray(Q if a_is_r1 else Q.T, dtype=rdtype)
-
-
-def _multiply_line_phases(G, delta, k, *, n0: int = 0, rows_per_table: int = 32, scale=None):
-    """``G[n, j] *= exp(i 2 pi (n0 + n) delta k[j]) scale[j]`` in place, from two small exact tables.
-
-    ``n = R q + r``: the factor is ``T1[q, j] T2[r, j]`` with both tables
-    computed from phases reduced modulo one cycle (`_cis`), so each entry is
-    one complex product instead of one exponential (``R = rows_per_table``);
-    `scale` rides on ``T2``.
-    """
-    n = G.shape[0]
-    R = max(1, int(rows_per_table))
-    k = np.asarray(k, dtype=np.float64)
-    T2 = _cis(np.outer(np.arange(R) * delta, k), G.dtype)
-    if scale is not None:
-        T2 *= np.asarray(scale, G.dtype)[None, :]
-    for q0 in range(0, n, R):
-        q1 = min(n, q0 + R)
-        T1 = _cis((n0 + q0) * delta * k, G.dtype)
-        G[q0:q1] *= T2[: q1 - q0] * T1[None, :]
 
 
 def _nufft_block_cols(ny: int, nx: int) -> int:

@@ -20,7 +20,7 @@ import functools
 import numpy as np
 import scipy.fft as sfft
 
-from . import _nufft
+from . import _fft, _nufft
 from ._spectrum import (
     _BLOCK_ELEMENTS,
     WORKERS,
@@ -32,7 +32,8 @@ from ._spectrum import (
     _wrap_rows,
 )
 
-__all__ = ["czt", "czt_chirps", "czt_work", "czt_finish", "sample_series", "StreamedSampler"]
+__all__ = ["czt", "czt_chirps", "czt_work", "czt_finish", "aligned_vector", "charge_rows", "multiply_line_phases",
+           "sample_series", "StreamedSampler"]
 
 
 
@@ -155,9 +156,9 @@ def czt_finish(a, *, axis: int, Hf, post, out):
     """
     n_out = post.shape[0]
     if axis == 1:
-        a = sfft.fft(a, axis=1, overwrite_x=True, workers=WORKERS)
+        a = _fft.fft(a, axis=1)
         a *= Hf.T
-        a = sfft.ifft(a, axis=1, overwrite_x=True, workers=WORKERS)
+        a = _fft.ifft(a, axis=1)
         np.multiply(a[:, :n_out], post.T, out=out)
     else:
         a = sfft.fft(a, axis=0, overwrite_x=True, workers=WORKERS)
@@ -227,9 +228,9 @@ def _czt_commensurate(f, *, axis, k0, t0, period, P, n_out):
             A[:, start : start + length] += f2[:, a : a + length] * pre[a : a + length]
             a += length
         if P > 0:
-            g = sfft.ifft(A, axis=1, norm="forward", overwrite_x=True, workers=WORKERS)
+            g = _fft.ifft(A, axis=1, norm="forward")
         else:
-            g = sfft.fft(A, axis=1, overwrite_x=True, workers=WORKERS)
+            g = _fft.fft(A, axis=1)
         out = g[:, np.arange(n_out) % Pa] if n_out > Pa else g[:, :n_out]
         return np.ascontiguousarray(out).reshape(f.shape[:-1] + (n_out,))
     B = f.shape[1] if f.ndim > 1 else 1
@@ -242,6 +243,49 @@ def _czt_commensurate(f, *, axis, k0, t0, period, P, n_out):
     rows = np.arange(n_out) % Pa
     out = g[rows] if n_out > Pa else g[:n_out]
     return np.ascontiguousarray(out).reshape((n_out,) + f.shape[1:])
+
+
+def aligned_vector(r1, r2):
+    """``(vec_a, vec_b, a_is_r1)``: the first lattice vector along an image axis and the other, or None."""
+    for vec_a, vec_b, a_is_r1 in ((r1, r2, True), (r2, r1, False)):
+        if _axis_aligned(vec_a) is not None:
+            return vec_a, vec_b, a_is_r1
+    return None
+
+
+def charge_rows(G1, *, aligned, A: int, k0: int, origin, periods, n_out: int, rdtype, n0: int = 0, scale=None):
+    """The charge's second pass for first-pass rows ``n0 ..`` (points along r_b x lines along A).
+
+    The phase ``exp(i 2 pi n r_bA k_A / P_A)`` of each row (times `scale`,
+    a vector along A, if given), then the chirp-z along the aligned vector to
+    its `n_out` points; ``(lines, detectors)`` rows of the charge
+    (transposed when the aligned vector is r2).
+    """
+    vec_a, vec_b, a_is_r1 = aligned
+    kA = k0 + np.arange(G1.shape[1])
+    multiply_line_phases(G1, vec_b[A] / periods[A], kA, n0=n0, scale=scale)
+    Q = czt(G1, axis=1, k0=k0, t0=origin[A], step=vec_a[A], period=periods[A], n_out=n_out).real
+    return np.ascontiguousarray(Q if a_is_r1 else Q.T, dtype=rdtype)
+
+
+def multiply_line_phases(G, delta, k, *, n0: int = 0, rows_per_table: int = 32, scale=None):
+    """``G[n, j] *= exp(i 2 pi (n0 + n) delta k[j]) scale[j]`` in place, from two small exact tables.
+
+    ``n = R q + r``: the factor is ``T1[q, j] T2[r, j]`` with both tables
+    computed from phases reduced modulo one cycle (`_cis`), so each entry is
+    one complex product instead of one exponential (``R = rows_per_table``);
+    `scale` rides on ``T2``.
+    """
+    n = G.shape[0]
+    R = max(1, int(rows_per_table))
+    k = np.asarray(k, dtype=np.float64)
+    T2 = _cis(np.outer(np.arange(R) * delta, k), G.dtype)
+    if scale is not None:
+        T2 *= np.asarray(scale, G.dtype)[None, :]
+    for q0 in range(0, n, R):
+        q1 = min(n, q0 + R)
+        T1 = _cis((n0 + q0) * delta * k, G.dtype)
+        G[q0:q1] *= T2[: q1 - q0] * T1[None, :]
 
 
 def sample_series(spec: HalfSpectrum, *, origin, r1, r2, lines: int, detectors: int, method: str = "auto"):
@@ -300,28 +344,19 @@ def sample_series(spec: HalfSpectrum, *, origin, r1, r2, lines: int, detectors: 
     p = spec.pixel_size
     periods = (Px * p, Py * p)  # along x (axis 0 of a vector), along y
     k0s = (spec.kx0, spec.ky0)
-    choice = None
-    if method in ("auto", "czt"):
-        for vec_a, vec_b, a_is_r1 in ((r1, r2, True), (r2, r1, False)):
-            ax = _axis_aligned(vec_a)
-            if ax is not None:
-                choice = (vec_a, vec_b, a_is_r1, ax)
-                break
-        if choice is None and method == "czt":
-            raise ValueError("method='czt' needs r1 or r2 along an image axis")
-    if choice is not None:
-        vec_a, vec_b, a_is_r1, A = choice
+    aligned = aligned_vector(r1, r2) if method in ("auto", "czt") else None
+    if aligned is None and method == "czt":
+        raise ValueError("method='czt' needs r1 or r2 along an image axis")
+    if aligned is not None:
+        vec_a, vec_b, a_is_r1 = aligned
+        A = _axis_aligned(vec_a)
         B = 1 - A
         na, nb = (detectors, lines) if a_is_r1 else (lines, detectors)
         # axis 0 of C: frequencies along B; S has ky (y) on axis 0, kx (x) on axis 1
         C = S if B == 1 else S.T
         G = czt(C, axis=0, k0=k0s[B], t0=r0[B], step=vec_b[B], period=periods[B], n_out=nb)
-        kA = k0s[A] + np.arange(C.shape[1])
-        nbv = np.arange(nb)
-        G *= _cis(np.outer(nbv * vec_b[A] / periods[A], kA), S.dtype)
-        Q = czt(G, axis=1, k0=k0s[A], t0=r0[A], step=vec_a[A], period=periods[A], n_out=na).real
-        Q = Q if a_is_r1 else Q.T
-        return np.ascontiguousarray(Q, dtype=rdtype)
+        return charge_rows(G, aligned=aligned, A=A, k0=k0s[A], origin=r0, periods=periods, n_out=na,
+                           rdtype=rdtype)
     return _sample_nufft(spec, r0, r1, r2, lines, detectors)
 
 

@@ -46,8 +46,10 @@ from collections import defaultdict
 import numpy as np
 import scipy.fft as sfft
 
+from . import _fft
 from ._folding import AliasFold
-from ._spectrum import WORKERS, _cis, _frac
+from ._sampling import aligned_vector, charge_rows, czt
+from ._spectrum import WORKERS, _axis_aligned, _cis, _frac
 
 __all__ = ["SpreadFold"]
 
@@ -310,10 +312,13 @@ class SpreadFold(AliasFold):
         Read at a lattice point the restored image is the charge (every alias
         moves by a reciprocal-lattice vector, whose phase there is that of
         ``r0``).  The cell grid holds its spectrum convolved with the kernel:
-        a type-2 NUFFT on the grid (in `_SAMPLE_BLOCKS` contiguous blocks of
-        its rows) at the points' centred positions, divided by the kernel's
-        transform there.  Call after the last `add` and before
-        `result`.
+        the series of the grid at the points' centred positions, divided by
+        the kernel's transform there.  With a lattice vector along axis A (an
+        array along an image axis) the series is two chirp-z passes, as the
+        charge from the image's transform (`pushbroom._sampling.czt`: along B
+        to the lines, along A to the detectors); otherwise a type-2 NUFFT on
+        the grid (in `_SAMPLE_BLOCKS` contiguous blocks of its rows).  Call
+        after the last `add` and before `result`.
         """
         from . import _nufft
 
@@ -329,19 +334,38 @@ class SpreadFold(AliasFold):
         ty = ((self.r0[1] + m * r1[1] + n * r2[1]) / p - sy).ravel()
         tA, tB = (tx, ty) if self.A == 0 else (ty, tx)
         cA, cB = tA / fa.M, tB / fb.M                                    # cycles of the fine periods
-        # F's rows (fine bins along A) in a few contiguous blocks, one NUFFT each: the
-        # grid of a block is a few times its size (the cell grid is about the input's)
         nrows, ncols = F.shape
-        rows = -(-nrows // _SAMPLE_BLOCKS)
-        q = np.zeros(tx.size, np.float64)
-        for i0 in range(0, nrows, rows):
-            blk = F[i0 : i0 + rows]
-            c = _nufft.type2(blk, cA, cB)
-            c *= _cis((fa.lo + i0 + blk.shape[0] // 2) * cA + (fb.lo + ncols // 2) * cB, c.dtype)
-            q += c.real
+        aligned = aligned_vector(np.asarray(r1, float), np.asarray(r2, float))
+        if aligned is not None and _axis_aligned(aligned[0]) == self.A:
+            q = self._sample_aligned(F, aligned, lines, detectors).ravel()
+        else:
+            # F's rows (fine bins along A) in a few contiguous blocks, one NUFFT each: the
+            # grid of a block is a few times its size (the cell grid is about the input's)
+            rows = -(-nrows // _SAMPLE_BLOCKS)
+            q = np.zeros(tx.size, np.float64)
+            for i0 in range(0, nrows, rows):
+                blk = F[i0 : i0 + rows]
+                c = _nufft.type2(blk, cA, cB)
+                c *= _cis((fa.lo + i0 + blk.shape[0] // 2) * cA + (fb.lo + ncols // 2) * cB, c.dtype)
+                q += c.real
         q /= fa.transform_at(cA) * fb.transform_at(cB)
         q = q.reshape(lines, detectors)
         return q.astype(self.rdt)
+
+    def _sample_aligned(self, F, aligned, lines: int, detectors: int):
+        """`sample`'s series of the grid `F` when the lattice vector ``aligned[0]`` lies along A: ``(lines,
+        detectors)`` float64, before the kernel's division."""
+        vec_a, vec_b, a_is_r1 = aligned
+        fa, fb, p, A, B = self.fa, self.fb, self.p, self.A, self.B
+        na, nb = (detectors, lines) if a_is_r1 else (lines, detectors)
+        # the grid's bins along each axis, in the length unit: period M p, the origin moved by the shift
+        origin, periods = np.empty(2), np.empty(2)
+        origin[A], origin[B] = self.r0[A] - fa.shift * p, self.r0[B] - fb.shift * p
+        periods[A], periods[B] = fa.M * p, fb.M * p
+        G = np.empty((nb, F.shape[0]), self.cdt)             # points along b x fine bins along A
+        czt(F, axis=1, k0=fb.lo, t0=origin[B], step=vec_b[B], period=periods[B], n_out=nb, out=G.T)
+        return charge_rows(G, aligned=aligned, A=A, k0=fa.lo, origin=origin, periods=periods, n_out=na,
+                           rdtype=np.float64)
 
     # ---------------------------------------------------------------- transforms
     def result(self):
@@ -377,7 +401,7 @@ class SpreadFold(AliasFold):
             buf = np.zeros((a1 - a0, MB), cdt)
             np.add(up[:, hb : 2 * hb + 1], np.conj(down[:, hb::-1]), out=buf[:, : hb + 1])
             np.add(up[:, :hb], np.conj(down[:, 2 * hb : hb : -1]), out=buf[:, MB - hb :])
-            buf = sfft.ifft(buf, axis=1, norm="forward", overwrite_x=True, workers=WORKERS)
+            buf = _fft.ifft(buf, axis=1, norm="forward")
             buf[:, MB - sh :] *= invB[None, :sh]
             buf[:, : nB_out - sh] *= invB[None, sh:]
             Yt[:sh, a0:a1] = buf[:, MB - sh :].T
@@ -422,7 +446,7 @@ class SpreadFold(AliasFold):
             buf = np.zeros((a1 - a0, fb.M), cdt)
             for t, c0, c1 in runs:
                 buf[:, t : t + c1 - c0] += F[a0:a1, c0:c1]
-            buf = sfft.ifft(buf, axis=1, norm="forward", overwrite_x=True, workers=WORKERS)
+            buf = _fft.ifft(buf, axis=1, norm="forward")
             buf[:, fb.M - sh :] *= invB[None, :sh]
             buf[:, : nB_out - sh] *= invB[None, sh:]
             Yt[:sh, a0:a1] = buf[:, fb.M - sh :].T

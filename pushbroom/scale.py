@@ -44,7 +44,8 @@ import numpy as np
 
 from . import _fourier as fr
 from ._folding import AliasFold, _Layout, fold_axis
-from ._guard_off import charge_rows, weighted_block
+from ._guard_off import weighted_block
+from ._sampling import charge_rows
 from ._lattice import (
     SimulationResult,
     _check_block_fits,

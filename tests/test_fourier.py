@@ -533,7 +533,7 @@ TOL_PHASE32 = 2e-6
 def test_line_phases_from_two_tables_are_the_exponentials(dtype, tol, n0):
     G = np.ones((101, 23), dtype)
     k = np.arange(-7, 16)
-    _guard_off._multiply_line_phases(G, 0.1234567891, k, n0=n0)
+    _sampling.multiply_line_phases(G, 0.1234567891, k, n0=n0)
     ref = np.exp(2j * np.pi * np.outer((n0 + np.arange(101)) * 0.1234567891, k))
     assert G.dtype == dtype
     assert np.abs(G - ref).max() < tol
@@ -551,10 +551,15 @@ def test_chirp_z_lengths_are_short_products_of_2_3_5_7(n):
 
 
 @pytest.mark.parametrize("alpha,theta,pitch,spacing", [(180, 120, 4.0, 2.0), (160, 60, 2.7, 3.3),
-                                                        (200, 110, 3.1, 2.3), (0, 60, 2.7, 3.3)])
-def test_reflect_charge_read_from_the_cell_grid_is_the_direct_sum(alpha, theta, pitch, spacing):
+                                                        (200, 110, 3.1, 2.3), (0, 60, 2.7, 3.3),
+                                                        (90, 75, 3.1, 2.3), (270, 130, 2.7, 3.3)])
+def test_reflect_charge_read_from_the_cell_grid_is_the_direct_sum(alpha, theta, pitch, spacing, monkeypatch):
     """float32, reflect, restored: the charge read from the spread fold's grid, for blocks inside the frame
-    (every lattice vector's sign; the origin is put where the block fits, as `simulate` does)."""
+    (every lattice vector's sign; the origin is put where the block fits, as `simulate` does); by chirp-z
+    passes when the array lies along an axis (x or y), by a NUFFT otherwise."""
+    chirp = []
+    real = SpreadFold._sample_aligned
+    monkeypatch.setattr(SpreadFold, "_sample_aligned", lambda *a, **k: chirp.append(1) or real(*a, **k))
     s = _fold_sensor(alpha, theta, pitch, spacing)
     shape = (48, 56)
     img = np.random.default_rng(19).normal(size=shape)
@@ -567,3 +572,46 @@ def test_reflect_charge_read_from_the_cell_grid_is_the_direct_sum(alpha, theta, 
     q32, rest = F.guard_off_run(img.astype(np.float32), s, boundary="reflect", pixel_size=1.0, **kw)
     spec = F.apply_transfer(F.half_spectrum(img, boundary="reflect"), s, guard=False)
     assert rest is not None and _rel_rms(q32, F.sample_series(spec, r1=r1, r2=r2, **kw)) < TOL32_VS_64
+    assert bool(chirp) is (alpha % 90 == 0)
+
+
+#: In-place FFTs against scipy.fft: both are pocketfft-family transforms, so they agree to a few
+#: roundings of the dtype (relative to the largest output).
+FFT_AGREE_TOL = {np.complex128: 1e-13, np.complex64: 1e-5}
+
+
+@pytest.mark.parametrize("dtype", [np.complex128, np.complex64])
+@pytest.mark.parametrize("axis", [0, 1, -1])
+@pytest.mark.parametrize("transposed", [False, True])
+def test_in_place_ffts_are_scipys_and_write_into_their_input(dtype, axis, transposed):
+    import scipy.fft as sfft
+
+    from pushbroom import _fft
+
+    rng = np.random.default_rng(5)
+    base = (rng.normal(size=(37, 300)) + 1j * rng.normal(size=(37, 300))).astype(dtype)
+    for name, got_fn, ref_fn in (
+        ("fft", lambda a: _fft.fft(a, axis=axis), lambda a: sfft.fft(a, axis=axis)),
+        ("ifft", lambda a: _fft.ifft(a, axis=axis), lambda a: sfft.ifft(a, axis=axis)),
+        ("ifft forward", lambda a: _fft.ifft(a, axis=axis, norm="forward"),
+         lambda a: sfft.ifft(a, axis=axis, norm="forward")),
+    ):
+        a = base.T.copy().T if transposed else base.copy()     # a strided (Fortran-order) array too
+        ref = ref_fn(a.copy())
+        out = got_fn(a)
+        assert out is a, name
+        assert out.dtype == dtype
+        assert np.abs(out - ref).max() < FFT_AGREE_TOL[dtype] * np.abs(ref).max(), name
+
+
+def test_in_place_fft_refuses_what_it_cannot_overwrite():
+    from pushbroom import _fft
+
+    with pytest.raises(TypeError, match="float64"):
+        _fft.fft(np.zeros((4, 4)))
+    ro = np.zeros((4, 4), np.complex64)
+    ro.setflags(write=False)
+    with pytest.raises(TypeError, match="writable"):
+        _fft.ifft(ro)
+    with pytest.raises(ValueError, match="norm"):
+        _fft.ifft(np.zeros(4, np.complex64), norm="ortho")
