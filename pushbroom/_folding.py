@@ -54,6 +54,7 @@ symmetric there: the half-plane coefficient is split into the part of index
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import defaultdict
 from dataclasses import dataclass
@@ -64,6 +65,7 @@ from scipy.linalg import blas as _blas
 
 from . import theory
 from . import _fft, _nufft
+from ._sampling import aligned_vector, czt, multiply_line_phases
 from ._spectrum import (
     _BLOCK_ELEMENTS,
     WORKERS,
@@ -205,6 +207,10 @@ class AliasFold:
         self._setup_classes()
         self.next_line = 0
         self._work = None
+        #: output positions kept past each end along B (`prepare_sample`); the buffers hold
+        #: positions ``-margin .. n_B_out + margin - 1``
+        self.margin = 0
+        self._sample_plan = None
 
     # ---------------------------------------------------------------- classes
     def _fold_range(self, r):
@@ -233,7 +239,7 @@ class AliasFold:
 
         Each is ``(2K + 1, columns)`` (default: the whole output along B).
         """
-        shape = (2 * self.K + 1, self.nB_out if columns is None else int(columns))
+        shape = (2 * self.K + 1, self.nB_out + 2 * self.margin if columns is None else int(columns))
         if self.lowrank:
             if not hasattr(self, "basis"):
                 a, basis = _real_basis(np.array(self.keys), self.nA_out, self.PA, LOWRANK_TOL[self.cdt])
@@ -420,7 +426,8 @@ class AliasFold:
             groups[gk][0].extend((z, i, j0, j1) for i, j0, j1 in pieces.get(z, ()))
             groups[gk][1].extend((z, i, j, sh) for i, j, sh in scale.get(z, ()))
             groups[gk][2].extend((z, i, j, sh) for i, j, sh in mirror.get(z, ()))
-        jB = np.arange(self.nB_out)
+        m = self.margin
+        jB = np.arange(-m, self.nB_out + m)
         for (nA_, keyA, keyB), (plist, slist, mlist) in groups.items():
             rows = sorted({q[1] for q in plist} | {q[1] for q in mlist})
             rix = {i: k for k, i in enumerate(rows)}
@@ -452,7 +459,13 @@ class AliasFold:
             for z, i, j, sh in mlist:
                 mB, c = info[z]
                 layer[rix[i], (self.kB0 + j - mB) % PB] += sh * c * T[i - i0, j]
-            Y = _fft.ifft(layer, axis=1, norm="forward")[:, : self.nB_out]
+            Y = _fft.ifft(layer, axis=1, norm="forward")
+            if m:      # positions -m .. -1 and P_B .. P_B + m - 1 are those of the period's other end
+                full = self._work[: len(rows)]
+                full[:, :m] = full[:, PB : PB + m]
+                full[:, m + PB :] = full[:, m : 2 * m]
+                Y = full
+            Y = Y[:, : self.nB_out + 2 * m]
             if keyB != 0.0:
                 Y *= _cis(-keyB * jB / PB, cdt)[None, :]
             idx = self.kA0 + np.asarray(rows) - nA_ + K
@@ -461,10 +474,86 @@ class AliasFold:
             yield keyA, idx, Y
 
     def _work_rows(self, n):
-        """An (n, P_B) work array, reused between transforms (no fresh pages each time); not zeroed."""
-        if self._work is None or self._work.shape[0] < n:
-            self._work = np.empty((max(n, 64), self.PB), self.cdt)
-        return self._work[:n]
+        """An (n, P_B) work array, reused between transforms (no fresh pages each time); not zeroed.
+
+        A view of columns ``margin .. margin + P_B - 1`` of ``self._work``, whose other columns take the
+        positions past the ends (`contributions`).
+        """
+        width = self.PB + 2 * self.margin
+        if self._work is None or self._work.shape[0] < n or self._work.shape[1] != width:
+            self._work = np.empty((max(n, 64), width), self.cdt)
+        return self._work[:n, self.margin : self.margin + self.PB]
+
+    # ---------------------------------------------------------------- samples
+    def prepare_sample(self, *, r1, r2, lines: int, detectors: int) -> bool:
+        """Arrange for `sample` to give the charge at ``origin + m r1 + n r2``; call before the first `add`.
+
+        Applies (returns True) to complex64 coefficients, a lattice vector
+        along axis A, the exact per-class pass (not the low-rank one), a
+        band along B that a short interpolation filter holds
+        (`_interpolation_taps`) and lines whose filters stay within
+        `margin` positions of the output grid; the buffers then keep
+        `margin` positions past each end along B.
+        """
+        if self.cdt != np.complex64 or self.lowrank or self.buffers is not None or self.next_line:
+            return False
+        r1, r2 = np.asarray(r1, float), np.asarray(r2, float)
+        aligned = aligned_vector(r1, r2)
+        if aligned is None or _axis_aligned(aligned[0]) != self.A:
+            return False
+        vec_a, vec_b, a_is_r1 = aligned
+        B = self.B
+        band = 0.5 * (abs(self.w1[B]) + abs(self.w2[B])) * self.p      # cycles per pixel
+        taps = _interpolation_taps(band)
+        if taps is None:
+            return False
+        nb = lines if a_is_r1 else detectors
+        u = (self.r0[B] + np.arange(nb) * vec_b[B]) / self.p            # each line's position along B, pixels
+        m = taps // 2 + 1
+        first = np.floor(u) - (taps // 2 - 1)
+        if m >= self.PB // 2 or first.min() < -m or first.max() + taps > self.nB_out + m:
+            return False
+        self.margin = m
+        self._sample_plan = (aligned, u, band, taps, lines, detectors)
+        return True
+
+    def sample(self):
+        """The charge ``(lines, detectors)`` that `prepare_sample` arranged, from the pass-2 buffers.
+
+        Read at a lattice point the restored image is the charge (every alias
+        moves by a reciprocal-lattice vector, whose phase there is that of
+        ``r0``).  Along B the buffers are band-limited to the cell (``|f_B| <=
+        (|w1_B| + |w2_B|) / 2``), well inside the pixels' Nyquist frequency, so
+        an interpolation filter of a few taps moves them exactly (to
+        `_INTERPOLATION_TOL`) to each line; along A each class is the series
+        ``Re sum_k' Z_k' exp(i 2 pi (k' - phi) t_A / P_A)``, summed at the
+        detectors by a chirp-z with the line phases (`pushbroom._sampling`).
+        Call after the last `add` and before `result`.
+        """
+        if self._sample_plan is None:
+            raise ValueError("sample() needs prepare_sample() before the first add()")
+        if self.next_line != self.nA:
+            raise ValueError(f"fed {self.next_line} of {self.nA} lines")
+        if self.buffers is None:
+            self._allocate()
+        (vec_a, vec_b, a_is_r1), u, band, taps, lines, detectors = self._sample_plan
+        A, K, p, cdt = self.A, self.K, self.p, self.cdt
+        na = detectors if a_is_r1 else lines
+        whole = np.floor(u)
+        first = (whole - (taps // 2 - 1) + self.margin).astype(np.int64)     # buffer column of tap 0
+        weights = _interpolation_weights(u - whole, band, taps).astype(self.rdt)
+        PAp = self.PA * p
+        kk = np.arange(2 * K + 1, dtype=np.float64) - K
+        ma = np.arange(na)
+        q = np.zeros((u.size, na), np.float64)
+        for key, buf in self.buffers.items():
+            G = _interpolate_columns(buf, first, weights)                     # (lines along b, 2K + 1)
+            multiply_line_phases(G, vec_b[A] / PAp, kk - key)
+            Z = czt(G, axis=1, k0=-K, t0=self.r0[A], step=vec_a[A], period=PAp, n_out=na)
+            if key != 0.0:
+                Z *= _cis(-key * (self.r0[A] + ma * vec_a[A]) / PAp, cdt)[None, :]
+            q += Z.real
+        return np.ascontiguousarray(q if a_is_r1 else q.T, dtype=self.rdt)
 
     def result(self):
         """The restored image ``(H, W)`` (float32 for complex64 coefficients, float64 otherwise)."""
@@ -477,7 +566,7 @@ class AliasFold:
         step = max(1, _BLOCK_ELEMENTS // nh)
         for b0 in range(0, self.nB_out, step):
             b1 = min(self.nB_out, b0 + step)
-            acc = self.rows(self.buffers, b0, b1)
+            acc = self.rows(self.buffers, b0, b1, offset=-self.margin)
             if self.A == 0:
                 out[b0:b1] = acc
             else:
@@ -537,6 +626,75 @@ class AliasFold:
             r = sfft.irfft(plain, n=PA, axis=1, norm="forward", overwrite_x=True, workers=WORKERS)[:, :nA_out]
             acc = r if acc is None else np.add(acc, r, out=acc)
         return np.zeros((b1 - b0, nA_out), rdt) if acc is None else acc
+
+
+#: The interpolation filters of `AliasFold.sample`: the largest error of a filter on any component of
+#: the band, relative to it (float32 rounds at 6e-8), and the longest filter tried; a wider band (a
+#: cell reaching near the pixels' Nyquist frequency along B) takes the chirp-z from the spectrum.
+_INTERPOLATION_TOL = 1.5e-7
+_INTERPOLATION_MAX_TAPS = 24
+
+
+@functools.lru_cache(maxsize=32)
+def _interpolation_matrix(band: float, taps: int):
+    """``(n, f, P)``: taps ``n = -(taps/2 - 1) .. taps/2``, design frequencies and the least-squares solver.
+
+    The weights ``h`` of a delay ``t`` minimise ``sum_f |sum_n h_n exp(i 2 pi f
+    n) - exp(i 2 pi f t)|^2`` over ``8 taps + 1`` frequencies spread over
+    ``[-band, band]``: ``h = P exp(i 2 pi f t)`` with ``P`` the pseudo-inverse
+    of ``A_fn = exp(i 2 pi f n)`` (by SVD; the normal equations would square
+    its condition, which grows quickly with the taps).
+    """
+    n = np.arange(taps) - (taps // 2 - 1)
+    f = np.linspace(-band, band, 8 * taps + 1)
+    P = np.linalg.pinv(np.exp(2j * np.pi * np.outer(f, n)), rcond=1e-13)
+    P.setflags(write=False)
+    return n, f, P
+
+
+def _interpolation_weights(t, band: float, taps: int):
+    """``(len(t), taps)`` float64: the filter that moves a series of band ``|f| <= band`` (cycles per
+    sample) by ``t`` in ``[0, 1)`` samples: ``x(j + t) ~ sum_n h_n x(j + n)``."""
+    n, f, P = _interpolation_matrix(float(band), int(taps))
+    return (P @ np.exp(2j * np.pi * np.outer(f, np.asarray(t, np.float64)))).T.real
+
+
+@functools.lru_cache(maxsize=32)
+def _interpolation_taps(band: float):
+    """The fewest taps (even) whose filters hold `_INTERPOLATION_TOL` over the band, or None."""
+    if not 0.0 < band < 0.5:
+        return None
+    f = np.linspace(-band, band, 1601)
+    t = np.linspace(0.0, 1.0, 33)
+    for taps in range(8, _INTERPOLATION_MAX_TAPS + 1, 2):
+        n = _interpolation_matrix(float(band), taps)[0]
+        h = _interpolation_weights(t, band, taps)
+        err = np.exp(2j * np.pi * np.outer(f, n)) @ h.T - np.exp(2j * np.pi * np.outer(f, t))
+        if np.abs(err).max() <= _INTERPOLATION_TOL:
+            return taps
+    return None
+
+
+def _interpolate_columns(buf, first, weights, block: int = 32):
+    """``G[l, :] = sum_t weights[l, t] buf[:, first[l] + t]``: ``(len(first), rows)`` of `buf`'s dtype.
+
+    Blocks of `block` lines, each one real matrix product on the columns it reaches (copied
+    transposed, so that the product runs on contiguous rows of real and imaginary parts).
+    """
+    nl, taps = weights.shape
+    rdt = weights.dtype
+    G = np.empty((nl, buf.shape[0]), buf.dtype)
+    Gf = G.view(rdt)
+    for l0 in range(0, nl, block):
+        l1 = min(nl, l0 + block)
+        c0 = int(first[l0:l1].min())
+        c1 = int(first[l0:l1].max()) + taps
+        Hb = np.zeros((l1 - l0, c1 - c0), rdt)
+        cols = (first[l0:l1] - c0)[:, None] + np.arange(taps)[None, :]
+        np.put_along_axis(Hb, cols, weights[l0:l1], axis=1)
+        cb = np.ascontiguousarray(buf[:, c0:c1].T).view(rdt)          # (columns, 2 rows) real
+        np.matmul(Hb, cb, out=Gf[l0:l1])
+    return G
 
 
 def _wrapped(j0, j1, start, P):

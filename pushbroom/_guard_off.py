@@ -107,6 +107,11 @@ _WEIGHT_BLOCK = 1 << 17
 _SPREAD_ABOVE_TRANSFORMS = {"periodic": 5.0, "reflect": 1.5}
 
 
+def _spread_takes_over(fold: AliasFold, boundary: str) -> bool:
+    """Whether the spread fold replaces the zone fold `fold` (float32; see `_SPREAD_ABOVE_TRANSFORMS`)."""
+    return fold.lowrank or len(fold.keys) > 1 or fold.transforms_per_line > _SPREAD_ABOVE_TRANSFORMS[boundary]
+
+
 #: Column blocks of `charge_nufft`'s box, one NUFFT each (each interpolates
 #: every lattice point again, about 0.05 s at 4096^2). The periodic box is
 #: the input's size in float32 and goes whole: peak 6.1-6.4x the input at
@@ -364,8 +369,7 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
     if voronoi:                     # a hexagonal cell: a type-1 NUFFT with its own fold
         whole = np.empty((coef.box.ny, coef.box.nx), cdt)
         fold = None
-    elif fold is not None and cdt == np.complex64 and (
-            fold.lowrank or len(fold.keys) > 1 or fold.transforms_per_line > _SPREAD_ABOVE_TRANSFORMS[boundary]):
+    elif fold is not None and cdt == np.complex64 and _spread_takes_over(fold, boundary):
         # float32: zone-wise spreading (docs/simulator.md)
         fold = SpreadFold(layout, sensor, origin=r0, out_shape=(H, W), dtype=cdt, axis=A)
     elif fold is not None and fold.lowrank:
@@ -381,14 +385,19 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
     if cell_charge and not from_cell:      # a small frame, whose fine cell grid wraps
         return charge_nufft(img, sensor, boundary=boundary, pixel_size=pixel_size, origin=origin,
                             lines=lines, detectors=detectors), None
-    if from_cell:
+    # an array along an axis, the zone fold, float32: the charge is read from the fold's pass-2
+    # buffers (interpolated to the lines, summed at the detectors), which the restored image
+    # needs anyway, instead of chirp-z passes from the whole spectrum
+    from_buffers = (restored and type(fold) is AliasFold
+                    and fold.prepare_sample(r1=r1, r2=r2, lines=lines, detectors=detectors))
+    if from_cell or from_buffers:
         aligned = None
     if aligned is not None:
         vec_a, vec_b, a_is_r1 = aligned
         na_pts, nb_pts = (detectors, lines) if a_is_r1 else (lines, detectors)
         # first pass, written transposed by its output chirp: points along B x lines along A
         G = np.empty((nb_pts, nA), cdt)
-    elif whole is None and not from_cell:
+    elif whole is None and not (from_cell or from_buffers):
         sampler = StreamedSampler(ky0=coef.box.ky0, ny=coef.box.ny, kx0=coef.box.kx0, period_shape=coef.period,
                                   pixel_size=p, origin=r0, r1=r1, r2=r2, lines=lines, detectors=detectors,
                                   block_cols=_nufft_block_cols(coef.box.ny, coef.box.nx), dtype=cdt)
@@ -407,7 +416,7 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
         if aligned is not None:
             czt(blk, axis=1, k0=k0s[B], t0=r0[B], step=vec_b[B], period=periods[B], n_out=nb_pts,
                 out=G[:, a0:a1].T)
-        elif whole is None and not from_cell:
+        elif whole is None and not (from_cell or from_buffers):
             sampler.add(view)
         if fold is not None:
             fold.add(blk)
@@ -417,6 +426,8 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
         q = fold.sample(r1=r1, r2=r2, lines=lines, detectors=detectors)
         if not restored:
             fold = None
+    elif from_buffers:
+        q = fold.sample()
     elif aligned is None and whole is None:
         q = sampler.result()
     if whole is not None:

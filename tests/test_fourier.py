@@ -615,3 +615,60 @@ def test_in_place_fft_refuses_what_it_cannot_overwrite():
         _fft.ifft(ro)
     with pytest.raises(ValueError, match="norm"):
         _fft.ifft(np.zeros(4, np.complex64), norm="ortho")
+
+
+@pytest.mark.parametrize("boundary", ["periodic", "reflect"])
+@pytest.mark.parametrize("alpha,theta,pitch,spacing,from_buffers", [
+    (0, 60, 4.0, 3.3, True), (180, 125, 4.0, 2.9, True), (90, 75, 4.0, 3.1, True), (270, 130, 4.0, 3.4, True),
+    (0, 70, 3.7, 3.2, True), (90, 110, 5.0, 2.9, True),     # pitches that do not divide the frame: 5 classes
+    (270, 40, 4.0, 2.6, False)])
+def test_zone_fold_charge_read_from_its_buffers_is_the_direct_sum(alpha, theta, pitch, spacing, from_buffers,
+                                                                  boundary, monkeypatch):
+    """float32, an array along x or y, the zone fold: the charge is read from the fold's pass-2 buffers
+    (interpolated to the lines, summed at the detectors, each class with its sub-bin modulation) and is the
+    float64 series to float32 rounding; the restored image, made from buffers with a margin, too.  A cell
+    reaching 0.34 cycles per pixel along the lines (scan 40 deg, lines 2.6 px apart) takes the chirp-z."""
+    # the zone fold, whatever simulate would pick for these small frames
+    monkeypatch.setattr(_guard_off, "_spread_takes_over", lambda fold, boundary: False)
+    read = []
+    real = _folding.AliasFold.sample
+    monkeypatch.setattr(_folding.AliasFold, "sample", lambda self: read.append(1) or real(self))
+    s = _fold_sensor(alpha, theta, pitch, spacing)
+    shape = (52, 48)
+    img = np.random.default_rng(23).normal(size=shape)
+    r1, r2 = s.lattice_vectors
+    lines, detectors = 6, 7
+    e = np.array([(detectors - 1) * np.asarray(r1), (lines - 1) * np.asarray(r2)])
+    # the block from one corner of the frame: its first and last lines need the buffers' margins
+    origin = -np.minimum(e, 0).sum(0) + 0.3
+    kw = dict(origin=origin, lines=lines, detectors=detectors)
+    q32, rest32 = F.guard_off_run(img.astype(np.float32), s, boundary=boundary, pixel_size=1.0, **kw)
+    assert bool(read) is from_buffers
+    q64, rest64 = F.guard_off_run(img, s, boundary=boundary, pixel_size=1.0, **kw)
+    spec = F.apply_transfer(F.half_spectrum(img, boundary=boundary), s, guard=False)
+    assert q32.dtype == np.float32 and rest32.dtype == np.float32
+    assert _rel_rms(q32, F.sample_series(spec, r1=r1, r2=r2, **kw)) < TOL32_VS_64
+    assert _rel_rms(rest32, rest64) < TOL32_VS_64
+
+
+@pytest.mark.parametrize("band", [0.05, 0.125, 0.2165, 0.3])
+def test_interpolation_filters_move_a_band_limited_series_exactly(band):
+    """The filters of the buffers' read: a random series of the band, moved by any fraction of a sample."""
+    taps = _folding._interpolation_taps(band)
+    assert taps is not None and taps <= _folding._INTERPOLATION_MAX_TAPS
+    rng = np.random.default_rng(4)
+    f = rng.uniform(-band, band, 200)
+    a = rng.normal(size=200) + 1j * rng.normal(size=200)
+    n = np.arange(taps) - (taps // 2 - 1)
+    t = rng.uniform(0.0, 1.0, 50)
+    h = _folding._interpolation_weights(t, band, taps)
+    got = np.exp(2j * np.pi * np.outer(n, f)) @ a          # x(n), then weighted for each t
+    got = h @ got
+    ref = np.exp(2j * np.pi * np.outer(t, f)) @ a
+    assert np.abs(got - ref).max() < _folding._INTERPOLATION_TOL * np.abs(a).sum()
+
+
+def test_interpolation_refuses_a_band_near_nyquist():
+    """A cell reaching 0.45 cycles per pixel along B needs more taps than allowed: the chirp-z is used."""
+    assert _folding._interpolation_taps(0.45) is None
+    assert _folding._interpolation_taps(0.5) is None
