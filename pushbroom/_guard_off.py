@@ -62,6 +62,7 @@ from ._spectrum import (
     _layout,
     _real_dtype,
     _transfer_factors,
+    y_factor,
     full_box,
     period_shape_for,
 )
@@ -121,7 +122,7 @@ _CHARGE_BLOCKS = {"periodic": 1, "reflect": 4}
 
 
 def weighted_block(raw, transposed: bool, ky, kx, *, shape, periodic: bool, sensor: Sensor, period,
-                   pixel_size: float, dtype, out=None):
+                   pixel_size: float, dtype, out=None, cache=None):
     """``c = S H(w)`` from a block of the image's transform at rows `ky` and columns `kx`.
 
     `raw` holds the 2-D transform's values (``rfft2`` for periodic, DCT-II
@@ -131,12 +132,13 @@ def weighted_block(raw, transposed: bool, ky, kx, *, shape, periodic: bool, sens
     block's shape and layout, complex) the result is written there.  The
     half-plane weights and the separable factors of H (phases, sincs along
     an axis, the reflect phases) are applied as one vector per axis, only the
-    rest in 2-D.
+    rest in 2-D.  `cache` (a dict, see `separable_factors`) keeps the vector
+    along ky from block to block.
     """
     cdt = np.dtype(dtype)
     ky, kx = np.asarray(ky), np.asarray(kx)
     fy, fx, full = separable_factors(sensor, ky, kx, shape=shape, periodic=periodic, period=period,
-                                     pixel_size=pixel_size, dtype=cdt, transposed=transposed)
+                                     pixel_size=pixel_size, dtype=cdt, transposed=transposed, cache=cache)
     H, W = shape
     ycol, xrow = _layout(transposed)
     if periodic:
@@ -148,8 +150,12 @@ def weighted_block(raw, transposed: bool, ky, kx, *, shape, periodic: bool, sens
             blk = raw if raw.dtype == cdt else raw.astype(cdt)
         fy *= _apply_periodic_weights(blk.T if transposed else blk, ky, kx, H, W, interior=False)
         blk *= ycol(fy)
-    else:             # real DCT rows: the complex block is made by the first product
+    else:             # real DCT rows: a real 2-D factor first (real products), then the complex block
         blk = np.empty(raw.shape, cdt) if out is None else out
+        real2d = next((i for i, f in enumerate(full) if f.dtype == raw.dtype and f.shape == raw.shape), None)
+        if real2d is not None:          # a fresh array of _transfer_factors: the product goes into it
+            f = full.pop(real2d)
+            raw = np.multiply(raw, f, out=f)
         np.multiply(raw, ycol(fy), out=blk)
     blk *= xrow(fx)
     for f in full:
@@ -158,7 +164,7 @@ def weighted_block(raw, transposed: bool, ky, kx, *, shape, periodic: bool, sens
 
 
 def separable_factors(sensor: Sensor, ky, kx, *, shape, periodic: bool, period, pixel_size: float, dtype,
-                      transposed: bool = False):
+                      transposed: bool = False, cache=None):
     """H(w) at rows `ky` and columns `kx` as ``(fy, fx, full)``: one vector per axis and the 2-D rest.
 
     ``fy`` (along ky) and ``fx`` (along kx) hold every factor of H that
@@ -167,18 +173,30 @@ def separable_factors(sensor: Sensor, ky, kx, *, shape, periodic: bool, period, 
     factors, laid out ``(ky, kx)`` or, with `transposed`, ``(kx, ky)``.  The
     periodic half-plane weights depend on the block's special rows and
     columns and are left to `_apply_periodic_weights`.
+
+    `cache`, a dict that a caller keeps between blocks of the same `ky` (the
+    lines along kx of one transform), holds ``fy`` once made: the blocks
+    then compute only the factors that depend on kx.
     """
     H, W = shape
     Py, Px = period
     cdt = np.dtype(dtype)
     ky, kx = np.asarray(ky), np.asarray(kx)
-    fy = np.ones(ky.size, cdt)
+    wy = ky / (Py * pixel_size)
+    key = (ky.size, int(ky[0]) if ky.size else 0, int(ky[-1]) if ky.size else 0, cdt.str)
+    if cache is not None and cache.get("key") != key:
+        fy = y_factor(sensor, wy, dtype=cdt).ravel()
+        if not periodic:
+            fy *= _cis(ky / (4 * H), cdt)
+        cache.clear()
+        cache.update(key=key, fy=fy)
+    fy = cache["fy"].copy() if cache is not None else np.ones(ky.size, cdt)
     fx = np.ones(kx.size, cdt)
     full = []
     # the factors come in the block's own layout, so that every product runs along memory
     yax, xax = (0, 1) if transposed else (1, 0)      # the axis of length 1 of a y (x) vector
-    for f in _transfer_factors(sensor, ky / (Py * pixel_size), kx / (Px * pixel_size), guard=False, dtype=cdt,
-                               transposed=transposed):
+    for f in _transfer_factors(sensor, wy, kx / (Px * pixel_size), guard=False, dtype=cdt,
+                               transposed=transposed, skip_y=cache is not None):
         if f.shape[yax] == 1:
             fy *= f.ravel()
         elif f.shape[xax] == 1:
@@ -186,8 +204,9 @@ def separable_factors(sensor: Sensor, ky, kx, *, shape, periodic: bool, period, 
         else:
             full.append(f)
     if not periodic:
-        fy *= np.exp(1j * np.pi * ky / (2 * H)).astype(cdt)
-        fx *= (np.exp(1j * np.pi * kx / (2 * W)) * np.where(kx > 0, 2.0, 1.0) / (4 * H * W)).astype(cdt)
+        if cache is None:
+            fy *= _cis(ky / (4 * H), cdt)
+        fx *= _cis(kx / (4 * W), cdt) * (np.where(kx > 0, 2.0, 1.0) / (4 * H * W)).astype(_real_dtype(cdt))
     return fy, fx, full
 
 
@@ -259,6 +278,7 @@ class _Coefficients:
         self.periodic = boundary == "periodic"
         self.rows = np.mod(self.ky, H) if self.periodic else np.abs(self.ky)
         self.src = _transform(img, self.periodic, transposed=A == 0)
+        self._fy_cache = {}        # lines along kx (A = 0) all take every ky: H's factors along ky once
 
     @property
     def row_runs(self):
@@ -296,7 +316,8 @@ class _Coefficients:
                 rsel, csel = sl, slice(None)
             weighted_block(blk, self.A == 0, self.ky[rsel], self.kx[csel], shape=self.shape,
                            periodic=self.periodic, sensor=self.sensor, period=self.period,
-                           pixel_size=self.p, dtype=self.cdt, out=dst)
+                           pixel_size=self.p, dtype=self.cdt, out=dst,
+                           cache=self._fy_cache if self.A == 0 else None)
         return out
 
     def release(self):

@@ -355,16 +355,30 @@ def _sinc(u):
     return out
 
 
+def _sinc_axis(d):
+    """The axis a factor ``sinc(length (wx d[0] + wy d[1]))`` varies along: "x", "y" or "2d"."""
+    L = math.hypot(d[0], d[1])
+    if abs(d[1]) <= _AXIS_TOL * L:
+        return "x"
+    if abs(d[0]) <= _AXIS_TOL * L:
+        return "y"
+    return "2d"
+
+
 def _sinc_1d_or_2d(length, d, wy, wx, rdt, transposed: bool = False):
     """sinc(length * (wx d[0] + wy d[1])) as (ny, 1), (1, nx) or (ny, nx); `transposed`: (x, y) layout."""
-    L = math.hypot(d[0], d[1])
     ycol, xrow = _layout(transposed)
-    if abs(d[1]) <= _AXIS_TOL * L:
+    axis = _sinc_axis(d)
+    if axis == "x":
         return xrow(_sinc(((length * d[0]) * wx).astype(rdt)))
-    if abs(d[0]) <= _AXIS_TOL * L:
+    if axis == "y":
         return ycol(_sinc(((length * d[1]) * wy).astype(rdt)))
-    u = xrow(((length * d[0]) * wx).astype(rdt)) + ycol(((length * d[1]) * wy).astype(rdt))
-    return _sinc(u)
+    # pi rides on the 1-D terms; the shift of `_sinc` goes on the sum (the terms may cancel exactly)
+    u = np.add(xrow((np.pi * (length * d[0]) * wx).astype(rdt)), ycol((np.pi * (length * d[1]) * wy).astype(rdt)))
+    u += 1e-30
+    out = np.sin(u)
+    out /= u
+    return out
 
 
 def _layout(transposed: bool):
@@ -375,12 +389,14 @@ def _layout(transposed: bool):
 
 
 def _transfer_factors(sensor: Sensor, wy, wx, *, guard: bool, dtype, guard_cell: str = "parallelogram",
-                      transposed: bool = False):
+                      transposed: bool = False, skip_y: bool = False):
     """Factors whose product (broadcast to ``(ny, nx)``) is H: phases, sincs, guard, extras.
 
     With `transposed` they are laid out ``(x, y)``: broadcast to ``(nx, ny)``
     (the 2-D ones made in that layout, so that a product with a block of
-    that layout runs along memory).
+    that layout runs along memory).  With `skip_y` the factors that depend
+    on ``wy`` alone are left out (`y_factor` gives their product, for a caller
+    that keeps it from block to block).
     """
     cdt = np.dtype(dtype)
     rdt = _real_dtype(cdt)
@@ -389,18 +405,22 @@ def _transfer_factors(sensor: Sensor, wy, wx, *, guard: bool, dtype, guard_cell:
     vt = sensor.smear_vector
     i, j = sensor.array_direction, sensor.cross_direction
     ycol, xrow = _layout(transposed)
-    out = [
-        ycol(np.exp(-1j * np.pi * vt[1] * wy).astype(cdt)),
-        xrow(np.exp(-1j * np.pi * vt[0] * wx).astype(cdt)),
-    ]
-    amp = _sinc_1d_or_2d(1.0, vt, wy, wx, rdt, transposed)
-    for length, d in ((sensor.aperture_length, i), (sensor.aperture_width, j)):
+    out = [] if skip_y else [ycol(_cis(-0.5 * vt[1] * wy, cdt))]   # exp(-i pi w.v tau), one phase per axis
+    out.append(xrow(_cis(-0.5 * vt[0] * wx, cdt)))                 # (float32 sincos for complex64)
+    # the smear's sinc times the apertures' 2-D ones; the apertures' 1-D sincs apart (cheap on their own)
+    apertures = ((sensor.aperture_length, i), (sensor.aperture_width, j))
+    amp = None if (skip_y and _sinc_axis(vt) == "y") else _sinc_1d_or_2d(1.0, vt, wy, wx, rdt, transposed)
+    for length, d in apertures:
+        axis = _sinc_axis(d)
+        if axis == "y" and skip_y:
+            continue
         f = _sinc_1d_or_2d(length, d, wy, wx, rdt, transposed)
-        if f.shape[0] == 1 or f.shape[1] == 1:
-            out.append(f)          # a 1-D factor: cheap to apply on its own
+        if axis != "2d":
+            out.append(f)
         else:
-            amp = amp * f
-    out.append(amp)
+            amp = f if amp is None else amp * f
+    if amp is not None:
+        out.append(amp)
     gx, gy = xrow(wx), ycol(wy)
     if guard and guard_cell == "voronoi":
         cell = _cells.voronoi(*sensor.sampling_reciprocal_vectors)
@@ -412,6 +432,23 @@ def _transfer_factors(sensor: Sensor, wy, wx, *, guard: bool, dtype, guard_cell:
     for f in sensor.factors:
         out.append(np.asarray(f.transfer(*np.broadcast_arrays(gx, gy))).astype(cdt, copy=False))
     return out
+
+
+def y_factor(sensor: Sensor, wy, *, dtype, transposed: bool = False):
+    """The product of H's factors that depend on ``wy`` alone (`_transfer_factors` with ``skip_y``
+    leaves them out): ``(ny, 1)``, or ``(1, ny)`` with `transposed`."""
+    cdt = np.dtype(dtype)
+    rdt = _real_dtype(cdt)
+    wy = np.asarray(wy, dtype=np.float64)
+    vt = sensor.smear_vector
+    ycol, _ = _layout(transposed)
+    f = _cis(-0.5 * vt[1] * wy, cdt)
+    none = np.zeros(0)
+    for length, d in ((1.0, vt), (sensor.aperture_length, sensor.array_direction),
+                      (sensor.aperture_width, sensor.cross_direction)):
+        if _sinc_axis(d) == "y":
+            f *= _sinc_1d_or_2d(length, d, wy, none, rdt).ravel()
+    return ycol(f)
 
 
 def transfer_grid(sensor: Sensor, wy, wx, *, guard: bool, dtype=np.complex128):

@@ -672,3 +672,24 @@ def test_interpolation_refuses_a_band_near_nyquist():
     """A cell reaching 0.45 cycles per pixel along B needs more taps than allowed: the chirp-z is used."""
     assert _folding._interpolation_taps(0.45) is None
     assert _folding._interpolation_taps(0.5) is None
+
+
+@pytest.mark.parametrize("periodic", [True, False])
+@pytest.mark.parametrize("alpha", [0, 90, 20])
+def test_weighting_with_the_factors_along_ky_kept_is_the_weighting_without(periodic, alpha):
+    """`separable_factors`'s cache (H's factors along ky made once for the lines of one transform): the
+    blocks weighted with it are the blocks weighted from scratch, also when the rows change between calls."""
+    s = Sensor(4.0, 3.6, 3.2, 1.0, 3.2, 4.0, scan_angle=60, array_angle=alpha)
+    H, W = 24, 30
+    rng = np.random.default_rng(8)
+    cache = {}
+    for ky in (np.arange(-11, 12), np.arange(-11, 12), np.arange(0, 23)):
+        for kx in (np.arange(0, 5), np.arange(5, 16)):
+            raw = rng.normal(size=(kx.size, ky.size)).astype(np.float32)
+            if periodic:
+                raw = (raw + 1j * rng.normal(size=raw.shape)).astype(np.complex64)
+            kw = dict(shape=(H, W), periodic=periodic, sensor=s, period=(H, W) if periodic else (2 * H, 2 * W),
+                      pixel_size=1.0, dtype=np.complex64)
+            ref = _guard_off.weighted_block(raw.copy(), True, ky, kx, **kw)
+            got = _guard_off.weighted_block(raw.copy(), True, ky, kx, cache=cache, **kw)
+            assert np.abs(got - ref).max() <= 1e-6 * np.abs(ref).max()
