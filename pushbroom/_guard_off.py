@@ -36,7 +36,7 @@ import functools
 import numpy as np
 import scipy.fft as sfft
 
-from . import theory
+from . import _fft, theory
 from ._folding import AliasFold, _folded_nufft, _Layout, fold_axis
 from ._nufft import Type2Plan
 from ._sampling import (
@@ -213,15 +213,17 @@ def separable_factors(sensor: Sensor, ky, kx, *, shape, periodic: bool, period, 
 def _transform(img, periodic: bool, *, transposed: bool):
     """The image's rfft2 (periodic) or DCT-II (reflect): rows ``ky mod H`` (``|ky|``) by ``kx``, or with
     `transposed` rows of constant ``kx`` (the transform along x of the transposed view comes out with kx
-    rows: no transposed copy of the spectrum)."""
+    rows: no transposed copy of the spectrum).  The transform along x of the transposed view is written
+    straight into rows by ducc0 (`pushbroom._fft`); the one along those rows is ducc0's in place
+    (periodic) or scipy.fft's (reflect: ducc0's contiguous DCT is the slower).  At 4096^2 float32, best
+    of 25 interleaved: 0.067 -> 0.046 s periodic and 0.080 -> 0.062 s reflect against scipy.fft with a
+    transposed copy."""
     if periodic:
         if transposed:
-            t = np.ascontiguousarray(sfft.rfft(img.T, axis=0, workers=WORKERS))
-            return sfft.fft(t, axis=1, overwrite_x=True, workers=WORKERS)
+            return _fft.fft(_fft.rfft(img.T, axis=0), axis=1)
         return sfft.rfft2(img, workers=WORKERS)
     if transposed:
-        t = np.ascontiguousarray(sfft.dct(img.T, type=2, axis=0, workers=WORKERS))
-        return sfft.dct(t, type=2, axis=1, overwrite_x=True, workers=WORKERS)
+        return sfft.dct(_fft.dct2(img.T, axis=0), type=2, axis=1, overwrite_x=True, workers=WORKERS)
     return sfft.dctn(img, type=2, workers=WORKERS)
 
 

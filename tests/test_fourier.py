@@ -693,3 +693,26 @@ def test_weighting_with_the_factors_along_ky_kept_is_the_weighting_without(perio
             ref = _guard_off.weighted_block(raw.copy(), True, ky, kx, **kw)
             got = _guard_off.weighted_block(raw.copy(), True, ky, kx, cache=cache, **kw)
             assert np.abs(got - ref).max() <= 1e-6 * np.abs(ref).max()
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_real_transforms_from_a_transposed_view_are_scipys(dtype):
+    """`_fft.rfft` and `_fft.dct2` on a transposed (strided) image: scipy.fft's values, C-contiguous."""
+    import scipy.fft as sfft
+
+    from pushbroom import _fft
+
+    img = np.random.default_rng(6).normal(size=(37, 50)).astype(dtype)
+    tol = FFT_AGREE_TOL[np.complex128 if dtype == np.float64 else np.complex64]
+    got, ref = _fft.rfft(img.T, axis=0), sfft.rfft(img.T, axis=0)
+    assert got.flags.c_contiguous and got.shape == ref.shape and got.dtype == ref.dtype
+    assert np.abs(got - ref).max() < tol * np.abs(ref).max()
+    got, ref = _fft.dct2(img.T, axis=0), sfft.dct(img.T, type=2, axis=0)
+    assert got.flags.c_contiguous and got.dtype == dtype
+    assert np.abs(got - ref).max() < tol * np.abs(ref).max()
+    again = _fft.dct2(got, axis=1, out=got)
+    ref2 = sfft.dct(ref, type=2, axis=1)
+    assert again is got
+    assert np.abs(got - ref2).max() < tol * np.abs(ref2).max()
+    with pytest.raises(TypeError, match="complex64"):
+        _fft.rfft(np.zeros(4, np.complex64))
