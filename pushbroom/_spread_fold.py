@@ -22,6 +22,9 @@ separably: along B within each line, then along A across lines.  Because the
 points of a zone are uniformly spaced, a block of ``b`` of them always has the
 same weight matrix (up to a shift of ``sigma b`` fine bins), so the spreading is a
 few large matrix products (BLAS) and overlap-adds, not a loop over points.
+When every zone moves by whole bins along A (a lattice vector along A whose
+pitch divides the period) the lines are placed on their fine rows instead,
+with no kernel along A and nothing to divide out there.
 Only the cell's part of the fine grid is stored; a pruned inverse FFT along
 B, a real one along A and a division by the kernel's Fourier transform give
 ``R`` on the input grid (outputs centred, so that the kernel's transform is
@@ -86,13 +89,18 @@ _CHUNK_LINES = 48
 
 
 class _FineAxis:
-    """The oversampled grid along one axis: kernel, stored range, output map."""
+    """The oversampled grid along one axis: kernel, stored range, output map.
 
-    def __init__(self, period: int, K: int, n_out: int, eps: float):
+    `exact`: every point lands on a fine bin (zones that move by whole bins along this axis), so
+    there is no kernel: points are placed, not spread, and nothing is divided out.
+    """
+
+    def __init__(self, period: int, K: int, n_out: int, eps: float, *, exact: bool = False):
+        self.exact = bool(exact)
         self.sigma = max(1, -(-OVERSAMPLING * n_out // period))    # fine bins per bin
         self.M = period * self.sigma
         s = self.M / n_out                                           # >= OVERSAMPLING
-        self.w = int(math.ceil(-math.log(eps) / (math.pi * math.sqrt(1.0 - 1.0 / s))))
+        self.w = 0 if exact else int(math.ceil(-math.log(eps) / (math.pi * math.sqrt(1.0 - 1.0 / s))))
         self.beta = 0.97 * math.pi * (1.0 - 1.0 / (2.0 * s)) * self.w
         s = self.sigma
         # folded positions lie in [-K, K] bins: fine indices -h .. h (lo .. lo + n - 1)
@@ -107,8 +115,10 @@ class _FineAxis:
 
     def transform_at(self, nu):
         """The kernel's transform at any `nu` (cycles per fine bin): linear interpolation in a table
-        of spacing `_TABLE_STEP` (error below 1e-8 of the peak)."""
+        of spacing `_TABLE_STEP` (error below 1e-8 of the peak); 1 on an exact axis."""
         nu = np.asarray(nu, dtype=np.float64)
+        if self.exact:
+            return np.ones(nu.shape)
         lo, hi = float(nu.min(initial=0.0)), float(nu.max(initial=0.0))
         i0, i1 = math.floor(lo / _TABLE_STEP) - 1, math.ceil(hi / _TABLE_STEP) + 2
         grid = np.arange(i0, i1) * _TABLE_STEP
@@ -134,7 +144,9 @@ class _FineAxis:
     def _ft_uniform(self, nu0: float, dnu: float, n: int):
         """`_ft` at ``nu0 + i dnu``, ``i < n``, by angle addition: ``i = b T + t`` gives
         ``cos(a_b + c_t) = cos a_b cos c_t - sin a_b sin c_t``, so two small products replace
-        ``n`` cosines per node (the same quadrature, to float64 rounding)."""
+        ``n`` cosines per node (the same quadrature, to float64 rounding); 1 on an exact axis."""
+        if self.exact:
+            return np.ones(n)
         z, f = self._nodes()
         T = max(1, math.isqrt(max(n, 1)))
         nb = -(-n // T)
@@ -221,7 +233,12 @@ class SpreadFold(AliasFold):
         B = self.B
         extB = 0.5 * (abs(self.w1[B]) + abs(self.w2[B]))
         KB = int(math.ceil(extB * self.PB * self.p)) + 1
-        self.fa = _FineAxis(self.PA, self.K, self.nA_out, eps)
+        # with a lattice vector along A whose fold orders move by whole bins along A (its pitch
+        # divides the period), every zone lands on the fine bins along A: placed, not spread
+        AliasFold._setup_classes(self)
+        exact_A = self.keys == [0.0]
+        self._setup_classes()
+        self.fa = _FineAxis(self.PA, self.K, self.nA_out, eps, exact=exact_A)
         self.fb = _FineAxis(self.PB, KB, self.nB_out, eps)
         self.F = None
         # centring phases exp(i 2 pi k shift / P), exact from integer arithmetic
@@ -295,6 +312,13 @@ class SpreadFold(AliasFold):
         cb = fB0 - fb.lo
         if cb < 0 or cb + nfb > self.F.shape[1]:
             raise AssertionError("folded bin outside the cell")   # the cell lies in [-K, K]
+        if fa.exact:       # whole fine bins along A: each line added at its row
+            uA = fa.sigma * (self.kA0 + ilo - tA)
+            r0 = int(round(uA)) - fa.lo
+            if abs(uA - round(uA)) > 1e-6 or r0 < 0 or r0 + fa.sigma * (nl - 1) >= self.F.shape[0]:
+                raise AssertionError("folded bin outside the cell")
+            self.F[r0 : r0 + fa.sigma * (nl - 1) + 1 : fa.sigma, cb : cb + nfb] += tmpT.T
+            return
         tmp = np.ascontiguousarray(tmpT.T).view(self.rdt)
         del tmpT
         _spread_rows(self.F[:, cb : cb + nfb].view(self.rdt), fa.lo, tmp, fa,

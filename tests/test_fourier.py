@@ -303,7 +303,11 @@ def _spread(spec, s, dtype, **kw):
                                                              # arrays along an axis (float32 reflect
                                                              # and long pitches take the spread fold)
                                                              _FOLD_LATTICES[5], _FOLD_LATTICES[6],
-                                                             _FOLD_LATTICES[4], _FOLD_LATTICES[10]])
+                                                             _FOLD_LATTICES[4], _FOLD_LATTICES[10],
+                                                             # pitches that divide the frame along
+                                                             # the array: placed along A, not spread
+                                                             _FOLD_LATTICES[0], _FOLD_LATTICES[1],
+                                                             _FOLD_LATTICES[2]])
 def test_spread_fold_is_the_zone_fold(boundary, shape, alpha, theta, pitch, spacing, monkeypatch):
     """`SpreadFold` against `AliasFold` (exact): complex128 at a tight kernel, complex64 at its own."""
     s = _fold_sensor(alpha, theta, pitch, spacing)
@@ -716,3 +720,18 @@ def test_real_transforms_from_a_transposed_view_are_scipys(dtype):
     assert np.abs(got - ref2).max() < tol * np.abs(ref2).max()
     with pytest.raises(TypeError, match="complex64"):
         _fft.rfft(np.zeros(4, np.complex64))
+
+
+@pytest.mark.parametrize("boundary", ["periodic", "reflect"])
+@pytest.mark.parametrize("index,exact", [(0, True), (1, True), (2, True), (4, True), (5, False), (6, False),
+                                         (8, False), (10, False)])
+def test_spread_fold_places_zones_along_A_when_they_move_by_whole_bins(index, exact, boundary):
+    """No kernel along A exactly when every zone moves by whole bins along it (a lattice vector along A
+    whose pitch divides the period); then nothing is divided out along A either."""
+    shape, alpha, theta, pitch, spacing = _FOLD_LATTICES[index]
+    s = _fold_sensor(alpha, theta, pitch, spacing)
+    fold = SpreadFold(F.half_spectrum(np.zeros(shape), boundary=boundary), s, origin=(1.3, 2.7), out_shape=shape,
+                      dtype=np.complex64)
+    assert fold.fa.exact is exact
+    if exact:
+        assert fold.fa.w == 0 and np.all(fold.fa.deconv == 1.0) and np.all(fold.fa.transform_at([0.1, -0.3]) == 1.0)
