@@ -224,6 +224,27 @@ _FOLD_LATTICES = [
 ]
 
 
+def _count_calls(monkeypatch, owner, name):
+    """Wrap ``owner.name`` so that each call appends to the returned list (which path a run took)."""
+    calls = []
+    real = getattr(owner, name)
+
+    def counting(*a, **k):
+        calls.append(1)
+        return real(*a, **k)
+
+    monkeypatch.setattr(owner, name, counting)
+    return calls
+
+
+def _lattice_block(lattice, shape, seed, lines, detectors):
+    """``(sensor, image, r1, r2, extent)`` of a block test: `extent` holds the block's two edge vectors."""
+    s = _fold_sensor(*lattice)
+    r1, r2 = s.lattice_vectors
+    e = np.array([(detectors - 1) * np.asarray(r1), (lines - 1) * np.asarray(r2)])
+    return s, np.random.default_rng(seed).normal(size=shape), r1, r2, e
+
+
 def _fold_sensor(alpha, theta, pitch, spacing):
     vT = spacing / abs(np.sin(np.radians(theta)))
     return Sensor(pitch, 0.8 * pitch, 0.7 * pitch, 1.0, 0.75 * vT, vT, scan_angle=theta, array_angle=alpha)
@@ -494,14 +515,7 @@ def test_reflect_charge_alone_of_a_rotated_array_reads_the_cell_grid(alpha, thet
     img = np.random.default_rng(33).normal(size=(40, 37))
     r1, r2 = s.lattice_vectors
     lines, detectors = 3, 4
-    box_nufft = []
-    real_nufft = _guard_off.charge_nufft
-
-    def counting(*a, **k):
-        box_nufft.append(1)
-        return real_nufft(*a, **k)
-
-    monkeypatch.setattr(_guard_off, "charge_nufft", counting)
+    box_nufft = _count_calls(monkeypatch, _guard_off, "charge_nufft")
     m = np.arange(detectors)[None, :]
     n = np.arange(lines)[:, None]
     ext = np.block([[img, img[:, ::-1]], [img[::-1], img[::-1, ::-1]]])
@@ -561,15 +575,9 @@ def test_reflect_charge_read_from_the_cell_grid_is_the_direct_sum(alpha, theta, 
     """float32, reflect, restored: the charge read from the spread fold's grid, for blocks inside the frame
     (every lattice vector's sign; the origin is put where the block fits, as `simulate` does); by chirp-z
     passes when the array lies along an axis (x or y), by a NUFFT otherwise."""
-    chirp = []
-    real = SpreadFold._sample_aligned
-    monkeypatch.setattr(SpreadFold, "_sample_aligned", lambda *a, **k: chirp.append(1) or real(*a, **k))
-    s = _fold_sensor(alpha, theta, pitch, spacing)
-    shape = (48, 56)
-    img = np.random.default_rng(19).normal(size=shape)
-    r1, r2 = s.lattice_vectors
-    lines, detectors = 4, 5
-    e = np.array([(detectors - 1) * np.asarray(r1), (lines - 1) * np.asarray(r2)])
+    chirp = _count_calls(monkeypatch, SpreadFold, "_sample_aligned")
+    shape, lines, detectors = (48, 56), 4, 5
+    s, img, r1, r2, e = _lattice_block((alpha, theta, pitch, spacing), shape, 19, lines, detectors)
     lo = np.minimum(e, 0).sum(0)
     origin = np.array([shape[1], shape[0]]) / 2.0 - (lo + np.maximum(e, 0).sum(0)) / 2.0   # centred block
     kw = dict(origin=origin, lines=lines, detectors=detectors)
@@ -634,15 +642,9 @@ def test_zone_fold_charge_read_from_its_buffers_is_the_direct_sum(alpha, theta, 
     reaching 0.34 cycles per pixel along the lines (scan 40 deg, lines 2.6 px apart) takes the chirp-z."""
     # the zone fold, whatever simulate would pick for these small frames
     monkeypatch.setattr(_guard_off, "_spread_takes_over", lambda fold, boundary: False)
-    read = []
-    real = _folding.AliasFold.sample
-    monkeypatch.setattr(_folding.AliasFold, "sample", lambda self: read.append(1) or real(self))
-    s = _fold_sensor(alpha, theta, pitch, spacing)
-    shape = (52, 48)
-    img = np.random.default_rng(23).normal(size=shape)
-    r1, r2 = s.lattice_vectors
+    read = _count_calls(monkeypatch, _folding.AliasFold, "sample")
     lines, detectors = 6, 7
-    e = np.array([(detectors - 1) * np.asarray(r1), (lines - 1) * np.asarray(r2)])
+    s, img, r1, r2, e = _lattice_block((alpha, theta, pitch, spacing), (52, 48), 23, lines, detectors)
     # the block from one corner of the frame: its first and last lines need the buffers' margins
     origin = -np.minimum(e, 0).sum(0) + 0.3
     kw = dict(origin=origin, lines=lines, detectors=detectors)
