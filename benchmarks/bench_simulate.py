@@ -32,7 +32,10 @@ with other work, and figures taken under load move: the load average is
 printed before and after each size.  On a machine whose speed moves within
 seconds, a child's own pairs can all land in a slow spell and flatter its
 ratio; the run therefore ends with a second table against the best pair of
-the whole run at that size (column "x run pair"), the stricter figure.
+the whole run at that size (column "x run pair"), the stricter figure, and
+the median over the repetitions of each case run against the three pairs
+timed just before it (column "x paired"), the figure least moved by the
+machine's drifts.
 
 Usage::
 
@@ -200,16 +203,19 @@ def child(lattice: str, mode: str, size: int, pitch: float, repeat: int, retain:
     _timed(case, image)
     peak = _rss_peak_bytes()  # the case alone: the pair runs after this
     retained = _retain_freed_memory() if retain else False
-    t_case, t_pair = [], []
+    t_case, t_pair, paired = [], [], []
     for _ in range(repeat):  # interleaved: both see the same load
         # the pair is cheap: three of them per case run, so that its best is not one unlucky run
-        t_pair.extend(_timed(_fft_pair, image) for _ in range(3))
+        pairs = [_timed(_fft_pair, image) for _ in range(3)]
+        t_pair.extend(pairs)
         t_case.append(_timed(case, image))
+        paired.append(t_case[-1] / min(pairs))      # the case against the pairs just before it
     return {
         "min": min(t_case),
         "median": statistics.median(t_case),
         "pair_min": min(t_pair),
         "ratio": min(t_case) / min(t_pair),
+        "ratio_paired": statistics.median(paired),
         "peak_over_input": (peak - baseline) / image.nbytes,
         "retained": retained,
     }
@@ -338,12 +344,15 @@ def run_pair_table(rows: list[dict]) -> str:
             continue
         best = min(r["pair_min"] for r in ok)
         out.append(f"{size} x {size}: the run's best pair {best:.3f} s")
-        out.append(f"{'lattice':12s} {'mode':19s} {'pitch':>5s} {'best s':>8s} {'x run pair':>10s} {'floor':>6s}")
+        out.append(f"{'lattice':12s} {'mode':19s} {'pitch':>5s} {'best s':>8s} {'x run pair':>10s} "
+                   f"{'x paired':>9s} {'floor':>6s}")
         for r in ok:
             r["run_pair_min"] = best
             r["ratio_run_pair"] = r["min"] / best
+            paired = r.get("ratio_paired", float("nan"))
             out.append(f"{r['lattice']:12s} {r['mode']:19s} {r['pitch']:>5g} {r['min']:>8.3f} "
                        f"{mark(r['ratio_run_pair'], r['ratio_run_pair'] <= r['time_floor']):>10s} "
+                       f"{mark(paired, paired <= r['time_floor']):>9s} "
                        f"{'<= ' + format(r['time_floor'], 'g'):>6s}")
     return "\n".join(out)
 
