@@ -34,10 +34,13 @@ __all__ = ["fft", "ifft", "rfft", "dct2"]
 _ONE_THREAD = 1 << 16
 
 
-def _threads(size: int) -> int:
-    if size < _ONE_THREAD:
-        return 1
+def usable_cores() -> int:
+    """The cores this process may run on (its CPU affinity where the OS tells it)."""
     return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
+
+
+def _threads(size: int) -> int:
+    return 1 if size < _ONE_THREAD else usable_cores()
 
 
 def _c2c(a, axis, forward, inorm):

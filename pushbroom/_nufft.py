@@ -29,9 +29,9 @@ data: 4.5x).
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
+
+from ._fft import usable_cores
 
 __all__ = ["EPS", "type1", "type2", "Type2Plan", "centred"]
 
@@ -44,8 +44,7 @@ _ONE_THREAD = 1 << 18
 
 
 def _threads(work: int) -> int:
-    return 1 if work < _ONE_THREAD else max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
-                                              else (os.cpu_count() or 1))
+    return 1 if work < _ONE_THREAD else usable_cores()
 
 
 def centred(t) -> np.ndarray:
