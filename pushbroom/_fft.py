@@ -24,11 +24,13 @@ unnormalised, as scipy.fft's defaults.
 
 from __future__ import annotations
 
+import contextlib
 import os
+import threading
 
 import numpy as np
 
-__all__ = ["fft", "ifft", "rfft", "dct2"]
+__all__ = ["fft", "ifft", "rfft", "dct2", "single_threaded", "usable_cores"]
 
 #: Below this many complex entries one thread is faster (thread start-up dominates).
 _ONE_THREAD = 1 << 16
@@ -39,8 +41,23 @@ def usable_cores() -> int:
     return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
 
 
+_local = threading.local()
+
+
+@contextlib.contextmanager
+def single_threaded():
+    """Within the block, this thread's transforms run on one thread (a caller that shares its blocks of
+    work among the cores itself)."""
+    before = getattr(_local, "one", False)
+    _local.one = True
+    try:
+        yield
+    finally:
+        _local.one = before
+
+
 def _threads(size: int) -> int:
-    return 1 if size < _ONE_THREAD else usable_cores()
+    return 1 if size < _ONE_THREAD or getattr(_local, "one", False) else usable_cores()
 
 
 def _c2c(a, axis, forward, inorm):

@@ -32,13 +32,15 @@ the folded frequencies of the whole spectrum (docs/simulator.md).
 from __future__ import annotations
 
 import functools
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import scipy.fft as sfft
 
 from . import _fft, theory
 from ._folding import AliasFold, _folded_nufft, _Layout, fold_axis
-from ._nufft import Type2Plan
+from ._fft import usable_cores
+from ._nufft import Type2Plan, mirrored_coords, type2_at
 from ._sampling import (
     StreamedSampler,
     aligned_vector,
@@ -65,6 +67,7 @@ from ._spectrum import (
     y_factor,
     full_box,
     period_shape_for,
+    real_kernel,
 )
 from .sensor import Sensor
 
@@ -85,9 +88,10 @@ _NUFFT_MAX_BLOCKS = 3
 
 #: Coefficients per block when the guard-off run weights the half spectrum:
 #: the chain of products over a block of 2^17 stays in the cache (0.095 s of
-#: CPU at 4096^2, rotated array, against 0.111 s in blocks of 2^20).  Sharing
-#: the blocks among the 2 cores by threads was measured no faster in whole
-#: runs (the products are bound by memory).
+#: CPU at 4096^2, rotated array, against 0.111 s in blocks of 2^20).  The
+#: charge alone shares its blocks among the cores by threads (the sincs'
+#: sines are bound by the CPU): at 4096^2, float32, rotated, periodic, best
+#: of 7 in one process, 0.46-0.48 s -> 0.42-0.44 s.
 _WEIGHT_BLOCK = 1 << 17
 
 
@@ -119,6 +123,11 @@ def _spread_takes_over(fold: AliasFold, boundary: str) -> bool:
 #: 4096^2, 0.39-0.41 s (two blocks: 5.1x, 0.45-0.56 s). The reflect box is
 #: 4x the input; four blocks give 7.4x.
 _CHARGE_BLOCKS = {"periodic": 1, "reflect": 4}
+
+#: Column blocks of each of `charge_mirrored`'s two grids, one NUFFT each (each again at every lattice
+#: point and its mirror image).  At 4096^2, float32, rotated, best of 5 in one process: whole grids
+#: 0.91 s and 8.0x the input's memory, two blocks 1.04 s and 5.7x (the cell grid's route: 1.25 s, 4.9x).
+_MIRRORED_BLOCKS = 2
 
 
 def weighted_block(raw, transposed: bool, ky, kx, *, shape, periodic: bool, sensor: Sensor, period,
@@ -362,10 +371,16 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
     # the spread fold's cell grid holds the charge of one array's block inside the frame (below)
     one_block_in_frame = (len(getattr(sensor, "arrays", ((0, 0),))) == 1
                           and _block_in_frame(r0, r1, r2, lines, detectors, (H * p, W * p)))
-    # the charge alone: with reflect, a rotated array and float32, read from the spread fold's
-    # cell grid when it applies (below: about 10 % faster than the NUFFT over the (2H - 1) x W box
-    # and half its memory at 4096^2); otherwise chirp-z passes or NUFFTs straight from the
-    # image's transform
+    # the reflect charge alone of a rotated array: two NUFFTs from a quarter plane each when H is real
+    # but for the smear's phase (`charge_mirrored`; at 4096^2, float32, best of 5 in one process:
+    # 1.04 s against 1.25 s by the cell grid below, float64 at 2048^2 0.67 s against 0.98 s by the
+    # box's NUFFTs)
+    if not restored and boundary == "reflect" and aligned is None and real_kernel(sensor):
+        return charge_mirrored(img, sensor, pixel_size=pixel_size, origin=origin, lines=lines,
+                               detectors=detectors), None
+    # otherwise (TDI, whose H is complex), float32: read from the spread fold's cell grid when it
+    # applies (below: about 10 % faster than the NUFFT over the (2H - 1) x W box and half its memory
+    # at 4096^2); otherwise chirp-z passes or NUFFTs straight from the image's transform
     cell_charge = (not restored and boundary == "reflect" and aligned is None
                    and _complex_dtype(img.dtype) == np.complex64 and one_block_in_frame)
     if not restored and not cell_charge:
@@ -425,25 +440,30 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
                                   pixel_size=p, origin=r0, r1=r1, r2=r2, lines=lines, detectors=detectors,
                                   block_cols=_nufft_block_cols(coef.box.ny, coef.box.nx), dtype=cdt)
     step = max(1, _BLOCK_ELEMENTS // max(1, nB))
-    for a0 in range(0, nA, step):
-        a1 = min(nA, a0 + step)
-        blk = coef.lines(a0, a1)
-        if a1 == nA:
-            coef.release()
-        view = blk.T if A == 0 else blk                 # (ky, kx)
-        if whole is not None:
-            if A == 0:
-                whole[:, a0:a1] = view
-            else:
-                whole[a0:a1] = view
-        if aligned is not None:
-            czt(blk, axis=1, k0=k0s[B], t0=r0[B], step=vec_b[B], period=periods[B], n_out=nb_pts,
-                out=G[:, a0:a1].T)
-        elif whole is None and not (from_cell or from_buffers):
-            sampler.add(view)
-        if fold is not None:
-            fold.add(blk)
-        del blk, view
+    # the next block is weighted on another thread while this one is folded (4096^2 float32, best of
+    # 9 in one process: 0.86 -> 0.82 s reflect along x, 1.28 -> 1.17 s reflect rotated)
+    with ThreadPoolExecutor(max_workers=1) as ahead:
+        pending = None
+        for a0 in range(0, nA, step):
+            a1 = min(nA, a0 + step)
+            blk = pending.result() if pending is not None else coef.lines(a0, a1)
+            pending = ahead.submit(coef.lines, a1, min(nA, a1 + step)) if a1 < nA else None
+            if a1 == nA:
+                coef.release()
+            view = blk.T if A == 0 else blk                 # (ky, kx)
+            if whole is not None:
+                if A == 0:
+                    whole[:, a0:a1] = view
+                else:
+                    whole[a0:a1] = view
+            if aligned is not None:
+                czt(blk, axis=1, k0=k0s[B], t0=r0[B], step=vec_b[B], period=periods[B], n_out=nb_pts,
+                    out=G[:, a0:a1].T)
+            elif whole is None and not (from_cell or from_buffers):
+                sampler.add(view)
+            if fold is not None:
+                fold.add(blk)
+            del blk, view
     rest = None
     if from_cell:
         q = fold.sample(r1=r1, r2=r2, lines=lines, detectors=detectors)
@@ -512,7 +532,8 @@ def charge_aligned(image, sensor: Sensor, *, boundary: str, pixel_size: float, o
     G = np.empty((nb_pts, nA), cdt)
     along_a = np.empty(nA, cdt)          # H's factors along A, for the second pass
     step = max(1, _BLOCK_ELEMENTS // (chirps[0] if chirps is not None else nB))
-    for a0 in range(0, nA, step):
+
+    def first_pass(a0):
         a1 = min(nA, a0 + step)
         kyb, kxb = (ky, kx[a0:a1]) if transposed else (ky[a0:a1], kx)
         fy, fx, full = separable_factors(sensor, kyb, kxb, shape=(H, W), periodic=periodic, period=period,
@@ -537,11 +558,18 @@ def charge_aligned(image, sensor: Sensor, *, boundary: str, pixel_size: float, o
         for f in full:
             coef *= f
         along_a[a0:a1] = f_a
-        if chirps is None:
-            czt(coef, axis=1, k0=k0B, t0=r0[B], step=vec_b[B], period=periods[B], n_out=nb_pts, out=G[:, a0:a1].T)
-        else:
-            czt_finish(work, axis=1, Hf=Hf, post=post, out=G[:, a0:a1].T)
-        del work, coef
+        with _fft.single_threaded():
+            if chirps is None:
+                czt(coef, axis=1, k0=k0B, t0=r0[B], step=vec_b[B], period=periods[B], n_out=nb_pts,
+                    out=G[:, a0:a1].T)
+            else:
+                czt_finish(work, axis=1, Hf=Hf, post=post, out=G[:, a0:a1].T)
+
+    # blocks shared among the cores, each block's transforms on one thread, so that the products and
+    # sincs between the transforms run in parallel too (4096^2 float32 along x, best of 7 in one
+    # process: reflect 0.52 -> 0.38 s, periodic 0.142 -> 0.115 s)
+    with ThreadPoolExecutor(max_workers=usable_cores()) as pool:
+        list(pool.map(first_pass, range(0, nA, step)))
     del src
     return charge_rows(G, aligned=aligned, A=A, k0=(fb.kx0, fb.ky0)[A], origin=r0,
                        periods=periods, n_out=na_pts, rdtype=_real_dtype(cdt), scale=along_a)
@@ -584,10 +612,13 @@ def charge_nufft(image, sensor: Sensor, *, boundary: str, pixel_size: float, ori
         box = np.zeros((fb.ny, cols), cdt) if c1 - c0 < cols else np.empty((fb.ny, cols), cdt)
         step = max(1, _WEIGHT_BLOCK // cols)
 
-        for a0 in range(0, fb.ny, step):
+        def weigh(a0):
             a1 = min(fb.ny, a0 + step)
             weighted_block(src[rows[a0:a1], c0:c1], False, ky[a0:a1], kx[c0:c1], shape=(H, W), periodic=periodic,
                            sensor=sensor, period=period, pixel_size=p, dtype=cdt, out=box[a0:a1, : c1 - c0])
+
+        with ThreadPoolExecutor(max_workers=usable_cores()) as pool:
+            list(pool.map(weigh, range(0, fb.ny, step)))
         if c1 == fb.nx:
             del src
         c = plan.execute(box)
@@ -597,6 +628,91 @@ def charge_nufft(image, sensor: Sensor, *, boundary: str, pixel_size: float, ori
         q += c.real
         del c
     return np.ascontiguousarray(q.reshape(lines, detectors), dtype=_real_dtype(cdt))
+
+
+def charge_mirrored(image, sensor: Sensor, *, pixel_size: float, origin, lines: int, detectors: int):
+    """The guard-off reflect charge alone of a sensor with `real_kernel`, by NUFFTs from two quarter planes.
+
+    The reflect series has ``(2H - 1) x W`` complex coefficients
+    ``D(u, |v|) H(u, v)`` (D the DCT-II; `charge_nufft`).  With
+    ``H = exp(-i pi w.v tau) R`` and R real, the smear's phase and the DCT's
+    half sample move onto the points, and the coefficients of ``v >= 0`` and
+    of ``v < 0`` are two real quarter planes ``c+ = D R(u, v)`` and
+    ``c- = D R(u, -v)``, each ``W x H``; the charge is
+    ``Re S+(t) + Re S-(t')`` with ``t' = (t_x, -t_y)``.  A series S with
+    real coefficients has ``S(-t) = conj S(t)``, so each quarter's two
+    halves in v ride on the real and imaginary parts of one
+    ``W x ceil(H/2)`` grid: one NUFFT at the points ``t`` and ``-t`` gives
+    both halves' series (``(Z(t) +- conj Z(-t)) / 2``).  Two grids the size
+    of the periodic half plane at twice its points, in place of NUFFTs over
+    the ``(2H - 1) x W`` box; each grid goes in `_MIRRORED_BLOCKS` blocks of
+    columns.  Memory: the input, its DCT (which, H even, becomes ``c+``'s
+    grid), a block of ``c-``'s grid and one block's NUFFT (5.7x the input at
+    4096^2 in float32, 4.9x at 2048^2 in float64).
+    """
+    img, cdt, _, period, p, r0 = _charge_inputs(image, "reflect", pixel_size, origin)
+    H, W = img.shape
+    Py, Px = period
+    rdt = _real_dtype(cdt)
+    r1, r2 = sensor.lattice_vectors
+    Hl = (H + 1) // 2                      # the grids' columns: v < Hl (real parts) and v - Hl (imaginary)
+    src = _transform(img, False, transposed=True)       # D as (u, v)
+    wy = np.arange(H) / (Py * p)
+    wx = np.arange(W) / (Px * p)
+    # the half-plane weights (u > 0 twice) and the DCT's normalisation, along u
+    weights = (np.where(np.arange(W) > 0, 2.0, 1.0) / (4 * H * W)).astype(rdt)[:, None]
+    # H even: c+'s grid takes the DCT's place, each block of rows once both products are made
+    plus = src.view(cdt) if H % 2 == 0 else np.empty((W, Hl), cdt)
+    step = max(1, _WEIGHT_BLOCK // H)
+
+    def weigh(u0, u1, minus, m0):
+        """Rows u0 .. u1-1 of both grids (`minus` holds rows from m0)."""
+        blocks = []
+        for sign in (-1.0, 1.0):
+            blk = src[u0:u1] * weights[u0:u1]
+            for f in _transfer_factors(sensor, sign * wy, wx[u0:u1], guard=False, dtype=cdt, transposed=True,
+                                       phases=False):
+                blk *= f
+            blocks.append(blk)
+        for g, blk in ((minus[u0 - m0: u1 - m0], blocks[0]), (plus[u0:u1], blocks[1])):
+            g.real = blk[:, :Hl]
+            g.imag[:, : H - Hl] = blk[:, Hl:]
+            g.imag[:, H - Hl:] = 0
+
+    # the smear's phase (the kernel's centre at v tau / 2) and the DCT's half sample, onto the points
+    shifted = r0 - 0.5 * np.asarray(sensor.smear_vector, dtype=float) + 0.5 * p
+    ty, tx = lattice_cycles(shifted, r1, r2, lines, detectors, period, p)
+    n = ty.size
+    q = np.zeros(n, np.float64)
+
+    def add(grid, u0, coords, sy):
+        """The grid of rows u0 .. at the points ``(tx, sy)`` and their negatives, into the charge."""
+        z = type2_at(grid, coords)
+        # centred modes (`pushbroom._nufft`): the grid's index offset, a phase per point (conjugate at -t)
+        shift = _cis((u0 + grid.shape[0] // 2) * tx + (Hl // 2) * sy, cdt)
+        z1, z2 = z[:n], z[n:]
+        z1 *= shift
+        z2 *= shift.conj()
+        # Re S = Re (Z_re + exp(i 2 pi Hl t_y) Z_im) at t, both halves from Z(t) and Z(-t)
+        turn = _cis(Hl * sy, cdt)
+        q[:] += 0.5 * (z1.real + z2.real)
+        q[:] += 0.5 * (turn.real * (z1.imag + z2.imag) + turn.imag * (z1.real - z2.real))
+
+    edges = np.linspace(0, W, _MIRRORED_BLOCKS + 1).astype(int)
+    coords = mirrored_coords(tx, -ty)      # c-: the series at t' = (t_x, -t_y)
+    # the sincs' sines bind the weighting to the CPU, not to memory: its blocks shared among the cores
+    with ThreadPoolExecutor(max_workers=usable_cores()) as pool:
+        for a, b in zip(edges[:-1], edges[1:]):
+            minus = np.empty((b - a, Hl), cdt)
+            list(pool.map(lambda u0: weigh(u0, min(b, u0 + step), minus, a), range(a, b, step)))
+            minus.real[:, 0] = 0           # v = 0 belongs to c+ alone
+            add(minus, a, coords, -ty)
+            del minus
+    del src
+    coords[:, 1] *= -1                     # c+: the series at t
+    for a, b in zip(edges[:-1], edges[1:]):
+        add(plus[a:b], a, coords, ty)
+    return np.ascontiguousarray(q.reshape(lines, detectors), dtype=rdt)
 
 
 def _block_in_frame(r0, r1, r2, lines: int, detectors: int, frame) -> bool:

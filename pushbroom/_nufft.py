@@ -33,7 +33,7 @@ import numpy as np
 
 from ._fft import usable_cores
 
-__all__ = ["EPS", "type1", "type2", "Type2Plan", "centred"]
+__all__ = ["EPS", "type1", "type2", "type2_at", "mirrored_coords", "Type2Plan", "centred"]
 
 #: Requested accuracy per coefficient dtype (see the module docstring).
 EPS = {np.dtype(np.complex128): 1e-12, np.dtype(np.complex64): 2e-6}
@@ -83,14 +83,32 @@ def type2(modes, ty, tx) -> np.ndarray:
     -------
     (npoints,) ndarray, dtype of `modes`
     """
+    return type2_at(modes, _coords(ty, tx))
+
+
+def mirrored_coords(ty, tx) -> np.ndarray:
+    """`type2_at`'s coordinates of the points ``(ty, tx)`` followed by ``(-ty, -tx)``: ``(2 n, 2)``."""
+    ty = centred(ty).ravel()
+    tx = centred(tx).ravel()
+    n = ty.size
+    c = np.empty((2 * n, 2), np.float64)
+    c[:n, 0] = ty
+    c[:n, 1] = tx
+    np.negative(ty, out=c[n:, 0])
+    np.negative(tx, out=c[n:, 1])
+    return c
+
+
+def type2_at(modes, coord) -> np.ndarray:
+    """`type2` at the points of a ready ``(n, 2)`` float64 array of coordinates in cycles (first the
+    one along the grid's first axis), each within a cycle of zero (`centred`, or its negative)."""
     import ducc0
 
     g = _grid(modes)
-    c = _coords(ty, tx)
-    if c.shape[0] == 0:
+    if coord.shape[0] == 0:
         return np.zeros(0, g.dtype)
-    return ducc0.nufft.u2nu(grid=g, coord=c, forward=False, epsilon=EPS[g.dtype], periodicity=1.0,
-                            nthreads=_threads(g.size + c.shape[0]))
+    return ducc0.nufft.u2nu(grid=g, coord=coord, forward=False, epsilon=EPS[g.dtype], periodicity=1.0,
+                            nthreads=_threads(g.size + coord.shape[0]))
 
 
 class Type2Plan:

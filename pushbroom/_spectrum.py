@@ -389,14 +389,16 @@ def _layout(transposed: bool):
 
 
 def _transfer_factors(sensor: Sensor, wy, wx, *, guard: bool, dtype, guard_cell: str = "parallelogram",
-                      transposed: bool = False, skip_y: bool = False):
+                      transposed: bool = False, skip_y: bool = False, phases: bool = True):
     """Factors whose product (broadcast to ``(ny, nx)``) is H: phases, sincs, guard, extras.
 
     With `transposed` they are laid out ``(x, y)``: broadcast to ``(nx, ny)``
     (the 2-D ones made in that layout, so that a product with a block of
     that layout runs along memory).  With `skip_y` the factors that depend
     on ``wy`` alone are left out (`y_factor` gives their product, for a caller
-    that keeps it from block to block).
+    that keeps it from block to block).  With ``phases=False`` the smear's
+    phase ``exp(-i pi w.v tau)`` is left out and the extra factors come real:
+    for a sensor with `real_kernel`, the rest of H, all real.
     """
     cdt = np.dtype(dtype)
     rdt = _real_dtype(cdt)
@@ -405,8 +407,11 @@ def _transfer_factors(sensor: Sensor, wy, wx, *, guard: bool, dtype, guard_cell:
     vt = sensor.smear_vector
     i, j = sensor.array_direction, sensor.cross_direction
     ycol, xrow = _layout(transposed)
-    out = [] if skip_y else [ycol(_cis(-0.5 * vt[1] * wy, cdt))]   # exp(-i pi w.v tau), one phase per axis
-    out.append(xrow(_cis(-0.5 * vt[0] * wx, cdt)))                 # (float32 sincos for complex64)
+    out = []
+    if phases:
+        if not skip_y:
+            out.append(ycol(_cis(-0.5 * vt[1] * wy, cdt)))     # exp(-i pi w.v tau), one phase per axis
+        out.append(xrow(_cis(-0.5 * vt[0] * wx, cdt)))         # (float32 sincos for complex64)
     # the smear's sinc times the apertures' 2-D ones; the apertures' 1-D sincs apart (cheap on their own)
     apertures = ((sensor.aperture_length, i), (sensor.aperture_width, j))
     amp = None if (skip_y and _sinc_axis(vt) == "y") else _sinc_1d_or_2d(1.0, vt, wy, wx, rdt, transposed)
@@ -430,8 +435,20 @@ def _transfer_factors(sensor: Sensor, wy, wx, *, guard: bool, dtype, guard_cell:
         inside = (np.abs(gx * r1[0] + gy * r1[1]) < 0.5) & (np.abs(gx * r2[0] + gy * r2[1]) < 0.5)
         out.append(inside.astype(rdt))
     for f in sensor.factors:
-        out.append(np.asarray(f.transfer(*np.broadcast_arrays(gx, gy))).astype(cdt, copy=False))
+        out.append(np.asarray(f.transfer(*np.broadcast_arrays(gx, gy))).astype(cdt if phases else rdt, copy=False))
     return out
+
+
+def real_kernel(sensor: Sensor) -> bool:
+    """Whether the guard-off H is real once the smear's phase ``exp(-i pi w.v tau)`` is taken out.
+
+    The apertures' and the smear's sincs are real; so is an extra factor
+    whose transfer is real-valued (optics, blur: an even kernel), but not
+    TDI's (complex: its stages lie on one side).  A real H is the transform
+    of a kernel that is point-symmetric about ``v tau / 2``.
+    """
+    w = np.array([0.0, 0.1, -0.23])
+    return all(not np.iscomplexobj(np.asarray(f.transfer(w, w[::-1]))) for f in sensor.factors)
 
 
 def y_factor(sensor: Sensor, wy, *, dtype, transposed: bool = False):

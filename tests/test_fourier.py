@@ -1,5 +1,6 @@
 """The spectral contract of pushbroom._fourier, checked against direct sums."""
 
+import dataclasses
 import itertools
 
 import numpy as np
@@ -506,12 +507,21 @@ def test_charge_alone_of_an_aligned_array_is_the_direct_sum(alpha, theta, pitch,
     assert _rel_rms(q, ref) < CHARGE_ALIGNED_TOL[dtype]
 
 
+def _tdi_sensor(alpha, theta, pitch, spacing):
+    """`_fold_sensor` with TDI stages that slip: H complex beyond the smear's phase (no `real_kernel`)."""
+    from pushbroom.chain import TDI
+
+    return dataclasses.replace(_fold_sensor(alpha, theta, pitch, spacing),
+                               factors=(TDI(stages=3, speed_mismatch=0.2),))
+
+
 @pytest.mark.parametrize("alpha,theta", [(20, 75), (160, 40), (200, 110), (300, 130)])
 def test_reflect_charge_alone_of_a_rotated_array_reads_the_cell_grid(alpha, theta, monkeypatch):
-    """float32, reflect, rotated: the charge alone comes from the spread fold's cell grid (no NUFFT over
-    the (2H - 1) x W box) and is the direct sum to float32 rounding; a block reaching past the frame
-    falls back to that NUFFT, as exact."""
-    s = _fold_sensor(alpha, theta, 2.7, 3.3)
+    """float32, reflect, rotated, a kernel that is not point-symmetric (TDI): the charge alone comes from
+    the spread fold's cell grid (no NUFFT over the (2H - 1) x W box) and is the direct sum to float32
+    rounding; a block reaching past the frame falls back to that NUFFT, as exact."""
+    s = _tdi_sensor(alpha, theta, 2.7, 3.3)
+    assert not _spectrum.real_kernel(s)
     img = np.random.default_rng(33).normal(size=(40, 37))
     r1, r2 = s.lattice_vectors
     lines, detectors = 3, 4
@@ -530,6 +540,63 @@ def test_reflect_charge_alone_of_a_rotated_array_reads_the_cell_grid(alpha, thet
         assert none is None and q.dtype == np.float32
         assert bool(box_nufft) is not via_cell
         assert _rel_rms(q, ref) < CHARGE_ALIGNED_TOL[np.float32]
+
+
+def _optics(kind):
+    from pushbroom.chain import Defocus, GaussianBlur
+
+    return {"none": (), "blur": (GaussianBlur(sigma=0.7, sigma_cross=0.4, angle=30.0),),
+            "defocus": (Defocus(distance=0.05, f_number=8.0),)}[kind]
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.parametrize("shape,alpha,theta,pitch,spacing,optics,p,r0", [
+    ((40, 37), 20, 75, 2.7, 3.3, "none", 1.0, (9.0, 6.0)),
+    ((33, 38), 160, 40, 3.1, 2.3, "blur", 0.5, (-3.0, 1.0)),         # a block reaching past the frame
+    ((31, 30), 200, 110, 2.7, 3.3, "defocus", 2.0, (70.0, 5.5)),     # and past its mirror image
+    ((26, 29), 300, 130, 3.3, 2.7, "none", 1.0, (4.2, 12.9)),
+])
+def test_reflect_charge_alone_of_a_point_symmetric_kernel_is_two_quarter_plane_nufft(
+        shape, alpha, theta, pitch, spacing, optics, p, r0, dtype, monkeypatch):
+    """Reflect, rotated, H real but for the smear's phase (apertures, smear, optics): the charge alone comes
+    from `charge_mirrored` (no box NUFFT, no cell grid) and is the direct sum of the mirrored image; odd
+    and even sides (the grids' halves in v), any pixel size and origin."""
+    s = dataclasses.replace(_fold_sensor(alpha, theta, pitch, spacing), factors=_optics(optics))
+    assert _spectrum.real_kernel(s)
+    mirrored = _count_calls(monkeypatch, _guard_off, "charge_mirrored")
+    others = [_count_calls(monkeypatch, _guard_off, "charge_nufft"), _count_calls(monkeypatch, SpreadFold, "sample")]
+    img = np.random.default_rng(sum(shape)).normal(size=shape)
+    r1, r2 = s.lattice_vectors
+    lines, detectors = 3, 4
+    q, none = F.guard_off_run(img.astype(dtype), s, boundary="reflect", pixel_size=p, origin=np.array(r0),
+                              lines=lines, detectors=detectors, restored=False)
+    m = np.arange(detectors)[None, :]
+    n = np.arange(lines)[:, None]
+    ext = np.block([[img, img[:, ::-1]], [img[::-1], img[::-1, ::-1]]])
+    ref = _direct_series(ext, r0[0] + m * r1[0] + n * r2[0], r0[1] + m * r1[1] + n * r2[1], p=p,
+                         transfer=lambda wx, wy: theory.transfer(s, wx, wy, guard=False))
+    assert none is None and q.dtype == dtype and q.shape == (lines, detectors)
+    assert mirrored and not any(others)
+    assert _rel_rms(q, ref) < CHARGE_ALIGNED_TOL[dtype]
+
+
+@pytest.mark.parametrize("blocks", [1, 2, 3])
+def test_mirrored_charge_is_the_same_in_any_number_of_column_blocks(blocks, monkeypatch):
+    """The grids' NUFFTs in column blocks (each block's mode offset a phase per point) change nothing."""
+    s = _fold_sensor(20, 75, 2.7, 3.3)
+    img = np.random.default_rng(8).normal(size=(24, 41))
+    kw = dict(pixel_size=1.0, origin=np.array([5.0, 4.0]), lines=3, detectors=5)
+    monkeypatch.setattr(_guard_off, "_MIRRORED_BLOCKS", 1)
+    one = _guard_off.charge_mirrored(img, s, **kw)
+    monkeypatch.setattr(_guard_off, "_MIRRORED_BLOCKS", blocks)
+    assert_allclose(_guard_off.charge_mirrored(img, s, **kw), one, rtol=0, atol=1e-12 * np.abs(one).max())
+
+
+def test_real_kernel_is_false_for_slipping_tdi_and_true_for_optics():
+    assert _spectrum.real_kernel(_fold_sensor(20, 75, 2.7, 3.3))
+    assert all(_spectrum.real_kernel(dataclasses.replace(_fold_sensor(20, 75, 2.7, 3.3), factors=_optics(k)))
+               for k in ("blur", "defocus"))
+    assert not _spectrum.real_kernel(_tdi_sensor(20, 75, 2.7, 3.3))
 
 
 @pytest.mark.parametrize("boundary", ["periodic", "reflect"])
@@ -737,3 +804,24 @@ def test_spread_fold_places_zones_along_A_when_they_move_by_whole_bins(index, ex
     assert fold.fa.exact is exact
     if exact:
         assert fold.fa.w == 0 and np.all(fold.fa.deconv == 1.0) and np.all(fold.fa.transform_at([0.1, -0.3]) == 1.0)
+
+
+def test_single_threaded_transforms_hold_in_their_thread_only():
+    """`_fft.single_threaded` (a caller that shares blocks among the cores itself) sets one thread for
+    large transforms in the calling thread, for the block only, and not in other threads."""
+    import threading
+
+    from pushbroom import _fft
+
+    big = 1 << 20
+    cores = _fft.usable_cores()
+    seen = []
+    with _fft.single_threaded():
+        assert _fft._threads(big) == 1
+        other = threading.Thread(target=lambda: seen.append(_fft._threads(big)))
+        other.start()
+        other.join()
+        with _fft.single_threaded():
+            assert _fft._threads(big) == 1
+        assert _fft._threads(big) == 1
+    assert seen == [cores] and _fft._threads(big) == cores
