@@ -580,15 +580,17 @@ def test_reflect_charge_alone_of_a_point_symmetric_kernel_is_two_quarter_plane_n
     assert _rel_rms(q, ref) < CHARGE_ALIGNED_TOL[dtype]
 
 
-@pytest.mark.parametrize("blocks", [1, 2, 3])
-def test_mirrored_charge_is_the_same_in_any_number_of_column_blocks(blocks, monkeypatch):
-    """The grids' NUFFTs in column blocks (each block's mode offset a phase per point) change nothing."""
+@pytest.mark.parametrize("blocks,weight_block", [(1, 60), (2, 1 << 17), (3, 60)])
+def test_mirrored_charge_is_the_same_in_any_number_of_column_blocks(blocks, weight_block, monkeypatch):
+    """The grids' NUFFTs in column blocks (each block's mode offset a phase per point) and the weighting in
+    blocks of rows shared among threads change nothing."""
     s = _fold_sensor(20, 75, 2.7, 3.3)
     img = np.random.default_rng(8).normal(size=(24, 41))
     kw = dict(pixel_size=1.0, origin=np.array([5.0, 4.0]), lines=3, detectors=5)
     monkeypatch.setattr(_guard_off, "_MIRRORED_BLOCKS", 1)
     one = _guard_off.charge_mirrored(img, s, **kw)
     monkeypatch.setattr(_guard_off, "_MIRRORED_BLOCKS", blocks)
+    monkeypatch.setattr(_guard_off, "_WEIGHT_BLOCK", weight_block)      # 2 rows of 24 per block
     assert_allclose(_guard_off.charge_mirrored(img, s, **kw), one, rtol=0, atol=1e-12 * np.abs(one).max())
 
 
