@@ -86,16 +86,17 @@ def type2(modes, ty, tx) -> np.ndarray:
     return type2_at(modes, _coords(ty, tx))
 
 
-def mirrored_coords(ty, tx) -> np.ndarray:
-    """`type2_at`'s coordinates of the points ``(ty, tx)`` followed by ``(-ty, -tx)``: ``(2 n, 2)``."""
-    ty = centred(ty).ravel()
-    tx = centred(tx).ravel()
-    n = ty.size
+def mirrored_coords(t0, t1) -> np.ndarray:
+    """`type2_at`'s coordinates of the points ``(t0, t1)`` (cycles along the grid's first and second
+    axes) followed by their negatives ``(-t0, -t1)``: ``(2 n, 2)``."""
+    t0 = centred(t0).ravel()
+    t1 = centred(t1).ravel()
+    n = t0.size
     c = np.empty((2 * n, 2), np.float64)
-    c[:n, 0] = ty
-    c[:n, 1] = tx
-    np.negative(ty, out=c[n:, 0])
-    np.negative(tx, out=c[n:, 1])
+    c[:n, 0] = t0
+    c[:n, 1] = t1
+    np.negative(t0, out=c[n:, 0])
+    np.negative(t1, out=c[n:, 1])
     return c
 
 
