@@ -698,7 +698,7 @@ def charge_mirrored(image, sensor: Sensor, *, pixel_size: float, origin, lines: 
         q[:] += 0.5 * (z1.real + z2.real)
         q[:] += 0.5 * (turn.real * (z1.imag + z2.imag) + turn.imag * (z1.real - z2.real))
 
-    edges = np.linspace(0, W, _MIRRORED_BLOCKS + 1).astype(int)
+    edges = np.unique(np.linspace(0, W, min(W, _MIRRORED_BLOCKS) + 1).astype(int))   # no empty block
     coords = mirrored_coords(tx, -ty)      # c-: the series at t' = (t_x, -t_y)
     # the sincs' sines bind the weighting to the CPU, not to memory: its blocks shared among the cores
     with ThreadPoolExecutor(max_workers=usable_cores()) as pool:

@@ -555,6 +555,8 @@ def _optics(kind):
     ((33, 38), 160, 40, 3.1, 2.3, "blur", 0.5, (-3.0, 1.0)),         # a block reaching past the frame
     ((31, 30), 200, 110, 2.7, 3.3, "defocus", 2.0, (70.0, 5.5)),     # and past its mirror image
     ((26, 29), 300, 130, 3.3, 2.7, "none", 1.0, (4.2, 12.9)),
+    ((3, 1), 20, 75, 2.7, 3.3, "none", 1.0, (0.3, 0.2)),              # one column: fewer columns than blocks
+    ((1, 5), 160, 40, 3.1, 2.3, "blur", 1.0, (0.3, 0.2)),             # one row: one v
 ])
 def test_reflect_charge_alone_of_a_point_symmetric_kernel_is_two_quarter_plane_nufft(
         shape, alpha, theta, pitch, spacing, optics, p, r0, dtype, monkeypatch):
