@@ -67,6 +67,7 @@ from ._spectrum import (
     y_factor,
     full_box,
     period_shape_for,
+    kernel_centre,
     real_kernel,
 )
 from .sensor import Sensor
@@ -372,15 +373,16 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
     one_block_in_frame = (len(getattr(sensor, "arrays", ((0, 0),))) == 1
                           and _block_in_frame(r0, r1, r2, lines, detectors, (H * p, W * p)))
     # the reflect charge alone of a rotated array: two NUFFTs from a quarter plane each when H is real
-    # but for the smear's phase (`charge_mirrored`; at 4096^2, float32, best of 5 in one process:
+    # but for its kernel centre's phase (`charge_mirrored`; at 4096^2, float32, best of 5 in one process:
     # 1.04 s against 1.25 s by the cell grid below, float64 at 2048^2 0.67 s against 0.98 s by the
     # box's NUFFTs)
     if not restored and boundary == "reflect" and aligned is None and real_kernel(sensor):
         return charge_mirrored(img, sensor, pixel_size=pixel_size, origin=origin, lines=lines,
                                detectors=detectors), None
-    # otherwise (TDI, whose H is complex), float32: read from the spread fold's cell grid when it
-    # applies (below: about 10 % faster than the NUFFT over the (2H - 1) x W box and half its memory
-    # at 4096^2); otherwise chirp-z passes or NUFFTs straight from the image's transform
+    # otherwise (an extra factor with a complex transfer and no centre), float32: read from the spread
+    # fold's cell grid when it applies (below: about 10 % faster than the NUFFT over the (2H - 1) x W
+    # box and half its memory at 4096^2); otherwise chirp-z passes or NUFFTs straight from the
+    # image's transform
     cell_charge = (not restored and boundary == "reflect" and aligned is None
                    and _complex_dtype(img.dtype) == np.complex64 and one_block_in_frame)
     if not restored and not cell_charge:
@@ -635,8 +637,9 @@ def charge_mirrored(image, sensor: Sensor, *, pixel_size: float, origin, lines: 
 
     The reflect series has ``(2H - 1) x W`` complex coefficients
     ``D(u, |v|) H(u, v)`` (D the DCT-II; `charge_nufft`).  With
-    ``H = exp(-i pi w.v tau) R`` and R real, the smear's phase and the DCT's
-    half sample move onto the points, and the coefficients of ``v >= 0`` and
+    ``H = exp(-i 2 pi w.c) R``, R real and c the kernel's centre
+    (`kernel_centre`: the smear's middle, TDI's stages), that phase and the
+    DCT's half sample move onto the points, and the coefficients of ``v >= 0`` and
     of ``v < 0`` are two real quarter planes ``c+ = D R(u, v)`` and
     ``c- = D R(u, -v)``, each ``W x H``; the charge is
     ``Re S+(t) + Re S-(t')`` with ``t' = (t_x, -t_y)``.  A series S with
@@ -679,8 +682,8 @@ def charge_mirrored(image, sensor: Sensor, *, pixel_size: float, origin, lines: 
             g.imag[:, : H - Hl] = blk[:, Hl:]
             g.imag[:, H - Hl:] = 0
 
-    # the smear's phase (the kernel's centre at v tau / 2) and the DCT's half sample, onto the points
-    shifted = r0 - 0.5 * np.asarray(sensor.smear_vector, dtype=float) + 0.5 * p
+    # H's phase (the kernel's centre: v tau / 2, and TDI's) and the DCT's half sample, onto the points
+    shifted = r0 - kernel_centre(sensor) + 0.5 * p
     ty, tx = lattice_cycles(shifted, r1, r2, lines, detectors, period, p)
     n = ty.size
     q = np.zeros(n, np.float64)

@@ -397,8 +397,9 @@ def _transfer_factors(sensor: Sensor, wy, wx, *, guard: bool, dtype, guard_cell:
     that layout runs along memory).  With `skip_y` the factors that depend
     on ``wy`` alone are left out (`y_factor` gives their product, for a caller
     that keeps it from block to block).  With ``phases=False`` the smear's
-    phase ``exp(-i pi w.v tau)`` is left out and the extra factors come real:
-    for a sensor with `real_kernel`, the rest of H, all real.
+    phase ``exp(-i pi w.v tau)`` is left out, a factor with a centre gives
+    its ``even_transfer`` and the others come real: for a sensor with
+    `real_kernel`, H without the phase of `kernel_centre`, all real.
     """
     cdt = np.dtype(dtype)
     rdt = _real_dtype(cdt)
@@ -435,20 +436,37 @@ def _transfer_factors(sensor: Sensor, wy, wx, *, guard: bool, dtype, guard_cell:
         inside = (np.abs(gx * r1[0] + gy * r1[1]) < 0.5) & (np.abs(gx * r2[0] + gy * r2[1]) < 0.5)
         out.append(inside.astype(rdt))
     for f in sensor.factors:
-        out.append(np.asarray(f.transfer(*np.broadcast_arrays(gx, gy))).astype(cdt if phases else rdt, copy=False))
+        g = np.broadcast_arrays(gx, gy)
+        if phases:
+            out.append(np.asarray(f.transfer(*g)).astype(cdt, copy=False))
+        else:   # without its phase: a factor with a centre gives its even part
+            t = f.even_transfer(*g) if hasattr(f, "even_transfer") else f.transfer(*g)
+            out.append(np.asarray(t).astype(rdt, copy=False))
     return out
 
 
 def real_kernel(sensor: Sensor) -> bool:
-    """Whether the guard-off H is real once the smear's phase ``exp(-i pi w.v tau)`` is taken out.
+    """Whether the guard-off H is real once the phase ``exp(-i 2 pi w.c)`` of `kernel_centre` is taken out.
 
     The apertures' and the smear's sincs are real; so is an extra factor
-    whose transfer is real-valued (optics, blur: an even kernel), but not
-    TDI's (complex: its stages lie on one side).  A real H is the transform
-    of a kernel that is point-symmetric about ``v tau / 2``.
+    whose transfer is real-valued (optics, blur: an even kernel) or that
+    gives its own centre and real part (``centre`` and ``even_transfer``:
+    TDI).  A real H is the transform of a kernel that is point-symmetric
+    about `kernel_centre`.
     """
     w = np.array([0.0, 0.1, -0.23])
-    return all(not np.iscomplexobj(np.asarray(f.transfer(w, w[::-1]))) for f in sensor.factors)
+    return all(hasattr(f, "even_transfer") and hasattr(f, "centre")
+               or not np.iscomplexobj(np.asarray(f.transfer(w, w[::-1]))) for f in sensor.factors)
+
+
+def kernel_centre(sensor: Sensor) -> np.ndarray:
+    """The point (image frame, length unit) a guard-off sample's kernel is symmetric about, for a
+    sensor with `real_kernel`: the smear's middle ``v tau / 2`` plus each factor's ``centre``."""
+    c = 0.5 * np.asarray(sensor.smear_vector, dtype=float)
+    for f in sensor.factors:
+        if hasattr(f, "centre"):
+            c = c + np.asarray(f.centre, dtype=float)
+    return c
 
 
 def y_factor(sensor: Sensor, wy, *, dtype, transposed: bool = False):

@@ -461,13 +461,21 @@ class TDI:
         sy = k * (-s * x + c * y)
         return (x - sx, y - sy)
 
-    def transfer(self, wx, wy):
-        """``H_TDI`` at image-frame frequencies (complex128)."""
+    @property
+    def centre(self) -> tuple[float, float]:
+        """``(N - 1) delta / 2``: the stages' kernel is symmetric about it, so
+        ``H_TDI = exp(-i 2 pi w.centre) * even_transfer`` (image frame)."""
+        dx, dy = self.slip
+        h = 0.5 * (self.stages - 1)
+        return (h * dx, h * dy)
+
+    def even_transfer(self, wx, wy):
+        """``sin(pi N u) / (N sin(pi u))``, ``u = w.delta``: `transfer` without its phase (float64: real)."""
         wx, wy = _freqs(wx, wy)
         dx, dy = self.slip
         n = self.stages
         if n == 1 or (dx == 0.0 and dy == 0.0):
-            return np.ones(np.broadcast(wx, wy).shape, dtype=complex)
+            return np.ones(np.broadcast(wx, wy).shape)
         u0 = wx * dx + wy * dy
         u = np.atleast_1d(u0)
         den = np.sin(math.pi * u)
@@ -479,11 +487,18 @@ class TDI:
             ratio[near] = np.cos(math.pi * (n - 1) * np.round(u[near]))
         else:
             ratio = np.sin((math.pi * n) * u) / den
-        phase = (-math.pi * (n - 1)) * u
-        out = np.empty(u.shape, dtype=complex)
+        return ratio.reshape(np.shape(u0))
+
+    def transfer(self, wx, wy):
+        """``H_TDI`` at image-frame frequencies (complex128)."""
+        wx, wy = _freqs(wx, wy)
+        ratio = self.even_transfer(wx, wy)
+        dx, dy = self.slip
+        phase = (-math.pi * (self.stages - 1)) * (wx * dx + wy * dy)
+        out = np.empty(ratio.shape, dtype=complex)
         out.real = ratio * np.cos(phase)
         out.imag = ratio * np.sin(phase)
-        return out.reshape(np.shape(u0))
+        return out
 
     def scaled(self, k: float) -> "TDI":
         step = None if self.line_step is None else (self.line_step[0] * k, self.line_step[1] * k)

@@ -507,20 +507,29 @@ def test_charge_alone_of_an_aligned_array_is_the_direct_sum(alpha, theta, pitch,
     assert _rel_rms(q, ref) < CHARGE_ALIGNED_TOL[dtype]
 
 
-def _tdi_sensor(alpha, theta, pitch, spacing):
-    """`_fold_sensor` with TDI stages that slip: H complex beyond the smear's phase (no `real_kernel`)."""
-    from pushbroom.chain import TDI
+class _SkewedBlur:
+    """An extra factor with a complex transfer and no centre: a Gaussian blur displaced by a vector."""
 
-    return dataclasses.replace(_fold_sensor(alpha, theta, pitch, spacing),
-                               factors=(TDI(stages=3, speed_mismatch=0.2),))
+    def __init__(self, sigma=0.6, shift=(0.4, -0.3)):
+        self.sigma, self.shift = sigma, shift
+
+    def transfer(self, wx, wy):
+        wx, wy = np.asarray(wx, float), np.asarray(wy, float)
+        g = np.exp(-2 * np.pi**2 * self.sigma**2 * (wx * wx + wy * wy))
+        return g * np.exp(-2j * np.pi * (wx * self.shift[0] + wy * self.shift[1]))
+
+
+def _skewed_sensor(alpha, theta, pitch, spacing):
+    """`_fold_sensor` with `_SkewedBlur`: H complex beyond any centre's phase (no `real_kernel`)."""
+    return dataclasses.replace(_fold_sensor(alpha, theta, pitch, spacing), factors=(_SkewedBlur(),))
 
 
 @pytest.mark.parametrize("alpha,theta", [(20, 75), (160, 40), (200, 110), (300, 130)])
 def test_reflect_charge_alone_of_a_rotated_array_reads_the_cell_grid(alpha, theta, monkeypatch):
-    """float32, reflect, rotated, a kernel that is not point-symmetric (TDI): the charge alone comes from
+    """float32, reflect, rotated, a kernel with a complex factor and no centre: the charge alone comes from
     the spread fold's cell grid (no NUFFT over the (2H - 1) x W box) and is the direct sum to float32
     rounding; a block reaching past the frame falls back to that NUFFT, as exact."""
-    s = _tdi_sensor(alpha, theta, 2.7, 3.3)
+    s = _skewed_sensor(alpha, theta, 2.7, 3.3)
     assert not _spectrum.real_kernel(s)
     img = np.random.default_rng(33).normal(size=(40, 37))
     r1, r2 = s.lattice_vectors
@@ -543,10 +552,11 @@ def test_reflect_charge_alone_of_a_rotated_array_reads_the_cell_grid(alpha, thet
 
 
 def _optics(kind):
-    from pushbroom.chain import Defocus, GaussianBlur
+    from pushbroom.chain import TDI, Defocus, GaussianBlur
 
     return {"none": (), "blur": (GaussianBlur(sigma=0.7, sigma_cross=0.4, angle=30.0),),
-            "defocus": (Defocus(distance=0.05, f_number=8.0),)}[kind]
+            "defocus": (Defocus(distance=0.05, f_number=8.0),),
+            "tdi": (TDI(stages=5, speed_mismatch=0.15, drift_angle=4.0), GaussianBlur(sigma=0.5))}[kind]
 
 
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
@@ -554,7 +564,8 @@ def _optics(kind):
     ((40, 37), 20, 75, 2.7, 3.3, "none", 1.0, (9.0, 6.0)),
     ((33, 38), 160, 40, 3.1, 2.3, "blur", 0.5, (-3.0, 1.0)),         # a block reaching past the frame
     ((31, 30), 200, 110, 2.7, 3.3, "defocus", 2.0, (70.0, 5.5)),     # and past its mirror image
-    ((26, 29), 300, 130, 3.3, 2.7, "none", 1.0, (4.2, 12.9)),
+    ((26, 29), 300, 130, 3.3, 2.7, "tdi", 1.0, (4.2, 12.9)),          # TDI's stages: a centre of their own
+    ((27, 24), 20, 75, 2.7, 3.3, "none", 1.0, (6.0, 3.0)),
     ((3, 1), 20, 75, 2.7, 3.3, "none", 1.0, (0.3, 0.2)),              # one column: fewer columns than blocks
     ((1, 5), 160, 40, 3.1, 2.3, "blur", 1.0, (0.3, 0.2)),             # one row: one v
 ])
@@ -596,11 +607,31 @@ def test_mirrored_charge_is_the_same_in_any_number_of_column_blocks(blocks, weig
     assert_allclose(_guard_off.charge_mirrored(img, s, **kw), one, rtol=0, atol=1e-12 * np.abs(one).max())
 
 
-def test_real_kernel_is_false_for_slipping_tdi_and_true_for_optics():
-    assert _spectrum.real_kernel(_fold_sensor(20, 75, 2.7, 3.3))
-    assert all(_spectrum.real_kernel(dataclasses.replace(_fold_sensor(20, 75, 2.7, 3.3), factors=_optics(k)))
-               for k in ("blur", "defocus"))
-    assert not _spectrum.real_kernel(_tdi_sensor(20, 75, 2.7, 3.3))
+def test_real_kernel_holds_for_optics_and_tdi_not_for_a_complex_factor_without_centre():
+    base = _fold_sensor(20, 75, 2.7, 3.3)
+    assert _spectrum.real_kernel(base)
+    assert_allclose(_spectrum.kernel_centre(base), 0.5 * np.asarray(base.smear_vector), rtol=0, atol=0)
+    assert all(_spectrum.real_kernel(dataclasses.replace(base, factors=_optics(k))) for k in ("blur", "defocus", "tdi"))
+    assert not _spectrum.real_kernel(_skewed_sensor(20, 75, 2.7, 3.3))
+    # TDI's centre: the middle of its N stages, which sit at 0, -delta, ..., -(N - 1) delta
+    tdi = dataclasses.replace(base, factors=_optics("tdi")).factors[0]
+    assert_allclose(_spectrum.kernel_centre(dataclasses.replace(base, factors=(tdi,))),
+                    0.5 * np.asarray(base.smear_vector) + 2.0 * np.asarray(tdi.slip), rtol=1e-15)
+
+
+def test_tdi_transfer_is_its_centre_phase_times_its_even_part():
+    from pushbroom.chain import TDI
+
+    t = TDI(stages=7, speed_mismatch=0.08, drift_angle=-3.0, line_step=(0.4, 3.1))
+    rng = np.random.default_rng(4)
+    wx, wy = rng.uniform(-0.5, 0.5, 200), rng.uniform(-0.5, 0.5, 200)
+    wx[:2], wy[:2] = 0.0, 0.0
+    u = wx * t.slip[0] + wy * t.slip[1]
+    direct = np.mean([np.exp(-2j * np.pi * k * u) for k in range(7)], axis=0)
+    even = t.even_transfer(wx, wy)
+    assert even.dtype == np.float64
+    assert_allclose(np.exp(-2j * np.pi * (wx * t.centre[0] + wy * t.centre[1])) * even, direct, rtol=0, atol=1e-13)
+    assert_allclose(t.transfer(wx, wy), direct, rtol=0, atol=1e-13)
 
 
 @pytest.mark.parametrize("boundary", ["periodic", "reflect"])
