@@ -65,7 +65,12 @@ class Sensor:
         Extra transfer-function factors of the image chain (optics, TDI, ...),
         each an object with a ``transfer(wx, wy)`` method returning the complex
         transfer at image-frame frequencies, normalised to 1 at zero. They
-        multiply eq. (18); the paper's model has none.
+        multiply eq. (18); the paper's model has none. The simulator calls
+        ``transfer`` on blocks of frequencies from several threads at once.
+        A factor whose kernel is symmetric about a point other than the
+        origin may also give ``centre`` (that point, image frame) and
+        ``even_transfer(wx, wy)`` (the real transfer about it), as
+        `pushbroom.chain.TDI` does; a real ``transfer`` needs neither.
     arrays : sequence of (s, t) pairs, default ((0, 0),)
         The focal plane's line arrays, each by its offset ``s r1 + t r2`` in
         lattice units (an integer part of ``t`` is a whole-line delay, as on a
