@@ -440,9 +440,14 @@ def _transfer_factors(sensor: Sensor, wy, wx, *, guard: bool, dtype, guard_cell:
         if phases:
             out.append(np.asarray(f.transfer(*g)).astype(cdt, copy=False))
         else:   # without its phase: a factor with a centre gives its even part
-            t = f.even_transfer(*g) if hasattr(f, "even_transfer") else f.transfer(*g)
+            t = f.even_transfer(*g) if _centred(f) else f.transfer(*g)
             out.append(np.asarray(t).astype(rdt, copy=False))
     return out
+
+
+def _centred(factor) -> bool:
+    """Whether an extra factor gives its kernel's centre and its real transfer about it."""
+    return hasattr(factor, "centre") and hasattr(factor, "even_transfer")
 
 
 def real_kernel(sensor: Sensor) -> bool:
@@ -455,8 +460,7 @@ def real_kernel(sensor: Sensor) -> bool:
     about `kernel_centre`.
     """
     w = np.array([0.0, 0.1, -0.23])
-    return all(hasattr(f, "even_transfer") and hasattr(f, "centre")
-               or not np.iscomplexobj(np.asarray(f.transfer(w, w[::-1]))) for f in sensor.factors)
+    return all(_centred(f) or not np.iscomplexobj(np.asarray(f.transfer(w, w[::-1]))) for f in sensor.factors)
 
 
 def kernel_centre(sensor: Sensor) -> np.ndarray:
@@ -464,7 +468,7 @@ def kernel_centre(sensor: Sensor) -> np.ndarray:
     sensor with `real_kernel`: the smear's middle ``v tau / 2`` plus each factor's ``centre``."""
     c = 0.5 * np.asarray(sensor.smear_vector, dtype=float)
     for f in sensor.factors:
-        if hasattr(f, "centre"):
+        if _centred(f):
             c = c + np.asarray(f.centre, dtype=float)
     return c
 
