@@ -347,7 +347,12 @@ def _check_parent(path: Path, what: str) -> Path:
 
 
 def _probe(folder: Path, what: str, path: Path) -> None:
-    """Create and remove a file in `folder`: can the run write there at all?"""
+    """Create and remove a file in `folder`: can the run write there at all?
+
+    A probe left by a process killed between the two (SIGKILL) is removed
+    first, quietly: it is an empty file of no run's outputs.
+    """
+    remove_stale(folder / ".probe", quiet=True)
     probe = temp_path(folder / ".probe", suffix="")
     try:
         os.close(os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))

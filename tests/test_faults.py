@@ -389,6 +389,27 @@ def test_stale_temporaries_are_recognised_by_pid_and_host(tmp_path, capsys):
     assert f"removed the stale temporary {str(stale)!r} of process {dead.pid}" in err
 
 
+@pytest.mark.parametrize("into", ["new folder", "existing folder", "file"])
+def test_a_probe_left_by_a_killed_run_is_removed_by_the_next_check(tmp_path, capsys, into):
+    """A SIGKILL between a write probe's creation and its removal leaves an empty hidden file; the next
+    check of that folder removes it (a live process's probe stays), and says nothing."""
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    host = _atomic._host()
+    folder = tmp_path / "out" if into == "existing folder" else tmp_path
+    folder.mkdir(exist_ok=True)
+    stale = folder / f"..probe.pushbroom-tmp.{dead.pid}@{host}.0123abcd"
+    live = folder / f"..probe.pushbroom-tmp.{os.getpid()}@{host}.0123abcd"
+    for p in (stale, live):
+        p.write_text("")
+    if into == "file":
+        _atomic.check_file(tmp_path / "q.npy", what="output")
+    else:
+        _atomic.check_folder(tmp_path / ("out" if into == "existing folder" else "new"), what="OUTDIR")
+    assert not stale.exists() and live.exists()
+    assert capsys.readouterr().err == ""
+
+
 class _Killed(BaseException):
     """Stands for a SIGKILL: nothing of the process runs after it."""
 
