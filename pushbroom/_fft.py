@@ -30,7 +30,7 @@ import threading
 
 import numpy as np
 
-__all__ = ["fft", "ifft", "rfft", "dct2", "single_threaded", "usable_cores"]
+__all__ = ["fft", "ifft", "rfft", "dct2", "on_cores", "single_threaded", "usable_cores"]
 
 #: Below this many complex entries one thread is faster (thread start-up dominates).
 _ONE_THREAD = 1 << 16
@@ -54,6 +54,33 @@ def single_threaded():
         yield
     finally:
         _local.one = before
+
+
+def on_cores(fn, items) -> list:
+    """``[fn(x) for x in items]``, the items shared among a thread per core, each item's transforms on
+    one thread (`single_threaded`); a single item runs here, with every core for its transforms.
+
+    An exception, an interrupt (`pushbroom._atomic.Terminated`) included, cancels the items not yet
+    started and is raised once the running ones end.
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
+    items = list(items)
+    if len(items) <= 1:
+        return [fn(x) for x in items]
+
+    def one(x):
+        with single_threaded():
+            return fn(x)
+
+    pool = ThreadPoolExecutor(max_workers=min(usable_cores(), len(items)))
+    try:
+        return list(pool.map(one, items))
+    except BaseException:
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    finally:
+        pool.shutdown(wait=True)
 
 
 def _threads(size: int) -> int:

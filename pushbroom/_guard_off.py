@@ -39,7 +39,7 @@ import scipy.fft as sfft
 
 from . import _fft, theory
 from ._folding import AliasFold, _folded_nufft, _Layout, fold_axis
-from ._fft import usable_cores
+from ._fft import on_cores
 from ._nufft import Type2Plan, mirrored_coords, type2_at
 from ._sampling import (
     StreamedSampler,
@@ -560,18 +560,15 @@ def charge_aligned(image, sensor: Sensor, *, boundary: str, pixel_size: float, o
         for f in full:
             coef *= f
         along_a[a0:a1] = f_a
-        with _fft.single_threaded():
-            if chirps is None:
-                czt(coef, axis=1, k0=k0B, t0=r0[B], step=vec_b[B], period=periods[B], n_out=nb_pts,
-                    out=G[:, a0:a1].T)
-            else:
-                czt_finish(work, axis=1, Hf=Hf, post=post, out=G[:, a0:a1].T)
+        if chirps is None:
+            czt(coef, axis=1, k0=k0B, t0=r0[B], step=vec_b[B], period=periods[B], n_out=nb_pts, out=G[:, a0:a1].T)
+        else:
+            czt_finish(work, axis=1, Hf=Hf, post=post, out=G[:, a0:a1].T)
 
     # blocks shared among the cores, each block's transforms on one thread, so that the products and
     # sincs between the transforms run in parallel too (4096^2 float32 along x, best of 7 in one
     # process: reflect 0.52 -> 0.38 s, periodic 0.142 -> 0.115 s)
-    with ThreadPoolExecutor(max_workers=usable_cores()) as pool:
-        list(pool.map(first_pass, range(0, nA, step)))
+    on_cores(first_pass, range(0, nA, step))
     del src
     return charge_rows(G, aligned=aligned, A=A, k0=(fb.kx0, fb.ky0)[A], origin=r0,
                        periods=periods, n_out=na_pts, rdtype=_real_dtype(cdt), scale=along_a)
@@ -619,8 +616,7 @@ def charge_nufft(image, sensor: Sensor, *, boundary: str, pixel_size: float, ori
             weighted_block(src[rows[a0:a1], c0:c1], False, ky[a0:a1], kx[c0:c1], shape=(H, W), periodic=periodic,
                            sensor=sensor, period=period, pixel_size=p, dtype=cdt, out=box[a0:a1, : c1 - c0])
 
-        with ThreadPoolExecutor(max_workers=usable_cores()) as pool:
-            list(pool.map(weigh, range(0, fb.ny, step)))
+        on_cores(weigh, range(0, fb.ny, step))
         if c1 == fb.nx:
             del src
         c = plan.execute(box)
@@ -703,14 +699,13 @@ def charge_mirrored(image, sensor: Sensor, *, pixel_size: float, origin, lines: 
 
     edges = np.unique(np.linspace(0, W, min(W, _MIRRORED_BLOCKS) + 1).astype(int))   # no empty block
     coords = mirrored_coords(tx, -ty)      # c-: the series at t' = (t_x, -t_y)
-    # the sincs' sines bind the weighting to the CPU, not to memory: its blocks shared among the cores
-    with ThreadPoolExecutor(max_workers=usable_cores()) as pool:
-        for a, b in zip(edges[:-1], edges[1:]):
-            minus = np.empty((b - a, Hl), cdt)
-            list(pool.map(lambda u0: weigh(u0, min(b, u0 + step), minus, a), range(a, b, step)))
-            minus.real[:, 0] = 0           # v = 0 belongs to c+ alone
-            add(minus, a, coords, -ty)
-            del minus
+    for a, b in zip(edges[:-1], edges[1:]):
+        minus = np.empty((b - a, Hl), cdt)
+        # the sincs' sines bind the weighting to the CPU, not to memory: its blocks shared among the cores
+        on_cores(lambda u0: weigh(u0, min(b, u0 + step), minus, a), range(a, b, step))
+        minus.real[:, 0] = 0               # v = 0 belongs to c+ alone
+        add(minus, a, coords, -ty)
+        del minus
     del src
     coords[:, 1] *= -1                     # c+: the series at t
     for a, b in zip(edges[:-1], edges[1:]):

@@ -860,3 +860,28 @@ def test_single_threaded_transforms_hold_in_their_thread_only():
             assert _fft._threads(big) == 1
         assert _fft._threads(big) == 1
     assert seen == [cores] and _fft._threads(big) == cores
+
+
+def test_on_cores_keeps_order_runs_items_single_threaded_and_stops_at_an_error():
+    import threading
+
+    from pushbroom import _fft
+
+    big = 1 << 20
+    caller = threading.get_ident()
+    assert _fft.on_cores(lambda x: (x * x, _fft._threads(big), threading.get_ident() == caller), [7]) \
+        == [(49, _fft.usable_cores(), True)]                 # one item: here, every core for its transforms
+    got = _fft.on_cores(lambda x: (x * x, _fft._threads(big)), range(40))
+    assert got == [(x * x, 1) for x in range(40)]
+    started = []
+
+    def fails(x):
+        started.append(x)
+        if x == 3:
+            raise KeyboardInterrupt("stop")
+        threading.Event().wait(0.01)
+        return x
+
+    with pytest.raises(KeyboardInterrupt, match="stop"):
+        _fft.on_cores(fails, range(500))
+    assert 3 in started and len(started) < 500              # the items not yet started were cancelled
