@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.fft as sfft
 
-from . import _cells
+from . import _cells, _fft
 from .sensor import Sensor
 
 __all__ = [
@@ -55,6 +55,12 @@ _AXIS_TOL = 1e-13
 #: Rows of the spectrum processed at once when a full-size temporary would be
 #: needed (bounds the memory of H(w), folding and chirp-z buffers).
 _BLOCK_ELEMENTS = 1 << 20
+
+#: Coefficients per block of `apply_transfer`, the blocks shared among the
+#: cores (the sincs' sines are bound by the CPU; a block of 2^17 stays in the
+#: cache): guard on, reflect, 4096^2 float32, best of 7 in one process, the
+#: whole run 0.49 -> 0.43 s along x and 0.58 -> 0.46 s rotated.
+_APPLY_BLOCK = 1 << 17
 
 
 @dataclass(frozen=True)
@@ -332,12 +338,14 @@ def apply_transfer(spec: HalfSpectrum, sensor: Sensor, *, guard: bool,
     if S.size == 0:
         return spec
     wy, wx = spec.frequencies()
-    step = max(1, _BLOCK_ELEMENTS // S.shape[1])
-    for a0 in range(0, S.shape[0], step):
-        a1 = min(S.shape[0], a0 + step)
-        blk = S[a0:a1]
-        for f in _transfer_factors(sensor, wy[a0:a1], wx, guard=guard, dtype=S.dtype, guard_cell=guard_cell):
+    step = max(1, _APPLY_BLOCK // S.shape[1])
+
+    def weigh(a0):
+        blk = S[a0:a0 + step]
+        for f in _transfer_factors(sensor, wy[a0:a0 + step], wx, guard=guard, dtype=S.dtype, guard_cell=guard_cell):
             blk *= f
+
+    _fft.on_cores(weigh, range(0, S.shape[0], step))
     return spec
 
 

@@ -421,6 +421,7 @@ def _set_block_elements(monkeypatch, n):
     """Set the block size in every module that reads it (the façade's name is only a re-export)."""
     for mod in (_spectrum, _sampling, _folding, _guard_off):
         monkeypatch.setattr(mod, "_BLOCK_ELEMENTS", n)
+    monkeypatch.setattr(_spectrum, "_APPLY_BLOCK", n)
 
 
 def test_small_blocks_give_the_same_results(monkeypatch):
