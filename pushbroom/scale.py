@@ -431,17 +431,9 @@ def _weighted_transfer(total, *, box, frame, boundary, pixel_size, sensor, guard
     full *= _band_weights(ky, kx, frame, boundary).astype(full.real.dtype)
     spec = fr.HalfSpectrum(full, box.ky0, box.kx0, period, float(pixel_size))
     if sensor is not None:
-        # H(w) row group by row group on all cores (numpy releases the GIL;
-        # nothing else of the graph can run while this block is pending)
-        from concurrent.futures import ThreadPoolExecutor
-
-        S = spec.coeffs
-        n = max(1, min(os.cpu_count() or 1, S.shape[0] // 64))
-        edges = np.linspace(0, S.shape[0], n + 1).astype(int)
-        views = [fr.HalfSpectrum(S[a:b], box.ky0 + int(a), box.kx0, spec.period_shape, spec.pixel_size)
-                 for a, b in zip(edges[:-1], edges[1:]) if b > a]
-        with ThreadPoolExecutor(max_workers=n) as pool:
-            list(pool.map(lambda v: fr.apply_transfer(v, sensor, guard=guard), views))
+        # H(w) (`apply_transfer` shares its row blocks among the cores; nothing
+        # else of the graph can run while this block is pending)
+        fr.apply_transfer(spec, sensor, guard=guard)
     return spec.coeffs
 
 
