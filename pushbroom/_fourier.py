@@ -76,6 +76,7 @@ from ._spectrum import (
     guard_extent,
     half_spectrum,
     period_shape_for,
+    reflect_weights,
     transfer_grid,
 )
 

@@ -69,6 +69,7 @@ from ._spectrum import (
     period_shape_for,
     kernel_centre,
     real_kernel,
+    reflect_weights,
 )
 from .sensor import Sensor
 
@@ -216,7 +217,7 @@ def separable_factors(sensor: Sensor, ky, kx, *, shape, periodic: bool, period, 
     if not periodic:
         if cache is None:
             fy *= _cis(ky / (4 * H), cdt)
-        fx *= _cis(kx / (4 * W), cdt) * (np.where(kx > 0, 2.0, 1.0) / (4 * H * W)).astype(_real_dtype(cdt))
+        fx *= _cis(kx / (4 * W), cdt) * reflect_weights(kx, H, W).astype(_real_dtype(cdt))
     return fy, fx, full
 
 
@@ -658,17 +659,17 @@ def charge_mirrored(image, sensor: Sensor, *, pixel_size: float, origin, lines: 
     src = _transform(img, False, transposed=True)       # D as (u, v)
     wy = np.arange(H) / (Py * p)
     wx = np.arange(W) / (Px * p)
-    # the half-plane weights (u > 0 twice) and the DCT's normalisation, along u
-    weights = (np.where(np.arange(W) > 0, 2.0, 1.0) / (4 * H * W)).astype(rdt)[:, None]
+    weights = reflect_weights(np.arange(W), H, W).astype(rdt)[:, None]      # along u
     # H even: c+'s grid takes the DCT's place, each block of rows once both products are made
     plus = src.view(cdt) if H % 2 == 0 else np.empty((W, Hl), cdt)
     step = max(1, _WEIGHT_BLOCK // H)
 
     def weigh(u0, u1, minus, m0):
         """Rows u0 .. u1-1 of both grids (`minus` holds rows from m0)."""
+        weighted = src[u0:u1] * weights[u0:u1]
         blocks = []
-        for sign in (-1.0, 1.0):
-            blk = src[u0:u1] * weights[u0:u1]
+        for sign in (-1.0, 1.0):            # v < 0 on a copy, v >= 0 on the product itself
+            blk = weighted.copy() if sign < 0 else weighted
             for f in _transfer_factors(sensor, sign * wy, wx[u0:u1], guard=False, dtype=cdt, transposed=True,
                                        phases=False):
                 blk *= f

@@ -146,6 +146,12 @@ def full_box(shape, boundary: str) -> IndexBox:
     return IndexBox(-(H - 1), 2 * H - 1, 0, W)
 
 
+def reflect_weights(kx, H, W) -> np.ndarray:
+    """The reflect half plane's weights along ``kx`` (float64): the DCT-II's normalisation
+    ``1 / (4 H W)``, twice for ``kx > 0`` (the column ``-kx`` folded onto ``kx``)."""
+    return np.where(np.asarray(kx) > 0, 2.0, 1.0) / (4 * H * W)
+
+
 def _periodic_weights(ky, kx, H, W):
     """Half-plane weights that make ``Re sum S e(.)`` equal ``Re`` of the fftfreq sum.
 
@@ -262,7 +268,7 @@ def half_spectrum(image, *, boundary: str = "periodic", pixel_size: float = 1.0,
         else:
             X = sfft.dctn(img, type=2, workers=WORKERS)
         S = np.empty((box.ny, box.nx), cdtype)
-        px = np.exp(1j * np.pi * kx / (2 * W)) * np.where(kx > 0, 2.0, 1.0) / (4 * H * W)
+        px = np.exp(1j * np.pi * kx / (2 * W)) * reflect_weights(kx, H, W)
         step = max(1, _BLOCK_ELEMENTS // max(1, box.nx))
         for a0 in range(0, box.ny, step):
             a1 = min(box.ny, a0 + step)

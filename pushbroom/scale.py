@@ -292,8 +292,7 @@ def _band_weights(ky, kx, frame, boundary):
     H, W = frame
     if boundary == "periodic":
         return fr._periodic_weights(ky, kx, H, W) / (H * W)
-    w = np.where(np.asarray(kx) > 0, 2.0, 1.0)[None, :] / (4.0 * H * W)
-    return np.broadcast_to(w, (len(ky), len(kx)))
+    return np.broadcast_to(fr.reflect_weights(kx, H, W)[None, :], (len(ky), len(kx)))
 
 
 def _czt(x, *, j0, n0, q, n_out):
