@@ -128,11 +128,11 @@ class Type2Plan:
             raise TypeError(f"NUFFT coefficients must be complex64 or complex128, got {self.cdt}")
         self._coord = _coords(ty, tx)
         self.shape = tuple(int(s) for s in shape)
-        self._nthreads = _threads(int(np.prod(self.shape)) + self._coord.shape[0])
         self._plan = None
         if self._coord.shape[0] and self.cdt == np.complex128:
             self._plan = ducc0.nufft.plan(nu2u=False, coord=self._coord, grid_shape=self.shape,
-                                          epsilon=EPS[self.cdt], periodicity=1.0, nthreads=self._nthreads)
+                                          epsilon=EPS[self.cdt], periodicity=1.0,
+                                          nthreads=_threads(int(np.prod(self.shape)) + self._coord.shape[0]))
 
     @property
     def ty(self) -> np.ndarray:
@@ -145,17 +145,12 @@ class Type2Plan:
         return self._coord[:, 1]
 
     def execute(self, modes) -> np.ndarray:
-        import ducc0
-
         g = _grid(modes, self.cdt)
         if g.shape != self.shape:
             raise ValueError(f"grid of shape {g.shape}, the plan's is {self.shape}")
-        if self._coord.shape[0] == 0:
-            return np.zeros(0, self.cdt)
         if self._plan is not None:
             return self._plan.u2nu(grid=g, forward=False)
-        return ducc0.nufft.u2nu(grid=g, coord=self._coord, forward=False, epsilon=EPS[self.cdt],
-                                periodicity=1.0, nthreads=self._nthreads)
+        return type2_at(g, self._coord)
 
 
 def type1(values, ty, tx, shape) -> np.ndarray:
