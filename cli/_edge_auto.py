@@ -3,13 +3,10 @@
 from __future__ import annotations
 
 import math
-import os
-import shutil
 import sys
-import tempfile
 from pathlib import Path
 
-from ._common import UserError, dump_json
+from ._common import dump_json
 
 #: Files of ``--report DIR``.
 REPORT_FILES = ("edges.csv", "edges.json", "curves.csv", "overview.png", "mtf50_direction.png")
@@ -21,25 +18,6 @@ TABLE_COLUMNS = ("id", "center_x", "center_y", "normal_angle", "length", "contra
 def _f(x):
     x = float(x)
     return x if math.isfinite(x) else None
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def _atomic_bytes(path: Path, write) -> None:
-    """Call ``write(tmp_path)`` then move the file to `path` (user's umask)."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def nyquist_label(m) -> str:
@@ -159,29 +137,39 @@ def rejected_csv_lines(survey):
     return [f"rejected {e.id} at ({e.center[0]:.1f}, {e.center[1]:.1f}): {e.reason}" for e in survey.rejected]
 
 
-def _write_text(path: Path, text: str) -> None:
-    def write(tmp):
-        with open(tmp, "w", encoding="utf-8") as f:
-            f.write(text)
-
-    _atomic_bytes(path, write)
+#: The manifest of a report folder: ``edges.json`` lists the files the run wrote (``files``), so that
+#: ``--overwrite`` replaces those and nothing else of the folder.
+REPORT_MANIFEST = "edges.json"
 
 
-def _write_figure(path: Path, fig) -> None:
-    _atomic_bytes(path, lambda tmp: fig.savefig(tmp, dpi=100))
+def report_previous(folder) -> set[str]:
+    """The files a previous ``--report`` run wrote into `folder`, as its ``edges.json`` lists them."""
+    from pushbroom._atomic import manifest_names
+
+    return manifest_names(folder, REPORT_MANIFEST)
 
 
 def check_report_dir(path: str | None, overwrite: bool) -> Path | None:
+    """Refuse, before any work, a ``--report`` folder the run cannot commit into (`_atomic.check_folder`).
+
+    An existing folder is written into: only the report's own files are
+    replaced (with `overwrite`), whatever else it holds stays.
+    """
     if path is None:
         return None
-    p = Path(path)
-    if p.exists() and not overwrite:
-        raise UserError(f"--report {str(p)!r} exists; pass --overwrite to replace it")
-    if p.exists() and not p.is_dir():
-        raise UserError(f"--report {str(p)!r} exists and is not a folder")
-    if not p.parent.is_dir() and str(p.parent) not in ("", "."):
-        raise UserError(f"folder of --report {str(p.parent)!r} does not exist")
-    return p
+    from pushbroom import _atomic
+
+    return _atomic.check_folder(Path(path), what="--report", overwrite=overwrite, names=REPORT_FILES,
+                                previous=report_previous, hint="pass --overwrite to replace them")
+
+
+def _save_figure(fig, path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    try:
+        fig.savefig(path, dpi=100)
+    finally:
+        plt.close(fig)
 
 
 def run_auto(args, data, positions, pixel_size, window, *, paths) -> int:
@@ -211,29 +199,34 @@ def run_auto(args, data, positions, pixel_size, window, *, paths) -> int:
 
         return survey_directions(survey, sensor=sensor, guard=guard)
 
-    if csv_path is not None:
-        _write_text(csv_path, table_csv(survey, unit))
-    if curves_path is not None:
-        _write_text(curves_path, curves_csv(survey, unit))
-    if plot_path is not None:
-        _write_figure(plot_path, overview())
-    if dir_path is not None:
-        _write_figure(dir_path, directions())
+    from ._common import output_files, output_folder
+
+    loose = {k: v for k, v in (("--csv", csv_path), ("--curves", curves_path), ("--plot", plot_path),
+                                ("--direction-plot", dir_path)) if v is not None}
+    if loose:   # every file or none, each exclusive unless --overwrite
+        with output_files(list(loose.values()), overwrite=args.overwrite, what=list(loose)) as files:
+            if csv_path is not None:
+                files.temp(csv_path).write_text(table_csv(survey, unit), encoding="utf-8")
+            if curves_path is not None:
+                files.temp(curves_path).write_text(curves_csv(survey, unit), encoding="utf-8")
+            if plot_path is not None:
+                _save_figure(overview(), files.temp(plot_path))
+            if dir_path is not None:
+                _save_figure(directions(), files.temp(dir_path))
+            files.commit()
     if report is not None:
-        tmpdir = Path(tempfile.mkdtemp(prefix=f".{report.name}.", dir=report.parent if str(report.parent) else "."))
-        try:
-            os.chmod(tmpdir, 0o777 & ~_umask())
-            _write_text(tmpdir / "edges.csv", table_csv(survey, unit))
-            _write_text(tmpdir / "edges.json", dump_json(obj))
-            _write_text(tmpdir / "curves.csv", curves_csv(survey, unit))
-            _write_figure(tmpdir / "overview.png", overview())
-            _write_figure(tmpdir / "mtf50_direction.png", directions())
-            if report.exists():
-                shutil.rmtree(report)
-            os.replace(tmpdir, report)
-        except BaseException:
-            shutil.rmtree(tmpdir, ignore_errors=True)
-            raise
+        import pushbroom
+
+        manifest = {"pushbroom_version": pushbroom.__version__, "files": list(REPORT_FILES), **obj}
+        with output_folder(report, overwrite=args.overwrite, names=REPORT_FILES, previous=report_previous,
+                           what="--report") as folder:
+            folder.file("edges.csv").write_text(table_csv(survey, unit), encoding="utf-8")
+            folder.file("curves.csv").write_text(curves_csv(survey, unit), encoding="utf-8")
+            _save_figure(overview(), folder.file("overview.png"))
+            _save_figure(directions(), folder.file("mtf50_direction.png"))
+            folder.file(REPORT_MANIFEST).write_text(dump_json(manifest), encoding="utf-8")
+            # the manifest last: a reader that sees edges.json sees the whole report
+            folder.commit([n for n in REPORT_FILES if n != REPORT_MANIFEST] + [REPORT_MANIFEST])
     if args.json:
         print(dump_json(obj), end="")
     else:

@@ -51,7 +51,7 @@ def register(sub) -> None:
                    help="with --sensor: the theory without the guard filter's rect")
     g.add_argument("--report", metavar="DIR",
                    help="with --auto: write edges.csv, edges.json, curves.csv, overview.png and mtf50_direction.png "
-                   "into the new folder DIR")
+                   "into the folder DIR (created if missing; other files of an existing DIR are kept)")
     p.set_defaults(func=run)
 
 

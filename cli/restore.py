@@ -15,9 +15,7 @@ import argparse
 import datetime
 import json
 import shlex
-import shutil
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -292,37 +290,23 @@ def run(args: argparse.Namespace) -> int:
 def _write_outputs(outdir: Path, names, write, *, simulation: Path, overwrite: bool) -> None:
     """Write the outputs `names` (metadata last) with `write(path_of)` and move them into PRODUCT_DIR.
 
-    The command line's shared mechanism does the commit: ``_common.output_folder``
-    where it exists (exclusive, under a lock; ``--overwrite`` replaces only what
-    a previous run's metadata.json lists), otherwise simulate's temporary
-    folder and ``_move_into_place``.
+    Through the command line's one commit mechanism (``_common.output_folder``:
+    exclusive, under a lock; ``--overwrite`` replaces only what a previous
+    run's metadata.json lists).
     """
+    from pushbroom._atomic import manifest_names
+
     from . import _common
 
-    if hasattr(_common, "output_folder"):
-        from pushbroom._atomic import manifest_names
-
-        staging = _common.output_folder(outdir, overwrite=overwrite, names=names, previous=manifest_names,
-                                        what="PRODUCT_DIR")
-        try:
-            write(staging.file)
-            staging.commit(names)
-        except OSError as exc:
-            raise staging.error(exc) from None
-        finally:
-            staging.discard()
-        return
-    from .simulate import _move_into_place
-
-    tmpdir = Path(tempfile.mkdtemp(prefix=f".{outdir.name}.tmp-", dir=outdir.parent))
+    staging = _common.output_folder(outdir, overwrite=overwrite, names=names, previous=manifest_names,
+                                    what="PRODUCT_DIR")
     try:
-        write(lambda name: tmpdir / name)
-        _check_outdir(outdir, simulation, overwrite)        # appeared while we worked?
-        _move_into_place(tmpdir, outdir, names, overwrite=overwrite)
-        tmpdir = None
+        write(staging.file)
+        staging.commit(names)
+    except OSError as exc:
+        raise staging.error(exc) from None
     finally:
-        if tmpdir is not None:
-            shutil.rmtree(tmpdir, ignore_errors=True)
+        staging.discard()
 
 
 def _write_geotiff(path: Path, product, sim) -> None:

@@ -67,7 +67,7 @@ def test_auto_report_and_outputs(chart, tmp_path, capsys):
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # exclusive: a second run refuses to replace anything without --overwrite
     assert main(["edge-mtf", str(path), "--auto", "--report", str(rep)]) == 2
-    assert "exists" in capsys.readouterr().err
+    assert "already holds curves.csv, edges.csv, edges.json" in capsys.readouterr().err
     assert main(["edge-mtf", str(path), "--auto", "--report", str(rep), "--overwrite"]) == 0
 
 

@@ -1402,3 +1402,65 @@ def test_an_unforeseen_memory_error_is_one_line(tmp_path, capsys, monkeypatch):
     assert main(["edge-mtf", str(tmp_path / "e.npy")]) == 2
     line = _one_line_stderr(capsys, "edge-mtf")
     assert "out of memory (Unable to allocate 80.0 GiB)" in line
+
+
+# ---------------------------------------------------------------------- edge-mtf --auto writes
+def _edge_chart(path: Path) -> Path:
+    img, _ = targets.square_chart(192, count=1, angles=[7.0], sigma=0.8)
+    write_image(path, img, encoding="linear")
+    return path
+
+
+REPORT_NAMES = ["curves.csv", "edges.csv", "edges.json", "mtf50_direction.png", "overview.png"]
+
+
+def test_auto_report_overwrite_keeps_the_users_files(tmp_path, capsys):
+    # --overwrite into a folder of the user's replaces the report's files and nothing else
+    chart = _edge_chart(tmp_path / "edge.png")
+    rep = tmp_path / "rep"
+    rep.mkdir()
+    (rep / "notes.txt").write_text("mine")
+    (rep / "sub").mkdir()
+    (rep / "sub" / "deep.txt").write_text("mine too")
+    assert main(["edge-mtf", "--auto", str(chart), "--report", str(rep), "--overwrite"]) == 0
+    assert sorted(os.listdir(rep)) == sorted(REPORT_NAMES + ["notes.txt", "sub"])
+    assert (rep / "notes.txt").read_text() == "mine" and (rep / "sub" / "deep.txt").read_text() == "mine too"
+    manifest = json.loads((rep / "edges.json").read_text())
+    assert sorted(manifest["files"]) == REPORT_NAMES and len(manifest["edges"]) == 4
+    # a second run without --overwrite refuses, naming what the folder holds; with it, the same set again
+    before = (rep / "edges.csv").read_bytes()
+    assert main(["edge-mtf", "--auto", str(chart), "--report", str(rep)]) == 2
+    assert "already holds" in _one_line_stderr(capsys, "edge-mtf")
+    assert (rep / "edges.csv").read_bytes() == before
+    assert main(["edge-mtf", "--auto", str(chart), "--report", str(rep), "--overwrite"]) == 0
+    assert sorted(os.listdir(rep)) == sorted(REPORT_NAMES + ["notes.txt", "sub"])
+    assert _hidden(tmp_path) == [] and _hidden(rep) == []
+
+
+def test_auto_report_into_the_current_folder_keeps_it(tmp_path, capsys, monkeypatch):
+    # `--report .` (and so `--report ~`) writes into the folder the user is in and removes nothing of it
+    chart = _edge_chart(tmp_path / "edge.png")
+    here = tmp_path / "work"
+    here.mkdir()
+    (here / "thesis.tex").write_text("years of work")
+    monkeypatch.chdir(here)
+    for _ in range(2):
+        assert main(["edge-mtf", "--auto", "../edge.png", "--report", ".", "--overwrite"]) == 0
+        assert sorted(os.listdir(here)) == sorted(REPORT_NAMES + ["thesis.tex"])
+        assert (here / "thesis.tex").read_text() == "years of work"
+    assert _hidden(tmp_path) == [] and _hidden(here) == []
+    capsys.readouterr()
+
+
+def test_auto_loose_outputs_are_exclusive_and_committed_together(tmp_path, capsys):
+    chart = _edge_chart(tmp_path / "edge.png")
+    table, curves = tmp_path / "e.csv", tmp_path / "c.csv"
+    curves.write_text("mine")
+    # one of the two exists: refused before the work, neither is written
+    assert main(["edge-mtf", "--auto", str(chart), "--csv", str(table), "--curves", str(curves)]) == 2
+    assert "exists" in _one_line_stderr(capsys, "edge-mtf")
+    assert not table.exists() and curves.read_text() == "mine"
+    assert main(["edge-mtf", "--auto", str(chart), "--csv", str(table), "--curves", str(curves),
+                 "--overwrite"]) == 0
+    assert curves.read_text().startswith("# MTF of every measured edge")
+    assert _hidden(tmp_path) == []
