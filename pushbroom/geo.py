@@ -277,7 +277,84 @@ def charge_transform(positions, *, input_transform, pixel_size: float):
     )
 
 
-def _write(path, data, transform, crs, *, overwrite: bool, nodata=None) -> None:
+#: the data types stored as they are; any other is stored as float64
+_STORED_TYPES = (np.float32, np.float64, np.uint8, np.uint16, np.uint32, np.int16, np.int32)
+#: lossless TIFF compressions; the first three take a predictor
+_COMPRESSIONS = ("deflate", "lzw", "zstd", "lzma", "packbits", "none")
+#: GTiff tile side; smaller images are written in strips
+_TILE = 256
+#: TIFF predictor of float data: horizontal differencing (2), lossless on the samples' bits and decoded by
+#: tifffile alone (`pushbroom.io` reads TIFFs with it); the floating-point predictor (3) compresses floats
+#: better but tifffile decodes it only with imagecodecs installed
+_FLOAT_PREDICTOR = 2
+
+
+def _nodata_value(nodata, dtype):
+    """`nodata` as the number GDAL is given, checked to be exactly representable in `dtype`."""
+    import numbers
+
+    if nodata is None:
+        return None
+    if isinstance(nodata, (bool, np.bool_)) or not isinstance(nodata, numbers.Real):
+        raise ValueError(f"nodata must be a number or NaN, got {nodata!r}")
+    if isinstance(nodata, numbers.Integral) and not -2**63 <= nodata < 2**64:
+        raise ValueError(f"nodata={nodata!r} cannot be represented exactly in the image's data type {dtype.name}")
+    if dtype.kind == "f":
+        if math.isnan(nodata):
+            return float("nan")
+        with np.errstate(over="ignore", invalid="ignore"):
+            stored = np.array(nodata, dtype=dtype)[()]
+        if float(stored) != nodata:  # Python compares float and int exactly
+            raise ValueError(f"nodata={nodata!r} cannot be represented exactly in the image's data type "
+                             f"{dtype.name} (it would be stored as {float(stored)!r})")
+        return float(stored)
+    if math.isnan(nodata):
+        raise ValueError(f"nodata={nodata!r}: NaN is a nodata value for float data only, the image is {dtype.name}")
+    info = np.iinfo(dtype)
+    if math.isinf(nodata) or nodata != int(nodata) or not info.min <= int(nodata) <= info.max:
+        raise ValueError(f"nodata={nodata!r} cannot be represented exactly in the image's data type "
+                         f"{dtype.name} (integers {info.min} to {info.max})")
+    return int(nodata)
+
+
+def _band_names(band_names, count: int):
+    """`band_names` as a list of `count` str (None stays None)."""
+    if band_names is None:
+        return None
+    try:
+        names = None if isinstance(band_names, (str, bytes)) else list(band_names)
+    except TypeError:
+        names = None
+    if names is None or not all(isinstance(n, str) for n in names):
+        raise ValueError(f"band_names must be a sequence of str, one per band, got {band_names!r}")
+    if len(names) != count:
+        raise ValueError(f"band_names must name each of the {count} band{'s' * (count != 1)}, "
+                         f"got {len(names)} name{'s' * (len(names) != 1)}")
+    return names
+
+
+def _write(path, data, transform, crs, *, overwrite: bool, nodata=None, band_names=None, units=None,
+           cog: bool = False, compress="deflate") -> None:
+    """Write `data` as a GeoTIFF at `path`, through a temporary file beside it.
+
+    Parameters
+    ----------
+    path : str or Path
+    data : (rows, cols[, bands]) array_like
+    transform : affine.Affine or 6 numbers
+    crs : str, rasterio CRS or None
+    overwrite : bool
+    nodata, band_names, units, cog, compress
+        As in `write_geotiff`.
+
+    Raises
+    ------
+    ValueError
+        If an argument is invalid (checked before anything is written) or
+        `path` exists and `overwrite` is False.
+    OSError
+        If the file cannot be written completely.
+    """
     rasterio = _rasterio()
     path = Path(path)
     if path.exists() and not overwrite:
@@ -289,29 +366,66 @@ def _write(path, data, transform, crs, *, overwrite: bool, nodata=None) -> None:
         arr = np.moveaxis(arr, -1, 0)
     else:
         raise ValueError(f"image must be (rows, cols[, bands]), got shape {np.asarray(data).shape}")
-    if arr.dtype not in (np.float32, np.float64, np.uint8, np.uint16, np.uint32):
+    if arr.dtype not in _STORED_TYPES:
         arr = arr.astype(np.float64)
+    nodata = _nodata_value(nodata, arr.dtype)
+    names = _band_names(band_names, arr.shape[0])
+    if units is not None and not isinstance(units, str):
+        raise ValueError(f"units must be a str (such as 'DN' or 'W m-2 sr-1 um-1'), got {units!r}")
+    codec = "none" if compress is None else str(compress).lower()
+    if codec not in _COMPRESSIONS:
+        raise ValueError(f"compress must be one of {', '.join(_COMPRESSIONS)} (lossless), got {compress!r}")
+    affine = _affine(transform)
+    floating = arr.dtype.kind == "f"
+    options = {"bigtiff": "IF_SAFER"}
+    if codec != "none":
+        options["compress"] = codec
+    if codec in _COMPRESSIONS[:3]:
+        options["predictor"] = _FLOAT_PREDICTOR if floating else 2
+    if arr.shape[1] >= _TILE and arr.shape[2] >= _TILE:
+        options.update(tiled=True, blockxsize=_TILE, blockysize=_TILE)
+    import contextlib
+    import os
     import warnings
 
     from rasterio.errors import NotGeoreferencedWarning, RasterioError
+    from rasterio.shutil import copy as copy_raster
 
-    from ._atomic import OutputFiles
+    from ._atomic import OutputFiles, temp_path
 
     with OutputFiles([path], overwrite=overwrite) as out:
         tmp = out.temp(path)
+        # a COG is a copy of a complete GTiff: written first to a second temporary, removed in any case
+        first = temp_path(path) if cog else tmp
         try:
             with warnings.catch_warnings():
                 # an identity transform is "no georeferencing": GDAL may drop it, as intended
                 warnings.simplefilter("ignore", NotGeoreferencedWarning)
                 ds = rasterio.open(
-                    tmp, "w", driver="GTiff", width=arr.shape[2], height=arr.shape[1], count=arr.shape[0],
-                    dtype=arr.dtype.name, crs=crs, transform=_affine(transform), nodata=nodata,
+                    first, "w", driver="GTiff", width=arr.shape[2], height=arr.shape[1], count=arr.shape[0],
+                    dtype=arr.dtype.name, crs=crs, transform=affine, nodata=nodata, **options,
                 )
                 with ds:
                     ds.write(np.ascontiguousarray(arr))
+                    for k in range(1, arr.shape[0] + 1):
+                        if names is not None:
+                            ds.set_band_description(k, names[k - 1])
+                        if units is not None:
+                            ds.set_band_unit(k, units)
+                if cog:
+                    cog_options = {"bigtiff": "IF_SAFER", "compress": codec, "resampling": "AVERAGE"}
+                    if codec in _COMPRESSIONS[:3]:
+                        floating_point = floating and _FLOAT_PREDICTOR == 3
+                        cog_options["predictor"] = "FLOATING_POINT" if floating_point else "STANDARD"
+                    with rasterio.open(first) as src:
+                        copy_raster(src, tmp, driver="COG", **cog_options)
                 _check_complete(tmp, arr.shape)
         except RasterioError as exc:  # GDAL's I/O errors (full disk, quota)
             raise OSError(str(exc)) from None
+        finally:
+            if first != tmp:
+                with contextlib.suppress(OSError):
+                    os.unlink(first)
         out.commit()
 
 
@@ -335,23 +449,63 @@ def _check_complete(path, shape) -> None:
         raise OSError("the file was cut short (the disk is full or a file size limit was reached)")
 
 
-def write_geotiff(path, data, *, transform, crs, overwrite: bool = False) -> None:
+def write_geotiff(path, data, *, transform, crs, nodata=None, band_names=None, units=None, cog: bool = False,
+                  compress="deflate", overwrite: bool = False) -> None:
     """Write any (rows, cols[, bands]) array as a GeoTIFF with the given transform.
 
-    Float32/float64 and unsigned integer arrays keep their type; other types
-    are stored as float64. Written through a temporary file in the same
-    folder; an existing `path` is an error unless `overwrite`.
+    Parameters
+    ----------
+    path : str or Path
+    data : (rows, cols) or (rows, cols, bands) array_like
+        Float32/float64, uint8/16/32 and int16/32 arrays keep their type;
+        other types are stored as float64.
+    transform : affine.Affine or 6 numbers
+        GDAL geotransform (corner convention): raster ``(col, row)`` -> world.
+    crs : str, rasterio CRS or None
+    nodata : int, float or NaN, optional
+        The GDAL nodata value of every band. It must be exactly representable
+        in the stored data type; NaN only for float data.
+    band_names : sequence of str, optional
+        One name per band, written as the band descriptions.
+    units : str, optional
+        The unit of every band (such as ``"DN"``, ``"reflectance"`` or
+        ``"W m-2 sr-1 um-1"``).
+    cog : bool, default False
+        Write a Cloud Optimized GeoTIFF (GDAL's COG driver: 512 x 512 tiles,
+        internal overviews made by averaging down to one tile, the IFDs and
+        tile index ahead of the image data). Otherwise a plain GeoTIFF, tiled
+        256 x 256 when both sides are at least 256 pixels, else in strips.
+    compress : {"deflate", "lzw", "zstd", "lzma", "packbits", "none"}, default "deflate"
+        Lossless compression (None is "none"). Deflate, LZW and Zstandard
+        use horizontal differencing (TIFF predictor 2) on every data type,
+        exact on the bits of float samples too. GDAL reads all of them;
+        tifffile (which `pushbroom.io` reads TIFFs with) decodes deflate,
+        packbits and none, with predictor 2, without imagecodecs.
+    overwrite : bool, default False
+        Replace an existing file.
 
     Raises
     ------
     ValueError
-        If rasterio is missing, `data` is not 2-D or 3-D, or `path` exists
-        and `overwrite` is False.
+        If rasterio is missing, `data` is not 2-D or 3-D, `path` exists and
+        `overwrite` is False, `transform` is not an affine transform,
+        `nodata` cannot be stored in the data type, `band_names` is not one
+        str per band, `units` is not a str, or `compress` is not one of the
+        above. Checked before anything is written.
+    OSError
+        If the file cannot be written completely (nothing is left then).
+
+    Notes
+    -----
+    Written through a temporary file in the same folder and renamed into
+    place when complete; the last row is read back first.
     """
-    _write(path, data, transform, crs, overwrite=overwrite)
+    _write(path, data, transform, crs, overwrite=overwrite, nodata=nodata, band_names=band_names, units=units,
+           cog=cog, compress=compress)
 
 
-def write_charge_geotiff(path, result, *, input_transform, crs, overwrite: bool = False) -> None:
+def write_charge_geotiff(path, result, *, input_transform, crs, nodata=None, band_names=None, units=None,
+                         cog: bool = False, compress="deflate", overwrite: bool = False) -> None:
     """Write the charge image as a GeoTIFF whose transform puts each sample at r_mn.
 
     Parameters
@@ -363,14 +517,20 @@ def write_charge_geotiff(path, result, *, input_transform, crs, overwrite: bool 
         The input GeoTIFF's transform.
     crs : str, rasterio CRS or None
         The input's CRS.
+    nodata, band_names, units, cog, compress
+        As in `write_geotiff`.
     overwrite : bool, default False
         Replace an existing file (written through a temporary file either way).
 
     Raises
     ------
     ValueError
-        If rasterio is missing, the file exists and `overwrite` is False, or
-        the result's arrays have the wrong shapes.
+        If rasterio is missing, the file exists and `overwrite` is False,
+        the result's arrays have the wrong shapes, or `nodata`,
+        `band_names`, `units` or `compress` is invalid (as in
+        `write_geotiff`).
+    OSError
+        If the file cannot be written completely.
 
     Notes
     -----
@@ -379,10 +539,12 @@ def write_charge_geotiff(path, result, *, input_transform, crs, overwrite: bool 
     of ``r_mn``. Exact when the lattice positions are exact (they are: eq. (1)).
     """
     g = charge_transform(result.positions, input_transform=input_transform, pixel_size=result.pixel_size)
-    _write(path, np.asarray(result.charge), g, crs, overwrite=overwrite)
+    _write(path, np.asarray(result.charge), g, crs, overwrite=overwrite, nodata=nodata, band_names=band_names,
+           units=units, cog=cog, compress=compress)
 
 
-def write_restored_geotiff(path, restored, *, input_transform, crs, overwrite: bool = False) -> None:
+def write_restored_geotiff(path, restored, *, input_transform, crs, nodata=None, band_names=None, units=None,
+                           cog: bool = False, compress="deflate", overwrite: bool = False) -> None:
     """Write an image on the input grid (the restored image) with the input's georeferencing.
 
     Parameters
@@ -392,15 +554,20 @@ def write_restored_geotiff(path, restored, *, input_transform, crs, overwrite: b
         The image, or a result whose ``restored`` is written.
     input_transform, crs, overwrite
         As in `write_charge_geotiff`.
+    nodata, band_names, units, cog, compress
+        As in `write_geotiff`.
 
     Raises
     ------
     ValueError
         As in `write_charge_geotiff`; if there is no image (a result
         simulated with ``restored=False``, or None).
+    OSError
+        If the file cannot be written completely.
     """
     data = getattr(restored, "restored", restored)
     if data is None:
         raise ValueError("restored is None: the result has no restored image (simulated with restored=False); "
                          "simulate with restored=True to write it")
-    _write(path, np.asarray(data), input_transform, crs, overwrite=overwrite)
+    _write(path, np.asarray(data), input_transform, crs, overwrite=overwrite, nodata=nodata, band_names=band_names,
+           units=units, cog=cog, compress=compress)
