@@ -149,6 +149,40 @@ class _RasterWindowReader:
         return data[(slice(None), slice(None)) + tuple(key[2:])]
 
 
+class _NpyReader:
+    """Array-like view of an ``.npy`` file that maps it on demand (picklable).
+
+    Holds only the file's absolute path and its header (dtype, shape, Fortran
+    order, offset of the data), so pickling it (into a dask graph sent to a
+    cluster) costs a few hundred bytes whatever the array's size. Each slice
+    maps the file read-only, copies the slice into a plain ndarray and drops
+    the map: worker processes read their chunks from the file themselves.
+    """
+
+    def __init__(self, path):
+        self.path = os.path.abspath(path)
+        mm = np.load(self.path, mmap_mode="r")  # parses and checks the header (every NPY version)
+        self.dtype = mm.dtype
+        self.shape = tuple(int(n) for n in mm.shape)
+        self.fortran_order = bool(mm.flags.f_contiguous and not mm.flags.c_contiguous)
+        self.offset = int(mm.offset)
+        del mm
+        self.ndim = len(self.shape)
+
+    def __getitem__(self, key):
+        # the slice's shape without touching the file (dask asks for empty
+        # slices for metadata; an empty array has nothing to map)
+        view = np.broadcast_to(np.empty((), self.dtype), self.shape)[key]
+        if view.size == 0:
+            return np.empty(view.shape, self.dtype)
+        mm = np.memmap(self.path, dtype=self.dtype, mode="r", offset=self.offset, shape=self.shape,
+                       order="F" if self.fortran_order else "C")
+        try:
+            return np.array(mm[key])
+        finally:
+            del mm
+
+
 def _is_zarr(path: Path) -> bool:
     return path.suffix.lower() == ".zarr" or (path.is_dir() and any(
         (path / name).exists() for name in ("zarr.json", ".zarray", ".zgroup")))
@@ -221,10 +255,18 @@ def open_chunked(source, *, chunks=None):
             arr = da.from_array(reader, chunks=default, asarray=True, fancy=False,
                                 name=f"raster-{path.name}-{tokenize(token)}")
         elif suffix == ".npy":
+            from dask.base import tokenize
+
             from .io import _npy_header
 
             _npy_header(path, memory=False)  # the declared shape against the file's size
-            arr = da.from_array(np.load(path, mmap_mode="r"), chunks="auto")
+            # the graph holds the reader (path and header), not the data:
+            # each task maps the file where it runs
+            reader = _NpyReader(path)
+            st = path.stat()
+            token = f"{path.resolve()}-{st.st_size}-{st.st_mtime_ns}"
+            arr = da.from_array(reader, chunks="auto", asarray=True, fancy=False,
+                                name=f"npy-{path.name}-{tokenize(token)}")
         else:
             raise ValueError(
                 f"source {str(path)!r}: unknown kind (expected a zarr store, a .tif/.tiff or a .npy file)")
