@@ -36,6 +36,9 @@ SENSOR_FIELDS = (
     "array_angle",
 )
 
+#: The fields of a sensor file that name its length unit (`pushbroom.units`).
+_UNIT_FIELDS = ("length_unit", "ground_sample_distance")
+
 
 @dataclass(frozen=True)
 class Sensor:
@@ -77,6 +80,16 @@ class Sensor:
         real focal plane).  ``((0, 0), (0.5, 0.5))`` is SPOT 5's quincunx
         (docs/sensors.md).  Offsets must differ modulo the lattice (two arrays
         at a whole number of pitches and lines apart sample the same points).
+    length_unit : str or LengthUnit, optional
+        The unit of every length (`pushbroom.units`): ``"px"`` (input
+        pixels), a ground unit (``"m"``, ``"km"``, ``"ft"``) or a focal-plane
+        unit (``"um"``, ``"mm"``) with `ground_sample_distance`. With a unit,
+        a georeferenced scene gives the input pixel size itself
+        (`pushbroom.units.input_pixel_size`). Default None: lengths are in
+        the unit of the ``pixel_size`` a run is given.
+    ground_sample_distance : float, optional
+        Metres on the ground that one pitch covers at nadir; makes
+        `length_unit` a focal-plane unit.
 
     Notes
     -----
@@ -117,8 +130,23 @@ class Sensor:
     array_angle: float = 0.0
     factors: tuple = field(default=(), compare=True)
     arrays: tuple = ((0.0, 0.0),)
+    length_unit: Any = None
+    ground_sample_distance: float | None = None
 
     def __post_init__(self) -> None:
+        if self.length_unit is not None or self.ground_sample_distance is not None:
+            from .units import length_unit
+
+            if self.length_unit is None:
+                raise ValueError("ground_sample_distance needs a length_unit (the focal-plane unit, e.g. 'um')")
+            gsd = self.ground_sample_distance
+            if hasattr(self.length_unit, "plane"):   # a LengthUnit already: its own GSD unless one is given
+                gsd = self.length_unit.ground_sample_distance if gsd is None else gsd
+                unit = length_unit(self.length_unit.symbol, ground_sample_distance=gsd)
+            else:
+                unit = length_unit(self.length_unit, ground_sample_distance=gsd)
+            object.__setattr__(self, "length_unit", unit)
+            object.__setattr__(self, "ground_sample_distance", unit.ground_sample_distance)
         for name in SENSOR_FIELDS[:6]:
             object.__setattr__(self, name, positive(name, getattr(self, name)))
         for name in SENSOR_FIELDS[6:]:
@@ -277,7 +305,8 @@ class Sensor:
         -------
         Sensor
             Times are kept; the speed scales with the lengths, so every MTF
-            is the same at frequencies divided by `factor`.
+            is the same at frequencies divided by `factor`. The copy has no
+            `length_unit` (the new unit is the caller's).
 
         Raises
         ------
@@ -291,6 +320,7 @@ class Sensor:
         """
         k = positive("factor", factor)
         return self.replace(
+            length_unit=None, ground_sample_distance=None,   # the new unit is the caller's
             pitch=self.pitch * k,
             aperture_length=self.aperture_length * k,
             aperture_width=self.aperture_width * k,
@@ -420,7 +450,13 @@ class Sensor:
 
     # ------------------------------------------------------------------ files
     def to_dict(self) -> dict[str, float]:
-        """The numeric fields as a plain dict (what a sensor file holds)."""
+        """The fields as a plain dict (what a sensor file holds)."""
+        d = self._fields_dict()
+        if self.length_unit is not None:
+            d.update(self.length_unit.to_dict())
+        return d
+
+    def _fields_dict(self) -> dict:
         if len(self.arrays) > 1:
             d = {name: getattr(self, name) for name in SENSOR_FIELDS}
             d["arrays"] = [list(a) for a in self.arrays]
@@ -451,7 +487,7 @@ class Sensor:
                 )
             data = data["sensor"]
         ignored = {"name", "description", "notes", "sources", "source", "units", "assumptions"}
-        unknown = sorted(set(data) - set(SENSOR_FIELDS) - ignored - {"factors", "arrays"})
+        unknown = sorted(set(data) - set(SENSOR_FIELDS) - ignored - set(_UNIT_FIELDS) - {"factors", "arrays"})
         if unknown:
             raise ValueError(
                 f"{source}: unknown sensor field(s) {', '.join(unknown)}; "
@@ -463,6 +499,7 @@ class Sensor:
         kwargs = {n: data[n] for n in SENSOR_FIELDS if n in data}
         if "arrays" in data:
             kwargs["arrays"] = data["arrays"]
+        kwargs.update({n: data[n] for n in _UNIT_FIELDS if n in data})
         if "factors" in data:
             from .chain import factors_from_list  # image-chain extension, optional
 
@@ -479,6 +516,8 @@ class Sensor:
         lines = ["[sensor]"]
         for name in SENSOR_FIELDS:
             lines.append(f"{name} = {getattr(self, name)!r}")
+        if self.length_unit is not None:
+            lines += [f"{k} = {_toml_value(v)}" for k, v in self.length_unit.to_dict().items()]
         if len(self.arrays) > 1:
             lines.append("arrays = [" + ", ".join(f"[{s!r}, {t!r}]" for s, t in self.arrays) + "]")
         for f in self.factors:
