@@ -121,19 +121,35 @@ def apply_radiometry(charge, radiometry, *, sensor, args):
     from pushbroom.radiometry import apply
 
     q = np.asarray(charge, dtype=float)
+    nodata = np.isnan(q)   # samples a nodata pixel reaches: no signal, and the DN marks them (`NODATA_DN`)
+    q = np.where(nodata, 0.0, q) if nodata.any() else q
     # band-limited imaging of a sharp input can ring slightly below zero; a
     # radiance cannot be negative, so those samples collect no charge
-    negative = float(np.mean(q < 0))
+    negative = float(np.mean(q[~nodata] < 0)) if (~nodata).any() else 0.0
     q = np.maximum(q, 0.0)
     try:
         res = apply(q, radiometry, tdi_stages=tdi_stages(sensor),
                     integration_time=integration_seconds(args), seed=seed_from_args(args))
     except ValueError as exc:
         raise UserError(" ".join(str(exc).split())) from None
+    if nodata.any():
+        res.dn[nodata] = nodata_dn(res.dn.dtype)
     for text in radiometry_warnings(q, res, radiometry, stages=tdi_stages(sensor),
                                     seconds=integration_seconds(args)):
         print(f"pushbroom simulate: warning: {text}", file=sys.stderr)
     return res, negative
+
+
+def _dn_range(dn) -> list:
+    """[min, max] of the DN of samples with data (the nodata code left out)."""
+    valid = dn[dn != nodata_dn(dn.dtype)]
+    return [int(valid.min()), int(valid.max())] if valid.size else [None, None]
+
+
+def nodata_dn(dtype) -> int:
+    """The DN that marks a nodata sample: the top code of the stored type, above any ADC's range in it
+    (12- or 14-bit codes in uint16, 16 bits and more in uint32: an ADC of exactly 16 or 32 bits shares it)."""
+    return int(np.iinfo(dtype).max)
 
 
 #: Saturated samples above this fraction are reported.
@@ -187,7 +203,7 @@ def radiometry_metadata(radiometry, result, *, sensor, args, negative_fraction: 
         "tdi_stages": tdi_stages(sensor),
         "integration_seconds": integration_seconds(args),
         "seed": seed_from_args(args),
-        "dn_range": [int(result.dn.min()), int(result.dn.max())],
+        "dn_range": _dn_range(result.dn),
         "saturated_fraction": float(np.mean(result.saturated)),
         "electrons": "shot (Poisson) and dark noise, full well, read noise, PRNU/DSNU per detector, ADC",
     }

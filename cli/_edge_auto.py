@@ -172,7 +172,7 @@ def _save_figure(fig, path: Path) -> None:
         plt.close(fig)
 
 
-def run_auto(args, data, positions, pixel_size, window, *, paths) -> int:
+def run_auto(args, data, positions, pixel_size, window, *, paths, mask=None) -> int:
     """Find, measure and report every edge; `paths` holds the checked outputs."""
     from pushbroom import edge
 
@@ -182,7 +182,7 @@ def run_auto(args, data, positions, pixel_size, window, *, paths) -> int:
 
         sensor = load_sensor(args.sensor)
     guard = getattr(args, "guard", True)
-    survey = edge.measure_edges(data, positions=positions, pixel_size=pixel_size, window=window)
+    survey = edge.measure_edges(data, positions=positions, pixel_size=pixel_size, window=window, mask=mask)
     unit = "px" if positions is None and pixel_size == 1.0 else "length unit"
     unit = getattr(args, "unit_name", None) or unit
     obj = survey_json(survey, unit, sensor=sensor, guard=guard)

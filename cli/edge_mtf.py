@@ -67,77 +67,49 @@ def _roi(text: str | None):
     return tuple(vals)
 
 
-def _read(path: str, *, linear: bool, band: str | None) -> np.ndarray:
-    from pushbroom.io import read_image
+def _read(path: str, *, linear: bool, band: str | None):
+    """The scene of IMAGE (`pushbroom.scene.open_scene`), one band of it; its nodata mask stays with it."""
+    from pushbroom.scene import open_scene
 
-    data = np.asarray(read_image(path, linear=linear).data)
+    try:
+        scene = open_scene(path, linear=linear, lazy=False)
+    except ValueError as exc:
+        raise UserError(" ".join(str(exc).split())) from None
+    data = np.asarray(scene.data)
     if data.ndim == 3:
         if band is None:
-            if data.shape[2] == 1:
-                return data[..., 0]
-            raise UserError(f"{path!r} has {data.shape[2]} bands; choose one with --band K")
+            raise UserError(f"{path!r} has {data.shape[2]} bands ({', '.join(scene.band_names)}); "
+                            "choose one with --band K")
         try:
             k = int(band)
         except ValueError:
             raise UserError(f"--band must be an integer, got {band!r}") from None
         if not 0 <= k < data.shape[2]:
             raise UserError(f"--band must be in 0..{data.shape[2] - 1}, got {band!r}")
-        return data[..., k]
-    if band is not None and band not in ("0",):
+        scene = open_scene(scene, bands=[k])
+    elif band is not None and band not in ("0",):
         raise UserError(f"--band {band} given but {path!r} has one band")
-    return data
+    return scene
 
 
-#: TIFF tags that georeference an image: ModelPixelScale, ModelTiepoint,
-#: ModelTransformation, GeoKeyDirectory.
-_GEOTIFF_TAGS = (33550, 33922, 34264, 34735)
+def _ground_units(scene, shape, p: float):
+    """(pixel_size, positions, unit name) of a georeferenced scene from its transform, else (p, None, None).
 
-
-def _may_be_georeferenced(path: str) -> bool:
-    """False when `path` is surely not georeferenced: not a TIFF, or a TIFF without GeoTIFF tags
-    and without a sidecar (world file, .aux.xml) that GDAL would read."""
-    pp = Path(path)
-    if pp.suffix.lower() not in (".tif", ".tiff"):
-        return False
-    sidecars = [pp.with_suffix(s) for s in (".tfw", ".tifw", ".tiffw", ".wld")] + [Path(str(pp) + ".aux.xml")]
-    if any(s.exists() for s in sidecars):
-        return True
-    try:
-        import tifffile
-
-        with tifffile.TiffFile(pp) as tf:
-            tags = tf.pages[0].tags
-            return any(code in tags for code in _GEOTIFF_TAGS)
-    except Exception:  # unreadable here: let the GeoTIFF reader decide
-        return True
-
-
-def _ground_units(path: str, shape, p: float):
-    """(pixel_size, positions, unit name) of a GeoTIFF from its geotransform, else (p, None, None).
-
-    Square pixels with perpendicular axes give the pixel size (the image's
-    own frame, cycles per CRS unit); any other affine geotransform gives the
-    world position of every pixel centre, ``A (col + 1/2, row + 1/2)``.
+    Square pixels along the axes give the pixel size (the image's own frame,
+    cycles per CRS unit); a rotated transform gives the world position of
+    every pixel centre, ``A (col + 1/2, row + 1/2)``.
     """
-    if not _may_be_georeferenced(path):  # no rasterio (~0.1 s to import) for a plain image
+    t = scene.transform
+    if t is None or tuple(t) == (1.0, 0.0, 0.0, 0.0, 1.0, 0.0):
         return p, None, None
-    from pushbroom import geo
-
-    if not geo.is_geotiff(path):
-        return p, None, None
-    g = geo.read_geotiff(path)
-    t = g.transform
-    wkt = (g.crs or "").lower()
-    unit = "m" if "metre" in wkt else "CRS unit"
-    if t.is_identity:
-        return p, None, None
-    try:
-        return float(g.pixel_size), None, unit
-    except ValueError:
-        rows, cols = shape
-        cc, rr = np.meshgrid(np.arange(cols) + 0.5, np.arange(rows) + 0.5)
-        pos = np.stack([t.a * cc + t.b * rr + t.c, t.d * cc + t.e * rr + t.f], axis=-1)
-        return 1.0, pos, unit
+    unit = {"m": "m", None: "CRS unit"}.get(scene.pixel_unit, scene.pixel_unit)
+    a, b, c, d, e, f = t
+    if b == 0 and d == 0:
+        return float(scene.pixel_size), None, unit
+    rows, cols = shape
+    cc, rr = np.meshgrid(np.arange(cols) + 0.5, np.arange(rows) + 0.5)
+    pos = np.stack([a * cc + b * rr + c, d * cc + e * rr + f], axis=-1)
+    return 1.0, pos, unit
 
 
 def _check_out(path: str | None, suffixes, what: str, overwrite: bool) -> Path | None:
@@ -217,6 +189,12 @@ def length_unit(args, *, positions, pixel_size: float, ground: str | None = None
 
 def run(args: argparse.Namespace) -> int:
     from pushbroom import edge
+    from pushbroom.scene import check_input_path
+
+    try:   # before anything opens it: a FIFO's open would block
+        check_input_path(args.image)
+    except ValueError as exc:
+        raise UserError(" ".join(str(exc).split())) from None
 
     p = 1.0 if args.pixel_size is None else option_number("pixel-size", args.pixel_size, kind="positive")
     window = None if args.window is None else option_number("window", args.window, kind="positive")
@@ -241,11 +219,12 @@ def run(args: argparse.Namespace) -> int:
         for name in ("curves", "direction_plot", "report", "sensor"):
             if getattr(args, name) is not None:
                 raise UserError(f"--{name.replace('_', '-')} needs --auto")
-    data = _read(args.image, linear=args.linear, band=args.band)
+    scene = _read(args.image, linear=args.linear, band=args.band)
+    data, mask = np.asarray(scene.data), scene.mask
     positions = None
     args.unit_name = None
     if args.positions is None and args.pixel_size is None:
-        p, positions, args.unit_name = _ground_units(args.image, data.shape, p)
+        p, positions, args.unit_name = _ground_units(scene, data.shape, p)
     if args.positions is not None:
         from pushbroom.io import _npy_header  # the declared shape against the file and the memory
 
@@ -258,7 +237,9 @@ def run(args: argparse.Namespace) -> int:
     if auto_paths is not None:
         from ._edge_auto import run_auto
 
-        return run_auto(args, data, positions, p, window, paths=auto_paths)
+        return run_auto(args, data, positions, p, window, paths=auto_paths, mask=mask)
+    if mask is not None:   # nodata is NaN, which the ROI may not hold (edge.measure says so)
+        data = np.where(mask, np.nan, data.astype(float))
     try:
         m = edge.measure(data, positions=positions, pixel_size=p, roi=roi, window=window)
     except ValueError as exc:  # name the option the library's parameter comes from

@@ -184,10 +184,13 @@ def _quicklook(image) -> np.ndarray:
     img = np.asarray(image, float)
     if img.ndim == 3:
         img = img[..., :3] if img.shape[2] >= 3 else img[..., 0]
-    lo, hi = np.percentile(img, [1, 99])
+    nodata = np.isnan(img)   # nodata pixels: black, outside the stretch
+    if nodata.all():
+        return np.zeros(img.shape)
+    lo, hi = np.percentile(img[~nodata], [1, 99])
     if not hi > lo:
-        return np.full(img.shape, 0.5)
-    return np.clip((img - lo) / (hi - lo), 0.0, 1.0)
+        return np.where(nodata, 0.0, 0.5)
+    return np.where(nodata, 0.0, np.clip((img - lo) / (hi - lo), 0.0, 1.0))
 
 
 def _mtf_table(product, sensor) -> dict:
@@ -322,7 +325,9 @@ def _write_geotiff(path: Path, product, sim) -> None:
     # product pixel (c, r) has its centre at (x0 + c X, y0 + r X); input pixel (col, row)
     # has its centre at (col p, row p) and its corner-convention coordinates at +1/2
     t = t_in @ Affine.translation(x0 / p + 0.5 - 0.5 * X / p, y0 / p + 0.5 - 0.5 * X / p) @ Affine.scale(X / p)
-    geo.write_geotiff(path, product.image.astype(np.float32), transform=t, crs=g.get("crs"))
+    nodata = float("nan") if getattr(product, "mask", None) is not None else None
+    geo.write_geotiff(path, product.image.astype(np.float32), transform=t, crs=g.get("crs"), nodata=nodata,
+                      units=sim["meta"].get("value_units"))
 
 
 def _command(args) -> str:

@@ -48,8 +48,10 @@ from ._explain import block_note
 
 #: Output formats of the images, with the extension each writes.
 FORMATS = {"exr": ".exr", "tiff": ".tif", "png16": ".png", "npy": ".npy"}
-#: GeoTIFF output (optional extra 'geo'), written by pushbroom.geo; extension ".tif"
+#: GeoTIFF outputs (optional extra 'geo'), written by pushbroom.geo; extension ".tif": a tiled GeoTIFF, or a
+#: Cloud Optimized GeoTIFF
 GEOTIFF = "geotiff"
+GEOTIFFS = (GEOTIFF, "cog")
 BOUNDARIES = ("reflect", "periodic")
 #: Every name this command may write into OUTDIR (any format).
 IMAGE_STEMS = ("charge", "restored", "charge_dn")
@@ -73,13 +75,16 @@ def register(sub) -> None:
         "restored.<ext> (not with --charge-only), positions.npy and metadata.json into OUTDIR. "
         "8-bit PNG/JPEG/TIFF input is taken as sRGB and linearised; 16-bit and float input as linear.",
     )
-    p.add_argument("input", metavar="INPUT", help="image: .png .jpg .tif .exr .npy")
+    p.add_argument("input", metavar="INPUT",
+                   help="image or raster: .png .jpg .tif (GeoTIFF, COG) .jp2 and other GDAL rasters, .exr, .npy, "
+                   "a zarr store")
     p.add_argument("-o", "--output", dest="outdir", metavar="OUTDIR", required=True, help="output folder")
     add_sensor_arguments(p)
     p.add_argument(
         "--pixel-size", dest="pixel_size", metavar="X", default=None,
-        help="input pixel size in the sensor's length unit (default 1: sensor lengths in input pixels; "
-        "with --preset, the preset's default_pixel_size, see 'pushbroom presets')",
+        help="input pixel size in the sensor's length unit (default: from a georeferenced INPUT's pixel size "
+        "converted to the sensor's unit; for a plain picture 1, or the preset's default_pixel_size; a value "
+        "that disagrees with the file is used, with a warning)",
     )
     p.add_argument("--no-guard", action="store_true", help="no guard filter: a real, aliasing sensor")
     p.add_argument(
@@ -95,10 +100,18 @@ def register(sub) -> None:
     p.add_argument("--boundary", default="reflect", metavar="MODE", help="reflect (default) or periodic")
     p.add_argument(
         "--format", default=None, metavar="FMT",
-        help="image format: exr (default), tiff, png16, npy, geotiff (default for a GeoTIFF INPUT: the charge "
-        "image's transform puts each sample at its ground position; needs the 'geo' extra)",
+        help="image format: exr (default), tiff, png16, npy, geotiff (default for a georeferenced INPUT: the "
+        "charge image's transform puts each sample at its ground position; needs the 'geo' extra), cog "
+        "(a Cloud Optimized GeoTIFF)",
     )
-    p.add_argument("--linear", action="store_true", help="INPUT holds linear values already: no sRGB decoding")
+    p.add_argument("--linear", action="store_true",
+                   help="a photograph INPUT holds linear values already: no sRGB decoding (rasters are always linear)")
+    p.add_argument("--reproject", metavar="CRS",
+                   help="warp a georeferenced INPUT to this projected CRS first (e.g. EPSG:32633; GDAL's warper, "
+                   "cubic, square pixels): for a scene in a geographic CRS (degrees). Resamples the scene")
+    p.add_argument("--bands", metavar="B[,B...]",
+                   help="bands of a multi-band INPUT to image, by name (a raster's band descriptions) or 0-based "
+                   "index, in this order (default: every band but alpha)")
     p.add_argument("--overwrite", action="store_true", help="replace outputs already in OUTDIR")
     p.add_argument("--detectors", metavar="N", help="photosites per line (default: the largest block in the frame)")
     p.add_argument("--lines", metavar="N", help="number of lines (default: the largest block in the frame)")
@@ -202,7 +215,7 @@ def _command(args: argparse.Namespace) -> str:
     for flag in ("no_guard", "charge_only", "linear", "overwrite", "quiet"):
         if getattr(args, flag):
             cmd.append("--" + flag.replace("_", "-"))
-    for opt in ("detectors", "lines", "origin", "line_offsets", "line_smear"):
+    for opt in ("detectors", "lines", "origin", "line_offsets", "line_smear", "reproject", "bands"):
         if getattr(args, opt, None) is not None:
             cmd += ["--" + opt.replace("_", "-"), str(getattr(args, opt))]
     if getattr(args, "guard_cell", "parallelogram") != "parallelogram":
@@ -211,10 +224,15 @@ def _command(args: argparse.Namespace) -> str:
 
 
 def _simulate(image, sensor, **options):
-    """The library call (a seam the tests can replace)."""
-    from pushbroom import simulate
+    """The library call (a seam the tests can replace); its pixel-size warning was printed already."""
+    import warnings
 
-    return simulate(image, sensor, **options)
+    from pushbroom import simulate
+    from pushbroom.units import PixelSizeWarning
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", PixelSizeWarning)
+        return simulate(image, sensor, **options)
 
 
 def _refuse_flattened_geotiff(path, *, chunked: bool) -> None:
@@ -244,7 +262,7 @@ def require_extra(extra: str, feature: str) -> None:
 
 def _check_float32_range(data: np.ndarray, fmt: str, path: Path) -> None:
     """EXR and TIFF store float32: an input beyond its range would come out as inf."""
-    if fmt not in ("exr", "tiff", GEOTIFF) or data.dtype.itemsize <= 4:
+    if fmt not in ("exr", "tiff", *GEOTIFFS) or data.dtype.itemsize <= 4:
         return
     top = float(np.finfo(np.float32).max)
     amax = float(np.max(np.abs(data)))
@@ -279,29 +297,69 @@ class _Progress:
         self.bar.close()
 
 
-def run(args: argparse.Namespace) -> int:
-    from pushbroom.io import read_image, write_image
+def _is_georeferenced(path) -> bool:
+    """Whether INPUT is a raster with georeferencing (header only; False without the 'geo' extra)."""
+    from pushbroom.scene import GDAL_SUFFIXES, is_georeferenced_raster
 
+    return Path(path).suffix.lower() in GDAL_SUFFIXES and is_georeferenced_raster(path)
+
+
+def _bands(args):
+    """The bands --bands selects (names or 0-based indices), or None."""
+    text = getattr(args, "bands", None)
+    if text is None:
+        return None
+    parts = [t.strip() for t in str(text).split(",")]
+    if not all(parts):
+        raise UserError(f"--bands must be band names or 0-based indices separated by commas, got {text!r}")
+    return [int(t) if t.lstrip("-").isdigit() else t for t in parts]
+
+
+def _pixel_size(args, sensor, scene):
+    """The input pixel size in the sensor's unit (`pushbroom.units.input_pixel_size`), a warning on stderr
+    when --pixel-size disagrees with the file."""
+    from pushbroom.units import input_pixel_size
+
+    given = None if args.pixel_size is None else option_number("pixel-size", args.pixel_size, kind="positive")
+    suggested = preset_pixel_size(args)
+    try:
+        sized = input_pixel_size(sensor, scene, pixel_size=given, default=1.0 if suggested is None else suggested)
+    except ValueError as exc:
+        raise UserError(f"INPUT {str(args.input)!r}: {_one_line(exc).replace('pixel_size / --pixel-size', '--pixel-size')}") \
+            from None
+    if sized.warning is not None:
+        print(f"pushbroom simulate: warning: --{sized.warning.replace('pixel_size', 'pixel-size', 1)}", file=sys.stderr)
+    args.pixel_size = repr(sized.value)
+    return sized
+
+
+def run(args: argparse.Namespace) -> int:
+    from pushbroom.io import write_image
+    from pushbroom.scene import open_scene
+
+    from pushbroom.scene import check_input_path
+
+    try:   # before anything opens it: a FIFO's open would block
+        check_input_path(args.input)
+    except ValueError as exc:
+        raise UserError(f"INPUT: {_one_line(exc)}") from None
     chunked = args.chunks is not None or args.scheduler is not None
     if args.format is None or chunked:  # a GeoTIFF in, GeoTIFFs out (or its georeference in the store)
-        from pushbroom.geo import is_geotiff
-
         _refuse_flattened_geotiff(args.input, chunked=chunked)
         if args.format is None:
-            args.format = "geotiff" if is_geotiff(args.input) else "exr"
+            args.format = "geotiff" if _is_georeferenced(args.input) else "exr"
     fmt = str(args.format).lower()
-    if fmt not in FORMATS and fmt != GEOTIFF:
-        raise UserError(f"--format must be one of {', '.join(FORMATS)}, {GEOTIFF}, got {args.format!r}")
+    if fmt not in FORMATS and fmt not in GEOTIFFS:
+        raise UserError(f"--format must be one of {', '.join(FORMATS)}, {', '.join(GEOTIFFS)}, got {args.format!r}")
     if chunked:
         require_extra("dask", "--chunks / --scheduler (out-of-core simulation)")
-    elif fmt == GEOTIFF:
-        require_extra("geo", "--format geotiff")
+    elif fmt in GEOTIFFS:
+        require_extra("geo", f"--format {fmt}")
     if args.boundary not in BOUNDARIES:
         raise UserError(f"--boundary must be reflect or periodic, got {args.boundary!r}")
-    if args.pixel_size is None:  # a preset is in physical units: take its suggested input pixel
-        suggested = preset_pixel_size(args)
-        args.pixel_size = "1" if suggested is None else repr(suggested)
-    pixel_size = option_number("pixel-size", args.pixel_size, kind="positive")
+    if args.pixel_size is not None:
+        option_number("pixel-size", args.pixel_size, kind="positive")
+    bands = _bands(args)
     detectors = option_int("detectors", args.detectors)
     lines = option_int("lines", args.lines)
     origin = _origin(args.origin)
@@ -323,17 +381,20 @@ def run(args: argparse.Namespace) -> int:
              for name in ("line_offsets", "line_smear")}
     moved = {k: v for k, v in moved.items() if v is not None}
     arrays = len(sensor.arrays)
-    if arrays > 1 and (fmt == GEOTIFF or radiometry is not None):
-        what = "--format geotiff" if fmt == GEOTIFF else "radiometry and noise options"
+    if arrays > 1 and (fmt in GEOTIFFS or radiometry is not None):
+        what = f"--format {fmt}" if fmt in GEOTIFFS else "radiometry and noise options"
         raise UserError(f"a sensor of {arrays} arrays is written as charge.npy (arrays, lines, detectors); "
                         f"{what} need a single array: use --format exr, tiff, png16 or npy without them")
     if moved and chunked:
         raise UserError("--line-offsets and --line-smear are simulated in memory only: drop --chunks")
+    if getattr(args, "reproject", None) is not None and chunked:
+        raise UserError("--reproject reads the scene in memory: drop --chunks, or reproject the file first "
+                        "(gdalwarp -t_srs CRS -r cubic IN OUT)")
     if arrays > 1:   # the charge of several arrays is one .npy
         planned = ["charge.npy" if n == f"charge{FORMATS.get(fmt, '.tif')}" else n for n in planned]
     if chunked:
-        return _run_chunked(args, sensor, pixel_size=pixel_size, detectors=detectors, lines=lines,
-                            origin=origin, radiometry=radiometry)
+        return _run_chunked(args, sensor, detectors=detectors, lines=lines, origin=origin, radiometry=radiometry,
+                            bands=bands)
 
     progress = _Progress(args.quiet)
     # checked again and the temporary folder made now, before the work; staging.file(name) is where
@@ -342,22 +403,21 @@ def run(args: argparse.Namespace) -> int:
     try:
         progress.stage("read")
         try:
-            image = read_image(input_path, linear=args.linear)
+            scene = open_scene(input_path, bands=bands, linear=args.linear, lazy=False,
+                               reproject=getattr(args, "reproject", None))
         except ValueError as exc:
             raise UserError(f"INPUT: {_one_line(exc)}") from None
-        data, channels, dropped = image.data, list(image.channels), []
-        if image.alpha is not None:  # coverage, not radiance: not imaged
-            keep = [k for k in range(data.shape[2]) if k != image.alpha]
-            dropped = [channels[image.alpha]]
-            channels = [channels[k] for k in keep]
-            data = data[..., keep[0]] if len(keep) == 1 else np.ascontiguousarray(data[..., keep])
-        bad = int(np.count_nonzero(~np.isfinite(data)))
-        if bad:
-            raise UserError(f"INPUT {str(input_path)!r} has {bad} NaN/Inf pixel values; the scene must be finite")
-        _check_float32_range(data, fmt, input_path)
-        bands = 1 if data.ndim == 2 else data.shape[2]
-        if fmt == "png16" and bands not in (1, 3, 4):
-            raise UserError(f"--format png16 holds 1, 3 or 4 bands; INPUT has {bands}: use exr, tiff or npy")
+        sized = _pixel_size(args, sensor, scene)
+        pixel_size = sized.value
+        data = scene.data
+        if scene.mask is not None and fmt == "png16":
+            raise UserError(f"INPUT {str(input_path)!r} has {scene.masked_pixels()} nodata pixel(s) and --format "
+                            "png16 cannot mark nodata samples (no NaN in PNG): use exr, tiff, geotiff or npy")
+        _check_float32_range(data if scene.mask is None else np.where(
+            scene.mask if data.ndim == 2 else scene.mask[..., None], 0, data), fmt, input_path)
+        nbands = 1 if data.ndim == 2 else data.shape[2]
+        if fmt == "png16" and nbands not in (1, 3, 4):
+            raise UserError(f"--format png16 holds 1, 3 or 4 bands; INPUT has {nbands}: use exr, tiff or npy")
         checksum = _sha256(input_path)
         progress.done()
 
@@ -368,7 +428,7 @@ def run(args: argparse.Namespace) -> int:
         if args.guard_cell != "parallelogram":
             options["guard_cell"] = args.guard_cell
         try:
-            result = _simulate(data, sensor, **options)
+            result = _simulate(scene, sensor, **options)
         except ValueError as exc:
             raise UserError(_one_line(exc)) from None
         except MemoryError:
@@ -390,17 +450,10 @@ def run(args: argparse.Namespace) -> int:
         dn = None
         if radiometry is not None:
             dn, negative = apply_radiometry(charge, radiometry, sensor=sensor, args=args)
-            files["charge_dn"] = "charge_dn.tif" if fmt == "geotiff" else "charge_dn.npy"
-        if fmt == "geotiff":
-            from pushbroom import geo
-
-            transform, crs = input_georeference(input_path)
-            geo.write_charge_geotiff(staging.file(files["charge"]), result, input_transform=transform, crs=crs)
-            if restored is not None:
-                geo.write_restored_geotiff(staging.file(files["restored"]), restored, input_transform=transform, crs=crs)
-            if dn is not None:
-                geo.write_geotiff(staging.file(files["charge_dn"]), dn.dn, crs=crs, transform=geo.charge_transform(
-                    positions, input_transform=transform, pixel_size=pixel_size))
+            files["charge_dn"] = "charge_dn.tif" if fmt in GEOTIFFS else "charge_dn.npy"
+        georeference = None
+        if fmt in GEOTIFFS:
+            georeference = _write_geotiffs(staging.file, files, result, restored, dn, fmt=fmt)
         else:
             if arrays == 1:
                 write_image(staging.file(files["charge"]), charge, format=fmt, encoding="linear")
@@ -414,20 +467,16 @@ def run(args: argparse.Namespace) -> int:
         looks, quicklook_meta = _write_quicklooks(staging.file, charge=charge if arrays == 1 else charge[0],
                                                   restored=restored)
         files.update(looks)
-        meta = _metadata(args, sensor, result, image, channels, dropped, checksum, files, fmt,
-                         charge, restored, positions, pixel_size)
+        meta = _metadata(args, sensor, result, scene, checksum, files, fmt, charge, restored, positions, sized)
         meta["quicklook"] = quicklook_meta
         meta["radiometry"] = {"applied": False} if dn is None else radiometry_metadata(
             radiometry, dn, sensor=sensor, args=args, negative_fraction=negative)
-        if fmt == "geotiff":
-            meta["georeference"] = {
-                "crs": crs,
-                "input_transform": list(transform)[:6],
-                "charge_transform": list(geo.charge_transform(positions, input_transform=transform,
-                                                              pixel_size=pixel_size))[:6],
-                "convention": "GDAL corner convention: the centre of charge cell (line n, detector m) "
-                "is at (m + 1/2, n + 1/2) and maps to the ground position of r_mn",
-            }
+        if dn is not None and _field(result, "charge_mask") is not None:
+            from ._chain import nodata_dn
+
+            meta["radiometry"]["nodata_dn"] = nodata_dn(dn.dn.dtype)
+        if georeference is not None:
+            meta["georeference"] = georeference
         staging.file(files["metadata"]).write_text(dump_json(meta), encoding="utf-8")
         # the manifest last: a reader that sees metadata.json sees the whole run
         staging.commit([name for key, name in files.items() if key != "metadata"] + [files["metadata"]])
@@ -450,31 +499,110 @@ def run(args: argparse.Namespace) -> int:
         why = "--charge-only" if args.charge_only else "moved lines are not a lattice"
         note = f" (no restored image: {why})" if restored is None else ""
         print(f"wrote {outdir}/: {', '.join(written)}{note}")
+        if scene.georeferenced or sized.source == "file":   # where the ground scale came from
+            print(_scale_note(sensor, scene, sized))
+        if _field(result, "charge_mask") is not None:
+            print(_nodata_note(result))
         if detectors is None and lines is None and origin is None:   # the block simulate chose
             print(block_note(sensor, data.shape, pixel_size=pixel_size, lines=lines_, detectors=dets))
+    if _field(result, "charge_mask") is not None and bool(np.all(_field(result, "charge_mask"))):
+        print("pushbroom simulate: warning: every charge sample reaches a nodata pixel (all NaN): the footprint "
+              "of a sample spans the scene (with the guard filter about 32 lattice steps along each lattice "
+              "vector, docs/real-data.md); use a larger scene or --no-guard", file=sys.stderr)
     return 0
+
+
+def _field(result, name: str):
+    """A labelled field of the library's result (georeference, units, bands, nodata masks), None if absent."""
+    return getattr(result, name, 0 if name == "nodata_pixels" else None)
+
+
+def _scale_note(sensor, scene, sized) -> str:
+    """One line: the input pixel size the run used and where it came from, and the detector step on the ground."""
+    from pushbroom.units import ground_step
+
+    unit = sensor.length_unit
+    sym = "(the sensor's unit)" if unit is None else unit.symbol
+    where = {"given": "given (--pixel-size)", "input pixels": "the sensor is in input pixels",
+             "scene": "the scene's own pixel spacing", "default": "default"}.get(sized.source)
+    if sized.source == "file":
+        where = f"from the file's {scene.ground_pixel_size:.6g} m pixels"
+    text = f"input pixel size {sized.value:.6g} {sym} ({where})"
+    metres = ground_step(sensor, sized.value, scene)
+    if metres is not None:
+        text += f"; detector pitch on the ground {sensor.pitch * metres:.6g} m"
+    return text
+
+
+def _nodata_note(result) -> str:
+    from pushbroom.nodata import masked_fraction_note
+
+    cm = np.asarray(_field(result, "charge_mask"))
+    text = (f"nodata: {_field(result, 'nodata_pixels')} input pixel(s) masked; charge samples reaching them: "
+            f"{masked_fraction_note(int(cm.sum()), cm.size)}")
+    if _field(result, "restored_mask") is not None:
+        rm = np.asarray(_field(result, "restored_mask"))
+        text += f"; restored pixels: {masked_fraction_note(int(rm.sum()), rm.size)} (NaN in the outputs)"
+    return text
+
+
+def _write_geotiffs(path_of, files, result, restored, dn, *, fmt: str) -> dict:
+    """charge (and restored, charge_dn) as GeoTIFFs on the scene's georeference; what metadata records of it."""
+    from affine import Affine
+
+    from pushbroom import geo
+
+    transform = Affine.identity() if _field(result, "transform") is None else Affine(*_field(result, "transform"))
+    crs = _field(result, "crs")
+    nodata = float("nan") if _field(result, "charge_mask") is not None else None
+    extra = dict(nodata=nodata, band_names=_field(result, "band_names"), units=_field(result, "units"), cog=fmt == "cog")
+    geo.write_charge_geotiff(path_of(files["charge"]), result, input_transform=transform, crs=crs, **extra)
+    if restored is not None:
+        geo.write_restored_geotiff(path_of(files["restored"]), restored, input_transform=transform, crs=crs, **extra)
+    charge_t = geo.charge_transform(result.positions, input_transform=transform, pixel_size=result.pixel_size)
+    if dn is not None:
+        from ._chain import nodata_dn
+
+        geo.write_geotiff(path_of(files["charge_dn"]), dn.dn, crs=crs, transform=charge_t,
+                          band_names=_field(result, "band_names"), units="DN", cog=fmt == "cog",
+                          nodata=None if nodata is None else nodata_dn(dn.dn.dtype))
+    return {
+        "crs": crs,
+        "input_transform": list(transform)[:6],
+        "charge_transform": list(charge_t)[:6],
+        "convention": "GDAL corner convention: the centre of charge cell (line n, detector m) "
+        "is at (m + 1/2, n + 1/2) and maps to the ground position of r_mn",
+        "nodata": "NaN" if nodata is not None else None,
+    }
 
 
 def _run_chunked(args, sensor, *, radiometry, **block) -> int:
     """``--chunks``: `pushbroom.scale.simulate_chunked`, written to OUTDIR/simulation.zarr."""
     from pushbroom import scale
 
+    from pushbroom.scene import open_scene
+
     chunks = option_int("chunks", args.chunks)
     outdir = Path(args.outdir)
     store = outdir / "simulation.zarr"
-    suffix = Path(args.input).suffix.lower()
+    bands = block.pop("bands", None)
     try:
-        if suffix in (".zarr", ".npy", ".tif", ".tiff") or Path(args.input).is_dir():
-            # stored integers are read as `read_image` reads them (8-bit sRGB, else scaled)
-            source, _ = scale.linear_values(scale.open_chunked(args.input), linear=args.linear)
-        else:
-            from pushbroom.io import read_image
+        scene = open_scene(args.input, bands=bands, linear=args.linear)   # a path of any kind, out of core
+    except ValueError as exc:
+        raise UserError(f"INPUT: {_one_line(exc)}") from None
+    sized = _pixel_size(args, sensor, scene)
+    pixel_size = sized.value
+    source = scene
+    try:
+        import warnings
 
-            source = read_image(args.input, linear=args.linear).data
-        pixel_size = block.pop("pixel_size")
-        result = scale.simulate_chunked(source, sensor, pixel_size=pixel_size,
-                                        guard=not args.no_guard, boundary=args.boundary, chunks=chunks,
-                                        restored=not args.charge_only, **block)
+        from pushbroom.units import PixelSizeWarning
+
+        with warnings.catch_warnings():   # printed by _pixel_size already
+            warnings.simplefilter("ignore", PixelSizeWarning)
+            result = scale.simulate_chunked(source, sensor, pixel_size=pixel_size,
+                                            guard=not args.no_guard, boundary=args.boundary, chunks=chunks,
+                                            restored=not args.charge_only, **block)
     except ValueError as exc:
         raise UserError(f"{_one_line(exc)}") from None
     client = None
@@ -495,6 +623,7 @@ def _run_chunked(args, sensor, *, radiometry, **block) -> int:
             _chunked_radiometry(built, radiometry, sensor=sensor, args=args)
         _chunked_georeference(built, args.input, result)
         _chunked_quicklooks(built, staging.file)
+        _consolidate(built)
         staging.commit(["simulation.zarr", *looks])
     except ValueError as exc:
         raise UserError(_one_line(exc)) from None
@@ -545,6 +674,17 @@ def _chunked_quicklooks(store: Path, path_of) -> None:
     group.attrs["quicklook"] = meta
 
 
+def _consolidate(store: Path) -> None:
+    """The store's metadata consolidated once it is whole, so that ``xarray.open_zarr(store)`` reads it at once."""
+    import warnings
+
+    import zarr
+
+    with warnings.catch_warnings():   # zarr-python keeps it in zarr.json of v3 stores, beyond the specification
+        warnings.filterwarnings("ignore", message="Consolidated metadata is currently not part", category=UserWarning)
+        zarr.consolidate_metadata(str(store))
+
+
 def _chunked_radiometry(store: Path, radiometry, *, sensor, args) -> None:
     """Radiometry and noise on the stored charge (as in memory: the charge, lines x detectors, is read
     whole; it is the sensor's samples, far smaller than the input), written as ``charge_dn``."""
@@ -553,41 +693,34 @@ def _chunked_radiometry(store: Path, radiometry, *, sensor, args) -> None:
     group = zarr.open_group(str(store), mode="r+")
     charge = group["charge"][...]
     dn, negative = apply_radiometry(charge, radiometry, sensor=sensor, args=args)
-    z = group.create_array("charge_dn", shape=dn.dn.shape, dtype=dn.dn.dtype, chunks=group["charge"].chunks)
+    dims = ("lines", "detectors", "band")[:dn.dn.ndim]   # as the store's charge, for xarray.open_zarr
+    z = group.create_array("charge_dn", shape=dn.dn.shape, dtype=dn.dn.dtype, chunks=group["charge"].chunks,
+                           dimension_names=dims)
     z[...] = dn.dn
     group.attrs["radiometry"] = radiometry_metadata(radiometry, dn, sensor=sensor, args=args,
                                                     negative_fraction=negative)
 
 
 def _chunked_georeference(store: Path, input_path, result) -> None:
-    """A GeoTIFF input: its CRS and transform, and the charge's, as the store's ``georeference`` attribute.
+    """A georeferenced input: its CRS and transform, and the charge's, as the store's ``georeference`` attribute.
 
-    The same values as ``metadata.json`` of the in-memory command; only the
-    file's header is read.
+    The same values as ``metadata.json`` of the in-memory command.
     """
-    import warnings
-
     import zarr
+    from affine import Affine
 
     from pushbroom import geo
 
-    if not geo.is_geotiff(input_path):
+    if _field(result, "transform") is None:
         return
-    import rasterio
-    from rasterio.errors import NotGeoreferencedWarning
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", NotGeoreferencedWarning)
-        with rasterio.open(input_path) as ds:
-            crs = ds.crs.to_wkt() if ds.crs is not None else None
-            transform = ds.transform
+    transform = Affine(*_field(result, "transform"))
     r0 = np.asarray(result.origin, float)
     r1, r2 = np.asarray(result.lattice_vectors, float)
     corner = np.array([[r0, r0 + r1], [r0 + r2, r0 + r1 + r2]])   # r_00, r_01, r_10, r_11
     charge_t = geo.charge_transform(corner, input_transform=transform, pixel_size=result.pixel_size)
     group = zarr.open_group(str(store), mode="r+")
     group.attrs["georeference"] = {
-        "crs": crs,
+        "crs": _field(result, "crs"),
         "input_transform": [float(v) for v in list(transform)[:6]],
         "charge_transform": [float(v) for v in list(charge_t)[:6]],
         "convention": "GDAL corner convention: the centre of charge cell (line n, detector m) "
@@ -600,38 +733,49 @@ def _as_list(x):
     return None if x is None else np.asarray(x, dtype=float).tolist()
 
 
-def _metadata(args, sensor, result, image, channels, dropped, checksum, files, fmt,
-              charge, restored, positions, pixel_size) -> dict:
+def _metadata(args, sensor, result, scene, checksum, files, fmt, charge, restored, positions, sized) -> dict:
+    from pushbroom import nodata
+
     r1, r2 = sensor.lattice_vectors
     w1, w2 = sensor.reciprocal_vectors
+    pixel_size = sized.value
     clipped = None
     if fmt == "png16":
         clipped = {k: None if v is None else float(np.mean((v < 0) | (v > 1)))
                    for k, v in (("charge", charge), ("restored", restored))}
+    image = scene.extra.get("image")
+    linearisation = ("IEC 61966-2-1 sRGB decoding" if scene.encoding == "srgb"
+                     else f"PNG power law ({scene.encoding})" if scene.encoding != "linear"
+                     else "none (values taken as linear)")
+    masks = {}
+    if _field(result, "charge_mask") is not None:
+        masks = {
+            "input_pixels": int(_field(result, "nodata_pixels")),
+            "charge_samples": int(np.count_nonzero(_field(result, "charge_mask"))),
+            "restored_pixels": None if _field(result, "restored_mask") is None else int(np.count_nonzero(_field(result, "restored_mask"))),
+            "value": "NaN",
+            "fill": f"nearest valid pixel within {nodata.FILL_REACH} px, else the band's mean of valid pixels",
+            "footprint_threshold": nodata.FOOTPRINT_THRESHOLD,
+        }
     return {
         "pushbroom_version": pushbroom.__version__,
         "version": pushbroom.__version__,
         "created_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "command": _command(args),
         "input": {
+            **scene.metadata(),
             "path": str(args.input),
             "sha256": checksum,
-            "format": image.format,
-            "shape": list(image.shape),
-            "bit_depth": image.bit_depth,
-            "sample_format": image.sample_format,
-            "channels": list(image.channels),
-            "channels_imaged": channels,
-            "channels_dropped": dropped,
-            "encoding": image.encoding,
-            "linearised": image.linearised,
-            "linearisation": (
-                "IEC 61966-2-1 sRGB decoding" if image.encoding == "srgb"
-                else f"PNG power law ({image.encoding})" if image.linearised
-                else "none (values taken as linear)"
-            ),
-            "file_pixel_size": image.pixel_size,
+            "channels": list(scene.band_names) + list(scene.dropped),
+            "channels_imaged": list(scene.band_names),
+            "channels_dropped": list(scene.dropped),
+            "linearised": scene.encoding != "linear",
+            "linearisation": linearisation,
+            "file_pixel_size": None if image is None else image.pixel_size,
         },
+        "pixel_size_source": sized.source,
+        "nodata": masks or None,
+        "value_units": _field(result, "units"),
         "sensor": sensor.to_dict(),
         "lattice_vectors": {"r1": _as_list(r1), "r2": _as_list(r2)},
         "reciprocal_vectors": {"w1": _as_list(w1), "w2": _as_list(w2)},
@@ -643,7 +787,8 @@ def _metadata(args, sensor, result, image, channels, dropped, checksum, files, f
             "sensor's length unit; the input pixel (row, col) has its centre at "
             "x = col * pixel_size, y = row * pixel_size. Reciprocal vectors in cycles per that unit. "
             "Times in the sensor's time unit; angles in degrees. Images hold linear values in the "
-            "input's units ([0, 1] for integer files)."
+            "input's units (value_units: digital numbers with the file's scale and offset for rasters, "
+            "[0, 1] for photographs)."
         ),
         "guard": bool(getattr(result, "guard", not args.no_guard)),
         "guard_cell": str(getattr(result, "guard_cell", "parallelogram")),
@@ -652,7 +797,7 @@ def _metadata(args, sensor, result, image, channels, dropped, checksum, files, f
         "format": fmt,
         "files": files,
         "shapes": {
-            "input": list(image.shape),
+            "input": list(scene.shape),
             "charge": list(charge.shape),
             "restored": None if restored is None else list(restored.shape),
             "positions": list(positions.shape),

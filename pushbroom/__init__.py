@@ -35,6 +35,11 @@ _LAZY = {
     "jitter": ("jitter", None),
     "simulate_chunked": ("scale", "simulate_chunked"),
     "open_chunked": ("scale", "open_chunked"),
+    "scene": ("scene", None),
+    "units": ("units", None),
+    "nodata": ("nodata", None),
+    "open_scene": ("scene", "open_scene"),
+    "Scene": ("scene", "Scene"),
 }
 
 

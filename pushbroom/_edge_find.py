@@ -171,23 +171,75 @@ class _Frame:
     positions: np.ndarray | None
     int_limits: tuple | None
     lattice: bool = True   # positions within 1e-6 spacing of a lattice (as edge.measure's test)
+    nodata: np.ndarray | None = None   # samples with no data, grown by the clearance; None: all valid
 
     def to_xy(self, col, row):
         col, row = np.asarray(col, float), np.asarray(row, float)
         return self.origin + col[..., None] * self.r1 + row[..., None] * self.r2
 
 
-def _frame(image, positions, pixel_size):
+def scene_values(image, mask=None, pixel_size=None):
+    """(values, nodata mask or None, pixel size) of an image given as an array, a path or a `Scene`.
+
+    A path or a `pushbroom.scene.Scene` gives its own nodata mask and, when
+    `pixel_size` is None, its own pixel size (CRS units of a georeferenced
+    raster, a DataArray's spacing); an array gives 1 and the `mask` given.
+    """
+    import os
+
+    from .scene import Scene, open_scene
+    from .xarray_io import is_dataarray
+
+    if isinstance(image, (str, os.PathLike, Scene)) or is_dataarray(image):
+        scene = open_scene(image, lazy=False)
+        own = scene.mask
+        mask = own if mask is None else (np.asarray(mask, bool) if own is None else (own | np.asarray(mask, bool)))
+        if pixel_size is None and scene.pixel_size is not None:
+            pixel_size = scene.pixel_size
+        image = scene.data
+    return image, mask, 1.0 if pixel_size is None else pixel_size
+
+
+def _nodata_of(V, mask):
+    """The nodata mask of a band (given mask | NaN), refusing Inf; None when all is valid."""
+    bad = None
+    if V.dtype.kind == "f" and not (np.isfinite(V.min()) and np.isfinite(V.max())):  # NaN propagates
+        if np.isinf(V).any():
+            raise ValueError("image must be finite where it has data: it holds Inf values")
+        bad = np.isnan(V)
+    if mask is not None:
+        m = np.asarray(mask, bool)
+        if m.shape != V.shape:
+            raise ValueError(f"mask must have the image's shape {V.shape}, got {m.shape}")
+        bad = m if bad is None else (bad | m)
+    if bad is None or not bad.any():
+        return None
+    if bad.all():
+        raise ValueError("image is nodata everywhere: no edge to find")
+    return bad
+
+
+def _frame(image, positions, pixel_size, mask=None):
     V, int_limits = _edge._one_band(image)
     # kept in its own dtype (a float64 copy of a whole chart is what costs): each band is
     # converted on its own, and the detector's 8-bit copy is made without one
     if V.shape[0] < 16 or V.shape[1] < 16:
         raise ValueError(f"image must hold at least 16 x 16 samples, got {V.shape[1]} x {V.shape[0]}")
-    if V.dtype.kind == "f" and not (np.isfinite(V.min()) and np.isfinite(V.max())):  # NaN propagates
-        raise ValueError("image must be finite: it holds NaN or Inf values")
+    nodata = _nodata_of(V, mask)
+    if nodata is not None:
+        # filled for the detector (continuous at the border of the data: no edge of its own there), and
+        # every band that reaches it, or comes within the clearance of it, is refused (`_vet`)
+        from scipy.ndimage import binary_dilation
+
+        from .nodata import fill
+
+        V = fill(V.astype(np.float64) if V.dtype.kind != "f" else V, nodata)
+        r = int(math.ceil(_CLEARANCE))
+        nodata = binary_dilation(nodata, structure=np.ones((2 * r + 1, 2 * r + 1), bool))
     if positions is None:
         p = positive("pixel_size", pixel_size if np.isscalar(pixel_size) else math.nan)
-        return _Frame(V, np.zeros(2), np.array([p, 0.0]), np.array([0.0, p]), p, True, p, None, int_limits)
+        return _Frame(V, np.zeros(2), np.array([p, 0.0]), np.array([0.0, p]), p, True, p, None, int_limits,
+                      nodata=nodata)
     P = np.asarray(positions, dtype=float)
     if P.shape != V.shape + (2,):
         raise ValueError(f"positions must have shape {V.shape + (2,)} (image shape + (2,)), got {P.shape}")
@@ -204,7 +256,7 @@ def _frame(image, positions, pixel_size):
             f"got deviations up to {resid:.3g}"
         )
     lattice = resid <= 1e-6 * spacing * max(1.0, math.sqrt(V.size))
-    return _Frame(V, o, r1, r2, spacing, False, 1.0, P, int_limits, bool(lattice))
+    return _Frame(V, o, r1, r2, spacing, False, 1.0, P, int_limits, bool(lattice), nodata=nodata)
 
 
 def _segments(V):
@@ -464,6 +516,11 @@ def _vet(fr, seg_xy, k, others, opts):
     if got is None:
         return fields, "too short: no samples in its band"
     (r0, r1, c0, c1), P, mask, pt, pd = got
+    if fr.nodata is not None:
+        touched = int(np.count_nonzero(fr.nodata[r0:r1, c0:c1] & mask))
+        if touched:
+            return fields, (f"touches nodata: {touched} samples of its band have no data or lie within "
+                            f"{_CLEARANCE:g} spacings of it")
     V = fr.V[r0:r1, c0:c1].astype(float)
     v = V[mask]
     outer = np.abs(pd[mask]) > 0.5 * half
@@ -503,18 +560,23 @@ def _vet(fr, seg_xy, k, others, opts):
     return fields, None
 
 
-def find_edges(image, *, positions=None, pixel_size=1.0, min_length=None, max_half_width=None, min_cnr=_MIN_CNR):
+def find_edges(image, *, positions=None, pixel_size=None, min_length=None, max_half_width=None, min_cnr=_MIN_CNR,
+               mask=None):
     """Find every straight edge of `image` fit for slanted-edge MTF.
 
     Parameters
     ----------
-    image : (M, N) array_like
-        One band (any real dtype): a chart, a calibration site, a scene.
+    image : (M, N) array_like, path or Scene
+        One band (any real dtype): a chart, a calibration site, a scene;
+        a path or a `pushbroom.scene.Scene` is read by
+        `pushbroom.scene.open_scene` (its nodata mask and pixel size kept).
+        NaN samples are nodata.
     positions : (M, N, 2) array_like, optional
         Sample positions (lattice samples, e.g. ``SimulationResult.positions``);
         default the pixel grid at `pixel_size`.
-    pixel_size : float, default 1
-        Pixel pitch, length units (ignored with `positions`).
+    pixel_size : float, optional
+        Pixel pitch, length units (ignored with `positions`); default 1, or
+        a path's own pixel size.
     min_length : float, optional
         Shortest usable stretch of an edge, length units (default 32 sample
         spacings).
@@ -523,6 +585,11 @@ def find_edges(image, *, positions=None, pixel_size=1.0, min_length=None, max_ha
         spacings, 32 for lattice samples; at least 7 are required).
     min_cnr : float, default 10
         Lowest accepted contrast-to-noise ratio.
+    mask : (M, N) array_like of bool, optional
+        True where the image has no data (besides its NaN samples). An edge
+        whose band reaches nodata, or comes within 4 spacings of it, is
+        rejected ("touches nodata"): the border of the data is never taken
+        for an edge.
 
     Returns
     -------
@@ -530,7 +597,7 @@ def find_edges(image, *, positions=None, pixel_size=1.0, min_length=None, max_ha
         ``edges``: the usable edges (`FoundEdge`, ``reason`` None);
         ``rejected``: the others, each with its reason (too short, too near a
         corner or another edge, low contrast, too near 0 or 90 deg for phase
-        coverage, curved).
+        coverage, curved, touches nodata).
 
     Raises
     ------
@@ -557,7 +624,8 @@ def find_edges(image, *, positions=None, pixel_size=1.0, min_length=None, max_ha
     >>> len(found.edges), sorted(round(e.normal_angle) for e in found.edges)
     (4, [-172, -82, 8, 98])
     """
-    return _find(_frame(image, positions, pixel_size), min_length=min_length, max_half_width=max_half_width,
+    image, mask, pixel_size = scene_values(image, mask, pixel_size)
+    return _find(_frame(image, positions, pixel_size, mask), min_length=min_length, max_half_width=max_half_width,
                  min_cnr=min_cnr)
 
 
@@ -698,14 +766,14 @@ def _workers(requested, n_edges):
     return max(1, min(cpus, int(math.floor(free + 0.5)), n_edges // _PARALLEL_MIN))
 
 
-def measure_edges(image, found=None, *, positions=None, pixel_size=1.0, window=None, frequencies=None,
-                  workers=None, **find_options):
+def measure_edges(image, found=None, *, positions=None, pixel_size=None, window=None, frequencies=None,
+                  workers=None, mask=None, **find_options):
     """Find (or take) the straight edges of `image` and measure each one's MTF.
 
     Parameters
     ----------
-    image : (M, N) array_like
-        One band.
+    image : (M, N) array_like, path or Scene
+        One band (as `find_edges`; NaN and `mask` are nodata).
     found : EdgeSearch, optional
         Edges from `find_edges`; default: ``find_edges(image, positions=...,
         pixel_size=..., **find_options)``.
@@ -717,6 +785,8 @@ def measure_edges(image, found=None, *, positions=None, pixel_size=1.0, window=N
         Worker processes (fork). Default: one per core that other jobs leave
         free (the tasks running now), at most one per 8 edges (one
         process for fewer than 16 edges).
+    mask : (M, N) array_like of bool, optional
+        Nodata, as `find_edges`.
 
     Returns
     -------
@@ -740,7 +810,8 @@ def measure_edges(image, found=None, *, positions=None, pixel_size=1.0, window=N
     >>> len(s.edges), err < 1e-3
     (4, True)
     """
-    fr = _frame(image, positions, pixel_size)
+    image, mask, pixel_size = scene_values(image, mask, pixel_size)
+    fr = _frame(image, positions, pixel_size, mask)
     if found is None:
         found = _find(fr, **find_options)
     if window is not None:

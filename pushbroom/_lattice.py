@@ -94,6 +94,22 @@ class SimulationResult:
         given (every band at `positions`).
     line_offsets, line_smear : (lines, 2) ndarray or None
         The lines' moves and smears given to `simulate` (jitter), length unit.
+    charge_mask : (lines, detectors) ndarray of bool or None
+        True where a sample's footprint reaches a nodata pixel of the input
+        (`pushbroom.scene`); those samples of `charge` are NaN. None when the
+        input had no nodata.
+    restored_mask : (H, W) ndarray of bool or None
+        The same for the restored image.
+    nodata_pixels : int
+        Input pixels that were nodata (filled for the transform, docs/real-data.md).
+    units : str or None
+        The radiometric unit of the input's values, which charge and restored
+        keep (``"DN"``, ``"reflectance"``, a file's unit tag); None when unknown.
+    length_unit : str or None
+        The sensor's length unit (``"m"``, ``"um"``, ``"px"``), None when the
+        sensor does not say (`pushbroom.units`).
+    band_names : tuple of str or None
+        The input's band names (a raster's band descriptions), one per band.
 
     Notes
     -----
@@ -122,6 +138,12 @@ class SimulationResult:
 
     line_offsets: np.ndarray | None = None
     line_smear: np.ndarray | None = None
+    charge_mask: np.ndarray | None = None
+    restored_mask: np.ndarray | None = None
+    nodata_pixels: int = 0
+    units: str | None = None
+    length_unit: str | None = None
+    band_names: tuple | None = None
 
     def to_xarray(self, *, crs=None, transform=None):
         """The result as an `xarray.Dataset`: charge, restored image, sensor and lattice (extra ``xarray``).

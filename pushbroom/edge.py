@@ -1387,19 +1387,23 @@ def _one_band(image):
     return V, int_limits
 
 
-def measure(image, *, positions=None, pixel_size=1.0, roi=None, window=None, taper=None, frequencies=None):
+def measure(image, *, positions=None, pixel_size=None, roi=None, window=None, taper=None, frequencies=None):
     """Measure the MTF along the normal of a straight edge (slanted-edge method).
 
     Parameters
     ----------
-    image : (M, N) array_like
-        Sample values (any real dtype; converted to float64). One band.
+    image : (M, N) array_like, path or Scene
+        Sample values (any real dtype; converted to float64). One band. A
+        path (or a `pushbroom.scene.Scene`) is read by
+        `pushbroom.scene.open_scene`: its nodata is NaN, which the ROI may
+        not hold.
     positions : (M, N, 2) array_like, optional
         x, y of every sample, length units (e.g. ``SimulationResult.positions``).
         Default: the pixel grid, ``x = col * pixel_size``, ``y = row * pixel_size``.
-    pixel_size : float, default 1
+    pixel_size : float, optional
         Pixel pitch ``p`` of an ordinary image, length units (ignored when
-        `positions` is given).
+        `positions` is given); default 1, or a path's own pixel size (a
+        georeferenced raster's, in its CRS units).
     roi : (x, y, width, height), optional
         Region of interest in sample indices (column, row, columns, rows).
         Default: the whole image. It must hold one edge.
@@ -1469,8 +1473,12 @@ def measure(image, *, positions=None, pixel_size=1.0, roi=None, window=None, tap
     >>> bool(np.max(np.abs(m.mtf - truth)[m.frequency <= 0.5]) < 0.005)
     True
     """
+    from ._edge_find import scene_values
     from ._edge_guard import entry  # value range, an edge along the samples, window and memory
 
+    image, nodata, pixel_size = scene_values(image, None, pixel_size)
+    if nodata is not None:   # a path's nodata: NaN, which the ROI may not hold
+        image = np.where(nodata, np.nan, np.asarray(image, dtype=float))
     guarded = entry(measure, image, positions=positions, pixel_size=pixel_size, roi=roi, window=window,
                     taper=taper, frequencies=frequencies)
     if guarded is not None:
@@ -1481,7 +1489,8 @@ def measure(image, *, positions=None, pixel_size=1.0, roi=None, window=None, tap
         raise ValueError(f"the ROI must hold at least 8 x 8 samples, got {w} x {h}")
     V = V_all[y0:y0 + h, x0:x0 + w].astype(float)  # the ROI only: no float copy of the whole image
     if not np.all(np.isfinite(V)):
-        raise ValueError("image must be finite: the ROI holds NaN or Inf values")
+        raise ValueError("image must be finite: the ROI holds nodata (NaN) or Inf values; choose an ROI inside "
+                         "the data")
     if positions is None:
         p = positive("pixel_size", pixel_size if np.isscalar(pixel_size) else math.nan)
         P = None  # the pixel grid: `_samples` builds the positions from the origin and the pitch

@@ -113,7 +113,8 @@ def quicklook(image, *, percentiles=PERCENTILES, max_size: int = MAX_SIZE) -> Qu
     Parameters
     ----------
     image : (H, W) or (H, W, bands) array_like or dask array
-        Linear values (any units), finite.
+        Linear values (any units), finite; NaN marks nodata, drawn black and
+        left out of the stretch (a block holding one is nodata).
     percentiles : (float, float), default (0.5, 99.5)
         Percentiles of the picture's values mapped to display 0 and 1;
         ``0 <= low < high <= 100``.
@@ -128,7 +129,7 @@ def quicklook(image, *, percentiles=PERCENTILES, max_size: int = MAX_SIZE) -> Qu
     Raises
     ------
     ValueError
-        If `image` is not 2-D or 3-D, is empty, not real, or holds NaN/Inf;
+        If `image` is not 2-D or 3-D, is empty, not real or holds Inf;
         if `percentiles` is not an increasing pair in [0, 100]; if `max_size`
         is not an integer >= 1.
 
@@ -165,15 +166,17 @@ def _stretched(image, *, percentiles, max_size):
     k = max(1, math.ceil(max(image.shape[0], image.shape[1]) / max_size))
     ky, kx = min(k, image.shape[0]), min(k, image.shape[1])
     small = _block_mean(image, ky, kx)
-    if not np.all(np.isfinite(small)):
-        raise ValueError("image must be finite: it holds NaN or Inf values")
-    low, high = (float(v) for v in np.percentile(small, [lo_p, hi_p]))
+    if np.isinf(small).any():
+        raise ValueError("image must be finite: it holds Inf values")
+    nodata = np.isnan(small)   # nodata samples (NaN): black, and left out of the stretch
+    low, high = (float(v) for v in np.percentile(small[~nodata], [lo_p, hi_p])) if not nodata.all() else (0.0, 0.0)
     from .colour import linear_to_srgb
 
     if high > low:
         display = np.clip((small - low) / (high - low), 0.0, 1.0)
     else:  # a flat picture: mid-grey, not black
         display = np.full(small.shape, 0.5)
+    display[nodata] = 0.0
     codes = np.rint(255.0 * linear_to_srgb(display)).astype(np.uint8)
     q = QuickLook(codes=codes, low=low, high=high, percentiles=(lo_p, hi_p), decimation=(ky, kx), bands=bands)
     return q, display

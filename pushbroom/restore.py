@@ -452,11 +452,59 @@ def _split(charge, positions):
         raise ValueError(f"positions must hold at least 2 x 2 samples per array, got shape {pos.shape}")
     if not np.all(np.isfinite(pos)):
         raise ValueError("positions must be finite, got NaN/Inf")
-    if not np.all(np.isfinite(q)):
-        raise ValueError("charge must be finite, got NaN/Inf")
+    if np.isinf(q).any():
+        raise ValueError("charge must be finite where it has data, got Inf (NaN marks nodata samples)")
     if q.ndim == 3:
         q = q[..., None]
     return q, pos
+
+
+def _fill_nodata(q):
+    """`q` ``(arrays, lines, detectors, bands)`` with its NaN samples (nodata) set to the nearest valid sample
+    of the same array (index space), and the ``(arrays, lines, detectors)`` nodata mask; (q, None) if none."""
+    bad = np.isnan(q).any(axis=-1)
+    if not bad.any():
+        return q, None
+    if bad.all():
+        raise ValueError("charge is nodata (NaN) everywhere: nothing to restore")
+    from scipy.ndimage import distance_transform_edt
+
+    q = q.copy()
+    for k in range(q.shape[0]):
+        if bad[k].all():
+            q[k] = np.nanmean(q[~bad], axis=0)
+        elif bad[k].any():
+            _, (iy, ix) = distance_transform_edt(bad[k], return_distances=True, return_indices=True)
+            q[k][bad[k]] = q[k][iy[bad[k]], ix[bad[k]]]
+    return q, bad
+
+
+#: Product pixels within this many product pixels of a kernel's support (keys, spline: 2; linear: 1) around a
+#: nodata sample are nodata; the exact kernel and the deconvolution use the recovery filter's footprint.
+_NODATA_REACH = {"keys": 2, "spline": 2, "linear": 1}
+
+
+def _product_mask(bad, pos, sensor, kernel, target, xs, ys, X, vectors):
+    """The product pixels a nodata sample reaches (`pushbroom.nodata`'s footprint rule, on the product grid)."""
+    from scipy.ndimage import binary_dilation
+
+    from .nodata import Footprint, recovery_footprint
+
+    rows, cols = len(ys), len(xs)
+    hit = np.zeros((rows, cols), bool)
+    p = pos[bad]
+    c = np.rint((p[:, 0] - xs[0]) / X).astype(np.int64)
+    r = np.rint((p[:, 1] - ys[0]) / X).astype(np.int64)
+    cell = max(float(np.hypot(*v)) for v in vectors) / X   # a sample stands for its cell
+    reach = int(math.ceil(cell)) + _NODATA_REACH.get(kernel, 2)
+    inside = (r >= -reach) & (r < rows + reach) & (c >= -reach) & (c < cols + reach)
+    hit[np.clip(r[inside], 0, rows - 1), np.clip(c[inside], 0, cols - 1)] = True
+    yy, xx = np.mgrid[-reach:reach + 1, -reach:reach + 1]
+    grown = binary_dilation(hit, structure=(xx ** 2 + yy ** 2) <= reach ** 2)
+    if kernel == "exact" or target is not None:
+        grown = recovery_footprint(sensor, X).spread(grown, "reflect") if len(sensor.arrays) == 1 else \
+            Footprint(np.ones((1, 1), bool)).spread(grown, "reflect")
+    return grown
 
 
 def union_lattice(charge, positions, *, band: int = 0) -> UnionLattice:
@@ -831,6 +879,11 @@ class Product:
     arrays : int
         Number of arrays merged.
     sensor : Sensor
+    mask : (rows, cols) ndarray of bool or None
+        True where a nodata (NaN) sample reaches the product pixel (within
+        the resampling kernel's reach, or the recovery filter's footprint for
+        the exact kernel and a deconvolution, `pushbroom.nodata`); those
+        pixels of `image` are NaN. None when every sample had data.
     """
 
     image: np.ndarray
@@ -847,6 +900,7 @@ class Product:
     arrays: int
     sensor: Sensor
     _chain: _Chain = field(repr=False, compare=False)
+    mask: np.ndarray | None = None
 
     @property
     def nyquist(self) -> float:
@@ -1119,6 +1173,7 @@ def restore(charge, positions, sensor: Sensor, *, spacing=None, kernel: str = "e
     beta = non_negative("scene_exponent", scene_exponent)
     mg = non_negative("margin", margin)
     q, pos = _split(charge, positions)
+    q, bad = _fill_nodata(q)
     bands = q.shape[-1]
     lat0 = union_lattice(q, pos, band=0)
     X = default_spacing(lat0.vectors) if spacing is None else positive("spacing", spacing)
@@ -1153,7 +1208,11 @@ def restore(charge, positions, sensor: Sensor, *, spacing=None, kernel: str = "e
             img = _denoise(img, gain * sigma_n, denoise)
         outs.append(img)
     image = np.stack(outs, -1) if np.ndim(charge) == np.ndim(positions) else outs[0]
-    return Product(image=image, pixel_size=X, origin=np.array([gx0, gy0]), kernel=kernel, target=target,
+    mask = None
+    if bad is not None:   # nodata samples: every product pixel they reach is nodata (NaN)
+        mask = _product_mask(bad, pos, sensor, kernel, target, xs, ys, X, lat0.vectors)
+        image[mask] = np.nan
+    return Product(image=image, pixel_size=X, mask=mask, origin=np.array([gx0, gy0]), kernel=kernel, target=target,
                    noise=sigma_n, scene_power=P, scene_exponent=beta, noise_gain=gain, denoise=denoise,
                    lattice_vectors=np.array(lat0.vectors), arrays=lat0.arrays, sensor=sensor, _chain=chain)
 

@@ -111,7 +111,7 @@ class _RasterWindowReader:
     """
 
     def __init__(self, path: str):
-        self.path = str(path)
+        self.path = os.path.abspath(path)   # workers started elsewhere open the same file
         with self._open() as ds:
             self.count = ds.count
             self.height, self.width = ds.height, ds.width
@@ -197,7 +197,10 @@ def open_chunked(source, *, chunks=None):
         A (H, W) or (H, W, bands) array; or the path of a zarr array
         (``*.zarr`` or a folder with zarr metadata; a group with exactly one
         array is opened at that array), a tiled (Geo)TIFF read window by
-        window with rasterio, or an ``.npy`` file (memory-mapped).
+        window with rasterio, or an ``.npy`` file (memory-mapped by each task
+        that reads a chunk). For paths the graph holds a reader (path,
+        header, layout), not the pixels: the workers of a cluster read the
+        file themselves.
     chunks : int, tuple or str, optional
         Chunks of the returned array (as in `dask.array.rechunk`); by default
         those of the store (zarr, TIFF tiles grouped to about 32 MB) or
@@ -636,6 +639,14 @@ class ChunkedSimulation:
     period_shape: tuple
     band: object
     input_shape: tuple | None = None
+    crs: str | None = None
+    transform: tuple | None = None
+    units: str | None = None
+    length_unit: str | None = None
+    band_names: tuple | None = None
+    charge_mask: np.ndarray | None = None
+    restored_mask: np.ndarray | None = None
+    nodata_pixels: int = 0
 
     def compute(self, *, progress: bool = False, scheduler=None):
         """Compute everything (the shared spectrum once) into a `SimulationResult`.
@@ -662,7 +673,13 @@ class ChunkedSimulation:
             charge=charge, positions=positions, restored=restored, sensor=self.sensor,
             pixel_size=self.pixel_size, guard=self.guard, boundary=self.boundary,
             origin=self.origin, lines=self.lines, detectors=self.detectors,
-            lattice_vectors=self.lattice_vectors, period_shape=self.period_shape)
+            lattice_vectors=self.lattice_vectors, period_shape=self.period_shape, **self._labels())
+
+    def _labels(self) -> dict:
+        """What the result carries besides its arrays: georeference, units, bands, nodata masks."""
+        return dict(crs=self.crs, transform=self.transform, units=self.units, length_unit=self.length_unit,
+                    band_names=self.band_names, charge_mask=self.charge_mask, restored_mask=self.restored_mask,
+                    nodata_pixels=self.nodata_pixels)
 
     def lazy(self):
         """The same results as a `SimulationResult` whose arrays are dask arrays.
@@ -674,13 +691,14 @@ class ChunkedSimulation:
             charge=self.charge, positions=self.positions, restored=self.restored, sensor=self.sensor,
             pixel_size=self.pixel_size, guard=self.guard, boundary=self.boundary,
             origin=self.origin, lines=self.lines, detectors=self.detectors,
-            lattice_vectors=self.lattice_vectors, period_shape=self.period_shape)
+            lattice_vectors=self.lattice_vectors, period_shape=self.period_shape, **self._labels())
 
     def to_xarray(self, *, crs=None, transform=None):
         """The results as a lazy `xarray.Dataset` (`SimulationResult.to_xarray` of `lazy`)."""
         return self.lazy().to_xarray(crs=crs, transform=transform)
 
-    def to_zarr(self, path, *, overwrite: bool = False, progress: bool = False, scheduler=None) -> Path:
+    def to_zarr(self, path, *, overwrite: bool = False, progress: bool = False, scheduler=None,
+                consolidated: bool = False) -> Path:
         """Write charge, restored and positions into a zarr group, chunk by chunk.
 
         The group is written into a temporary folder beside `path` and moved
@@ -688,6 +706,12 @@ class ChunkedSimulation:
         attributes hold the sensor, lattice, origin, pixel size and modes.
         Without a restored image (``restored=False``) the group has no
         "restored" array (its attribute ``"restored"`` is false).
+
+        Each array names its dims, so that `xarray.open_zarr` opens the
+        store as a Dataset: ``charge`` ``("lines", "detectors"[, "band"])``,
+        ``restored`` ``("y", "x"[, "band"])``, ``positions`` ``("lines",
+        "detectors", "xy")``. `open_chunked` opens each array by its path
+        (``path / "charge"``).
 
         Parameters
         ----------
@@ -697,6 +721,12 @@ class ChunkedSimulation:
             Replace an existing `path`.
         progress, scheduler
             As for `compute`.
+        consolidated : bool, default False
+            Consolidate the group's metadata (zarr-python's consolidated
+            metadata, in ``zarr.json``): ``xarray.open_zarr(path)`` then
+            reads it at once, without asking for ``consolidated=False``.
+            Arrays added to the group later are missing from it until
+            ``zarr.consolidate_metadata(path)`` runs again.
 
         Returns
         -------
@@ -707,6 +737,8 @@ class ChunkedSimulation:
         ValueError
             If `path` exists and `overwrite` is False.
         """
+        import warnings
+
         import dask.array as da
         import zarr
 
@@ -718,17 +750,28 @@ class ChunkedSimulation:
         with OutputTree(path, overwrite=overwrite) as out:
             group = zarr.open_group(str(out.tmp), mode="w")
             group.attrs.update(self.metadata())
+            v2 = group.metadata.zarr_format == 2
             targets, sources = [], []
-            for name in ("charge", "restored", "positions"):
+            for name, dims in (("charge", ("lines", "detectors")), ("restored", ("y", "x")),
+                               ("positions", ("lines", "detectors", "xy"))):
                 arr = getattr(self, name)
                 if arr is None:
                     continue
+                dims = dims + ("band",) * (arr.ndim - len(dims))
                 chunks = tuple(c[0] for c in arr.chunks)
-                z = group.create_array(name, shape=arr.shape, dtype=arr.dtype, chunks=chunks)
+                # the dims name each array for xarray: zarr v3 metadata, or v2's _ARRAY_DIMENSIONS
+                z = group.create_array(name, shape=arr.shape, dtype=arr.dtype, chunks=chunks,
+                                       **({"attributes": {"_ARRAY_DIMENSIONS": list(dims)}} if v2
+                                          else {"dimension_names": dims}))
                 targets.append(z)
                 sources.append(arr)
             stored = da.store(sources, targets, lock=False, compute=False)
             compute(stored, progress=progress, scheduler=scheduler)
+            if consolidated:   # zarr-python keeps it in zarr.json of v3 stores, beyond the specification
+                with warnings.catch_warnings():
+                    warnings.filterwarnings("ignore", message="Consolidated metadata is currently not part",
+                                            category=UserWarning)
+                    zarr.consolidate_metadata(str(out.tmp))
             out.commit()
         return path
 
@@ -908,7 +951,8 @@ def _finite_or_raise(block, row0, col0):
     if not np.isfinite(block).all():
         bad = np.argwhere(~np.isfinite(block))[0]
         raise ValueError(f"image must be finite, got {float(block[tuple(bad)])!r} at row {row0 + int(bad[0])}, "
-                         f"column {col0 + int(bad[1])}")
+                         f"column {col0 + int(bad[1])} (a dask array's nodata must be declared: "
+                         "pushbroom.scene.Scene(data=..., mask=...), or a nodata value)")
 
 
 def _off_first(block, *, g: _OffGeometry, start: int):
@@ -1217,7 +1261,7 @@ def simulate_chunked(
     image,
     sensor: Sensor,
     *,
-    pixel_size: float = 1.0,
+    pixel_size: float | None = None,
     guard: bool = True,
     boundary: str = "reflect",
     chunks=None,
@@ -1237,8 +1281,10 @@ def simulate_chunked(
         float64 stays float64, integers become float64.
     sensor : Sensor
         Lengths in the unit of `pixel_size`.
-    pixel_size : float, default 1
-        ``p``: length of one input pixel.
+    pixel_size : float, optional
+        ``p``: length of one input pixel in the sensor's unit; by default
+        from the scene's georeference (`pushbroom.units.input_pixel_size`),
+        else 1.
     guard : bool, default True
         Guard filter of eq. (13) before sampling. Both settings are exact
         (see Notes).
@@ -1326,7 +1372,8 @@ def simulate_chunked(
     _check_boundary(boundary)
     guard = _check_flag("guard", guard)
     want_restored = _check_flag("restored", restored)
-    p = _check_pixel_size(pixel_size)
+    if pixel_size is not None:
+        _check_pixel_size(pixel_size)
     detectors = _check_count("detectors", detectors)
     lines = _check_count("lines", lines)
     r0 = _check_origin(origin)
@@ -1334,7 +1381,22 @@ def simulate_chunked(
     if margin is not None:
         raise ValueError(f"margin no longer applies: the guard-off path is exact, not tiled "
                          f"(leave it out), got margin={margin!r}")
-    img = open_chunked(image)
+    from .scene import open_scene
+    from .units import input_pixel_size
+
+    if isinstance(image, np.ndarray) and (image.dtype.kind == "c" or image.dtype.kind not in "biuf"):
+        raise ValueError(f"image must be real and numeric, got dtype {image.dtype}")
+    scene = open_scene(image, lazy=True)
+    sized = input_pixel_size(sensor, scene, pixel_size=pixel_size)
+    if sized.warning is not None:
+        import warnings
+
+        from .units import PixelSizeWarning
+
+        warnings.warn(sized.warning, PixelSizeWarning, stacklevel=2)
+    p = sized.value
+    img = open_chunked(scene.data)
+    mask = _in_memory_mask(scene)
     if img.shape[0] < 2 or img.shape[1] < 2:
         raise ValueError(f"image must be at least 2 x 2 pixels, got shape {img.shape}")
     if img.dtype.kind == "c" or img.dtype.kind not in "biuf":
@@ -1343,7 +1405,9 @@ def simulate_chunked(
         img = img.astype(np.float32)
     elif img.dtype not in (np.float32, np.float64):
         img = img.astype(np.float64)
-    _check_fine_enough(sensor, p, pixel_size)
+    _check_fine_enough(sensor, p, p)
+    if mask is not None:
+        img = _filled(img, mask)
     H, W = (int(n) for n in img.shape[:2])
     blk = default_block(sensor, (H, W), pixel_size=p, lines=lines, detectors=detectors, origin=r0)
     if blk.lines < 2 or blk.detectors < 2:
@@ -1392,8 +1456,75 @@ def simulate_chunked(
         ps.append(da.from_delayed(task, (nl, blk.detectors, 2), dtype=np.float64))
         n0 += nl
     positions = da.concatenate(ps, axis=0)
+    charge_mask = restored_mask = None
+    if mask is not None:   # the outputs a masked pixel reaches: NaN (`pushbroom.nodata`)
+        from ._lattice import lattice_positions
+        from .nodata import output_masks
+
+        charge_mask, restored_mask = output_masks(
+            mask, sensor, p, guard=guard, boundary=boundary,
+            positions=lattice_positions(blk.origin, r1, r2, blk.lines, blk.detectors),
+            restored_shape=(H, W) if want_restored else None)
+        charge = _masked(charge, charge_mask)
+        rest_image = None if rest_image is None else _masked(rest_image, restored_mask)
+    unit = getattr(sensor, "length_unit", None)
     return ChunkedSimulation(
         charge=charge, positions=positions, restored=rest_image, sensor=sensor, pixel_size=p,
         guard=guard, boundary=boundary, origin=np.array(blk.origin, dtype=float),
         lines=blk.lines, detectors=blk.detectors, lattice_vectors=np.array([r1, r2], dtype=float),
-        period_shape=period, band=band_box, input_shape=tuple(int(n) for n in img.shape))
+        period_shape=period, band=band_box, input_shape=tuple(int(n) for n in img.shape),
+        crs=scene.crs, transform=scene.transform, units=scene.units,
+        length_unit=None if unit is None else unit.symbol,
+        band_names=tuple(scene.band_names) or None,
+        charge_mask=charge_mask, restored_mask=restored_mask,
+        nodata_pixels=0 if mask is None else int(np.count_nonzero(mask)))
+
+
+def _in_memory_mask(scene):
+    """The scene's nodata mask as a numpy array (a lazy one computed: one pass), None when nothing is masked."""
+    if scene.mask is None:
+        return None
+    m = scene.mask
+    mask = np.asarray(m.compute() if hasattr(m, "dask") else m, dtype=bool)
+    if mask.all():
+        raise ValueError(f"{scene.source or 'image'} is nodata everywhere ({mask.size} pixels): nothing to image")
+    return mask if mask.any() else None
+
+
+def _filled(img, mask):
+    """`img` with its masked pixels filled by `pushbroom.nodata.fill`'s rule, block by block.
+
+    The blocks overlap by `pushbroom.nodata.FILL_REACH` pixels, so a masked
+    pixel within reach of valid data sees its nearest valid pixel as in
+    memory; farther pixels take the band's mean over the whole image.
+    """
+    import dask.array as da
+
+    from .nodata import FILL_REACH, fill
+
+    m = da.from_array(mask, chunks=img.chunks[:2])
+    valid = ~m if img.ndim == 2 else (~m)[..., None]
+    total = da.where(valid, img, 0).sum(axis=(0, 1), dtype=np.float64)
+    means = (total / float(np.count_nonzero(~mask))).compute()
+
+    def block(values, bmask):
+        return fill(values, bmask, means=means)
+
+    ry, rx = (min(FILL_REACH, int(n) - 1) for n in img.shape[:2])   # the whole axis when it is shorter
+    depth = {0: ry, 1: rx} if img.ndim == 2 else {0: ry, 1: rx, 2: 0}
+    mdepth = {0: ry, 1: rx}
+    if img.ndim == 3:
+        m = m[..., None]
+        mdepth[2] = 0
+    return da.map_overlap(lambda v, b: block(v, b if b.ndim == 2 else b[..., 0]), img, m, depth=[depth, mdepth],
+                          boundary="none", dtype=img.dtype, trim=True)
+
+
+def _masked(arr, mask):
+    """`arr` (dask) with NaN where `mask` (numpy, the leading dims) is True."""
+    import dask.array as da
+
+    m = da.from_array(mask, chunks=arr.chunks[:mask.ndim])
+    if arr.ndim > mask.ndim:
+        m = m[..., None]
+    return da.where(m, np.asarray(np.nan, arr.dtype), arr)

@@ -123,31 +123,6 @@ def _check_finite_outputs(charge, restored) -> None:
             raise ValueError(f"the simulation overflowed: the {name} holds NaN/Inf values; scale the input down")
 
 
-#: Image files `simulate` reads whole into memory (`pushbroom.io.read_image`);
-#: zarr stores, TIFF and .npy paths go out of core (`pushbroom.scale`).
-_IN_MEMORY_SUFFIXES = (".png", ".jpg", ".jpeg", ".exr")
-
-
-def _read_image_path(image):
-    """The linear radiance of an image file named by `image`, or None if it is no such path.
-
-    Decoded as `pushbroom.io.read_image` decodes it (8-bit sRGB, 16-bit and
-    float linear); an alpha channel is coverage, not radiance, and is dropped.
-    """
-    import os
-
-    if not isinstance(image, (str, os.PathLike)) or os.path.splitext(os.fspath(image))[1].lower() \
-            not in _IN_MEMORY_SUFFIXES:
-        return None
-    from .io import read_image
-
-    im = read_image(image)
-    if im.alpha is None:
-        return im.data
-    keep = [k for k in range(im.data.shape[2]) if k != im.alpha]
-    return im.data[..., keep[0]] if len(keep) == 1 else np.ascontiguousarray(im.data[..., keep])
-
-
 # ---------------------------------------------------------------------------- simulate
 
 def simulate(
@@ -165,6 +140,7 @@ def simulate(
     band_offsets=None,
     line_offsets=None,
     line_smear=None,
+    bands=None,
 ) -> SimulationResult:
     """Image `image` with the pushbroom `sensor`: charge at the lattice, restored image.
 
@@ -306,42 +282,139 @@ def simulate(
     >>> r.charge.shape, bool(np.allclose(r.charge, 2.0)), bool(np.allclose(r.restored, 2.0))
     ((8, 8), True, True)
     """
-    from .xarray_io import is_dataarray
+    from .scene import open_scene
 
-    if is_dataarray(image):   # pixel size and georeferencing from the coordinates
-        import dataclasses
-
-        from .xarray_io import read_dataarray
-
-        given = read_dataarray(image, pixel_size=pixel_size)
-        result = simulate(given.data, sensor, pixel_size=given.pixel_size, guard=guard, boundary=boundary,
+    scene = open_scene(image, bands=bands, check=False)
+    return simulate_scene(scene, sensor, pixel_size=pixel_size, guard=guard, boundary=boundary,
                           detectors=detectors, lines=lines, origin=origin, restored=restored,
-                          guard_cell=guard_cell, band_offsets=band_offsets)
-        return dataclasses.replace(result, crs=given.crs, transform=given.transform)
-    if pixel_size is None:
-        pixel_size = 1.0
+                          guard_cell=guard_cell, band_offsets=band_offsets, line_offsets=line_offsets,
+                          line_smear=line_smear)
+
+
+def _reference_sensor(sensor):
+    return sensor[0] if isinstance(sensor, (list, tuple)) and sensor else sensor
+
+
+def simulate_scene(scene, sensor, *, pixel_size=None, **options) -> SimulationResult:
+    """`simulate` of a `pushbroom.scene.Scene`: the pixel size from its georeference, its nodata honoured.
+
+    The one path every input takes (`simulate` opens the scene first).
+    Parameters as `simulate`. The result keeps the scene's CRS, transform,
+    units and band names; with nodata, `SimulationResult.charge_mask` and
+    ``restored_mask`` say which outputs a masked pixel reaches (those hold
+    NaN; `pushbroom.nodata`).
+    """
+    import dataclasses
+    import warnings
+
+    from . import nodata
+    from .units import PixelSizeWarning, input_pixel_size
+
+    ref = _reference_sensor(sensor)
+    _check_sensor(ref)
+    ps = input_pixel_size(ref, scene, pixel_size=pixel_size)
+    if ps.warning is not None:
+        warnings.warn(ps.warning, PixelSizeWarning, stacklevel=3)
+    p = ps.value
+    if scene.lazy:
+        out = _simulate_lazy(scene, sensor, p, options)
+    else:
+        from .scene import check_values
+
+        data = scene.data
+        boundary = options.get("boundary", "reflect")
+        if boundary not in _BOUNDARIES:
+            raise ValueError(f"boundary must be one of {', '.join(map(repr, _BOUNDARIES))}, got {boundary!r}")
+        guard = _check_flag("guard", options.get("guard", True))
+        want = _check_flag("restored", options.get("restored", True))
+        if np.ndim(data) in (2, 3):   # the estimate before the scan, the scan before the fill
+            _memory.check_simulate(np.shape(data), data.dtype, ref, guard=guard, boundary=boundary, restored=want)
+        scene = check_values(scene)
+        mask = scene.mask
+        if mask is not None:
+            _memory.check(float(np.size(data)) * data.dtype.itemsize + 24.0 * mask.size,
+                          what=f"filling the {int(np.count_nonzero(mask))} nodata pixels of a {np.shape(data)} image",
+                          advice="simulate it out of core (--chunks N)")
+            data = nodata.fill(data, mask)
+        out = _simulate_array(data, sensor, pixel_size=p, **options)
+        if mask is not None:
+            out = _apply_masks(out, mask, sensor, options)
+    unit = getattr(ref, "length_unit", None)
+    return dataclasses.replace(
+        out, crs=scene.crs, transform=scene.transform, units=scene.units,
+        length_unit=None if unit is None else unit.symbol,
+        band_names=tuple(scene.band_names) or None,
+        nodata_pixels=0 if scene.mask is None else int(np.count_nonzero(np.asarray(scene.mask))))
+
+
+def _apply_masks(result, mask, sensor, options) -> SimulationResult:
+    """The result with every sample and restored pixel that a masked pixel reaches set to NaN."""
+    import dataclasses
+
+    from . import nodata
+
+    sensors = list(sensor) if isinstance(sensor, (list, tuple)) else [sensor]
+    pos = np.asarray(result.positions, dtype=float)
+    shifts = [np.zeros(2)] if result.band_offsets is None else list(np.asarray(result.band_offsets, float))
+    charge_mask, restored_mask = None, None
+    rshape = None if result.restored is None else result.restored.shape[:2]
+    for s in sensors:
+        for d in shifts:
+            cm, rm = nodata.output_masks(mask, s, result.pixel_size, guard=result.guard, boundary=result.boundary,
+                                         positions=pos + d, restored_shape=rshape, guard_cell=result.guard_cell)
+            charge_mask = cm if charge_mask is None else (charge_mask | cm)
+            if rm is not None:
+                restored_mask = rm if restored_mask is None else (restored_mask | rm)
+    charge = np.array(result.charge, copy=True)
+    charge[charge_mask] = np.nan
+    restored = result.restored
+    if restored is not None:
+        restored = np.array(restored, copy=True)
+        restored[restored_mask] = np.nan
+    return dataclasses.replace(result, charge=charge, restored=restored, charge_mask=charge_mask,
+                               restored_mask=restored_mask)
+
+
+def _simulate_lazy(scene, sensor, p, options) -> SimulationResult:
+    """An out-of-core scene: `pushbroom.scale.simulate_chunked`, lazily."""
+    guard_cell = options.get("guard_cell", "parallelogram")
+    if guard_cell != "parallelogram":
+        raise ValueError(f"guard_cell={guard_cell!r} is for in-memory input; out-of-core input "
+                         f"(a dask array or a path) uses the parallelogram cell")
+    if isinstance(sensor, (list, tuple)) or options.get("band_offsets") is not None:
+        raise ValueError("one sensor per band and band_offsets are for in-memory input; out-of-core "
+                         "input (a dask array or a path) takes one Sensor for every band")
+    if options.get("line_offsets") is not None or options.get("line_smear") is not None \
+            or len(getattr(sensor, "arrays", ())) > 1:
+        raise ValueError("line_offsets, line_smear and sensors of several arrays are simulated in memory "
+                         "only; pass a numpy array as the image")
+    from ._extras import require
+    from .scale import simulate_chunked
+
+    require("dask", "out-of-core simulation (a dask array, a zarr store or a file path as the image)")
+    keys = ("guard", "boundary", "detectors", "lines", "origin", "restored")
+    return simulate_chunked(scene, sensor, pixel_size=p, **{k: options[k] for k in keys if k in options}).lazy()
+
+
+def _simulate_array(
+    image,
+    sensor,
+    *,
+    pixel_size: float = 1.0,
+    guard: bool = True,
+    boundary: str = "reflect",
+    detectors: int | None = None,
+    lines: int | None = None,
+    origin=None,
+    restored: bool = True,
+    guard_cell: str = "parallelogram",
+    band_offsets=None,
+    line_offsets=None,
+    line_smear=None,
+) -> SimulationResult:
+    """The in-memory engine of `simulate` on an array of values (no nodata)."""
     guard_cell = _cells.check_guard_cell(guard_cell)
     per_band = isinstance(sensor, (list, tuple))
-    from_file = _read_image_path(image)
-    if from_file is not None:
-        image = from_file
-    elif hasattr(image, "dask") or isinstance(image, str) or hasattr(image, "__fspath__"):
-        if guard_cell != "parallelogram":
-            raise ValueError(f"guard_cell={guard_cell!r} is for in-memory input; out-of-core input "
-                             f"(a dask array or a path) uses the parallelogram cell")
-        if per_band or band_offsets is not None:
-            raise ValueError("one sensor per band and band_offsets are for in-memory input; out-of-core "
-                             "input (a dask array or a path) takes one Sensor for every band")
-        if line_offsets is not None or line_smear is not None or len(getattr(sensor, "arrays", ())) > 1:
-            raise ValueError("line_offsets, line_smear and sensors of several arrays are simulated in memory "
-                             "only; pass a numpy array as the image")
-        from ._extras import require
-        from .scale import simulate_chunked  # out of core: a dask array, a zarr store, a tiled TIFF
-
-        require("dask", "out-of-core simulation (a dask array, a zarr store or a file path as the image)")
-
-        return simulate_chunked(image, sensor, pixel_size=pixel_size, guard=guard, boundary=boundary,
-                                detectors=detectors, lines=lines, origin=origin, restored=restored).lazy()
     if not per_band:
         _check_sensor(sensor)
     if boundary not in _BOUNDARIES:

@@ -3,22 +3,33 @@
 `to_dataset` (`SimulationResult.to_xarray`) turns a simulation into an
 `xarray.Dataset`:
 
-- ``charge`` with dims ``("lines", "detectors"[, "band"])`` and the 2-D
-  coordinates ``sample_x``, ``sample_y`` of every sample ``r_mn``;
+- ``charge`` with dims ``("lines", "detectors"[, "band"])``, the 1-D
+  index coordinates ``lines`` (``n``) and ``detectors`` (``m``) and the 2-D
+  auxiliary coordinates ``sample_x``, ``sample_y`` of every sample ``r_mn``
+  (named by its ``coordinates`` attribute);
 - ``restored`` (when there is one) on the input grid, dims
   ``("y", "x"[, "band"])`` with 1-D coordinates ``x``, ``y`` of the pixel
   centres;
+- ``charge_nodata``, ``restored_nodata`` when the result has nodata masks:
+  CF flag variables (uint8, ``flag_values`` 0 and 1, ``flag_meanings``
+  ``"valid nodata"``) named by the data variable's ``ancillary_variables``;
 - the sensor, the lattice and the run's modes as attributes (numbers,
   strings and lists of numbers only, so that netCDF and zarr store them).
 
 Both share one frame: the input's world coordinates when it was
 georeferenced (a transform, with or without a CRS), otherwise the image
 coordinates of `pushbroom.simulate` (pixel ``(row, col)`` at
-``x = col p, y = row p``, the sensor's length unit). A CRS is written the
-CF way, as the scalar coordinate ``spatial_ref`` holding ``crs_wkt``,
-``spatial_ref`` (the same WKT) and ``GeoTransform`` (GDAL order), named by
-each variable's ``grid_mapping`` attribute: rioxarray and GDAL read it
-without further help.
+``x = col p, y = row p``, the sensor's length unit; docs/theory.md sec. 6).
+The attributes follow CF-1.8: the coordinates carry ``units`` (the CRS's
+linear unit, ``degrees_east`` and ``degrees_north`` for a geographic CRS,
+the sensor's length unit in image coordinates; none when the unit is not
+known), ``standard_name`` (``projection_x_coordinate`` or ``longitude``,
+and the same for y) when there is a CRS, and ``axis`` on ``x`` and ``y``;
+``charge`` and ``restored`` carry the result's radiometric ``units``. A CRS
+is written the CF way, as the scalar coordinate ``spatial_ref`` holding
+``crs_wkt``, ``spatial_ref`` (the same WKT) and ``GeoTransform`` (GDAL
+order), named by each variable's ``grid_mapping`` attribute: rioxarray and
+GDAL read it without further help.
 
 `read_dataarray` takes an `xarray.DataArray` apart for `pushbroom.simulate`:
 the values (numpy or dask, ``(y, x[, band])``), the pixel size from the
@@ -56,6 +67,14 @@ _REGULAR_RTOL = 1e-6
 
 #: x and y spacings within this fraction of each other make a square pixel.
 _SQUARE_RTOL = 1e-9
+
+#: CF (UDUNITS) spellings of the linear units as pyproj names a CRS's axes.
+_CF_LENGTH_UNITS = {"metre": "m", "meter": "m", "kilometre": "km", "kilometer": "km",
+                    "US survey foot": "US_survey_foot", "foot": "ft"}
+
+#: CF flag values and meanings of the nodata flags (``charge_nodata``, ``restored_nodata``).
+_NODATA_FLAG_VALUES = (0, 1)
+_NODATA_FLAG_MEANINGS = "valid nodata"
 
 
 def _xarray():
@@ -145,6 +164,9 @@ def _attributes(result, crs, transform) -> dict:
         "units": "lengths in the sensor's length unit (the unit of pixel_size); angles in degrees; "
                  "reciprocal vectors in cycles per length unit; guard is 1 (on) or 0 (off)",
     }
+    length_unit = getattr(result, "length_unit", None)
+    if length_unit is not None:
+        attrs["length_unit"] = str(getattr(length_unit, "symbol", length_unit))
     for name, value in s.to_dict().items():
         v = _netcdf_value(value)
         if v is not None:
@@ -182,6 +204,77 @@ def _grid_mapping(crs, transform) -> dict:
     return attrs
 
 
+def _crs_axes(crs):
+    """Kind and axis unit of a CRS: (``"projected"``, ``"geographic"`` or ``"other"``, unit name).
+
+    ``(None, None)`` when pyproj is missing or cannot read `crs`.
+    """
+    try:
+        from pyproj import CRS
+
+        c = CRS.from_user_input(crs)
+        kind = "projected" if c.is_projected else "geographic" if c.is_geographic else "other"
+        unit = c.axis_info[0].unit_name if c.axis_info else None
+    except Exception:  # pyproj missing, or a CRS it cannot read: nothing is known of the axes
+        return None, None
+    return kind, unit
+
+
+def _coordinate_attrs(crs, transform, length_unit):
+    """CF attributes of the x and y coordinates, and the words naming their frame.
+
+    Returns
+    -------
+    x, y : dict
+        ``standard_name`` and ``units`` where they are known (no ``axis``:
+        the 1-D ``x``, ``y`` add it, the 2-D ``sample_x``, ``sample_y`` do
+        not).
+    frame : str
+        The end of each coordinate's ``long_name``: the frame, and the unit
+        when there is no ``units`` to say it.
+    """
+    if transform is None:   # image coordinates, the sensor's length unit (docs/theory.md sec. 6)
+        unit = None if length_unit is None else str(getattr(length_unit, "symbol", length_unit))
+        if unit is None:
+            return {}, {}, "image coordinates, in the sensor's length unit"
+        if unit == "px":   # input pixels: no UDUNITS unit
+            return {}, {}, "image coordinates, in input pixels"
+        return {"units": unit}, {"units": unit}, "image coordinates"
+    if crs is None:
+        return {}, {}, "the input's georeferencing (its CRS, hence its unit, is not known)"
+    kind, unit = _crs_axes(crs)
+    if kind == "geographic":
+        x, y = {"standard_name": "longitude"}, {"standard_name": "latitude"}
+        if unit == "degree":
+            x["units"], y["units"] = "degrees_east", "degrees_north"
+    else:
+        x, y = ({"standard_name": "projection_x_coordinate"}, {"standard_name": "projection_y_coordinate"}) \
+            if kind == "projected" else ({}, {})
+        cf = _CF_LENGTH_UNITS.get(unit)
+        if cf is not None:
+            x["units"] = y["units"] = cf
+    if "units" in x:
+        return x, y, "the input's CRS"
+    return x, y, f"the input's CRS, in {unit}" if unit else "the input's CRS, in its units"
+
+
+def _nodata_flag(xr, mask, *, name, of, dims, shape, attrs):
+    """The CF flag variable of a nodata mask (uint8, 1 = nodata) and the mask's count of True.
+
+    The count is None for a lazy (dask) mask: it is not computed.
+    """
+    lazy = hasattr(mask, "dask")
+    if not lazy:
+        mask = np.asarray(mask, dtype=bool)
+    if tuple(mask.shape) != tuple(shape):
+        raise ValueError(f"{name} must have the shape {tuple(shape)} of {of}, got {tuple(mask.shape)}")
+    flag = xr.Variable(dims, mask.astype(np.uint8), {
+        "long_name": f"nodata flag of {of}: 1 where {of} is nodata (NaN)",
+        "flag_values": np.array(_NODATA_FLAG_VALUES, dtype=np.uint8),
+        "flag_meanings": _NODATA_FLAG_MEANINGS, **attrs}, encoding={"_FillValue": None})
+    return flag, None if lazy else int(mask.sum())
+
+
 # ---------------------------------------------------------------------------- out
 def to_dataset(result, *, crs=None, transform=None):
     """The result as an `xarray.Dataset` (`SimulationResult.to_xarray`).
@@ -201,24 +294,46 @@ def to_dataset(result, *, crs=None, transform=None):
     Returns
     -------
     xarray.Dataset
-        ``charge`` (dims ``lines, detectors[, band]``; 2-D coordinates
-        ``sample_x``, ``sample_y``), ``restored`` if the result has it (dims
-        ``y, x[, band]``; 1-D coordinates ``y``, ``x``), the CF grid mapping
+        ``charge`` (dims ``lines, detectors[, band]``; index coordinates
+        ``lines``, ``detectors``; 2-D coordinates ``sample_x``,
+        ``sample_y``), ``restored`` if the result has it (dims ``y, x[,
+        band]``; 1-D coordinates ``y``, ``x``), the flag variables
+        ``charge_nodata`` and ``restored_nodata`` when the result has
+        ``charge_mask`` and ``restored_mask``, the CF grid mapping
         ``spatial_ref`` when there is a CRS, and the attributes listed in the
         module docstring.
 
     Raises
     ------
     ValueError
-        If xarray is missing, or `transform` is not 6 finite numbers or
-        rotates the grid.
+        If xarray is missing, `transform` is not 6 finite numbers or
+        rotates the grid, or a nodata mask does not have the shape of its
+        array's first two axes.
 
     Notes
     -----
     The coordinates are the sample positions ``r_mn = r0 + m r1 + n r2``
-    (eq. (1)) and the pixel centres, in the input's world coordinates when
-    it was georeferenced, ``world = A (x / p + 1/2, y / p + 1/2)``
-    (`pushbroom.geo`), otherwise in image coordinates.
+    (eq. (1), docs/theory.md sec. 1) and the pixel centres, in the input's
+    world coordinates when it was georeferenced, ``world = A (x / p + 1/2,
+    y / p + 1/2)`` (`pushbroom.geo`), otherwise in image coordinates
+    (docs/theory.md sec. 6).
+
+    CF-1.8 attributes: ``x``, ``y``, ``sample_x``, ``sample_y`` carry
+    ``units`` (the CRS's linear unit in CF spelling, e.g. ``"m"``,
+    ``"US_survey_foot"``; ``degrees_east``, ``degrees_north`` for a
+    geographic CRS; in image coordinates the result's ``length_unit``;
+    left out when the unit is not known, the ``long_name`` then says which
+    it is) and, with a CRS, ``standard_name`` (``projection_x_coordinate``,
+    ``projection_y_coordinate``, or ``longitude``, ``latitude``); ``x`` and
+    ``y`` carry ``axis``. ``charge`` and ``restored`` carry the result's
+    ``units`` (radiometric) when it has one, ``grid_mapping`` with a CRS,
+    and ``charge`` names ``sample_y sample_x`` in ``coordinates``.
+
+    With a nodata mask (True = nodata) the data keep their NaN, declared by
+    no ``_FillValue``: the data variable's ``ancillary_variables`` names a
+    uint8 flag variable (1 = nodata) and, for a numpy mask, its
+    ``nodata_samples`` counts the nodata samples (a dask mask is not
+    computed to count them).
 
     Examples
     --------
@@ -245,15 +360,29 @@ def to_dataset(result, *, crs=None, transform=None):
         sx, sy = _world(transform, sx, sy, p)
     charge = result.charge
     cdims = SAMPLE_DIMS + ((BAND_DIM,) if charge.ndim == 3 else ())
-    coord_attrs = {"units": "world (the input's CRS units)" if transform is not None else "length unit"}
+    x_cf, y_cf, frame = _coordinate_attrs(crs, transform, getattr(result, "length_unit", None))
+    lines, detectors = charge.shape[:2]
     coords = {
-        "sample_x": (SAMPLE_DIMS, sx, {**coord_attrs, "long_name": "x of sample r_mn"}),
-        "sample_y": (SAMPLE_DIMS, sy, {**coord_attrs, "long_name": "y of sample r_mn"}),
+        "lines": ("lines", np.arange(lines), {"long_name": "line index n of r_mn = r0 + m r1 + n r2"}),
+        "detectors": ("detectors", np.arange(detectors),
+                      {"long_name": "photosite index m of r_mn = r0 + m r1 + n r2"}),
+        "sample_x": (SAMPLE_DIMS, sx, {**x_cf, "long_name": f"x of sample r_mn, {frame}"}),
+        "sample_y": (SAMPLE_DIMS, sy, {**y_cf, "long_name": f"y of sample r_mn, {frame}"}),
     }
+    units = getattr(result, "units", None)
+    radiometric = {} if units is None else {"units": str(units)}
     mapping = {"grid_mapping": GRID_MAPPING} if crs is not None else {}
-    data_vars = {"charge": (cdims, charge, {
-        "long_name": "charge q(r_mn), eqs. (4)-(6): line n, photosite m, in the input's radiance units",
-        **mapping})}
+    on_samples = {"coordinates": "sample_y sample_x", **mapping}
+    data_vars = {"charge": xr.Variable(cdims, charge, {
+        "long_name": "charge q(r_mn), eqs. (4)-(6): line n, photosite m"
+                     + ("" if units is not None else ", in the input's radiance units"),
+        **radiometric, **on_samples})}
+    charge_mask = getattr(result, "charge_mask", None)
+    if charge_mask is not None:
+        data_vars["charge_nodata"], count = _nodata_flag(
+            xr, charge_mask, name="charge_mask", of="charge", dims=SAMPLE_DIMS, shape=(lines, detectors),
+            attrs=on_samples)
+        _mark_nodata(data_vars["charge"], "charge_nodata", count)
     restored = result.restored
     if restored is not None:
         H, W = restored.shape[:2]
@@ -261,15 +390,29 @@ def to_dataset(result, *, crs=None, transform=None):
         if transform is not None:
             x = _world(transform, x, 0.0, p)[0]
             y = _world(transform, 0.0, y, p)[1]
-        coords["x"] = ("x", x, {**coord_attrs, "long_name": "x of the pixel centre"})
-        coords["y"] = ("y", y, {**coord_attrs, "long_name": "y of the pixel centre"})
+        coords["x"] = ("x", x, {**x_cf, "axis": "X", "long_name": f"x of the pixel centre, {frame}"})
+        coords["y"] = ("y", y, {**y_cf, "axis": "Y", "long_name": f"y of the pixel centre, {frame}"})
         rdims = GRID_DIMS + ((BAND_DIM,) if restored.ndim == 3 else ())
-        data_vars["restored"] = (rdims, restored, {
+        data_vars["restored"] = xr.Variable(rdims, restored, {
             "long_name": "restored image on the input grid (eq. (14) with the guard filter, the aliased "
-                         "image without it)", **mapping})
+                         "image without it)", **radiometric, **mapping})
+        restored_mask = getattr(result, "restored_mask", None)
+        if restored_mask is not None:
+            data_vars["restored_nodata"], count = _nodata_flag(
+                xr, restored_mask, name="restored_mask", of="restored", dims=GRID_DIMS, shape=(H, W),
+                attrs=mapping)
+            _mark_nodata(data_vars["restored"], "restored_nodata", count)
     if crs is not None:
         coords[GRID_MAPPING] = ((), np.int32(0), _grid_mapping(crs, transform))
     return xr.Dataset(data_vars=data_vars, coords=coords, attrs=_attributes(result, crs, transform))
+
+
+def _mark_nodata(var, flag_name, count):
+    """Point `var` at its nodata flag; its NaN stay as they are, with no ``_FillValue`` declared."""
+    var.attrs["ancillary_variables"] = flag_name
+    if count is not None:
+        var.attrs["nodata_samples"] = count
+    var.encoding["_FillValue"] = None
 
 
 # ---------------------------------------------------------------------------- in

@@ -183,11 +183,11 @@ def test_plain_tiff_needs_no_rasterio(tmp_path):
 
     path = tmp_path / "plain.tif"
     tifffile.imwrite(path, targets.edge(64, normal=5.0, sigma=1.0).astype(np.float32))
-    code = ("import sys; from pushbroom_cli.edge_mtf import _ground_units; "
-            f"print(_ground_units({str(path)!r}, (64, 64), 1.0)[2], 'rasterio' in sys.modules)")
+    code = ("import sys; from pushbroom.scene import open_scene; "
+            f"s = open_scene({str(path)!r}, lazy=False); print(s.transform, 'rasterio' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
     assert out == ["None", "False"]
     (tmp_path / "plain.tfw").write_text("1\n0\n0\n-1\n0\n0\n")  # a world file: GDAL's to read
-    from pushbroom_cli.edge_mtf import _may_be_georeferenced
+    from pushbroom.scene import may_be_georeferenced
 
-    assert _may_be_georeferenced(str(path))
+    assert may_be_georeferenced(str(path))

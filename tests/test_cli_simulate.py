@@ -47,6 +47,7 @@ class _FakeSimulate:
         self.calls = []
 
     def __call__(self, image, sensor, *, pixel_size, guard, boundary, detectors, lines, origin, restored=True):
+        image = getattr(image, "data", image)   # the command hands the library a Scene
         self.calls.append(dict(image=image, sensor=sensor, pixel_size=pixel_size, guard=guard,
                                boundary=boundary, detectors=detectors, lines=lines, origin=origin,
                                restored=restored))
@@ -275,7 +276,7 @@ def test_failure_while_writing_leaves_no_outdir(tmp_path, fake, scene, monkeypat
 @pytest.mark.parametrize(
     "extra, fragments",
     [
-        (["--format", "jpeg"], ["--format must be one of exr, tiff, png16, npy, geotiff, got 'jpeg'"]),
+        (["--format", "jpeg"], ["--format must be one of exr, tiff, png16, npy, geotiff, cog, got 'jpeg'"]),
         (["--boundary", "wrap"], ["--boundary must be reflect or periodic, got 'wrap'"]),
         (["--origin", "1"], ["--origin must be X,Y", "'1'"]),
         (["--origin", "a,b"], ["--origin must be X,Y", "'a,b'"]),
@@ -321,11 +322,11 @@ def test_bad_files(tmp_path, fake, capsys):
 
 def test_nan_pixels_are_refused(tmp_path, fake, capsys):
     x = np.zeros((8, 8))
-    x[2, 3] = np.nan
-    x[4, 4] = np.inf
+    x[2, 3] = np.nan          # nodata: imaged around, not refused
+    x[4, 4] = np.inf          # not a radiance: refused
     np.save(tmp_path / "n.npy", x)
     assert main(["simulate", str(tmp_path / "n.npy"), "-o", str(tmp_path / "out")]) == 2
-    _one_line_error(capsys, "has 2 NaN/Inf pixel values")
+    _one_line_error(capsys, "has 1 infinite pixel value(s) (first at (4, 4))")
     assert not fake.calls and not (tmp_path / "out").exists()
 
 

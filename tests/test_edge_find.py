@@ -235,9 +235,11 @@ def test_find_edges_bad_image():
     with pytest.raises(ValueError, match="at least 16 x 16"):
         edge.find_edges(np.zeros((8, 64)))
     bad = np.zeros((64, 64))
-    bad[3, 3] = np.nan
+    bad[3, 3] = np.inf       # NaN is nodata; an infinite value is an error
     with pytest.raises(ValueError, match="finite"):
         edge.find_edges(bad)
+    with pytest.raises(ValueError, match="nodata everywhere"):
+        edge.find_edges(np.full((64, 64), np.nan))
     with pytest.raises(ValueError, match="workers"):
         edge.measure_edges(np.zeros((64, 64)), workers=0)
 

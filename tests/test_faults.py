@@ -495,7 +495,7 @@ def test_full_disk_is_one_line_naming_the_file_and_leaves_nothing(tmp_path):
     try:  # a GeoTIFF input: GeoTIFF outputs, which GDAL would leave truncated without a word
         from pushbroom import geo
 
-        geo.write_geotiff(tmp_path / "g.tif", np.load(src), transform=(500000, 2, 0, 4000000, 0, -2),
+        geo.write_geotiff(tmp_path / "g.tif", np.load(src), transform=(2, 0, 500000, 0, -2, 4000000),
                           crs="EPSG:32633")
         runs.append(["simulate", str(tmp_path / "g.tif"), "-o", str(tmp_path / "geo"), "--quiet"])
     except ValueError:  # no rasterio
@@ -1325,14 +1325,15 @@ def test_sensor_file_with_top_level_fields_beside_a_table_refused(tmp_path, caps
     assert pushbroom.load_sensor(path) == SENSOR
 
 
-def test_masked_array_refused_or_taken_whole():
+def test_masked_array_is_nodata_or_taken_whole():
     img = np.ma.masked_array(np.random.default_rng(4).random((64, 64)), mask=np.zeros((64, 64), bool))
     # nothing masked: the data, exactly
     assert_allclose(pushbroom.simulate(img, SENSOR).charge, pushbroom.simulate(img.data, SENSOR).charge, rtol=0)
     img[3, 5] = np.ma.masked
     img[10, 1] = np.ma.masked
-    with pytest.raises(ValueError, match=r"masked array with 2 masked pixel\(s\).*image.filled"):
-        pushbroom.simulate(img, SENSOR)
+    # masked pixels are nodata: never silently imaged as their data
+    r = pushbroom.simulate(img, SENSOR, guard=False)
+    assert r.nodata_pixels == 2 and r.charge_mask.any() and np.isnan(r.charge[r.charge_mask]).all()
 
 
 def test_huge_electrons_per_unit_saturates_and_says_so(tmp_path, capsys):
@@ -1399,6 +1400,7 @@ def test_an_unforeseen_memory_error_is_one_line(tmp_path, capsys, monkeypatch):
         raise MemoryError("Unable to allocate 80.0 GiB")
 
     monkeypatch.setattr(edge_mtf, "_read", exhausted)
+    np.save(tmp_path / "e.npy", np.zeros((8, 8)))
     assert main(["edge-mtf", str(tmp_path / "e.npy")]) == 2
     line = _one_line_stderr(capsys, "edge-mtf")
     assert "out of memory (Unable to allocate 80.0 GiB)" in line

@@ -143,7 +143,7 @@ def test_bands(bands, shown, shape):
 
 @pytest.mark.parametrize("kwargs, match", [
     (dict(image=np.zeros(4)), r"image must be \(H, W\) or \(H, W, bands\)"),
-    (dict(image=np.array([[1.0, np.nan], [0.0, 1.0]])), "image must be finite"),
+    (dict(image=np.array([[1.0, np.inf], [0.0, 1.0]])), "image must be finite"),   # NaN is nodata, Inf an error
     (dict(image=np.zeros((2, 2), complex)), "image must hold real numbers"),
     (dict(image=np.zeros((2, 2)), percentiles=(50, 10)), r"percentiles must satisfy 0 <= low < high <= 100, got \(50, 10\)"),
     (dict(image=np.zeros((2, 2)), percentiles=3), "percentiles must be a pair"),

@@ -386,8 +386,10 @@ def test_bad_arrays():
         R.restore(np.zeros((10, 11)), pos, GENERIC)
     with pytest.raises(ValueError, match="positions must be"):
         R.restore(q, pos[..., 0], GENERIC)
-    with pytest.raises(ValueError, match="charge must be finite"):
-        R.restore(np.where(q == 0, np.nan, q), pos, GENERIC)
+    with pytest.raises(ValueError, match="charge must be finite where it has data, got Inf"):
+        R.restore(np.where(q == 0, np.inf, q), pos, GENERIC)
+    with pytest.raises(ValueError, match="nodata"):   # NaN is a nodata sample; all of them leaves nothing
+        R.restore(np.full(q.shape, np.nan), pos, GENERIC)
     with pytest.raises(ValueError, match="charge must be real"):
         R.restore(q.astype(complex), pos, GENERIC)
     bent = pos.copy()

@@ -230,11 +230,11 @@ def test_unguarded_bands_and_the_sample_sensor(noise):
     assert rel_rms(got.restored, ref.restored) <= GUARD_OFF_RTOL
 
 
-def test_unguarded_nan_raises_at_compute_naming_the_pixel():
-    img = np.zeros((40, 48))
-    img[21, 5] = np.nan
+def test_unguarded_inf_raises_at_compute_naming_the_pixel():
+    img = da.zeros((40, 48), chunks=8)      # lazy: the value is seen when the chunk is read
+    img[21, 5] = np.inf
     r = simulate_chunked(img, OFF_SENSORS["aligned"], guard=False, chunks=8)
-    with pytest.raises(ValueError, match=r"image must be finite, got nan at row 21, column 5"):
+    with pytest.raises(ValueError, match=r"image must be finite, got inf at row 21, column 5"):
         r.charge.compute()
 
 
@@ -314,7 +314,7 @@ def test_zarr_group_with_one_array_opens_it(tmp_path):
 
 
 def test_failed_run_leaves_no_store(tmp_path):
-    img = np.ones((64, 64))
+    img = da.ones((64, 64), chunks=16)       # lazy: an undeclared NaN is met during the run
     img[40, 3] = np.nan
     r = simulate_chunked(img, SENSORS["classic"], chunks=16)
     with pytest.raises(ValueError, match=r"image must be finite, got nan at row 40, column 3"):

@@ -428,13 +428,15 @@ def test_readers_of_restored_handle_a_charge_only_result(tmp_path, monkeypatch):
 class TestValidation:
     s = Sensor(4.0, 4.0, 4.0, 1.0, 4.0, 4.0)
 
-    def test_nan_and_inf(self):
+    def test_nan_is_nodata_and_inf_an_error(self):
         img = np.ones((16, 16))
-        img[3, 4] = np.nan
-        with pytest.raises(ValueError, match=r"NaN/Inf pixel\(s\) \(first at \(3, 4\)\)"):
-            simulate(img, self.s)
+        img[3, 4] = np.nan       # nodata: the samples it reaches are NaN, the others the flat field
+        r = simulate(img, self.s, guard=False)
+        assert r.nodata_pixels == 1 and 0 < r.charge_mask.sum() < r.charge_mask.size
+        assert np.all(np.isnan(r.charge[r.charge_mask]))
+        assert_allclose(r.charge[~r.charge_mask], 1.0, rtol=1e-12)
         img[3, 4] = np.inf
-        with pytest.raises(ValueError, match="image must be finite"):
+        with pytest.raises(ValueError, match=r"1 infinite pixel value\(s\) \(first at \(3, 4\)\)"):
             simulate(img.astype(np.float32), self.s)
 
     def test_too_coarse_names_the_largest_pixel_size(self):

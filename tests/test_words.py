@@ -212,6 +212,7 @@ def test_simulate_reads_an_image_path_as_read_image_does(tmp_path):
 
     rng = np.random.default_rng(5)
     scene = rng.random((53, 61, 4))                       # RGBA: alpha is coverage, not imaged
+    scene[..., 3] = 0.5 + 0.5 * scene[..., 3]             # no transparent pixel (alpha 0 is nodata)
     path = write_image(tmp_path / "photo.png", scene, format="png8")
     s = Sensor(3.3, 3.0, 3.1, 1.0, 2.5, 2.9, scan_angle=72.0, array_angle=8.0)
     from_path = pushbroom.simulate(str(path), s)

@@ -214,8 +214,11 @@ def test_dataarray_refusals(make, match):
 def test_pixel_size_must_agree_with_the_coordinates():
     a = _georeferenced(_scene())
     assert simulate(a, METRES, pixel_size=P).pixel_size == P
-    with pytest.raises(ValueError, match=r"pixel_size 1\.0 disagrees with the DataArray's coordinate spacing 0\.5"):
-        simulate(a, METRES, pixel_size=1.0)
+    # a given pixel size wins, with a warning that names both values
+    from pushbroom.units import PixelSizeWarning
+
+    with pytest.warns(PixelSizeWarning, match=r"pixel_size 1\.0 disagrees with the scene's coordinates' spacing 0\.5"):
+        assert simulate(a, METRES, pixel_size=1.0).pixel_size == 1.0
 
 
 # ----------------------------------------------------------------------- files
