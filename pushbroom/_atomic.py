@@ -15,30 +15,48 @@ through this module, so they share one policy:
   caller) are moved out and the new ones in, so the folder holds one run's
   outputs, never a blend. Files the manifest does not list (the user's own)
   are left alone.
-* **Stale temporaries are recognised.** A temporary name carries the
-  writer's process id and host, ``.NAME.pushbroom-tmp.PID@HOST.TOKEN[.ext]``;
-  a later write to the same destination removes those whose process is gone
-  (same host) and says so on stderr.
+* **Only files and folders are replaced.** A FIFO, socket or device where an
+  output (or a manifest) would be is refused, even with ``overwrite``, and is
+  never opened: its type is read with ``lstat`` first.
+* **The commit goes where the check looked.** The folders of the outputs are
+  opened at the check and the commit's renames are made relative to those
+  descriptors; a folder replaced meanwhile (by a symbolic link to another
+  one, say) is refused, and a swap during the renames cannot redirect them.
+* **Stale temporaries are recognised by a lock.** A temporary's name,
+  ``.NAME.pushbroom-tmp.PID@HOST.HASH.TOKEN[.ext]``, identifies its
+  destination (``HASH``: of the destination's absolute path; ``NAME`` is
+  cut to keep the whole within 255 bytes); it is a folder (a file's
+  temporary is a file inside one) on which its owner holds an exclusive
+  ``flock`` for as long as it lives. Any later run writing into that folder
+  removes the temporaries whose lock is free (their owner is gone, whatever
+  its PID namespace or host) and says so on stderr. No lock file is ever
+  created: commits lock the folders themselves.
 * **The user's umask.** Files are created with mode 0666 and folders with
   0777, both less the umask, as any program's ordinary files are.
 * **Errors name the user's path.** An I/O error (full disk, read-only file
   system, quota, file size limit) becomes one `OutputError` (an `OSError`)
   naming the destination, never the hidden temporary.
 
-Termination: `handle_termination` (used by the command line) turns SIGTERM
-and SIGINT into a `Terminated` exception, so temporaries are removed on the
-way out; during the few renames of a commit the signal is held back until
-the commit is complete. A SIGKILL leaves its temporaries, which the next run
+Termination: `handle_termination` (used by the command line) turns SIGTERM,
+SIGINT and SIGHUP into a `Terminated` exception, so temporaries are removed
+on the way out; during the few renames of a commit the signal is held back
+until the commit is complete, and further signals are ignored while the
+first is acted on. A SIGKILL leaves its temporaries, which the next run
 removes as stale; one that lands within the renames of a folder's commit
-leaves a journal in the temporary folder, and the next run completes that
-commit before anything else, so the folder holds the killed run's outputs
-whole, never a part of them.
+leaves a journal (naming the destination) in the temporary folder, and the
+next run into that folder completes that commit before anything else, so
+the folder holds the killed run's outputs whole, never a part of them.
+
+Everything here is POSIX (``fcntl.flock``, descriptors of folders); where
+the file system refuses locks, a temporary's owner is judged by the PID and
+host of its name instead.
 """
 
 from __future__ import annotations
 
 import contextlib
 import errno
+import hashlib
 import json
 import os
 import re
@@ -46,23 +64,35 @@ import secrets
 import shutil
 import signal
 import socket
+import stat
 import sys
 from pathlib import Path
 
-try:  # POSIX advisory locks; elsewhere an exclusive lock file stands in
+try:  # POSIX advisory locks
     import fcntl
-except ImportError:  # pragma: no cover - Windows
+except ImportError:  # pragma: no cover - not POSIX: no locks, owners judged by PID and host
     fcntl = None
 
 __all__ = [
-    "OutputError", "OutputExists", "Terminated", "OutputFiles", "OutputFolder", "OutputTree",
-    "check_file", "check_folder", "remove_stale", "temp_path", "handle_termination",
+    "OutputError", "OutputExists", "OutputFiles", "OutputFolder", "OutputTree", "Terminated",
+    "check_file", "check_folder", "handle_termination", "manifest_names", "remove_stale", "temp_path",
 ]
 
 _TAG = "pushbroom-tmp"
-#: Longest part of a destination's name kept in its temporary names (file-name limits are 255 bytes).
-_NAME_KEEP = 120
-_TEMP_RE = re.compile(r"\.pushbroom-tmp\.(\d+)@([A-Za-z0-9-]+)\.[0-9a-f]{8}")
+#: Longest file name, bytes (of ``os.fsencode``), that file systems take.
+_NAME_MAX = 255
+#: Hex digits of the destination's hash (sha256 of its absolute path) in a temporary's name.
+_HASH_HEX = 12
+#: Longest suffix (extension) of a destination kept in its temporary names, bytes; a longer one is dropped.
+_SUFFIX_KEEP = 32
+#: Temporary names: ``.NAME.pushbroom-tmp.PID@HOST.HASH.TOKEN[.ext]`` (NAME cut to fit in 255 bytes).
+_TEMP_RE = re.compile(r"\.pushbroom-tmp\.(\d+)@([A-Za-z0-9-]+)\.([0-9a-f]{12})\.[0-9a-f]{8}(?:\.[^.]*)?\Z")
+#: Temporary names without a hash, ``.NAME.pushbroom-tmp.PID@HOST.TOKEN[.ext]`` (NAME: at most the first
+#: `_OLD_NAME_KEEP` characters), held by no lock: judged by their PID and host, for the destination they name.
+_OLD_TEMP_RE = re.compile(r"\.pushbroom-tmp\.(\d+)@([A-Za-z0-9-]+)\.[0-9a-f]{8}(?![0-9a-f])")
+_OLD_NAME_KEEP = 120
+#: Largest manifest or journal read, bytes (a larger file is no manifest of pushbroom's).
+_READ_LIMIT = 1 << 24
 
 
 class OutputError(OSError):
@@ -87,19 +117,67 @@ def _one_line(text: str) -> str:
 
 # ---------------------------------------------------------------------- temporary names
 def _host() -> str:
-    return re.sub(r"[^A-Za-z0-9-]", "-", socket.gethostname()) or "host"
+    return re.sub(r"[^A-Za-z0-9-]", "-", socket.gethostname())[:64] or "host"
+
+
+def _digest(path) -> str:
+    """The hash that identifies the destination `path` in its temporaries' names."""
+    return hashlib.sha256(os.fsencode(os.path.abspath(path))).hexdigest()[:_HASH_HEX]
+
+
+def _cut(name: str, room: int) -> str:
+    """The longest start of `name` whose file-system encoding takes at most `room` bytes."""
+    used = 0
+    for k, ch in enumerate(name):
+        used += len(os.fsencode(ch))
+        if used > room:
+            return name[:k]
+    return name
+
+
+#: The destination's name of each temporary name this process made (for messages), newest last.
+_SHOWN: dict[str, str] = {}
 
 
 def temp_path(path, *, suffix: str | None = None) -> Path:
-    """A fresh temporary name beside `path`: ``.NAME.pushbroom-tmp.PID@HOST.TOKEN`` + `suffix`.
+    """A fresh temporary name beside `path`: ``.NAME.pushbroom-tmp.PID@HOST.HASH.TOKEN`` + `suffix`.
 
-    `suffix` defaults to the suffix of `path` (writers that choose the format
-    by the extension see the right one).
+    ``HASH`` identifies the destination (12 hex digits of the sha256 of its
+    absolute path), so two destinations never share a temporary's name,
+    however long a start their names share; ``NAME`` is the destination's
+    name, cut (at a character) so that the whole name takes at most 255
+    bytes.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The destination.
+    suffix : str, optional
+        Ends the name; default the suffix of `path` (writers that choose the
+        format by the extension see the right one). One longer than 32 bytes
+        is dropped.
+
+    Returns
+    -------
+    Path
+        In the folder of `path`; nothing is created.
+
+    Examples
+    --------
+    >>> t = temp_path("/data/out/charge.exr")
+    >>> t.parent, t.name.startswith(".charge.exr.pushbroom-tmp."), t.suffix
+    (PosixPath('/data/out'), True, '.exr')
     """
     p = Path(path)
     suffix = p.suffix if suffix is None else suffix
-    token = secrets.token_hex(4)
-    return p.parent / f".{p.name[:_NAME_KEEP]}.{_TAG}.{os.getpid()}@{_host()}.{token}{suffix}"
+    if len(os.fsencode(suffix)) > _SUFFIX_KEEP:
+        suffix = ""
+    tail = f".{_TAG}.{os.getpid()}@{_host()}.{_digest(p)}.{secrets.token_hex(4)}{suffix}"
+    name = f".{_cut(p.name, _NAME_MAX - 1 - len(os.fsencode(tail)))}{tail}"
+    _SHOWN[name] = p.name
+    while len(_SHOWN) > 4096:
+        del _SHOWN[next(iter(_SHOWN))]
+    return p.parent / name
 
 
 def _gone(pid: int) -> bool:
@@ -119,52 +197,334 @@ def _gone(pid: int) -> bool:
         return False
 
 
+# ---------------------------------------------------------------------- descriptors and locks
+_DIR_FLAGS = os.O_RDONLY | getattr(os, "O_DIRECTORY", 0) | getattr(os, "O_CLOEXEC", 0)
+_NOFOLLOW = getattr(os, "O_NOFOLLOW", 0)
+#: Opening a file that may be a FIFO or a terminal never waits for a writer nor takes the terminal.
+_NONBLOCK = getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0)
+
+
+def _open_dir(path, *, dir_fd=None, follow: bool = True) -> int:
+    """A descriptor of the folder `path` (relative to the folder `dir_fd`); a final symbolic link is
+    followed unless not `follow`."""
+    return os.open(path, _DIR_FLAGS | (0 if follow else _NOFOLLOW), dir_fd=dir_fd)
+
+
+def _same(st, fd) -> bool:
+    """Whether the status `st` (None: nothing there) is that of the file open as `fd`."""
+    if st is None:
+        return False
+    fs = os.fstat(fd)
+    return (st.st_dev, st.st_ino) == (fs.st_dev, fs.st_ino)
+
+
+def _lstat_at(dfd, name):
+    """``lstat`` of `name` in the folder open as `dfd`; None if nothing is there."""
+    try:
+        return os.stat(name, dir_fd=dfd, follow_symlinks=False)
+    except FileNotFoundError:
+        return None
+
+
+def _lock(fd, *, wait: bool = True):
+    """Take an exclusive ``flock`` on `fd`: True when taken, False when another holds it (only without
+    `wait`), None when the file system has no such locks."""
+    if fcntl is None:  # pragma: no cover - not POSIX
+        return None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
+    except BlockingIOError:
+        return False
+    except OSError as exc:
+        return False if exc.errno in (errno.EAGAIN, errno.EWOULDBLOCK) else None
+    return True
+
+
+def _unlock(fd) -> None:
+    if fcntl is not None:
+        with contextlib.suppress(OSError):
+            fcntl.flock(fd, fcntl.LOCK_UN)
+
+
+#: The temporaries this process owns: (device, inode) -> the descriptor that holds their lock.
+_OWNED: dict[tuple[int, int], int] = {}
+
+
+def _own(fd) -> int:
+    st = os.fstat(fd)
+    _OWNED[(st.st_dev, st.st_ino)] = fd
+    return fd
+
+
+def _disown(fd) -> None:
+    """Close the descriptor `fd` of a temporary this process owns: its lock goes."""
+    if fd is None:
+        return
+    for key in [k for k, v in list(_OWNED.items()) if v == fd]:
+        del _OWNED[key]
+    with contextlib.suppress(OSError):
+        os.close(fd)
+
+
+@contextlib.contextmanager
+def _held(fds):
+    """Hold the commit locks of the folders open as `fds`: a ``flock`` on each folder itself (each once,
+    in the order of their inodes, so two writers never deadlock). No lock file is made. A temporary
+    folder of this process (a writer committing its own file inside it) is already locked by its
+    owner's lock, and locked again by nobody else: it is not locked twice."""
+    unique = {}
+    for fd in fds:
+        st = os.fstat(fd)
+        if (st.st_dev, st.st_ino) not in _OWNED:
+            unique.setdefault((st.st_dev, st.st_ino), fd)
+    taken = []
+    try:
+        for key in sorted(unique):
+            _lock(unique[key])
+            taken.append(unique[key])
+        yield
+    finally:
+        for fd in reversed(taken):
+            _unlock(fd)
+
+
+def _fd_path(fd) -> str | None:
+    """``/proc/self/fd/N``: a path that leads to the folder open as `fd` itself, not by its name (None
+    where the kernel offers none)."""
+    path = f"/proc/self/fd/{fd}"
+    try:
+        return path if _same(os.stat(path), fd) else None
+    except OSError:
+        return None
+
+
+def _rename_at(sfd, src: str, dfd, dst: str, shown) -> None:
+    """Rename the entry `src` of the folder open as `sfd` to `dst` of the folder open as `dfd`.
+
+    Both are reached through the descriptors, never through the folders' names, so a folder swapped
+    meanwhile cannot redirect the rename: by their ``/proc/self/fd`` paths where the kernel offers them
+    (a two-argument `os.rename`, the call the fault tests intercept), else by ``src_dir_fd`` and
+    ``dst_dir_fd``. An error names `shown`.
+    """
+    sp, dp = _fd_path(sfd), _fd_path(dfd)
+    try:
+        if sp is not None and dp is not None:
+            os.rename(f"{sp}/{src}", f"{dp}/{dst}")
+        else:
+            os.rename(src, dst, src_dir_fd=sfd, dst_dir_fd=dfd)
+    except OSError as exc:
+        raise type(exc)(exc.errno, exc.strerror, str(shown)) from None
+
+
+def _remove_at(dfd, name: str) -> None:
+    """Remove the entry `name` of the folder open as `dfd`: a folder with all it holds, a symbolic link
+    (not what it leads to), a file; nothing is opened but folders."""
+    st = _lstat_at(dfd, name)
+    if st is None:
+        return
+    if stat.S_ISDIR(st.st_mode):
+        shutil.rmtree(name, dir_fd=dfd)
+    else:
+        os.unlink(name, dir_fd=dfd)
+
+
+def _create(dfd, name_of, *, folder: bool, mode: int) -> tuple[str, int]:
+    """Create a temporary named ``name_of()`` in the folder open as `dfd` and take its owner's lock.
+
+    Returns
+    -------
+    (str, int)
+        Its name and a descriptor of it: the lock lasts while that is open. A temporary that another run
+        took for a stale one in the instant before it was locked, and removed, is noticed (its name no
+        longer leads to the locked entry) and another is made.
+    """
+    while True:
+        name = name_of()
+        if folder:
+            os.mkdir(name, mode, dir_fd=dfd)
+            try:
+                fd = _open_dir(name, dir_fd=dfd, follow=False)
+            except FileNotFoundError:
+                continue
+            except BaseException:
+                with contextlib.suppress(OSError):
+                    os.rmdir(name, dir_fd=dfd)
+                raise
+        else:
+            fd = os.open(name, os.O_RDWR | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC | _NOFOLLOW, mode, dir_fd=dfd)
+        try:
+            _lock(fd)
+            if _same(_lstat_at(dfd, name), fd):
+                return name, _own(fd)
+        except BaseException:
+            os.close(fd)
+            with contextlib.suppress(OSError):
+                _remove_at(dfd, name)
+            raise
+        os.close(fd)
+
+
+def _read_regular(name, *, dir_fd=None, limit: int = _READ_LIMIT) -> bytes | None:
+    """The bytes of the regular file `name` (relative to the folder `dir_fd`), None for anything else.
+
+    Its type is read first (``stat``, which opens nothing): a FIFO, socket or device is never opened,
+    and one swapped in before the opening is opened without waiting and refused. Larger than `limit`
+    bytes, or unreadable: None.
+    """
+    try:
+        st = os.stat(name, dir_fd=dir_fd)
+    except (OSError, ValueError):
+        return None
+    if not stat.S_ISREG(st.st_mode) or st.st_size > limit:
+        return None
+    try:
+        fd = os.open(name, os.O_RDONLY | os.O_CLOEXEC | _NONBLOCK, dir_fd=dir_fd)
+    except (OSError, ValueError):
+        return None
+    try:
+        if not _same(st, fd):
+            return None
+        chunks, size = [], 0
+        while True:
+            chunk = os.read(fd, 1 << 20)
+            if not chunk:
+                return b"".join(chunks)
+            size += len(chunk)
+            if size > limit:
+                return None
+            chunks.append(chunk)
+    except OSError:
+        return None
+    finally:
+        os.close(fd)
+
+
+# ---------------------------------------------------------------------- stale temporaries
+def _claim(dfd, entry: str):
+    """Open the temporary `entry` of the folder open as `dfd` and try its owner's lock.
+
+    Returns
+    -------
+    (int or None, bool or None)
+        A descriptor of it, and True when the lock was free (it is now held through the descriptor:
+        the owner is gone), False when another process holds it, None when the file system has no locks.
+        (None, None) for an entry that is not a file or folder (never opened) or cannot be opened.
+    """
+    try:
+        st = _lstat_at(dfd, entry)
+    except OSError:
+        return None, None
+    if st is None:
+        return None, None
+    if stat.S_ISDIR(st.st_mode):
+        flags = _DIR_FLAGS
+    elif stat.S_ISREG(st.st_mode):
+        flags = os.O_RDONLY | os.O_CLOEXEC | _NONBLOCK
+    else:
+        return None, None
+    try:
+        fd = os.open(entry, flags | _NOFOLLOW, dir_fd=dfd)
+    except OSError:
+        return None, None
+    if not _same(st, fd):
+        os.close(fd)
+        return None, None
+    return fd, _lock(fd, wait=False)
+
+
 def remove_stale(path, *, quiet: bool = False, owner=None) -> list[Path]:
-    """Remove the temporaries of `path` left by processes of this host that are gone.
+    """Remove the temporaries in the folder of `path` whose owners are gone.
 
     Parameters
     ----------
     path : str or os.PathLike
-        A destination (file or folder); its folder is searched for
-        ``.NAME.pushbroom-tmp.PID@HOST.*`` entries.
+        A destination (file or folder); its folder is searched.
     quiet : bool, default False
-        Do not report the removals on stderr.
+        Do not report the removals on stderr (a write probe's is never reported).
     owner : path-like, optional
-        The output folder whose interrupted commits a stale temporary folder
-        may hold (default `path`).
+        For a temporary folder of the older naming (below) found for `path`: the output folder whose
+        interrupted commit it may hold (default `path`).
 
     Returns
     -------
     list of Path
         What was removed.
+
+    Notes
+    -----
+    A temporary (`temp_path`) of any destination in that folder is stale when
+    the lock its owner holds on it is free: the owner is gone, whatever its
+    PID namespace or host. The other temporaries of one destination that
+    carry the same PID and host (a writer's own intermediate copy) count as
+    held while one of them is. A stale temporary folder that holds a commit's
+    journal is first completed into the folder the journal names (and only
+    that one). A temporary of the older naming, ``.NAME.pushbroom-tmp.PID@HOST.TOKEN``
+    with no hash, is stale when it is one of `path` and its process, on this
+    host, no longer runs; so is a temporary on a file system that refuses
+    locks.
     """
     p = Path(path)
     folder = p.parent
-    prefix = f".{p.name[:_NAME_KEEP]}."
     try:
-        entries = os.listdir(folder)
+        dfd = _open_dir(folder)
     except OSError:
         return []
-    host, removed = _host(), []
+    try:
+        return _remove_stale_in(dfd, folder, p, quiet=quiet, owner=owner)
+    finally:
+        os.close(dfd)
+
+
+def _remove_stale_in(dfd, folder: Path, p: Path, *, quiet: bool, owner) -> list[Path]:
+    try:
+        entries = os.listdir(dfd)
+    except OSError:
+        return []
+    host, old_prefix = _host(), f".{p.name[:_OLD_NAME_KEEP]}."
+    stale, live = [], set()  # (entry, descriptor, pid, (pid, host, hash) or None); keys of held ones
     for entry in entries:
-        m = _TEMP_RE.match(entry, len(prefix) - 1) if entry.startswith(prefix) else None
-        if m is None or m.group(2) != host or not _gone(int(m.group(1))):
-            continue
-        stale = folder / entry
-        if (stale / _JOURNAL).is_file():  # a commit cut short: complete it first
-            _roll_forward(stale, Path(owner) if owner is not None else p, pid=m.group(1), quiet=quiet)
-        try:
-            if stale.is_dir() and not stale.is_symlink():
-                shutil.rmtree(stale)
+        m = _TEMP_RE.search(entry) if entry.startswith(".") else None
+        if m is not None:
+            fd, free = _claim(dfd, entry)
+            if fd is None:
+                continue
+            if free is None:  # no locks on this file system: by the PID and host of its name
+                free = m.group(2) == host and _gone(int(m.group(1)))
+            if free:
+                stale.append((entry, fd, m.group(1), m.groups()))
             else:
-                stale.unlink()
-        except FileNotFoundError:  # another run removed it first
+                live.add(m.groups())
+                os.close(fd)
             continue
+        old = _OLD_TEMP_RE.match(entry, len(old_prefix) - 1) if entry.startswith(old_prefix) else None
+        if old is not None and old.group(2) == host and _gone(int(old.group(1))):
+            fd, free = _claim(dfd, entry)  # its lock keeps two runs from removing it at once
+            if fd is not None and free is False:
+                os.close(fd)
+            elif fd is not None:
+                stale.append((entry, fd, old.group(1), None))
+    removed = []
+    for entry, fd, pid, key in stale:
+        try:
+            if key in live or not _same(_lstat_at(dfd, entry), fd):
+                continue  # a sibling of a held temporary (its owner lives), or replaced meanwhile
+            if stat.S_ISDIR(os.fstat(fd).st_mode) and _lstat_at(fd, _JOURNAL) is not None:
+                try:  # a commit cut short: complete it first
+                    _complete(dfd, folder, fd, p=p, owner=owner, digest=key and key[2], pid=pid, quiet=quiet)
+                except OSError as exc:
+                    if not quiet:
+                        print(f"pushbroom: could not complete the commit that process {pid} began before it "
+                              f"died ({_one_line(exc)}); its temporary {str(folder / entry)!r} is left",
+                              file=sys.stderr)
+                    continue
+            _remove_at(dfd, entry)
         except OSError:
             continue
-        removed.append(stale)
-        if not quiet:
-            print(f"pushbroom: removed the stale temporary {str(stale)!r} of process {m.group(1)}, "
+        finally:
+            os.close(fd)
+        removed.append(folder / entry)
+        if not (quiet or entry.startswith("..probe.")):
+            print(f"pushbroom: removed the stale temporary {str(folder / entry)!r} of process {pid}, "
                   "which is gone", file=sys.stderr)
     return removed
 
@@ -174,98 +534,77 @@ _JOURNAL = ".pushbroom-commit.json"
 
 
 def _inside(folder: Path) -> Path:
-    """The name, inside an existing output folder, of its lock (and, where its parent is read-only,
-    of its temporaries): ``folder/.pushbroom-run.pushbroom-lock``, ``.pushbroom-run.pushbroom-tmp.*``."""
+    """The name, inside an existing output folder, of its temporaries where its parent is read-only:
+    ``folder/.pushbroom-run.pushbroom-tmp.*``."""
     return folder / "pushbroom-run"
 
 
-def _remove(path: Path) -> None:
-    if path.is_dir() and not path.is_symlink():
-        shutil.rmtree(path)
-    else:
-        path.unlink()
-
-
-def _roll_forward(staging: Path, target: Path, *, pid: str, quiet: bool) -> None:
-    """Finish the commit of a process killed between its renames (its journal says which)."""
+def _complete(dfd, folder: Path, sfd, *, p: Path, owner, digest, pid: str, quiet: bool) -> None:
+    """Finish the commit that the stale temporary folder open as `sfd` (in `folder`, open as `dfd`)
+    journals, in the folder its journal names: the one beside it whose absolute path hashes to the
+    temporary's `digest`, or the folder it is in (``"inside"``), and only if that is still the folder
+    the journal recorded (device and inode). A journal without a destination (the older naming,
+    `digest` None) is completed into `owner` (default `p`)."""
     try:
-        journal = json.loads((staging / _JOURNAL).read_text(encoding="utf-8"))
+        journal = json.loads((_read_regular(_JOURNAL, dir_fd=sfd) or b"").decode("utf-8"))
         held, names = [str(n) for n in journal["held"]], [str(n) for n in journal["names"]]
-    except (OSError, ValueError, KeyError, TypeError):
+    except (ValueError, KeyError, TypeError):
         return
-    if any("/" in n or n in ("", ".", "..") for n in held + names) or not target.is_dir():
+    if any("/" in n or n in ("", ".", "..") for n in held + names):
         return
-    with _locked([_inside(target)]):
-        if not (staging / _JOURNAL).is_file():  # another run finished it meanwhile
-            return
-        for name in held:  # old outputs the dead commit had still to move out
-            if name not in names and os.path.lexists(target / name):
-                _remove(target / name)
-        for name in names:  # a new output still here has not moved: the one in place is old
-            if os.path.lexists(staging / name):
-                if os.path.lexists(target / name):
-                    _remove(target / name)
-                os.rename(staging / name, target / name)
-        os.unlink(staging / _JOURNAL)
+    try:
+        if digest is None:
+            shown = Path(owner) if owner is not None else p
+            tfd = _open_dir(shown)
+        else:
+            target = journal.get("target")
+            if not isinstance(target, str):
+                return
+            if journal.get("inside"):
+                expected, shown = _digest(os.path.join(target, _inside(Path(target)).name)), folder
+                tfd = os.dup(dfd)
+            else:
+                expected, shown = _digest(target), folder / os.path.basename(target)
+                tfd = _open_dir(os.path.basename(target), dir_fd=dfd)
+    except OSError:  # its folder is gone: nothing to complete
+        return
+    try:
+        fs = os.fstat(tfd)
+        if digest is not None and (expected != digest or [journal.get("dev"), journal.get("ino")]
+                                   != [fs.st_dev, fs.st_ino]):
+            return  # not the folder this commit was for
+        with _held([tfd]):
+            if _lstat_at(sfd, _JOURNAL) is None:  # finished meanwhile
+                return
+            for name in held:  # old outputs the dead commit had still to move out
+                if name not in names:
+                    _remove_at(tfd, name)
+            for name in names:  # a new output still here has not moved: the one in place is old
+                if _lstat_at(sfd, name) is not None:
+                    _remove_at(tfd, name)
+                    _rename_at(sfd, name, tfd, name, shown / name)
+            os.unlink(_JOURNAL, dir_fd=sfd)
+    finally:
+        os.close(tfd)
     if not quiet:
-        print(f"pushbroom: completed in {str(target)!r} the commit that process {pid} began before it died",
+        print(f"pushbroom: completed in {str(shown)!r} the commit that process {pid} began before it died",
               file=sys.stderr)
 
 
-# ---------------------------------------------------------------------- locks and signals
-def _lock_name(path: Path) -> Path:
-    return path.parent / f".{path.name[:_NAME_KEEP]}.pushbroom-lock"
-
-
-def _acquire(lock: Path) -> int:
-    """Hold an exclusive lock on the file `lock` (created if missing); returns its descriptor."""
-    while True:
-        if fcntl is None:  # pragma: no cover - Windows: the lock file itself is the lock
-            try:
-                return os.open(lock, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o666)
-            except FileExistsError:
-                import time
-
-                time.sleep(0.01)
-                continue
-        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o666)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX)
-            held = os.fstat(fd)
-            try:
-                now = os.stat(lock)
-            except FileNotFoundError:
-                now = None
-        except BaseException:
-            os.close(fd)
-            raise
-        if now is not None and (now.st_dev, now.st_ino) == (held.st_dev, held.st_ino):
-            return fd
-        os.close(fd)  # the holder before us removed it: lock the new one
-
-
-@contextlib.contextmanager
-def _locked(paths):
-    """Lock the destinations `paths` (in a fixed order, so two writers never deadlock)."""
-    held = []
-    try:
-        for lock in sorted({_lock_name(Path(p)) for p in paths}, key=str):
-            held.append((lock, _acquire(lock)))
-        yield
-    finally:
-        for lock, fd in reversed(held):
-            with contextlib.suppress(OSError):
-                os.unlink(lock)  # waiters see a new inode and retry
-            os.close(fd)
-
-
+# ---------------------------------------------------------------------- signals
 _critical = 0
 _pending: int | None = None
 _requested: int | None = None
 
 
+#: The signals `handle_termination` turns into `Terminated` (those this platform has).
+_SIGNALS = tuple(getattr(signal, name) for name in ("SIGTERM", "SIGINT", "SIGHUP") if hasattr(signal, name))
+
+
 def _on_signal(signum, frame):
     global _pending, _requested
+    if _requested is not None:  # the first is being acted on (cleanup runs): a second changes nothing
+        return
     _requested = signum  # remembered: a raise inside a callback Python ignores must not be lost
     if _critical:
         _pending = signum  # delivered when the commit is done
@@ -299,10 +638,17 @@ def _quiet_unraisable(hook):
 
 @contextlib.contextmanager
 def handle_termination():
-    """Within the block, SIGTERM and SIGINT raise `Terminated` (main thread only; else a no-op).
+    """Within the block, SIGTERM, SIGINT and SIGHUP raise `Terminated` (main thread only; else a no-op).
 
     Cleanup code (``finally``, context managers) then runs, so the run's
-    temporaries are removed; a commit in progress completes first.
+    temporaries are removed; a commit in progress completes first. Only the
+    first signal counts: those that follow while it is acted on are ignored,
+    so the cleanup is never cut short. A signal that is ignored when the
+    block starts (``nohup``, a background job) stays ignored.
+
+    On leaving the block the previous handlers are restored; when it is left
+    by a termination, those signals are ignored instead, since the process
+    is on its way out (its exit status is the first signal's).
     """
     import threading
 
@@ -311,15 +657,19 @@ def handle_termination():
         return
     global _requested
     _requested = None
-    saved = {s: signal.signal(s, _on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+    saved = {}
+    for s in _SIGNALS:
+        if signal.getsignal(s) is not signal.SIG_IGN:
+            saved[s] = signal.signal(s, _on_signal)
     hook, sys.unraisablehook = sys.unraisablehook, _quiet_unraisable(sys.unraisablehook)
     try:
         yield
         if _requested is not None:  # arrived where it could not be raised: stop now
             raise Terminated(_requested)
     finally:
+        ending = _requested is not None
         for s, handler in saved.items():
-            signal.signal(s, handler)
+            signal.signal(s, signal.SIG_IGN if ending else handler)
         sys.unraisablehook = hook
         _requested = None
 
@@ -346,20 +696,74 @@ def _check_parent(path: Path, what: str) -> Path:
     return parent
 
 
+def _kind(mode: int) -> str | None:
+    """What a file of `mode` is, when it is neither a regular file, a folder nor a symbolic link."""
+    if stat.S_ISREG(mode) or stat.S_ISDIR(mode) or stat.S_ISLNK(mode):
+        return None
+    for test, kind in ((stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISSOCK, "a socket"),
+                       (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device")):
+        if test(mode):
+            return kind
+    return "a special file"
+
+
+def _special_at(dfd, name) -> str | None:
+    """What the entry `name` (of the folder open as `dfd`, or a path with `dfd` None) is when it is a FIFO,
+    socket or device, or a symbolic link to one; None for anything else. Read by ``stat``: nothing is
+    opened."""
+    try:
+        st = os.stat(name, dir_fd=dfd, follow_symlinks=False)
+    except (OSError, ValueError):
+        return None
+    if not stat.S_ISLNK(st.st_mode):
+        return _kind(st.st_mode)
+    try:
+        kind = _kind(os.stat(name, dir_fd=dfd).st_mode)
+    except (OSError, ValueError):
+        return None
+    return None if kind is None else f"a symbolic link to {kind}"
+
+
+def _special_error(what: str, path: Path, kind: str, entry: Path | None = None) -> OutputError:
+    if entry is None:
+        return OutputError(f"{what} {str(path)!r} is {kind}, not a regular file; pushbroom neither opens "
+                           "nor replaces it: remove it or choose another path")
+    return OutputError(f"{what} {str(path)!r} holds {str(entry)!r}, which is {kind}, not a regular file, where "
+                       "an output goes; pushbroom neither opens nor replaces it: remove it or choose another folder")
+
+
+def _refuse_special(dfd, folder: Path, entries, what: str, shown: Path) -> None:
+    """Refuse the outputs `entries` of `folder` (open as `dfd`, or None) that are FIFOs, sockets or devices."""
+    for name in entries:
+        kind = _special_at(dfd, name if dfd is not None else folder / name)
+        if kind is not None:
+            raise _special_error(what, shown, kind, folder / name)
+
+
 def _probe(folder: Path, what: str, path: Path) -> None:
     """Create and remove a file in `folder`: can the run write there at all?
 
-    A probe left by a process killed between the two (SIGKILL) is removed
-    first, quietly: it is an empty file of no run's outputs.
+    The stale temporaries of the folder are removed first (`remove_stale`;
+    a probe left by a process killed between the two steps is an empty file
+    of no run's outputs: removed without a word). The probe is locked while
+    it exists, as every temporary is.
     """
-    remove_stale(folder / ".probe", quiet=True)
+    remove_stale(folder / ".probe")
     probe = temp_path(folder / ".probe", suffix="")
     try:
-        os.close(os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
-        os.unlink(probe)
+        fd = os.open(probe, os.O_RDWR | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC | _NOFOLLOW, 0o666)
     except OSError as exc:
         raise OutputError(f"cannot write {what} {str(path)!r}: {exc.strerror or exc} (folder {str(folder)!r})") \
             from None
+    try:
+        _lock(fd, wait=False)
+        with contextlib.suppress(FileNotFoundError):  # taken for a stale one in the instant before its lock
+            os.unlink(probe)
+    except OSError as exc:
+        raise OutputError(f"cannot write {what} {str(path)!r}: {exc.strerror or exc} (folder {str(folder)!r})") \
+            from None
+    finally:
+        os.close(fd)
 
 
 def check_file(path, *, what: str = "path", overwrite: bool = False,
@@ -367,8 +771,10 @@ def check_file(path, *, what: str = "path", overwrite: bool = False,
     """Check, before any work, that the file `path` can be written.
 
     Refuses a dangling symbolic link, a missing folder, a folder where the
-    file should be, an existing file without `overwrite`, and a folder the
-    process cannot create files in. Messages name `what` and `path`.
+    file should be, a FIFO, socket or device there (or a symbolic link to
+    one; even with `overwrite`, and without opening it), an existing file
+    without `overwrite`, and a folder the process cannot create files in.
+    Messages name `what` and `path`.
 
     Returns
     -------
@@ -383,6 +789,9 @@ def check_file(path, *, what: str = "path", overwrite: bool = False,
     """
     p = _named(path)
     parent = _check_parent(p, what)
+    kind = _special_at(None, p)
+    if kind is not None:
+        raise _special_error(what, p, kind)
     if p.is_dir():
         raise OutputError(f"{what} {str(p)!r} is a folder; a file is written there")
     if os.path.lexists(p) and not overwrite:
@@ -396,9 +805,10 @@ def check_folder(path, *, what: str = "path", overwrite: bool = False, names=(),
     """Check, before any work, that the outputs `names` can be committed into the folder `path`.
 
     Refuses a dangling symbolic link, a missing parent, a file where the
-    folder should be, a folder that already holds any of `names` or a
-    previous run's outputs (``previous(path)``) without `overwrite`, and a
-    place the process cannot create files in.
+    folder should be, a folder where any of `names` or a previous run's
+    outputs (``previous(path)``) is a FIFO, socket or device (even with
+    `overwrite`; never opened), a folder that already holds any of them
+    without `overwrite`, and a place the process cannot create files in.
 
     Returns
     -------
@@ -415,6 +825,7 @@ def check_folder(path, *, what: str = "path", overwrite: bool = False, names=(),
         raise OutputError(f"{what} {str(p)!r} exists and is not a folder")
     if p.is_dir():
         held = _ours(p, names, previous)
+        _refuse_special(None, p, held, what, p)
         if held and not overwrite:
             raise OutputExists(f"{what} {str(p)!r} already holds {', '.join(held)}; {hint}")
         _probe(p, what, p)  # an existing folder is written into; its parent need not be writable
@@ -423,17 +834,19 @@ def check_folder(path, *, what: str = "path", overwrite: bool = False, names=(),
     return p
 
 
-def _ours(folder: Path, names, previous) -> list[str]:
-    """Entries of `folder` that a commit of `names` replaces: `names` and the previous run's outputs."""
+def _ours(folder: Path, names, previous, *, listing=None) -> list[str]:
+    """Entries of `folder` (listed through the descriptor `listing` if given) that a commit of `names`
+    replaces: `names` and the previous run's outputs."""
     try:
-        present = set(os.listdir(folder))
+        present = set(os.listdir(folder if listing is None else listing))
     except OSError:
         return []
     listed = set(previous(folder)) if previous is not None else set()
     return sorted(present & (listed | set(names)))
 
 
-_TEMP_IN_TEXT = re.compile(r"\.([^/\\'\"]+?)\.pushbroom-tmp\.\d+@[A-Za-z0-9-]+\.[0-9a-f]{8}[^/\\'\"\s]*")
+_TEMP_IN_TEXT = re.compile(
+    r"\.([^/\\'\"]+?)\.pushbroom-tmp\.\d+@[A-Za-z0-9-]+\.(?:[0-9a-f]{12}\.)?[0-9a-f]{8}[^/\\'\"\s]*")
 
 
 _SHORT_WRITE = re.compile(r"\d+ requested and \d+ written")
@@ -443,7 +856,7 @@ def _untemp(text: str, temps: dict) -> str:
     """`text` with temporary folders and names replaced by the destinations they stand for."""
     for tmp, dest in temps.items():
         text = text.replace(str(tmp), str(dest))
-    return _TEMP_IN_TEXT.sub(lambda m: m.group(1), text)
+    return _TEMP_IN_TEXT.sub(lambda m: _SHOWN.get(m.group(0), m.group(1)), text)
 
 
 def _translate(exc: OSError, temps: dict, default: Path) -> OSError:
@@ -468,6 +881,13 @@ class OutputFiles:
     unless `overwrite`; leaving the block without `commit` (or on an error)
     removes the temporaries. Inside the block an `OSError` becomes an
     `OutputError` naming the destination.
+
+    A destination's temporary is a file inside a hidden temporary folder
+    beside it (``.NAME.pushbroom-tmp.PID@HOST.HASH.TOKEN/.NAME.pushbroom-tmp.ext``,
+    the destination's extension kept), and the owner's lock is on that
+    folder: a writer may replace the file (write it through a temporary of
+    its own) without losing the lock. Files a writer leaves beside it
+    (GDAL's side files) go with the folder.
 
     Parameters
     ----------
@@ -501,64 +921,91 @@ class OutputFiles:
         for p in self.paths:
             check_file(p, what=self.what[p], overwrite=self.overwrite, hint=hint)
         self._temps: dict[Path, Path] = {}
+        self._locks: dict[Path, int] = {}  # destination -> its temporary folder (whose lock is the owner's)
+        self._dirs: dict[Path, int] = {}   # destination -> its folder, opened at the check
+        self.committed = False
         try:
+            opened: dict[str, int] = {}
             for p in self.paths:
-                remove_stale(p)
-                t = temp_path(p)
                 try:
-                    os.close(os.open(t, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+                    key = os.path.abspath(p.parent)
+                    if key not in opened:
+                        opened[key] = _open_dir(p.parent)
+                    dfd = self._dirs[p] = opened[key]
+                    remove_stale(p)
+                    name, self._locks[p] = _create(dfd, lambda p=p: temp_path(p, suffix="").name, folder=True,
+                                                   mode=0o700)
+                    self._temps[p] = p.parent / name / _part_name(p)
+                    os.close(os.open(self._temps[p].name, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC | _NOFOLLOW,
+                                     0o666, dir_fd=self._locks[p]))
                 except OSError as exc:
                     raise OutputError(f"cannot write {self.what[p]} {str(p)!r}: {exc.strerror or exc}") from None
-                self._temps[p] = t
         except BaseException:
             self.discard()
             raise
-        self.committed = False
 
     def temp(self, path) -> Path:
         """The temporary that stands for the destination `path` until the commit."""
         return self._temps[_named(path)]
 
     def commit(self) -> list[Path]:
-        """Move every temporary into place (exclusively unless `overwrite`); returns the destinations."""
-        with _locked(self.paths), _commit_section():
+        """Move every temporary into place (exclusively unless `overwrite`); returns the destinations.
+
+        Under the locks of the destinations' folders, through the descriptors
+        opened at the check: a folder whose path leads elsewhere now is
+        refused (`OutputError`), and so is a FIFO, socket or device that
+        appeared at a destination.
+        """
+        with _held(self._dirs.values()), _commit_section():
+            for p in self.paths:
+                _unmoved(p.parent, self._dirs[p], self.what[p], p)
+                kind = _special_at(self._dirs[p], p.name)
+                if kind is not None:
+                    raise _special_error(self.what[p], p, kind)
             if not self.overwrite:
                 for p in self.paths:
-                    if os.path.lexists(p):
+                    if _lstat_at(self._dirs[p], p.name) is not None:
                         raise _exists_error(self.what[p], p, self.hint)
             done = []
             try:
                 for p in self.paths:
-                    t = self._temps[p]
+                    t, at = self._temps[p].name, {"src_dir_fd": self._locks[p], "dst_dir_fd": self._dirs[p]}
                     if self.overwrite:
-                        os.replace(t, p)
+                        os.replace(t, p.name, **at)
                     else:
                         try:
-                            os.link(t, p)  # fails if p appeared meanwhile: never clobber
-                            os.unlink(t)
+                            os.link(t, p.name, **at)  # fails if p appeared meanwhile: never clobber
                         except FileExistsError:
                             raise _exists_error(self.what[p], p, self.hint) from None
                         except OSError:  # a file system without hard links: the lock keeps it exclusive
-                            if os.path.lexists(p):
+                            if _lstat_at(self._dirs[p], p.name) is not None:
                                 raise _exists_error(self.what[p], p, self.hint) from None
-                            os.replace(t, p)
+                            os.replace(t, p.name, **at)
                     done.append(p)
             except BaseException:
                 if not self.overwrite:  # all or nothing: take back what this commit created
                     for p in done:
                         with contextlib.suppress(OSError):
-                            p.unlink()
+                            os.unlink(p.name, dir_fd=self._dirs[p])
                 raise
         self.committed = True
-        self._temps.clear()
+        self.discard()
         return list(self.paths)
 
     def discard(self) -> None:
-        """Remove the temporaries."""
-        for t in self._temps.values():
-            with contextlib.suppress(OSError):
-                os.unlink(t)
+        """Remove the temporaries (and release the folders)."""
+        for p in self._temps:
+            dfd, tfd = self._dirs.get(p), self._locks.get(p)
+            if dfd is not None and tfd is not None:  # by its name, which is this run's alone
+                shutil.rmtree(self._temps[p].parent.name, dir_fd=dfd, ignore_errors=True)
         self._temps.clear()
+        for fd in self._locks.values():
+            _disown(fd)
+        for fd in set(self._dirs.values()):
+            with contextlib.suppress(OSError):
+                os.close(fd)
+        self._locks.clear()
+        self._dirs.clear()
 
     def __enter__(self):
         return self
@@ -569,6 +1016,25 @@ class OutputFiles:
         if isinstance(ev, OSError):
             raise _translate(ev, {t: p for p, t in temps.items()}, self.paths[0]) from None
         return False
+
+
+def _part_name(p: Path) -> str:
+    """The name of the file that stands for the destination `p` inside its temporary folder,
+    ``.NAME.pushbroom-tmp.ext`` (within 255 bytes; no temporary's name of its own)."""
+    suffix = p.suffix if len(os.fsencode(p.suffix)) <= _SUFFIX_KEEP else ""
+    tail = f".{_TAG}{suffix}"
+    return f".{_cut(p.name, _NAME_MAX - 1 - len(os.fsencode(tail)))}{tail}"
+
+
+def _unmoved(path: Path, fd, what: str, shown: Path) -> None:
+    """Refuse a commit when the folder `path` no longer leads to the folder open as `fd` since the check."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        st = None
+    if not _same(st, fd):
+        which = "it" if Path(path) == Path(shown) else f"its folder {str(path)!r}"
+        raise OutputError(f"{what} {str(shown)!r} was not written: {which} was moved or replaced during the run")
 
 
 # ---------------------------------------------------------------------- folders
@@ -619,23 +1085,43 @@ class OutputFolder:
         self.target = _named(path)
         self.overwrite, self.previous, self.what, self.hint = bool(overwrite), previous, what, hint
         check_folder(self.target, what=what, overwrite=overwrite, names=names, previous=previous, hint=hint)
-        remove_stale(self.target)
-        if self.target.is_dir():
-            remove_stale(_inside(self.target), owner=self.target)
-        tmp = temp_path(self.target, suffix="")  # beside the folder: it stays untouched until the commit
-        try:
-            os.mkdir(tmp, 0o777)
-        except OSError as exc:
-            if not self.target.is_dir():
-                raise OutputError(f"cannot write {what} {str(self.target)!r}: {exc.strerror or exc}") from None
-            tmp = temp_path(_inside(self.target), suffix="")  # a read-only parent: inside, hidden
-            try:
-                os.mkdir(tmp, 0o777)
-            except OSError as exc2:
-                raise OutputError(f"cannot write {what} {str(self.target)!r}: {exc2.strerror or exc2}") from None
-        self.tmp: Path | None = tmp
+        self._abs = Path(os.path.abspath(self.target))  # what the temporaries' names and the journal identify
+        self._pfd = self._tfd = self._home = self._tmp_fd = self._trash_fd = None
+        self.tmp: Path | None = None
         self._tmp_seen: Path | None = None
         self._current = None
+        self._journaled = False
+        try:
+            self._open()
+        except BaseException:
+            self._close()
+            raise
+
+    def _open(self) -> None:
+        """Open the folders (the parent, and `path` if it exists) and make the temporary folder."""
+        target, what = self.target, self.what
+        try:
+            self._pfd = _open_dir(target.parent)
+            if target.is_dir():
+                self._tfd = _open_dir(target.name, dir_fd=self._pfd) if target.name else _open_dir(target)
+        except OSError as exc:
+            raise OutputError(f"cannot write {what} {str(target)!r}: {exc.strerror or exc}") from None
+        remove_stale(target)
+        if self._tfd is not None:
+            remove_stale(_inside(target), owner=target)
+        try:  # beside the folder: it stays untouched until the commit
+            name, self._tmp_fd = _create(self._pfd, lambda: temp_path(self._abs, suffix="").name,
+                                         folder=True, mode=0o777)
+            self._home, self.tmp = self._pfd, target.parent / name
+        except OSError as exc:
+            if self._tfd is None:
+                raise OutputError(f"cannot write {what} {str(target)!r}: {exc.strerror or exc}") from None
+            try:  # a read-only parent: inside, hidden
+                name, self._tmp_fd = _create(self._tfd, lambda: temp_path(_inside(self._abs), suffix="").name,
+                                             folder=True, mode=0o777)
+            except OSError as exc2:
+                raise OutputError(f"cannot write {what} {str(target)!r}: {exc2.strerror or exc2}") from None
+            self._home, self.tmp = self._tfd, target / name
 
     def file(self, name: str) -> Path:
         """Where the writer puts the output `name` (inside the temporary folder)."""
@@ -643,53 +1129,108 @@ class OutputFolder:
         return self.tmp / name
 
     def commit(self, names) -> Path:
-        """Move the outputs `names` (in this order: put the manifest last) into place."""
+        """Move the outputs `names` (in this order: put the manifest last) into place.
+
+        Through the descriptors of the folders opened at the check, under
+        the lock of the folder that changes: a folder whose path leads
+        elsewhere now is refused (`OutputError`), as is a FIFO, socket or
+        device among the outputs to replace. A commit that fails after its
+        journal is written is left, whole, for the next run to complete;
+        one that fails before removes the temporary folder.
+        """
         names = list(names)
-        while True:  # an existing folder is locked inside (its parent may be read-only), a new one beside
-            existed = self.target.is_dir()
-            with _locked([_inside(self.target) if existed else self.target]), _commit_section():
-                if self.target.is_dir() != existed:  # created meanwhile: take the other lock
-                    continue
-                if self._commit_locked(names):
-                    return self.target
-            break
+        try:
+            while True:
+                if self._tfd is None:  # no folder at the check: it appears by one rename in its parent
+                    with _held([self._pfd]), _commit_section():
+                        made = self._commit_new()
+                    if made:
+                        break
+                    continue  # made meanwhile by another run: commit into it
+                with _held([self._tfd]), _commit_section():
+                    self._commit_into(names)
+                break
+        except BaseException:
+            if self._journaled:  # the next run completes it: release its locks, leave it whole
+                self._tmp_seen, self.tmp = self.tmp, None
+                self._close()
+            else:
+                self.discard()
+            raise
         self.discard()
         return self.target
 
-    def _commit_locked(self, names) -> bool:
-        """The commit, under the lock; True when it was one rename of the whole folder."""
-        if not os.path.lexists(self.target):
-            os.rename(self.tmp, self.target)  # one step: the folder appears complete
+    def _commit_new(self) -> bool:
+        """Under the parent's lock: rename the temporary folder into place (True), or open the folder
+        that another run made meanwhile (False)."""
+        target = self.target
+        _unmoved(target.parent, self._pfd, self.what, target)
+        st = _lstat_at(self._pfd, target.name)
+        if st is None:
+            _rename_at(self._home, self.tmp.name, self._pfd, target.name, target)  # the folder appears complete
             self.tmp = None
+            _disown(self._tmp_fd)  # it is no temporary now: its lock goes
+            self._tmp_fd = None
             return True
-        if not self.target.is_dir():
-            raise OutputError(f"{self.what} {str(self.target)!r} exists and is not a folder")
-        held = _ours(self.target, names, self.previous)
-        if held and not self.overwrite:
-            raise OutputExists(f"{self.what} {str(self.target)!r} already holds {', '.join(held)}; {self.hint}")
-        # the journal first (whole, by a rename): a run killed from here on is completed by the next one
-        journal = self.tmp / (_JOURNAL + ".part")
-        journal.write_text(json.dumps({"held": held, "names": names}), encoding="utf-8")
-        os.rename(journal, self.tmp / _JOURNAL)
-        trash = None
-        if held:  # the old outputs go where the temporary is (a stale one is removed like it)
-            inside = self.tmp.parent == self.target
-            trash = temp_path(_inside(self.target) if inside else self.target, suffix="")
-            os.mkdir(trash, 0o700)
-            for name in held:
-                os.rename(self.target / name, trash / name)
-        for name in names:
-            os.rename(self.tmp / name, self.target / name)
-        if trash is not None:
-            shutil.rmtree(trash, ignore_errors=True)
+        if stat.S_ISLNK(st.st_mode):
+            raise OutputError(f"{self.what} {str(target)!r} was not written: a symbolic link appeared there "
+                              "during the run")
+        if not stat.S_ISDIR(st.st_mode):
+            raise OutputError(f"{self.what} {str(target)!r} exists and is not a folder")
+        self._tfd = _open_dir(target.name, dir_fd=self._pfd, follow=False)
         return False
 
+    def _commit_into(self, names) -> None:
+        """Under the folder's lock: move the previous outputs out and the new ones in, after a journal."""
+        target, tfd = self.target, self._tfd
+        # `previous` reads the manifest through the descriptor's path where there is one, else by the
+        # folder's name: checked after the reading, so a manifest read from a folder swapped in is refused
+        held = _ours(Path(_fd_path(tfd) or target), names, self.previous, listing=tfd)
+        _unmoved(target, tfd, self.what, target)
+        _refuse_special(tfd, target, held, self.what, target)
+        if held and not self.overwrite:
+            raise OutputExists(f"{self.what} {str(target)!r} already holds {', '.join(held)}; {self.hint}")
+        # the journal first (whole, by a rename): a run killed from here on is completed by the next one
+        inside, fs = self._home == tfd, os.fstat(tfd)
+        journal = {"target": str(self._abs), "inside": inside, "dev": fs.st_dev, "ino": fs.st_ino,
+                   "held": held, "names": names}
+        part = _JOURNAL + ".part"
+        fd = os.open(part, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC | _NOFOLLOW, 0o666,
+                     dir_fd=self._tmp_fd)
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(json.dumps(journal))
+        _rename_at(self._tmp_fd, part, self._tmp_fd, _JOURNAL, target)
+        self._journaled = True
+        trash = None
+        if held:  # the old outputs go where the temporary is (a stale one is removed like it)
+            base = _inside(self._abs) if inside else self._abs
+            trash, self._trash_fd = _create(self._home, lambda: temp_path(base, suffix="").name,
+                                            folder=True, mode=0o700)
+            for name in held:
+                _rename_at(tfd, name, self._trash_fd, name, target / name)
+        for name in names:
+            _rename_at(self._tmp_fd, name, tfd, name, target / name)
+        os.unlink(_JOURNAL, dir_fd=self._tmp_fd)
+        self._journaled = False
+        if trash is not None:
+            shutil.rmtree(trash, dir_fd=self._home, ignore_errors=True)
+
     def discard(self) -> None:
-        """Remove the temporary folder."""
+        """Remove the temporary folder (and release the folders)."""
         if self.tmp is not None:
-            shutil.rmtree(self.tmp, ignore_errors=True)
+            if self._home is not None:  # by its name, which is this run's alone
+                shutil.rmtree(self.tmp.name, dir_fd=self._home, ignore_errors=True)
             self._tmp_seen = self.tmp
             self.tmp = None
+        self._close()
+
+    def _close(self) -> None:
+        _disown(self._trash_fd)
+        _disown(self._tmp_fd)
+        for fd in {self._tfd, self._pfd} - {None}:
+            with contextlib.suppress(OSError):
+                os.close(fd)
+        self._pfd = self._tfd = self._home = self._tmp_fd = self._trash_fd = None
 
     def error(self, exc: OSError) -> OSError:
         """`exc` naming the user's path, if it arose in writing the outputs (else `exc` itself)."""
@@ -744,8 +1285,15 @@ class OutputTree:
 
     Like `OutputFiles` for one destination: checked before the work, stale
     temporaries removed, `tmp` created for the writer; `commit` renames it
-    into place under a lock, exclusively unless `overwrite` (then the old
-    folder is moved aside first and removed after).
+    into place under the lock of its folder (opened at the check, and reached
+    through that descriptor), exclusively unless `overwrite` (then the old
+    folder is moved aside first and removed after). A FIFO, socket or
+    device at `path` is refused.
+
+    `tmp` is a folder inside a hidden temporary folder beside `path`
+    (``.NAME.pushbroom-tmp.PID@HOST.HASH.TOKEN/.NAME.pushbroom-tmp.ext``),
+    and the owner's lock is on the latter: a writer may remove and make
+    `tmp` again (zarr's ``mode="w"``) without losing it.
     """
 
     def __init__(self, path, *, overwrite: bool = False, what: str = "path",
@@ -753,39 +1301,73 @@ class OutputTree:
         self.target = _named(path)
         self.overwrite, self.what, self.hint = bool(overwrite), what, hint
         _check_parent(self.target, what)
+        kind = _special_at(None, self.target)
+        if kind is not None:
+            raise _special_error(what, self.target, kind)
         if os.path.lexists(self.target) and not overwrite:
             raise _exists_error(what, self.target, hint)
-        remove_stale(self.target)
-        tmp = temp_path(self.target, suffix="")
+        self.tmp: Path | None = None
+        self._pfd = self._tmp_fd = self._wrap = None
         try:
-            os.mkdir(tmp, 0o777)
+            self._pfd = _open_dir(self.target.parent)
+            remove_stale(self.target)
+            self._wrap, self._tmp_fd = _create(self._pfd, lambda: temp_path(self.target, suffix="").name,
+                                               folder=True, mode=0o700)
+            os.mkdir(_part_name(self.target), 0o777, dir_fd=self._tmp_fd)
         except OSError as exc:
+            self.discard()
             raise OutputError(f"cannot write {what} {str(self.target)!r}: {exc.strerror or exc}") from None
-        self.tmp: Path | None = tmp
+        except BaseException:
+            self.discard()
+            raise
+        self.tmp = self.target.parent / self._wrap / _part_name(self.target)
 
     def commit(self) -> Path:
         """Rename the temporary folder into place."""
-        with _locked([self.target]), _commit_section():
-            old = None
-            if os.path.lexists(self.target):
-                if not self.overwrite:
-                    raise _exists_error(self.what, self.target, self.hint)
-                old = temp_path(self.target, suffix="")
-                os.rename(self.target, old)
-            os.rename(self.tmp, self.target)
-            self.tmp = None
-        if old is not None:
-            if old.is_dir() and not old.is_symlink():
-                shutil.rmtree(old, ignore_errors=True)
-            else:
-                old.unlink(missing_ok=True)
+        target, pfd, old, old_fd = self.target, self._pfd, None, None
+        try:
+            with _held([pfd]), _commit_section():
+                _unmoved(target.parent, pfd, self.what, target)
+                if _lstat_at(pfd, target.name) is not None:
+                    kind = _special_at(pfd, target.name)
+                    if kind is not None:
+                        raise _special_error(self.what, target, kind)
+                    if not self.overwrite:
+                        raise _exists_error(self.what, target, self.hint)
+                    old = temp_path(target, suffix="").name
+                    old_fd, _ = _claim(pfd, target.name)  # locked as a temporary while it is set aside
+                    _rename_at(pfd, target.name, pfd, old, target)
+                try:
+                    _rename_at(self._tmp_fd, self.tmp.name, pfd, target.name, target)
+                except BaseException:
+                    if old is not None:  # put the old one back
+                        with contextlib.suppress(OSError):
+                            _rename_at(pfd, old, pfd, target.name, target)
+                        old = None
+                    raise
+                self.tmp = None
+            if old is not None:
+                with contextlib.suppress(OSError):
+                    _remove_at(pfd, old)
+        finally:
+            if old_fd is not None:
+                os.close(old_fd)
+            self.discard()
         return self.target
 
     def discard(self) -> None:
-        """Remove the temporary folder."""
-        if self.tmp is not None:
-            shutil.rmtree(self.tmp, ignore_errors=True)
-            self.tmp = None
+        """Remove the temporary folder (and release its folder)."""
+        if self._wrap is not None and self._pfd is not None:
+            shutil.rmtree(self._wrap, dir_fd=self._pfd, ignore_errors=True)
+        self.tmp = self._wrap = None
+        self._close()
+
+    def _close(self) -> None:
+        _disown(self._tmp_fd)
+        if self._pfd is not None:
+            with contextlib.suppress(OSError):
+                os.close(self._pfd)
+        self._pfd = self._tmp_fd = None
 
     def __enter__(self):
         return self
@@ -802,11 +1384,14 @@ def manifest_names(folder, manifest: str = "metadata.json", key: str = "files") 
     """The names a previous run listed in ``folder/manifest`` (a JSON object whose `key` lists them).
 
     The manifest itself is included. A missing or unreadable manifest lists
-    nothing: then no file of the folder is taken for a previous output.
+    nothing: then no file of the folder is taken for a previous output. So
+    does one that is not a regular file (a FIFO, socket or device: its type
+    is read first, and it is never opened) or that is larger than 16 MiB.
     """
+    raw = _read_regular(Path(folder) / manifest)
     try:
-        meta = json.loads((Path(folder) / manifest).read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+        meta = json.loads(raw.decode("utf-8")) if raw is not None else None
+    except ValueError:
         return set()
     files = meta.get(key) if isinstance(meta, dict) else None
     if isinstance(files, dict):

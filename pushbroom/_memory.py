@@ -9,13 +9,17 @@ after minutes, an out-of-memory kill or swapping to a halt.
 
 The memory available is ``MemAvailable`` of ``/proc/meminfo`` (what the
 kernel can give without swapping), lowered to the room left under the
-process's cgroup limit when there is one (containers, batch schedulers).
-Where neither can be read (not Linux) nothing is refused.
+process's cgroup limit when there is one (containers, batch schedulers),
+and to the room left in its address space when ``RLIMIT_AS`` limits it
+(``ulimit -v``, a batch scheduler's memory limit): the limit less the
+process's current virtual size. Where none can be read (not Linux) nothing
+is refused.
 """
 
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -101,11 +105,49 @@ def _cgroup_room(root: Path = Path("/sys/fs/cgroup")) -> int | None:
     return None
 
 
+#: Where the process's current virtual size is read (its first field, in pages).
+_STATM = Path("/proc/self/statm")
+
+
+def _address_space_room(statm: Path | None = None) -> int | None:
+    """Bytes the process can still map under its ``RLIMIT_AS`` soft limit, None without one.
+
+    Parameters
+    ----------
+    statm : Path, optional
+        Where the process's virtual size is read (default `_STATM`).
+
+    Returns
+    -------
+    int or None
+        The limit less the process's current virtual size (the first field
+        of `statm`, in pages; the limit itself if that cannot be read), at
+        least 0; None when the address space is not limited.
+    """
+    statm = _STATM if statm is None else statm
+    try:
+        import resource
+    except ImportError:  # pragma: no cover - not POSIX
+        return None
+    try:
+        limit = resource.getrlimit(resource.RLIMIT_AS)[0]
+    except (OSError, ValueError):
+        return None
+    if limit == resource.RLIM_INFINITY or limit < 0:
+        return None
+    try:
+        size = int(statm.read_text(encoding="ascii").split()[0]) * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, IndexError):
+        return int(limit)
+    return max(0, int(limit) - size)
+
+
 def available_bytes() -> int | None:
     """Memory the process can still allocate without swapping, bytes; None if unknown.
 
     ``MemAvailable`` from ``/proc/meminfo``, or less when a cgroup limit
-    leaves less room.
+    (`_cgroup_room`) or the address-space limit ``RLIMIT_AS``
+    (`_address_space_room`) leaves less room.
     """
     avail = None
     try:
@@ -116,9 +158,9 @@ def available_bytes() -> int | None:
                     break
     except (OSError, ValueError, IndexError):
         avail = None
-    room = _cgroup_room()
-    if room is not None:
-        avail = room if avail is None else min(avail, room)
+    for room in (_cgroup_room(), _address_space_room()):
+        if room is not None:
+            avail = room if avail is None else min(avail, room)
     return avail
 
 

@@ -882,12 +882,11 @@ def _plot_name(phi: float) -> str:
 
 def report_files(directory) -> set[str]:
     """The files of the report in `directory`, as its ``verify.md`` lists them (empty if none)."""
-    md = Path(directory) / "verify.md"
-    try:
-        with open(md, encoding="utf-8") as f:
-            head = f.read(1 << 16)
-    except (OSError, UnicodeDecodeError):
-        return set()
+    from ._atomic import _read_regular   # a FIFO or device named verify.md is never opened
+
+    raw = _read_regular(Path(directory) / "verify.md")
+    # its head, where the files line is (a character cut at the end of the head is dropped)
+    head = "" if raw is None else raw[:1 << 16].decode("utf-8", errors="ignore")
     if not head.startswith("# Edge-MTF verification"):
         return set()
     for line in head.splitlines():
