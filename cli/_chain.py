@@ -183,18 +183,6 @@ def radiometry_warnings(q, res, radiometry, *, stages: int, seconds: float | Non
     return out
 
 
-def input_georeference(path):
-    """(transform, crs) of a GeoTIFF input; identity and None for any other input."""
-    from affine import Affine
-
-    from pushbroom import geo
-
-    if geo.is_geotiff(path):
-        g = geo.read_geotiff(path)
-        return g.transform, g.crs
-    return Affine.identity(), None
-
-
 def radiometry_metadata(radiometry, result, *, sensor, args, negative_fraction: float) -> dict:
     return {
         "applied": True,

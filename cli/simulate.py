@@ -31,8 +31,7 @@ import pushbroom
 from pushbroom import _atomic
 from pushbroom.sensor import SENSOR_FIELDS
 
-from ._chain import add_radiometry_arguments, apply_radiometry, input_georeference, radiometry_from_args, \
-    radiometry_metadata
+from ._chain import add_radiometry_arguments, apply_radiometry, radiometry_from_args, radiometry_metadata
 from ._common import (
     UserError,
     add_sensor_arguments,
@@ -173,8 +172,10 @@ def previous_outputs(outdir: Path) -> set[str]:
     from pushbroom._atomic import manifest_names
 
     names = manifest_names(outdir)
+    from pushbroom._atomic import _read_regular   # a FIFO named zarr.json is never opened
+
     try:
-        attrs = json.loads((outdir / "simulation.zarr" / "zarr.json").read_text(encoding="utf-8"))
+        attrs = json.loads((_read_regular(outdir / "simulation.zarr" / "zarr.json") or b"{}").decode("utf-8"))
         if "pushbroom_version" in attrs.get("attributes", {}):
             names.add("simulation.zarr")
             names.update(n for n in QUICKLOOKS.values() if (outdir / n).exists())   # written beside it
@@ -211,7 +212,9 @@ def _command(args: argparse.Namespace) -> str:
         value = getattr(args, name, None)
         if value is not None:
             cmd += ["--" + name.replace("_", "-"), repr(value)]
-    cmd += ["--pixel-size", str(args.pixel_size), "--boundary", args.boundary, "--format", args.format]
+    if args.pixel_size is not None:   # given, or a preset's default; from a file it is the file's again
+        cmd += ["--pixel-size", str(args.pixel_size)]
+    cmd += ["--boundary", args.boundary, "--format", args.format]
     for flag in ("no_guard", "charge_only", "linear", "overwrite", "quiet"):
         if getattr(args, flag):
             cmd.append("--" + flag.replace("_", "-"))
@@ -329,7 +332,8 @@ def _pixel_size(args, sensor, scene):
             from None
     if sized.warning is not None:
         print(f"pushbroom simulate: warning: --{sized.warning.replace('pixel_size', 'pixel-size', 1)}", file=sys.stderr)
-    args.pixel_size = repr(sized.value)
+    if sized.source != "file":
+        args.pixel_size = repr(sized.value)
     return sized
 
 
@@ -743,7 +747,6 @@ def _metadata(args, sensor, result, scene, checksum, files, fmt, charge, restore
     if fmt == "png16":
         clipped = {k: None if v is None else float(np.mean((v < 0) | (v > 1)))
                    for k, v in (("charge", charge), ("restored", restored))}
-    image = scene.extra.get("image")
     linearisation = ("IEC 61966-2-1 sRGB decoding" if scene.encoding == "srgb"
                      else f"PNG power law ({scene.encoding})" if scene.encoding != "linear"
                      else "none (values taken as linear)")
@@ -771,7 +774,7 @@ def _metadata(args, sensor, result, scene, checksum, files, fmt, charge, restore
             "channels_dropped": list(scene.dropped),
             "linearised": scene.encoding != "linear",
             "linearisation": linearisation,
-            "file_pixel_size": None if image is None else image.pixel_size,
+            "file_pixel_size": scene.pixel_size,
         },
         "pixel_size_source": sized.source,
         "nodata": masks or None,

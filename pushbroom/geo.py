@@ -238,6 +238,10 @@ def _lattice_from_positions(positions):
     return r0, r1, r2
 
 
+#: A linear term of the charge's transform this small against the largest is rounding (of cos 90 deg).
+_ROUNDING_TERM = 1e-12
+
+
 def charge_transform(positions, *, input_transform, pixel_size: float):
     """The geotransform of the charge image: cell centre (m + 1/2, n + 1/2) -> world of r_mn.
 
@@ -271,10 +275,15 @@ def charge_transform(positions, *, input_transform, pixel_size: float):
     q0 = r0 - 0.5 * r1 - 0.5 * r2
     # S: charge raster (u, v) -> input raster (corner convention); G = A o S
     s = (r1[0] / p, r2[0] / p, q0[0] / p + 0.5, r1[1] / p, r2[1] / p, q0[1] / p + 0.5)
-    return Affine(
-        a.a * s[0] + a.b * s[3], a.a * s[1] + a.b * s[4], a.a * s[2] + a.b * s[5] + a.c,
-        a.d * s[0] + a.e * s[3], a.d * s[1] + a.e * s[4], a.d * s[2] + a.e * s[5] + a.f,
-    )
+    g = [a.a * s[0] + a.b * s[3], a.a * s[1] + a.b * s[4], a.a * s[2] + a.b * s[5] + a.c,
+         a.d * s[0] + a.e * s[3], a.d * s[1] + a.e * s[4], a.d * s[2] + a.e * s[5] + a.f]
+    # a lattice along the axes gives rotation terms of rounding size (cos 90 deg = 6e-17): exactly 0, so
+    # that GDAL stores a north-up raster, not a rotated one
+    top = max(abs(g[0]), abs(g[1]), abs(g[3]), abs(g[4]))
+    for k in (0, 1, 3, 4):
+        if abs(g[k]) <= _ROUNDING_TERM * top:
+            g[k] = 0.0
+    return Affine(*g)
 
 
 #: the data types stored as they are; any other is stored as float64

@@ -1466,3 +1466,25 @@ def test_auto_loose_outputs_are_exclusive_and_committed_together(tmp_path, capsy
                  "--overwrite"]) == 0
     assert curves.read_text().startswith("# MTF of every measured edge")
     assert _hidden(tmp_path) == []
+
+
+def test_concurrent_edge_reports_and_tables_exactly_one_wins(tmp_path):
+    # three edge-mtf --auto runs into one new --report folder, and onto one pair of --csv/--curves files
+    chart = _edge_chart(tmp_path / "edge.png")
+
+    def runs_of(k):
+        return [["edge-mtf", "--auto", str(chart), "--report", str(tmp_path / "rep")],
+                ["edge-mtf", "--auto", str(chart), "--csv", str(tmp_path / "e.csv"), "--curves",
+                 str(tmp_path / "c.csv")]]
+
+    results = _race(3, runs_of, ["rep", "e.csv"], tmp_path, "edge")
+    for t in range(2):
+        race = [results[k][t] for k in range(3)]
+        assert sorted(rc for rc, _ in race) == [0, 2, 2], race
+        for rc, err in race:
+            if rc == 2:
+                line = _one_line_error(err, "edge-mtf")
+                assert "already holds" in line or "exists" in line, line
+    assert sorted(os.listdir(tmp_path / "rep")) == REPORT_NAMES
+    assert (tmp_path / "e.csv").exists() and (tmp_path / "c.csv").exists()
+    assert _hidden(tmp_path) == [] and _hidden(tmp_path / "rep") == []

@@ -237,8 +237,8 @@ def _collar_scene(n=256, seed=3):
 
 
 #: Valid samples against the unmasked scene (fraction of the scene's range). The band-limited scene gives every
-#: pixel some weight in every sample (docs/real-data.md); these bounds are 3x the residuals measured on this
-#: scene (guard off 4.3e-5, guard on 4.0e-3 of the range, in docs/real-data.md).
+#: pixel some weight in every sample (docs/real-data.md); measured on this scene: guard off 2.3e-5, guard on
+#: 1.9e-3 of the range (4.5e-5 and 2.6e-3 on the page's scene); the bounds allow other fills of rounding.
 VALID_RESIDUAL = {False: 1.5e-4, True: 1.2e-2}
 
 
