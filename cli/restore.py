@@ -84,7 +84,6 @@ def _one_line(exc: BaseException) -> str:
 def _read_simulation(folder: Path) -> dict:
     """metadata, sensor, charge (charge units), positions of a simulate OUTDIR; UserError if unusable."""
     from pushbroom import Sensor
-    from pushbroom.io import read_image
 
     if not folder.is_dir():
         raise UserError(f"SIMULATE_OUTDIR {str(folder)!r} is not a folder")
@@ -123,13 +122,15 @@ def _read_simulation(folder: Path) -> dict:
             seconds = float(rad.get("integration_seconds") or 0.0)
             dn = _read_array(folder / files["charge_dn"])
             charge = restore.charge_from_dn(dn, r, tdi_stages=stages, integration_time=seconds)
+            if rad.get("nodata_dn") is not None:   # samples a nodata pixel reached: NaN, as in the charge
+                charge = np.where(np.asarray(dn) == int(rad["nodata_dn"]), np.nan, charge)
             noise = (r, stages, seconds)
         except (KeyError, TypeError, ValueError, OSError) as exc:
             raise UserError(f"SIMULATE_OUTDIR {str(folder)!r}: cannot read the DN ({_one_line(exc)})") from None
         source = files["charge_dn"]
     else:
         try:
-            charge = read_image(folder / files["charge"], linear=True).data
+            charge = _read_array(folder / files["charge"])
         except (OSError, ValueError, KeyError) as exc:
             raise UserError(f"SIMULATE_OUTDIR {str(folder)!r}: cannot read the charge ({_one_line(exc)})") from None
         source = files["charge"]
@@ -141,8 +142,21 @@ def _read_simulation(folder: Path) -> dict:
 
 
 def _read_array(path: Path) -> np.ndarray:
-    if path.suffix == ".npy":
+    """The values of a simulation's array file as stored: DN stay DN, NaN (nodata) stays NaN.
+
+    A GeoTIFF is read as a raster (its transform is the lattice's, sheared: no image geometry is
+    asked of it); the other formats as `pushbroom.io.read_image` reads them, linear.
+    """
+    if path.suffix.lower() == ".npy":
         return np.load(path, allow_pickle=False)
+    from pushbroom.scene import is_georeferenced_raster
+
+    if path.suffix.lower() in (".tif", ".tiff") and is_georeferenced_raster(path):
+        import rasterio
+
+        with rasterio.open(path) as ds:
+            data = ds.read()
+        return data[0] if data.shape[0] == 1 else np.moveaxis(data, 0, -1)
     from pushbroom.io import read_image
 
     return read_image(path, linear=True).data
@@ -249,7 +263,7 @@ def run(args: argparse.Namespace) -> int:
         except ValueError as exc:
             raise UserError(f"SIMULATE_OUTDIR {str(simulation)!r}: {_one_line(exc)}") from None
     target = _target(args, spacing)
-    mean = float(np.mean(charge))
+    mean = float(np.nanmean(charge)) if np.isfinite(charge).any() else 0.0   # nodata samples are NaN
     if noise_opt is not None:
         sigma, noise_source = noise_opt, "--noise"
     elif sim["noise_model"] is not None:

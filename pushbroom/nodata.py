@@ -103,9 +103,16 @@ class Footprint:
         """Pixels whose sample position would see a masked pixel: ``mask`` grown by `element`."""
         from scipy.signal import fftconvolve
 
+        from . import _memory
+
         ry, rx = self.radius
         mode = "symmetric" if boundary == "reflect" else "wrap"
         H, W = mask.shape
+        # the padded mask (float32), its element and the two half-plane spectra (complex64) of the convolution
+        n = float(H + 2 * ry) * float(W + 2 * rx)
+        _memory.check(n * (4 + 4 + 2 * 8), what=f"the nodata footprint of a {H} x {W} mask "
+                      f"(grown by {2 * ry + 1} x {2 * rx + 1} pixels)",
+                      advice="simulate without the guard filter (a smaller footprint) or a smaller scene")
         padded = np.pad(mask.astype(np.float32), ((ry, ry), (rx, rx)), mode=mode) if (ry < H and rx < W) else \
             _pad_repeat(mask, ry, rx, mode)
         grown = fftconvolve(padded, self.element.astype(np.float32), mode="same") > 0.5

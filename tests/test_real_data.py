@@ -494,3 +494,26 @@ def test_a_fifo_as_input_is_refused_without_opening_it(tmp_path, capsys):
     assert "is a FIFO, not a file" in _one_line_error(capsys, "simulate")
     with pytest.raises(ValueError, match="is a FIFO"):
         open_scene(fifo)
+
+
+@pytest.mark.parametrize("noise", [False, True])
+def test_restore_command_keeps_nodata_from_the_charge_and_the_dn(tmp_path, capsys, noise):
+    """simulate a scene with a nodata collar (charge GeoTIFF, or DN with their nodata code), then restore it:
+    the product's nodata pixels are NaN and declared, the others hold the scene's values."""
+    truth, mask = _collar_scene(256)
+    path = _write(tmp_path / "s.tif", np.where(mask, 0, np.round(truth)).astype(np.uint16), nodata=0)
+    sim, prod = tmp_path / "sim", tmp_path / "prod"
+    extra = ["--noise", "--seed", "3", "--electrons-per-unit", "10", "--adc-gain", "1"] if noise else []
+    assert main(["simulate", str(path), "-o", str(sim), "--sensor", str(_toml(tmp_path)), "--no-guard",
+                 "--charge-only", "--quiet", *extra]) == 0
+    if noise:
+        with rasterio.open(sim / "charge_dn.tif") as ds:
+            dn = ds.read(1)
+            assert ds.nodata == 65535 and (dn == 65535).any() and dn[dn != 65535].max() < 65535
+    assert main(["restore", str(sim), "-o", str(prod), "--kernel", "keys", "--quiet"]) == 0
+    with rasterio.open(prod / "product.tif") as ds:
+        p = ds.read(1)
+        assert math.isnan(ds.nodata)
+    assert 0 < np.isnan(p).mean() < 0.5
+    valid = p[~np.isnan(p)]
+    assert truth.min() * 0.9 < np.median(valid) < truth.max() * 1.1     # the scene's DN, not a code or 0
