@@ -40,8 +40,9 @@ _PRELUDE = r"""
 import os, signal, sys, time
 from pathlib import Path
 env = os.environ
-if env.get("PB_IGNORE_HUP"):
-    signal.signal(signal.SIGHUP, signal.SIG_IGN)
+# SIGHUP as a terminal gives it, whatever the test runner inherited (a runner under nohup ignores it), or
+# ignored as nohup leaves it
+signal.signal(signal.SIGHUP, signal.SIG_IGN if env.get("PB_IGNORE_HUP") else signal.SIG_DFL)
 if env.get("PB_PAUSE"):
     import pushbroom.io as pio
     first = pio.write_image
