@@ -93,9 +93,27 @@ def _read_simulation(folder: Path) -> dict:
             raise UserError(f"SIMULATE_OUTDIR {str(folder)!r} holds a --chunks run (simulation.zarr); "
                             "restore reads an in-memory run's metadata.json, charge and positions.npy")
         raise UserError(f"SIMULATE_OUTDIR {str(folder)!r} has no metadata.json: not a 'pushbroom simulate' output")
+    from pushbroom._atomic import _read_regular
+
+    def refuse_constant(token):   # NaN and Infinity are no JSON
+        raise ValueError(f"the token {token} is not JSON")
+
     try:
-        meta = json.loads(meta_path.read_text(encoding="utf-8"))
+        raw = _read_regular(meta_path)
+        if raw is None:
+            raise UserError(f"{str(meta_path)!r} is not a regular file")
+        meta = json.loads(raw.decode("utf-8"), parse_constant=refuse_constant)
+        if not isinstance(meta, dict):
+            raise UserError(f"{str(meta_path)!r} holds a JSON {type(meta).__name__}, not an object "
+                            "(not a 'pushbroom simulate' metadata.json)")
         files = meta["files"]
+        if not isinstance(files, dict):
+            raise UserError(f"{str(meta_path)!r}: key 'files' must be an object of file names, got "
+                            f"{type(files).__name__}")
+        for key, name in files.items():   # every file inside SIMULATE_OUTDIR: a plain name, no path
+            if not isinstance(name, str) or not name or "/" in name or "\\" in name or name in (".", ".."):
+                raise UserError(f"{str(meta_path)!r}: files.{key} = {name!r} is not a file name inside "
+                                "SIMULATE_OUTDIR")
         sensor = Sensor.from_dict(meta["sensor"], source=str(meta_path))
         pixel_size = float(meta["pixel_size"])
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
@@ -256,7 +274,9 @@ def run(args: argparse.Namespace) -> int:
         try:
             import pywt  # noqa: F401
         except ImportError:
-            raise UserError("--denoise needs PyWavelets: pip install 'pushbroom[restore]'") from None
+            from pushbroom._extras import install_command
+
+            raise UserError(f"--denoise needs PyWavelets: {install_command('restore')}") from None
     if spacing is None:
         try:
             spacing = restore.default_spacing(restore.union_lattice(charge, positions).vectors)

@@ -1074,11 +1074,13 @@ def _scene_power(u: UnionLattice, chain_args, noise):
 def _denoise(img, sigma, method):
     if method != "wavelet":
         raise ValueError(f"denoise must be None or 'wavelet', got {method!r}")
+    from ._extras import install_command
+
     try:
         from skimage.restoration import denoise_wavelet
     except ImportError as exc:  # PyWavelets missing
         raise ValueError(
-            "denoise='wavelet' needs PyWavelets (pip install 'pushbroom[restore]')"
+            f"denoise='wavelet' needs PyWavelets ({install_command('restore')})"
         ) from exc
     return denoise_wavelet(img, sigma=sigma, wavelet="db2", mode="soft", method="BayesShrink",
                            rescale_sigma=False)

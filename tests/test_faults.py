@@ -1488,3 +1488,36 @@ def test_concurrent_edge_reports_and_tables_exactly_one_wins(tmp_path):
     assert sorted(os.listdir(tmp_path / "rep")) == REPORT_NAMES
     assert (tmp_path / "e.csv").exists() and (tmp_path / "c.csv").exists()
     assert _hidden(tmp_path) == [] and _hidden(tmp_path / "rep") == []
+
+
+@pytest.mark.parametrize("files, fragment", [
+    ({"charge": "../secret/s.npy", "positions": "positions.npy"}, "files.charge = '../secret/s.npy' is not a file"),
+    ({"charge": "/etc/passwd", "positions": "positions.npy"}, "files.charge = '/etc/passwd' is not a file"),
+    (["charge.npy"], "key 'files' must be an object"),
+])
+def test_restore_confines_manifest_paths_to_its_folder(tmp_path, capsys, files, fragment):
+    np.save(tmp_path / "s.npy", np.full((64, 64), 0.5))
+    sim = tmp_path / "sim"
+    assert main(["simulate", str(tmp_path / "s.npy"), "-o", str(sim), "--no-guard", "--charge-only", "--quiet",
+                 "--format", "npy"]) == 0
+    secret = tmp_path / "secret"
+    secret.mkdir()
+    np.save(secret / "s.npy", np.full((16, 9), 7.0))
+    meta = json.loads((sim / "metadata.json").read_text())
+    meta["files"] = files
+    (sim / "metadata.json").write_text(json.dumps(meta))
+    assert main(["restore", str(sim), "-o", str(tmp_path / "prod")]) == 2
+    line = _one_line_stderr(capsys, "restore")
+    assert fragment in line and "metadata.json" in line
+    assert not (tmp_path / "prod").exists()
+
+
+@pytest.mark.parametrize("text, fragment", [("[1, 2]", "holds a JSON list, not an object"),
+                                            ('{"files": {}, "pixel_size": NaN}', "the token NaN is not JSON")])
+def test_restore_metadata_errors_name_the_file(tmp_path, capsys, text, fragment):
+    sim = tmp_path / "sim"
+    sim.mkdir()
+    (sim / "metadata.json").write_text(text)
+    assert main(["restore", str(sim), "-o", str(tmp_path / "prod")]) == 2
+    line = _one_line_stderr(capsys, "restore")
+    assert fragment in line and str(sim / "metadata.json") in line
