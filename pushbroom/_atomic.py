@@ -475,6 +475,21 @@ def remove_stale(path, *, quiet: bool = False, owner=None) -> list[Path]:
         os.close(dfd)
 
 
+#: Seconds for which a temporary whose lock is free but whose named process may live is left alone: its
+#: owner takes the lock an instant after creating it (a run in another PID namespace waits this long).
+_STALE_GRACE = 10.0
+
+
+def _young(fd) -> bool:
+    """Whether the entry open as `fd` changed less than `_STALE_GRACE` seconds ago."""
+    import time
+
+    try:
+        return time.time() - os.fstat(fd).st_ctime < _STALE_GRACE
+    except OSError:
+        return False
+
+
 def _remove_stale_in(dfd, folder: Path, p: Path, *, quiet: bool, owner) -> list[Path]:
     try:
         entries = os.listdir(dfd)
@@ -490,6 +505,9 @@ def _remove_stale_in(dfd, folder: Path, p: Path, *, quiet: bool, owner) -> list[
                 continue
             if free is None:  # no locks on this file system: by the PID and host of its name
                 free = m.group(2) == host and _gone(int(m.group(1)))
+            elif free and int(m.group(1)) != os.getpid() and not (m.group(2) == host and _gone(int(m.group(1)))) \
+                    and _young(fd):
+                free = False  # made an instant ago by another process, its lock not yet taken: it is starting
             if free:
                 stale.append((entry, fd, m.group(1), m.groups()))
             else:
