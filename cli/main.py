@@ -106,6 +106,10 @@ def main(argv: list[str] | None = None) -> int:
             text = text.replace("overwrite=True", "--overwrite")
         print(f"pushbroom {args.command}: error: {text}", file=sys.stderr)
         return 2
+    except ArithmeticError as exc:  # a magnitude no check foresaw (1e308 and the like): still one line
+        print(f"pushbroom {args.command}: error: a value is out of range ({' '.join(str(exc).split())}); "
+              "check the magnitudes of the options and the input", file=sys.stderr)
+        return 2
     except MemoryError as exc:  # an allocation the memory estimates did not foresee: still one line
         detail = f" ({exc})" if str(exc) else ""
         print(f"pushbroom {args.command}: error: out of memory{detail}; use a smaller input or --chunks N",

@@ -59,8 +59,10 @@ def has_geokeys(path) -> bool:
         return False
     import tifffile
 
+    from .io import quiet_tifffile
+
     try:
-        with tifffile.TiffFile(path) as tf:
+        with quiet_tifffile(), tifffile.TiffFile(path) as tf:
             return bool(tf.is_geotiff)
     except Exception:  # not a readable TIFF: the reader says why
         return False

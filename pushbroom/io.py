@@ -34,6 +34,8 @@ then a rename) and never over an existing file unless ``overwrite=True``.
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import os
 import struct
 import zlib
@@ -304,11 +306,23 @@ def _read_jpeg(p: Path):
     return arr, _rgb_names(1 if arr.ndim == 2 else arr.shape[2]), "srgb", {}
 
 
+@contextlib.contextmanager
+def quiet_tifffile():
+    """tifffile's log of a damaged file (a warning per bad tag) kept off stderr: the error names the file."""
+    log = logging.getLogger("tifffile")
+    level = log.level
+    log.setLevel(logging.CRITICAL)
+    try:
+        yield
+    finally:
+        log.setLevel(level)
+
+
 def _read_tiff(p: Path):
     import tifffile
 
     try:
-        with tifffile.TiffFile(p) as tf:
+        with quiet_tifffile(), tifffile.TiffFile(p) as tf:
             series = tf.series[0]
             axes = series.axes
             _check_declared(p, series.shape, series.dtype)

@@ -322,7 +322,9 @@ def may_be_georeferenced(path) -> bool:
     try:
         import tifffile
 
-        with tifffile.TiffFile(pp) as tf:
+        from .io import quiet_tifffile
+
+        with quiet_tifffile(), tifffile.TiffFile(pp) as tf:
             return any(code in tf.pages[0].tags for code in _GEOTIFF_TAGS)
     except Exception:  # unreadable here: let GDAL decide
         return True
@@ -333,7 +335,9 @@ def _tiff_needs_gdal(path: Path) -> bool:
     try:
         import tifffile
 
-        with tifffile.TiffFile(path) as tf:
+        from .io import quiet_tifffile
+
+        with quiet_tifffile(), tifffile.TiffFile(path) as tf:
             page = tf.pages[0]
             compression = int(getattr(page, "compression", 1))
             predictor = int(getattr(page, "predictor", 1))
@@ -385,7 +389,9 @@ def _tiff_tag_transform(path):
     try:
         import tifffile
 
-        with tifffile.TiffFile(path) as tf:
+        from .io import quiet_tifffile
+
+        with quiet_tifffile(), tifffile.TiffFile(path) as tf:
             tags = tf.pages[0].tags
             matrix, scale, tie = (tags.get(k) for k in (34264, 33550, 33922))
             if matrix is not None:
@@ -405,7 +411,9 @@ def _tiff_nodata_tag(path):
     try:
         import tifffile
 
-        with tifffile.TiffFile(path) as tf:
+        from .io import quiet_tifffile
+
+        with quiet_tifffile(), tifffile.TiffFile(path) as tf:
             tag = tf.pages[0].tags.get(42113)
             return None if tag is None else float(str(tag.value).strip().strip("\x00"))
     except (ValueError, OSError, ImportError):

@@ -1521,3 +1521,21 @@ def test_restore_metadata_errors_name_the_file(tmp_path, capsys, text, fragment)
     assert main(["restore", str(sim), "-o", str(tmp_path / "prod")]) == 2
     line = _one_line_stderr(capsys, "restore")
     assert fragment in line and str(sim / "metadata.json") in line
+
+
+def test_a_damaged_tiff_is_one_line_without_tifffile_s_log(tmp_path, capsys):
+    # a TIFF header whose one page lacks its strip byte counts: tifffile logs a warning per access
+    bad = tmp_path / "bad.tif"
+    bad.write_bytes(b"II*\x00\x08\x00\x00\x00\x03\x00\x00\x01\x03\x00\x01\x00\x00\x00\x40\x00\x00\x00"
+                    b"\x01\x01\x03\x00\x01\x00\x00\x00\x40\x00\x00\x00\x11\x01\x04\x00\x01\x00\x00\x00"
+                    b"\xff\xff\xff\x00\x00\x00\x00\x00")
+    assert main(["simulate", str(bad), "-o", str(tmp_path / "out")]) == 2
+    line = _one_line_stderr(capsys, "simulate")
+    assert str(bad) in line and not (tmp_path / "out").exists()
+
+
+def test_an_overflowing_option_is_one_line(tmp_path, capsys):
+    assert main(["target", "--normal", "5", "--size", "64", "--sigma", "1e308", "-o", str(tmp_path / "t.png"),
+                 "--truth", str(tmp_path / "t.csv")]) == 2
+    assert "out of range" in _one_line_stderr(capsys, "target")
+    assert sorted(os.listdir(tmp_path)) == []
