@@ -481,7 +481,9 @@ def _read_dataset(ds, path: Path, *, linear: bool, lazy: bool, reprojected=None)
         dropped = tuple(f"alpha (band {k + 1})" for k in range(count) if interp[k] == "alpha")
         if not keep:
             raise ValueError(f"path {str(path)!r} holds an alpha band only")
-        names = tuple((ds.descriptions[k] or f"band{k + 1}") for k in keep)
+        # a band's description, else its colour interpretation (red, green, blue, ...), else band<k>
+        names = tuple(ds.descriptions[k] or (interp[k] if interp[k] not in ("undefined", "gray", "grey") else
+                                             f"band{k + 1}") for k in keep)
         scales = tuple(float(ds.scales[k]) for k in keep)
         offsets = tuple(float(ds.offsets[k]) for k in keep)
         units = {u for u in (ds.units[k] for k in keep) if u}

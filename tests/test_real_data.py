@@ -225,6 +225,11 @@ def test_band_names_come_from_the_file_and_bands_select_them(tmp_path, capsys):
         assert_allclose(ds.read(2), 300, rtol=F32_FLAT_RTOL)
     assert main(["simulate", str(path), "-o", str(tmp_path / "o2"), "--bands", "B9", "--quiet"]) == 2
     assert "band 'B9' is not a band of" in _one_line_error(capsys, "simulate")
+    # without descriptions, an RGB raster's bands are named by their colour interpretation; alpha is not imaged
+    rgba = np.concatenate([rgbn[..., :3], np.full((96, 96, 1), 255, np.uint16)], axis=-1)
+    plain = _write(tmp_path / "rgb.tif", rgba, photometric="rgb", alpha="YES")
+    scene = open_scene(plain, lazy=False)
+    assert scene.band_names == ("red", "green", "blue") and scene.dropped == ("alpha (band 4)",)
 
 
 # ---------------------------------------------------------------------------- nodata
