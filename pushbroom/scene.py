@@ -847,8 +847,9 @@ def open_scene(source, *, bands=None, linear: bool = False, lazy: bool | None = 
         GDAL rasters of `GDAL_SUFFIXES`, OpenEXR, NPY, a zarr store), or
         values, ``(H, W[, bands])``.
     bands : str, int or sequence of them, optional
-        Bands to keep, by name (a raster's band description, ``band1`` ...
-        when it has none) or 0-based index, in the order given.
+        Bands to keep, by name (a raster's band description, else its
+        colour interpretation such as ``red``, else ``band1`` ...) or
+        0-based index, in the order given.
     linear : bool, default False
         A photograph's values are linear already (no sRGB decoding); rasters
         are linear whatever this says.
