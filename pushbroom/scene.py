@@ -40,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["Scene", "open_scene", "check_values", "GDAL_SUFFIXES", "is_scene"]
+__all__ = ["Scene", "open_scene", "check_values", "GDAL_SUFFIXES"]
 
 #: Extensions read through GDAL (rasterio): TIFF/GeoTIFF/COG when georeferenced
 #: or compressed with a codec tifffile lacks, JPEG 2000, VRT, ERDAS Imagine,
@@ -170,11 +170,6 @@ class Scene:
             "crs": self.crs,
             "transform": None if self.transform is None else list(self.transform),
         }
-
-
-def is_scene(obj) -> bool:
-    """Whether `obj` is a `Scene`."""
-    return isinstance(obj, Scene)
 
 
 # ---------------------------------------------------------------------------- selection
@@ -416,9 +411,7 @@ def _tiff_nodata_tag(path):
         with quiet_tifffile(), tifffile.TiffFile(path) as tf:
             tag = tf.pages[0].tags.get(42113)
             return None if tag is None else float(str(tag.value).strip().strip("\x00"))
-    except (ValueError, OSError, ImportError):
-        return None
-    except Exception:  # tifffile's own errors on odd files: GDAL read it, its word stands
+    except Exception:  # no tifffile, no tag, or tifffile's own errors on an odd file: GDAL's word stands
         return None
 
 
@@ -706,14 +699,12 @@ def _from_dataarray(arr) -> Scene:
 
     given = read_dataarray(arr)
     data = given.data
-    rest = [d for d in arr.dims if d not in arr.dims[-2:] and d not in ("y", "x")]
     band_dim = next((d for d in arr.dims if d not in ("y", "x") and arr.ndim == 3), None)
     names = ()
     if band_dim is not None and band_dim in arr.coords:
         names = tuple(str(v) for v in arr.coords[band_dim].values)
     elif data.ndim == 3:
         names = tuple(f"band{k}" for k in range(data.shape[2]))
-    del rest
     nodata = None
     for key in ("_FillValue", "nodata", "missing_value"):
         v = arr.encoding.get(key, arr.attrs.get(key))

@@ -94,27 +94,6 @@ def _check_image(image) -> tuple[np.ndarray, float]:
     return out, max(-lo, hi)
 
 
-def _memory_guard(image, sensor: Sensor, *, guard: bool, boundary: str, restored: bool) -> np.ndarray:
-    """`image` as an array, refused before any copy if its run cannot fit in memory.
-
-    A masked array is refused when anything is masked: the simulator images a
-    complete scene and has no notion of missing pixels, so the mask would be
-    dropped silently (an unmasked one is taken as its data).
-    """
-    if isinstance(image, np.ma.MaskedArray):
-        masked = int(np.count_nonzero(np.ma.getmaskarray(image)))
-        if masked:
-            raise ValueError(
-                f"image is a masked array with {masked} masked pixel(s); the simulator images a complete "
-                "scene and would ignore the mask: fill them first (image.filled(value)) or pass image.data"
-            )
-        image = np.ma.getdata(image)
-    img = np.asarray(image)
-    if img.ndim in (2, 3):
-        _memory.check_simulate(img.shape, img.dtype, sensor, guard=guard, boundary=boundary, restored=restored)
-    return img
-
-
 def _check_finite_outputs(charge, restored) -> None:
     """The outputs are finite for a finite input in range; never hand back NaN/Inf silently."""
     for name, arr in (("charge", charge), ("restored image", restored)):
@@ -428,7 +407,7 @@ def _simulate_array(
     sensors, offsets = check_bands(sensor, band_offsets, np.ndim(image) == 3 and np.shape(image)[2] or None)
     if per_band:
         sensor = sensors[0]
-    img, amax = _check_image(_memory_guard(image, sensor, guard=guard, boundary=boundary, restored=want_restored))
+    img, amax = _check_image(image)   # its memory was estimated by simulate_scene, before the scan
     _check_fine_enough(sensor, p, pixel_size, guard_cell)
     H, W = img.shape[:2]
     periodic = boundary == "periodic"
