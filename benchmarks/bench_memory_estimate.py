@@ -6,7 +6,7 @@
 For each guard / boundary / restored combination the run is made once to
 warm the caches, then again under `tracemalloc`: the peak of numpy's
 allocations plus the input, over the input's bytes, is printed beside
-`pushbroom._memory.simulate_bytes` over the same bytes (the table
+`pushbroom._shared.memory.simulate_bytes` over the same bytes (the table
 `_SIMULATE_PEAK` and the capped buffers). tracemalloc does not see the NUFFT library's
 own buffers (rotated arrays, guard off): docs/simulator.md's resident-memory
 figures cover those. Generic sensor: pitch 4, a = b = 3.6, v = 1, tau = 3.2,
@@ -22,7 +22,7 @@ import tracemalloc
 import numpy as np
 
 import pushbroom
-from pushbroom import _memory
+from pushbroom._shared import memory as _memory
 
 
 def main() -> None:

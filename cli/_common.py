@@ -9,9 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
-from pushbroom import Sensor, _atomic, load_sensor
+from pushbroom import Sensor, load_sensor
+from pushbroom._shared import atomic as _atomic
 from pushbroom.sensor import SENSOR_FIELDS
-
 
 #: The default sensor of the subcommands, shipped inside this package: in the
 #: source tree a link to ``samples/sensor.toml``, in a wheel a copy of it.
@@ -97,18 +97,18 @@ OVERWRITE_HINT = "pass --overwrite to replace it"
 
 
 def output_files(paths, *, overwrite: bool, what=None) -> _atomic.OutputFiles:
-    """The files a command writes, checked now and committed together (`pushbroom._atomic.OutputFiles`)."""
+    """The files a command writes, checked now and committed together (`pushbroom._shared.atomic.OutputFiles`)."""
     return _atomic.OutputFiles(paths, overwrite=overwrite, what=what, hint=OVERWRITE_HINT)
 
 
 def output_folder(path, *, overwrite: bool, names=(), previous=None, what: str = "OUTDIR") -> _atomic.OutputFolder:
-    """The folder a command writes into, checked now and committed at the end (`pushbroom._atomic.OutputFolder`)."""
+    """The folder a command writes into, checked now and committed at the end (`pushbroom._shared.atomic.OutputFolder`)."""
     return _atomic.OutputFolder(path, overwrite=overwrite, names=names, previous=previous, what=what,
                                 hint="pass --overwrite to replace")
 
 
 def check_output_files(paths, *, overwrite: bool, what=None) -> None:
-    """Refuse, before any work, outputs that cannot be written (`pushbroom._atomic.check_file`)."""
+    """Refuse, before any work, outputs that cannot be written (`pushbroom._shared.atomic.check_file`)."""
     whats = [what] * len(paths) if what is None or isinstance(what, str) else list(what)
     for path, w in zip(paths, whats):
         if path is not None:

@@ -144,7 +144,7 @@ REPORT_MANIFEST = "edges.json"
 
 def report_previous(folder) -> set[str]:
     """The files a previous ``--report`` run wrote into `folder`, as its ``edges.json`` lists them."""
-    from pushbroom._atomic import manifest_names
+    from pushbroom._shared.atomic import manifest_names
 
     return manifest_names(folder, REPORT_MANIFEST)
 
@@ -157,7 +157,7 @@ def check_report_dir(path: str | None, overwrite: bool) -> Path | None:
     """
     if path is None:
         return None
-    from pushbroom import _atomic
+    from pushbroom._shared import atomic as _atomic
 
     return _atomic.check_folder(Path(path), what="--report", overwrite=overwrite, names=REPORT_FILES,
                                 previous=report_previous, hint="pass --overwrite to replace them")
@@ -190,12 +190,12 @@ def run_auto(args, data, positions, pixel_size, window, *, paths, mask=None) -> 
                                                           ("csv", "plot", "curves", "directions", "report"))
 
     def overview():
-        from pushbroom._edge_plots import survey_overview
+        from pushbroom.measure.edge._plots import survey_overview
 
         return survey_overview(data, survey, positions=positions, pixel_size=pixel_size)
 
     def directions():
-        from pushbroom._edge_plots import survey_directions
+        from pushbroom.measure.edge._plots import survey_directions
 
         return survey_directions(survey, sensor=sensor, guard=guard)
 

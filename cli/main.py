@@ -9,8 +9,8 @@ import signal
 import sys
 
 import pushbroom
-from pushbroom import _atomic
-from pushbroom._extras import DISTRIBUTION
+from pushbroom._shared import atomic as _atomic
+from pushbroom._shared.extras import DISTRIBUTION
 
 from ._common import UserError
 

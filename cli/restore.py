@@ -93,7 +93,7 @@ def _read_simulation(folder: Path) -> dict:
             raise UserError(f"SIMULATE_OUTDIR {str(folder)!r} holds a --chunks run (simulation.zarr); "
                             "restore reads an in-memory run's metadata.json, charge and positions.npy")
         raise UserError(f"SIMULATE_OUTDIR {str(folder)!r} has no metadata.json: not a 'pushbroom simulate' output")
-    from pushbroom._atomic import _read_regular
+    from pushbroom._shared.atomic import _read_regular
 
     def refuse_constant(token):   # NaN and Infinity are no JSON
         raise ValueError(f"the token {token} is not JSON")
@@ -129,8 +129,9 @@ def _read_simulation(folder: Path) -> dict:
     rad = meta.get("radiometry") or {}
     noise = None
     if rad.get("applied") and "charge_dn" in files:
-        from pushbroom import restore
         from pushbroom.radiometry import Radiometry
+
+        from pushbroom import restore
 
         try:
             # strict JSON writes an infinite full well as null: a missing field takes its default (inf)
@@ -274,7 +275,7 @@ def run(args: argparse.Namespace) -> int:
         try:
             import pywt  # noqa: F401
         except ImportError:
-            from pushbroom._extras import install_command
+            from pushbroom._shared.extras import install_command
 
             raise UserError(f"--denoise needs PyWavelets: {install_command('restore')}") from None
     if spacing is None:
@@ -331,7 +332,7 @@ def _write_outputs(outdir: Path, names, write, *, simulation: Path, overwrite: b
     exclusive, under a lock; ``--overwrite`` replaces only what a previous
     run's metadata.json lists).
     """
-    from pushbroom._atomic import manifest_names
+    from pushbroom._shared.atomic import manifest_names
 
     from . import _common
 

@@ -11,7 +11,7 @@ is most of the cost). Everything is written into a temporary folder next to
 OUTDIR first and moved into place at the end, under a lock, so a failed or
 killed run leaves OUTDIR as it was and two runs never mix their files; with
 ``--overwrite`` only the files the previous run's ``metadata.json`` lists are
-replaced (`pushbroom._atomic.OutputFolder`).
+replaced (`pushbroom._shared.atomic.OutputFolder`).
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 import pushbroom
-from pushbroom import _atomic
+from pushbroom._shared import atomic as _atomic
 from pushbroom.sensor import SENSOR_FIELDS
 
 from ._chain import add_radiometry_arguments, apply_radiometry, radiometry_from_args, radiometry_metadata
@@ -169,10 +169,10 @@ def _origin(text: str | None) -> tuple[float, float] | None:
 def previous_outputs(outdir: Path) -> set[str]:
     """The files a previous run wrote into `outdir`: those its ``metadata.json`` lists, and a
     ``simulation.zarr`` store of a ``--chunks`` run. Nothing else of the folder is ever removed."""
-    from pushbroom._atomic import manifest_names
+    from pushbroom._shared.atomic import manifest_names
 
     names = manifest_names(outdir)
-    from pushbroom._atomic import _read_regular   # a FIFO named zarr.json is never opened
+    from pushbroom._shared.atomic import _read_regular  # a FIFO named zarr.json is never opened
 
     try:
         attrs = json.loads((_read_regular(outdir / "simulation.zarr" / "zarr.json") or b"{}").decode("utf-8"))
@@ -230,8 +230,9 @@ def _simulate(image, sensor, **options):
     """The library call (a seam the tests can replace); its pixel-size warning was printed already."""
     import warnings
 
-    from pushbroom import simulate
     from pushbroom.units import PixelSizeWarning
+
+    from pushbroom import simulate
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", PixelSizeWarning)
@@ -240,8 +241,9 @@ def _simulate(image, sensor, **options):
 
 def _refuse_flattened_geotiff(path, *, chunked: bool) -> None:
     """A GeoTIFF INPUT whose georeferencing would be lost for want of the 'geo' extra is refused."""
-    from pushbroom._extras import install_command, installed
     from pushbroom.geo import has_geokeys
+
+    from pushbroom._shared.extras import install_command, installed
 
     if not has_geokeys(path) or installed("geo"):  # the header first: no rasterio import for other inputs
         return
@@ -254,8 +256,8 @@ def _refuse_flattened_geotiff(path, *, chunked: bool) -> None:
 
 
 def require_extra(extra: str, feature: str) -> None:
-    """`pushbroom._extras.require` as a one-line UserError."""
-    from pushbroom._extras import MissingExtra, require
+    """`pushbroom._shared.extras.require` as a one-line UserError."""
+    from pushbroom._shared.extras import MissingExtra, require
 
     try:
         require(extra, feature)
@@ -338,10 +340,9 @@ def _pixel_size(args, sensor, scene):
 
 
 def run(args: argparse.Namespace) -> int:
-    from pushbroom.io import write_image
-    from pushbroom.scene import open_scene
+    from pushbroom.scene import check_input_path, open_scene
 
-    from pushbroom.scene import check_input_path
+    from pushbroom.io import write_image
 
     try:   # before anything opens it: a FIFO's open would block
         check_input_path(args.input)
@@ -582,9 +583,9 @@ def _write_geotiffs(path_of, files, result, restored, dn, *, fmt: str) -> dict:
 
 def _run_chunked(args, sensor, *, radiometry, **block) -> int:
     """``--chunks``: `pushbroom.scale.simulate_chunked`, written to OUTDIR/simulation.zarr."""
-    from pushbroom import scale
-
     from pushbroom.scene import open_scene
+
+    from pushbroom import scale
 
     chunks = option_int("chunks", args.chunks)
     outdir = Path(args.outdir)

@@ -7,7 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pushbroom import _atomic, load_sensor
+from pushbroom import load_sensor
+from pushbroom._shared import atomic as _atomic
 
 from ._common import UserError, check_output_files, option_number, output_files
 
@@ -114,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
     whats = ["-o", "--truth", "the positions of -o"][:len(outputs)]
     check_output_files(outputs, overwrite=args.overwrite, what=whats)  # before the work
     if sensor is not None:  # before rendering: the run's memory is the simulation's
-        from pushbroom import _memory
+        from pushbroom._shared import memory as _memory
 
         _memory.check_simulate((size, size), np.float64, sensor, guard=not args.no_guard, boundary="reflect",
                                restored=True)

@@ -6,7 +6,7 @@ import argparse
 import math
 from pathlib import Path
 
-from pushbroom import _atomic
+from pushbroom._shared import atomic as _atomic
 
 from ._common import (
     UserError,

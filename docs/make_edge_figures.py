@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from pushbroom import edge, targets
-from pushbroom._edge_plots import survey_directions, survey_overview
+from pushbroom.measure.edge._plots import survey_directions, survey_overview
 
 
 def chart():

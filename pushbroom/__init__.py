@@ -4,49 +4,90 @@ The physics is Gu Tianzhu's general MTF of pushbroom imaging at any angle
 between scan and array (see docs/theory.md in the project docs).
 """
 
+import sys as _sys
+from importlib import abc as _abc
 from importlib import import_module as _import_module
+from importlib.util import spec_from_loader as _spec_from_loader
 
-from . import theory
-from .sensor import Sensor, load_sensor
+from pushbroom import theory
+from pushbroom.sensor import Sensor, load_sensor
 
 __version__ = "0.1.0"
-
-__all__ = ["Sensor", "load_sensor", "theory", "__version__"]
 
 # Names provided by later layers, imported lazily so that `import pushbroom`
 # stays light (numpy only) and optional dependencies load where used.
 _LAZY = {
-    "simulate": ("simulator", "simulate"),
-    "simulator": ("simulator", None),
-    "reconstruct": ("simulator", "reconstruct"),
-    "SimulationResult": ("simulator", "SimulationResult"),
-    "edge": ("edge", None),
-    "targets": ("targets", None),
-    "verify": ("verify", None),
-    "io": ("io", None),
-    "colour": ("colour", None),
-    "plot": ("plot", None),
-    "chain": ("chain", None),
-    "radiometry": ("radiometry", None),
-    "restore": ("restore", None),
-    "presets": ("presets", None),
-    "geo": ("geo", None),
-    "scale": ("scale", None),
-    "jitter": ("jitter", None),
-    "simulate_chunked": ("scale", "simulate_chunked"),
-    "open_chunked": ("scale", "open_chunked"),
-    "scene": ("scene", None),
-    "units": ("units", None),
-    "nodata": ("nodata", None),
-    "open_scene": ("scene", "open_scene"),
-    "Scene": ("scene", "Scene"),
+    "simulate": ("simulation.simulator", "simulate"),
+    "reconstruct": ("simulation.simulator", "reconstruct"),
+    "SimulationResult": ("simulation.simulator", "SimulationResult"),
+    "simulate_chunked": ("simulation.scale", "simulate_chunked"),
+    "open_chunked": ("io.chunked", "open_chunked"),
+    "open_scene": ("io.scene", "open_scene"),
+    "Scene": ("io.scene", "Scene"),
 }
+
+# The short module paths users import (`pushbroom.edge`, `pushbroom.geo`, ...)
+# and the domain subpackage each module lives in (docs/architecture.md).
+MODULES = {
+    "units": "sensor.units",
+    "bands": "sensor.bands",
+    "chain": "sensor.chain",
+    "jitter": "sensor.jitter",
+    "radiometry": "sensor.radiometry",
+    "presets": "sensor.presets",
+    "simulator": "simulation.simulator",
+    "scale": "simulation.scale",
+    "edge": "measure.edge",
+    "targets": "measure.targets",
+    "verify": "measure.verify",
+    "restore": "restoration.restore",
+    "geo": "io.geo",
+    "scene": "io.scene",
+    "nodata": "io.nodata",
+    "xarray_io": "io.xarray_io",
+    "quicklook": "io.quicklook",
+    "colour": "io.colour",
+    "io": "io",
+    "plot": "plot",
+}
+
+__all__ = ["Sensor", "load_sensor", "theory", "__version__", *_LAZY]
+
+
+class _ShortPaths(_abc.MetaPathFinder, _abc.Loader):
+    """Makes ``import pushbroom.edge`` give the module ``pushbroom.measure.edge`` itself.
+
+    Both names are one module object, so `unittest.mock.patch` and
+    ``isinstance`` checks see the same thing under either path.
+    """
+
+    def find_spec(self, fullname, path=None, target=None):
+        prefix, _, short = fullname.partition(".")
+        if prefix == __name__ and MODULES.get(short, short) != short:
+            return _spec_from_loader(fullname, self)
+        return None
+
+    def create_module(self, spec):
+        module = _import_module(f"{__name__}.{MODULES[spec.name.partition('.')[2]]}")
+        spec.loader_state = module.__spec__  # the import system sets __spec__ to this alias's spec
+        return module
+
+    def exec_module(self, module):
+        """The module ran under its own path already: give it back its own spec."""
+        module.__spec__ = module.__spec__.loader_state
+
+
+_sys.meta_path.insert(0, _ShortPaths())
 
 
 def __getattr__(name):
-    try:
+    if name in _LAZY:
         module, attr = _LAZY[name]
-    except KeyError:
-        raise AttributeError(f"module 'pushbroom' has no attribute {name!r}") from None
-    mod = _import_module(f".{module}", __name__)
-    return mod if attr is None else getattr(mod, attr)
+        return getattr(_import_module(f".{module}", __name__), attr)
+    if name in MODULES:
+        return _import_module(f".{MODULES[name]}", __name__)
+    raise AttributeError(f"module 'pushbroom' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY) | set(MODULES))

@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import theory
-from ._checks import positive
-from .sensor import Sensor
+from pushbroom import theory
+from pushbroom._shared.checks import positive
+from pushbroom.sensor import Sensor
 
 __all__ = ["mtf_surface", "polar_cuts", "lattice", "overview", "save_overview", "SAVE_FORMATS", "edge_mtf"]
 
@@ -591,7 +591,7 @@ def save_overview(sensor: Sensor, path, *, guard: bool = True, dpi: float = 100.
         raise ValueError(f"path {str(path)!r}: folder {str(folder)!r} does not exist")
     dpi = positive("dpi", dpi)
     fig = overview(sensor, guard=guard, **kwargs)
-    from ._atomic import OutputFiles
+    from pushbroom._shared.atomic import OutputFiles
 
     with OutputFiles([path], overwrite=overwrite) as out:
         with open(out.temp(path), "wb") as fh:

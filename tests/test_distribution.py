@@ -75,7 +75,8 @@ def test_wheel_installs_under_its_own_name_in_a_fresh_venv(tmp_path):
         names = set(z.namelist())
         metadata = z.read(f"pushbroom_mtf-{pushbroom.__version__}.dist-info/METADATA").decode()
     assert {"pushbroom/__init__.py", "pushbroom_cli/main.py", "pushbroom_cli/default_sensor.toml",
-            "pushbroom/presets/fig5.toml"} <= names
+            "pushbroom/sensor/presets/fig5.toml", "pushbroom/py.typed",
+            "pushbroom/simulation/_engine/fft.py", "pushbroom/measure/edge/_find.py"} <= names
     assert "Name: pushbroom-mtf\n" in metadata and f"Version: {pushbroom.__version__}\n" in metadata
 
     # a fresh venv, the wheel installed into it; then its dependencies come from this

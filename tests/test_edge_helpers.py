@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from pushbroom import _edge_find as F
 from pushbroom import edge as E
+from pushbroom.measure.edge import _find as F
 
 
 @pytest.mark.parametrize("n", [1, 2, 3, 4, 1000, 1001, 14000])

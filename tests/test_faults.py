@@ -42,7 +42,10 @@ from pushbroom_cli import simulate as cli_simulate
 from pushbroom_cli.main import main
 
 import pushbroom
-from pushbroom import _atomic, _extras, _memory, edge, radiometry, targets
+from pushbroom import edge, radiometry, targets
+from pushbroom._shared import atomic as _atomic
+from pushbroom._shared import extras as _extras
+from pushbroom._shared import memory as _memory
 from pushbroom.io import read_image, write_image
 
 #: float32 storage of the charge in EXR: relative rounding of float32.
@@ -70,7 +73,7 @@ if env.get("PB_FSIZE"):
     n = int(env["PB_FSIZE"])
     resource.setrlimit(resource.RLIMIT_FSIZE, (n, n))
 if env.get("PB_BARRIER"):
-    from pushbroom import _atomic
+    from pushbroom._shared import atomic as _atomic
     bar, parties, names = Path(env["PB_BARRIER"]), int(env["PB_PARTIES"]), env["PB_TARGETS"].split(",")
     def wrap(orig):
         def commit(self, *a, **k):

@@ -23,7 +23,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pushbroom import _atomic, _memory
+from pushbroom._shared import atomic as _atomic
+from pushbroom._shared import memory as _memory
 
 #: How long a subprocess may take to reach a point of its run on a loaded machine, seconds.
 PATIENCE = 60.0
@@ -53,7 +54,7 @@ if env.get("PB_PAUSE"):
         return out
     pio.write_image = paused
 if env.get("PB_SLOW_DISCARD"):
-    from pushbroom import _atomic
+    from pushbroom._shared import atomic as _atomic
     discard = _atomic.OutputFolder.discard
     def slow(self):
         if self.tmp is not None:
@@ -62,7 +63,7 @@ if env.get("PB_SLOW_DISCARD"):
     _atomic.OutputFolder.discard = slow
 if env.get("PB_SWAP"):
     import contextlib
-    from pushbroom import _atomic
+    from pushbroom._shared import atomic as _atomic
     link, victim = env["PB_SWAP"].split(":")
     section = _atomic._commit_section
     @contextlib.contextmanager
@@ -201,7 +202,7 @@ def test_a_fifo_manifest_does_not_make_simulate_wait(tmp_path):
 @pytest.mark.parametrize("kind", ["fifo", "socket", "symlink to a device"])
 def test_manifest_names_takes_a_special_manifest_for_none_and_never_opens_it(tmp_path, kind):
     _special(tmp_path / "metadata.json", kind)
-    code = ("import sys; from pushbroom._atomic import manifest_names; "
+    code = ("import sys; from pushbroom._shared.atomic import manifest_names; "
             "print(sorted(manifest_names(sys.argv[1])))")
     rc, out, err = _script(code, tmp_path, timeout=NO_HANG)
     assert rc == 0 and out.strip() == "[]", err
@@ -279,7 +280,7 @@ def test_two_destinations_sharing_a_long_start_never_share_a_temporary_name(tmp_
 _KILLED_COMMIT = r"""
 import json, os, signal, sys
 from pathlib import Path
-from pushbroom import _atomic
+from pushbroom._shared import atomic as _atomic
 target, kill_at = Path(sys.argv[1]), int(sys.argv[2])
 def previous(folder):
     try:
@@ -362,7 +363,7 @@ _HOLDER = r"""
 import os, sys, time
 from pathlib import Path
 os.getpid = lambda: int(sys.argv[3])  # a PID of another namespace: here it names a process that is gone
-from pushbroom import _atomic
+from pushbroom._shared import atomic as _atomic
 dest, marks = Path(sys.argv[1]), Path(sys.argv[2])
 with _atomic.OutputFiles([dest], overwrite=True) as files:
     files.temp(dest).write_text(sys.argv[4])
@@ -399,7 +400,7 @@ import os, signal, sys
 from pathlib import Path
 real = os.getpid()
 os.getpid = lambda: int(sys.argv[2])  # a PID that is alive here, but not this process
-from pushbroom import _atomic
+from pushbroom._shared import atomic as _atomic
 staging = _atomic.OutputFolder(Path(sys.argv[1]) / "killed", names=["a.txt"])
 staging.file("a.txt").write_text("half")
 os.kill(real, signal.SIGKILL)

@@ -1,4 +1,4 @@
-"""The spectral contract of pushbroom._fourier, checked against direct sums."""
+"""The spectral contract of pushbroom.simulation._engine.fourier, checked against direct sums."""
 
 import dataclasses
 import itertools
@@ -8,9 +8,12 @@ import pytest
 from numpy.testing import assert_allclose
 
 from pushbroom import Sensor, theory
-from pushbroom import _fourier as F
-from pushbroom import _folding, _guard_off, _sampling, _spectrum
-from pushbroom._spread_fold import SpreadFold
+from pushbroom.simulation._engine import folding as _folding
+from pushbroom.simulation._engine import fourier as F
+from pushbroom.simulation._engine import guard_off as _guard_off
+from pushbroom.simulation._engine import sampling as _sampling
+from pushbroom.simulation._engine import spectrum as _spectrum
+from pushbroom.simulation._engine.spread_fold import SpreadFold
 
 #: Direct sums and FFT-based evaluation agree to rounding in float64; the
 #: sums here have < 1e3 terms of order one, so 1e-11 relative leaves margin.
@@ -351,7 +354,7 @@ def test_spread_fold_is_the_zone_fold(boundary, shape, alpha, theta, pitch, spac
 )
 def test_zone_fold_transforms_per_line(alpha, theta, pitch, spacing, expected):
     """The count that picks the spread fold for an array along an axis: 1 + (|r1_B| + |r2_B|) / p."""
-    from pushbroom._folding import AliasFold, _Layout
+    from pushbroom.simulation._engine.folding import AliasFold, _Layout
 
     s = _fold_sensor(alpha, theta, pitch, spacing)
     layout = _Layout(-12, 25, 0, 13, (24, 24), 1.0)
@@ -362,7 +365,7 @@ def test_zone_fold_transforms_per_line(alpha, theta, pitch, spacing, expected):
 @pytest.mark.parametrize("period", [24, 25, 27, 36])
 def test_spread_kernel_transform_is_its_fourier_integral(period):
     """The deconvolution factors against a fine trapezoid sum of the kernel (outputs over the whole or half the period)."""
-    from pushbroom._spread_fold import _FineAxis
+    from pushbroom.simulation._engine.spread_fold import _FineAxis
 
     for eps, n_out in itertools.product((1e-7, 1e-12), (period, period // 2)):
         fa = _FineAxis(period, 5, n_out, eps)
@@ -701,7 +704,7 @@ FFT_AGREE_TOL = {np.complex128: 1e-13, np.complex64: 1e-5}
 def test_in_place_ffts_are_scipys_and_write_into_their_input(dtype, axis, transposed):
     import scipy.fft as sfft
 
-    from pushbroom import _fft
+    from pushbroom.simulation._engine import fft as _fft
 
     rng = np.random.default_rng(5)
     base = (rng.normal(size=(37, 300)) + 1j * rng.normal(size=(37, 300))).astype(dtype)
@@ -720,7 +723,7 @@ def test_in_place_ffts_are_scipys_and_write_into_their_input(dtype, axis, transp
 
 
 def test_in_place_fft_refuses_what_it_cannot_overwrite():
-    from pushbroom import _fft
+    from pushbroom.simulation._engine import fft as _fft
 
     with pytest.raises(TypeError, match="float64"):
         _fft.fft(np.zeros((4, 4)))
@@ -809,7 +812,7 @@ def test_real_transforms_from_a_transposed_view_are_scipys(dtype):
     """`_fft.rfft` and `_fft.dct2` on a transposed (strided) image: scipy.fft's values, C-contiguous."""
     import scipy.fft as sfft
 
-    from pushbroom import _fft
+    from pushbroom.simulation._engine import fft as _fft
 
     img = np.random.default_rng(6).normal(size=(37, 50)).astype(dtype)
     tol = FFT_AGREE_TOL[np.complex128 if dtype == np.float64 else np.complex64]
@@ -847,7 +850,7 @@ def test_single_threaded_transforms_hold_in_their_thread_only():
     large transforms in the calling thread, for the block only, and not in other threads."""
     import threading
 
-    from pushbroom import _fft
+    from pushbroom.simulation._engine import fft as _fft
 
     big = 1 << 20
     cores = _fft.usable_cores()
@@ -866,7 +869,7 @@ def test_single_threaded_transforms_hold_in_their_thread_only():
 def test_on_cores_keeps_order_runs_items_single_threaded_and_stops_at_an_error():
     import threading
 
-    from pushbroom import _fft
+    from pushbroom.simulation._engine import fft as _fft
 
     big = 1 << 20
     caller = threading.get_ident()

@@ -8,7 +8,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
-from pushbroom import Sensor, _cells, reconstruct, simulate, theory
+from pushbroom import Sensor, reconstruct, simulate, theory
+from pushbroom.theory import _cells
 
 #: Exactness against the direct DFT sums (as tests/test_simulate.py).
 TOL64 = 1e-9

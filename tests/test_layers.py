@@ -1,9 +1,11 @@
 """The layers of STYLE.md sec. 1, checked on the source (ast, nothing imported).
 
 - nothing under pushbroom/ imports the command line (cli / pushbroom_cli);
-- the theory layer (sensor.py, theory.py, _cells.py, bands.py) imports the standard library and
-  numpy at module level only; scipy is allowed lazily inside a function of
-  theory.py (mtf50's root finder), and sibling modules of the package lazily.
+- the theory layer (sensor/, theory/, _shared/checks.py, sensor/bands.py) imports the standard
+  library and numpy at module level only; scipy is allowed lazily inside a
+  function of theory/ (mtf50's root finder), and other modules of the package
+  lazily;
+- no two modules of the package import each other, at any level (no cycles).
 """
 
 from __future__ import annotations
@@ -33,6 +35,8 @@ def _imports(tree: ast.AST):
         elif isinstance(node, ast.ImportFrom):
             if node.level:
                 yield (node.module or "").split(".")[0], True, id(node) in module_level
+            elif node.module.split(".")[0] == "pushbroom":   # the package's own modules count as relative
+                yield node.module.partition(".")[2], True, id(node) in module_level
             else:
                 yield node.module.split(".")[0], False, id(node) in module_level
         elif isinstance(node, ast.Call) and getattr(node.func, "attr", getattr(node.func, "id", "")) in (
@@ -49,8 +53,8 @@ def _parse(path: Path) -> ast.AST:
 
 
 def test_library_files_found():
-    names = {p.name for p in LIBRARY_FILES}
-    assert {"__init__.py", "sensor.py", "theory.py"} <= names
+    names = {str(p.relative_to(PACKAGE)) for p in LIBRARY_FILES}
+    assert {"__init__.py", "sensor/__init__.py", "theory/__init__.py"} <= names
 
 
 @pytest.mark.parametrize("path", LIBRARY_FILES, ids=lambda p: str(p.relative_to(PACKAGE)))
@@ -59,15 +63,20 @@ def test_library_never_imports_the_command_line(path):
     assert not bad, f"{path.name} imports {bad}: the library must not depend on the CLI"
 
 
-@pytest.mark.parametrize("name", ["sensor.py", "theory.py", "_checks.py", "_cells.py", "bands.py"])
+THEORY_LAYER = ["sensor/__init__.py", "theory/__init__.py", "_shared/checks.py", "theory/_cells.py",
+                "sensor/bands.py"]
+
+
+@pytest.mark.parametrize("name", THEORY_LAYER)
 def test_theory_layer_depends_on_numpy_and_stdlib_only(name):
     allowed_top = set(sys.stdlib_module_names) | {"numpy", "__future__"}
-    lazy_ok = {"scipy"} if name == "theory.py" else set()
+    lazy_ok = {"scipy"} if name == "theory/__init__.py" else set()
     for mod, rel, top in _imports(_parse(PACKAGE / name)):
         if rel:
-            # sibling modules: the theory layer may build on sensor.py and the
-            # shared argument checks at import time; anything else only lazily
-            assert not top or mod in ("sensor", "_checks", "_cells", "theory"), f"{name} imports .{mod} at module level"
+            # the package's own modules: the theory layer may build on the sensor,
+            # the theory and the shared argument checks at import time; anything else only lazily
+            assert not top or mod in ("sensor", "_shared.checks", "theory._cells", "theory"), \
+                f"{name} imports {mod} at module level"
             continue
         if top:
             assert mod in allowed_top, f"{name} imports {mod} at module level"
@@ -81,29 +90,61 @@ def test_checker_sees_module_level_and_lazy_imports():
                                       ("scipy", False, False)]
 
 
-def _package_modules_imported(tree: ast.AST):
-    """Names of the package's modules a module imports, at any level, in any form.
+def _short_paths() -> dict[str, str]:
+    """pushbroom.MODULES (short path -> module), read from the source."""
+    for node in _parse(PACKAGE / "__init__.py").body:
+        if isinstance(node, ast.Assign) and getattr(node.targets[0], "id", "") == "MODULES":
+            return ast.literal_eval(node.value)
+    raise AssertionError("pushbroom/__init__.py defines no MODULES")
+
+
+def _module_name(path: Path) -> str:
+    """Dotted name under the package: sensor/__init__.py -> "sensor", io/geo.py -> "io.geo"."""
+    parts = path.relative_to(PACKAGE).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+MODULE_NAMES = {_module_name(p) for p in LIBRARY_FILES}
+
+
+def _resolve(name: str) -> str:
+    """A dotted name under the package -> the module that defines it (short paths followed)."""
+    head, _, rest = name.partition(".")
+    name = ".".join(filter(None, [_short_paths().get(head, head), rest]))
+    while name and name not in MODULE_NAMES:
+        name = name.rpartition(".")[0]
+    return name
+
+
+def _package_modules_imported(tree: ast.AST, here: str = ""):
+    """Dotted names of the package's modules a module imports, at any level, in any form.
 
     ``from . import simulator``, ``from .simulator import x``, ``import
     pushbroom.simulator``, ``from pushbroom import simulator`` and
-    ``importlib.import_module(".simulator", ...)`` all give ``"simulator"``.
+    ``importlib.import_module(".simulator", "pushbroom")`` all give
+    ``"simulation.simulator"``; `here` is the importing module's dotted name
+    (for relative imports).
     """
+    package = here.rpartition(".")[0] if here else ""
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             for alias in node.names:
                 parts = alias.name.split(".")
                 if parts[0] == "pushbroom" and len(parts) > 1:
-                    yield parts[1]
+                    yield _resolve(".".join(parts[1:]))
         elif isinstance(node, ast.ImportFrom):
             module = node.module or ""
             if node.level == 0:
                 if module.split(".")[0] != "pushbroom":
                     continue
-                module = module.partition(".")[2]
-            if module:
-                yield module.split(".")[0]
-            else:   # from . import a, b  /  from pushbroom import a, b
-                yield from (alias.name for alias in node.names)
+                base = module.partition(".")[2]
+            else:
+                up = package.split(".") if package else []
+                up = up[: len(up) - (node.level - 1)] if node.level > 1 else up
+                base = ".".join(filter(None, [*up, module]))
+            for alias in node.names:
+                target = _resolve(".".join(filter(None, [base, alias.name])))
+                yield target if target else _resolve(base)
         elif isinstance(node, ast.Call) and getattr(node.func, "attr", getattr(node.func, "id", "")) in (
             "import_module",
             "__import__",
@@ -111,23 +152,79 @@ def _package_modules_imported(tree: ast.AST):
             if node.args and isinstance(node.args[0], ast.Constant) and isinstance(node.args[0].value, str):
                 name = node.args[0].value.lstrip(".")
                 name = name.partition(".")[2] if name.startswith("pushbroom.") else name
-                yield name.split(".")[0]
+                yield _resolve(name)
 
 
-@pytest.mark.parametrize("name", ["scale.py", "_lattice.py"])
+@pytest.mark.parametrize("name", ["simulation/scale.py", "simulation/_engine/lattice.py"])
 def test_scale_never_imports_the_in_memory_simulator(name):
     """simulator.py dispatches to scale.py (lazily); the way back would be a circle.
 
     What both need (the block, the result type, the shared checks) lives in
-    _lattice.py, which imports neither.
+    _engine/lattice.py, which imports neither.
     """
     imported = set(_package_modules_imported(_parse(PACKAGE / name)))
-    forbidden = {"simulator"} | ({"scale"} if name == "_lattice.py" else set())
+    forbidden = {"simulation.simulator"} | ({"simulation.scale"} if name.endswith("lattice.py") else set())
     assert not imported & forbidden, f"{name} imports {sorted(imported & forbidden)}"
 
 
 def test_package_import_checker_sees_every_form():
-    tree = ast.parse("from . import simulator as sim\nfrom .simulator import x\nimport pushbroom.simulator\n"
-                     "from pushbroom import scale\ndef f():\n    import importlib\n"
-                     "    importlib.import_module('.geo', 'pushbroom')\nimport numpy\n")
-    assert sorted(_package_modules_imported(tree)) == ["geo", "scale", "simulator", "simulator", "simulator"]
+    tree = ast.parse("from . import simulator as sim\nfrom pushbroom.simulation.simulator import x\n"
+                     "import pushbroom.simulator\nfrom pushbroom import scale\ndef f():\n    import importlib\n"
+                     "    importlib.import_module('.geo', 'pushbroom')\nimport numpy\n"
+                     "from pushbroom.simulation._engine import fft\n")
+    assert sorted(_package_modules_imported(tree)) == [
+        "io.geo", "simulation._engine.fft", "simulation.scale", "simulation.simulator",
+        "simulation.simulator", "simulation.simulator"]
+
+
+def _import_graph() -> dict[str, set[str]]:
+    graph = {}
+    for path in LIBRARY_FILES:
+        here = _module_name(path) if path.name != "__init__.py" else _module_name(path) + ".__init__"
+        me = _module_name(path)
+        # a package's own submodules are its parts, not a dependency of it
+        graph[me] = {m for m in _package_modules_imported(_parse(path), here)
+                     if m and m != me and not (path.name == "__init__.py" and m.startswith(me + "."))
+                     and not (me == "" or m == "")}
+    return graph
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Every strongly connected component of more than one module (Tarjan)."""
+    index, low, stack, on, out, counter = {}, {}, [], set(), [], [0]
+
+    def visit(v):
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on.add(v)
+        for w in graph.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_cycle_finder_finds_a_cycle_and_only_it():
+    assert _cycles({"a": {"b"}, "b": {"a", "c"}, "c": set(), "d": {"c"}}) == [["a", "b"]]
+
+
+def test_no_two_modules_import_each_other():
+    """Lazy imports included: a cycle at any level makes the layers unreadable."""
+    assert _cycles(_import_graph()) == []

@@ -7,7 +7,7 @@ Convention: centred modes (index ``j`` is mode ``j - n // 2``), exponent
 import numpy as np
 import pytest
 
-from pushbroom import _nufft
+from pushbroom.simulation._engine import nufft as _nufft
 
 #: complex128 runs at eps 1e-12: the sums below stay within 1e-11 relative RMS.
 TOL64 = 1e-11

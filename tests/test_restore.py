@@ -7,12 +7,12 @@ import math
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
+from pushbroom.chain import GaussianBlur
+from pushbroom.radiometry import Radiometry, apply, noise_variance
 
 from pushbroom import Sensor, theory
 from pushbroom import restore as R
-from pushbroom._lattice import lattice_positions
-from pushbroom.chain import GaussianBlur
-from pushbroom.radiometry import Radiometry, apply, noise_variance
+from pushbroom.simulation._engine.lattice import lattice_positions
 
 #: A generic lattice: pitch and line spacing that divide nothing, rotated
 #: array, oblique scan.

@@ -8,17 +8,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import dask
+import dask.array as da
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-import dask
-import dask.array as da
-
-from pushbroom import Sensor
-from pushbroom import _fourier as fr
-from pushbroom import scale
 from pushbroom.scale import (
     band_spectrum,
     compute,
@@ -26,6 +21,9 @@ from pushbroom.scale import (
     simulate_chunked,
 )
 from pushbroom.simulator import simulate
+
+from pushbroom import Sensor, scale
+from pushbroom.simulation._engine import fourier as fr
 
 #: Guard on, float64: the required bound for out-of-core vs in-memory
 #: (measured: ~1e-14, both paths are exact up to rounding).

@@ -1,0 +1,824 @@
+"""Reading and writing images: PNG, JPEG, TIFF, OpenEXR and NPY.
+
+The simulator works on linear radiance, so reading an image decides what its
+stored values mean. One policy, applied in `read_image`:
+
+* **8-bit (and lower) integer data is sRGB-encoded** (PNG, TIFF, NPY), and
+  JPEG always is: it is scaled to [0, 1] and decoded with the IEC 61966-2-1
+  curve (`pushbroom.colour.srgb_to_linear`).
+* **16-bit integer and floating-point data is linear**: 16-bit integers are
+  scaled to [0, 1]; floats are kept as they are.
+* A PNG file that says what it holds overrides the bit-depth default: an
+  ``sRGB`` chunk, or a ``gAMA`` chunk of 1/2.2 (what sRGB encoders write),
+  means sRGB; ``gAMA`` = 1 means linear; any other ``gAMA`` g means the power
+  law ``linear = value ** (1/g)``. An ICC profile (``iCCP``) alone is not
+  interpreted: the bit-depth default applies. TIFF and EXR files written by
+  `write_image` record their encoding (TIFF description, EXR ``encoding``
+  attribute) and it is honoured the same way.
+* ``linear=True`` says the values are linear already and skips any decoding.
+* Alpha channels are never decoded (they are coverage, not radiance).
+* Other integer depths (32-bit) are scaled by the largest value of their type;
+  signed integers by their largest positive value.
+
+Data types: 8- and 16-bit integers and half floats are returned as float32,
+float32 as float32, float64 as float64, 32-bit integers as float64. Images
+are (H, W) for one band, (H, W, C) for C bands; the pixel (row, col) has its
+centre at x = col p, y = row p (docs/theory.md sec. 6). A JPEG file's EXIF
+orientation tag is applied as image viewers apply it: rows and columns are
+those of the picture as displayed, not as stored.
+
+`write_image` writes EXR (float32), TIFF (float32), PNG16 (16-bit),
+PNG8 (8-bit) and NPY, atomically (a temporary file in the destination folder,
+then a rename) and never over an existing file unless ``overwrite=True``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import struct
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from pushbroom._shared import memory as _memory
+from pushbroom._shared.atomic import OutputFiles, save_npy
+from pushbroom.io.colour import linear_to_srgb, srgb_to_linear
+
+__all__ = ["Image", "read_image", "write_image", "READ_FORMATS", "WRITE_FORMATS"]
+
+#: Formats `read_image` knows, by file-name suffix (lower case).
+READ_FORMATS = {
+    ".png": "png",
+    ".jpg": "jpeg",
+    ".jpeg": "jpeg",
+    ".tif": "tiff",
+    ".tiff": "tiff",
+    ".exr": "exr",
+    ".npy": "npy",
+}
+
+#: Formats `write_image` writes, with the suffix each uses.
+WRITE_FORMATS = {"exr": ".exr", "tiff": ".tif", "png16": ".png", "png8": ".png", "npy": ".npy"}
+
+_SUFFIX_TO_WRITE = {".exr": "exr", ".tif": "tiff", ".tiff": "tiff", ".npy": "npy"}
+
+_MAGIC = {
+    "png": (b"\x89PNG\r\n\x1a\n",),
+    "jpeg": (b"\xff\xd8",),
+    "tiff": (b"II*\x00", b"MM\x00*", b"II+\x00", b"MM\x00+"),
+    "exr": (b"\x76\x2f\x31\x01",),
+    "npy": (b"\x93NUMPY",),
+}
+
+#: A PNG gAMA value this close to 1/2.2 is read as sRGB (encoders that
+#: write sRGB files store gAMA = 45455 alongside, or alone).
+_SRGB_GAMA_TOL = 5e-3
+
+
+@dataclass(frozen=True)
+class Image:
+    """An image read by `read_image`, with what is known about its values.
+
+    Attributes
+    ----------
+    data : (H, W) or (H, W, C) ndarray of float32 or float64
+        Linear values (radiance in arbitrary units; [0, 1] for integer files)
+        unless `linearised` is False and `encoding` is not ``"linear"``.
+    encoding : str
+        How the stored values were interpreted: ``"srgb"``, ``"linear"`` or
+        ``"gamma G"`` (a PNG power law).
+    linearised : bool
+        Whether a decoding curve was applied to reach `data`.
+    bit_depth : int
+        Bits per stored sample (8, 16, 32, 64; 16 for half floats).
+    sample_format : str
+        ``"uint"``, ``"int"`` or ``"float"``: the stored sample type.
+    channels : tuple of str
+        Channel names, one per band: ``("Y",)``, ``("R", "G", "B")``,
+        ``("R", "G", "B", "A")``, EXR channel names, or ``band0``...
+    format : str
+        ``"png"``, ``"jpeg"``, ``"tiff"``, ``"exr"`` or ``"npy"``.
+    source : str
+        The path read.
+    pixel_size : float or None
+        Pixel size from the file (GeoTIFF ModelPixelScale, square pixels
+        only), in the file's map units; None when the file does not say.
+    transform : tuple of 6 floats or None
+        GeoTIFF affine transform in GDAL order ``(x0, dx, 0, y0, 0, -dy)``
+        of the pixel corner, when the file has a tie point and a scale
+        (a PixelIsPoint tie point is moved to the corner).
+    crs : str or None
+        ``"EPSG:n"`` from the GeoTIFF projected or geographic CRS key; None
+        when absent or user-defined (`pushbroom.geo` reads full georeferencing).
+    """
+
+    data: np.ndarray
+    encoding: str
+    linearised: bool
+    bit_depth: int
+    sample_format: str
+    channels: tuple
+    format: str
+    source: str
+    pixel_size: float | None = None
+    transform: tuple | None = None
+    crs: str | None = None
+
+    @property
+    def shape(self) -> tuple:
+        """Shape of `data`."""
+        return self.data.shape
+
+    @property
+    def alpha(self) -> int | None:
+        """Index of the alpha channel in the last axis, or None."""
+        return self.channels.index("A") if "A" in self.channels and self.data.ndim == 3 else None
+
+
+# ---------------------------------------------------------------------- reading
+def _check_path(path, what: str = "path") -> Path:
+    try:
+        p = Path(os.fspath(path))
+    except TypeError:
+        raise ValueError(f"{what} must be a file path, got {path!r}") from None
+    return p
+
+
+def _format_of(p: Path) -> str:
+    suffix = p.suffix.lower()
+    if suffix not in READ_FORMATS:
+        known = ", ".join(sorted(READ_FORMATS))
+        raise ValueError(f"path {str(p)!r} has an unknown image extension {p.suffix!r}; known: {known}")
+    return READ_FORMATS[suffix]
+
+
+def _sniff(p: Path, fmt: str) -> None:
+    if not p.exists():
+        raise ValueError(f"path {str(p)!r} does not exist")
+    if not p.is_file():
+        raise ValueError(f"path {str(p)!r} is not a file")
+    try:
+        with open(p, "rb") as f:
+            head = f.read(8)
+    except OSError as exc:
+        raise ValueError(f"path {str(p)!r} cannot be read: {exc.strerror or exc}") from None
+    if not any(head.startswith(m) for m in _MAGIC[fmt]):
+        found = next((k for k, ms in _MAGIC.items() if any(head.startswith(m) for m in ms)), None)
+        what = f"{found.upper()} data" if found else f"not {fmt.upper()} data"
+        raise ValueError(f"path {str(p)!r} has a {fmt.upper()} extension but holds {what}")
+
+
+def _check_declared(p: Path, shape, dtype) -> None:
+    """Refuse, before decoding, a file whose header declares more samples than memory holds.
+
+    The peak of `read_image` is the decoded samples plus two float copies
+    (the conversion and the contiguous result): ``n (stored + 2 out)`` bytes
+    for ``n`` samples, ``out`` 4 or 8 bytes (float32 up to 4-byte samples,
+    else float64).
+    """
+    dt = np.dtype(dtype)
+    n = float(np.prod([float(k) for k in shape])) if len(shape) else 1.0
+    out = 4 if dt.itemsize <= 4 else 8
+    dims = " x ".join(str(int(k)) for k in shape)
+    _memory.check(
+        n * (dt.itemsize + 2 * out),
+        what=f"reading {str(p)!r}, whose header declares {dims} {dt.name} samples,",
+        advice="check that the file is what it claims; an image this large is simulated out of core "
+        "(pushbroom simulate --chunks N on a zarr store, tiled TIFF or .npy)",
+    )
+
+
+def _png_info(p: Path) -> dict:
+    """IHDR bit depth and colour type, and the colour chunks before IDAT."""
+    info = {"bit_depth": None, "colour_type": None, "srgb": False, "gamma": None, "iccp": False, "size": None}
+    with open(p, "rb") as f:
+        f.read(8)
+        while True:
+            head = f.read(8)
+            if len(head) < 8:
+                break
+            length, kind = struct.unpack(">I4s", head)
+            if kind == b"IDAT" or kind == b"IEND":
+                break
+            body = f.read(length)
+            f.read(4)  # CRC
+            if len(body) < length:
+                break
+            if kind == b"IHDR" and length >= 10:
+                info["bit_depth"], info["colour_type"] = body[8], body[9]
+                info["size"] = struct.unpack(">II", body[:8])  # width, height
+            elif kind == b"sRGB":
+                info["srgb"] = True
+            elif kind == b"gAMA" and length == 4:
+                info["gamma"] = struct.unpack(">I", body)[0] / 100000.0
+            elif kind == b"iCCP":
+                info["iccp"] = True
+    if info["bit_depth"] is None:
+        raise ValueError(f"path {str(p)!r} is not a readable PNG file (no IHDR chunk)")
+    return info
+
+
+def _cv2_decode(p: Path, fmt: str, flags: int | None = None) -> np.ndarray:
+    import cv2
+
+    try:
+        buf = np.fromfile(p, dtype=np.uint8)
+        arr = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED if flags is None else flags)
+    except Exception as exc:  # OpenCV raises cv2.error on some corrupt streams
+        raise ValueError(f"path {str(p)!r} is not a readable {fmt.upper()} file: {exc}") from None
+    if arr is None:
+        raise ValueError(f"path {str(p)!r} is not a readable {fmt.upper()} file (decoding failed)")
+    if arr.ndim == 3:
+        order = [2, 1, 0] + list(range(3, arr.shape[2]))
+        arr = arr[..., order] if arr.shape[2] >= 3 else arr
+    return np.ascontiguousarray(arr)
+
+
+def _rgb_names(n: int) -> tuple:
+    if n == 1:
+        return ("Y",)
+    if n == 2:
+        return ("Y", "A")
+    if n == 3:
+        return ("R", "G", "B")
+    if n == 4:
+        return ("R", "G", "B", "A")
+    return tuple(f"band{k}" for k in range(n))
+
+
+def _read_png(p: Path):
+    info = _png_info(p)
+    width, height = info["size"]
+    samples = {0: 1, 2: 3, 3: 3, 4: 4, 6: 4}.get(info["colour_type"], 4)  # as OpenCV decodes them
+    _check_declared(p, (height, width, samples), np.uint16 if info["bit_depth"] == 16 else np.uint8)
+    arr = _cv2_decode(p, "png")
+    if info["colour_type"] == 4 and arr.ndim == 3 and arr.shape[2] == 4:  # grey + alpha, expanded
+        arr = np.ascontiguousarray(arr[..., [0, 3]])
+    names = _rgb_names(1 if arr.ndim == 2 else arr.shape[2])
+    hint, extra = None, {"_bits": 8 if info["colour_type"] == 3 else int(info["bit_depth"])}
+    g = info["gamma"]
+    if info["srgb"]:
+        hint = "srgb"
+    elif g is not None and g > 0:
+        if abs(g - 1.0) < 1e-3:
+            hint = "linear"
+        elif abs(g * 2.2 - 1.0) < _SRGB_GAMA_TOL:
+            hint = "srgb"
+        else:
+            hint = f"gamma {1.0 / g:.4g}"
+            extra["_exponent"] = 1.0 / g
+    return arr, names, hint, extra
+
+
+def _jpeg_size(p: Path):
+    """(height, width, components) from the first SOF segment, or None if not found before the scan."""
+    with open(p, "rb") as f:
+        f.read(2)  # SOI
+        while True:
+            head = f.read(4)
+            if len(head) < 4 or head[0] != 0xFF:
+                return None
+            marker, length = head[1], struct.unpack(">H", head[2:])[0]
+            if marker in (0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF):
+                body = f.read(6)
+                if len(body) < 6:
+                    return None
+                height, width = struct.unpack(">HH", body[1:5])
+                return height, width, body[5]
+            if marker == 0xDA or length < 2:  # start of scan: no frame header before it
+                return None
+            f.seek(length - 2, os.SEEK_CUR)
+
+
+def _read_jpeg(p: Path):
+    size = _jpeg_size(p)
+    if size is not None:
+        _check_declared(p, size, np.uint8)
+    import cv2
+
+    # JPEG is display-referred: always sRGB. Any flags but IMREAD_UNCHANGED make
+    # OpenCV apply the EXIF orientation, as viewers do (native depth and bands kept).
+    arr = _cv2_decode(p, "jpeg", cv2.IMREAD_ANYDEPTH | cv2.IMREAD_ANYCOLOR)
+    return arr, _rgb_names(1 if arr.ndim == 2 else arr.shape[2]), "srgb", {}
+
+
+@contextlib.contextmanager
+def quiet_tifffile():
+    """tifffile's log of a damaged file (a warning per bad tag) kept off stderr: the error names the file."""
+    log = logging.getLogger("tifffile")
+    level = log.level
+    log.setLevel(logging.CRITICAL)
+    try:
+        yield
+    finally:
+        log.setLevel(level)
+
+
+def _read_tiff(p: Path):
+    import tifffile
+
+    try:
+        with quiet_tifffile(), tifffile.TiffFile(p) as tf:
+            series = tf.series[0]
+            axes = series.axes
+            _check_declared(p, series.shape, series.dtype)
+            arr = series.asarray()
+            page = tf.pages[0]
+            photometric = getattr(page.photometric, "name", str(page.photometric))
+            extrasamples = tuple(getattr(page, "extrasamples", ()) or ())
+            tags = page.tags
+            scale = tags.get(33550)
+            tie = tags.get(33922)
+            scale = tuple(scale.value) if scale is not None else None
+            tie = tuple(tie.value) if tie is not None else None
+            crs, point = _geokeys(tf)
+            shaped = tf.shaped_metadata or ({},)
+            hint = shaped[0].get("encoding") if isinstance(shaped[0], dict) else None
+    except MemoryError:  # NotEnoughMemory included: not a decoding failure
+        raise
+    except Exception as exc:  # tifffile raises TiffFileError, struct.error, KeyError...
+        raise ValueError(f"path {str(p)!r} is not a readable TIFF file: {exc}") from None
+    # bring samples / channels last, refuse stacks
+    keep = [i for i, ax in enumerate(axes) if not (arr.shape[i] == 1 and ax not in "YX")]
+    axes = "".join(axes[i] for i in keep)
+    arr = arr.reshape([arr.shape[i] for i in keep])
+    if axes in ("SYX", "CYX"):
+        arr = np.moveaxis(arr, 0, -1)
+    elif axes not in ("YX", "YXS", "YXC"):
+        raise ValueError(
+            f"path {str(p)!r} holds a TIFF series with axes {series.axes!r} and shape "
+            f"{tuple(series.shape)}; expected one image (Y, X[, samples])"
+        )
+    n = 1 if arr.ndim == 2 else arr.shape[2]
+    if photometric.upper() == "RGB" and n >= 3:
+        names = ("R", "G", "B") + tuple("A" if k == 0 and extrasamples and int(extrasamples[0]) in (1, 2) else f"band{3 + k}" for k in range(n - 3))
+    elif n == 1:
+        names = ("Y",)
+    elif n == 2 and extrasamples and int(extrasamples[0]) in (1, 2):
+        names = ("Y", "A")
+    else:
+        names = tuple(f"band{k}" for k in range(n))
+    geo = {}
+    if scale is not None and len(scale) >= 2:
+        sx, sy = float(scale[0]), float(scale[1])
+        if sx > 0 and np.isclose(sx, sy, rtol=1e-9):
+            geo["pixel_size"] = sx
+        if tie is not None and len(tie) >= 6:
+            i0, j0, x0, y0 = float(tie[0]), float(tie[1]), float(tie[3]), float(tie[4])
+            if point:  # PixelIsPoint: the tie point is a pixel centre
+                i0, j0 = i0 + 0.5, j0 + 0.5
+            geo["transform"] = (x0 - i0 * sx, sx, 0.0, y0 + j0 * sy, 0.0, -sy)
+    if crs is not None:
+        geo["crs"] = crs
+    return arr, names, hint if hint in ("srgb", "linear") else None, geo
+
+
+def _geokeys(tf) -> tuple:
+    """(``"EPSG:n"`` or None, whether the raster is PixelIsPoint) from GeoTIFF keys."""
+    if not getattr(tf, "is_geotiff", False):
+        return None, False
+    keys = tf.geotiff_metadata or {}
+    crs = None
+    for key in ("ProjectedCSTypeGeoKey", "GeographicTypeGeoKey"):
+        try:
+            code = int(keys.get(key))
+        except (TypeError, ValueError):
+            continue
+        if 1024 <= code < 32767:  # 32767 is "user-defined"
+            crs = f"EPSG:{code}"
+            break
+    try:
+        point = int(keys.get("GTRasterTypeGeoKey", 1)) == 2
+    except (TypeError, ValueError):
+        point = False
+    return crs, point
+
+
+def _exr_key(name: str):
+    base = name.rsplit(".", 1)[-1]
+    rank = {"Y": 0, "R": 1, "G": 2, "B": 3, "A": 4}.get(base, 5)
+    # natural order of numbered names (band2 before band10)
+    digits = "".join(ch for ch in name if ch.isdigit())
+    return (rank, name.rstrip("0123456789"), int(digits) if digits else -1, name)
+
+
+def _read_exr(p: Path):
+    import OpenEXR
+
+    try:
+        head = OpenEXR.File(str(p), header_only=True).header()
+        (x0, y0), (x1, y1) = head["dataWindow"]
+        _check_declared(p, (int(y1) - int(y0) + 1, int(x1) - int(x0) + 1, len(head["channels"])), np.float32)
+        f = OpenEXR.File(str(p), separate_channels=True)
+        chans = f.channels()
+        header = f.header()
+    except MemoryError:
+        raise
+    except Exception as exc:  # OpenEXR raises RuntimeError on corrupt files
+        raise ValueError(f"path {str(p)!r} is not a readable OpenEXR file: {exc}") from None
+    if len(getattr(f, "parts", [None])) > 1:
+        raise ValueError(f"path {str(p)!r} is a multi-part OpenEXR file; only single-part files are read")
+    if not chans:
+        raise ValueError(f"path {str(p)!r} is an OpenEXR file with no channels")
+    names = sorted(chans, key=_exr_key)
+    planes = []
+    for name in names:
+        px = np.asarray(chans[name].pixels)
+        if px.dtype.kind != "f":
+            raise ValueError(
+                f"path {str(p)!r}: OpenEXR channel {name!r} holds {px.dtype} samples (UINT), not radiance"
+            )
+        planes.append(px)
+    shapes = {x.shape for x in planes}
+    if len(shapes) != 1:
+        raise ValueError(f"path {str(p)!r}: OpenEXR channels are subsampled differently {sorted(shapes)}")
+    depth = max(x.dtype.itemsize * 8 for x in planes)
+    arr = planes[0] if len(planes) == 1 else np.stack(planes, axis=-1)
+    hint = header.get("encoding")
+    hint = hint if hint in ("srgb", "linear") else None
+    return arr, tuple(names), hint, {"_bits": depth}
+
+
+def _npy_header(p: Path, *, memory: bool = True) -> None:
+    """Check an NPY header's declared shape against the file's size and (`memory`) the memory available."""
+    fmt = np.lib.format
+    try:
+        with open(p, "rb") as f:
+            version = fmt.read_magic(f)
+            read = fmt.read_array_header_1_0 if version == (1, 0) else fmt.read_array_header_2_0
+            shape, _, dtype = read(f)
+            start = f.tell()
+    except Exception as exc:
+        raise ValueError(f"path {str(p)!r} is not a readable NPY file: {exc}") from None
+    if dtype.hasobject:
+        return  # refused by np.load (allow_pickle=False) with its own message
+    declared = float(np.prod([float(k) for k in shape])) * dtype.itemsize
+    held = p.stat().st_size - start
+    if declared > held:
+        dims = " x ".join(str(int(k)) for k in shape)
+        raise ValueError(
+            f"path {str(p)!r} is not a readable NPY file: its header declares {dims} {dtype.name} samples "
+            f"({_memory.format_bytes(declared)}) but the file holds {_memory.format_bytes(held)} of data"
+        )
+    if memory:
+        _check_declared(p, shape, dtype)
+
+
+def _read_npy(p: Path):
+    _npy_header(p)
+    try:
+        arr = np.load(p, allow_pickle=False)
+    except MemoryError:
+        raise
+    except Exception as exc:
+        raise ValueError(f"path {str(p)!r} is not a readable NPY file: {exc}") from None
+    if not isinstance(arr, np.ndarray):
+        raise ValueError(f"path {str(p)!r} is not a single NPY array")
+    n = 1 if arr.ndim == 2 else (arr.shape[-1] if arr.ndim == 3 else 0)
+    names = ("Y",) if n == 1 else (("R", "G", "B") if n == 3 else tuple(f"band{k}" for k in range(n)))
+    return arr, names, None, {}
+
+
+_READERS = {"png": _read_png, "jpeg": _read_jpeg, "tiff": _read_tiff, "exr": _read_exr, "npy": _read_npy}
+
+
+def _lut_decode(arr: np.ndarray, curve) -> np.ndarray:
+    """Apply `curve` to unsigned 8/16-bit codes through a lookup table (exact)."""
+    top = np.iinfo(arr.dtype).max
+    lut = curve(np.arange(top + 1, dtype=np.float64) / top).astype(np.float32)
+    return lut[arr]
+
+
+def read_image(path, *, linear: bool = False) -> Image:
+    """Read an image file as linear values for the simulator.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A ``.png``, ``.jpg``/``.jpeg``, ``.tif``/``.tiff``, ``.exr`` or
+        ``.npy`` file. The content must match the extension.
+    linear : bool, default False
+        The stored values are linear already: scale integers to [0, 1] but
+        apply no decoding curve, whatever the bit depth or PNG chunks say.
+
+    Returns
+    -------
+    Image
+        ``data`` is (H, W) or (H, W, C), float32 (8/16-bit integers, half and
+        single floats) or float64 (double floats, 32-bit integers).
+
+    Raises
+    ------
+    ValueError
+        If the path does not exist or is not a file, the extension is unknown,
+        the content does not match the extension or cannot be decoded, the
+        array is not (H, W) or (H, W, C) with H, W >= 1, or the samples are
+        not real numbers (bool, complex, object, EXR UINT); if an NPY header
+        declares more data than the file holds.
+    pushbroom._shared.memory.NotEnoughMemory
+        (a ValueError) If the file's header (NPY, PNG IHDR, JPEG SOF, TIFF
+        series, EXR data window) declares more samples than the memory
+        available holds: checked before anything is decoded.
+
+    Notes
+    -----
+    The decoding policy is in the module docstring: 8-bit integers are
+    sRGB-encoded, 16-bit integers and floats are linear, unless a PNG
+    ``sRGB``/``gAMA`` chunk says otherwise or `linear` is True. sRGB decoding
+    is the piecewise curve of IEC 61966-2-1, applied exactly through a lookup
+    table on the integer codes.
+
+    Examples
+    --------
+    >>> import numpy as np, tempfile, os
+    >>> d = tempfile.mkdtemp()
+    >>> _ = write_image(os.path.join(d, "a.png"), np.full((2, 3), 0.5), format="png8")
+    >>> im = read_image(os.path.join(d, "a.png"))
+    >>> im.encoding, im.data.dtype, im.data.shape
+    ('srgb', dtype('float32'), (2, 3))
+    >>> round(float(im.data[0, 0]), 2)
+    0.5
+    """
+    p = _check_path(path)
+    fmt = _format_of(p)
+    _sniff(p, fmt)
+    arr, names, hint, extra = _READERS[fmt](p)
+    arr = np.asarray(arr)
+    if arr.ndim not in (2, 3) or arr.shape[0] < 1 or arr.shape[1] < 1 or (arr.ndim == 3 and arr.shape[2] < 1):
+        raise ValueError(f"path {str(p)!r} holds an array of shape {arr.shape}; expected (H, W) or (H, W, C)")
+    if arr.ndim == 3 and arr.shape[2] == 1:
+        arr = arr[..., 0]
+        names = names[:1]
+    kind = arr.dtype.kind
+    if kind not in "uif":
+        raise ValueError(f"path {str(p)!r} holds samples of type {arr.dtype}; expected integers or real floats")
+    bits = int(extra.get("_bits", arr.dtype.itemsize * 8))
+    sample_format = {"f": "float", "u": "uint", "i": "int"}[kind]
+    default = "srgb" if (kind in "ui" and arr.dtype.itemsize == 1) else "linear"
+    encoding = "linear" if linear else (hint or default)
+    alpha = names.index("A") if (arr.ndim == 3 and "A" in names) else None
+
+    if kind == "u" and arr.dtype.itemsize <= 2:
+        top = float(np.iinfo(arr.dtype).max)
+        if encoding == "linear":
+            data = arr.astype(np.float32) / np.float32(top)
+        else:
+            curve = _decoder(encoding, extra.get("_exponent"))
+            data = _lut_decode(arr, curve)
+            if alpha is not None:
+                data[..., alpha] = arr[..., alpha].astype(np.float32) / np.float32(top)
+    else:
+        if kind in "ui":
+            top = float(np.iinfo(arr.dtype).max)
+            data = arr.astype(np.float32 if arr.dtype.itemsize <= 2 else np.float64) / top
+        elif arr.dtype.itemsize <= 4:
+            data = arr.astype(np.float32, copy=False)
+        else:
+            data = arr.astype(np.float64, copy=False)
+        if encoding != "linear":
+            colour = _decoder(encoding, extra.get("_exponent"))(data).astype(data.dtype, copy=False)
+            if alpha is not None:
+                colour[..., alpha] = data[..., alpha]
+            data = colour
+    data = np.ascontiguousarray(data)
+    return Image(
+        data=data,
+        encoding=encoding,
+        linearised=encoding != "linear",
+        bit_depth=bits,
+        sample_format=sample_format,
+        channels=tuple(names),
+        format=fmt,
+        source=str(p),
+        pixel_size=extra.get("pixel_size"),
+        transform=extra.get("transform"),
+        crs=extra.get("crs"),
+    )
+
+
+def _decoder(encoding: str, exponent: float | None):
+    if encoding == "srgb":
+        return srgb_to_linear
+
+    def power(v):
+        return np.sign(v) * np.abs(v) ** exponent
+
+    return power
+
+
+# ---------------------------------------------------------------------- writing
+def _png_chunk(kind: bytes, body: bytes) -> bytes:
+    return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body) & 0xFFFFFFFF)
+
+
+def _encode_png(q: np.ndarray, encoding: str) -> bytes:
+    import cv2
+
+    if q.ndim == 3:
+        q = q[..., [2, 1, 0] + list(range(3, q.shape[2]))]
+    ok, buf = cv2.imencode(".png", np.ascontiguousarray(q), [cv2.IMWRITE_PNG_COMPRESSION, 6])
+    if not ok:  # pragma: no cover - OpenCV refuses only unsupported layouts, checked before
+        raise ValueError("PNG encoding failed")
+    raw = buf.tobytes()
+    # colour chunks go right after IHDR (8-byte signature + 25-byte IHDR chunk)
+    if encoding == "srgb":
+        extra = _png_chunk(b"sRGB", b"\x00") + _png_chunk(b"gAMA", struct.pack(">I", 45455))
+    else:
+        extra = _png_chunk(b"gAMA", struct.pack(">I", 100000))
+    return raw[:33] + extra + raw[33:]
+
+
+def _exr_names(n: int) -> list:
+    if n == 1:
+        return ["Y"]
+    if n == 2:
+        return ["Y", "A"]
+    if n == 3:
+        return ["R", "G", "B"]
+    if n == 4:
+        return ["R", "G", "B", "A"]
+    return [f"band{k}" for k in range(n)]
+
+
+def _check_storable(arr: np.ndarray, fmt: str) -> None:
+    """Refuse finite values that the format's float32 would turn into inf."""
+    if fmt in ("exr", "tiff") and arr.dtype.itemsize > 4:
+        top = float(np.finfo(np.float32).max)
+        over = np.abs(arr) > top
+        if over.any():
+            k = int(np.count_nonzero(over & np.isfinite(arr)))
+            if k:
+                raise ValueError(
+                    f"data for {fmt} (stored as float32) has {k} value(s) beyond float32's range "
+                    f"(|x| <= {top:.4g}, largest {float(np.nanmax(np.abs(arr[np.isfinite(arr)]))):.4g}): they would "
+                    "be stored as inf; scale the data or write npy (float64)"
+                )
+
+
+def _write_payload(tmp: str, fmt: str, data: np.ndarray, encoding: str) -> None:
+    if fmt == "npy":
+        save_npy(tmp, data)
+    elif fmt == "tiff":
+        import tifffile
+
+        n = 1 if data.ndim == 2 else data.shape[2]
+        tifffile.imwrite(
+            tmp,
+            np.ascontiguousarray(data, dtype=np.float32),
+            photometric="rgb" if n in (3, 4) else "minisblack",
+            planarconfig="contig" if n > 1 else None,
+            extrasamples=("unassalpha",) if n in (2, 4) else None,
+            compression="zlib",
+            metadata={"encoding": encoding},
+        )
+    elif fmt == "exr":
+        import OpenEXR
+
+        planes = [data] if data.ndim == 2 else [data[..., k] for k in range(data.shape[2])]
+        names = _exr_names(len(planes))
+        channels = {nm: np.ascontiguousarray(pl, dtype=np.float32) for nm, pl in zip(names, planes)}
+        header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage, "encoding": encoding}
+        try:
+            OpenEXR.File(header, channels).write(tmp)
+        except RuntimeError as exc:  # OpenEXR reports I/O errors (full disk, quota) so
+            raise OSError(_exr_reason(str(exc))) from None
+    else:
+        if fmt == "png16":
+            q = np.rint(np.clip(data, 0.0, 1.0) * 65535.0).astype(np.uint16)
+        else:
+            q = np.rint(np.clip(data, 0.0, 1.0) * 255.0).astype(np.uint8)
+        with open(tmp, "wb") as f:
+            f.write(_encode_png(q, encoding))
+
+
+def _exr_reason(message: str) -> str:
+    """The cause in an OpenEXR error message ("Failed to write ... "x.exr". File too large.")."""
+    tail = message.rsplit('". ', 1)
+    return tail[1].rstrip(".") if len(tail) == 2 and tail[1].strip() else message
+
+
+def write_image(path, data, *, format: str | None = None, encoding: str | None = None, overwrite: bool = False) -> Path:
+    """Write an image atomically.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Destination file; its folder must exist.
+    data : (H, W) or (H, W, C) array_like of real numbers
+        Linear values (radiance). For PNG, [0, 1] maps to the full code range
+        and values outside are clipped.
+    format : {"exr", "tiff", "png16", "png8", "npy"}, optional
+        (``"tif"`` and ``"png"`` are read as the suffixes are.) Default from
+        the suffix of `path`: ``.exr``, ``.tif``/``.tiff``,
+        ``.npy``; ``.png`` means ``png8`` when `encoding` is ``"srgb"`` and
+        ``png16`` otherwise. EXR and TIFF store float32; NPY stores float32 or
+        float64 as given (other types as float64).
+    encoding : {"linear", "srgb"}, optional
+        ``"srgb"`` encodes the values with the IEC 61966-2-1 curve before
+        they are stored; ``"linear"`` stores them as they are. Default
+        ``"srgb"`` for png8, ``"linear"`` for every other format. The file
+        records the choice (PNG ``sRGB`` + ``gAMA`` 1/2.2 or ``gAMA`` 1, a
+        TIFF description, an EXR ``encoding`` attribute) so that
+        `read_image` reads it back as linear values; NPY cannot record it
+        and takes ``"linear"`` only. An alpha band (the last of 2 or 4 in
+        TIFF and EXR, of 4 in PNG) is never encoded.
+    overwrite : bool, default False
+        Replace an existing file. Without it an existing `path` is an error
+        and is left untouched.
+
+    Returns
+    -------
+    pathlib.Path
+        The path written.
+
+    Raises
+    ------
+    ValueError
+        If `format` or `encoding` is unknown, the suffix does not name a
+        format, `encoding` is ``"srgb"`` for NPY, `data` is not (H, W) or (H, W, C) of real numbers, a PNG gets
+        a band count other than 1, 3 or 4 or non-finite values, EXR or TIFF
+        (float32) gets finite values beyond float32's range, or the
+        folder does not exist.
+    FileExistsError
+        If `path` exists and `overwrite` is False (decided at the rename, so
+        of two writers racing for one new `path` exactly one succeeds).
+    OSError
+        If the file cannot be written (full disk, quota, read-only folder,
+        file size limit; OpenEXR's errors included): one line naming `path`;
+        nothing is left behind.
+
+    Notes
+    -----
+    PNG16 stores ``round(65535 clip(x, 0, 1))`` (linear) and PNG8 stores
+    ``round(255 clip(srgb(x), 0, 1))``: the quantisation step is 1/65535
+    (linear) and 1/255 (encoded) respectively. The file is first written to a
+    temporary file in the same folder and then renamed over `path`, so no
+    reader ever sees a partial file; it is created with the user's umask.
+
+    Examples
+    --------
+    >>> import numpy as np, tempfile, os
+    >>> d = tempfile.mkdtemp()
+    >>> p = write_image(os.path.join(d, "x.exr"), np.ones((4, 5, 3)))
+    >>> read_image(p).channels
+    ('R', 'G', 'B')
+    """
+    p = _check_path(path)
+    if encoding not in (None, "linear", "srgb"):
+        raise ValueError(f"encoding must be 'linear' or 'srgb', got {encoding!r}")
+    if format is None:
+        suffix = p.suffix.lower()
+        if suffix == ".png":
+            fmt = "png8" if encoding == "srgb" else "png16"
+        elif suffix in _SUFFIX_TO_WRITE:
+            fmt = _SUFFIX_TO_WRITE[suffix]
+        else:
+            raise ValueError(
+                f"path {str(p)!r}: cannot tell the format from the extension {p.suffix!r}; "
+                f"use .exr, .tif, .tiff, .png or .npy, or pass format= one of {', '.join(WRITE_FORMATS)}"
+            )
+    else:
+        fmt = str(format).lower()
+        fmt = {"tif": "tiff", "png": "png8" if encoding == "srgb" else "png16"}.get(fmt, fmt)
+        if fmt not in WRITE_FORMATS:
+            raise ValueError(f"format must be one of {', '.join(WRITE_FORMATS)}, got {format!r}")
+    if encoding is None:
+        encoding = "srgb" if fmt == "png8" else "linear"
+    if fmt == "npy" and encoding == "srgb":
+        raise ValueError("encoding='srgb' needs a format that records it (exr, tiff, png16, png8), got format 'npy'")
+
+    arr = np.asarray(data)
+    if arr.dtype.kind not in "uif" or arr.dtype == np.bool_:
+        raise ValueError(f"data must hold real numbers, got dtype {arr.dtype}")
+    if arr.ndim not in (2, 3) or 0 in arr.shape:
+        raise ValueError(f"data must be (H, W) or (H, W, C) with no empty axis, got shape {arr.shape}")
+    if arr.ndim == 3 and arr.shape[2] == 1:
+        arr = arr[..., 0]
+    if arr.dtype.kind in "ui" or arr.dtype.itemsize > 8:
+        arr = arr.astype(np.float64)
+    elif arr.dtype == np.float16:
+        arr = arr.astype(np.float32)
+    if fmt.startswith("png"):
+        n = 1 if arr.ndim == 2 else arr.shape[2]
+        if n not in (1, 3, 4):
+            raise ValueError(f"data for {fmt} must have 1, 3 or 4 bands (grey, RGB, RGBA), got shape {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"data for {fmt} must be finite (PNG has no NaN or Inf), got {int(np.sum(~np.isfinite(arr)))} non-finite values")
+    _check_storable(arr, fmt)
+    if encoding == "srgb":
+        enc = linear_to_srgb(arr)
+        if fmt != "npy" and arr.ndim == 3 and arr.shape[2] in (2, 4):  # alpha stays linear
+            enc[..., -1] = arr[..., -1]
+        arr = enc
+
+    folder = p.parent if str(p.parent) else Path(".")
+    if not folder.is_dir():
+        raise ValueError(f"path {str(p)!r}: folder {str(folder)!r} does not exist")
+    with OutputFiles([p], overwrite=overwrite) as out:
+        _write_payload(str(out.temp(p)), fmt, arr, encoding)
+        out.commit()
+    return p

@@ -1,0 +1,924 @@
+"""One input path: any image, array or raster becomes a `Scene`.
+
+Every entry point (`pushbroom.simulate`, `pushbroom.scale.simulate_chunked`,
+`pushbroom.edge.measure`, `pushbroom.edge.find_edges`, `pushbroom.restore`
+and every command of the command line) turns its input into a `Scene` with
+`open_scene`, so that what a file says about its values reaches the engine
+whichever way it came in:
+
+* **values** in the data's own radiometric units: georeferenced rasters and
+  scientific files are linear (digital numbers with the file's scale and
+  offset applied, reflectance, radiance), never sRGB-decoded; photographs
+  (PNG, JPEG, 8-bit TIFF without georeference) follow the sRGB policy of
+  `pushbroom.io.read_image`;
+* **nodata**: a nodata value, an internal mask, an alpha band or NaN, as one
+  boolean mask (True where there is no data), and the value the file used.
+  A file's NaN is nodata whether it is read in memory or out of core (out of
+  core its values are read once before the run to find them); a dask array
+  the caller gives is not read ahead: only a declared nodata value is
+  nodata there, and a NaN met during the run is an error naming its pixel;
+* **geometry**: the pixel size and its unit, the ground pixel size in metres
+  for a projected CRS, the CRS (WKT) and the affine transform (GDAL corner
+  convention, `pushbroom.geo`);
+* **bands**: their names (a raster's band descriptions), with `bands`
+  selecting some of them.
+
+Sources: a path (PNG, JPEG, TIFF/GeoTIFF/COG, JPEG 2000 and the other GDAL
+rasters by extension, OpenEXR, NPY, a zarr store), an ndarray (a masked
+array's mask and NaN are nodata), an `xarray.DataArray`, a dask array.
+Georeferenced rasters are read through rasterio (the ``geo`` extra), with
+every codec GDAL has (LZW, DEFLATE, ZSTD, JPEG, LERC, JPEG 2000, ...).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import warnings
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["Scene", "open_scene", "check_values", "GDAL_SUFFIXES"]
+
+#: Extensions read through GDAL (rasterio): TIFF/GeoTIFF/COG when georeferenced
+#: or compressed with a codec tifffile lacks, JPEG 2000, VRT, ERDAS Imagine,
+#: NITF, ENVI/BIL/BSQ/BIP, Arc/Info ASCII grids, SRTM tiles, IDRISI.
+GDAL_SUFFIXES = (".tif", ".tiff", ".jp2", ".j2k", ".jpx", ".vrt", ".img", ".ntf", ".nitf", ".bil", ".bsq", ".bip",
+                 ".asc", ".hgt", ".rst")
+
+#: A transform whose two axes' cross product is below this fraction of the
+#: product of their lengths is degenerate (the pixels have no area).
+_DEGENERATE = 1e-12
+
+#: Pixel axes whose lengths differ by more than this fraction are not square.
+_SQUARE_RTOL = 1e-9
+
+
+@dataclass(frozen=True)
+class Scene:
+    """An input image with what is known about its values and its geometry.
+
+    Attributes
+    ----------
+    data : (H, W) or (H, W, bands) ndarray or dask array of float32/float64
+        Linear values in `units`. Pixels under `mask` hold what the source
+        held there (a nodata value, NaN); the simulator fills them.
+    mask : (H, W) ndarray or dask array of bool, or None
+        True where any selected band has no data; None when nothing is masked.
+    nodata : float or None
+        The nodata value the source declared (None when it declared none).
+    pixel_size : float or None
+        The pixel's side in `pixel_unit` (CRS units, or a DataArray's
+        coordinate spacing); None when the source does not say.
+    pixel_unit : str or None
+        ``"m"``, ``"ft"``, ``"degree"``, ... or None when unknown.
+    ground_pixel_size : float or None
+        The pixel's side in metres on the ground: a projected CRS with a
+        known linear unit (what `pushbroom.units.input_pixel_size` converts).
+    geographic : bool
+        The CRS is geographic (pixel size in degrees).
+    crs : str or None
+        WKT.
+    transform : tuple of 6 floats or None
+        ``(a, b, c, d, e, f)``, GDAL corner convention: raster ``(col, row)``
+        to world ``(a col + b row + c, d col + e row + f)``.
+    units : str or None
+        Radiometric unit of `data` (``"DN"`` for integer digital numbers, a
+        file's unit tag); None when unknown.
+    encoding : str
+        ``"linear"`` or what was decoded (``"srgb"``, ``"gamma G"``).
+    scale, offset : tuple of float or None
+        Per band, the file's scale and offset applied (``value = DN scale + offset``).
+    band_names : tuple of str
+    dropped : tuple of str
+        Bands not imaged (alpha).
+    source : str or None
+        The path read, or what kind of object was given.
+    format : str
+        ``"gdal:GTiff"``, ``"png"``, ``"ndarray"``, ``"dataarray"``, ...
+    bit_depth : int or None
+    sample_format : str or None
+        ``"uint"``, ``"int"`` or ``"float"`` as stored.
+    labelled : bool
+        `pixel_size` comes from coordinates the caller attached (a
+        DataArray's): a sensor without a length unit takes it as is.
+    """
+
+    data: object
+    mask: object = None
+    nodata: float | None = None
+    pixel_size: float | None = None
+    pixel_unit: str | None = None
+    ground_pixel_size: float | None = None
+    geographic: bool = False
+    crs: str | None = None
+    transform: tuple | None = None
+    units: str | None = None
+    encoding: str = "linear"
+    scale: tuple | None = None
+    offset: tuple | None = None
+    band_names: tuple = ()
+    dropped: tuple = ()
+    source: str | None = None
+    format: str = "ndarray"
+    bit_depth: int | None = None
+    sample_format: str | None = None
+    labelled: bool = False
+    extra: dict = field(default_factory=dict, compare=False)
+
+    @property
+    def shape(self) -> tuple:
+        """Shape of `data`."""
+        return tuple(self.data.shape)
+
+    @property
+    def lazy(self) -> bool:
+        """Whether `data` is a dask array (simulated out of core)."""
+        return hasattr(self.data, "dask")
+
+    @property
+    def georeferenced(self) -> bool:
+        """Whether the scene has a transform."""
+        return self.transform is not None
+
+    def masked_pixels(self) -> int:
+        """How many pixels are nodata (computes a lazy mask)."""
+        if self.mask is None:
+            return 0
+        return int(np.asarray(self.mask.sum()) if not hasattr(self.mask, "dask") else self.mask.sum().compute())
+
+    def metadata(self) -> dict:
+        """What a run's metadata records of its input (plain JSON values)."""
+        return {
+            "source": self.source,
+            "format": self.format,
+            "shape": list(self.shape),
+            "bands": list(self.band_names),
+            "bands_dropped": list(self.dropped),
+            "bit_depth": self.bit_depth,
+            "sample_format": self.sample_format,
+            "encoding": self.encoding,
+            "units": self.units,
+            "scale": None if self.scale is None else list(self.scale),
+            "offset": None if self.offset is None else list(self.offset),
+            "nodata": self.nodata,
+            "pixel_size": self.pixel_size,
+            "pixel_unit": self.pixel_unit,
+            "ground_pixel_size_m": self.ground_pixel_size,
+            "crs": self.crs,
+            "transform": None if self.transform is None else list(self.transform),
+        }
+
+
+# ---------------------------------------------------------------------------- selection
+def _select(scene: Scene, bands) -> Scene:
+    """`scene` restricted to `bands` (names or 0-based indices), in that order."""
+    if bands is None:
+        return scene
+    names = list(scene.band_names) or [f"band{k + 1}" for k in range(_band_count(scene.data))]
+    wanted = [bands] if isinstance(bands, (str, int, np.integer)) else list(bands)
+    if not wanted:
+        raise ValueError("bands must name at least one band")
+    index = []
+    for b in wanted:
+        if isinstance(b, (int, np.integer)) and not isinstance(b, bool):
+            k = int(b)
+            if not 0 <= k < len(names):
+                raise ValueError(f"band {b!r} is out of range: {scene.source or 'the scene'} has {len(names)} "
+                                 f"band(s), 0..{len(names) - 1} ({', '.join(names)})")
+        elif isinstance(b, str) and b in names:
+            k = names.index(b)
+        elif isinstance(b, str) and b.strip().lstrip("-").isdigit():
+            return _select(scene, [int(x) if x.strip().lstrip("-").isdigit() else x for x in wanted])
+        else:
+            raise ValueError(f"band {b!r} is not a band of {scene.source or 'the scene'}; its bands are "
+                             f"{', '.join(names)} (names, or 0-based indices)")
+        index.append(k)
+    data = scene.data
+    if data.ndim == 2:
+        if index != [0]:
+            raise ValueError(f"bands {wanted!r}: {scene.source or 'the scene'} has one band")
+        return scene
+    data = data[..., index[0]] if len(index) == 1 else data[..., index]
+    pick = (lambda t: None if t is None else tuple(t[k] for k in index))
+    return replace(scene, data=data, band_names=tuple(names[k] for k in index), scale=pick(scene.scale),
+                   offset=pick(scene.offset))
+
+
+def _band_count(data) -> int:
+    return 1 if data.ndim == 2 else int(data.shape[2])
+
+
+# ---------------------------------------------------------------------------- geometry
+def _geometry(transform, crs_obj) -> dict:
+    """pixel_size, pixel_unit, ground_pixel_size, geographic of an affine transform and a rasterio CRS."""
+    t = tuple(float(v) for v in transform)[:6]
+    a, b, c, d, e, f = t
+    if not all(math.isfinite(v) for v in t):
+        raise ValueError(f"its geotransform is not finite: {t!r}; fix the file's georeferencing")
+    sx, sy = math.hypot(a, d), math.hypot(b, e)
+    cross = abs(a * e - b * d)
+    if sx == 0 or sy == 0 or cross <= _DEGENERATE * sx * sy:
+        raise ValueError(f"its geotransform {t!r} is degenerate (pixels of zero area); fix the file's "
+                         "georeferencing")
+    if abs(sx - sy) > _SQUARE_RTOL * max(sx, sy) or abs(a * b + d * e) > _SQUARE_RTOL * sx * sy:
+        angle = math.degrees(math.acos(max(-1.0, min(1.0, (a * b + d * e) / (sx * sy)))))
+        raise ValueError(
+            f"its pixels are not square ({sx!r} x {sy!r}, axes at {angle:.6g} deg): the simulator works on a "
+            f"square grid; resample first (gdalwarp -tr {min(sx, sy):.6g} {min(sx, sy):.6g} -r cubic IN OUT)")
+    out = {"pixel_size": sx, "transform": t, "pixel_unit": None, "ground_pixel_size": None, "geographic": False}
+    if crs_obj is None:
+        return out
+    if getattr(crs_obj, "is_geographic", False):
+        out.update(pixel_unit="degree", geographic=True)
+        return out
+    try:
+        name, factor = crs_obj.linear_units_factor
+    except Exception:  # a CRS without a linear unit (rasterio raises CRSError)
+        return out
+    out["pixel_unit"] = {"metre": "m", "meter": "m"}.get(str(name).lower(), str(name))
+    out["ground_pixel_size"] = sx * float(factor)
+    return out
+
+
+def _crs_wkt(crs_obj):
+    return None if crs_obj is None else crs_obj.to_wkt()
+
+
+# ---------------------------------------------------------------------------- GDAL rasters
+def _rasterio_open(path):
+    from pushbroom._shared.extras import require
+
+    require("geo", f"reading {str(path)!r} (a GDAL raster)")
+    import rasterio
+    from rasterio.errors import NotGeoreferencedWarning, RasterioIOError
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", NotGeoreferencedWarning)
+            return rasterio.open(path)
+    except (RasterioIOError, OSError) as exc:
+        raise ValueError(f"path {str(path)!r} cannot be read as a raster: {' '.join(str(exc).split())}") from None
+
+
+def _value_dtype(dtype) -> np.dtype:
+    """float32 for samples of up to 16 bits and float32, float64 otherwise (the policy of `read_image`)."""
+    dt = np.dtype(dtype)
+    return np.dtype(np.float32) if dt.itemsize <= 2 or dt == np.float32 else np.dtype(np.float64)
+
+
+def _check_nodata_value(nodata, dtype, path) -> float | None:
+    if nodata is None:
+        return None
+    v = float(nodata)
+    dt = np.dtype(dtype)
+    if math.isnan(v):
+        if dt.kind != "f":
+            raise ValueError(f"path {str(path)!r}: its nodata value NaN cannot be represented in {dt.name} samples")
+        return v
+    if dt.kind in "ui":
+        info = np.iinfo(dt)
+        if not (v == math.floor(v) and info.min <= v <= info.max):
+            raise ValueError(f"path {str(path)!r}: its nodata value {nodata!r} cannot be represented in {dt.name} "
+                             f"samples ({info.min}..{info.max}); fix the file's nodata tag")
+    elif dt.kind == "f" and math.isfinite(v) and float(np.asarray(v, dt)) != v:
+        raise ValueError(f"path {str(path)!r}: its nodata value {nodata!r} cannot be represented in {dt.name} "
+                         "samples; fix the file's nodata tag")
+    return v
+
+
+def is_georeferenced_raster(path) -> bool:
+    """Whether rasterio is installed and `path` has a CRS, a non-identity transform or GCPs."""
+    try:
+        import rasterio  # noqa: F401
+    except ImportError:
+        return False
+    try:
+        ds = _rasterio_open(path)
+    except ValueError:
+        return False
+    with ds:
+        return ds.crs is not None or not ds.transform.is_identity or bool(ds.gcps[0])
+
+
+#: TIFF tags that georeference an image: ModelPixelScale, ModelTiepoint, ModelTransformation, GeoKeyDirectory.
+_GEOTIFF_TAGS = (33550, 33922, 34264, 34735)
+
+
+def may_be_georeferenced(path) -> bool:
+    """False when the TIFF `path` is surely not georeferenced: no GeoTIFF tags and no sidecar (world file,
+    ``.aux.xml``) that GDAL would read. Reads the header with tifffile: no rasterio import."""
+    pp = Path(path)
+    sidecars = [pp.with_suffix(s) for s in (".tfw", ".tifw", ".tiffw", ".wld")] + [Path(str(pp) + ".aux.xml")]
+    if any(s.exists() for s in sidecars):
+        return True
+    try:
+        import tifffile
+
+        from pushbroom.io import quiet_tifffile
+
+        with quiet_tifffile(), tifffile.TiffFile(pp) as tf:
+            return any(code in tf.pages[0].tags for code in _GEOTIFF_TAGS)
+    except Exception:  # unreadable here: let GDAL decide
+        return True
+
+
+def _tiff_needs_gdal(path: Path) -> bool:
+    """A TIFF that tifffile cannot read here (a codec without imagecodecs) or that is georeferenced."""
+    try:
+        import tifffile
+
+        from pushbroom.io import quiet_tifffile
+
+        with quiet_tifffile(), tifffile.TiffFile(path) as tf:
+            page = tf.pages[0]
+            compression = int(getattr(page, "compression", 1))
+            predictor = int(getattr(page, "predictor", 1))
+    except Exception:
+        compression, predictor = 1, 1
+    # none, deflate/zlib (1, 8, 32946) and packbits (32773), with no floating-point predictor, are decoded by
+    # tifffile alone
+    if compression not in (1, 8, 32946, 32773) or predictor == 3:
+        return _gdal_installed() or _no_codec(path)
+    return may_be_georeferenced(path) and is_georeferenced_raster(path)
+
+
+def _gdal_installed() -> bool:
+    try:
+        import rasterio  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _no_codec(path) -> bool:
+    """Refuse a compressed TIFF that neither GDAL (rasterio) nor tifffile (without imagecodecs) can decode."""
+    try:
+        import imagecodecs  # noqa: F401
+    except ImportError:
+        from pushbroom._shared.extras import install_command
+
+        raise ValueError(f"path {str(path)!r} is a compressed TIFF whose codec needs GDAL or imagecodecs: "
+                         f"{install_command('geo')} (or pip install imagecodecs)") from None
+    return False
+
+
+def _tiff_encoding_hint(ds) -> str | None:
+    """The encoding a TIFF written by `pushbroom.io.write_image` records in its description."""
+    import json
+
+    text = ds.tags().get("TIFFTAG_IMAGEDESCRIPTION")
+    try:
+        hint = json.loads(text).get("encoding") if text else None
+    except (ValueError, AttributeError):
+        return None
+    return hint if hint in ("linear", "srgb") else None
+
+
+def _tiff_tag_transform(path):
+    """The affine transform (a, b, c, d, e, f) a TIFF's GeoTIFF tags state, or None (tifffile: the header only)."""
+    if Path(path).suffix.lower() not in (".tif", ".tiff"):
+        return None
+    try:
+        import tifffile
+
+        from pushbroom.io import quiet_tifffile
+
+        with quiet_tifffile(), tifffile.TiffFile(path) as tf:
+            tags = tf.pages[0].tags
+            matrix, scale, tie = (tags.get(k) for k in (34264, 33550, 33922))
+            if matrix is not None:
+                m = [float(v) for v in matrix.value]
+                return (m[0], m[1], m[3], m[4], m[5], m[7])
+            if scale is None or tie is None:
+                return None
+            sx, sy = float(scale.value[0]), float(scale.value[1])
+            i0, j0, _, x0, y0, _ = (float(v) for v in tie.value[:6])
+            return (sx, 0.0, x0 - i0 * sx, 0.0, -sy, y0 + j0 * sy)
+    except Exception:  # an unreadable header: GDAL read the file, its word stands
+        return None
+
+
+def _tiff_nodata_tag(path):
+    """The GDAL_NODATA tag (42113) of a TIFF as a float, or None (read with tifffile: the header only)."""
+    try:
+        import tifffile
+
+        from pushbroom.io import quiet_tifffile
+
+        with quiet_tifffile(), tifffile.TiffFile(path) as tf:
+            tag = tf.pages[0].tags.get(42113)
+            return None if tag is None else float(str(tag.value).strip().strip("\x00"))
+    except Exception:  # no tifffile, no tag, or tifffile's own errors on an odd file: GDAL's word stands
+        return None
+
+
+def _warped(ds, crs: str):
+    """`ds` reprojected to `crs` on square pixels (GDAL's warper, cubic; the source's nodata and masks kept)."""
+    from rasterio.crs import CRS
+    from rasterio.enums import Resampling
+    from rasterio.vrt import WarpedVRT
+    from rasterio.warp import calculate_default_transform
+
+    try:
+        target = CRS.from_user_input(crs)
+    except Exception as exc:  # rasterio's CRSError
+        raise ValueError(f"reproject must name a CRS (e.g. 'EPSG:32633'), got {crs!r}: {exc}") from None
+    if not target.is_projected:
+        raise ValueError(f"reproject must name a projected CRS (lengths, not degrees), got {crs!r}")
+    with warnings.catch_warnings():   # rasterio's own use of affine's deprecated '*' (not ours to change)
+        warnings.filterwarnings("ignore", message="Use `@` matmul", category=PendingDeprecationWarning)
+        t, w, h = calculate_default_transform(ds.crs, target, ds.width, ds.height, *ds.bounds)
+    res = min(abs(t.a), abs(t.e))     # square pixels no coarser than GDAL's choice
+    from affine import Affine
+
+    x0, y0 = t.c, t.f
+    w = int(math.ceil(w * abs(t.a) / res))
+    h = int(math.ceil(h * abs(t.e) / res))
+    return WarpedVRT(ds, crs=target, transform=Affine(res, 0.0, x0, 0.0, -res, y0), width=w, height=h,
+                     resampling=Resampling.cubic)
+
+
+def _read_gdal(path: Path, *, linear: bool, lazy: bool, reproject=None) -> Scene:
+    """A raster through rasterio: DN x scale + offset, nodata mask, band names, georeference."""
+    ds = _rasterio_open(path)
+    if reproject is not None:
+        if lazy:
+            ds.close()
+            raise ValueError("reproject reads the scene in memory: drop --chunks (or reproject the file first "
+                             "with gdalwarp)")
+        if ds.crs is None:
+            ds.close()
+            raise ValueError(f"path {str(path)!r} has no CRS to reproject from")
+        with ds:   # the source stays open while its warped view is read
+            return _read_dataset(_warped(ds, reproject), path, linear=linear, lazy=False, reprojected=reproject)
+    return _read_dataset(ds, path, linear=linear, lazy=lazy)
+
+
+def _read_dataset(ds, path: Path, *, linear: bool, lazy: bool, reprojected=None) -> Scene:
+    """`_read_gdal` of an open dataset (closed on return)."""
+    with ds:
+        count, dtypes = ds.count, ds.dtypes
+        if count < 1:
+            raise ValueError(f"path {str(path)!r} holds no raster band")
+        dtype = np.dtype(dtypes[0])
+        if any(np.dtype(d) != dtype for d in dtypes):
+            raise ValueError(f"path {str(path)!r} has bands of several types ({', '.join(sorted(set(dtypes)))}); "
+                             "convert them to one type first")
+        if dtype.kind not in "uif":
+            raise ValueError(f"path {str(path)!r} holds samples of type {dtype.name}; expected integers or real floats")
+        interp = [getattr(ci, "name", str(ci)) for ci in ds.colorinterp]
+        keep = [k for k in range(count) if interp[k] != "alpha"]
+        dropped = tuple(f"alpha (band {k + 1})" for k in range(count) if interp[k] == "alpha")
+        if not keep:
+            raise ValueError(f"path {str(path)!r} holds an alpha band only")
+        # a band's description, else its colour interpretation (red, green, blue, ...), else band<k>
+        names = tuple(ds.descriptions[k] or (interp[k] if interp[k] not in ("undefined", "gray", "grey") else
+                                             f"band{k + 1}") for k in keep)
+        scales = tuple(float(ds.scales[k]) for k in keep)
+        offsets = tuple(float(ds.offsets[k]) for k in keep)
+        units = {u for u in (ds.units[k] for k in keep) if u}
+        driver = "VRT (reprojected)" if reprojected is not None else ds.driver
+        declared = ds.nodata
+        if declared is None and driver == "GTiff":   # GDAL drops a GDAL_NODATA tag its type cannot hold
+            declared = _tiff_nodata_tag(path)
+        nodata = _check_nodata_value(declared, dtype, path)
+        t = ds.transform
+        crs = ds.crs
+        georef = crs is not None or not t.is_identity
+        hint = None if georef else _tiff_encoding_hint(ds)
+        height, width = ds.height, ds.width
+        # the mask: GDAL's per-band masks (nodata value, internal mask, alpha), 0 = no data
+        from rasterio.enums import MaskFlags
+
+        flags = [ds.mask_flag_enums[k] for k in keep]
+        has_mask = any(MaskFlags.all_valid not in f for f in flags)
+        if not lazy:
+            from pushbroom._shared import memory as _memory
+
+            _memory.check(float(height) * width * len(keep) * (dtype.itemsize + 2 * _value_dtype(dtype).itemsize),
+                          what=f"reading {str(path)!r} ({height} x {width} x {len(keep)} {dtype.name})",
+                          advice="simulate it out of core (pushbroom simulate --chunks N)")
+            raw = ds.read([k + 1 for k in keep])
+            valid = ds.read_masks([k + 1 for k in keep]) if has_mask else None
+    try:
+        geometry = _geometry(t, crs) if georef else {}
+        tagged = None if georef or reprojected is not None else _tiff_tag_transform(path)
+        if tagged is not None:   # GeoTIFF tags GDAL dropped as unusable (a zero or NaN scale)
+            _geometry(tagged, None)
+    except ValueError as exc:
+        raise ValueError(f"path {str(path)!r}: {exc}") from None
+    photo = not georef and dtype.kind == "u" and dtype.itemsize == 1 and not linear and hint != "linear"
+    if not georef:   # a plain TIFF read through GDAL for its codec: the photo policy of read_image
+        if photo or (dtype.kind in "ui" and not linear and hint is None and dtype.itemsize <= 2):
+            return _photo_from_gdal(path, raw if not lazy else None, names, dropped, dtype, srgb=photo)
+    unit = units.pop() if len(units) == 1 else ("DN" if dtype.kind in "ui" and all(
+        s == 1 and o == 0 for s, o in zip(scales, offsets)) else None)
+    scaled = any(s != 1 or o != 0 for s, o in zip(scales, offsets))
+    out_dt = np.dtype(np.float64) if scaled and dtype.itemsize > 2 else _value_dtype(dtype)
+    common = dict(nodata=nodata, units=unit, encoding="linear", scale=scales if scaled else None,
+                  offset=offsets if scaled else None, band_names=names, dropped=dropped, source=str(path),
+                  format=f"gdal:{driver}", bit_depth=dtype.itemsize * 8,
+                  sample_format={"u": "uint", "i": "int", "f": "float"}[dtype.kind], crs=_crs_wkt(crs),
+                  **geometry)
+    if lazy:
+        return _lazy_gdal(path, keep, scales, offsets, out_dt, has_mask, common)
+    values = np.moveaxis(raw, 0, -1).astype(out_dt)
+    if scaled:
+        values = values * np.asarray(scales, out_dt) + np.asarray(offsets, out_dt)
+    mask = None if valid is None else ~np.all(valid != 0, axis=0)
+    if dtype.kind == "f":
+        nan = np.isnan(raw).any(axis=0)
+        mask = nan if mask is None else (mask | nan)
+    data = values[..., 0] if values.shape[2] == 1 else np.ascontiguousarray(values)
+    return _checked(Scene(data=data, mask=_none_if_empty(mask), **common))
+
+
+def _photo_from_gdal(path, raw, names, dropped, dtype, *, srgb: bool) -> Scene:
+    """A plain (not georeferenced) integer TIFF that only GDAL could decode, by the policy of `read_image`."""
+    from pushbroom.io import _lut_decode
+    from pushbroom.io.colour import srgb_to_linear
+
+    if raw is None:   # out of core: the same policy, lazily (`pushbroom.io.chunked.linear_values`)
+        _require_dask(path)
+        from pushbroom.io.chunked import linear_values, open_chunked
+
+        data, encoding = linear_values(open_chunked(path), linear=not srgb)
+        return Scene(data=data, encoding=encoding, band_names=names, dropped=dropped, source=str(path),
+                     format="gdal:GTiff", bit_depth=dtype.itemsize * 8,
+                     sample_format="uint" if dtype.kind == "u" else "int")
+    arr = np.moveaxis(raw, 0, -1)
+    if srgb:
+        data = _lut_decode(arr, srgb_to_linear)
+    else:
+        data = arr.astype(np.float32) / np.float32(np.iinfo(dtype).max)
+    data = data[..., 0] if data.shape[2] == 1 else np.ascontiguousarray(data)
+    return Scene(data=data, encoding="srgb" if srgb else "linear", band_names=names, dropped=dropped,
+                 source=str(path), format="gdal:GTiff", bit_depth=dtype.itemsize * 8,
+                 sample_format="uint" if dtype.kind == "u" else "int")
+
+
+class _RasterMaskReader:
+    """Array-like of a raster's nodata mask (True = no data), read window by window (picklable)."""
+
+    def __init__(self, path: str, bands, shape):
+        self.path, self.bands = str(path), [k + 1 for k in bands]
+        self.shape, self.ndim, self.dtype = tuple(shape[:2]), 2, np.dtype(bool)
+
+    def __getitem__(self, key):
+        from rasterio.windows import Window
+
+        key = key if isinstance(key, tuple) else (key,)
+        key = key + (slice(None),) * (2 - len(key))
+        rows, cols = range(self.shape[0])[key[0]], range(self.shape[1])[key[1]]
+        if len(rows) == 0 or len(cols) == 0 or rows.step != 1 or cols.step != 1:
+            return np.zeros((len(rows), len(cols)), bool)
+        with _rasterio_open(self.path) as ds:
+            valid = ds.read_masks(self.bands, window=Window(cols.start, rows.start, len(cols), len(rows)))
+        return ~np.all(valid != 0, axis=0)
+
+
+def _lazy_gdal(path, keep, scales, offsets, out_dt, has_mask, common) -> Scene:
+    _require_dask(path)
+    import dask.array as da
+
+    from pushbroom.io.chunked import open_chunked
+
+    raw = open_chunked(path)
+    if raw.ndim == 3:
+        raw = raw[..., keep] if len(keep) > 1 else raw[..., keep[0]]
+    s = np.asarray(scales if len(keep) > 1 else scales[0], out_dt)
+    o = np.asarray(offsets if len(keep) > 1 else offsets[0], out_dt)
+    data = raw.astype(out_dt)
+    if common["scale"] is not None:
+        data = data * s + o
+    mask = None
+    if has_mask:
+        reader = _RasterMaskReader(path, keep, raw.shape)
+        mask = da.from_array(reader, chunks=raw.chunks[:2], asarray=True, fancy=False,
+                             name=f"mask-{Path(path).name}-{data.name}")
+    return Scene(data=data, mask=_or_nan(mask, raw), **common)
+
+
+def _or_nan(mask, raw):
+    """`mask` (lazy or None) joined with the NaN of a float file's values (a file's NaN is nodata)."""
+    import dask.array as da
+
+    if np.dtype(raw.dtype).kind != "f":
+        return mask
+    nan = da.isnan(raw) if raw.ndim == 2 else da.isnan(raw).any(axis=-1)
+    return nan if mask is None else (mask | nan)
+
+
+# ---------------------------------------------------------------------------- other sources
+def _none_if_empty(mask):
+    if mask is None:
+        return None
+    return mask if bool(np.any(mask)) else None
+
+
+#: Elements of one block of rows in the scan for NaN and Inf (bounded temporaries).
+_SCAN_ELEMENTS = 1 << 22
+
+
+def _checked(scene: Scene) -> Scene:
+    """Refuse, for an in-memory scene, infinite valid values and a mask that covers everything; NaN is nodata.
+
+    The values are scanned in blocks of rows (no image-sized temporary); a
+    mask is made only when a NaN is found.
+    """
+    if scene.lazy:
+        return scene
+    data = scene.data
+    mask = scene.mask
+    if data.dtype.kind == "f":
+        H = data.shape[0]
+        per = max(1, _SCAN_ELEMENTS // max(1, data[0].size))
+        for r0 in range(0, H, per):
+            block = data[r0:r0 + per]
+            with np.errstate(invalid="ignore", over="ignore"):
+                if np.isfinite(np.sum(block, dtype=np.float64)):   # the common case: one reduction
+                    continue
+            finite = np.isfinite(block) if block.ndim == 2 else np.isfinite(block).all(axis=-1)
+            if finite.all():
+                continue
+            nan = np.isnan(block) if block.ndim == 2 else np.isnan(block).any(axis=-1)
+            inf = ~finite & ~nan
+            if mask is not None:
+                inf &= ~mask[r0:r0 + per]
+            if inf.any():
+                first = tuple(int(i) for i in np.argwhere(inf)[0])
+                first = (first[0] + r0,) + first[1:]
+                total = int(np.count_nonzero(inf)) + sum(
+                    int(np.count_nonzero(np.isinf(data[r:r + per]) if data.ndim == 2 else
+                                         np.isinf(data[r:r + per]).any(axis=-1))) for r in range(r0 + per, H, per))
+                raise ValueError(f"{scene.source or 'image'} has {total} infinite pixel value(s) (first at {first}); "
+                                 "the scene must be finite where it has data")
+            if nan.any():
+                if mask is None:
+                    mask = np.zeros(data.shape[:2], bool)
+                else:
+                    mask = np.array(mask, copy=True) if mask is scene.mask else mask
+                mask[r0:r0 + per] |= nan
+    if mask is not None and bool(np.all(mask)):
+        raise ValueError(f"{scene.source or 'image'} is nodata everywhere ({mask.size} pixels): nothing to image")
+    return replace(scene, mask=_none_if_empty(mask), extra={k: v for k, v in scene.extra.items() if k != "unchecked"})
+
+
+def check_values(scene: Scene) -> Scene:
+    """`scene` with its values scanned (NaN as nodata, Inf refused) if `open_scene` was told not to yet."""
+    return _checked(scene) if scene.extra.get("unchecked") else scene
+
+
+def _from_array(arr, *, source: str) -> Scene:
+    if isinstance(arr, np.ma.MaskedArray):
+        m = np.ma.getmaskarray(arr)
+        data = np.asarray(np.ma.getdata(arr))
+        mask = m if m.ndim == 2 else m.any(axis=-1)
+    else:
+        data, mask = np.asarray(arr), None
+    if data.ndim not in (2, 3):
+        raise ValueError(f"image must be (H, W) or (H, W, bands), got shape {data.shape}")
+    if data.dtype.kind == "c":
+        raise ValueError(f"image must be real, got dtype {data.dtype}")
+    if data.dtype.kind not in "biuf":
+        raise ValueError(f"image must be numeric, got dtype {data.dtype}")
+    names = tuple(f"band{k}" for k in range(_band_count(data)))
+    if data.dtype.kind == "f":   # scanned for NaN and Inf by `check_values` (after a memory check)
+        return Scene(data=data, mask=_none_if_empty(mask), band_names=names, source=source,
+                     sample_format="float", bit_depth=data.dtype.itemsize * 8, extra={"unchecked": True})
+    return Scene(data=data, mask=_none_if_empty(mask), band_names=names, source=source,
+                 sample_format={"u": "uint", "i": "int", "b": "uint"}[data.dtype.kind],
+                 bit_depth=data.dtype.itemsize * 8)
+
+
+def _from_dataarray(arr) -> Scene:
+    from pushbroom.io.xarray_io import read_dataarray
+
+    given = read_dataarray(arr)
+    data = given.data
+    band_dim = next((d for d in arr.dims if d not in ("y", "x") and arr.ndim == 3), None)
+    names = ()
+    if band_dim is not None and band_dim in arr.coords:
+        names = tuple(str(v) for v in arr.coords[band_dim].values)
+    elif data.ndim == 3:
+        names = tuple(f"band{k}" for k in range(data.shape[2]))
+    nodata = None
+    for key in ("_FillValue", "nodata", "missing_value"):
+        v = arr.encoding.get(key, arr.attrs.get(key))
+        if v is not None:
+            nodata = float(np.asarray(v).ravel()[0])
+            break
+    crs_obj = None
+    if given.crs is not None:
+        try:
+            from rasterio.crs import CRS
+
+            crs_obj = CRS.from_wkt(given.crs)
+        except Exception:  # rasterio missing or a CRS it cannot parse: no ground scale from it
+            crs_obj = None
+    geometry = _geometry(given.transform, crs_obj) if given.transform is not None else {}
+    if given.transform is None and given.pixel_size is not None:
+        geometry = {"pixel_size": given.pixel_size}
+    units = arr.attrs.get("units")
+    scene = Scene(data=data, nodata=nodata, units=str(units) if units else None, band_names=names,
+                  source="DataArray" if arr.name is None else f"DataArray {arr.name!r}", format="dataarray",
+                  crs=given.crs, sample_format="float" if np.dtype(data.dtype).kind == "f" else "int",
+                  labelled=geometry.get("pixel_size") is not None, **geometry)
+    return _nodata_mask(scene)
+
+
+def _nodata_mask(scene: Scene) -> Scene:
+    """The mask of `scene.nodata` and NaN in `scene.data` (numpy: now; dask: lazily)."""
+    data = scene.data
+    if scene.lazy:   # out of core only a declared nodata value is a mask: NaN is not looked for ahead
+        if scene.nodata is None or math.isnan(scene.nodata):
+            return scene
+        m = data == scene.nodata
+        return replace(scene, mask=m if m.ndim == 2 else m.any(axis=-1))
+    if scene.nodata is not None and not math.isnan(scene.nodata):
+        hit = data == scene.nodata
+        hit = hit if hit.ndim == 2 else hit.any(axis=-1)
+        scene = replace(scene, mask=hit if scene.mask is None else (scene.mask | hit))
+    return _checked(scene)
+
+
+def _from_image_file(path: Path, *, linear: bool) -> Scene:
+    from pushbroom.io import read_image
+
+    im = read_image(path, linear=linear)
+    data, names, dropped = im.data, tuple(im.channels), ()
+    if im.alpha is not None:  # coverage, not radiance: its zeros are nodata, the band is not imaged
+        alpha = data[..., im.alpha]
+        keep = [k for k in range(data.shape[2]) if k != im.alpha]
+        dropped = (names[im.alpha],)
+        names = tuple(names[k] for k in keep)
+        data = data[..., keep[0]] if len(keep) == 1 else np.ascontiguousarray(data[..., keep])
+        mask = alpha == 0
+    else:
+        mask = None
+    geometry = {}
+    if im.transform is not None:   # GeoTIFF tags read without GDAL (GDAL order): checked as GDAL's would be
+        x0, dx, rx, y0, ry, dy = im.transform
+        try:
+            geometry = _geometry((dx, rx, x0, ry, dy, y0), None)
+        except ValueError as exc:
+            raise ValueError(f"path {str(path)!r}: {exc}") from None
+        geometry["ground_pixel_size"] = None   # the CRS's unit is not read here (the 'geo' extra reads it)
+    scene = Scene(data=data, mask=_none_if_empty(mask), encoding=im.encoding, band_names=names, dropped=dropped,
+                  source=str(path), format=im.format, bit_depth=im.bit_depth, sample_format=im.sample_format,
+                  crs=im.crs, extra={"image": im}, **({"pixel_size": im.pixel_size} | geometry))
+    return _checked(scene)
+
+
+def _from_npy(path: Path) -> Scene:
+    """An ``.npy`` file in memory: values as stored (a scientific array is linear)."""
+    from pushbroom.io import _read_npy  # the header checked against the file and the memory, then np.load
+
+    arr = _read_npy(path)[0]
+    scene = _from_array(arr, source=str(path))
+    dt = np.dtype(arr.dtype)
+    data = scene.data if dt.kind == "f" and dt.itemsize >= 4 else scene.data.astype(_value_dtype(dt))
+    return check_values(replace(scene, data=data, format="npy", units="DN" if dt.kind in "ui" else None))
+
+
+def check_input_path(path) -> None:
+    """Refuse a missing path, a FIFO, a socket or a device as input before anything opens it."""
+    p = Path(os.fspath(path))
+    if not os.path.lexists(p):
+        raise ValueError(f"path {str(p)!r} does not exist")
+    _regular_or_folder(p)
+
+
+def _regular_or_folder(path: Path) -> None:
+    """Refuse a FIFO, socket or device as input before anything opens it (an open could block for ever)."""
+    import stat
+
+    try:
+        mode = os.stat(path).st_mode
+    except OSError as exc:
+        raise ValueError(f"path {str(path)!r} cannot be read: {exc.strerror or exc}") from None
+    if not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
+        kind = "a FIFO" if stat.S_ISFIFO(mode) else "a socket" if stat.S_ISSOCK(mode) else "a device"
+        raise ValueError(f"path {str(path)!r} is {kind}, not a file: give the image file itself")
+
+
+def _require_dask(path) -> None:
+    from pushbroom._shared.extras import require
+
+    require("dask", f"out-of-core reading of {str(path)!r} (a zarr store, .npy or raster path as the image)")
+
+
+def _from_store(path: Path) -> Scene:
+    _require_dask(path)
+    from pushbroom.io.chunked import open_chunked
+
+    data = open_chunked(path)
+    dt = np.dtype(data.dtype)
+    if dt.kind in "ui" or (dt.kind == "f" and dt.itemsize < 4):
+        data = data.astype(_value_dtype(dt))
+    names = tuple(f"band{k}" for k in range(_band_count(data)))
+    return _nodata_mask(Scene(data=data, mask=_or_nan(None, data), band_names=names, source=str(path),
+                              format="npy" if path.suffix.lower() == ".npy" else "zarr",
+                              sample_format={"u": "uint", "i": "int", "f": "float"}.get(dt.kind),
+                              bit_depth=dt.itemsize * 8, units="DN" if dt.kind in "ui" else None))
+
+
+# ---------------------------------------------------------------------------- the one entry point
+def open_scene(source, *, bands=None, linear: bool = False, lazy: bool | None = None, check: bool = True,
+               reproject=None) -> Scene:
+    """Turn any supported input into a `Scene` (module docstring).
+
+    Parameters
+    ----------
+    source : Scene, str, os.PathLike, ndarray, masked array, xarray.DataArray or dask array
+        A path in any supported format (PNG, JPEG, TIFF/GeoTIFF/COG, the
+        GDAL rasters of `GDAL_SUFFIXES`, OpenEXR, NPY, a zarr store), or
+        values, ``(H, W[, bands])``.
+    bands : str, int or sequence of them, optional
+        Bands to keep, by name (a raster's band description, else its
+        colour interpretation such as ``red``, else ``band1`` ...) or
+        0-based index, in the order given.
+    linear : bool, default False
+        A photograph's values are linear already (no sRGB decoding); rasters
+        are linear whatever this says.
+    lazy : bool, optional
+        Return the values of a path as a dask array (out of core). Default:
+        lazy for zarr stores, ``.npy`` files and GDAL rasters, in memory for
+        the other formats.
+    check : bool, default True
+        Scan an array's values now: NaN is nodata, Inf an error. False
+        leaves the scan to `check_values` (the simulator runs its memory
+        estimate first).
+    reproject : str, optional
+        A projected CRS (``"EPSG:32633"``) to warp a GDAL raster to first
+        (`rasterio.vrt.WarpedVRT`, cubic, on square pixels no coarser than
+        GDAL's default resolution; nodata and masks follow): for a scene in
+        a geographic CRS. The values are resampled, so the scene is no
+        longer the file's own pixels; read in memory.
+
+    Returns
+    -------
+    Scene
+
+    Raises
+    ------
+    ValueError
+        If the path does not exist, cannot be read or decoded, its bands are
+        of mixed types, its geotransform is zero, NaN or not square, its
+        nodata value cannot be represented in its samples, it is nodata
+        everywhere or holds infinite values, or `bands` names no band of it;
+        if an array is not ``(H, W[, bands])`` of real numbers.
+    pushbroom._shared.extras.MissingExtra
+        If a GDAL raster is given and rasterio is not installed.
+
+    Examples
+    --------
+    >>> s = open_scene(np.ma.masked_invalid([[1.0, np.nan], [2.0, 3.0]]))
+    >>> s.mask.tolist(), s.units
+    ([[False, True], [False, False]], None)
+    """
+    if isinstance(source, Scene):
+        return _select(source, bands)
+    from pushbroom.io.xarray_io import is_dataarray
+
+    if is_dataarray(source):
+        return _select(_from_dataarray(source), bands)
+    if hasattr(source, "dask") and hasattr(source, "ndim"):
+        if source.ndim not in (2, 3):
+            raise ValueError(f"image must be (H, W) or (H, W, bands), got shape {source.shape}")
+        names = tuple(f"band{k}" for k in range(_band_count(source)))
+        return _select(_nodata_mask(Scene(data=source, band_names=names, source="dask array", format="dask")),
+                       bands)
+    if isinstance(source, (str, os.PathLike)):
+        path = Path(os.fspath(source))
+        if not os.path.lexists(path):
+            raise ValueError(f"path {str(path)!r} does not exist")
+        _regular_or_folder(path)
+        suffix = path.suffix.lower()
+        from pushbroom.io.chunked import _is_zarr
+
+        if _is_zarr(path):
+            if lazy is False:
+                raise ValueError(f"path {str(path)!r} is a zarr store: it is read out of core (lazy)")
+            return _select(_from_store(path), bands)
+        if suffix == ".npy":
+            if lazy is not False:
+                return _select(_from_store(path), bands)
+            return _select(_from_npy(path), bands)
+        if suffix in GDAL_SUFFIXES and (suffix not in (".tif", ".tiff") or _tiff_needs_gdal(path)):
+            return _select(_read_gdal(path, linear=linear, lazy=(reproject is None) if lazy is None else lazy,
+                                      reproject=reproject), bands)
+        if suffix in (".tif", ".tiff") and lazy is not False:   # a plain TIFF out of core: the photo policy
+            _require_dask(path)
+            from pushbroom.io.chunked import linear_values, open_chunked
+
+            data, encoding = linear_values(open_chunked(path), linear=linear)
+            names = tuple(f"band{k}" for k in range(_band_count(data)))
+            return _select(_nodata_mask(Scene(data=data, encoding=encoding, band_names=names, source=str(path),
+                                              format="tiff")), bands)
+        return _select(_from_image_file(path, linear=linear), bands)
+    scene = _select(_from_array(source, source="ndarray"), bands)
+    return check_values(scene) if check else scene

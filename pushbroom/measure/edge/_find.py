@@ -1,0 +1,849 @@
+"""Every straight edge of an image fit for slanted-edge MTF: found, vetted, measured.
+
+`find_edges` detects straight segments (EDLines, `cv2.ximgproc`'s edge
+drawing, on an 8-bit copy normalised to the image's range), joins collinear
+pieces, and for each segment chooses the oriented band of samples it will be
+measured on: along the segment, short of its ends, and across it, as wide as
+the other edges, corners and the image border allow. A segment is rejected,
+with the reason, when that band is too short or too narrow (too near a corner
+or another edge), its contrast-to-noise ratio is low, it is curved (the
+crossings of its mid-level along it leave a straight line), or it lies so
+close to a lattice row that its samples do not cover the phases (its lateral
+shift over its length is under `_MIN_PHASE_CYCLES` sample spacings).
+
+`measure_edges` measures every accepted edge with the stages of
+`pushbroom.edge.measure` on its band (the first estimate of the line is the
+detected segment), in parallel worker processes when there are many.
+Lattice samples (an image with its sample positions) are detected in index
+space and measured in physical space, like `measure` does.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+from dataclasses import dataclass
+
+import numpy as np
+
+from pushbroom._shared.checks import positive
+from pushbroom.measure import edge as _edge
+
+__all__ = ["FoundEdge", "EdgeSearch", "MeasuredEdge", "EdgeSurvey", "find_edges", "measure_edges"]
+
+#: Shortest usable stretch of an edge (after trimming its ends), in sample
+#: spacings: `edge.measure` flags edges crossing fewer than 32 rows.
+_MIN_LENGTH = 32.0
+#: Half-width of the band across an edge, in sample spacings: the most it
+#: takes, and the least it accepts (the LSF window of a blur of ~1 px).
+_MAX_HALF_WIDTH = 16.0
+_MIN_HALF_WIDTH = 7.0
+#: Lattice samples (charge) get bands this much wider: a guard filter's
+#: ideal cut rings with 1/x tails that a short band cuts off.
+_LATTICE_WIDER = 2.0
+#: Clearance kept from other edges' samples and the ends of the edge itself,
+#: in sample spacings (a few sigma of the blur), and as a fraction of its length.
+_CLEARANCE = 4.0
+_END_FRACTION = 0.06
+#: Contrast-to-noise ratio below which an edge is rejected.
+_MIN_CNR = 10.0
+#: The lateral shift of the edge over its usable length must cover this many
+#: sample spacings (phase coverage); fewer means it lies along a lattice row.
+_MIN_PHASE_CYCLES = 2.0
+#: Largest deviation of the mid-level crossings from a straight line, in
+#: sample spacings, before the edge counts as curved (a sagitta of 0.2 px
+#: biases the MTF at Nyquist by ~1 %).
+_MAX_BEND = 0.2
+#: Slices along the edge for the straightness test.
+_BEND_SLICES = 6
+#: Segments at least this long (sample spacings) are kept from the detector;
+#: shorter ones (texture) are not candidates at all.
+_MIN_SEGMENT = 16.0
+#: Two segments are one edge when their directions differ by less than this
+#: (degrees), their lines are this close (spacings) and their gap is short.
+_JOIN_ANGLE = 2.0
+_JOIN_OFFSET = 1.5
+_JOIN_GAP = 6.0
+#: Edges per worker process below which the measurement stays in-process.
+_PARALLEL_MIN = 8
+
+
+@dataclass(frozen=True)
+class FoundEdge:
+    """A detected straight edge and the band of samples chosen for it.
+
+    Attributes
+    ----------
+    id : int
+        1, 2, ... in reading order of the centres (top to bottom, left to right),
+        the usable edges first, then the rejected ones.
+    center : (2,) ndarray
+        Centre of the measured stretch (x, y), length units.
+    p0, p1 : (2,) ndarray
+        Its end points, length units.
+    normal_angle : float
+        Direction of the normal from the dark to the bright side, degrees
+        from +x towards +y (as `pushbroom.edge.EdgeMTF.normal_angle`).
+    length : float
+        Length of the measured stretch, length units.
+    half_width : float
+        Half-width of the band across the edge, length units.
+    contrast : float
+        Bright minus dark level, image units.
+    cnr : float
+        Contrast over the noise (robust, from adjacent samples).
+    bend : float
+        Largest deviation of the mid-level crossings from a straight line,
+        length units.
+    edge_angle : float
+        Angle between the edge and the nearest lattice row, degrees.
+    reason : str or None
+        Why the edge is rejected; None when it is fit for measurement.
+    """
+
+    id: int
+    center: np.ndarray
+    p0: np.ndarray
+    p1: np.ndarray
+    normal_angle: float
+    length: float
+    half_width: float
+    contrast: float
+    cnr: float
+    bend: float
+    edge_angle: float
+    reason: str | None
+
+
+@dataclass(frozen=True)
+class EdgeSearch:
+    """Result of `find_edges`: the usable edges and the rejected ones."""
+
+    edges: tuple
+    rejected: tuple
+
+
+@dataclass(frozen=True)
+class MeasuredEdge:
+    """One measured edge of `measure_edges`: where it is and its `EdgeMTF`."""
+
+    edge: FoundEdge
+    result: object  # pushbroom.edge.EdgeMTF
+
+    @property
+    def id(self):
+        return self.edge.id
+
+
+@dataclass(frozen=True)
+class EdgeSurvey:
+    """Result of `measure_edges`.
+
+    Attributes
+    ----------
+    edges : tuple of MeasuredEdge
+        The measured edges, in id order.
+    rejected : tuple of FoundEdge
+        Edges found unfit (or whose measurement failed), each with its reason.
+    unit : str
+        ``"px"`` for an image on its pixel grid at pixel size 1, else
+        ``"length unit"``.
+    """
+
+    edges: tuple
+    rejected: tuple
+    unit: str
+
+
+# ----------------------------------------------------------------------------- geometry
+@dataclass(frozen=True)
+class _Frame:
+    """Image values and the map from (col, row) indices to positions."""
+
+    V: np.ndarray
+    origin: np.ndarray
+    r1: np.ndarray   # position step to the next column
+    r2: np.ndarray   # to the next row
+    spacing: float
+    grid: bool
+    pixel_size: float
+    positions: np.ndarray | None
+    int_limits: tuple | None
+    lattice: bool = True   # positions within 1e-6 spacing of a lattice (as edge.measure's test)
+    nodata: np.ndarray | None = None   # samples with no data, grown by the clearance; None: all valid
+
+    def to_xy(self, col, row):
+        col, row = np.asarray(col, float), np.asarray(row, float)
+        return self.origin + col[..., None] * self.r1 + row[..., None] * self.r2
+
+
+def scene_values(image, mask=None, pixel_size=None):
+    """(values, nodata mask or None, pixel size) of an image given as an array, a path or a `Scene`.
+
+    A path or a `pushbroom.scene.Scene` gives its own nodata mask and, when
+    `pixel_size` is None, its own pixel size (CRS units of a georeferenced
+    raster, a DataArray's spacing); an array gives 1 and the `mask` given.
+    """
+    import os
+
+    from pushbroom.io.scene import Scene, open_scene
+    from pushbroom.io.xarray_io import is_dataarray
+
+    if isinstance(image, (str, os.PathLike, Scene)) or is_dataarray(image):
+        scene = open_scene(image, lazy=False)
+        own = scene.mask
+        mask = own if mask is None else (np.asarray(mask, bool) if own is None else (own | np.asarray(mask, bool)))
+        if pixel_size is None and scene.pixel_size is not None:
+            pixel_size = scene.pixel_size
+        image = scene.data
+    return image, mask, 1.0 if pixel_size is None else pixel_size
+
+
+def _nodata_of(V, mask):
+    """The nodata mask of a band (given mask | NaN), refusing Inf; None when all is valid."""
+    bad = None
+    if V.dtype.kind == "f" and not (np.isfinite(V.min()) and np.isfinite(V.max())):  # NaN propagates
+        if np.isinf(V).any():
+            raise ValueError("image must be finite where it has data: it holds Inf values")
+        bad = np.isnan(V)
+    if mask is not None:
+        m = np.asarray(mask, bool)
+        if m.shape != V.shape:
+            raise ValueError(f"mask must have the image's shape {V.shape}, got {m.shape}")
+        bad = m if bad is None else (bad | m)
+    if bad is None or not bad.any():
+        return None
+    if bad.all():
+        raise ValueError("image is nodata everywhere: no edge to find")
+    return bad
+
+
+def _frame(image, positions, pixel_size, mask=None):
+    V, int_limits = _edge._one_band(image)
+    # kept in its own dtype (a float64 copy of a whole chart is what costs): each band is
+    # converted on its own, and the detector's 8-bit copy is made without one
+    if V.shape[0] < 16 or V.shape[1] < 16:
+        raise ValueError(f"image must hold at least 16 x 16 samples, got {V.shape[1]} x {V.shape[0]}")
+    nodata = _nodata_of(V, mask)
+    if nodata is not None:
+        # filled for the detector (continuous at the border of the data: no edge of its own there), and
+        # every band that reaches it, or comes within the clearance of it, is refused (`_vet`)
+        from scipy.ndimage import binary_dilation
+
+        from pushbroom.io.nodata import fill
+
+        V = fill(V.astype(np.float64) if V.dtype.kind != "f" else V, nodata)
+        r = int(math.ceil(_CLEARANCE))
+        nodata = binary_dilation(nodata, structure=np.ones((2 * r + 1, 2 * r + 1), bool))
+    if positions is None:
+        p = positive("pixel_size", pixel_size if np.isscalar(pixel_size) else math.nan)
+        return _Frame(V, np.zeros(2), np.array([p, 0.0]), np.array([0.0, p]), p, True, p, None, int_limits,
+                      nodata=nodata)
+    P = np.asarray(positions, dtype=float)
+    if P.shape != V.shape + (2,):
+        raise ValueError(f"positions must have shape {V.shape + (2,)} (image shape + (2,)), got {P.shape}")
+    if not np.all(np.isfinite(P)):
+        raise ValueError("positions must be finite: they hold NaN or Inf values")
+    o, r1, r2, resid = _edge._affine_fit(P)
+    area = abs(r1[0] * r2[1] - r1[1] * r2[0])
+    if not area > 0:
+        raise ValueError("positions must span a 2-D region (they are collinear)")
+    spacing = math.sqrt(area)
+    if resid > 1e-3 * spacing:
+        raise ValueError(
+            "positions must lie on a lattice (an affine map of the sample indices) for find_edges, "
+            f"got deviations up to {resid:.3g}"
+        )
+    lattice = resid <= 1e-6 * spacing * max(1.0, math.sqrt(V.size))
+    return _Frame(V, o, r1, r2, spacing, False, 1.0, P, int_limits, bool(lattice), nodata=nodata)
+
+
+def _segments(V):
+    """Straight segments (col0, row0, col1, row1) in index space: EDLines on an 8-bit copy."""
+    import cv2
+
+    sub = V[::4, ::4] if V.size > 65536 else V
+    lo, hi = _edge._percentiles(sub.ravel(), (0.5, 99.5))  # a sort: see edge._percentiles
+    if not hi > lo:
+        lo, hi = float(V.min()), float(V.max())
+    if not hi > lo:
+        return np.zeros((0, 4))
+    img8 = _to_uint8(V, lo, hi)
+    ed = cv2.ximgproc.createEdgeDrawing()
+    params = cv2.ximgproc_EdgeDrawing_Params()
+    params.GradientThresholdValue = 8
+    params.MinLineLength = int(_MIN_SEGMENT)
+    ed.setParams(params)
+    ed.detectEdges(img8)
+    lines = ed.detectLines()
+    if lines is None or len(lines) == 0:
+        return np.zeros((0, 4))
+    return np.asarray(lines, dtype=float).reshape(-1, 4)
+
+
+def _to_uint8(V, lo, hi):
+    """``clip((V - lo) 255 / (hi - lo) + 1/2, 0, 255)`` as uint8, without an image-sized float temporary.
+
+    Integers of up to 16 bits go through a lookup table of every code; other
+    data is converted in blocks of rows.
+    """
+    scale = 255.0 / (hi - lo)
+    if V.dtype.kind in "ui" and V.dtype.itemsize <= 2:
+        info = np.iinfo(V.dtype)
+        codes = np.arange(int(info.min), int(info.max) + 1, dtype=float)
+        lut = np.clip((codes - lo) * scale + 0.5, 0, 255).astype(np.uint8)
+        if info.min:  # signed: the offset code as the unsigned view with its top bit flipped
+            unsigned = np.dtype(f"u{V.dtype.itemsize}")
+            return lut[V.view(unsigned) ^ unsigned.type(-int(info.min))]
+        return lut[V]
+    out = np.empty(V.shape, np.uint8)
+    step = max(1, 65536 // max(V.shape[1], 1))
+    for r in range(0, V.shape[0], step):
+        out[r:r + step] = np.clip((V[r:r + step] - lo) * scale + 0.5, 0, 255)
+    return out
+
+
+def _lattice_segments(fr):
+    """Segments of lattice samples (physical end points): detected on a square grid.
+
+    The samples are resampled (bilinear, `cv2.warpAffine`) onto a square
+    grid of the lattice's spacing covering their positions, so that the
+    detector sees the scene undistorted by the lattice's shear.
+    """
+    import cv2
+
+    rows, cols = fr.V.shape
+    corners = fr.to_xy(np.array([0, cols - 1, 0, cols - 1], float), np.array([0, 0, rows - 1, rows - 1], float))
+    lo = corners.min(axis=0)
+    size = np.ceil((corners.max(axis=0) - lo) / fr.spacing).astype(int) + 1
+    if np.any(size > 8192):
+        raise ValueError(f"the lattice spans {size[0]} x {size[1]} samples: too large for find_edges")
+    # grid pixel (u, v) sits at lo + (u, v) spacing; its index (col, row) = M^-1 (pos - origin)
+    Minv = np.linalg.inv(np.column_stack([fr.r1, fr.r2]))
+    A = Minv * fr.spacing
+    b = Minv @ (lo - fr.origin)
+    warp = np.array([[A[0, 0], A[0, 1], b[0]], [A[1, 0], A[1, 1], b[1]]], dtype=np.float64)
+    grid = cv2.warpAffine(fr.V.astype(np.float32), warp, (int(size[0]), int(size[1])),
+                          flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
+    seg = _segments(np.asarray(grid, dtype=float))
+    return np.column_stack([lo[0] + seg[:, 0] * fr.spacing, lo[1] + seg[:, 1] * fr.spacing,
+                            lo[0] + seg[:, 2] * fr.spacing, lo[1] + seg[:, 3] * fr.spacing])
+
+
+def _join(seg, spacing):
+    """Join collinear, nearly touching segments (physical end points, (N, 4)).
+
+    Candidate pairs are screened at once (direction, offset of the lines,
+    gap along them); joined pairs are merged until none is left.
+    """
+    seg = np.asarray(seg, dtype=float).reshape(-1, 4)
+    cos_tol = math.cos(math.radians(_JOIN_ANGLE))
+    while len(seg) > 1:
+        a, b = seg[:, :2], seg[:, 2:]
+        dv = b - a
+        L = np.hypot(dv[:, 0], dv[:, 1])
+        t = dv / L[:, None]
+        n = np.column_stack([-t[:, 1], t[:, 0]])
+        cosang = np.abs(t @ t.T)
+        # offsets of j's end points from i's line, and j's extent along i
+        off0 = np.abs(np.einsum("ik,ijk->ij", n, a[None, :, :] - a[:, None, :]))
+        off1 = np.abs(np.einsum("ik,ijk->ij", n, b[None, :, :] - a[:, None, :]))
+        s0 = np.einsum("ik,ijk->ij", t, a[None, :, :] - a[:, None, :])
+        s1 = np.einsum("ik,ijk->ij", t, b[None, :, :] - a[:, None, :])
+        lo, hi = np.minimum(s0, s1), np.maximum(s0, s1)
+        gap = np.maximum(lo - L[:, None], -hi)
+        ok = (cosang >= cos_tol) & (np.maximum(off0, off1) <= _JOIN_OFFSET * spacing) & (gap <= _JOIN_GAP * spacing)
+        np.fill_diagonal(ok, False)
+        ii, jj = np.nonzero(np.triu(ok))
+        if ii.size == 0:
+            break
+        merged = np.zeros(len(seg), bool)
+        out = []
+        for i, j in zip(ii.tolist(), jj.tolist()):
+            if merged[i] or merged[j]:
+                continue
+            lo_t, hi_t = min(0.0, lo[i, j]), max(L[i], hi[i, j])
+            out.append(np.concatenate([a[i] + lo_t * t[i], a[i] + hi_t * t[i]]))
+            merged[i] = merged[j] = True
+        seg = np.concatenate([np.array(out).reshape(-1, 4), seg[~merged]])
+    return seg
+
+
+def _points_along(seg, step, extend):
+    """Points every `step` along each segment, extended by `extend` at both ends."""
+    pts = []
+    for s in seg:
+        a, b = s[:2], s[2:]
+        L = float(np.hypot(*(b - a)))
+        t = (b - a) / max(L, 1e-300)
+        k = np.arange(-extend, L + extend + 0.5 * step, step)
+        pts.append(a[None, :] + k[:, None] * t[None, :])
+    return np.concatenate(pts) if pts else np.zeros((0, 2))
+
+
+def _border_sides(fr, step):
+    """Points along each of the four sides of the sampled region (physical)."""
+    rows, cols = fr.V.shape
+    n = max(2, int(max(rows, cols) * fr.spacing / step))
+    u = np.linspace(0, 1, n)
+    c1, r1 = cols - 1.0, rows - 1.0
+    sides = [(u * c1, 0 * u), (u * c1, 0 * u + r1), (0 * u, u * r1), (0 * u + c1, u * r1)]
+    return [fr.to_xy(c, r) for c, r in sides]
+
+
+def _band(a, b, others, fr, *, max_half, min_half, clear, end_trim):
+    """The widest-longest band about segment a-b free of `others` (points).
+
+    Returns (t0, t1, half) along the segment's axis (t from a) or None.
+    """
+    L = float(np.hypot(*(b - a)))
+    t = (b - a) / L
+    n = np.array([-t[1], t[0]])
+    rel = others - a
+    pt, pd = rel @ t, rel @ n
+    best = None
+    for half in max_half * np.array([1.0, 0.8, 0.64, 0.5, 0.4, 0.32, 0.25]):
+        if half < min_half:
+            break
+        lo, hi = end_trim, L - end_trim
+        near = np.abs(pd) < half + clear
+        # a point across the band's axis cuts the band short on its side of the centre
+        mid = 0.5 * L
+        left = pt[near & (pt <= mid)]
+        right = pt[near & (pt > mid)]
+        if left.size:
+            lo = max(lo, float(left.max()) + clear)
+        if right.size:
+            hi = min(hi, float(right.min()) - clear)
+        if hi - lo <= 0:
+            continue
+        score = (hi - lo) * half
+        if best is None or score > best[3]:
+            best = (lo, hi, half, score)
+    return None if best is None else best[:3]
+
+
+def _in_band(fr, a, t, n, t0, t1, half):
+    """Index box and mask of the samples within the band."""
+    corners = np.array([a + t0 * t + half * n, a + t0 * t - half * n, a + t1 * t + half * n, a + t1 * t - half * n])
+    # corners back to index space through the inverse lattice map
+    M = np.column_stack([fr.r1, fr.r2])
+    ij = np.linalg.solve(M, (corners - fr.origin).T).T  # (col, row)
+    rows, cols = fr.V.shape
+    c0 = max(0, int(math.floor(ij[:, 0].min())) - 1)
+    c1 = min(cols, int(math.ceil(ij[:, 0].max())) + 2)
+    r0 = max(0, int(math.floor(ij[:, 1].min())) - 1)
+    r1 = min(rows, int(math.ceil(ij[:, 1].max())) + 2)
+    if c1 - c0 < 2 or r1 - r0 < 2:
+        return None
+    if fr.positions is None:
+        p = fr.pixel_size
+        x = np.arange(c0, c1, dtype=float) * p - a[0]
+        y = np.arange(r0, r1, dtype=float) * p - a[1]
+        pt = t[0] * x[None, :] + t[1] * y[:, None]
+        pd = n[0] * x[None, :] + n[1] * y[:, None]
+        P = None
+    else:
+        P = fr.positions[r0:r1, c0:c1]
+        rel = P - a
+        pt, pd = rel @ t, rel @ n
+    mask = (pt >= t0) & (pt <= t1) & (np.abs(pd) <= half)
+    return (r0, r1, c0, c1), P, mask, pt, pd
+
+
+def _bend(pt, pd, v, lo, hi, half, spacing):
+    """Largest deviation of the slices' mid-level crossings from their line.
+
+    In each slice along the edge, the samples within ``h`` of the edge give
+    the crossing ``d0 = h - 2 h mean(F)``, ``F = (v - lo) / (hi - lo)``
+    (exact for a step over uniformly spread samples).
+    """
+    h = min(half, 6.0 * spacing)
+    sel = np.abs(pd) <= h
+    pt, pd, v = pt[sel], pd[sel], v[sel]
+    if pt.size < 20 * _BEND_SLICES:
+        return 0.0, 0.0
+    F = np.clip((v - lo) / (hi - lo), -0.5, 1.5)
+    edges = np.linspace(pt.min(), pt.max(), _BEND_SLICES + 1)
+    k = np.clip(np.searchsorted(edges, pt, side="right") - 1, 0, _BEND_SLICES - 1)
+    cnt = np.bincount(k, minlength=_BEND_SLICES)
+    if np.any(cnt < 10):
+        return 0.0, 0.0
+    meanF = np.bincount(k, weights=F, minlength=_BEND_SLICES) / cnt
+    # the crossing from the mean of F over the slice's own distance range
+    dmin = np.bincount(k, weights=pd, minlength=_BEND_SLICES) / cnt  # centre of the samples (~0)
+    d0 = h - 2.0 * h * meanF + dmin
+    tc = 0.5 * (edges[1:] + edges[:-1])
+    tm = tc - tc.mean()
+    slope = float(tm @ (d0 - d0.mean()) / (tm @ tm))
+    resid = d0 - d0.mean() - slope * tm
+    return float(np.max(np.abs(resid))), slope
+
+
+def _lattice_angle(fr, t):
+    ang = []
+    for r in (fr.r1, fr.r2):
+        c = abs(t @ r) / np.hypot(*r)
+        ang.append(math.degrees(math.acos(min(1.0, c))))
+    return float(min(ang))
+
+
+def _vet(fr, seg_xy, k, others, opts):
+    """Choose the band of segment `k` and vet it; returns the edge's fields."""
+    sp = fr.spacing
+    a, b = seg_xy[k, :2], seg_xy[k, 2:]
+    L = float(np.hypot(*(b - a)))
+    t = (b - a) / L
+    n = np.array([-t[1], t[0]])
+    fields = dict(center=0.5 * (a + b), p0=a, p1=b, normal_angle=math.degrees(math.atan2(n[1], n[0])),
+                  length=L, half_width=0.0, contrast=math.nan, cnr=math.nan, bend=math.nan,
+                  edge_angle=_lattice_angle(fr, t))
+    end_trim = max(opts["clear"], _END_FRACTION * L)
+    if L - 2 * end_trim < opts["min_length"]:
+        return fields, f"too short: {L / sp:.0f} samples long ({(L - 2 * end_trim) / sp:.0f} usable, " \
+                       f"< {opts['min_length'] / sp:.0f})"
+    band = _band(a, b, others, fr, max_half=opts["max_half"], min_half=opts["min_half"], clear=opts["clear"],
+                 end_trim=end_trim)
+    if band is None:
+        return fields, "too near a corner or another edge: no band of samples clear of them"
+    t0, t1, half = band
+    fields.update(p0=a + t0 * t, p1=a + t1 * t, center=a + 0.5 * (t0 + t1) * t, length=t1 - t0, half_width=half)
+    if t1 - t0 < opts["min_length"]:
+        return fields, (f"too near a corner or another edge: {(t1 - t0) / sp:.0f} samples of it are clear "
+                        f"(< {opts['min_length'] / sp:.0f})")
+    got = _in_band(fr, a, t, n, t0, t1, half)
+    if got is None:
+        return fields, "too short: no samples in its band"
+    (r0, r1, c0, c1), P, mask, pt, pd = got
+    if fr.nodata is not None:
+        touched = int(np.count_nonzero(fr.nodata[r0:r1, c0:c1] & mask))
+        if touched:
+            return fields, (f"touches nodata: {touched} samples of its band have no data or lie within "
+                            f"{_CLEARANCE:g} spacings of it")
+    V = fr.V[r0:r1, c0:c1].astype(float)
+    v = V[mask]
+    outer = np.abs(pd[mask]) > 0.5 * half
+    side = pd[mask] > 0
+    if (outer & side).sum() < 10 or (outer & ~side).sum() < 10:
+        return fields, "too short: too few samples on its sides"
+    lv, rv = _edge._median(v[outer & ~side]), _edge._median(v[outer & side])
+    contrast = abs(rv - lv)
+    pair = mask[:, 1:] & mask[:, :-1]
+    dv = np.diff(V, axis=1)[pair]
+    noise = float(1.4826 * _edge._median(np.abs(dv), overwrite=True) / math.sqrt(2.0)) if dv.size else 0.0
+    # quantisation of integer data sets a floor to the noise figure
+    noise = max(noise, 1.0 / math.sqrt(12.0) if fr.int_limits is not None else 0.0)
+    cnr = contrast / noise if noise > 0 else math.inf
+    if rv < lv:  # the normal points to the bright side
+        n = -n
+    fields.update(normal_angle=math.degrees(math.atan2(n[1], n[0])), contrast=contrast, cnr=cnr)
+    if not cnr >= opts["min_cnr"]:
+        return fields, f"low contrast: contrast-to-noise ratio {cnr:.1f} (< {opts['min_cnr']:g})"
+    sgn = 1.0 if rv >= lv else -1.0
+    bend, slope = _bend(pt[mask], pd[mask] * sgn, v, min(lv, rv), max(lv, rv), half, sp)
+    fields["bend"] = bend
+    # the crossings' slope along the segment corrects its direction
+    tt = t + sgn * slope * n
+    tt /= np.hypot(*tt)
+    fields["edge_angle"] = _lattice_angle(fr, tt)
+    nn = sgn * np.array([-tt[1], tt[0]])
+    fields["normal_angle"] = math.degrees(math.atan2(nn[1], nn[0]))
+    cycles = (t1 - t0) * math.sin(math.radians(fields["edge_angle"])) / sp
+    if cycles < _MIN_PHASE_CYCLES:
+        return fields, (f"too near 0 or 90 deg for phase coverage: {fields['edge_angle']:.2f} deg from a lattice "
+                        f"row, its samples shift by {cycles:.2f} spacings over its length "
+                        f"(< {_MIN_PHASE_CYCLES:g})")
+    if bend > opts["max_bend"]:
+        return fields, (f"curved: its mid-level crossings leave a straight line by {bend / sp:.2f} spacings "
+                        f"(> {opts['max_bend'] / sp:g})")
+    return fields, None
+
+
+def find_edges(image, *, positions=None, pixel_size=None, min_length=None, max_half_width=None, min_cnr=_MIN_CNR,
+               mask=None):
+    """Find every straight edge of `image` fit for slanted-edge MTF.
+
+    Parameters
+    ----------
+    image : (M, N) array_like, path or Scene
+        One band (any real dtype): a chart, a calibration site, a scene;
+        a path or a `pushbroom.scene.Scene` is read by
+        `pushbroom.scene.open_scene` (its nodata mask and pixel size kept).
+        NaN samples are nodata.
+    positions : (M, N, 2) array_like, optional
+        Sample positions (lattice samples, e.g. ``SimulationResult.positions``);
+        default the pixel grid at `pixel_size`.
+    pixel_size : float, optional
+        Pixel pitch, length units (ignored with `positions`); default 1, or
+        a path's own pixel size.
+    min_length : float, optional
+        Shortest usable stretch of an edge, length units (default 32 sample
+        spacings).
+    max_half_width : float, optional
+        Widest half-band across an edge, length units (default 16 sample
+        spacings, 32 for lattice samples; at least 7 are required).
+    min_cnr : float, default 10
+        Lowest accepted contrast-to-noise ratio.
+    mask : (M, N) array_like of bool, optional
+        True where the image has no data (besides its NaN samples). An edge
+        whose band reaches nodata, or comes within 4 spacings of it, is
+        rejected ("touches nodata"): the border of the data is never taken
+        for an edge.
+
+    Returns
+    -------
+    EdgeSearch
+        ``edges``: the usable edges (`FoundEdge`, ``reason`` None);
+        ``rejected``: the others, each with its reason (too short, too near a
+        corner or another edge, low contrast, too near 0 or 90 deg for phase
+        coverage, curved, touches nodata).
+
+    Raises
+    ------
+    ValueError
+        If `image` is not 2-D, not real, not finite or under 16 x 16
+        samples; if `positions` is malformed or off a lattice; if
+        `pixel_size`, `min_length`, `max_half_width` or `min_cnr` is not
+        positive.
+
+    Notes
+    -----
+    Segments come from EDLines (`cv2.ximgproc` edge drawing) on an 8-bit copy
+    of the image; collinear pieces with a short gap are joined. Each edge is
+    then measured, by `measure_edges`, on the samples of a band about it:
+    along it, short of its ends by 4 spacings or 6 % of its length and of any
+    other edge's samples (and the image border) by 4 spacings; across it, the
+    widest of 16 x 0.8^k spacings that keeps the band longest times widest.
+
+    Examples
+    --------
+    >>> from pushbroom import targets
+    >>> img, rects = targets.square_chart(256, count=1, angles=[8.0])
+    >>> found = find_edges(img)
+    >>> len(found.edges), sorted(round(e.normal_angle) for e in found.edges)
+    (4, [-172, -82, 8, 98])
+    """
+    image, mask, pixel_size = scene_values(image, mask, pixel_size)
+    return _find(_frame(image, positions, pixel_size, mask), min_length=min_length, max_half_width=max_half_width,
+                 min_cnr=min_cnr)
+
+
+def _find(fr, *, min_length=None, max_half_width=None, min_cnr=_MIN_CNR):
+    """`find_edges` on a `_frame`."""
+    sp = fr.spacing
+    opts = dict(
+        min_length=_MIN_LENGTH * sp if min_length is None else positive("min_length", min_length),
+        max_half=(_MAX_HALF_WIDTH * (1.0 if fr.grid else _LATTICE_WIDER) * sp if max_half_width is None
+                  else positive("max_half_width", max_half_width)),
+        min_half=_MIN_HALF_WIDTH * sp, clear=_CLEARANCE * sp, max_bend=_MAX_BEND * sp,
+        min_cnr=positive("min_cnr", min_cnr),
+    )
+    opts["min_half"] = min(opts["min_half"], opts["max_half"])
+    if fr.grid:
+        seg = _segments(fr.V)
+        xy = np.concatenate([fr.to_xy(seg[:, 0], seg[:, 1]), fr.to_xy(seg[:, 2], seg[:, 3])], axis=1)
+    else:
+        xy = _lattice_segments(fr)
+    if xy.size:
+        xy = _join(xy, sp)
+    else:
+        xy = np.zeros((0, 4))
+    pts = [_points_along(xy[k:k + 1], 0.5 * sp, opts["clear"]) for k in range(len(xy))]
+    border = _border_sides(fr, 0.5 * sp)
+    groups = pts + border
+    boxes = np.array([np.concatenate([g.min(axis=0), g.max(axis=0)]) for g in groups]).reshape(-1, 4)
+    found = []
+    reach = opts["max_half"] + 2 * opts["clear"]
+    for k in range(len(xy)):
+        # other edges' points (and the border's) within reach of this segment's bounding box
+        lo = np.minimum(xy[k, :2], xy[k, 2:]) - reach
+        hi = np.maximum(xy[k, :2], xy[k, 2:]) + reach
+        near = [groups[j] for j in np.nonzero((boxes[:, 0] <= hi[0]) & (boxes[:, 2] >= lo[0]) & (boxes[:, 1] <= hi[1])
+                                              & (boxes[:, 3] >= lo[1]))[0] if j != k]
+        others = np.concatenate(near) if near else np.zeros((0, 2))
+        if others.size:
+            others = others[np.all((others >= lo) & (others <= hi), axis=1)]
+        fields, reason = _vet(fr, xy, k, others, opts)
+        found.append((fields, reason))
+    # ids: the usable edges 1..N in reading order, then the rejected ones
+    def reading(i):
+        c = found[i][0]["center"]
+        return (round(float(c[1]) / (8 * sp)), float(c[0]))
+
+    order = sorted((i for i in range(len(found)) if found[i][1] is None), key=reading)
+    order += sorted((i for i in range(len(found)) if found[i][1] is not None), key=reading)
+    edges, rejected = [], []
+    for new_id, i in enumerate(order, start=1):
+        fields, reason = found[i]
+        e = FoundEdge(id=new_id, reason=reason, **{k: (np.asarray(v, float) if k in ("center", "p0", "p1")
+                                                      else float(v)) for k, v in fields.items()})
+        (edges if reason is None else rejected).append(e)
+    return EdgeSearch(edges=tuple(edges), rejected=tuple(rejected))
+
+
+# ----------------------------------------------------------------------------- measurement
+def _measure_one(fr, e, window, frequencies):
+    """Measure edge `e` on its band with the stages of `edge.measure`."""
+    a, b = e.p0, e.p1
+    L = float(np.hypot(*(b - a)))
+    t = (b - a) / L
+    n = np.array([-t[1], t[0]])
+    got = _in_band(fr, a, t, n, 0.0, L, e.half_width)
+    (r0, r1, c0, c1), P, mask, _, pd = got
+    V = fr.V[r0:r1, c0:c1].astype(float)
+    if fr.grid:
+        rr, cc = np.nonzero(mask)
+        Pm = np.column_stack([(cc + c0) * fr.pixel_size, (rr + r0) * fr.pixel_size])
+        origin, r1v, r2v, lattice = np.array([c0, r0], float) * fr.pixel_size, fr.r1, fr.r2, True
+    else:
+        Pm = P[mask]
+        origin, r1v, r2v = fr.origin + c0 * fr.r1 + r0 * fr.r2, fr.r1, fr.r2
+        lattice = fr.lattice
+    XY = np.ascontiguousarray(Pm.T)
+    cen = XY.mean(axis=1)
+    XY -= cen[:, None]
+    S = _edge._Samples(V=V, X=XY[0], Y=XY[1], v=V[mask], centroid=cen, origin=origin,
+                       r1=r1v, r2=r2v, spacing=fr.spacing, lattice=lattice, grid=fr.grid, int_limits=fr.int_limits,
+                       XY=XY)
+    phi = math.radians(e.normal_angle)
+    nrm = np.array([math.cos(phi), math.sin(phi)])
+    rho = float(nrm @ (a - cen))
+    pair = mask[:, 1:] & mask[:, :-1]
+    dv = np.diff(V, axis=1)[pair]
+    noise0 = float(1.4826 * _edge._median(np.abs(dv), overwrite=True) / math.sqrt(2.0)) if dv.size else 0.0
+    lo0, hi0 = _edge._percentiles(S.v, (2.0, 98.0))
+    loc = _edge._Located(phi=phi, rho=rho, rows=int(L / fr.spacing), low=float(lo0), high=float(hi0),
+                         noise=noise0)
+    freq = None if frequencies is None else np.asarray(frequencies, dtype=float).ravel()
+    return _edge._measure_located(S, loc, window=window, freq_req=freq)
+
+
+_WORK = {}
+
+
+def _worker_signals():
+    """In a forked worker: SIGTERM kills (the parent's handler, such as the CLI's, would turn it into an
+    exception in a process that must not clean up the parent's files), SIGINT is left to the parent."""
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _work(i):
+    fr, edges, window, frequencies = _WORK["args"]
+    try:
+        return i, _measure_one(fr, edges[i], window, frequencies), None
+    except ValueError as exc:
+        return i, None, str(exc)
+
+
+def _busy_tasks(path="/proc/loadavg"):
+    """Tasks running on the machine now, this one excluded (``/proc/loadavg``; else the load average)."""
+    try:
+        with open(path, encoding="ascii") as f:
+            running = int(f.read().split()[3].split("/")[0])
+        return max(0, running - 1)
+    except (OSError, ValueError, IndexError):
+        try:
+            return os.getloadavg()[0]
+        except OSError:  # pragma: no cover
+            return 0.0
+
+
+def _workers(requested, n_edges):
+    if requested is not None:
+        w = int(requested)
+        if w < 1:
+            raise ValueError(f"workers must be at least 1, got {requested!r}")
+        return w
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        cpus = os.cpu_count() or 1
+    # cores other jobs leave free (more workers than that only contend): the tasks running
+    # now, this one aside; not the load average, which counts this process's own past runs
+    free = cpus - _busy_tasks()
+    return max(1, min(cpus, int(math.floor(free + 0.5)), n_edges // _PARALLEL_MIN))
+
+
+def measure_edges(image, found=None, *, positions=None, pixel_size=None, window=None, frequencies=None,
+                  workers=None, mask=None, **find_options):
+    """Find (or take) the straight edges of `image` and measure each one's MTF.
+
+    Parameters
+    ----------
+    image : (M, N) array_like, path or Scene
+        One band (as `find_edges`; NaN and `mask` are nodata).
+    found : EdgeSearch, optional
+        Edges from `find_edges`; default: ``find_edges(image, positions=...,
+        pixel_size=..., **find_options)``.
+    positions, pixel_size
+        As `pushbroom.edge.measure` (lattice samples, or the pixel pitch).
+    window, frequencies
+        As `pushbroom.edge.measure`, for every edge.
+    workers : int, optional
+        Worker processes (fork). Default: one per core that other jobs leave
+        free (the tasks running now), at most one per 8 edges (one
+        process for fewer than 16 edges).
+    mask : (M, N) array_like of bool, optional
+        Nodata, as `find_edges`.
+
+    Returns
+    -------
+    EdgeSurvey
+        The measured edges and the rejected ones (an edge whose measurement
+        refuses it, such as a second edge in its band, joins the rejected).
+
+    Raises
+    ------
+    ValueError
+        As `find_edges`, and if `workers` is below 1.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from pushbroom import targets
+    >>> img, rects = targets.square_chart(256, count=1, angles=[8.0], sigma=1.0)
+    >>> s = measure_edges(img)
+    >>> f = s.edges[0].result.frequency
+    >>> err = max(float(np.max(np.abs(e.result.mtf - targets.edge_mtf(f, sigma=1.0))[f <= 0.5])) for e in s.edges)
+    >>> len(s.edges), err < 1e-3
+    (4, True)
+    """
+    image, mask, pixel_size = scene_values(image, mask, pixel_size)
+    fr = _frame(image, positions, pixel_size, mask)
+    if found is None:
+        found = _find(fr, **find_options)
+    if window is not None:
+        positive("window", window)
+    edges = list(found.edges)
+    nw = _workers(workers, len(edges))
+    _WORK["args"] = (fr, edges, window, frequencies)
+    try:
+        if nw > 1 and len(edges) > 1:
+            import multiprocessing
+
+            ctx = multiprocessing.get_context("fork")
+            pool = ctx.Pool(nw, initializer=_worker_signals)
+            try:
+                out = pool.map(_work, range(len(edges)), chunksize=max(1, len(edges) // (4 * nw)))
+                pool.close()
+            except BaseException:
+                pool.terminate()
+                raise
+            finally:
+                pool.join()
+        else:
+            out = [_work(i) for i in range(len(edges))]
+    finally:
+        _WORK.clear()
+    measured, rejected = [], list(found.rejected)
+    for i, res, err in out:
+        if res is None:
+            e = edges[i]
+            rejected.append(FoundEdge(**{**e.__dict__, "reason": f"measurement refused: {err}"}))
+        else:
+            measured.append(MeasuredEdge(edge=edges[i], result=res))
+    rejected.sort(key=lambda e: e.id)
+    unit = "px" if positions is None and float(pixel_size) == 1.0 else "length unit"
+    return EdgeSurvey(edges=tuple(measured), rejected=tuple(rejected), unit=unit)

@@ -1,0 +1,1 @@
+"""Restoration: products on a rectilinear grid from the lattice samples (docs/restore.md)."""

@@ -1,0 +1,236 @@
+"""Real focal planes in the exact simulator: several arrays, line-of-sight jitter.
+
+Used by `pushbroom.simulate` when the sensor has more than one array
+(``Sensor.arrays``) or when the lines are moved (``line_offsets``,
+``line_smear``).  Nothing here samples in a new way: each array's charge is
+the same H-multiplied spectrum sampled by the existing exact machinery at its
+own lattice ``r0 + d_k + m r1 + n r2`` (`pushbroom.simulation._engine.sampling.sample_series`,
+`pushbroom.simulation._engine.guard_off.run`), and the guard cell, the fold and the restored
+image are those of the union's lattice (``Sensor.sampling_vectors``).  Moved
+lines are not a lattice: their charge is the series evaluated by a type-2
+NUFFT at the exact moved positions; a per-line smear is the average of the
+motion-free series along each line's path, by a Gauss-Legendre rule exact
+to `PATH_TOL` (docs/sensors.md).
+
+Contents: :func:`focal_block` (the block that fits with every array and
+offset), :func:`sample_points` (the series at arbitrary points),
+:func:`simulate_focal` (one band's charge and restored image).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from pushbroom.sensor import Sensor
+from pushbroom.simulation._engine import fourier as _fourier
+from pushbroom.simulation._engine import guard_off as _guard_off
+from pushbroom.simulation._engine import nufft as _nufft
+from pushbroom.simulation._engine.lattice import _FIT_TOL, LatticeBlock, default_block
+from pushbroom.simulation._engine.spectrum import HalfSpectrum, _cis, _frac, _real_dtype
+
+__all__ = ["focal_block", "sample_points", "simulate_focal", "check_line_vectors"]
+
+def check_line_vectors(name, value, lines):
+    """`value` as a finite ``(lines, 2)`` float64 array (or None); `lines` may be None (then any length >= 2)."""
+    if value is None:
+        return None
+    try:
+        a = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a (lines, 2) array of finite lengths, got {value!r}") from None
+    if a.ndim != 2 or a.shape[1] != 2 or a.shape[0] < 2:
+        raise ValueError(f"{name} must be a (lines, 2) array with at least 2 lines, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be finite, got NaN/Inf")
+    if lines is not None and a.shape[0] != lines:
+        raise ValueError(f"{name} must have one row per line: got {a.shape[0]} rows for lines={lines}")
+    return a
+
+
+def focal_block(sensor: Sensor, shape, *, pixel_size: float, lines=None, detectors=None, origin=None,
+                line_offsets=None) -> LatticeBlock:
+    """The block of `pushbroom.simulation._engine.lattice.default_block` with every array's offset and every line's move inside.
+
+    Array ``k``'s point ``(m, n)`` is ``r0 + d_k + m r1 + n r2 + o_n``; the
+    offsets ``d_k`` and ``o_n`` widen the block's bounding box by their own
+    (componentwise) range, so the frame is shrunk by it.  Same rule as
+    `default_block`: the most samples, then centred (or from a fixed `origin`).
+    """
+    d = sensor.array_offsets
+    e_lo, e_hi = d.min(axis=0), d.max(axis=0)
+    if line_offsets is not None:
+        e_lo = e_lo + line_offsets.min(axis=0)
+        e_hi = e_hi + line_offsets.max(axis=0)
+    # default_block fits every offset copy of the block: only their range counts
+    return default_block(sensor, shape, pixel_size=pixel_size, lines=lines, detectors=detectors, origin=origin,
+                         offsets=np.array([e_lo, e_hi]))
+
+
+def positions(sensor: Sensor, blk: LatticeBlock, line_offsets=None) -> np.ndarray:
+    """``(K, lines, detectors, 2)``: ``r0 + d_k + m r1 + n r2 (+ o_n)``."""
+    r1, r2 = sensor.lattice_vectors
+    m = np.arange(blk.detectors)[None, None, :, None]
+    n = np.arange(blk.lines)[None, :, None, None]
+    d = sensor.array_offsets[:, None, None, :]
+    pos = blk.origin + d + m * r1 + n * r2
+    if line_offsets is not None:
+        pos = pos + line_offsets[None, :, None, :]
+    return pos
+
+
+def check_fits(pos, shape, p, blk: LatticeBlock) -> None:
+    """Every position inside the frame ``[0, (W-1) p] x [0, (H-1) p]`` (``boundary="reflect"``)."""
+    H, W = shape[:2]
+    L = np.array([(W - 1) * p, (H - 1) * p])
+    flat = pos.reshape(-1, 2)
+    lo, hi = flat.min(axis=0), flat.max(axis=0)
+    slack = _FIT_TOL * max(L.max(), float(np.abs(flat).max()))
+    if np.any(lo < -slack) or np.any(hi > L + slack):
+        raise ValueError(
+            f"the block of {blk.lines} lines x {blk.detectors} detectors at origin "
+            f"({blk.origin[0]:.6g}, {blk.origin[1]:.6g}), with its arrays and line offsets, does not fit: "
+            f"it spans x in [{lo[0]:.6g}, {hi[0]:.6g}], y in [{lo[1]:.6g}, {hi[1]:.6g}], outside the frame "
+            f"[0, {L[0]:.6g}] x [0, {L[1]:.6g}]; use fewer lines/detectors, another origin, or boundary='periodic'"
+        )
+
+
+def sample_points(spec: HalfSpectrum, points) -> np.ndarray:
+    """The real series of `spec` at arbitrary points ``(..., 2)`` (x, y), by a type-2 NUFFT.
+
+    Same convention as the lattice sampler's NUFFT path (`pushbroom._sampling`):
+    points reduced modulo the period, centred modes, the block's index offset
+    a phase per point; the precision of `pushbroom._nufft` (that of the
+    coefficients).
+    """
+    pts = np.asarray(points, dtype=float)
+    S = spec.coeffs
+    rdtype = _real_dtype(S.dtype)
+    out_shape = pts.shape[:-1]
+    if S.size == 0:
+        return np.zeros(out_shape, rdtype)
+    ny, nx = S.shape
+    Py, Px = spec.period_shape
+    p = spec.pixel_size
+    ty = _frac(pts[..., 1].ravel() / (Py * p))
+    tx = _frac(pts[..., 0].ravel() / (Px * p))
+    sy = spec.ky0 + ny // 2
+    sx = spec.kx0 + nx // 2
+    c = _nufft.type2(S, ty, tx)
+    c *= _cis(sy * ty + sx * tx, c.dtype)
+    return np.ascontiguousarray(c.real.reshape(out_shape), dtype=rdtype)
+
+
+class _MotionlessSensor(Sensor):
+    """A `Sensor` whose photosite does not move during the integration (smear vector zero).
+
+    Only `smear_vector` differs, which is all that eqs. (18)-(19) take from the
+    motion (``exp(-i pi w.v tau) sinc(w.v tau)`` becomes 1); the lattice, the
+    guard cell and the other factors (bound to the sensor) are the sensor's.
+    """
+
+    @property
+    def smear_vector(self) -> np.ndarray:
+        return np.zeros(2)
+
+
+def motionless(sensor: Sensor) -> Sensor:
+    """`sensor` without the motion factor of H (`_MotionlessSensor`)."""
+    obj = object.__new__(_MotionlessSensor)
+    obj.__dict__.update(sensor.__dict__)
+    return obj
+
+
+def simulate_focal(band, sensor: Sensor, p, guard, boundary, box, blk: LatticeBlock, pos, restored: bool,
+                   line_offsets=None, line_smear=None):
+    """``(charge (K, lines, detectors), restored or None)`` of one band.
+
+    Without moved lines: the guard-on spectrum (the union's cell) sampled at
+    each array's lattice, the restored image eq. (14) on it; guard off, the
+    streamed run of `pushbroom._guard_off` once per array, the aliased restored
+    image from the first (the fold is the union's).  With `line_offsets` or
+    `line_smear`: the series at the moved points (`sample_points`); with a
+    smear, the motion-free series averaged along each line's path
+    (`path_nodes`: a few to a few tens of nodes per sample, one NUFFT for
+    all); no restored image (the samples are not a lattice).
+    """
+    r1, r2 = sensor.lattice_vectors
+    d = sensor.array_offsets
+    K = d.shape[0]
+    moved = line_offsets is not None or line_smear is not None
+    if not moved:
+        charges, rest = [], None
+        if guard:
+            spec = _fourier.half_spectrum(band, boundary=boundary, pixel_size=p, box=box)
+            _fourier.apply_transfer(spec, sensor, guard=True)
+            for k in range(K):
+                charges.append(_fourier.sample_series(spec, origin=blk.origin + d[k], r1=r1, r2=r2,
+                                                      lines=blk.lines, detectors=blk.detectors))
+            rest = _fourier.grid_series(spec, band.shape) if restored else None
+        else:
+            for k in range(K):
+                q, r = _guard_off.run(band, sensor, boundary=boundary, pixel_size=p, origin=blk.origin + d[k],
+                                      lines=blk.lines, detectors=blk.detectors, restored=restored and k == 0)
+                charges.append(q)
+                rest = r if k == 0 else rest
+        return np.stack(charges), rest
+    spec = _fourier.half_spectrum(band, boundary=boundary, pixel_size=p, box=box)
+    rdtype = _real_dtype(spec.coeffs.dtype)
+    if line_smear is None:
+        _fourier.apply_transfer(spec, sensor, guard=guard)
+        return _sample_blocks(spec, pos, rdtype), None
+    # H without the motion factor; the motion is the average along each line's path P_n
+    _fourier.apply_transfer(spec, motionless(sensor), guard=guard)
+    path = sensor.smear_vector + line_smear                       # (lines, 2)
+    u, weights = path_nodes(spec, float(np.hypot(path[:, 0], path[:, 1]).max()))
+    K, N, M = pos.shape[:3]
+    q = np.empty((K, N, M), rdtype)
+    step = max(1, _POINTS_PER_CALL // max(1, K * M * u.size))
+    for n0 in range(0, N, step):     # every node's points of a block of lines in one NUFFT
+        n1 = min(N, n0 + step)
+        pts = pos[None, :, n0:n1] - u[:, None, None, None, None] * path[None, None, n0:n1, None, :]
+        q[:, n0:n1] = np.tensordot(weights, sample_points(spec, pts).astype(np.float64), axes=(0, 0))
+    return q, None
+
+
+#: Points per NUFFT call (bounds its memory: about 40 bytes per point).
+_POINTS_PER_CALL = 1 << 22
+
+#: The path quadrature's error bound relative to a mode's amplitude.
+PATH_TOL = 1e-15
+
+
+def _sample_blocks(spec, pos, rdtype):
+    """`sample_points` over the lines of ``pos (K, lines, detectors, 2)`` in blocks of lines."""
+    K, N, M = pos.shape[:3]
+    out = np.empty((K, N, M), rdtype)
+    step = max(1, _POINTS_PER_CALL // max(1, K * M))
+    for n0 in range(0, N, step):
+        out[:, n0:n0 + step] = sample_points(spec, pos[:, n0:n0 + step])
+    return out
+
+
+def path_nodes(spec: HalfSpectrum, length: float):
+    """Gauss-Legendre nodes and weights on [0, 1] that integrate ``exp(-i 2 pi u w.P)`` to `PATH_TOL`.
+
+    The charge of a line whose photosite moves along ``P`` during the
+    integration is ``int_0^1 q0(r - u P) du`` with ``q0`` the series without
+    the motion factor (eq. (4)-(6): ``exp(-i pi w.P) sinc(w.P)`` is that
+    average of plane waves).  For ``a = 2 pi |w| |P|`` at most over the
+    spectrum's block, the Q-node rule's error is at most
+    ``(Q!)^4 a^(2Q) / ((2Q + 1) ((2Q)!)^3)`` (the Gauss-Legendre remainder on
+    [0, 1]); the smallest Q below `PATH_TOL` is used.
+    """
+    wy, wx = spec.frequencies()
+    wmax = math.hypot(float(np.abs(wx).max(initial=0.0)), float(np.abs(wy).max(initial=0.0)))
+    a = 2 * math.pi * wmax * length
+    Q = 1
+    while a > 0 and Q < 200:
+        log_err = (4 * math.lgamma(Q + 1) + 2 * Q * math.log(a) - math.log(2 * Q + 1)
+                   - 3 * math.lgamma(2 * Q + 1))
+        if log_err < math.log(PATH_TOL):
+            break
+        Q += 1
+    x, w = np.polynomial.legendre.leggauss(Q)
+    return (x + 1) / 2, w / 2
