@@ -1,6 +1,6 @@
 """Faults: while writing (concurrent runs, kills, full disks, umask, unwritable destinations), and of input.
 
-Every command that writes commits through `pushbroom._atomic`; these tests
+Every command that writes commits through `pushbroom._shared.atomic`; these tests
 attack that mechanism from outside, with real subprocesses where the fault
 needs one (races, signals, a file-size limit): of two runs into one new
 destination exactly one wins, ``--overwrite`` never mixes two runs and never

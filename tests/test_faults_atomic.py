@@ -1,4 +1,4 @@
-"""Faults of the output mechanism itself (`pushbroom._atomic`), attacked from outside.
+"""Faults of the output mechanism itself (`pushbroom._shared.atomic`), attacked from outside.
 
 Special files (FIFOs, sockets, devices) where an output or a manifest would
 be; temporary names of long and non-ASCII destinations; the liveness of a

@@ -1,4 +1,4 @@
-"""The NUFFT layer (`pushbroom._nufft`) against brute-force sums.
+"""The NUFFT layer (`pushbroom.simulation._engine.nufft`) against brute-force sums.
 
 Convention: centred modes (index ``j`` is mode ``j - n // 2``), exponent
 ``+i 2 pi``, coordinates in cycles; precision follows the dtype.

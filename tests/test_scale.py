@@ -431,7 +431,7 @@ def test_local_cluster_with_processes(noise, tmp_path):
 @pytest.mark.parametrize(
     "kwargs, match",
     [
-        (dict(boundary="wrap"), r"boundary must be one of 'periodic', 'reflect', got 'wrap'"),
+        (dict(boundary="wrap"), r"boundary must be one of 'reflect', 'periodic', got 'wrap'"),
         (dict(guard="yes"), r"guard must be True or False, got 'yes'"),
         (dict(restored="no"), r"restored must be True or False, got 'no'"),
         (dict(restored=1), r"restored must be True or False, got 1"),

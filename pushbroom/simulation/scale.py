@@ -19,7 +19,7 @@ Guard filter on (exact)
 
 Guard filter off (exact)
     Every frequency reaches the samples, so the whole spectrum matters. The
-    stages of the in-memory run (`pushbroom._guard_off`) run as dask tasks
+    stages of the in-memory run (`pushbroom.simulation._engine.guard_off`) run as dask tasks
     with transposes (rechunks) between them: the transform along x of each
     block of rows; per slab of kx columns the transform along y, the weights
     and H(w), the charge's first chirp-z pass and the restored image's
@@ -47,6 +47,8 @@ from pushbroom.simulation._engine import fourier as fr
 from pushbroom.simulation._engine.folding import AliasFold, _Layout, fold_axis
 from pushbroom.simulation._engine.guard_off import weighted_block
 from pushbroom.simulation._engine.lattice import (
+    BOUNDARIES,
+    _check_boundary,
     SimulationResult,
     _check_block_fits,
     _check_count,
@@ -76,10 +78,6 @@ __all__ = [
     "simulate_chunked",
 ]
 
-#: Boundary conventions, as in `pushbroom.simulate`: ``"periodic"`` reads the
-#: frame as one period of the scene; ``"reflect"`` reads its
-#: half-sample-symmetric extension (period 2H x 2W, continuous at the borders).
-BOUNDARIES = ("periodic", "reflect")
 
 #: Elements of the temporaries of one batch of rows inside a task (FFT
 #: buffers of pass 1 and of the inverse along x): keeps them near 32 MB.
@@ -99,7 +97,7 @@ _SLAB_BYTES = 64 << 20
 
 
 def _band_weights(ky, kx, frame, boundary):
-    """The weights of the half-plane series (`pushbroom._fourier` contract) on a box."""
+    """The weights of the half-plane series (`pushbroom.simulation._engine.fourier` contract) on a box."""
     H, W = frame
     if boundary == "periodic":
         return fr._periodic_weights(ky, kx, H, W) / (H * W)
@@ -278,7 +276,7 @@ def band_spectrum(image, *, box, boundary="periodic", pixel_size=1.0, sensor=Non
     -------
     dask.array.Array
         (ny, nx) complex, one chunk: the coefficients ``S`` of the
-        `pushbroom._fourier` contract (weights and ``1/(Py Px)`` included).
+        `pushbroom.simulation._engine.fourier` contract (weights and ``1/(Py Px)`` included).
 
     Raises
     ------
@@ -331,11 +329,6 @@ def band_spectrum(image, *, box, boundary="periodic", pixel_size=1.0, sensor=Non
     return total.map_blocks(_weighted_transfer, box=box, frame=frame, boundary=boundary,
                             pixel_size=pixel_size, sensor=sensor, guard=guard, dtype=cdtype,
                             chunks=((box.ny,), (box.nx,)))
-
-
-def _check_boundary(boundary):
-    if boundary not in BOUNDARIES:
-        raise ValueError(f"boundary must be one of {', '.join(map(repr, BOUNDARIES))}, got {boundary!r}")
 
 
 # ---------------------------------------------------------------------------

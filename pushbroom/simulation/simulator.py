@@ -30,6 +30,8 @@ from pushbroom.simulation._engine.fourier import IndexBox
 # the block, the result type and the checks shared with pushbroom.scale,
 # re-exported under their old names (pushbroom.simulator.SimulationResult, ...)
 from pushbroom.simulation._engine.lattice import (
+    BOUNDARIES,
+    _check_boundary,
     _FIT_TOL,
     LatticeBlock,
     SimulationResult,
@@ -49,9 +51,8 @@ from pushbroom.simulation._engine.lattice import (
 )
 from pushbroom.theory import _cells
 
-__all__ = ["simulate", "reconstruct", "SimulationResult", "default_block", "LatticeBlock"]
+__all__ = ["simulate", "reconstruct", "SimulationResult", "default_block", "LatticeBlock", "BOUNDARIES"]
 
-_BOUNDARIES = ("reflect", "periodic")
 
 #: Relative slack when checking that positions form a lattice in `reconstruct`.
 _LATTICE_TOL = 1e-7
@@ -306,8 +307,7 @@ def simulate_scene(scene, sensor, *, pixel_size=None, **options) -> SimulationRe
 
         data = scene.data
         boundary = options.get("boundary", "reflect")
-        if boundary not in _BOUNDARIES:
-            raise ValueError(f"boundary must be one of {', '.join(map(repr, _BOUNDARIES))}, got {boundary!r}")
+        _check_boundary(boundary)
         guard = _check_flag("guard", options.get("guard", True))
         want = _check_flag("restored", options.get("restored", True))
         if np.ndim(data) in (2, 3):   # the estimate before the scan, the scan before the fill
@@ -400,8 +400,7 @@ def _simulate_array(
     per_band = isinstance(sensor, (list, tuple))
     if not per_band:
         _check_sensor(sensor)
-    if boundary not in _BOUNDARIES:
-        raise ValueError(f"boundary must be one of {', '.join(map(repr, _BOUNDARIES))}, got {boundary!r}")
+    _check_boundary(boundary)
     guard = _check_flag("guard", guard)
     want_restored = _check_flag("restored", restored)
     p = _check_pixel_size(pixel_size)
@@ -475,7 +474,7 @@ def _simulate_array(
 
 def _simulate_focal_plane(img, sensor, p, guard, boundary, periodic, lines, detectors, r0, want_restored,
                           line_offsets, line_smear):
-    """`simulate` for several arrays or moved lines (`pushbroom._focal`)."""
+    """`simulate` for several arrays or moved lines (`pushbroom.simulation._engine.focal`)."""
     H, W = img.shape[:2]
     moved = line_offsets if line_offsets is not None else line_smear
     if moved is not None:

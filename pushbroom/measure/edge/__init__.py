@@ -52,7 +52,7 @@ from pushbroom._shared.checks import non_negative, positive
 __all__ = ["EdgeMTF", "measure", "find_edges", "measure_edges", "FoundEdge", "EdgeSearch", "MeasuredEdge",
            "EdgeSurvey"]
 
-#: Whole-image edge search and measurement live in `pushbroom._edge_find`
+#: Whole-image edge search and measurement live in `pushbroom.measure.edge._find`
 #: (it needs OpenCV); imported on first use.
 _FIND_NAMES = ("find_edges", "measure_edges", "FoundEdge", "EdgeSearch", "MeasuredEdge", "EdgeSurvey")
 

@@ -17,7 +17,7 @@
   diagonal, so a longer `window` or `taper` only adds empty spline knots:
   refused beyond it. The fit's memory (spline coefficients times
   frequencies) is estimated and refused beyond what is available
-  (`pushbroom._memory`).
+  (`pushbroom._shared.memory`).
 """
 
 from __future__ import annotations

@@ -1,9 +1,9 @@
 """FFTs along one axis written into a given array, for the simulator's batched 1-D passes.
 
-The chirp-z passes (`pushbroom._sampling`) and the folds' first passes
-(`pushbroom._folding`, `pushbroom._spread_fold`) transform many rows of a
+The chirp-z passes (`pushbroom.simulation._engine.sampling`) and the folds' first passes
+(`pushbroom.simulation._engine.folding`, `pushbroom.simulation._engine.spread_fold`) transform many rows of a
 work array that is theirs to overwrite.  ducc0 (already the NUFFT library of
-`pushbroom._nufft`, and the successor of the pocketfft that scipy.fft wraps)
+`pushbroom.simulation._engine.nufft`, and the successor of the pocketfft that scipy.fft wraps)
 writes the transform into the same array; measured in place along rows of
 complex64, 2 threads: 1.3x (4096 points), 1.4-1.7x (5280 / 5292) and 1.4x
 (8192) faster than ``scipy.fft`` with ``overwrite_x=True``.  Along a strided

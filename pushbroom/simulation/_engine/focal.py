@@ -99,9 +99,9 @@ def check_fits(pos, shape, p, blk: LatticeBlock) -> None:
 def sample_points(spec: HalfSpectrum, points) -> np.ndarray:
     """The real series of `spec` at arbitrary points ``(..., 2)`` (x, y), by a type-2 NUFFT.
 
-    Same convention as the lattice sampler's NUFFT path (`pushbroom._sampling`):
+    Same convention as the lattice sampler's NUFFT path (`pushbroom.simulation._engine.sampling`):
     points reduced modulo the period, centred modes, the block's index offset
-    a phase per point; the precision of `pushbroom._nufft` (that of the
+    a phase per point; the precision of `pushbroom.simulation._engine.nufft` (that of the
     coefficients).
     """
     pts = np.asarray(points, dtype=float)
@@ -148,7 +148,7 @@ def simulate_focal(band, sensor: Sensor, p, guard, boundary, box, blk: LatticeBl
 
     Without moved lines: the guard-on spectrum (the union's cell) sampled at
     each array's lattice, the restored image eq. (14) on it; guard off, the
-    streamed run of `pushbroom._guard_off` once per array, the aliased restored
+    streamed run of `pushbroom.simulation._engine.guard_off` once per array, the aliased restored
     image from the first (the fold is the union's).  With `line_offsets` or
     `line_smear`: the series at the moved points (`sample_points`); with a
     smear, the motion-free series averaged along each line's path

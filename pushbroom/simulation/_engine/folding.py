@@ -1,7 +1,7 @@
 """The guard-off (aliased) restored image: every component moved to its alias in the cell.
 
 Part of the spectral machinery of the exact simulator (the stable contract
-is stated in `pushbroom._fourier`).  Without the guard filter a real sensor
+is stated in `pushbroom.simulation._engine.fourier`).  Without the guard filter a real sensor
 aliases: a component of the scene at ``w`` is sampled as its alias
 ``w' = w - p w1 - q w2`` inside the guard cell (``theory.fold``, eq. (13),
 docs/theory.md sec. 6).  The restored image of that case is
@@ -12,7 +12,7 @@ on the input grid.  This module evaluates it exactly:
 
 - :class:`AliasFold`: the exact evaluation for any lattice, fed with the
   H-multiplied half-plane coefficients line by line (so that a caller can
-  stream the spectrum, see `pushbroom._guard_off`);
+  stream the spectrum, see `pushbroom.simulation._engine.guard_off`);
 - :func:`folded_grid_series`: the same from a whole `HalfSpectrum`, or by
   a type-1 NUFFT (``method="nufft"``, an independent reference).
 
@@ -528,7 +528,7 @@ class AliasFold:
         an interpolation filter of a few taps moves them exactly (to
         `_INTERPOLATION_TOL`) to each line; along A each class is the series
         ``Re sum_k' Z_k' exp(i 2 pi (k' - phi) t_A / P_A)``, summed at the
-        detectors by a chirp-z with the line phases (`pushbroom._sampling`).
+        detectors by a chirp-z with the line phases (`pushbroom.simulation._engine.sampling`).
         Call after the last `add` and before `result`.
         """
         if self._sample_plan is None:
@@ -744,7 +744,7 @@ def folded_grid_series(spec: HalfSpectrum, sensor: Sensor, *, origin, out_shape,
         ``0 <= col < W``.
     method : {"auto", "zones", "nufft"}
         ``"zones"``: `AliasFold`, exact for any lattice; ``"nufft"``:
-        a type-1 NUFFT (as exact as its tolerance, `pushbroom._nufft`);
+        a type-1 NUFFT (as exact as its tolerance, `pushbroom.simulation._engine.nufft`);
         ``"auto"``: zones where the sub-bin modulations along the second
         axis are few (a lattice vector along an image axis), the NUFFT
         otherwise (a rotated array: there the expansion costs more than the

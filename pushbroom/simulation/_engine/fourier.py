@@ -7,15 +7,15 @@ at the pushbroom sampling lattice or on the input grid.  This module is the
 façade that keeps the contract; the code lives in four modules, one job
 each:
 
-- `pushbroom._spectrum`: the half-plane coefficients and H(w) —
+- `pushbroom.simulation._engine.spectrum`: the half-plane coefficients and H(w) —
   `HalfSpectrum`, `IndexBox`, `half_spectrum`, `full_box`,
   `period_shape_for`, `guard_extent`, `guard_box`, `apply_transfer`,
   `transfer_grid`, and the series on the input grid, `grid_series`;
-- `pushbroom._sampling`: the series at the lattice points — `sample_series`
+- `pushbroom.simulation._engine.sampling`: the series at the lattice points — `sample_series`
   and the chirp-z transform `czt`;
-- `pushbroom._folding`: the guard-off (aliased) restored image,
+- `pushbroom.simulation._engine.folding`: the guard-off (aliased) restored image,
   `AliasFold` and `folded_grid_series`;
-- `pushbroom._guard_off`: the guard-off run, `guard_off_run` (charge and
+- `pushbroom.simulation._engine.guard_off`: the guard-off run, `guard_off_run` (charge and
   restored image from a spectrum streamed block by block).
 
 The contract (kept stable for the out-of-core simulator)
@@ -47,8 +47,8 @@ series of the corresponding band, and sums of blocks add.
   lattice.
 
 The settings ``WORKERS`` and ``_BLOCK_ELEMENTS`` are module globals of
-`pushbroom._spectrum`, imported by value into `pushbroom._sampling` and
-`pushbroom._folding` and `pushbroom._guard_off`: setting them here has no effect, and setting them in
+`pushbroom.simulation._engine.spectrum`, imported by value into `pushbroom.simulation._engine.sampling` and
+`pushbroom.simulation._engine.folding` and `pushbroom.simulation._engine.guard_off`: setting them here has no effect, and setting them in
 one of those modules affects that module only; set them in each module that
 reads them.
 """

@@ -18,14 +18,14 @@ cell, the charge's intermediate (lines x frequencies) and one block.
 
 Charge: two batched chirp-z passes (`pushbroom.simulation._engine.sampling.czt`) when a
 lattice vector lies along an image axis; otherwise a type-2 NUFFT
-(`pushbroom._nufft`) on a few large blocks of the spectrum, summed (the
+(`pushbroom.simulation._engine.nufft`) on a few large blocks of the spectrum, summed (the
 NUFFT's memory is that of its block).  The charge alone skips the streamed
 machinery: `charge_aligned` (chirp-z passes straight from the transform,
 no weighted block) or, for a rotated array, `charge_nufft`.
 
 Restored image: the zone fold when a lattice vector lies along an image axis
 (few classes of sub-bin modulation); for a rotated array the spread fold
-(`pushbroom._spread_fold`) in float32, and in float64 a type-1 NUFFT from
+(`pushbroom.simulation._engine.spread_fold`) in float32, and in float64 a type-1 NUFFT from
 the folded frequencies of the whole spectrum (docs/simulator.md).
 """
 
@@ -226,7 +226,7 @@ def _transform(img, periodic: bool, *, transposed: bool):
     """The image's rfft2 (periodic) or DCT-II (reflect): rows ``ky mod H`` (``|ky|``) by ``kx``, or with
     `transposed` rows of constant ``kx`` (the transform along x of the transposed view comes out with kx
     rows: no transposed copy of the spectrum).  The transform along x of the transposed view is written
-    straight into rows by ducc0 (`pushbroom._fft`); the one along those rows is ducc0's in place
+    straight into rows by ducc0 (`pushbroom.simulation._engine.fft`); the one along those rows is ducc0's in place
     (periodic) or scipy.fft's (reflect: ducc0's contiguous DCT is the slower).  At 4096^2 float32, best
     of 25 interleaved: 0.067 -> 0.046 s periodic and 0.080 -> 0.062 s reflect against scipy.fft with a
     transposed copy."""
@@ -578,7 +578,7 @@ def charge_aligned(image, sensor: Sensor, *, boundary: str, pixel_size: float, o
 
 def charge_nufft(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, lines: int,
                  detectors: int):
-    """The guard-off charge of any lattice by type-2 NUFFTs (`pushbroom._nufft`) from the half spectrum.
+    """The guard-off charge of any lattice by type-2 NUFFTs (`pushbroom.simulation._engine.nufft`) from the half spectrum.
 
     Periodic: the image's rfft2 is weighted into the half-plane box of
     `full_box` (rows in centred order, eqs. (18)-(19) applied in blocks of
@@ -689,7 +689,7 @@ def charge_mirrored(image, sensor: Sensor, *, pixel_size: float, origin, lines: 
     def add(grid, u0, coords, sy):
         """The grid of rows u0 .. at the points ``(tx, sy)`` and their negatives, into the charge."""
         z = type2_at(grid, coords)
-        # centred modes (`pushbroom._nufft`): the grid's index offset, a phase per point (conjugate at -t)
+        # centred modes (`pushbroom.simulation._engine.nufft`): the grid's index offset, a phase per point (conjugate at -t)
         shift = _cis((u0 + grid.shape[0] // 2) * tx + (Hl // 2) * sy, cdt)
         z1, z2 = z[:n], z[n:]
         z1 *= shift

@@ -32,6 +32,11 @@ __all__ = ["LatticeBlock", "SimulationResult", "default_block", "lattice_positio
 #: (points computed as r0 + m r1 + n r2 carry rounding of ~1e-15 relative).
 _FIT_TOL = 1e-9
 
+#: Boundary conventions: ``"reflect"`` reads the frame's half-sample-symmetric
+#: extension (period 2H x 2W, continuous at the borders); ``"periodic"`` reads
+#: the frame as one period of the scene.
+BOUNDARIES = ("reflect", "periodic")
+
 
 @dataclass(frozen=True)
 class LatticeBlock:
@@ -204,6 +209,12 @@ def _check_sensor(sensor) -> Sensor:
     if not isinstance(sensor, Sensor):
         raise ValueError(f"sensor must be a pushbroom.Sensor, got {type(sensor).__name__}")
     return sensor
+
+
+def _check_boundary(boundary) -> str:
+    if boundary not in BOUNDARIES:
+        raise ValueError(f"boundary must be one of {', '.join(map(repr, BOUNDARIES))}, got {boundary!r}")
+    return boundary
 
 
 def _check_flag(name, value) -> bool:

@@ -1,12 +1,12 @@
 """Evaluation of a half-plane series exactly at the pushbroom sampling lattice.
 
 Part of the spectral machinery of the exact simulator (the stable contract
-is stated in `pushbroom._fourier`).  This module holds:
+is stated in `pushbroom.simulation._engine.fourier`).  This module holds:
 
 - :func:`sample_series`: the real series of a `HalfSpectrum` at the lattice
   points ``r_mn = r0 + m r1 + n r2`` of eq. (1), by two separable chirp-z
   passes when a lattice vector lies along an image axis, else by a NUFFT
-  of type 2 (`pushbroom._nufft`);
+  of type 2 (`pushbroom.simulation._engine.nufft`);
 - :func:`czt`: the batched Bluestein chirp-z transform underneath (one FFT
   of length ``|P|`` when the points divide the period evenly);
 - :class:`StreamedSampler`: the NUFFT path for a spectrum that arrives in
@@ -303,7 +303,7 @@ def sample_series(spec: HalfSpectrum, *, origin, r1, r2, lines: int, detectors: 
     method : {"auto", "czt", "nufft"}
         ``"czt"``: two separable chirp-z passes, possible when r1 or r2 lies
         along an image axis (an axis-aligned array, or a scan along an axis);
-        ``"nufft"``: a type-2 NUFFT (any lattice, `pushbroom._nufft`);
+        ``"nufft"``: a type-2 NUFFT (any lattice, `pushbroom.simulation._engine.nufft`);
         ``"auto"`` picks chirp-z
         when possible.
 
@@ -412,7 +412,7 @@ class StreamedSampler:
         The lattice block, as in `sample_series`.
     block_cols : int
     dtype : complex64 or complex128
-        Precision of the coefficients and of the NUFFT (`pushbroom._nufft`).
+        Precision of the coefficients and of the NUFFT (`pushbroom.simulation._engine.nufft`).
     """
 
     def __init__(self, *, ky0, ny, kx0, period_shape, pixel_size, origin, r1, r2, lines, detectors,

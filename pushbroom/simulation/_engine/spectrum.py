@@ -1,7 +1,7 @@
 """Weighted half-plane spectra, the transfer function, and the series on the grid.
 
 Part of the spectral machinery of the exact simulator (the stable contract
-is stated in `pushbroom._fourier`).  This module holds:
+is stated in `pushbroom.simulation._engine.fourier`).  This module holds:
 
 - :class:`IndexBox`, :class:`HalfSpectrum`: a block of frequency indices and
   the weighted half-plane coefficients of a real periodic scene;
@@ -15,7 +15,7 @@ is stated in `pushbroom._fourier`).  This module holds:
   (eq. (14) with the guard);
 - the phase helpers (``_frac``, ``_cis``, ``_axis_aligned``) and the
   module-level settings ``WORKERS``, ``_AXIS_TOL`` and ``_BLOCK_ELEMENTS``
-  shared by `pushbroom._sampling` and `pushbroom._folding` (which import
+  shared by `pushbroom.simulation._engine.sampling` and `pushbroom.simulation._engine.folding` (which import
   their values: to change a setting, set it in every module that reads it).
 """
 

@@ -36,7 +36,7 @@ exponential-of-semicircle kernel at tolerance ``eps`` and oversampling
 ``beta = 0.97 pi (1 - 1/(2 s)) w``).  With
 ``eps = 1e-7`` (w = 8) the complex64 result is within float32 rounding of the
 exact one (measured 1e-7 to 3e-7 relative RMS); complex128 reaches 2e-12 at
-``eps = 1e-12``.  `pushbroom._guard_off` uses it for complex64 (float32
+``eps = 1e-12``.  `pushbroom.simulation._engine.guard_off` uses it for complex64 (float32
 images); float64 keeps a type-1 NUFFT at 1e-12.
 """
 
