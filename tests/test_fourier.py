@@ -13,6 +13,7 @@ from pushbroom.simulation._engine import fourier as F
 from pushbroom.simulation._engine import guard_off as _guard_off
 from pushbroom.simulation._engine import sampling as _sampling
 from pushbroom.simulation._engine import spectrum as _spectrum
+from pushbroom.simulation._engine.resources import Resources
 from pushbroom.simulation._engine.spread_fold import SpreadFold
 
 #: Direct sums and FFT-based evaluation agree to rounding in float64; the
@@ -421,9 +422,11 @@ def test_fold_method_errors():
 
 
 def _set_block_elements(monkeypatch, n):
-    """Set the block size in every module that reads it (the façade's name is only a re-export)."""
-    for mod in (_spectrum, _sampling, _folding, _guard_off):
-        monkeypatch.setattr(mod, "_BLOCK_ELEMENTS", n)
+    """Run with blocks of `n` entries: the run's resources, and the blocks of `apply_transfer`."""
+    from pushbroom.simulation._engine import resources
+
+    monkeypatch.setattr(resources, "_CURRENT",
+                        resources.contextvars.ContextVar("test", default=resources.Resources(block_elements=n)))
     monkeypatch.setattr(_spectrum, "_APPLY_BLOCK", n)
 
 
@@ -432,7 +435,7 @@ def test_small_blocks_give_the_same_results(monkeypatch):
     s = Sensor(4.0, 3.0, 3.0, 1.0, 3.0, 4.0 / np.sin(np.radians(60)), scan_angle=60)
     img = np.random.default_rng(12).normal(size=(24, 28))
     outs = []
-    for block in (_spectrum._BLOCK_ELEMENTS, 53):
+    for block in (Resources().block_elements, 53):
         _set_block_elements(monkeypatch, block)
         res = []
         for boundary in ("periodic", "reflect"):

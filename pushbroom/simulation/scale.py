@@ -60,6 +60,7 @@ from pushbroom.simulation._engine.lattice import (
     _check_value_range,
     default_block,
 )
+from pushbroom.simulation._engine.resources import current, workers
 from pushbroom.simulation._engine.sampling import charge_rows, czt, sample_series
 from pushbroom.simulation._engine.spectrum import (
     HalfSpectrum,
@@ -79,9 +80,6 @@ __all__ = [
 ]
 
 
-#: Elements of the temporaries of one batch of rows inside a task (FFT
-#: buffers of pass 1 and of the inverse along x): keeps them near 32 MB.
-_BATCH_ELEMENTS = 1 << 22
 
 #: Largest default row block (guard on), bytes of input.
 _MAX_BLOCK_BYTES = 256 << 20
@@ -102,44 +100,6 @@ def _band_weights(ky, kx, frame, boundary):
     if boundary == "periodic":
         return fr._periodic_weights(ky, kx, H, W) / (H * W)
     return np.broadcast_to(fr.reflect_weights(kx, H, W)[None, :], (len(ky), len(kx)))
-
-
-def _czt(x, *, j0, n0, q, n_out):
-    """Affine DFT along axis 0: ``out[n] = sum_j x[j] exp(2 pi i q (j0 + j)(n0 + n))``.
-
-    Bluestein's chirp-z (``j n = (j^2 + n^2 - (n - j)^2) / 2``) with FFTs of
-    length ``next_fast_len(J + n_out - 1)`` on batches of columns, so its
-    memory stays near `_BATCH_ELEMENTS` whatever the period (unlike folding
-    onto a whole period, which for a long frame costs a period-long buffer
-    per column). Phases are reduced modulo one cycle in float64.
-    """
-    import scipy.fft as sfft
-
-    x = np.asarray(x)
-    cdtype = x.dtype
-    J, cols = x.shape
-    j = np.arange(J, dtype=np.float64)
-    n = np.arange(n_out, dtype=np.float64)
-    pre = fr._cis(q * (n0 * j + 0.5 * j * j), cdtype)
-    post = fr._cis(q * (j0 * n0 + j0 * n + 0.5 * n * n), cdtype)
-    L = sfft.next_fast_len(J + n_out - 1)
-    m = np.concatenate([np.arange(n_out), np.arange(-(J - 1), 0)]).astype(np.float64)
-    b = np.zeros(L, dtype=cdtype)
-    b[:n_out] = fr._cis(-0.5 * q * m[:n_out] ** 2, cdtype)
-    if J > 1:
-        b[L - (J - 1):] = fr._cis(-0.5 * q * m[n_out:] ** 2, cdtype)
-    B = sfft.fft(b, workers=fr.WORKERS)[:, None]
-    out = np.empty((n_out, cols), dtype=cdtype)
-    step = max(1, _BATCH_ELEMENTS // L)
-    for c0 in range(0, cols, step):
-        c1 = min(cols, c0 + step)
-        buf = np.zeros((L, c1 - c0), dtype=cdtype)
-        np.multiply(x[:, c0:c1], pre[:, None], out=buf[:J])
-        buf = sfft.fft(buf, axis=0, overwrite_x=True, workers=fr.WORKERS)
-        buf *= B
-        buf = sfft.ifft(buf, axis=0, overwrite_x=True, workers=fr.WORKERS)
-        np.multiply(buf[:n_out], post[:, None], out=out[:, c0:c1])
-    return out
 
 
 def _forward_rows(block, *, row0, frame, boundary, box):
@@ -167,26 +127,26 @@ def _forward_rows(block, *, row0, frame, boundary, box):
     R = block.shape[0]
     # pass 1 in row batches (bounded temporaries): keep the box's columns
     spec = np.empty((R, box.nx), cdtype)
-    step = max(1, _BATCH_ELEMENTS // max(1, W))
+    step = max(1, current().batch_elements // max(1, W))
     for a in range(0, R, step):
         rows = block[a:a + step]
         if boundary == "periodic":
-            spec[a:a + step] = sfft.rfft(rows, axis=1, workers=fr.WORKERS)[:, box.kx0:box.kx0 + box.nx]
+            spec[a:a + step] = sfft.rfft(rows, axis=1, workers=workers())[:, box.kx0:box.kx0 + box.nx]
         else:
-            spec[a:a + step] = sfft.dct(rows, type=2, axis=1, workers=fr.WORKERS)[:, box.kx0:box.kx0 + box.nx]
+            spec[a:a + step] = sfft.dct(rows, type=2, axis=1, workers=workers())[:, box.kx0:box.kx0 + box.nx]
     if boundary == "periodic":
-        return _czt(spec, j0=row0, n0=box.ky0, q=-1.0 / Py, n_out=box.ny)
+        return czt(spec, axis=0, k0=row0, t0=box.ky0, step=1.0, period=-float(Py), n_out=box.ny)
     # "reflect": along x the mirror extension's DFT is exp(i pi kx / 2W) times
     # the DCT-II, which is real; along y the block's rows y and their mirror
     # rows 2H-1-y give D(k) + exp(2 pi i k / Py) D(-k) with D the block's
     # partial DFT of that real data, so D(-k) = conj D(k): only k >= 0 is
     # transformed, and only k >= 0 is returned (see `_full_box`).
     K = box.ny // 2  # the box is ky = -K .. K
-    d = _czt(spec, j0=row0, n0=0, q=-1.0 / Py, n_out=K + 1)
+    d = czt(spec, axis=0, k0=row0, t0=0.0, step=1.0, period=-float(Py), n_out=K + 1)
     del spec
     ph = fr._cis(np.arange(K + 1) / float(Py), cdtype)
     phx = fr._cis(kx / (2.0 * Px), cdtype)[None, :]
-    step = max(1, _BATCH_ELEMENTS // max(1, box.nx))
+    step = max(1, current().batch_elements // max(1, box.nx))
     for a in range(0, K + 1, step):
         blk = d[a:a + step]
         blk += ph[a:a + step, None] * np.conj(blk)
@@ -216,17 +176,17 @@ def _rows_of_series(coeffs, *, box, row0, nrows, frame, boundary):
     H, W = frame
     Py, Px = fr.period_shape_for(frame, boundary)
     rdtype = fr._real_dtype(coeffs.dtype)
-    e = _czt(coeffs, j0=box.ky0, n0=row0, q=1.0 / Py, n_out=nrows)
+    e = czt(coeffs, axis=0, k0=box.ky0, t0=row0, step=1.0, period=float(Py), n_out=nrows)
     kx = box.kx0 + np.arange(box.nx)
     scale = np.where((kx == 0) | ((Px % 2 == 0) & (kx == Px // 2)), 1.0, 0.5).astype(rdtype)
     e *= scale
     out = np.empty((nrows, W), rdtype)
-    step = max(1, _BATCH_ELEMENTS // max(1, Px))
+    step = max(1, current().batch_elements // max(1, Px))
     for a in range(0, nrows, step):
         zx = np.zeros((min(step, nrows - a), Px // 2 + 1), coeffs.dtype)
         zx[:, box.kx0:box.kx0 + box.nx] = e[a:a + step]
         out[a:a + step] = sfft.irfft(zx, n=Px, axis=1, norm="forward", overwrite_x=True,
-                                     workers=fr.WORKERS)[:, :W]
+                                     workers=workers())[:, :W]
     return out
 
 
@@ -731,13 +691,13 @@ def _off_first(block, *, g: _OffGeometry, start: int):
     periodic = g.boundary == "periodic"
     if g.A == 0:
         if periodic:
-            return sfft.rfft(block, axis=1, workers=fr.WORKERS)
-        return sfft.dct(block, type=2, axis=1, workers=fr.WORKERS)
+            return sfft.rfft(block, axis=1, workers=workers())
+        return sfft.dct(block, type=2, axis=1, workers=workers())
     H = g.frame[0]
     ky = g.box.ky0 + np.arange(g.box.ny)
     if periodic:
-        return sfft.fft(block, axis=0, workers=fr.WORKERS)[np.mod(ky, H)]
-    return sfft.dct(block, type=2, axis=0, workers=fr.WORKERS)[np.abs(ky)]
+        return sfft.fft(block, axis=0, workers=workers())[np.mod(ky, H)]
+    return sfft.dct(block, type=2, axis=0, workers=workers())[np.abs(ky)]
 
 
 def _off_first_block(block, g, block_info=None):
@@ -762,15 +722,15 @@ def _off_coefficients(slab, *, g: _OffGeometry, lo: int, hi: int):
     if g.A == 0:
         kx = kx[lo:hi]
         if periodic:
-            blk = sfft.fft(slab, axis=0, workers=fr.WORKERS)[np.mod(ky, H)]
+            blk = sfft.fft(slab, axis=0, workers=workers())[np.mod(ky, H)]
         else:
-            blk = sfft.dct(slab, type=2, axis=0, workers=fr.WORKERS)[np.abs(ky)]
+            blk = sfft.dct(slab, type=2, axis=0, workers=workers())[np.abs(ky)]
     else:
         ky = ky[lo:hi]
         if periodic:
-            blk = np.ascontiguousarray(sfft.fft(slab, axis=1, workers=fr.WORKERS)[:, : W // 2 + 1])
+            blk = np.ascontiguousarray(sfft.fft(slab, axis=1, workers=workers())[:, : W // 2 + 1])
         else:
-            blk = sfft.dct(slab, type=2, axis=1, workers=fr.WORKERS)
+            blk = sfft.dct(slab, type=2, axis=1, workers=workers())
     return weighted_block(blk, False, ky, kx, shape=(H, W), periodic=periodic, sensor=g.sensor,
                           period=g.period, pixel_size=g.p, dtype=cdt)
 

@@ -69,9 +69,13 @@ def on_cores(fn, items) -> list:
     if len(items) <= 1:
         return [fn(x) for x in items]
 
+    from pushbroom.simulation._engine.resources import bound
+
     def one(x):
         with single_threaded():
             return fn(x)
+
+    one = bound(one)     # the caller's thread count and block sizes, in the pool's threads
 
     pool = ThreadPoolExecutor(max_workers=min(usable_cores(), len(items)))
     try:

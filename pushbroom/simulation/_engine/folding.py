@@ -69,14 +69,13 @@ from pushbroom.simulation._engine import fft as _fft
 from pushbroom.simulation._engine import nufft as _nufft
 from pushbroom.simulation._engine.sampling import aligned_vector, czt, multiply_line_phases
 from pushbroom.simulation._engine.spectrum import (
-    _BLOCK_ELEMENTS,
-    WORKERS,
     HalfSpectrum,
     _axis_aligned,
     _cis,
     _frac,
     _real_dtype,
 )
+from pushbroom.simulation._engine.resources import block_elements, workers
 
 __all__ = ["AliasFold", "folded_grid_series", "fold_axis"]
 
@@ -564,7 +563,7 @@ class AliasFold:
             self._allocate()
         out = np.empty(self.out_shape, self.rdt)
         nh = self.PA // 2 + 1
-        step = max(1, _BLOCK_ELEMENTS // nh)
+        step = max(1, block_elements() // nh)
         for b0 in range(0, self.nB_out, step):
             b1 = min(self.nB_out, b0 + step)
             acc = self.rows(self.buffers, b0, b1, offset=-self.margin)
@@ -620,11 +619,11 @@ class AliasFold:
             if mod is None:
                 plain = G
                 continue
-            r = sfft.irfft(G, n=PA, axis=1, norm="forward", overwrite_x=True, workers=WORKERS)[:, :nA_out]
+            r = sfft.irfft(G, n=PA, axis=1, norm="forward", overwrite_x=True, workers=workers())[:, :nA_out]
             r *= mod[None, :]
             acc = r if acc is None else np.add(acc, r, out=acc)
         if plain is not None:
-            r = sfft.irfft(plain, n=PA, axis=1, norm="forward", overwrite_x=True, workers=WORKERS)[:, :nA_out]
+            r = sfft.irfft(plain, n=PA, axis=1, norm="forward", overwrite_x=True, workers=workers())[:, :nA_out]
             acc = r if acc is None else np.add(acc, r, out=acc)
         return np.zeros((b1 - b0, nA_out), rdt) if acc is None else acc
 
@@ -788,7 +787,7 @@ def folded_grid_series(spec: HalfSpectrum, sensor: Sensor, *, origin, out_shape,
     fold = AliasFold(spec, sensor, origin=r0, out_shape=out_shape, dtype=S.dtype)
     if method == "auto" and fold.lowrank:
         return _folded_nufft(spec, sensor, r0, out_shape)
-    step = max(1, _BLOCK_ELEMENTS // max(1, fold.nB))
+    step = max(1, block_elements() // max(1, fold.nB))
     for a0 in range(0, fold.nA, step):
         a1 = min(fold.nA, a0 + step)
         fold.add(np.ascontiguousarray(S[:, a0:a1].T) if fold.A == 0 else S[a0:a1])
@@ -812,7 +811,7 @@ def _folded_nufft(spec, sensor, r0, out_shape, fold=None):
     Y = np.empty(M, np.float64)
     c = np.empty(M, S.dtype)
     extra = []
-    step = max(1, _BLOCK_ELEMENTS // nx)
+    step = max(1, block_elements() // nx)
     for a0 in range(0, ny, step):
         a1 = min(ny, a0 + step)
         gx, gy = np.broadcast_arrays(wx[None, :], wy[a0:a1, None])

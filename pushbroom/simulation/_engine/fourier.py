@@ -46,11 +46,7 @@ series of the corresponding band, and sums of blocks add.
   block-wise coefficients (no full copy of the H-multiplied spectrum), any
   lattice.
 
-The settings ``WORKERS`` and ``_BLOCK_ELEMENTS`` are module globals of
-`pushbroom.simulation._engine.spectrum`, imported by value into `pushbroom.simulation._engine.sampling` and
-`pushbroom.simulation._engine.folding` and `pushbroom.simulation._engine.guard_off`: setting them here has no effect, and setting them in
-one of those modules affects that module only; set them in each module that
-reads them.
+Thread count and block sizes come with the run (`pushbroom.simulation._engine.resources`).
 """
 
 from __future__ import annotations
@@ -61,7 +57,6 @@ from pushbroom.simulation._engine.folding import AliasFold, folded_grid_series
 from pushbroom.simulation._engine.guard_off import run as guard_off_run
 from pushbroom.simulation._engine.sampling import czt, sample_series
 from pushbroom.simulation._engine.spectrum import (
-    WORKERS,
     HalfSpectrum,
     IndexBox,
     _cis,

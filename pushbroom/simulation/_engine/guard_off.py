@@ -55,8 +55,6 @@ from pushbroom.simulation._engine.sampling import (
     sample_series,
 )
 from pushbroom.simulation._engine.spectrum import (
-    _BLOCK_ELEMENTS,
-    WORKERS,
     HalfSpectrum,
     _apply_periodic_weights,
     _axis_aligned,
@@ -73,6 +71,7 @@ from pushbroom.simulation._engine.spectrum import (
     y_factor,
 )
 from pushbroom.simulation._engine.spread_fold import SpreadFold
+from pushbroom.simulation._engine.resources import block_elements, bound, workers
 
 __all__ = ["run"]
 
@@ -233,10 +232,10 @@ def _transform(img, periodic: bool, *, transposed: bool):
     if periodic:
         if transposed:
             return _fft.fft(_fft.rfft(img.T, axis=0), axis=1)
-        return sfft.rfft2(img, workers=WORKERS)
+        return sfft.rfft2(img, workers=workers())
     if transposed:
-        return sfft.dct(_fft.dct2(img.T, axis=0), type=2, axis=1, overwrite_x=True, workers=WORKERS)
-    return sfft.dctn(img, type=2, workers=WORKERS)
+        return sfft.dct(_fft.dct2(img.T, axis=0), type=2, axis=1, overwrite_x=True, workers=workers())
+    return sfft.dctn(img, type=2, workers=workers())
 
 
 def _index_runs(idx):
@@ -443,7 +442,7 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
         sampler = StreamedSampler(ky0=coef.box.ky0, ny=coef.box.ny, kx0=coef.box.kx0, period_shape=coef.period,
                                   pixel_size=p, origin=r0, r1=r1, r2=r2, lines=lines, detectors=detectors,
                                   block_cols=_nufft_block_cols(coef.box.ny, coef.box.nx), dtype=cdt)
-    step = max(1, _BLOCK_ELEMENTS // max(1, nB))
+    step = max(1, block_elements() // max(1, nB))
     # the next block is weighted on another thread while this one is folded (4096^2 float32, best of
     # 9 in one process: 0.86 -> 0.82 s reflect along x, 1.28 -> 1.17 s reflect rotated)
     with ThreadPoolExecutor(max_workers=1) as ahead:
@@ -451,7 +450,7 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
         for a0 in range(0, nA, step):
             a1 = min(nA, a0 + step)
             blk = pending.result() if pending is not None else coef.lines(a0, a1)
-            pending = ahead.submit(coef.lines, a1, min(nA, a1 + step)) if a1 < nA else None
+            pending = ahead.submit(bound(coef.lines), a1, min(nA, a1 + step)) if a1 < nA else None
             if a1 == nA:
                 coef.release()
             view = blk.T if A == 0 else blk                 # (ky, kx)
@@ -535,7 +534,7 @@ def charge_aligned(image, sensor: Sensor, *, boundary: str, pixel_size: float, o
     # the first pass, written transposed by its output chirp: points along B x lines along A
     G = np.empty((nb_pts, nA), cdt)
     along_a = np.empty(nA, cdt)          # H's factors along A, for the second pass
-    step = max(1, _BLOCK_ELEMENTS // (chirps[0] if chirps is not None else nB))
+    step = max(1, block_elements() // (chirps[0] if chirps is not None else nB))
 
     def first_pass(a0):
         a1 = min(nA, a0 + step)
@@ -598,10 +597,10 @@ def charge_nufft(image, sensor: Sensor, *, boundary: str, pixel_size: float, ori
     ky = fb.ky0 + np.arange(fb.ny)
     kx = fb.kx0 + np.arange(fb.nx)
     if periodic:
-        src = sfft.rfft2(img, workers=WORKERS)
+        src = sfft.rfft2(img, workers=workers())
         rows = np.mod(ky, H)
     else:
-        src = sfft.dctn(img, type=2, workers=WORKERS)
+        src = sfft.dctn(img, type=2, workers=workers())
         rows = np.abs(ky)
     cols = -(-fb.nx // _CHARGE_BLOCKS[boundary])
     ty, tx = lattice_cycles(r0, r1, r2, lines, detectors, period, p)

@@ -23,8 +23,6 @@ import scipy.fft as sfft
 from pushbroom.simulation._engine import fft as _fft
 from pushbroom.simulation._engine import nufft as _nufft
 from pushbroom.simulation._engine.spectrum import (
-    _BLOCK_ELEMENTS,
-    WORKERS,
     HalfSpectrum,
     _axis_aligned,
     _cis,
@@ -32,6 +30,7 @@ from pushbroom.simulation._engine.spectrum import (
     _real_dtype,
     _wrap_rows,
 )
+from pushbroom.simulation._engine.resources import block_elements, workers
 
 __all__ = ["czt", "czt_chirps", "czt_work", "czt_finish", "aligned_vector", "charge_rows", "multiply_line_phases",
            "sample_series", "StreamedSampler"]
@@ -86,7 +85,7 @@ def czt(f, *, axis: int, k0: int, t0: float, step: float, period: float, n_out: 
     cdtype = f.dtype
     K = f.shape[axis]
     beta = step / period
-    P = _points_per_period(period, step)
+    P = _folded_length(K, n_out, period, step)
     if P is not None:
         g = _czt_commensurate(f, axis=axis, k0=k0, t0=t0, period=period, P=P, n_out=n_out)
         if out is None:
@@ -98,7 +97,7 @@ def czt(f, *, axis: int, k0: int, t0: float, step: float, period: float, n_out: 
         f2 = f.reshape(-1, K)
         if out is None:
             out = np.empty((f2.shape[0], n_out), cdtype)
-        step_b = max(1, _BLOCK_ELEMENTS // L)
+        step_b = max(1, block_elements() // L)
         for b0 in range(0, f2.shape[0], step_b):
             b1 = min(f2.shape[0], b0 + step_b)
             a = czt_work((b1 - b0, L), K, axis=1, dtype=cdtype)
@@ -108,7 +107,7 @@ def czt(f, *, axis: int, k0: int, t0: float, step: float, period: float, n_out: 
     B = f.shape[1] if f.ndim > 1 else 1
     f2 = f.reshape(K, B)
     o2 = np.empty((n_out, B), cdtype) if out is None else (out if out.ndim == 2 else out.reshape(n_out, B))
-    step_b = max(1, _BLOCK_ELEMENTS // L)
+    step_b = max(1, block_elements() // L)
     for b0 in range(0, B, step_b):
         b1 = min(B, b0 + step_b)
         a = czt_work((L, b1 - b0), K, axis=0, dtype=cdtype)
@@ -125,6 +124,14 @@ def _points_per_period(period: float, step: float):
     return None
 
 
+def _folded_length(K: int, n_out: int, period: float, step: float):
+    """``P = period / step`` when `czt` folds the modes onto one period: P is whole and its FFT is no
+    longer than Bluestein's (a short block of a long period, as the chunked engine's row blocks,
+    takes Bluestein's ``K + n_out - 1``); else None."""
+    P = _points_per_period(period, step)
+    return P if P is not None and abs(P) <= _fast_len(K + n_out - 1) else None
+
+
 def czt_chirps(K: int, n_out: int, *, k0: int, t0: float, step: float, period: float, dtype):
     """``(L, pre, post, Hf)`` of a `czt` of `K` coefficients to `n_out` points, for callers that fill the
     transform's work array themselves (`czt_work`, then `czt_finish`).
@@ -135,7 +142,7 @@ def czt_chirps(K: int, n_out: int, *, k0: int, t0: float, step: float, period: f
     points divide the period evenly (`czt` then takes one FFT of the period;
     call `czt` itself).  The arrays are cached and read-only.
     """
-    if _points_per_period(period, step) is not None:
+    if _folded_length(int(K), int(n_out), period, step) is not None:
         return None
     return _chirps(int(K), int(n_out), int(k0), float(t0), float(step / period), float(period), np.dtype(dtype))
 
@@ -162,9 +169,9 @@ def czt_finish(a, *, axis: int, Hf, post, out):
         a = _fft.ifft(a, axis=1)
         np.multiply(a[:, :n_out], post.T, out=out)
     else:
-        a = sfft.fft(a, axis=0, overwrite_x=True, workers=WORKERS)
+        a = sfft.fft(a, axis=0, overwrite_x=True, workers=workers())
         a *= Hf
-        a = sfft.ifft(a, axis=0, overwrite_x=True, workers=WORKERS)
+        a = sfft.ifft(a, axis=0, overwrite_x=True, workers=workers())
         np.multiply(a[:n_out], post, out=out)
     return out
 
@@ -201,7 +208,7 @@ def _chirps(K, n_out, k0, t0, beta, period, cdtype):
     h[:n_out] = _cis(-0.5 * beta * (lpos * lpos).astype(np.float64), cdtype)
     if K > 1:
         h[L - lneg] = _cis(-0.5 * beta * (lneg * lneg).astype(np.float64), cdtype)
-    Hf = sfft.fft(h, workers=WORKERS)[:, None]
+    Hf = sfft.fft(h, workers=workers())[:, None]
     for a in (pre, post, Hf):
         a.setflags(write=False)
     return L, pre, post, Hf
@@ -236,14 +243,18 @@ def _czt_commensurate(f, *, axis, k0, t0, period, P, n_out):
         return np.ascontiguousarray(out).reshape(f.shape[:-1] + (n_out,))
     B = f.shape[1] if f.ndim > 1 else 1
     f2 = f.reshape(K, B)
-    A = _wrap_rows(f2 * pre[:, None], k0, Pa)
-    if P > 0:
-        g = sfft.ifft(A, axis=0, norm="forward", overwrite_x=True, workers=WORKERS)
-    else:
-        g = sfft.fft(A, axis=0, overwrite_x=True, workers=WORKERS)
-    rows = np.arange(n_out) % Pa
-    out = g[rows] if n_out > Pa else g[:n_out]
-    return np.ascontiguousarray(out).reshape((n_out,) + f.shape[1:])
+    rows = np.arange(n_out) % Pa if n_out > Pa else slice(0, n_out)
+    out = np.empty((n_out, B), cdtype)
+    step_b = max(1, block_elements() // Pa)
+    for b0 in range(0, B, step_b):      # batches of columns: a period-long buffer for each
+        b1 = min(B, b0 + step_b)
+        A = _wrap_rows(f2[:, b0:b1] * pre[:, None], k0, Pa)
+        if P > 0:
+            g = sfft.ifft(A, axis=0, norm="forward", overwrite_x=True, workers=workers())
+        else:
+            g = sfft.fft(A, axis=0, overwrite_x=True, workers=workers())
+        out[:, b0:b1] = g[rows]
+    return out.reshape((n_out,) + f.shape[1:])
 
 
 def aligned_vector(r1, r2):

@@ -14,9 +14,9 @@ is stated in `pushbroom.simulation._engine.fourier`).  This module holds:
 - :func:`grid_series`: the series at the pixel centres of the input grid
   (eq. (14) with the guard);
 - the phase helpers (``_frac``, ``_cis``, ``_axis_aligned``) and the
-  module-level settings ``WORKERS``, ``_AXIS_TOL`` and ``_BLOCK_ELEMENTS``
-  shared by `pushbroom.simulation._engine.sampling` and `pushbroom.simulation._engine.folding` (which import
-  their values: to change a setting, set it in every module that reads it).
+  tolerance ``_AXIS_TOL`` shared by the other modules of the engine; the
+  thread count and block sizes come with the run
+  (`pushbroom.simulation._engine.resources`).
 """
 
 from __future__ import annotations
@@ -30,6 +30,7 @@ import scipy.fft as sfft
 from pushbroom.sensor import Sensor
 from pushbroom.simulation._engine import fft as _fft
 from pushbroom.theory import _cells
+from pushbroom.simulation._engine.resources import block_elements, workers
 
 __all__ = [
     "HalfSpectrum",
@@ -44,18 +45,11 @@ __all__ = [
     "grid_series",
 ]
 
-#: FFT worker threads for scipy.fft (-1: all cores).
-WORKERS = -1
-
 
 #: A lattice-vector component below this fraction of the vector's length is
 #: taken as zero when choosing the separable chirp-z path (cos 90 deg in
 #: floating point is 6e-17; the resulting phase error is ~1e-13 of a cycle).
 _AXIS_TOL = 1e-13
-
-#: Rows of the spectrum processed at once when a full-size temporary would be
-#: needed (bounds the memory of H(w), folding and chirp-z buffers).
-_BLOCK_ELEMENTS = 1 << 20
 
 #: Coefficients per block of `apply_transfer`, the blocks shared among the
 #: cores (the sincs' sines are bound by the CPU; a block of 2^17 stays in the
@@ -249,10 +243,10 @@ def half_spectrum(image, *, boundary: str = "periodic", pixel_size: float = 1.0,
     pruned = box.nx < fb.nx      # transform along y only the columns kept
     if boundary == "periodic":
         if pruned:
-            F = sfft.fft(sfft.rfft(img, axis=1, workers=WORKERS)[:, cols], axis=0, overwrite_x=True, workers=WORKERS)
+            F = sfft.fft(sfft.rfft(img, axis=1, workers=workers())[:, cols], axis=0, overwrite_x=True, workers=workers())
             cols = slice(0, box.nx)
         else:
-            F = sfft.rfft2(img, workers=WORKERS)
+            F = sfft.rfft2(img, workers=workers())
         rows = np.mod(ky, H)
         if box == fb:
             # ky = -(H//2) .. H//2: rows H - H//2 .. H-1 then 0 .. H//2
@@ -263,14 +257,14 @@ def half_spectrum(image, *, boundary: str = "periodic", pixel_size: float = 1.0,
         _apply_periodic_weights(S, ky, kx, H, W)
     else:
         if pruned:
-            X = sfft.dct(sfft.dct(img, type=2, axis=1, workers=WORKERS)[:, cols], type=2, axis=0,
-                         overwrite_x=True, workers=WORKERS)
+            X = sfft.dct(sfft.dct(img, type=2, axis=1, workers=workers())[:, cols], type=2, axis=0,
+                         overwrite_x=True, workers=workers())
             cols = slice(0, box.nx)
         else:
-            X = sfft.dctn(img, type=2, workers=WORKERS)
+            X = sfft.dctn(img, type=2, workers=workers())
         S = np.empty((box.ny, box.nx), cdtype)
         px = np.exp(1j * np.pi * kx / (2 * W)) * reflect_weights(kx, H, W)
-        step = max(1, _BLOCK_ELEMENTS // max(1, box.nx))
+        step = max(1, block_elements() // max(1, box.nx))
         for a0 in range(0, box.ny, step):
             a1 = min(box.ny, a0 + step)
             kyb = ky[a0:a1]
@@ -638,7 +632,7 @@ def grid_series(spec: HalfSpectrum, out_shape) -> np.ndarray:
     if spec.kx0 < 0 or spec.kx0 + S.shape[1] - 1 > Px // 2:
         raise ValueError(f"grid_series needs 0 <= kx <= Px//2, got kx0={spec.kx0}, nx={S.shape[1]}")
     Z = _wrap_rows(S, spec.ky0, Py)
-    G = sfft.ifft(Z, axis=0, norm="forward", overwrite_x=True, workers=WORKERS)[:H]
+    G = sfft.ifft(Z, axis=0, norm="forward", overwrite_x=True, workers=workers())[:H]
     del Z
     kx = spec.kx0 + np.arange(S.shape[1])
     scale = np.where((kx == 0) | ((Px % 2 == 0) & (kx == Px // 2)), 1.0, 0.5).astype(rdtype)
@@ -672,7 +666,7 @@ def _real_pass_rows(G, kx, Px, W, rdtype, prepare=None):
         runs.append((j, k, int(kx[j]), int(kx[k - 1])))
         j = k
     out = np.empty((H, W), rdtype)
-    step = max(1, _BLOCK_ELEMENTS // (Px // 2 + 1))
+    step = max(1, block_elements() // (Px // 2 + 1))
     for r0 in range(0, H, step):
         r1 = min(H, r0 + step)
         Zx = np.zeros((r1 - r0, Px // 2 + 1), G.dtype)
@@ -684,5 +678,5 @@ def _real_pass_rows(G, kx, Px, W, rdtype, prepare=None):
                 Zx[:, t0 : t1 + 1] += Gb[:, j:k]
             else:
                 Zx[:, t1 : t0 + 1] += Gb[:, j:k][:, ::-1]
-        out[r0:r1] = sfft.irfft(Zx, n=Px, axis=1, norm="forward", overwrite_x=True, workers=WORKERS)[:, :W]
+        out[r0:r1] = sfft.irfft(Zx, n=Px, axis=1, norm="forward", overwrite_x=True, workers=workers())[:, :W]
     return out

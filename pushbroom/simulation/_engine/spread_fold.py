@@ -52,7 +52,8 @@ import scipy.fft as sfft
 from pushbroom.simulation._engine import fft as _fft
 from pushbroom.simulation._engine.folding import AliasFold
 from pushbroom.simulation._engine.sampling import aligned_vector, charge_rows, czt
-from pushbroom.simulation._engine.spectrum import WORKERS, _axis_aligned, _cis, _frac
+from pushbroom.simulation._engine.spectrum import _axis_aligned, _cis, _frac
+from pushbroom.simulation._engine.resources import workers
 
 __all__ = ["SpreadFold"]
 
@@ -440,7 +441,7 @@ class SpreadFold(AliasFold):
             b1 = min(nB_out, b0 + step)
             G = np.zeros((b1 - b0, nh), cdt)
             G[:, : ha + 1] = Yt[b0:b1]
-            r = sfft.irfft(G, n=MA, axis=1, norm="forward", overwrite_x=True, workers=WORKERS)
+            r = sfft.irfft(G, n=MA, axis=1, norm="forward", overwrite_x=True, workers=workers())
             self._store(out, b0, b1, r, invA)
         return out
 
@@ -497,7 +498,7 @@ class SpreadFold(AliasFold):
             np.add(Z[:, 1:nh], np.conj(Z[:, M - 1 : M - nh : -1]), out=G[:, 1:])
             G[:, 1:] *= 0.5
             del Z
-            r = sfft.irfft(G, n=M, axis=1, norm="forward", overwrite_x=True, workers=WORKERS)
+            r = sfft.irfft(G, n=M, axis=1, norm="forward", overwrite_x=True, workers=workers())
             self._store(out, b0, b1, r, invA)
         return out
 
