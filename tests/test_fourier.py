@@ -11,6 +11,7 @@ from pushbroom import Sensor, theory
 from pushbroom.simulation._engine import folding as _folding
 from pushbroom.simulation._engine import fourier as F
 from pushbroom.simulation._engine import guard_off as _guard_off
+from pushbroom.simulation._engine import plan as _plan
 from pushbroom.simulation._engine import sampling as _sampling
 from pushbroom.simulation._engine import spectrum as _spectrum
 from pushbroom.simulation._engine.resources import Resources
@@ -750,7 +751,7 @@ def test_zone_fold_charge_read_from_its_buffers_is_the_direct_sum(alpha, theta, 
     float64 series to float32 rounding; the restored image, made from buffers with a margin, too.  A cell
     reaching 0.34 cycles per pixel along the lines (scan 40 deg, lines 2.6 px apart) takes the chirp-z."""
     # the zone fold, whatever simulate would pick for these small frames
-    monkeypatch.setattr(_guard_off, "_spread_takes_over", lambda fold, boundary: False)
+    monkeypatch.setattr(_plan, "spread_takes_over", lambda fold, boundary: False)
     read = _count_calls(monkeypatch, _folding.AliasFold, "sample")
     lines, detectors = 6, 7
     s, img, r1, r2, e = _lattice_block((alpha, theta, pitch, spacing), (52, 48), 23, lines, detectors)

@@ -60,8 +60,9 @@ from pushbroom.simulation._engine.lattice import (
     _check_value_range,
     default_block,
 )
-from pushbroom.simulation._engine.resources import current, workers
-from pushbroom.simulation._engine.sampling import charge_rows, czt, sample_series
+from pushbroom.simulation._engine.plan import make_plan
+from pushbroom.simulation._engine.resources import Resources, bound, current, use, workers
+from pushbroom.simulation._engine.sampling import aligned_vector, charge_rows, czt, sample_series
 from pushbroom.simulation._engine.spectrum import (
     HalfSpectrum,
     _axis_aligned,
@@ -205,7 +206,7 @@ def _weighted_transfer(total, *, box, frame, boundary, pixel_size, sensor, guard
     return spec.coeffs
 
 
-def band_spectrum(image, *, box, boundary="periodic", pixel_size=1.0, sensor=None, guard=True):
+def band_spectrum(image, *, box, boundary="periodic", pixel_size=1.0, sensor=None, guard=True, resources=None):
     """Out-of-core, exact: the weighted half-plane series of an image on an index box.
 
     The same coefficients as ``pushbroom.simulation._engine.fourier.half_spectrum(image,
@@ -231,6 +232,8 @@ def band_spectrum(image, *, box, boundary="periodic", pixel_size=1.0, sensor=Non
         H(w) of eqs. (18)-(19) (`pushbroom.theory.transfer`).
     guard : bool, default True
         With `sensor`: include the guard filter of eq. (13).
+    resources : pushbroom.simulation._engine.resources.Resources, optional
+        Thread count and block sizes of the tasks (default: the caller's current ones).
 
     Returns
     -------
@@ -277,10 +280,12 @@ def band_spectrum(image, *, box, boundary="periodic", pixel_size=1.0, sensor=Non
     if not np.issubdtype(img.dtype, np.floating):
         img = img.astype(np.float64)
     cdtype = fr._complex_dtype(img.dtype)
+    resources = current() if resources is None else resources
     parts = []
     row0 = 0
     for blk, nrows in zip(img.to_delayed()[:, 0], img.chunks[0]):
-        part = dask.delayed(_forward_rows, pure=True)(blk, row0=row0, frame=frame, boundary=boundary, box=box)
+        part = dask.delayed(bound(_forward_rows, resources), pure=True)(blk, row0=row0, frame=frame,
+                                                                          boundary=boundary, box=box)
         rows = box.ny if boundary == "periodic" else box.ny // 2 + 1  # "reflect": ky >= 0
         parts.append(da.from_delayed(part, (rows, box.nx), dtype=cdtype))
         row0 += nrows
@@ -601,7 +606,8 @@ def _check_chunks(chunks):
 
 
 
-def _guarded(band, *, sensor, p, blk, frame, boundary, rdtype, box, row_sizes, line_sizes, restored=True):
+def _guarded(band, *, sensor, p, blk, frame, boundary, rdtype, box, row_sizes, line_sizes, restored=True,
+             resources=None):
     """Exact charge and restored image of the spectrum inside the guard cell (dask; image None without `restored`)."""
     import dask
     import dask.array as da
@@ -610,11 +616,12 @@ def _guarded(band, *, sensor, p, blk, frame, boundary, rdtype, box, row_sizes, l
     r1, r2 = sensor.lattice_vectors
     period = fr.period_shape_for(frame, boundary)
     band = band.rechunk((tuple(row_sizes), (W,)))
-    z = band_spectrum(band, box=box, boundary=boundary, pixel_size=p, sensor=sensor, guard=True)
+    z = band_spectrum(band, box=box, boundary=boundary, pixel_size=p, sensor=sensor, guard=True,
+                      resources=resources)
     zd = z.to_delayed().ravel()[0]
     qs, n0 = [], 0
     for nl in line_sizes:
-        task = dask.delayed(_charge_task, pure=True)(
+        task = dask.delayed(bound(_charge_task, resources), pure=True)(
             zd, box=box, period=period, pixel_size=p, origin=blk.origin + n0 * r2,
             r1=r1, r2=r2, lines=nl, detectors=blk.detectors)
         qs.append(da.from_delayed(task, (nl, blk.detectors), dtype=rdtype))
@@ -623,7 +630,7 @@ def _guarded(band, *, sensor, p, blk, frame, boundary, rdtype, box, row_sizes, l
         return da.concatenate(qs, axis=0), None
     rs, y0 = [], 0
     for nr in row_sizes:
-        task = dask.delayed(_rows_of_series, pure=True)(
+        task = dask.delayed(bound(_rows_of_series, resources), pure=True)(
             zd, box=box, row0=y0, nrows=nr, frame=frame, boundary=boundary)
         rs.append(da.from_delayed(task, (nr, W), dtype=rdtype))
         y0 += nr
@@ -650,6 +657,7 @@ class _OffGeometry:
     detectors: int
     A: int               # fold axis: lines of the fold are kx (0) or ky (1)
     aligned: tuple | None  # (vec_a, vec_b, a_is_r1) when a lattice vector lies along an axis
+    resources: Resources = Resources()   # the plan's thread count and block sizes
 
     @property
     def periods(self):
@@ -702,7 +710,8 @@ def _off_first(block, *, g: _OffGeometry, start: int):
 
 def _off_first_block(block, g, block_info=None):
     loc = block_info[0]["array-location"] if block_info else ((0, 0), (0, 0))
-    return _off_first(block, g=g, start=loc[0][0] if g.A == 0 else loc[1][0])
+    with use(g.resources):   # dask passes block_info to this function itself, not to a wrapper
+        return _off_first(block, g=g, start=loc[0][0] if g.A == 0 else loc[1][0])
 
 
 def _off_coefficients(slab, *, g: _OffGeometry, lo: int, hi: int):
@@ -864,11 +873,12 @@ def _add_all(*qs):
     return out
 
 
-def _exact_off(band, *, sensor, p, blk, frame, boundary, rdtype, chunks=None, restored=True):
+def _exact_off(band, *, plan, sensor, p, blk, frame, boundary, rdtype, chunks=None, restored=True):
     """Guard off, exact: the charge and the aliased restored image of one band (dask; image None without `restored`).
 
     The stages of `pushbroom.simulation._engine.guard_off.run` with transposes between them
-    (see `simulate_chunked`, Notes).
+    (see `simulate_chunked`, Notes); the charge by the plan's method (chirp-z along an aligned
+    vector, else a NUFFT per slab). Every task runs with the plan's resources.
     """
     import dask
     import dask.array as da
@@ -879,14 +889,13 @@ def _exact_off(band, *, sensor, p, blk, frame, boundary, rdtype, chunks=None, re
     period = period_shape_for((H, W), boundary)
     r1, r2 = sensor.lattice_vectors
     aligned = None
-    for vec_a, vec_b, a_is_r1 in ((r1, r2, True), (r2, r1, False)):
-        if _axis_aligned(vec_a) is not None:
-            aligned = (np.asarray(vec_a, float), np.asarray(vec_b, float), a_is_r1)
-            break
+    if plan.charge == "chirp-z":
+        vec_a, vec_b, a_is_r1 = aligned_vector(r1, r2)
+        aligned = (np.asarray(vec_a, float), np.asarray(vec_b, float), a_is_r1)
     A = fold_axis(sensor)
     g = _OffGeometry(sensor=sensor, frame=(H, W), boundary=boundary, p=p, cdt=np.dtype(cdt), box=box,
                      period=period, origin=np.asarray(blk.origin, float), lines=blk.lines,
-                     detectors=blk.detectors, A=A, aligned=aligned)
+                     detectors=blk.detectors, A=A, aligned=aligned, resources=plan.resources)
     nA = box.nx if A == 0 else box.ny
     nB = box.ny if A == 0 else box.nx
     fold = None
@@ -921,12 +930,13 @@ def _exact_off(band, *, sensor, p, blk, frame, boundary, rdtype, chunks=None, re
     lo = 0
     for s in slabs:
         n = min(wide, nA - lo)
-        plan = None
+        slab_plan = None
         if fold is not None:
-            plan = {"rc": rc, "chunks": _fold_plan(fold, g, lo, lo + n, rc)}
-            for c in plan["chunks"]:
+            slab_plan = {"rc": rc, "chunks": _fold_plan(fold, g, lo, lo + n, rc)}
+            for c in slab_plan["chunks"]:
                 feeds.setdefault(c, []).append(len(outs))
-        outs.append(dask.delayed(_off_slab, pure=True)(s, g=g, lo=lo, hi=lo + n, fold=fold, plan=plan))
+        outs.append(dask.delayed(bound(_off_slab, plan.resources), pure=True)(s, g=g, lo=lo, hi=lo + n, fold=fold,
+                                                                             plan=slab_plan))
         bounds.append((lo, lo + n))
         lo += n
     # the charge
@@ -938,7 +948,7 @@ def _exact_off(band, *, sensor, p, blk, frame, boundary, rdtype, chunks=None, re
         g1 = g1.rechunk((tuple(_chunk_sizes(nb, rows)), (nA,)))
         qs, n0 = [], 0
         for d, m in zip(g1.to_delayed()[:, 0], g1.chunks[0]):
-            task = dask.delayed(_off_charge_rows, pure=True)(d, g=g, n0=n0)
+            task = dask.delayed(bound(_off_charge_rows, plan.resources), pure=True)(d, g=g, n0=n0)
             qs.append(da.from_delayed(task, (m, na) if aligned[2] else (na, m), dtype=rdtype))
             n0 += m
         charge = da.concatenate(qs, axis=0 if aligned[2] else 1)
@@ -969,7 +979,7 @@ def _exact_off(band, *, sensor, p, blk, frame, boundary, rdtype, chunks=None, re
         buffers.append(buf.to_delayed().ravel())
     pieces, b0 = [], 0
     for j, m in enumerate(_chunk_sizes(ncols, per_out)):
-        task = dask.delayed(_off_restored_rows, pure=True)(fold, *[b[j] for b in buffers], b0=b0, b1=b0 + m,
+        task = dask.delayed(bound(_off_restored_rows, plan.resources), pure=True)(fold, *[b[j] for b in buffers], b0=b0, b1=b0 + m,
                                                            keys=keys)
         pieces.append(da.from_delayed(task, (m, W) if A == 0 else (H, m), dtype=rdtype))
         b0 += m
@@ -1140,8 +1150,11 @@ def simulate_chunked(
     bands = [img] if img.ndim == 2 else [img[:, :, k] for k in range(img.shape[2])]
     rdtype = np.dtype(img.dtype)
     box = fr.guard_box(sensor, period, p).intersect(fr.full_box((H, W), boundary))
+    plan = make_plan(sensor, (H, W), pixel_size=p, dtype=rdtype, guard=guard, boundary=boundary,
+                     restored=want_restored, bands=1 if img.ndim == 2 else int(img.shape[2]), block=blk,
+                     engine="chunked")
     geo = dict(sensor=sensor, p=p, blk=blk, frame=(H, W), boundary=boundary, rdtype=rdtype)
-    if guard:
+    if plan.route == "chunked-box":
         if pair:
             rows = pair[0]
         else:
@@ -1155,11 +1168,11 @@ def simulate_chunked(
         # of lines (their temporaries are ~16 bytes per sample)
         n_line_chunks = max(1, -(-blk.lines * blk.detectors * 16 // _MAX_BLOCK_BYTES))
         line_sizes = _chunk_sizes(blk.lines, -(-blk.lines // n_line_chunks))
-        parts = [_guarded(band, box=box, row_sizes=row_sizes, line_sizes=line_sizes, restored=want_restored, **geo)
-                 for band in bands]
+        parts = [_guarded(band, box=box, row_sizes=row_sizes, line_sizes=line_sizes, restored=want_restored,
+                          resources=plan.resources, **geo) for band in bands]
         band_box = box
     else:
-        parts = [_exact_off(band, chunks=pair, restored=want_restored, **geo) for band in bands]
+        parts = [_exact_off(band, plan=plan, chunks=pair, restored=want_restored, **geo) for band in bands]
         band_box = None
     charges = [q for q, _ in parts]
     restoreds = [r for _, r in parts]

@@ -16,6 +16,7 @@ Conventions: pixel ``(row, col)`` has its centre at ``x = col p``,
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -26,6 +27,8 @@ from pushbroom.simulation._engine import focal as _focal
 from pushbroom.simulation._engine import fourier as _fourier
 from pushbroom.simulation._engine import guard_off as _guard_off
 from pushbroom.simulation._engine.fourier import IndexBox
+from pushbroom.simulation._engine.plan import Plan, make_plan
+from pushbroom.simulation._engine.resources import use
 
 # the block, the result type and the checks shared with pushbroom.scale,
 # re-exported under their old names (pushbroom.simulator.SimulationResult, ...)
@@ -306,12 +309,8 @@ def simulate_scene(scene, sensor, *, pixel_size=None, **options) -> SimulationRe
         from pushbroom.io.scene import check_values
 
         data = scene.data
-        boundary = options.get("boundary", "reflect")
-        _check_boundary(boundary)
-        guard = _check_flag("guard", options.get("guard", True))
-        want = _check_flag("restored", options.get("restored", True))
-        if np.ndim(data) in (2, 3):   # the estimate before the scan, the scan before the fill
-            _memory.check_simulate(np.shape(data), data.dtype, ref, guard=guard, boundary=boundary, restored=want)
+        run = _prepare(np.shape(data), data.dtype, sensor, p, **options)
+        _check_memory(run.plan)       # the estimate before the scan, the scan before the fill
         scene = check_values(scene)
         mask = scene.mask
         if mask is not None:
@@ -319,7 +318,7 @@ def simulate_scene(scene, sensor, *, pixel_size=None, **options) -> SimulationRe
                           what=f"filling the {int(np.count_nonzero(mask))} nodata pixels of a {np.shape(data)} image",
                           advice="simulate it out of core (--chunks N)")
             data = nodata.fill(data, mask)
-        out = _simulate_array(data, sensor, pixel_size=p, **options)
+        out = _execute(data, run)
         if mask is not None:
             out = _apply_masks(out, mask, sensor, options)
     unit = getattr(ref, "length_unit", None)
@@ -379,11 +378,35 @@ def _simulate_lazy(scene, sensor, p, options) -> SimulationResult:
     return simulate_chunked(scene, sensor, pixel_size=p, **{k: options[k] for k in keys if k in options}).lazy()
 
 
-def _simulate_array(
-    image,
+@dataclass(frozen=True)
+class _Run:
+    """One in-memory run, its options checked and its plan made (`_prepare`), before any pixel is read."""
+
+    plan: Plan
+    sensor: Sensor
+    sensors: tuple
+    per_band: bool
+    offsets: np.ndarray | None
+    pixel_size: float
+    line_offsets: np.ndarray | None
+    line_smear: np.ndarray | None
+
+
+def _check_shape(shape) -> tuple[int, ...]:
+    shape = tuple(int(n) for n in shape)
+    if len(shape) not in (2, 3):
+        raise ValueError(f"image must be (H, W) or (H, W, bands), got shape {shape}")
+    if shape[0] < 2 or shape[1] < 2 or (len(shape) == 3 and shape[2] < 1):
+        raise ValueError(f"image must be at least 2 x 2 pixels with one band, got shape {shape}")
+    return shape
+
+
+def _prepare(
+    shape,
+    dtype,
     sensor,
-    *,
     pixel_size: float = 1.0,
+    *,
     guard: bool = True,
     boundary: str = "reflect",
     detectors: int | None = None,
@@ -394,8 +417,8 @@ def _simulate_array(
     band_offsets=None,
     line_offsets=None,
     line_smear=None,
-) -> SimulationResult:
-    """The in-memory engine of `simulate` on an array of values (no nodata)."""
+) -> _Run:
+    """The options of an in-memory run checked, its block of lattice points fixed and its `Plan` made."""
     guard_cell = _cells.check_guard_cell(guard_cell)
     per_band = isinstance(sensor, (list, tuple))
     if not per_band:
@@ -407,51 +430,88 @@ def _simulate_array(
     detectors = _check_count("detectors", detectors)
     lines = _check_count("lines", lines)
     r0 = _check_origin(origin)
-    sensors, offsets = check_bands(sensor, band_offsets, np.ndim(image) == 3 and np.shape(image)[2] or None)
+    shape = _check_shape(shape)
+    sensors, offsets = check_bands(sensor, band_offsets, shape[2] if len(shape) == 3 else None)
     if per_band:
         sensor = sensors[0]
-    img, amax = _check_image(image)   # its memory was estimated by simulate_scene, before the scan
     _check_fine_enough(sensor, p, pixel_size, guard_cell)
-    H, W = img.shape[:2]
-    periodic = boundary == "periodic"
+    H, W = shape[:2]
     line_offsets = _focal.check_line_vectors("line_offsets", line_offsets, lines)
     line_smear = _focal.check_line_vectors("line_smear", line_smear,
                                            lines if line_offsets is None else line_offsets.shape[0])
-    if line_offsets is not None or line_smear is not None or len(sensor.arrays) > 1:
+    moved = line_offsets is not None or line_smear is not None
+    if moved or len(sensor.arrays) > 1:
         if per_band or band_offsets is not None or guard_cell != "parallelogram":
             raise ValueError("line_offsets, line_smear and sensors of several arrays do not combine yet with "
                              "one sensor per band, band_offsets or guard_cell='voronoi'")
-        return _simulate_focal_plane(img, sensor, p, guard, boundary, periodic, lines, detectors, r0,
-                                     want_restored, line_offsets, line_smear)
-    blk = default_block(sensor, (H, W), pixel_size=p, lines=lines, detectors=detectors, origin=r0,
-                        offsets=offsets)
-    if blk.lines < 2 or blk.detectors < 2:
-        raise ValueError(
-            f"fewer than 2x2 samples fit in the {H} x {W} frame at pixel_size {p!r}: "
-            f"got {blk.lines} line(s) x {blk.detectors} detector(s); use a larger image or a finer sensor"
-        )
+        blk = _focal_block(sensor, (H, W), p, lines, detectors, r0, line_offsets, line_smear)
+    else:
+        blk = default_block(sensor, (H, W), pixel_size=p, lines=lines, detectors=detectors, origin=r0,
+                            offsets=offsets)
+        if blk.lines < 2 or blk.detectors < 2:
+            raise ValueError(
+                f"fewer than 2x2 samples fit in the {H} x {W} frame at pixel_size {p!r}: "
+                f"got {blk.lines} line(s) x {blk.detectors} detector(s); use a larger image or a finer sensor"
+            )
+    plan = make_plan(sensor, (H, W), pixel_size=p, dtype=dtype, guard=guard, boundary=boundary,
+                     restored=want_restored, guard_cell=guard_cell, bands=shape[2] if len(shape) == 3 else 1,
+                     block=blk, moved_lines=moved)
+    return _Run(plan=plan, sensor=sensor, sensors=tuple(sensors), per_band=per_band, offsets=offsets, pixel_size=p,
+                line_offsets=line_offsets, line_smear=line_smear)
+
+
+def _check_memory(plan: Plan) -> None:
+    """Refuse a run whose estimated peak (`Plan.memory_bytes`) exceeds what the machine has."""
+    H, W = plan.frame
+    dims = f"{H} x {W}" + (f" x {plan.bands}" if plan.bands > 1 else "")
+    _memory.check(
+        plan.memory_bytes,
+        what=f"simulating a {dims} {plan.input_dtype.name} image (guard {'on' if plan.guard else 'off'}, "
+        f"{plan.boundary}{'' if plan.restored else ', charge only'})",
+        advice="simulate it out of core (pushbroom.scale.simulate_chunked; the CLI's --chunks N)"
+        + (", without the restored image (restored=False, --charge-only)" if plan.restored else "")
+        + " or on a smaller crop",
+    )
+
+
+def _simulate_array(image, sensor, *, pixel_size: float = 1.0, **options) -> SimulationResult:
+    """The in-memory engine of `simulate` on an array of values (no nodata)."""
+    return _execute(image, _prepare(np.shape(image), np.asarray(image).dtype, sensor, pixel_size, **options))
+
+
+def _execute(image, run: _Run) -> SimulationResult:
+    """Run a prepared in-memory simulation (`_prepare`) on the image's values."""
+    plan, sensor, p = run.plan, run.sensor, run.pixel_size
+    img, amax = _check_image(image)   # its memory was estimated with the plan, before the scan
+    H, W = img.shape[:2]
+    if plan.route == "focal":
+        return _simulate_focal_plane(img, run)
+    blk = plan.block
     r1, r2 = sensor.lattice_vectors
     positions = lattice_positions(blk.origin, r1, r2, blk.lines, blk.detectors)
-    blocks = [blk] * len(sensors) if offsets is None else [
-        LatticeBlock(blk.origin + d, blk.lines, blk.detectors) for d in offsets]
-    if not periodic:
+    blocks = [blk] * len(run.sensors) if run.offsets is None else [
+        LatticeBlock(blk.origin + d, blk.lines, blk.detectors) for d in run.offsets]
+    if plan.boundary != "periodic":
         for b in blocks:
             _check_block_fits(b, r1, r2, (H, W), p)
-    period = _fourier.period_shape_for((H, W), boundary)
+    period = _fourier.period_shape_for((H, W), plan.boundary)
     _check_value_range(img, period, amax=amax)
-    box = _fourier.guard_box(sensor, period, p, guard_cell) if guard else None
+    box = _fourier.guard_box(sensor, period, p, plan.guard_cell) if plan.guard else None
     bands = [img] if img.ndim == 2 else [img[:, :, k] for k in range(img.shape[2])]
     charges, restoreds = [], []
-    for band, band_sensor, band_block in zip(bands, sensors, blocks):
-        q, rest = _simulate_band(np.ascontiguousarray(band), band_sensor, p, guard, boundary, box, band_block,
-                                 r1, r2, want_restored, guard_cell)
+    for band, band_sensor, band_block in zip(bands, run.sensors, blocks):
+        # a band of its own sensor or block runs by its own plan (the same choice, for its lattice)
+        band_plan = plan if (band_sensor is sensor and band_block is blk) else make_plan(
+            band_sensor, (H, W), pixel_size=p, dtype=img.dtype, guard=plan.guard, boundary=plan.boundary,
+            restored=plan.restored, guard_cell=plan.guard_cell, block=band_block, resources=plan.resources)
+        q, rest = _simulate_band(np.ascontiguousarray(band), band_sensor, p, box, band_plan)
         charges.append(q)
         restoreds.append(rest)
     if img.ndim == 2:
         charge, rest_image = charges[0], restoreds[0]
     else:
         charge = np.stack(charges, axis=-1)
-        rest_image = np.stack(restoreds, axis=-1) if want_restored else None
+        rest_image = np.stack(restoreds, axis=-1) if plan.restored else None
     _check_finite_outputs(charge, rest_image)
     return SimulationResult(
         charge=charge,
@@ -459,23 +519,22 @@ def _simulate_array(
         restored=rest_image,
         sensor=sensor,
         pixel_size=p,
-        guard=guard,
-        boundary=boundary,
+        guard=plan.guard,
+        boundary=plan.boundary,
         origin=np.array(blk.origin, dtype=float),
         lines=blk.lines,
         detectors=blk.detectors,
         lattice_vectors=np.array([r1, r2], dtype=float),
         period_shape=period,
-        guard_cell=guard_cell,
-        band_sensors=sensors if per_band else None,
-        band_offsets=offsets,
+        guard_cell=plan.guard_cell,
+        band_sensors=run.sensors if run.per_band else None,
+        band_offsets=run.offsets,
     )
 
 
-def _simulate_focal_plane(img, sensor, p, guard, boundary, periodic, lines, detectors, r0, want_restored,
-                          line_offsets, line_smear):
-    """`simulate` for several arrays or moved lines (`pushbroom.simulation._engine.focal`)."""
-    H, W = img.shape[:2]
+def _focal_block(sensor, frame, p, lines, detectors, r0, line_offsets, line_smear) -> LatticeBlock:
+    """The block of a focal plane's arrays (or of moved lines), checked to hold 2 x 2 samples."""
+    H, W = frame
     moved = line_offsets if line_offsets is not None else line_smear
     if moved is not None:
         lines = moved.shape[0]
@@ -486,15 +545,26 @@ def _simulate_focal_plane(img, sensor, p, guard, boundary, periodic, lines, dete
             f"fewer than 2x2 samples fit in the {H} x {W} frame at pixel_size {p!r} with the sensor's arrays "
             f"and line offsets: got {blk.lines} line(s) x {blk.detectors} detector(s); use a larger image"
         )
+    return blk
+
+
+def _simulate_focal_plane(img, run: _Run) -> SimulationResult:
+    """`simulate` for several arrays or moved lines (`pushbroom.simulation._engine.focal`)."""
+    plan, sensor, p = run.plan, run.sensor, run.pixel_size
+    line_offsets, line_smear = run.line_offsets, run.line_smear
+    H, W = img.shape[:2]
+    moved = line_offsets if line_offsets is not None else line_smear
+    blk = plan.block
     pos = _focal.positions(sensor, blk, line_offsets)
-    if not periodic:
+    if plan.boundary != "periodic":
         _focal.check_fits(pos, (H, W), p, blk)
-    period = _fourier.period_shape_for((H, W), boundary)
-    box = _fourier.guard_box(sensor, period, p) if guard else None
-    want_restored = want_restored and moved is None
+    period = _fourier.period_shape_for((H, W), plan.boundary)
+    box = _fourier.guard_box(sensor, period, p) if plan.guard else None
+    want_restored = plan.restored and moved is None
     bands = [img] if img.ndim == 2 else [img[:, :, k] for k in range(img.shape[2])]
-    outs = [_focal.simulate_focal(np.ascontiguousarray(b), sensor, p, guard, boundary, box, blk, pos,
-                                  want_restored, line_offsets, line_smear) for b in bands]
+    with use(plan.resources):
+        outs = [_focal.simulate_focal(np.ascontiguousarray(b), sensor, p, plan.guard, plan.boundary, box, blk, pos,
+                                      want_restored, line_offsets, line_smear) for b in bands]
     if img.ndim == 2:
         charge, rest_image = outs[0]
     else:
@@ -504,26 +574,27 @@ def _simulate_focal_plane(img, sensor, p, guard, boundary, periodic, lines, dete
         charge, pos = charge[0], pos[0]
     r1, r2 = sensor.lattice_vectors
     return SimulationResult(
-        charge=charge, positions=pos, restored=rest_image, sensor=sensor, pixel_size=p, guard=guard,
-        boundary=boundary, origin=np.array(blk.origin, dtype=float), lines=blk.lines, detectors=blk.detectors,
+        charge=charge, positions=pos, restored=rest_image, sensor=sensor, pixel_size=p, guard=plan.guard,
+        boundary=plan.boundary, origin=np.array(blk.origin, dtype=float), lines=blk.lines, detectors=blk.detectors,
         lattice_vectors=np.array([r1, r2], dtype=float), period_shape=period,
         line_offsets=line_offsets, line_smear=line_smear,
     )
 
 
-def _simulate_band(band, sensor, p, guard, boundary, box: IndexBox | None, blk: LatticeBlock, r1, r2,
-                   restored: bool = True, guard_cell: str = "parallelogram"):
-    """``(charge, restored)`` of one band; ``(charge, None)`` with ``restored=False``."""
-    if not guard:
+def _simulate_band(band, sensor, p, box: IndexBox | None, plan: Plan):
+    """``(charge, restored)`` of one band by its plan; ``(charge, None)`` without the restored image."""
+    blk = plan.block
+    if not plan.guard:
         # every frequency reaches the samples: the spectrum is streamed into
         # the charge and the aliased restored image (pushbroom.simulation._engine.guard_off)
-        return _guard_off.run(band, sensor, boundary=boundary, pixel_size=p, origin=blk.origin,
-                              lines=blk.lines, detectors=blk.detectors, restored=restored,
-                              guard_cell=guard_cell)
-    spec = _fourier.half_spectrum(band, boundary=boundary, pixel_size=p, box=box)
-    _fourier.apply_transfer(spec, sensor, guard=True, guard_cell=guard_cell)
-    q = _fourier.sample_series(spec, origin=blk.origin, r1=r1, r2=r2, lines=blk.lines, detectors=blk.detectors)
-    return q, (_fourier.grid_series(spec, band.shape) if restored else None)
+        return _guard_off.run(band, sensor, boundary=plan.boundary, pixel_size=p, origin=blk.origin,
+                              lines=blk.lines, detectors=blk.detectors, plan=plan)
+    r1, r2 = sensor.lattice_vectors
+    with use(plan.resources):
+        spec = _fourier.half_spectrum(band, boundary=plan.boundary, pixel_size=p, box=box)
+        _fourier.apply_transfer(spec, sensor, guard=True, guard_cell=plan.guard_cell)
+        q = _fourier.sample_series(spec, origin=blk.origin, r1=r1, r2=r2, lines=blk.lines, detectors=blk.detectors)
+        return q, (_fourier.grid_series(spec, band.shape) if plan.restored else None)
 
 
 # ---------------------------------------------------------------------------- reconstruct

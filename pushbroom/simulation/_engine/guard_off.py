@@ -71,7 +71,9 @@ from pushbroom.simulation._engine.spectrum import (
     y_factor,
 )
 from pushbroom.simulation._engine.spread_fold import SpreadFold
-from pushbroom.simulation._engine.resources import block_elements, bound, workers
+from pushbroom.simulation._engine.lattice import LatticeBlock
+from pushbroom.simulation._engine.plan import Plan, make_plan
+from pushbroom.simulation._engine.resources import block_elements, bound, use, workers
 
 __all__ = ["run"]
 
@@ -95,28 +97,6 @@ _NUFFT_MAX_BLOCKS = 3
 #: sines are bound by the CPU): at 4096^2, float32, rotated, periodic, best
 #: of 7 in one process, 0.46-0.48 s -> 0.42-0.44 s.
 _WEIGHT_BLOCK = 1 << 17
-
-
-#: float32 restored images of an array along an axis go through the spread
-#: fold (`SpreadFold`) rather than the zone fold (`AliasFold`) when the zone
-#: fold would make more than this many inverse FFTs per line
-#: (`AliasFold.transforms_per_line`), or when its zones carry more than one
-#: sub-bin modulation along A (a pitch that does not divide the period: each
-#: class adds two transforms per output line in its second pass).  Measured
-#: at scan 60 deg, periodic, best of 4: 4096^2 at pitch 4, 6 and 8 px (4.5,
-#: 6.2 and 7.9 transforms per line, one class) 0.76 / 1.03-1.25 / 1.03-1.17 s
-#: by zones against 0.91 / 0.82 / 0.82 s spread; at pitch 5 (5 classes)
-#: 1.33-1.59 s against 0.82-0.86 s; 4093^2 at pitch 4 (4 classes) 2.0-2.5 s
-#: against 1.1-1.2 s.  Reflect at 4096^2, pitch 4 and 16 px: 2.51 -> 1.76 s
-#: and 5.33 -> 2.62 s.  On a commensurate lattice (one transform per line,
-#: one class) the zone fold stays faster: 1.1 s against 2.2 s periodic, 1.9 s
-#: against 2.1 s reflect.
-_SPREAD_ABOVE_TRANSFORMS = {"periodic": 5.0, "reflect": 1.5}
-
-
-def _spread_takes_over(fold: AliasFold, boundary: str) -> bool:
-    """Whether the spread fold replaces the zone fold `fold` (float32; see `_SPREAD_ABOVE_TRANSFORMS`)."""
-    return fold.lowrank or len(fold.keys) > 1 or fold.transforms_per_line > _SPREAD_ABOVE_TRANSFORMS[boundary]
 
 
 #: Column blocks of `charge_nufft`'s box, one NUFFT each (each interpolates
@@ -338,8 +318,8 @@ class _Coefficients:
 
 
 def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, lines: int, detectors: int,
-        restored: bool = True, guard_cell: str = "parallelogram"):
-    """Guard-off charge (and restored image) of one band.
+        restored: bool = True, guard_cell: str = "parallelogram", plan: Plan | None = None):
+    """Guard-off charge (and restored image) of one band, by the route of its `Plan`.
 
     Parameters
     ----------
@@ -357,92 +337,124 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
         The cell the restored image folds every alias into; the charge does
         not depend on it.  The Voronoi cell takes the NUFFT path from the
         whole spectrum (the zone fold `AliasFold` is the parallelogram's).
+    plan : Plan, optional
+        The run's plan (`pushbroom.simulation._engine.plan.make_plan` with
+        ``guard=False``); made from the arguments above when not given.
 
     Returns
     -------
     (charge, restored) : ``(lines, detectors)`` ndarray and ``(H, W)`` ndarray or None
     """
     img = np.asarray(image)
-    H, W = img.shape
-    r1, r2 = sensor.lattice_vectors
-    r0 = np.asarray(origin, dtype=float)
-    p = float(pixel_size)
-    # the chirp-z charge needs a lattice vector along an axis: the same axis
-    # as the fold's second pass (both take r1 first)
-    aligned = aligned_vector(r1, r2)
-    # the spread fold's cell grid holds the charge of one array's block inside the frame (below)
-    one_block_in_frame = (len(getattr(sensor, "arrays", ((0, 0),))) == 1
-                          and _block_in_frame(r0, r1, r2, lines, detectors, (H * p, W * p)))
-    # the reflect charge alone of a rotated array: two NUFFTs from a quarter plane each when H is real
-    # but for its kernel centre's phase (`charge_mirrored`; at 4096^2, float32, best of 5 in one process:
-    # 1.04 s against 1.25 s by the cell grid below, float64 at 2048^2 0.67 s against 0.98 s by the
-    # box's NUFFTs)
-    if not restored and boundary == "reflect" and aligned is None and real_kernel(sensor):
-        return charge_mirrored(img, sensor, pixel_size=pixel_size, origin=origin, lines=lines,
-                               detectors=detectors), None
-    # otherwise (an extra factor with a complex transfer and no centre), float32: read from the spread
-    # fold's cell grid when it applies (below: about 10 % faster than the NUFFT over the (2H - 1) x W
-    # box and half its memory at 4096^2); otherwise chirp-z passes or NUFFTs straight from the
-    # image's transform
-    cell_charge = (not restored and boundary == "reflect" and aligned is None
-                   and _complex_dtype(img.dtype) == np.complex64 and one_block_in_frame)
-    if not restored and not cell_charge:
-        charge = charge_nufft if aligned is None else charge_aligned
-        return charge(img, sensor, boundary=boundary, pixel_size=pixel_size, origin=origin,
-                      lines=lines, detectors=detectors), None
-    A = fold_axis(sensor)
-    B = 1 - A
-    coef = _Coefficients(img, sensor, boundary, pixel_size, A)
-    cdt = coef.cdt
-    rdt = _real_dtype(cdt)
-    Py, Px = coef.period
-    periods = (Px * p, Py * p)
-    k0s = (coef.box.kx0, coef.box.ky0)
-    nA = coef.n_lines
-    nB = coef.box.ny if A == 0 else coef.box.nx
-    layout = _Layout(coef.box.ky0, coef.box.ny, coef.box.kx0, coef.box.nx, coef.period, coef.p)
-    voronoi = restored and guard_cell == "voronoi"
-    fold = AliasFold(layout, sensor, origin=r0, out_shape=(H, W), dtype=cdt, axis=A) \
-        if (restored or cell_charge) and not voronoi else None
-    # a rotated array: the zones' modulations along A are many; the spread fold
-    # (float32) or a type-1 NUFFT from the whole spectrum (float64) instead
-    whole = None
-    if voronoi:                     # a hexagonal cell: a type-1 NUFFT with its own fold
-        whole = np.empty((coef.box.ny, coef.box.nx), cdt)
-        fold = None
-    elif fold is not None and cdt == np.complex64 and _spread_takes_over(fold, boundary):
-        # float32: zone-wise spreading (docs/simulator.md)
-        fold = SpreadFold(layout, sensor, origin=r0, out_shape=(H, W), dtype=cdt, axis=A)
-    elif fold is not None and fold.lowrank:
-        # float64, rotated: a type-1 NUFFT from the whole spectrum at 1e-12
-        whole = np.empty((coef.box.ny, coef.box.nx), cdt)
-        fold = None
-    # reflect, spread fold, one array, every point in the frame: the charge is
-    # read from the restored image's cell grid (a NUFFT on a quarter of the
-    # period-2H x 2W modes), cheaper than chirp-z or a NUFFT over the whole
-    # (2H - 1) x W box.  The grid's deconvolution holds over the frame only
-    # (simulate's reflect blocks always fit in it).
-    from_cell = isinstance(fold, SpreadFold) and boundary == "reflect" and not fold.wraps and one_block_in_frame
-    if cell_charge and not from_cell:      # a small frame, whose fine cell grid wraps
-        return charge_nufft(img, sensor, boundary=boundary, pixel_size=pixel_size, origin=origin,
-                            lines=lines, detectors=detectors), None
-    # an array along an axis, the zone fold, float32: the charge is read from the fold's pass-2
-    # buffers (interpolated to the lines, summed at the detectors), which the restored image
-    # needs anyway, instead of chirp-z passes from the whole spectrum
-    from_buffers = (restored and type(fold) is AliasFold
-                    and fold.prepare_sample(r1=r1, r2=r2, lines=lines, detectors=detectors))
-    if from_cell or from_buffers:
-        aligned = None
-    if aligned is not None:
-        vec_a, vec_b, a_is_r1 = aligned
-        na_pts, nb_pts = (detectors, lines) if a_is_r1 else (lines, detectors)
-        # first pass, written transposed by its output chirp: points along B x lines along A
-        G = np.empty((nb_pts, nA), cdt)
-    elif whole is None and not (from_cell or from_buffers):
-        sampler = StreamedSampler(ky0=coef.box.ky0, ny=coef.box.ny, kx0=coef.box.kx0, period_shape=coef.period,
-                                  pixel_size=p, origin=r0, r1=r1, r2=r2, lines=lines, detectors=detectors,
-                                  block_cols=_nufft_block_cols(coef.box.ny, coef.box.nx), dtype=cdt)
-    step = max(1, block_elements() // max(1, nB))
+    if plan is None:
+        plan = make_plan(sensor, img.shape, pixel_size=pixel_size, dtype=img.dtype, guard=False, boundary=boundary,
+                         restored=restored, guard_cell=guard_cell, one_lattice=True,
+                         block=LatticeBlock(np.asarray(origin, dtype=float), int(lines), int(detectors)))
+    with use(plan.resources):
+        if plan.route == "off-charge":
+            blk = plan.block
+            kw = dict(pixel_size=pixel_size, origin=blk.origin, lines=blk.lines, detectors=blk.detectors)
+            if plan.charge == "mirrored":
+                return charge_mirrored(img, sensor, **kw), None
+            charge = charge_aligned if plan.charge == "chirp-z-alone" else charge_nufft
+            return charge(img, sensor, boundary=plan.boundary, **kw), None
+        return _streamed(img, sensor, plan, float(pixel_size))
+
+
+class _Stream:
+    """What the streamed run feeds, block of lines by block of lines: set up from the plan's route and charge."""
+
+    def __init__(self, img, sensor: Sensor, plan: Plan, p: float):
+        H, W = img.shape
+        blk = plan.block
+        self.plan, self.sensor, self.p = plan, sensor, p
+        self.r1, self.r2 = sensor.lattice_vectors
+        self.r0 = np.asarray(blk.origin, dtype=float)
+        self.A = A = fold_axis(sensor)
+        self.B = 1 - A
+        self.coef = coef = _Coefficients(img, sensor, plan.boundary, p, A)
+        self.cdt = cdt = coef.cdt
+        Py, Px = coef.period
+        self.periods = (Px * p, Py * p)
+        self.k0s = (coef.box.kx0, coef.box.ky0)
+        self.nA = coef.n_lines
+        self.nB = coef.box.ny if A == 0 else coef.box.nx
+        layout = _Layout(coef.box.ky0, coef.box.ny, coef.box.kx0, coef.box.nx, coef.period, coef.p)
+        self.fold = self.whole = self.sampler = self.G = self.aligned = None
+        if plan.route == "off-fold":
+            self.fold = AliasFold(layout, sensor, origin=self.r0, out_shape=(H, W), dtype=cdt, axis=A)
+            if plan.charge == "fold-buffers" and not self.fold.prepare_sample(
+                    r1=self.r1, r2=self.r2, lines=blk.lines, detectors=blk.detectors):
+                raise AssertionError("the plan reads the charge from the zone fold's buffers, which do not hold it")
+        elif plan.route == "off-spread":
+            self.fold = SpreadFold(layout, sensor, origin=self.r0, out_shape=(H, W), dtype=cdt, axis=A)
+        else:                         # off-nufft, off-voronoi: a type-1 NUFFT from the whole spectrum
+            self.whole = np.empty((coef.box.ny, coef.box.nx), cdt)
+        if plan.charge == "chirp-z":
+            self.aligned = aligned_vector(self.r1, self.r2)
+            a_is_r1 = self.aligned[2]
+            self.na_pts, self.nb_pts = (blk.detectors, blk.lines) if a_is_r1 else (blk.lines, blk.detectors)
+            # first pass, written transposed by its output chirp: points along B x lines along A
+            self.G = np.empty((self.nb_pts, self.nA), cdt)
+        elif plan.charge == "streamed-nufft":
+            self.sampler = StreamedSampler(
+                ky0=coef.box.ky0, ny=coef.box.ny, kx0=coef.box.kx0, period_shape=coef.period, pixel_size=p,
+                origin=self.r0, r1=self.r1, r2=self.r2, lines=blk.lines, detectors=blk.detectors,
+                block_cols=_nufft_block_cols(coef.box.ny, coef.box.nx), dtype=cdt)
+
+    def feed(self, a0: int, a1: int, blk) -> None:
+        """One block of lines ``a0 .. a1-1`` of the H-multiplied coefficients, to every consumer."""
+        view = blk.T if self.A == 0 else blk                 # (ky, kx)
+        if self.whole is not None:
+            if self.A == 0:
+                self.whole[:, a0:a1] = view
+            else:
+                self.whole[a0:a1] = view
+        if self.G is not None:
+            B = self.B
+            czt(blk, axis=1, k0=self.k0s[B], t0=self.r0[B], step=self.aligned[1][B], period=self.periods[B],
+                n_out=self.nb_pts, out=self.G[:, a0:a1].T)
+        if self.sampler is not None:
+            self.sampler.add(view)
+        if self.fold is not None:
+            self.fold.add(blk)
+
+    def results(self):
+        """``(charge, restored or None)`` once every line is fed."""
+        plan, blk, coef = self.plan, self.plan.block, self.coef
+        q = rest = None
+        fold = self.fold
+        if plan.charge == "cell-grid":
+            q = fold.sample(r1=self.r1, r2=self.r2, lines=blk.lines, detectors=blk.detectors)
+            if not plan.restored:
+                fold = None
+        elif plan.charge == "fold-buffers":
+            q = fold.sample()
+        elif plan.charge == "streamed-nufft":
+            q = self.sampler.result()
+        if self.whole is not None:
+            spec = HalfSpectrum(self.whole, coef.box.ky0, coef.box.kx0, coef.period, coef.p)
+            if plan.charge == "whole-nufft":
+                q = sample_series(spec, origin=self.r0, r1=self.r1, r2=self.r2, lines=blk.lines,
+                                  detectors=blk.detectors, method="nufft")
+            fold_fn = functools.partial(theory.fold, guard_cell="voronoi") if plan.route == "off-voronoi" else None
+            rest = _folded_nufft(spec, self.sensor, self.r0, plan.frame, fold=fold_fn)
+            self.whole = None
+            del spec
+        elif fold is not None:
+            rest = fold.result()
+        if self.G is not None:
+            q = charge_rows(self.G, aligned=self.aligned, A=self.A, k0=self.k0s[self.A], origin=self.r0,
+                            periods=self.periods, n_out=self.na_pts, rdtype=_real_dtype(self.cdt))
+        return q, rest
+
+
+def _streamed(img, sensor: Sensor, plan: Plan, p: float):
+    """The streamed guard-off run: the spectrum made block by block of lines, each block fed to the fold
+    (or kept whole) and to the charge's first pass."""
+    st = _Stream(img, sensor, plan, p)
+    coef, nA = st.coef, st.nA
+    step = max(1, block_elements() // max(1, st.nB))
     # the next block is weighted on another thread while this one is folded (4096^2 float32, best of
     # 9 in one process: 0.86 -> 0.82 s reflect along x, 1.28 -> 1.17 s reflect rotated)
     with ThreadPoolExecutor(max_workers=1) as ahead:
@@ -453,42 +465,9 @@ def run(image, sensor: Sensor, *, boundary: str, pixel_size: float, origin, line
             pending = ahead.submit(bound(coef.lines), a1, min(nA, a1 + step)) if a1 < nA else None
             if a1 == nA:
                 coef.release()
-            view = blk.T if A == 0 else blk                 # (ky, kx)
-            if whole is not None:
-                if A == 0:
-                    whole[:, a0:a1] = view
-                else:
-                    whole[a0:a1] = view
-            if aligned is not None:
-                czt(blk, axis=1, k0=k0s[B], t0=r0[B], step=vec_b[B], period=periods[B], n_out=nb_pts,
-                    out=G[:, a0:a1].T)
-            elif whole is None and not (from_cell or from_buffers):
-                sampler.add(view)
-            if fold is not None:
-                fold.add(blk)
-            del blk, view
-    rest = None
-    if from_cell:
-        q = fold.sample(r1=r1, r2=r2, lines=lines, detectors=detectors)
-        if not restored:
-            fold = None
-    elif from_buffers:
-        q = fold.sample()
-    elif aligned is None and whole is None:
-        q = sampler.result()
-    if whole is not None:
-        spec = HalfSpectrum(whole, coef.box.ky0, coef.box.kx0, coef.period, coef.p)
-        if aligned is None:
-            q = sample_series(spec, origin=r0, r1=r1, r2=r2, lines=lines, detectors=detectors, method="nufft")
-        fold_fn = functools.partial(theory.fold, guard_cell="voronoi") if voronoi else None
-        rest = _folded_nufft(spec, sensor, r0, (H, W), fold=fold_fn)
-        del spec, whole
-    elif fold is not None:
-        rest = fold.result()
-    if aligned is not None:
-        q = charge_rows(G, aligned=aligned, A=A, k0=k0s[A], origin=r0,
-                        periods=periods, n_out=na_pts, rdtype=rdt)
-    return q, rest
+            st.feed(a0, a1, blk)
+            del blk
+    return st.results()
 
 
 def _charge_inputs(image, boundary: str, pixel_size: float, origin):
@@ -712,16 +691,6 @@ def charge_mirrored(image, sensor: Sensor, *, pixel_size: float, origin, lines: 
     for a, b in zip(edges[:-1], edges[1:]):
         add(plus[a:b], a, coords, ty)
     return np.ascontiguousarray(q.reshape(lines, detectors), dtype=rdt)
-
-
-def _block_in_frame(r0, r1, r2, lines: int, detectors: int, frame) -> bool:
-    """Whether every point ``r0 + m r1 + n r2`` lies in ``[0, frame_x] x [0, frame_y]`` (frame = (Ly, Lx))."""
-    Ly, Lx = frame
-    corners = np.array([r0 + m * np.asarray(r1) + n * np.asarray(r2)
-                        for m in (0, max(0, detectors - 1)) for n in (0, max(0, lines - 1))])
-    slack = 1e-9 * max(Lx, Ly)
-    return bool(np.all(corners >= -slack) and np.all(corners[:, 0] <= Lx + slack)
-                and np.all(corners[:, 1] <= Ly + slack))
 
 
 def _nufft_block_cols(ny: int, nx: int) -> int:
