@@ -12,6 +12,7 @@ from pushbroom.radiometry import Radiometry, apply, noise_variance
 
 from pushbroom import Sensor, theory
 from pushbroom import restore as R
+from pushbroom.restoration import _kernels, _verification
 from pushbroom.simulation._engine.lattice import lattice_positions
 
 #: A generic lattice: pitch and line spacing that divide nothing, rotated
@@ -77,7 +78,7 @@ def test_kernel_transfer_is_what_interpolating_a_sinusoid_gives(kernel):
         q = np.cos(2 * np.pi * f * n)
         if kernel == "keys":
             i0 = np.floor(x).astype(int)
-            v = sum(R._keys(x - (i0 + d)) * q[i0 + d - n[0]] for d in range(-1, 3))
+            v = sum(_kernels._keys(x - (i0 + d)) * q[i0 + d - n[0]] for d in range(-1, 3))
         else:
             v = map_coordinates(q, [x - n[0]], order=1 if kernel == "linear" else 3, mode="mirror")
         amp = 2 * np.mean(v * np.cos(2 * np.pi * f * x))
@@ -86,7 +87,7 @@ def test_kernel_transfer_is_what_interpolating_a_sinusoid_gives(kernel):
 
 def test_keys_closed_form_against_quadrature():
     f = np.linspace(0.0, 6.0, 1201)
-    assert_allclose(R.kernel_transfer("keys", f), R._keys_quadrature(f), atol=1e-12)
+    assert_allclose(R.kernel_transfer("keys", f), _kernels._keys_quadrature(f), atol=1e-12)
 
 
 # ---------------------------------------------------------------------------- noise model
@@ -209,7 +210,7 @@ def test_noise_gain_closed_forms_without_a_target():
     x, wt = np.polynomial.legendre.leggauss(40)
     xx = np.concatenate([0.5 * (x + 1), 1.5 + 0.5 * x])
     ww = np.concatenate([0.5 * wt, 0.5 * wt])
-    keys2 = 2 * float(np.sum(R._keys(xx) ** 2 * ww))
+    keys2 = 2 * float(np.sum(_kernels._keys(xx) ** 2 * ww))
     assert R.restore(q, pos, GENERIC, kernel="keys").noise_gain == pytest.approx(keys2, rel=1e-4)
 
 
@@ -343,7 +344,7 @@ def test_default_directions_move_off_lattice_rows_of_order_three():
     s = Sensor(3.7, 3.5, 3.2, 1.0, 3.314, 4.734, 120.0, 137.0)
     w = 2 * s.reciprocal_vectors[0] - 3 * s.reciprocal_vectors[1]
     assert abs(abs(math.degrees(math.atan2(w[1], w[0])) % 180 - 100.0)) < 1.0
-    used, skipped = R._default_directions(s)
+    used, skipped = _verification._default_directions(s)
     assert 100.0 - s.array_angle in skipped and 102.5 - s.array_angle in used
     assert len(used) == 8
 
