@@ -3,18 +3,17 @@
 import numpy as np
 import pytest
 
-from pushbroom import edge as E
-from pushbroom.measure.edge import _find as F
+from pushbroom.measure.edge import _detect, _numeric, _spline, _survey
 
 
 @pytest.mark.parametrize("n", [1, 2, 3, 4, 1000, 1001, 14000])
 def test_median_and_percentiles_equal_numpys(n):
     rng = np.random.default_rng(n)
     for a in (rng.normal(size=n), np.round(rng.normal(0, 0.7, n))):  # floats, and many equal values
-        assert E._median(a.copy()) == np.median(a)
+        assert _numeric._median(a.copy()) == np.median(a)
         b = a.copy()
-        assert E._median(b, overwrite=True) == np.median(a)
-        np.testing.assert_allclose(E._percentiles(a, (2.0, 50.0, 98.0)), np.percentile(a, [2.0, 50.0, 98.0]),
+        assert _numeric._median(b, overwrite=True) == np.median(a)
+        np.testing.assert_allclose(_numeric._percentiles(a, (2.0, 50.0, 98.0)), np.percentile(a, [2.0, 50.0, 98.0]),
                                    rtol=0, atol=1e-15)
 
 
@@ -22,22 +21,22 @@ def test_median_and_percentiles_equal_numpys(n):
 def test_order_sorts_and_keeps_ties_in_index_order(n):
     rng = np.random.default_rng(n)
     a = rng.normal(0.0, 50.0, n)
-    np.testing.assert_array_equal(a[E._order(a)], np.sort(a))
+    np.testing.assert_array_equal(a[_numeric._order(a)], np.sort(a))
     t = np.round(rng.normal(0.0, 3.0, n))          # many exact ties
-    np.testing.assert_array_equal(E._order(t), np.argsort(t, kind="stable"))
+    np.testing.assert_array_equal(_numeric._order(t), np.argsort(t, kind="stable"))
     c = np.full(n, 0.25)                           # all equal: the identity
-    np.testing.assert_array_equal(E._order(c), np.argsort(c, kind="stable"))
+    np.testing.assert_array_equal(_numeric._order(c), np.argsort(c, kind="stable"))
 
 
 def test_ldl_forward_in_place_equals_the_copy():
     rng = np.random.default_rng(3)
     n = 40
     u = rng.uniform(0, n - 3 - 1e-9, 40 * n)
-    _, counts, factor = E._spline_fit(u, rng.normal(size=u.size), n, E._PENALTY)
+    _, counts, factor = _spline._spline_fit(u, rng.normal(size=u.size), n, _spline._PENALTY)
     g = rng.normal(size=(n, 6))
-    expect = E._ldl_forward(factor, g)
+    expect = _spline._ldl_forward(factor, g)
     work = g.copy()
-    out = E._ldl_forward(factor, work, overwrite=True)
+    out = _spline._ldl_forward(factor, work, overwrite=True)
     assert out is work
     np.testing.assert_array_equal(out, expect)
 
@@ -53,17 +52,17 @@ def test_detector_copy_equals_the_float_formula(dtype):
         V = rng.integers(max(info.min, -10 ** 6), min(info.max, 10 ** 6), (300, 700), endpoint=True).astype(dtype)
         lo, hi = float(V.min()) * 0.5 + 3.0, float(V.max()) * 0.8
     expect = np.clip((V.astype(float) - lo) * (255.0 / (hi - lo)) + 0.5, 0, 255).astype(np.uint8)
-    np.testing.assert_array_equal(F._to_uint8(V, lo, hi), expect)
+    np.testing.assert_array_equal(_detect._to_uint8(V, lo, hi), expect)
 
 
 def test_busy_tasks_from_the_running_count(tmp_path):
     # /proc/loadavg's 4th field counts the running tasks, the reader included
     f = tmp_path / "loadavg"
     f.write_text("1.93 1.53 1.26 4/132 535\n")
-    assert F._busy_tasks(f) == 3
+    assert _survey._busy_tasks(f) == 3
     f.write_text("0.10 0.20 0.30 1/99 7\n")
-    assert F._busy_tasks(f) == 0
+    assert _survey._busy_tasks(f) == 0
     import os
 
-    assert F._busy_tasks(tmp_path / "missing") == os.getloadavg()[0]   # no such file: the load average
-    assert F._workers(3, 100) == 3 and F._workers(None, 15) == 1          # asked for; fewer than 16 edges
+    assert _survey._busy_tasks(tmp_path / "missing") == os.getloadavg()[0]   # no such file: the load average
+    assert _survey._workers(3, 100) == 3 and _survey._workers(None, 15) == 1          # asked for; fewer than 16 edges

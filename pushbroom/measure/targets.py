@@ -28,8 +28,10 @@ has the MTF ``edge_mtf(f, sigma=sigma) * theory.mtf_polar(sensor, f, phi)``.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
+import numpy.typing as npt
 
 from pushbroom._shared import memory as _memory
 from pushbroom._shared.checks import finite, non_negative, positive
@@ -115,8 +117,9 @@ def _g2(z):
     return 0.5 * ((z * z + 1.0) * _g0(z) + z * np.exp(-0.5 * z * z) / math.sqrt(2 * math.pi))
 
 
-def edge(size, *, normal=5.0, sigma=1.0, low=0.1, high=0.9, offset=0.0, pixel_size=1.0,
-         sampling="point", dtype=np.float64):
+def edge(size: int | tuple[int, int], *, normal: float = 5.0, sigma: float = 1.0, low: float = 0.1, high: float = 0.9,
+         offset: float = 0.0, pixel_size: float = 1.0, sampling: str = "point",
+         dtype: npt.DTypeLike = np.float64) -> np.ndarray:
     """A straight edge blurred by a Gaussian, rendered exactly.
 
     Parameters
@@ -143,6 +146,7 @@ def edge(size, *, normal=5.0, sigma=1.0, low=0.1, high=0.9, offset=0.0, pixel_si
     Returns
     -------
     (rows, cols) ndarray
+        The blurred step, `low` on the side the normal points away from.
 
     Raises
     ------
@@ -220,7 +224,8 @@ def edge(size, *, normal=5.0, sigma=1.0, low=0.1, high=0.9, offset=0.0, pixel_si
     return _finish(np.array(img, dtype=float), dtype)
 
 
-def edge_mtf(frequency, *, sigma, normal=0.0, pixel_size=1.0, sampling="point"):
+def edge_mtf(frequency: npt.ArrayLike, *, sigma: float, normal: float = 0.0, pixel_size: float = 1.0,
+             sampling: str = "point") -> npt.NDArray[np.float64]:
     """The exact MTF of an `edge` along its normal.
 
     Parameters
@@ -234,6 +239,7 @@ def edge_mtf(frequency, *, sigma, normal=0.0, pixel_size=1.0, sampling="point"):
     pixel_size : float, default 1
         Pixel pitch, length units (matters for ``sampling="area"``).
     sampling : {"point", "area"}
+        As the `edge` measured.
 
     Returns
     -------
@@ -271,7 +277,7 @@ def edge_mtf(frequency, *, sigma, normal=0.0, pixel_size=1.0, sampling="point"):
     return m
 
 
-def square_wave_amplitudes(frequency, *, sigma=0.0, harmonics=8):
+def square_wave_amplitudes(frequency: float, *, sigma: float = 0.0, harmonics: int = 8) -> npt.NDArray[np.float64]:
     """Amplitudes of the odd harmonics of a blurred square wave (relative to half the contrast).
 
     Parameters
@@ -327,13 +333,14 @@ def _square_series(phase, amp_fn):
     return out
 
 
-def bars(size, *, frequency, normal=0.0, sigma=1.0, low=0.1, high=0.9, pixel_size=1.0,
-         dtype=np.float64):
+def bars(size: int | tuple[int, int], *, frequency: float, normal: float = 0.0, sigma: float = 1.0, low: float = 0.1,
+         high: float = 0.9, pixel_size: float = 1.0, dtype: npt.DTypeLike = np.float64) -> np.ndarray:
     """A square-wave bar target, Gaussian-blurred and point-sampled.
 
     Parameters
     ----------
     size : int or (rows, cols)
+        Image size, pixels.
     frequency : float
         Bar frequency (one dark + one bright bar per cycle), cycles per length unit.
     normal : float, default 0
@@ -344,11 +351,14 @@ def bars(size, *, frequency, normal=0.0, sigma=1.0, low=0.1, high=0.9, pixel_siz
     low, high : float
         Levels of the dark and bright bars.
     pixel_size : float, default 1
+        Pixel pitch, length units.
     dtype : dtype, default float64
+        Output dtype, as in `edge`.
 
     Returns
     -------
     (rows, cols) ndarray
+        The bars, ``(low + high) / 2`` on average.
 
     Raises
     ------
@@ -381,7 +391,7 @@ def bars(size, *, frequency, normal=0.0, sigma=1.0, low=0.1, high=0.9, pixel_siz
     return _finish(img, dtype)
 
 
-def star_frequency(radius, *, spokes=36):
+def star_frequency(radius: npt.ArrayLike, *, spokes: int = 36) -> npt.NDArray[np.float64]:
     """Local frequency of a Siemens star, ``spokes / (2 pi r)`` cycles per length unit.
 
     Parameters
@@ -418,13 +428,14 @@ def star_frequency(radius, *, spokes=36):
         return n / (2.0 * math.pi * r)
 
 
-def siemens_star(size, *, spokes=36, sigma=1.0, low=0.1, high=0.9, pixel_size=1.0,
-                 dtype=np.float64):
+def siemens_star(size: int | tuple[int, int], *, spokes: int = 36, sigma: float = 1.0, low: float = 0.1, high: float = 0.9,
+                 pixel_size: float = 1.0, dtype: npt.DTypeLike = np.float64) -> np.ndarray:
     """A Siemens star of `spokes` cycles, blurred across the spokes and point-sampled.
 
     Parameters
     ----------
     size : int or (rows, cols)
+        Image size, pixels; the star is centred on the image.
     spokes : int, default 36
         Dark/bright cycles around the centre.
     sigma : float, default 1
@@ -435,6 +446,7 @@ def siemens_star(size, *, spokes=36, sigma=1.0, low=0.1, high=0.9, pixel_size=1.
     Returns
     -------
     (rows, cols) ndarray
+        The star.
 
     Raises
     ------
@@ -486,7 +498,8 @@ def _rectangle_fields(rect, k):
     return cx, cy, w, h, ang, level
 
 
-def rectangles(size, rects, *, sigma=1.0, background=0.8, pixel_size=1.0, dtype=np.float64):
+def rectangles(size: int | tuple[int, int], rects: Sequence[Sequence[float]], *, sigma: float = 1.0, background: float = 0.8,
+               pixel_size: float = 1.0, dtype: npt.DTypeLike = np.float64) -> np.ndarray:
     """Rotated rectangles on a uniform background, Gaussian-blurred, point-sampled.
 
     Parameters
@@ -508,6 +521,7 @@ def rectangles(size, rects, *, sigma=1.0, background=0.8, pixel_size=1.0, dtype=
     Returns
     -------
     (rows, cols) ndarray
+        `background` with the rectangles at their levels.
 
     Raises
     ------
@@ -557,8 +571,16 @@ def rectangles(size, rects, *, sigma=1.0, background=0.8, pixel_size=1.0, dtype=
     return _finish(img, dtype)
 
 
-def rectangle_edges(rects, *, background=0.8):
+def rectangle_edges(rects: Sequence[Sequence[float]], *, background: float = 0.8) -> list[dict[str, object]]:
     """The straight sides of `rectangles`' rectangles, with their truth.
+
+    Parameters
+    ----------
+    rects : sequence of (centre_x, centre_y, width, height, angle_deg, level)
+        The rectangles, as given to `rectangles`.
+    background : float, default 0.8
+        The level outside them, as given to `rectangles` (it decides which
+        side of each edge is the brighter).
 
     Returns
     -------
@@ -597,8 +619,9 @@ def rectangle_edges(rects, *, background=0.8):
     return out
 
 
-def square_chart(size=1024, *, count=4, angles=None, sigma=0.7, dark=0.1, background=0.8, fill=0.62,
-                 dtype=np.float64):
+def square_chart(size: int = 1024, *, count: int = 4, angles: npt.ArrayLike | None = None, sigma: float = 0.7,
+                 dark: float = 0.1, background: float = 0.8, fill: float = 0.62,
+                 dtype: npt.DTypeLike = np.float64) -> tuple[np.ndarray, list[tuple[float, ...]]]:
     """A chart of ``count x count`` rotated dark squares on a bright ground.
 
     Square ``k`` (row-major) is rotated by ``angles[k]`` degrees; default
@@ -606,11 +629,38 @@ def square_chart(size=1024, *, count=4, angles=None, sigma=0.7, dark=0.1, backgr
     angle from the pixel rows and columns. Each sits in a cell of
     ``size / count`` pixels with side ``fill`` times the cell.
 
+    Parameters
+    ----------
+    size : int, default 1024
+        Side of the square image, pixels (pixel size 1).
+    count : int, default 4
+        Squares along each side of the chart.
+    angles : array_like of float, optional
+        ``count^2`` rotations, degrees, row-major; default
+        ``linspace(2, 43, count^2)``.
+    sigma : float, default 0.7
+        Gaussian blur, pixels (> 0), as in `rectangles`.
+    dark : float, default 0.1
+        Level of the squares.
+    background : float, default 0.8
+        Level of the ground.
+    fill : float, default 0.62
+        Side of each square as a fraction of its cell.
+    dtype : dtype, default float64
+        Output dtype, as in `rectangles`.
+
     Returns
     -------
     image : (size, size) ndarray
+        The chart, rendered by `rectangles`.
     rects : list of tuple
         The rectangles (`rectangles`' form), for `rectangle_edges`.
+
+    Raises
+    ------
+    ValueError
+        If `count` < 1, `angles` does not hold ``count^2`` values, or as
+        `rectangles`.
 
     Examples
     --------

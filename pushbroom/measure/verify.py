@@ -31,25 +31,46 @@ sensor too.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from pushbroom import theory
+from pushbroom.measure._crossing import level_crossing
+from pushbroom.measure._verify_report import (
+    DirectionResult,
+    TrackCheck,
+    VerifyReport,
+    _same_direction,
+    report_files,
+    table_csv,
+    table_markdown,
+    track_summary,
+    window_summary,
+    write_report,
+)
 from pushbroom.sensor import Sensor
 
 __all__ = ["DirectionResult", "VerifyReport", "TrackCheck", "run", "default_directions", "track_checks",
            "track_summary", "lsf_half_width", "window_summary",
-           "write_report", "table_markdown", "table_csv"]
+           "write_report", "table_markdown", "table_csv", "report_files",
+           "MAX_ERROR", "MAX_MEAN_BEYOND", "GUARD_OFF_RANGE", "GUARD_ON_BELOW", "GUARD_ON_BEYOND",
+           "TRACK_SLANT_DEG", "TAIL_FRACTION"]
 
-#: The floors of the verification (the accuracy the project holds it to).
-MAX_ERROR = 0.01
-MAX_MEAN_BEYOND = 0.03
-#: Fractions of the cutoff bounding the checked ranges.
-GUARD_OFF_RANGE = 2.0
-GUARD_ON_BELOW = 0.85
-GUARD_ON_BEYOND = (1.15, 1.5)
+#: Floor of every checked row: the largest ``|measured - theory|`` on its checked range.
+MAX_ERROR: float = 0.01
+#: Floor of the rows compared with the guarded theory: the largest mean
+#: measured MTF on `GUARD_ON_BEYOND`, beyond the cutoff.
+MAX_MEAN_BEYOND: float = 0.03
+#: Checked range without the guard, in units of the cutoff: ``[0, 2 w_cut]``.
+GUARD_OFF_RANGE: float = 2.0
+#: Checked range of the error against the guarded theory, in units of the
+#: cutoff: ``[0, 0.85 w_cut]``.
+GUARD_ON_BELOW: float = 0.85
+#: Range of the mean measured MTF beyond the cutoff (guarded theory), in
+#: units of the cutoff: ``[1.15, 1.5] w_cut``.
+GUARD_ON_BEYOND: tuple[float, float] = (1.15, 1.5)
 
 #: Directions whose edge lies within this angle of a short lattice row (_ROWS)
 #: are skipped: the projected sample phases are degenerate there.
@@ -59,7 +80,7 @@ _ROW_ALIGNED_DEG = 1.0
 #: row is measured this far off it instead (and then twice, three times as
 #: far, both ways, while that runs along a row too): the 5 deg slant of the
 #: ISO 12233 edge.
-TRACK_SLANT_DEG = 5.0
+TRACK_SLANT_DEG: float = 5.0
 _TRACK_STEPS = (1, -1, 2, -2, 3, -3)
 
 #: Central fraction of the charge / restored image used as the ROI: the
@@ -78,7 +99,7 @@ _TAPER = 0.5
 #: sensor's theoretical line spread (guard off, with every factor and the
 #: target's blur, `lsf_half_width`): a 1/x^2 tail (diffraction) cut at the
 #: window biases the measured MTF by about this much, a fifth of the floor.
-TAIL_FRACTION = 0.002
+TAIL_FRACTION: float = 0.002
 #: With a window grown to hold the tails, the taper is at least this
 #: fraction of the flat half-width (and what is left of the ROI otherwise).
 _TAPER_MIN = 0.5
@@ -97,158 +118,6 @@ _FREQS = 151
 _ROWS = ((1, 0), (0, 1), (1, 1), (1, -1), (1, 2), (1, -2), (2, 1), (2, -1))
 
 
-@dataclass(frozen=True)
-class DirectionResult:
-    """One measurement of the sweep.
-
-    Attributes
-    ----------
-    direction : float
-        phi, degrees from the array direction **i** (as `theory.mtf_polar`).
-    normal_angle : float
-        The edge normal in image coordinates, degrees from +x.
-    guard : bool
-        Guard filter on (eq. (13)) or off.
-    source : str
-        ``"charge"`` (lattice samples) or ``"restored"`` (input grid).
-    frequency, measured, theory : ndarray
-        Cycles per length unit; the measured MTF; theory times the target MTF.
-    cutoff : float
-        ``w_cut(phi)``, cycles per length unit.
-    max_error : float
-        ``max |measured - theory|`` over the checked range.
-    mean_beyond : float
-        Mean measured MTF on ``[1.15, 1.5] w_cut`` (nan with the guard off).
-    mtf50_measured, mtf50_theory : float
-    mtf_cut_measured, mtf_cut_theory : float
-        At the cutoff (theory approached from inside the cell).
-    window, taper : float
-        The LSF window of the measurement: flat half-width and cosine-taper
-        length, length units.
-    lsf_width : float
-        `lsf_half_width` at this direction: the half-width that holds all but
-        `TAIL_FRACTION` of the theoretical line spread (guard off).
-    checked : bool
-        Whether this row takes part in pass/fail.
-    passed : bool
-    warnings : tuple of str
-        From the edge measurement.
-    """
-
-    direction: float
-    normal_angle: float
-    guard: bool
-    source: str
-    frequency: np.ndarray
-    measured: np.ndarray
-    theory: np.ndarray
-    cutoff: float
-    max_error: float
-    mean_beyond: float
-    mtf50_measured: float
-    mtf50_theory: float
-    mtf_cut_measured: float
-    mtf_cut_theory: float
-    window: float
-    taper: float
-    lsf_width: float
-    checked: bool
-    passed: bool
-    warnings: tuple
-
-
-@dataclass(frozen=True)
-class TrackCheck:
-    """How a sweep checks one track direction (`track_checks`).
-
-    Attributes
-    ----------
-    name : str
-        ``"across-track"`` or ``"along-track"``.
-    direction : float
-        phi of that direction, degrees from the array direction **i**:
-        ``Sensor.across_track_direction`` or ``Sensor.along_track_direction``
-        (the scan direction theta).
-    measured_at : float or None
-        The direction measured for it: `direction` itself, a direction
-        `TRACK_SLANT_DEG` (or a multiple) off it when its edge runs along a
-        lattice row, or None when it is not measured.
-    reason : str
-        Why it is measured elsewhere or not at all; empty when measured at
-        `direction`.
-    """
-
-    name: str
-    direction: float
-    measured_at: float | None
-    reason: str
-
-
-@dataclass(frozen=True)
-class VerifyReport:
-    """The whole sweep (`run`).
-
-    Attributes
-    ----------
-    sensor : Sensor
-    sigma : float
-        Gaussian blur of the target edge, pixels.
-    size : int
-        Side of the input edge image, pixels.
-    pixel_size : float
-    tail_fraction : float
-        The share of the line spread each window's flat part was sized to
-        leave out (`TAIL_FRACTION`).
-    directions : tuple of float
-        The directions measured, degrees from the array direction.
-    skipped : tuple of float
-        Default directions left out because the edge ran along a lattice row.
-    results : tuple of DirectionResult
-        One per direction, guard mode and source, in that order.
-    track : tuple of TrackCheck
-        How the across- and along-track directions were checked.
-    """
-
-    sensor: Sensor
-    sigma: float
-    size: int
-    pixel_size: float
-    tail_fraction: float
-    directions: tuple
-    skipped: tuple
-    results: tuple
-    track: tuple = ()
-
-    @property
-    def passed(self) -> bool:
-        """True when every checked row passes."""
-        return all(r.passed for r in self.results if r.checked)
-
-    def rows(self) -> list[dict]:
-        """The table as a list of dicts (one per result)."""
-        out = []
-        for r in self.results:
-            out.append(
-                {
-                    "direction_deg": r.direction,
-                    "normal_deg": r.normal_angle,
-                    "guard": "on" if r.guard else "off",
-                    "source": r.source,
-                    "cutoff": r.cutoff,
-                    "max_error": r.max_error,
-                    "mean_beyond": r.mean_beyond,
-                    "mtf50_measured": r.mtf50_measured,
-                    "mtf50_theory": r.mtf50_theory,
-                    "mtf_cut_measured": r.mtf_cut_measured,
-                    "mtf_cut_theory": r.mtf_cut_theory,
-                    "window": r.window,
-                    "taper": r.taper,
-                    "result": ("pass" if r.passed else "FAIL") if r.checked else "info",
-                }
-            )
-        return out
-
-
 def _row_aligned(sensor: Sensor, phi: float) -> bool:
     """True if the edge of normal `phi` (deg from i) runs within 1 deg of a short lattice row."""
     ang = math.radians(phi + sensor.array_angle)
@@ -262,8 +131,27 @@ def _row_aligned(sensor: Sensor, phi: float) -> bool:
     return False
 
 
-def default_directions(sensor: Sensor, *, step: float = 15.0) -> tuple[tuple, tuple]:
+def default_directions(sensor: Sensor, *, step: float = 15.0) -> tuple[tuple[float, ...], tuple[float, ...]]:
     """Directions phi = 0, step, ... < 180 deg, split into (used, skipped as row-aligned).
+
+    Parameters
+    ----------
+    sensor : Sensor
+        Its sampling lattice decides which directions are skipped.
+    step : float, default 15
+        Spacing of the directions, degrees, in (0, 180].
+
+    Returns
+    -------
+    used, skipped : tuple of float
+        Directions phi (degrees from the array direction **i**) whose edge
+        does not, and does, run within 1 deg of a short lattice row (the
+        projected sample phases are degenerate there).
+
+    Raises
+    ------
+    ValueError
+        If `step` is not in (0, 180].
 
     Examples
     --------
@@ -280,16 +168,13 @@ def default_directions(sensor: Sensor, *, step: float = 15.0) -> tuple[tuple, tu
     return used, skipped
 
 
-def _same_direction(a: float, b: float) -> bool:
-    return abs((a - b + 90.0) % 180.0 - 90.0) < 1e-9
-
-
-def track_checks(sensor: Sensor, directions=None) -> tuple[TrackCheck, TrackCheck]:
+def track_checks(sensor: Sensor, directions: Sequence[float] | None = None) -> tuple[TrackCheck, TrackCheck]:
     """How a sweep checks the across- and along-track directions of `sensor`.
 
     Parameters
     ----------
     sensor : Sensor
+        Its across- and along-track directions and sampling lattice.
     directions : sequence of float, optional
         The directions given to `run`; None for its default sweep.
 
@@ -339,41 +224,7 @@ def track_checks(sensor: Sensor, directions=None) -> tuple[TrackCheck, TrackChec
     return tuple(out)
 
 
-def track_summary(report: VerifyReport) -> str:
-    """One line per track direction: where it was measured, the result, why it was measured elsewhere.
-
-    Parameters
-    ----------
-    report : VerifyReport
-
-    Returns
-    -------
-    str
-        Lines ending in a newline; empty when the report has no track checks.
-
-    Examples
-    --------
-    >>> s = Sensor.from_fill_factors(4.0, fill_factor=0.9, duty_cycle=0.8)   # scan at 90 deg
-    >>> rep = run(s, directions=[30.0], size=128, guards=(False,), sources=("charge",))
-    >>> print(track_summary(rep), end="")
-    across-track (phi = 0, perpendicular to the scan): not checked: not among the directions given
-    along-track (phi = 90, the scan direction theta): not checked: not among the directions given
-    """
-    lines = []
-    for t in report.track:
-        what = "the scan direction theta" if t.name == "along-track" else "perpendicular to the scan"
-        head = f"{t.name} (phi = {t.direction:g}, {what}): "
-        if t.measured_at is None:
-            lines.append(head + f"not checked: {t.reason}")
-            continue
-        rows = [r for r in report.results if r.checked and _same_direction(r.direction, t.measured_at)]
-        result = "PASS" if rows and all(r.passed for r in rows) else "FAIL"
-        where = "" if not t.reason else f" at phi = {t.measured_at:g}: {t.reason}"
-        lines.append(head + result + where)
-    return "".join(line + "\n" for line in lines)
-
-
-def lsf_half_width(sensor: Sensor, phi, *, sigma: float, fraction: float = TAIL_FRACTION) -> float:
+def lsf_half_width(sensor: Sensor, phi: float, *, sigma: float, fraction: float = TAIL_FRACTION) -> float:
     """Half-width of the window that holds the sensor's line spread to `fraction`.
 
     Parameters
@@ -465,14 +316,6 @@ def lsf_half_width(sensor: Sensor, phi, *, sigma: float, fraction: float = TAIL_
     )
 
 
-def _mtf50(f, m):
-    below = np.nonzero(m <= 0.5)[0]
-    if below.size == 0 or below[0] == 0:
-        return math.nan
-    k = below[0]
-    return float(f[k - 1] + (m[k - 1] - 0.5) / (m[k - 1] - m[k]) * (f[k] - f[k - 1]))
-
-
 def _roi(shape):
     rows, cols = shape[:2]
     x0, y0 = int(round(0.5 * (1 - _ROI_FRACTION) * cols)), int(round(0.5 * (1 - _ROI_FRACTION) * rows))
@@ -503,8 +346,9 @@ def _half_extent(pos, roi, nvec):
     return 0.5 * float(pr.max() - pr.min())
 
 
-def run(sensor: Sensor, *, directions=None, size=None, sigma: float = 1.0, pixel_size: float = 1.0,
-        guards=(False, True), sources=("charge", "restored"), offset: float = 0.37,
+def run(sensor: Sensor, *, directions: Sequence[float] | None = None, size: int | None = None,
+        sigma: float = 1.0, pixel_size: float = 1.0, guards: Sequence[bool] = (False, True),
+        sources: Sequence[str] = ("charge", "restored"), offset: float = 0.37,
         tail_fraction: float = TAIL_FRACTION, guard_cell: str = "parallelogram") -> VerifyReport:
     """Image edges with `sensor` at a sweep of directions and compare with theory.
 
@@ -575,8 +419,6 @@ def run(sensor: Sensor, *, directions=None, size=None, sigma: float = 1.0, pixel
     >>> rep.passed
     True
     """
-    from pushbroom.measure import edge, targets
-    from pushbroom.simulation.simulator import simulate
     from pushbroom.theory._cells import check_guard_cell
 
     check_guard_cell(guard_cell)
@@ -591,8 +433,30 @@ def run(sensor: Sensor, *, directions=None, size=None, sigma: float = 1.0, pixel
     for src in sources:
         if src not in ("charge", "restored"):
             raise ValueError(f"sources must be 'charge' and/or 'restored', got {src!r}")
-    # the restored image only when measured on (without the guard it is most of the cost)
-    need_restored = "restored" in sources
+    track, used, skipped = _sweep(sensor, directions)
+    tf = float(tail_fraction)
+    if not (math.isfinite(tf) and 0 < tf < 0.5):
+        raise ValueError(f"tail_fraction must be in (0, 0.5), got {tail_fraction!r}")
+    widths = {phi: lsf_half_width(sensor, phi, sigma=sg * p, fraction=tf) for phi in used}
+    if size is None:
+        # the ROI's half-extent along the normal is at least half its side
+        need = (1.0 + _TAPER_MIN) * max(widths.values()) / (_REACH * 0.5 * _ROI_FRACTION * p)
+        n = max(_SIZE_MIN, _SIZE_STEP * int(math.ceil(need / _SIZE_STEP)))
+    else:
+        n = int(size)
+    edge = _Edge(size=n, sigma=sg * p, offset=offset * p, pixel_size=p)
+    results = []
+    for phi in used:
+        results += _direction(sensor, phi, edge, guards=guards, sources=sources, width=widths[phi],
+                              guard_cell=guard_cell)
+    return VerifyReport(
+        sensor=sensor, sigma=sg, size=n, pixel_size=p, tail_fraction=tf, directions=used, skipped=skipped,
+        results=tuple(results), track=track,
+    )
+
+
+def _sweep(sensor, directions):
+    """The track checks, and the directions `run` measures and skips (row-aligned)."""
     track = track_checks(sensor, directions)
     if directions is None:
         used, skipped = default_directions(sensor)
@@ -610,286 +474,108 @@ def run(sensor: Sensor, *, directions=None, size=None, sigma: float = 1.0, pixel
             raise ValueError(
                 f"directions must include one whose edge is not along a lattice row, got {directions!r}"
             )
-    tf = float(tail_fraction)
-    if not (math.isfinite(tf) and 0 < tf < 0.5):
-        raise ValueError(f"tail_fraction must be in (0, 0.5), got {tail_fraction!r}")
-    widths = {phi: lsf_half_width(sensor, phi, sigma=sg * p, fraction=tf) for phi in used}
-    if size is None:
-        # the ROI's half-extent along the normal is at least half its side
-        need = (1.0 + _TAPER_MIN) * max(widths.values()) / (_REACH * 0.5 * _ROI_FRACTION * p)
-        n = max(_SIZE_MIN, _SIZE_STEP * int(math.ceil(need / _SIZE_STEP)))
+    return track, used, skipped
+
+
+@dataclass(frozen=True)
+class _Edge:
+    """The target edge of a sweep: image side (pixels), blur, offset and pixel size (length units)."""
+
+    size: int
+    sigma: float
+    offset: float
+    pixel_size: float
+
+
+def _direction(sensor, phi, edge, *, guards, sources, width, guard_cell):
+    """The rows of direction `phi`: its edge simulated in each guard mode, measured on each source."""
+    from pushbroom.measure import targets
+    from pushbroom.simulation.simulator import simulate
+
+    p = edge.pixel_size
+    nang = phi + sensor.array_angle
+    img = targets.edge(edge.size, normal=nang, sigma=edge.sigma, offset=edge.offset, pixel_size=p)
+    wc = float(theory.cutoff(sensor, phi, guard_cell=guard_cell))
+    # the restored image only when measured on (without the guard it is most of the cost)
+    need_restored = "restored" in sources
+    rows = []
+    for guard in guards:
+        sim = simulate(img, sensor, pixel_size=p, guard=bool(guard), restored=need_restored, guard_cell=guard_cell)
+        hi = GUARD_ON_BEYOND[1] if guard else GUARD_OFF_RANGE
+        f = np.linspace(0.0, hi * wc, _FREQS)
+        for src in sources:
+            if src == "charge":
+                data, pos = sim.charge, sim.positions
+                if data.ndim == 3:      # several arrays: their union's samples, interleaved per line
+                    data, pos = _interleaved(data, pos)
+            else:
+                data, pos = sim.restored, None
+            m = _measure(data, pos, p, phi + sensor.array_angle, f, width)
+            rows.append(_compare(sensor, phi, m, f, wc, edge.sigma, guard=bool(guard), source=src, width=width,
+                                 guard_cell=guard_cell))
+    return rows
+
+
+def _measure(data, pos, p, nang, f, width):
+    """`pushbroom.edge.measure` on the charge (positions `pos`) or the restored image (pixel size `p`).
+
+    A long window in every mode: with the guard (and in the restored image,
+    band-limited to the cell) the LSF rings with 1/x tails, and optics
+    factors such as diffraction give 1/x^2 tails; the images are noise-free,
+    so the length costs nothing.
+    """
+    from pushbroom.measure import edge
+
+    nvec = np.array([math.cos(math.radians(nang)), math.sin(math.radians(nang))])
+    roi = _roi(data.shape)
+    if pos is not None:
+        half = _half_extent(pos, roi, nvec)
     else:
-        n = int(size)
-    results = []
-    for phi in used:
-        nang = phi + sensor.array_angle
-        nvec = np.array([math.cos(math.radians(nang)), math.sin(math.radians(nang))])
-        img = targets.edge(n, normal=nang, sigma=sg * p, offset=offset * p, pixel_size=p)
-        wc = float(theory.cutoff(sensor, phi, guard_cell=guard_cell))
-        for guard in guards:
-            sim = simulate(img, sensor, pixel_size=p, guard=bool(guard), restored=need_restored, guard_cell=guard_cell)
-            hi = GUARD_ON_BEYOND[1] if guard else GUARD_OFF_RANGE
-            f = np.linspace(0.0, hi * wc, _FREQS)
-            for src in sources:
-                if src == "charge":
-                    data, pos, px = sim.charge, sim.positions, None
-                    if data.ndim == 3:      # several arrays: their union's samples, interleaved per line
-                        data, pos = _interleaved(data, pos)
-                else:
-                    data, pos = sim.restored, None
-                    px = p
-                roi = _roi(data.shape)
-                th_guard = True if src == "restored" else bool(guard)
-                # a long window in every mode: with the guard (and in the restored
-                # image, band-limited to the cell) the LSF rings with 1/x tails, and
-                # optics factors such as diffraction give 1/x^2 tails; the images
-                # are noise-free, so the length costs nothing
-                if pos is not None:
-                    half = _half_extent(pos, roi, nvec)
-                else:
-                    rows, cols = np.mgrid[0:data.shape[0], 0:data.shape[1]]
-                    half = _half_extent(np.stack([cols * p, rows * p], axis=-1), roi, nvec)
-                window, taper = _window(widths[phi], half)
-                kw = {"positions": pos} if pos is not None else {"pixel_size": px}
-                m = edge.measure(data, roi=roi, frequencies=f, window=window, taper=taper, **kw)
-                truth = targets.edge_mtf(f, sigma=sg * p) * theory.mtf_polar(sensor, f, phi, guard=th_guard,
-                                                                               guard_cell=guard_cell)
-                err = np.abs(m.mtf - truth)
-                if th_guard:
-                    below = f <= GUARD_ON_BELOW * wc
-                    beyond = (f >= GUARD_ON_BEYOND[0] * wc) & (f <= GUARD_ON_BEYOND[1] * wc)
-                    max_err = float(err[below].max())
-                    mean_beyond = float(m.mtf[beyond].mean())
-                    ok = max_err <= MAX_ERROR and mean_beyond <= MAX_MEAN_BEYOND
-                else:
-                    max_err = float(err.max())
-                    mean_beyond = math.nan
-                    ok = max_err <= MAX_ERROR
-                checked = True
-                tcut = float(targets.edge_mtf(wc, sigma=sg * p) * theory.nyquist_mtf(sensor, phi, guard_cell=guard_cell))
-                results.append(
-                    DirectionResult(
-                        direction=float(phi),
-                        normal_angle=float(nang),
-                        guard=bool(guard),
-                        source=src,
-                        frequency=f,
-                        measured=m.mtf,
-                        theory=truth,
-                        cutoff=wc,
-                        max_error=max_err,
-                        mean_beyond=mean_beyond,
-                        mtf50_measured=_mtf50(f, m.mtf),
-                        mtf50_theory=_mtf50(f, truth),
-                        mtf_cut_measured=float(np.interp(wc, f, m.mtf)),
-                        mtf_cut_theory=tcut,
-                        window=float(m.window),
-                        taper=float(m.taper),
-                        lsf_width=float(widths[phi]),
-                        checked=checked,
-                        passed=bool(ok),
-                        warnings=m.warnings,
-                    )
-                )
-    return VerifyReport(
-        sensor=sensor, sigma=sg, size=n, pixel_size=p, tail_fraction=tf, directions=used, skipped=skipped, results=tuple(results),
-        track=track,
+        rows, cols = np.mgrid[0:data.shape[0], 0:data.shape[1]]
+        half = _half_extent(np.stack([cols * p, rows * p], axis=-1), roi, nvec)
+    window, taper = _window(width, half)
+    kw = {"positions": pos} if pos is not None else {"pixel_size": p}
+    return edge.measure(data, roi=roi, frequencies=f, window=window, taper=taper, **kw)
+
+
+def _compare(sensor, phi, m, f, wc, sigma, *, guard, source, width, guard_cell):
+    """The row of one measurement `m`: against theory times the target's MTF, and whether it passes."""
+    from pushbroom.measure import targets
+
+    th_guard = True if source == "restored" else guard
+    truth = targets.edge_mtf(f, sigma=sigma) * theory.mtf_polar(sensor, f, phi, guard=th_guard,
+                                                                 guard_cell=guard_cell)
+    err = np.abs(m.mtf - truth)
+    if th_guard:
+        below = f <= GUARD_ON_BELOW * wc
+        beyond = (f >= GUARD_ON_BEYOND[0] * wc) & (f <= GUARD_ON_BEYOND[1] * wc)
+        max_err = float(err[below].max())
+        mean_beyond = float(m.mtf[beyond].mean())
+        ok = max_err <= MAX_ERROR and mean_beyond <= MAX_MEAN_BEYOND
+    else:
+        max_err = float(err.max())
+        mean_beyond = math.nan
+        ok = max_err <= MAX_ERROR
+    tcut = float(targets.edge_mtf(wc, sigma=sigma) * theory.nyquist_mtf(sensor, phi, guard_cell=guard_cell))
+    return DirectionResult(
+        direction=float(phi),
+        normal_angle=float(phi + sensor.array_angle),
+        guard=guard,
+        source=source,
+        frequency=f,
+        measured=m.mtf,
+        theory=truth,
+        cutoff=wc,
+        max_error=max_err,
+        mean_beyond=mean_beyond,
+        mtf50_measured=level_crossing(f, m.mtf),
+        mtf50_theory=level_crossing(f, truth),
+        mtf_cut_measured=float(np.interp(wc, f, m.mtf)),
+        mtf_cut_theory=tcut,
+        window=float(m.window),
+        taper=float(m.taper),
+        lsf_width=float(width),
+        checked=True,
+        passed=bool(ok),
+        warnings=m.warnings,
     )
-
-
-def window_summary(report: VerifyReport) -> str:
-    """One line saying which LSF windows the report's measurements used.
-
-    Parameters
-    ----------
-    report : VerifyReport
-
-    Returns
-    -------
-    str
-
-    Examples
-    --------
-    >>> s = Sensor.from_fill_factors(4.0, fill_factor=0.9, duty_cycle=0.8)
-    >>> rep = run(s, directions=[30.0], size=128, guards=(False,), sources=("charge",))
-    >>> window_summary(rep).split(":")[0]
-    'LSF window (flat half-width + taper, length units)'
-    """
-    rs = report.results
-    if not rs:
-        return "LSF window: no measurement"
-    w = [r.window for r in rs]
-    t = [r.taper for r in rs]
-    lw = [r.lsf_width for r in rs]
-    short = sum(1 for r in rs if r.window < r.lsf_width * (1 - 1e-9))
-    return (
-        f"LSF window (flat half-width + taper, length units): {min(w):.4g}-{max(w):.4g} + {min(t):.4g}-{max(t):.4g}; "
-        f"the theoretical line spread (guard off) needs {min(lw):.4g}-{max(lw):.4g} to hold all but "
-        f"{report.tail_fraction:g} of its area"
-        + (f"; {short} rows have a shorter window (image too small: increase the size)" if short else "")
-    )
-
-
-def _fmt(x):
-    return "-" if (isinstance(x, float) and math.isnan(x)) else (f"{x:.4f}" if isinstance(x, float) else str(x))
-
-
-def table_markdown(report: VerifyReport) -> str:
-    """The report's table as GitHub markdown (one row per direction, guard mode and source).
-
-    Parameters
-    ----------
-    report : VerifyReport
-
-    Returns
-    -------
-    str
-
-    Examples
-    --------
-    >>> s = Sensor.from_fill_factors(4.0, fill_factor=0.9, duty_cycle=0.8)
-    >>> rep = run(s, directions=[30.0], size=128, guards=(False,), sources=("charge",))
-    >>> print(table_markdown(rep).splitlines()[2].split("|")[-2].strip())
-    pass
-    """
-    rows = report.rows()
-    cols = list(rows[0]) if rows else []
-    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    for r in rows:
-        lines.append("| " + " | ".join(_fmt(r[c]) for c in cols) + " |")
-    return "\n".join(lines) + "\n"
-
-
-def table_csv(report: VerifyReport) -> str:
-    """The report's table as CSV (frequencies in cycles per length unit).
-
-    Parameters
-    ----------
-    report : VerifyReport
-
-    Returns
-    -------
-    str
-        A header line of column names, then one line per result.
-    """
-    rows = report.rows()
-    cols = list(rows[0]) if rows else []
-    out = [",".join(cols)]
-    for r in rows:
-        out.append(",".join(("nan" if isinstance(r[c], float) and math.isnan(r[c]) else
-                             (repr(r[c]) if isinstance(r[c], float) else str(r[c]))) for c in cols))
-    return "\n".join(out) + "\n"
-
-
-def write_report(report: VerifyReport, directory, *, plots: bool = True, overwrite: bool = True) -> list[Path]:
-    """Write ``verify.csv``, ``verify.md`` and (optionally) one plot per direction into `directory`.
-
-    Parameters
-    ----------
-    report : VerifyReport
-    directory : str or os.PathLike
-        Created if missing (its parent must exist).
-    plots : bool, default True
-        Also write ``verify_phiDDD.DD.png`` per direction (matplotlib):
-        measured against theory for each guard mode and source.
-    overwrite : bool, default True
-        Replace a report already in `directory`: the files its ``verify.md``
-        lists are removed and the new ones put in their place (other files
-        of the folder stay). With False a folder holding a report is an
-        error.
-
-    Returns
-    -------
-    list of Path
-        The files written.
-
-    Raises
-    ------
-    FileExistsError
-        If `directory` holds a report and `overwrite` is False.
-    OSError
-        If the folder cannot be created or written (full disk, read-only):
-        one line naming it.
-
-    Notes
-    -----
-    The report is written into a temporary folder beside `directory` and
-    moved into place when complete, under a lock, so a failure leaves no
-    partial report and two writers never mix their files.
-    ``verify.md`` lists the report's files (its manifest).
-
-    Examples
-    --------
-    >>> import tempfile
-    >>> s = Sensor.from_fill_factors(4.0, fill_factor=0.9, duty_cycle=0.8)
-    >>> rep = run(s, directions=[30.0], size=128, guards=(False,), sources=("charge",))
-    >>> [p.name for p in write_report(rep, tempfile.mkdtemp(), plots=False)]
-    ['verify.md', 'verify.csv']
-    """
-    from pushbroom._shared.atomic import OutputFolder
-
-    d = Path(directory)
-    names = ["verify.md", "verify.csv"] + ([_plot_name(phi) for phi in report.directions] if plots else [])
-    with OutputFolder(d, overwrite=overwrite, names=names, previous=report_files) as out:
-        s = report.sensor
-        head = (
-            f"# Edge-MTF verification\n\nsensor: {s.to_dict()}\n\n"
-            f"target: Gaussian-blurred edge, sigma {report.sigma:g} px, {report.size} x {report.size} px, "
-            f"pixel size {report.pixel_size:g}\n\nskipped (edge along a lattice row): "
-            f"{', '.join(f'{x:g}' for x in report.skipped) or 'none'}\n\n"
-            + "".join(f"- {line}\n" for line in track_summary(report).splitlines()) + "\n"
-            f"{window_summary(report)}\n\n"
-            f"result: {'PASS' if report.passed else 'FAIL'}\n\n"
-            f"{_FILES_LINE}{', '.join(names)}\n\n"
-        )
-        out.file("verify.md").write_text(head + table_markdown(report), encoding="utf-8")
-        out.file("verify.csv").write_text(table_csv(report), encoding="utf-8")
-        if plots:
-            import matplotlib
-
-            matplotlib.use("Agg")
-            import matplotlib.pyplot as plt
-
-            for phi in report.directions:
-                rs = [r for r in report.results if r.direction == phi]
-                fig, axes = plt.subplots(1, len(rs), figsize=(4 * len(rs), 3.2), squeeze=False)
-                for ax, r in zip(axes[0], rs):
-                    ax.plot(r.frequency, r.theory, "k-", lw=1, label="theory")
-                    ax.plot(r.frequency, r.measured, "r--", lw=1, label="measured")
-                    ax.axvline(r.cutoff, color="0.6", lw=0.8)
-                    ax.set_title(f"phi {phi:g}, {r.source}, guard {'on' if r.guard else 'off'}", fontsize=8)
-                    ax.set_xlabel("cycles per length unit", fontsize=8)
-                    ax.set_ylim(-0.02, 1.05)
-                    ax.legend(fontsize=7)
-                fig.tight_layout()
-                try:
-                    fig.savefig(out.file(_plot_name(phi)), dpi=90)
-                finally:
-                    plt.close(fig)
-        # the manifest goes in last: a reader that sees it sees the whole report
-        out.commit(names[2:] + ["verify.csv", "verify.md"])
-    return [d / name for name in names]
-
-
-#: The line of ``verify.md`` that lists the report's files.
-_FILES_LINE = "files: "
-
-
-def _plot_name(phi: float) -> str:
-    return f"verify_phi{phi:06.2f}.png"
-
-
-def report_files(directory) -> set[str]:
-    """The files of the report in `directory`, as its ``verify.md`` lists them (empty if none)."""
-    from pushbroom._shared.atomic import _read_regular  # a FIFO or device named verify.md is never opened
-
-    raw = _read_regular(Path(directory) / "verify.md")
-    # its head, where the files line is (a character cut at the end of the head is dropped)
-    head = "" if raw is None else raw[:1 << 16].decode("utf-8", errors="ignore")
-    if not head.startswith("# Edge-MTF verification"):
-        return set()
-    for line in head.splitlines():
-        if line.startswith(_FILES_LINE):
-            names = {n.strip() for n in line[len(_FILES_LINE):].split(",")}
-            return {n for n in names if n and "/" not in n and n not in (".", "..")} | {"verify.md"}
-    return {"verify.md", "verify.csv"}  # a report of an earlier version: its tables

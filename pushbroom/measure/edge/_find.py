@@ -1,36 +1,44 @@
-"""Every straight edge of an image fit for slanted-edge MTF: found, vetted, measured.
+"""Every straight edge of an image fit for slanted-edge MTF: found and vetted.
 
 `find_edges` detects straight segments (EDLines, `cv2.ximgproc`'s edge
-drawing, on an 8-bit copy normalised to the image's range), joins collinear
-pieces, and for each segment chooses the oriented band of samples it will be
-measured on: along the segment, short of its ends, and across it, as wide as
-the other edges, corners and the image border allow. A segment is rejected,
-with the reason, when that band is too short or too narrow (too near a corner
-or another edge), its contrast-to-noise ratio is low, it is curved (the
-crossings of its mid-level along it leave a straight line), or it lies so
-close to a lattice row that its samples do not cover the phases (its lateral
-shift over its length is under `_MIN_PHASE_CYCLES` sample spacings).
+drawing, on an 8-bit copy normalised to the image's range;
+`pushbroom.measure.edge._detect`), joins collinear pieces, and for each
+segment chooses the oriented band of samples it will be measured on: along
+the segment, short of its ends, and across it, as wide as the other edges,
+corners and the image border allow. A segment is rejected, with the reason,
+when that band is too short or too narrow (too near a corner or another
+edge), its contrast-to-noise ratio is low, it is curved (the crossings of its
+mid-level along it leave a straight line), or it lies so close to a lattice
+row that its samples do not cover the phases (its lateral shift over its
+length is under `_MIN_PHASE_CYCLES` sample spacings).
 
-`measure_edges` measures every accepted edge with the stages of
-`pushbroom.edge.measure` on its band (the first estimate of the line is the
-detected segment), in parallel worker processes when there are many.
-Lattice samples (an image with its sample positions) are detected in index
-space and measured in physical space, like `measure` does.
+`pushbroom.edge.measure_edges` (`pushbroom.measure.edge._survey`) measures
+every accepted edge on its band. Lattice samples (an image with its sample
+positions) are detected in index space and measured in physical space, like
+`pushbroom.edge.measure` does.
 """
 
 from __future__ import annotations
 
 import math
-import os
-import signal
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+import numpy.typing as npt
 
 from pushbroom._shared.checks import positive
-from pushbroom.measure import edge as _edge
+from pushbroom.measure.edge._detect import _join, _lattice_segments, _segments
+from pushbroom.measure.edge._esf import _edge_angle
+from pushbroom.measure.edge._inputs import _one_band, scene_values
+from pushbroom.measure.edge._numeric import _affine_fit, _median, _noise_of_differences
 
-__all__ = ["FoundEdge", "EdgeSearch", "MeasuredEdge", "EdgeSurvey", "find_edges", "measure_edges"]
+if TYPE_CHECKING:
+    import os
+
+    from pushbroom.io.scene import Scene
+
+__all__ = ["FoundEdge", "EdgeSearch", "find_edges"]
 
 #: Shortest usable stretch of an edge (after trimming its ends), in sample
 #: spacings: `edge.measure` flags edges crossing fewer than 32 rows.
@@ -57,23 +65,13 @@ _MIN_PHASE_CYCLES = 2.0
 _MAX_BEND = 0.2
 #: Slices along the edge for the straightness test.
 _BEND_SLICES = 6
-#: Segments at least this long (sample spacings) are kept from the detector;
-#: shorter ones (texture) are not candidates at all.
-_MIN_SEGMENT = 16.0
-#: Two segments are one edge when their directions differ by less than this
-#: (degrees), their lines are this close (spacings) and their gap is short.
-_JOIN_ANGLE = 2.0
-_JOIN_OFFSET = 1.5
-_JOIN_GAP = 6.0
-#: Edges per worker process below which the measurement stays in-process.
-_PARALLEL_MIN = 8
 
 
 @dataclass(frozen=True)
 class FoundEdge:
-    """A detected straight edge and the band of samples chosen for it.
+    """A detected straight edge and the band of samples chosen for it (`find_edges`).
 
-    Attributes
+    Parameters
     ----------
     id : int
         1, 2, ... in reading order of the centres (top to bottom, left to right),
@@ -103,9 +101,9 @@ class FoundEdge:
     """
 
     id: int
-    center: np.ndarray
-    p0: np.ndarray
-    p1: np.ndarray
+    center: npt.NDArray[np.float64]
+    p0: npt.NDArray[np.float64]
+    p1: npt.NDArray[np.float64]
     normal_angle: float
     length: float
     half_width: float
@@ -118,42 +116,18 @@ class FoundEdge:
 
 @dataclass(frozen=True)
 class EdgeSearch:
-    """Result of `find_edges`: the usable edges and the rejected ones."""
+    """Result of `find_edges`: the usable edges and the rejected ones.
 
-    edges: tuple
-    rejected: tuple
-
-
-@dataclass(frozen=True)
-class MeasuredEdge:
-    """One measured edge of `measure_edges`: where it is and its `EdgeMTF`."""
-
-    edge: FoundEdge
-    result: object  # pushbroom.edge.EdgeMTF
-
-    @property
-    def id(self):
-        return self.edge.id
-
-
-@dataclass(frozen=True)
-class EdgeSurvey:
-    """Result of `measure_edges`.
-
-    Attributes
+    Parameters
     ----------
-    edges : tuple of MeasuredEdge
-        The measured edges, in id order.
+    edges : tuple of FoundEdge
+        The edges fit for measurement (``reason`` None), in id order.
     rejected : tuple of FoundEdge
-        Edges found unfit (or whose measurement failed), each with its reason.
-    unit : str
-        ``"px"`` for an image on its pixel grid at pixel size 1, else
-        ``"length unit"``.
+        The others, each with the reason it was rejected, in id order.
     """
 
-    edges: tuple
-    rejected: tuple
-    unit: str
+    edges: tuple[FoundEdge, ...]
+    rejected: tuple[FoundEdge, ...]
 
 
 # ----------------------------------------------------------------------------- geometry
@@ -178,28 +152,6 @@ class _Frame:
         return self.origin + col[..., None] * self.r1 + row[..., None] * self.r2
 
 
-def scene_values(image, mask=None, pixel_size=None):
-    """(values, nodata mask or None, pixel size) of an image given as an array, a path or a `Scene`.
-
-    A path or a `pushbroom.scene.Scene` gives its own nodata mask and, when
-    `pixel_size` is None, its own pixel size (CRS units of a georeferenced
-    raster, a DataArray's spacing); an array gives 1 and the `mask` given.
-    """
-    import os
-
-    from pushbroom.io.scene import Scene, open_scene
-    from pushbroom.io.xarray_io import is_dataarray
-
-    if isinstance(image, (str, os.PathLike, Scene)) or is_dataarray(image):
-        scene = open_scene(image, lazy=False)
-        own = scene.mask
-        mask = own if mask is None else (np.asarray(mask, bool) if own is None else (own | np.asarray(mask, bool)))
-        if pixel_size is None and scene.pixel_size is not None:
-            pixel_size = scene.pixel_size
-        image = scene.data
-    return image, mask, 1.0 if pixel_size is None else pixel_size
-
-
 def _nodata_of(V, mask):
     """The nodata mask of a band (given mask | NaN), refusing Inf; None when all is valid."""
     bad = None
@@ -220,7 +172,7 @@ def _nodata_of(V, mask):
 
 
 def _frame(image, positions, pixel_size, mask=None):
-    V, int_limits = _edge._one_band(image)
+    V, int_limits = _one_band(image)
     # kept in its own dtype (a float64 copy of a whole chart is what costs): each band is
     # converted on its own, and the detector's 8-bit copy is made without one
     if V.shape[0] < 16 or V.shape[1] < 16:
@@ -245,7 +197,7 @@ def _frame(image, positions, pixel_size, mask=None):
         raise ValueError(f"positions must have shape {V.shape + (2,)} (image shape + (2,)), got {P.shape}")
     if not np.all(np.isfinite(P)):
         raise ValueError("positions must be finite: they hold NaN or Inf values")
-    o, r1, r2, resid = _edge._affine_fit(P)
+    o, r1, r2, resid = _affine_fit(P)
     area = abs(r1[0] * r2[1] - r1[1] * r2[0])
     if not area > 0:
         raise ValueError("positions must span a 2-D region (they are collinear)")
@@ -257,117 +209,6 @@ def _frame(image, positions, pixel_size, mask=None):
         )
     lattice = resid <= 1e-6 * spacing * max(1.0, math.sqrt(V.size))
     return _Frame(V, o, r1, r2, spacing, False, 1.0, P, int_limits, bool(lattice), nodata=nodata)
-
-
-def _segments(V):
-    """Straight segments (col0, row0, col1, row1) in index space: EDLines on an 8-bit copy."""
-    import cv2
-
-    sub = V[::4, ::4] if V.size > 65536 else V
-    lo, hi = _edge._percentiles(sub.ravel(), (0.5, 99.5))  # a sort: see edge._percentiles
-    if not hi > lo:
-        lo, hi = float(V.min()), float(V.max())
-    if not hi > lo:
-        return np.zeros((0, 4))
-    img8 = _to_uint8(V, lo, hi)
-    ed = cv2.ximgproc.createEdgeDrawing()
-    params = cv2.ximgproc_EdgeDrawing_Params()
-    params.GradientThresholdValue = 8
-    params.MinLineLength = int(_MIN_SEGMENT)
-    ed.setParams(params)
-    ed.detectEdges(img8)
-    lines = ed.detectLines()
-    if lines is None or len(lines) == 0:
-        return np.zeros((0, 4))
-    return np.asarray(lines, dtype=float).reshape(-1, 4)
-
-
-def _to_uint8(V, lo, hi):
-    """``clip((V - lo) 255 / (hi - lo) + 1/2, 0, 255)`` as uint8, without an image-sized float temporary.
-
-    Integers of up to 16 bits go through a lookup table of every code; other
-    data is converted in blocks of rows.
-    """
-    scale = 255.0 / (hi - lo)
-    if V.dtype.kind in "ui" and V.dtype.itemsize <= 2:
-        info = np.iinfo(V.dtype)
-        codes = np.arange(int(info.min), int(info.max) + 1, dtype=float)
-        lut = np.clip((codes - lo) * scale + 0.5, 0, 255).astype(np.uint8)
-        if info.min:  # signed: the offset code as the unsigned view with its top bit flipped
-            unsigned = np.dtype(f"u{V.dtype.itemsize}")
-            return lut[V.view(unsigned) ^ unsigned.type(-int(info.min))]
-        return lut[V]
-    out = np.empty(V.shape, np.uint8)
-    step = max(1, 65536 // max(V.shape[1], 1))
-    for r in range(0, V.shape[0], step):
-        out[r:r + step] = np.clip((V[r:r + step] - lo) * scale + 0.5, 0, 255)
-    return out
-
-
-def _lattice_segments(fr):
-    """Segments of lattice samples (physical end points): detected on a square grid.
-
-    The samples are resampled (bilinear, `cv2.warpAffine`) onto a square
-    grid of the lattice's spacing covering their positions, so that the
-    detector sees the scene undistorted by the lattice's shear.
-    """
-    import cv2
-
-    rows, cols = fr.V.shape
-    corners = fr.to_xy(np.array([0, cols - 1, 0, cols - 1], float), np.array([0, 0, rows - 1, rows - 1], float))
-    lo = corners.min(axis=0)
-    size = np.ceil((corners.max(axis=0) - lo) / fr.spacing).astype(int) + 1
-    if np.any(size > 8192):
-        raise ValueError(f"the lattice spans {size[0]} x {size[1]} samples: too large for find_edges")
-    # grid pixel (u, v) sits at lo + (u, v) spacing; its index (col, row) = M^-1 (pos - origin)
-    Minv = np.linalg.inv(np.column_stack([fr.r1, fr.r2]))
-    A = Minv * fr.spacing
-    b = Minv @ (lo - fr.origin)
-    warp = np.array([[A[0, 0], A[0, 1], b[0]], [A[1, 0], A[1, 1], b[1]]], dtype=np.float64)
-    grid = cv2.warpAffine(fr.V.astype(np.float32), warp, (int(size[0]), int(size[1])),
-                          flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
-    seg = _segments(np.asarray(grid, dtype=float))
-    return np.column_stack([lo[0] + seg[:, 0] * fr.spacing, lo[1] + seg[:, 1] * fr.spacing,
-                            lo[0] + seg[:, 2] * fr.spacing, lo[1] + seg[:, 3] * fr.spacing])
-
-
-def _join(seg, spacing):
-    """Join collinear, nearly touching segments (physical end points, (N, 4)).
-
-    Candidate pairs are screened at once (direction, offset of the lines,
-    gap along them); joined pairs are merged until none is left.
-    """
-    seg = np.asarray(seg, dtype=float).reshape(-1, 4)
-    cos_tol = math.cos(math.radians(_JOIN_ANGLE))
-    while len(seg) > 1:
-        a, b = seg[:, :2], seg[:, 2:]
-        dv = b - a
-        L = np.hypot(dv[:, 0], dv[:, 1])
-        t = dv / L[:, None]
-        n = np.column_stack([-t[:, 1], t[:, 0]])
-        cosang = np.abs(t @ t.T)
-        # offsets of j's end points from i's line, and j's extent along i
-        off0 = np.abs(np.einsum("ik,ijk->ij", n, a[None, :, :] - a[:, None, :]))
-        off1 = np.abs(np.einsum("ik,ijk->ij", n, b[None, :, :] - a[:, None, :]))
-        s0 = np.einsum("ik,ijk->ij", t, a[None, :, :] - a[:, None, :])
-        s1 = np.einsum("ik,ijk->ij", t, b[None, :, :] - a[:, None, :])
-        lo, hi = np.minimum(s0, s1), np.maximum(s0, s1)
-        gap = np.maximum(lo - L[:, None], -hi)
-        ok = (cosang >= cos_tol) & (np.maximum(off0, off1) <= _JOIN_OFFSET * spacing) & (gap <= _JOIN_GAP * spacing)
-        np.fill_diagonal(ok, False)
-        ii, jj = np.nonzero(np.triu(ok))
-        if ii.size == 0:
-            break
-        merged = np.zeros(len(seg), bool)
-        out = []
-        for i, j in zip(ii.tolist(), jj.tolist()):
-            if merged[i] or merged[j]:
-                continue
-            lo_t, hi_t = min(0.0, lo[i, j]), max(L[i], hi[i, j])
-            out.append(np.concatenate([a[i] + lo_t * t[i], a[i] + hi_t * t[i]]))
-            merged[i] = merged[j] = True
-        seg = np.concatenate([np.array(out).reshape(-1, 4), seg[~merged]])
-    return seg
 
 
 def _points_along(seg, step, extend):
@@ -452,6 +293,13 @@ def _in_band(fr, a, t, n, t0, t1, half):
     return (r0, r1, c0, c1), P, mask, pt, pd
 
 
+def _band_noise(V, mask):
+    """Robust noise figure of the band's samples (`mask` within the box `V`) from horizontal neighbours."""
+    pair = mask[:, 1:] & mask[:, :-1]
+    dv = np.diff(V, axis=1)[pair]
+    return _noise_of_differences(np.abs(dv)) if dv.size else 0.0
+
+
 def _bend(pt, pd, v, lo, hi, half, spacing):
     """Largest deviation of the slices' mid-level crossings from their line.
 
@@ -481,14 +329,6 @@ def _bend(pt, pd, v, lo, hi, half, spacing):
     return float(np.max(np.abs(resid))), slope
 
 
-def _lattice_angle(fr, t):
-    ang = []
-    for r in (fr.r1, fr.r2):
-        c = abs(t @ r) / np.hypot(*r)
-        ang.append(math.degrees(math.acos(min(1.0, c))))
-    return float(min(ang))
-
-
 def _vet(fr, seg_xy, k, others, opts):
     """Choose the band of segment `k` and vet it; returns the edge's fields."""
     sp = fr.spacing
@@ -498,7 +338,7 @@ def _vet(fr, seg_xy, k, others, opts):
     n = np.array([-t[1], t[0]])
     fields = dict(center=0.5 * (a + b), p0=a, p1=b, normal_angle=math.degrees(math.atan2(n[1], n[0])),
                   length=L, half_width=0.0, contrast=math.nan, cnr=math.nan, bend=math.nan,
-                  edge_angle=_lattice_angle(fr, t))
+                  edge_angle=_edge_angle(t, fr.r1, fr.r2))
     end_trim = max(opts["clear"], _END_FRACTION * L)
     if L - 2 * end_trim < opts["min_length"]:
         return fields, f"too short: {L / sp:.0f} samples long ({(L - 2 * end_trim) / sp:.0f} usable, " \
@@ -527,11 +367,9 @@ def _vet(fr, seg_xy, k, others, opts):
     side = pd[mask] > 0
     if (outer & side).sum() < 10 or (outer & ~side).sum() < 10:
         return fields, "too short: too few samples on its sides"
-    lv, rv = _edge._median(v[outer & ~side]), _edge._median(v[outer & side])
+    lv, rv = _median(v[outer & ~side]), _median(v[outer & side])
     contrast = abs(rv - lv)
-    pair = mask[:, 1:] & mask[:, :-1]
-    dv = np.diff(V, axis=1)[pair]
-    noise = float(1.4826 * _edge._median(np.abs(dv), overwrite=True) / math.sqrt(2.0)) if dv.size else 0.0
+    noise = _band_noise(V, mask)
     # quantisation of integer data sets a floor to the noise figure
     noise = max(noise, 1.0 / math.sqrt(12.0) if fr.int_limits is not None else 0.0)
     cnr = contrast / noise if noise > 0 else math.inf
@@ -546,7 +384,7 @@ def _vet(fr, seg_xy, k, others, opts):
     # the crossings' slope along the segment corrects its direction
     tt = t + sgn * slope * n
     tt /= np.hypot(*tt)
-    fields["edge_angle"] = _lattice_angle(fr, tt)
+    fields["edge_angle"] = _edge_angle(tt, fr.r1, fr.r2)
     nn = sgn * np.array([-tt[1], tt[0]])
     fields["normal_angle"] = math.degrees(math.atan2(nn[1], nn[0]))
     cycles = (t1 - t0) * math.sin(math.radians(fields["edge_angle"])) / sp
@@ -560,8 +398,16 @@ def _vet(fr, seg_xy, k, others, opts):
     return fields, None
 
 
-def find_edges(image, *, positions=None, pixel_size=None, min_length=None, max_half_width=None, min_cnr=_MIN_CNR,
-               mask=None):
+def find_edges(
+    image: npt.ArrayLike | str | os.PathLike | Scene,
+    *,
+    positions: npt.ArrayLike | None = None,
+    pixel_size: float | None = None,
+    min_length: float | None = None,
+    max_half_width: float | None = None,
+    min_cnr: float = _MIN_CNR,
+    mask: npt.ArrayLike | None = None,
+) -> EdgeSearch:
     """Find every straight edge of `image` fit for slanted-edge MTF.
 
     Parameters
@@ -680,170 +526,3 @@ def _find(fr, *, min_length=None, max_half_width=None, min_cnr=_MIN_CNR):
                                                       else float(v)) for k, v in fields.items()})
         (edges if reason is None else rejected).append(e)
     return EdgeSearch(edges=tuple(edges), rejected=tuple(rejected))
-
-
-# ----------------------------------------------------------------------------- measurement
-def _measure_one(fr, e, window, frequencies):
-    """Measure edge `e` on its band with the stages of `edge.measure`."""
-    a, b = e.p0, e.p1
-    L = float(np.hypot(*(b - a)))
-    t = (b - a) / L
-    n = np.array([-t[1], t[0]])
-    got = _in_band(fr, a, t, n, 0.0, L, e.half_width)
-    (r0, r1, c0, c1), P, mask, _, pd = got
-    V = fr.V[r0:r1, c0:c1].astype(float)
-    if fr.grid:
-        rr, cc = np.nonzero(mask)
-        Pm = np.column_stack([(cc + c0) * fr.pixel_size, (rr + r0) * fr.pixel_size])
-        origin, r1v, r2v, lattice = np.array([c0, r0], float) * fr.pixel_size, fr.r1, fr.r2, True
-    else:
-        Pm = P[mask]
-        origin, r1v, r2v = fr.origin + c0 * fr.r1 + r0 * fr.r2, fr.r1, fr.r2
-        lattice = fr.lattice
-    XY = np.ascontiguousarray(Pm.T)
-    cen = XY.mean(axis=1)
-    XY -= cen[:, None]
-    S = _edge._Samples(V=V, X=XY[0], Y=XY[1], v=V[mask], centroid=cen, origin=origin,
-                       r1=r1v, r2=r2v, spacing=fr.spacing, lattice=lattice, grid=fr.grid, int_limits=fr.int_limits,
-                       XY=XY)
-    phi = math.radians(e.normal_angle)
-    nrm = np.array([math.cos(phi), math.sin(phi)])
-    rho = float(nrm @ (a - cen))
-    pair = mask[:, 1:] & mask[:, :-1]
-    dv = np.diff(V, axis=1)[pair]
-    noise0 = float(1.4826 * _edge._median(np.abs(dv), overwrite=True) / math.sqrt(2.0)) if dv.size else 0.0
-    lo0, hi0 = _edge._percentiles(S.v, (2.0, 98.0))
-    loc = _edge._Located(phi=phi, rho=rho, rows=int(L / fr.spacing), low=float(lo0), high=float(hi0),
-                         noise=noise0)
-    freq = None if frequencies is None else np.asarray(frequencies, dtype=float).ravel()
-    return _edge._measure_located(S, loc, window=window, freq_req=freq)
-
-
-_WORK = {}
-
-
-def _worker_signals():
-    """In a forked worker: SIGTERM kills (the parent's handler, such as the CLI's, would turn it into an
-    exception in a process that must not clean up the parent's files), SIGINT is left to the parent."""
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
-def _work(i):
-    fr, edges, window, frequencies = _WORK["args"]
-    try:
-        return i, _measure_one(fr, edges[i], window, frequencies), None
-    except ValueError as exc:
-        return i, None, str(exc)
-
-
-def _busy_tasks(path="/proc/loadavg"):
-    """Tasks running on the machine now, this one excluded (``/proc/loadavg``; else the load average)."""
-    try:
-        with open(path, encoding="ascii") as f:
-            running = int(f.read().split()[3].split("/")[0])
-        return max(0, running - 1)
-    except (OSError, ValueError, IndexError):
-        try:
-            return os.getloadavg()[0]
-        except OSError:  # pragma: no cover
-            return 0.0
-
-
-def _workers(requested, n_edges):
-    if requested is not None:
-        w = int(requested)
-        if w < 1:
-            raise ValueError(f"workers must be at least 1, got {requested!r}")
-        return w
-    try:
-        cpus = len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not Linux
-        cpus = os.cpu_count() or 1
-    # cores other jobs leave free (more workers than that only contend): the tasks running
-    # now, this one aside; not the load average, which counts this process's own past runs
-    free = cpus - _busy_tasks()
-    return max(1, min(cpus, int(math.floor(free + 0.5)), n_edges // _PARALLEL_MIN))
-
-
-def measure_edges(image, found=None, *, positions=None, pixel_size=None, window=None, frequencies=None,
-                  workers=None, mask=None, **find_options):
-    """Find (or take) the straight edges of `image` and measure each one's MTF.
-
-    Parameters
-    ----------
-    image : (M, N) array_like, path or Scene
-        One band (as `find_edges`; NaN and `mask` are nodata).
-    found : EdgeSearch, optional
-        Edges from `find_edges`; default: ``find_edges(image, positions=...,
-        pixel_size=..., **find_options)``.
-    positions, pixel_size
-        As `pushbroom.edge.measure` (lattice samples, or the pixel pitch).
-    window, frequencies
-        As `pushbroom.edge.measure`, for every edge.
-    workers : int, optional
-        Worker processes (fork). Default: one per core that other jobs leave
-        free (the tasks running now), at most one per 8 edges (one
-        process for fewer than 16 edges).
-    mask : (M, N) array_like of bool, optional
-        Nodata, as `find_edges`.
-
-    Returns
-    -------
-    EdgeSurvey
-        The measured edges and the rejected ones (an edge whose measurement
-        refuses it, such as a second edge in its band, joins the rejected).
-
-    Raises
-    ------
-    ValueError
-        As `find_edges`, and if `workers` is below 1.
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> from pushbroom import targets
-    >>> img, rects = targets.square_chart(256, count=1, angles=[8.0], sigma=1.0)
-    >>> s = measure_edges(img)
-    >>> f = s.edges[0].result.frequency
-    >>> err = max(float(np.max(np.abs(e.result.mtf - targets.edge_mtf(f, sigma=1.0))[f <= 0.5])) for e in s.edges)
-    >>> len(s.edges), err < 1e-3
-    (4, True)
-    """
-    image, mask, pixel_size = scene_values(image, mask, pixel_size)
-    fr = _frame(image, positions, pixel_size, mask)
-    if found is None:
-        found = _find(fr, **find_options)
-    if window is not None:
-        positive("window", window)
-    edges = list(found.edges)
-    nw = _workers(workers, len(edges))
-    _WORK["args"] = (fr, edges, window, frequencies)
-    try:
-        if nw > 1 and len(edges) > 1:
-            import multiprocessing
-
-            ctx = multiprocessing.get_context("fork")
-            pool = ctx.Pool(nw, initializer=_worker_signals)
-            try:
-                out = pool.map(_work, range(len(edges)), chunksize=max(1, len(edges) // (4 * nw)))
-                pool.close()
-            except BaseException:
-                pool.terminate()
-                raise
-            finally:
-                pool.join()
-        else:
-            out = [_work(i) for i in range(len(edges))]
-    finally:
-        _WORK.clear()
-    measured, rejected = [], list(found.rejected)
-    for i, res, err in out:
-        if res is None:
-            e = edges[i]
-            rejected.append(FoundEdge(**{**e.__dict__, "reason": f"measurement refused: {err}"}))
-        else:
-            measured.append(MeasuredEdge(edge=edges[i], result=res))
-    rejected.sort(key=lambda e: e.id)
-    unit = "px" if positions is None and float(pixel_size) == 1.0 else "length unit"
-    return EdgeSurvey(edges=tuple(measured), rejected=tuple(rejected), unit=unit)

@@ -29,6 +29,7 @@ import numpy as np
 
 from pushbroom._shared import memory as _memory
 from pushbroom._shared.checks import non_negative, positive
+from pushbroom.measure.edge._inputs import _parse_roi
 
 #: Magnitudes of a float image outside [2^-_RANGE_EXP, 2^_RANGE_EXP] are
 #: rescaled: squares and sums of squares then stay far inside float64
@@ -55,15 +56,6 @@ _SAMPLE_BYTES = 200
 _CHECK_ABOVE = 32e6
 
 
-def _roi(roi, shape):
-    if roi is None:
-        return 0, 0, shape[1], shape[0]
-    x, y, w, h = (int(v) for v in roi)
-    if w <= 0 or h <= 0 or x < 0 or y < 0 or x + w > shape[1] or y + h > shape[0]:
-        raise ValueError
-    return x, y, w, h
-
-
 def entry(measure, image, *, positions, pixel_size, roi, window, taper, frequencies):
     """None when `measure` may go on as called; else the result of the rescaled call.
 
@@ -82,39 +74,58 @@ def entry(measure, image, *, positions, pixel_size, roi, window, taper, frequenc
     if V_all.ndim != 2 or V_all.dtype.kind not in "uif":
         return None
     try:
-        x0, y0, w, h = _roi(roi, V_all.shape)
+        x0, y0, w, h = _parse_roi(roi, V_all.shape)
     except (TypeError, ValueError):
         return None
     if w < 8 or h < 8:
         return None
     V = V_all[y0:y0 + h, x0:x0 + w]
-    finite = bool(np.all(np.isfinite(V)))
-    if not finite:
+    if not bool(np.all(np.isfinite(V))):
         return None
+    geometry = _geometry(V_all.shape, (x0, y0, w, h), positions, pixel_size)
+    if geometry is None:
+        return None
+    spacing, diag = geometry
+    _check_window(window, taper, diag)
+    try:
+        freqs = None if frequencies is None else np.asarray(frequencies, dtype=float).ravel()
+    except (TypeError, ValueError):
+        return None
+    if freqs is not None and (freqs.size == 0 or not np.all(np.isfinite(freqs)) or np.any(freqs < 0)):
+        return None
+    _check_memory((w, h), spacing, diag, window, taper, freqs)
+    _check_along_samples(V)
+    return _rescaled(measure, V, V_all, positions=positions, pixel_size=pixel_size, roi=roi, window=window,
+                     taper=taper, frequencies=frequencies)
 
-    # ---- geometry: spacing and diagonal of the ROI
+
+def _geometry(shape, box, positions, pixel_size):
+    """(sample spacing, the ROI's diagonal) in length units; None if the arguments are malformed."""
+    x0, y0, w, h = box
     if positions is None:
         try:
             p = positive("pixel_size", pixel_size)
         except ValueError:
             return None
-        spacing, diag = p, p * math.hypot(w - 1, h - 1)
-    else:
-        P_all = np.asarray(positions, dtype=float)
-        if P_all.shape != V_all.shape + (2,):
-            return None
-        P = P_all[y0:y0 + h, x0:x0 + w]
-        if not np.all(np.isfinite(P)):
-            return None
-        r1 = (P[0, -1] - P[0, 0]) / (w - 1)
-        r2 = (P[-1, 0] - P[0, 0]) / (h - 1)
-        spacing = math.sqrt(abs(r1[0] * r2[1] - r1[1] * r2[0]))
-        ext = P.reshape(-1, 2).max(axis=0) - P.reshape(-1, 2).min(axis=0)
-        diag = float(math.hypot(*ext))
-        if not spacing > 0:
-            return None
+        return p, p * math.hypot(w - 1, h - 1)
+    P_all = np.asarray(positions, dtype=float)
+    if P_all.shape != tuple(shape) + (2,):
+        return None
+    P = P_all[y0:y0 + h, x0:x0 + w]
+    if not np.all(np.isfinite(P)):
+        return None
+    r1 = (P[0, -1] - P[0, 0]) / (w - 1)
+    r2 = (P[-1, 0] - P[0, 0]) / (h - 1)
+    spacing = math.sqrt(abs(r1[0] * r2[1] - r1[1] * r2[0]))
+    ext = P.reshape(-1, 2).max(axis=0) - P.reshape(-1, 2).min(axis=0)
+    diag = float(math.hypot(*ext))
+    if not spacing > 0:
+        return None
+    return spacing, diag
 
-    # ---- window, taper and the fit's memory
+
+def _check_window(window, taper, diag):
+    """Refuse a `window` or `taper` longer than the ROI's diagonal `diag` (no sample lies farther)."""
     for name, value in (("window", window), ("taper", taper)):
         if value is None:
             continue
@@ -124,12 +135,11 @@ def entry(measure, image, *, positions, pixel_size, roi, window, taper, frequenc
                 f"{name} must be at most the ROI's diagonal {diag:.6g} (no sample lies farther from the edge), "
                 f"got {value!r}"
             )
-    try:
-        freqs = None if frequencies is None else np.asarray(frequencies, dtype=float).ravel()
-    except (TypeError, ValueError):
-        return None
-    if freqs is not None and (freqs.size == 0 or not np.all(np.isfinite(freqs)) or np.any(freqs < 0)):
-        return None
+
+
+def _check_memory(size, spacing, diag, window, taper, freqs):
+    """Refuse a fit (spline coefficients times frequencies, and the ROI's temporaries) beyond the memory."""
+    w, h = size
     fmax = 1.0 / spacing if freqs is None else max(float(freqs.max()), 1.0 / spacing)
     knot_min = min(spacing / 8.0, 0.25 / fmax)
     if window is None:
@@ -148,33 +158,38 @@ def entry(measure, image, *, positions, pixel_size, roi, window, taper, frequenc
             advice="give a shorter window, fewer or lower frequencies, or a smaller ROI",
         )
 
-    # ---- an edge exactly along the rows or columns of the samples, not band-limited
-    lo, hi = float(V.min()), float(V.max())
-    if hi > lo:
-        tol = _SAME_ROWS_TOL * (hi - lo)
-        for axis, what in ((0, "a column"), (1, "a row")):
-            spread = np.max(V, axis=axis).astype(float) - np.min(V, axis=axis)  # no integer wrap-around
-            if float(np.max(spread)) > tol:
-                continue
-            lsf = np.diff(np.mean(V, axis=axis, dtype=float))
-            total = abs(float(lsf.sum()))
-            alias = abs(float(np.sum(lsf * (-1.0) ** np.arange(lsf.size)))) / total if total > 0 else 0.0
-            if alias > _ALIGNED_ALIAS:
-                raise ValueError(
-                    f"the edge lies exactly along {what} of the samples (every {'row' if axis == 0 else 'column'} "
-                    f"of the ROI holds the same values) and is not band-limited to them (its line spread keeps "
-                    f"{alias:.3g} of its zero-frequency response at their Nyquist frequency): with no sub-sample "
-                    "phases its MTF cannot be told from its aliases; slant the edge (ISO 12233 suggests about 5 deg)"
-                )
 
-    # ---- value range
-    if V.dtype.kind == "f":
-        amax = float(np.max(np.abs(V)))
-        if amax > 0 and not 2.0 ** -_RANGE_EXP <= amax <= 2.0 ** _RANGE_EXP:
-            scale = math.ldexp(1.0, math.frexp(amax)[1])   # a power of two: the division is exact
-            m = measure(V_all.astype(float) / scale, positions=positions, pixel_size=pixel_size, roi=roi,
-                        window=window, taper=taper, frequencies=frequencies)
-            return dataclasses.replace(
-                m, levels=m.levels * scale, contrast=m.contrast * scale, noise=m.noise * scale, esf=m.esf * scale,
+def _check_along_samples(V):
+    """Refuse an edge exactly along the rows or columns of the ROI's samples `V`, unless band-limited."""
+    lo, hi = float(V.min()), float(V.max())
+    if not hi > lo:
+        return
+    tol = _SAME_ROWS_TOL * (hi - lo)
+    for axis, what in ((0, "a column"), (1, "a row")):
+        spread = np.max(V, axis=axis).astype(float) - np.min(V, axis=axis)  # no integer wrap-around
+        if float(np.max(spread)) > tol:
+            continue
+        lsf = np.diff(np.mean(V, axis=axis, dtype=float))
+        total = abs(float(lsf.sum()))
+        alias = abs(float(np.sum(lsf * (-1.0) ** np.arange(lsf.size)))) / total if total > 0 else 0.0
+        if alias > _ALIGNED_ALIAS:
+            raise ValueError(
+                f"the edge lies exactly along {what} of the samples (every {'row' if axis == 0 else 'column'} "
+                f"of the ROI holds the same values) and is not band-limited to them (its line spread keeps "
+                f"{alias:.3g} of its zero-frequency response at their Nyquist frequency): with no sub-sample "
+                "phases its MTF cannot be told from its aliases; slant the edge (ISO 12233 suggests about 5 deg)"
             )
+
+
+def _rescaled(measure, V, V_all, **kwargs):
+    """`measure` of a float image beyond ``[2^-64, 2^64]`` divided by a power of two, scaled back; else None."""
+    if V.dtype.kind != "f":
+        return None
+    amax = float(np.max(np.abs(V)))
+    if amax > 0 and not 2.0 ** -_RANGE_EXP <= amax <= 2.0 ** _RANGE_EXP:
+        scale = math.ldexp(1.0, math.frexp(amax)[1])   # a power of two: the division is exact
+        m = measure(V_all.astype(float) / scale, **kwargs)
+        return dataclasses.replace(
+            m, levels=m.levels * scale, contrast=m.contrast * scale, noise=m.noise * scale, esf=m.esf * scale,
+        )
     return None

@@ -14,6 +14,8 @@ import math
 
 import numpy as np
 
+from pushbroom.measure._crossing import first_below
+
 __all__ = ["survey_overview", "survey_directions"]
 
 
@@ -59,7 +61,7 @@ def survey_overview(image, survey, *, positions=None, pixel_size=1.0, title=None
     if positions is None:
         o, r1, r2 = np.zeros(2), np.array([pixel_size, 0.0]), np.array([0.0, pixel_size])
     else:
-        from pushbroom.measure.edge import _affine_fit
+        from pushbroom.measure.edge._numeric import _affine_fit
 
         o, r1, r2, _ = _affine_fit(np.asarray(positions, dtype=float))
     M = np.linalg.inv(np.column_stack([r1, r2]))
@@ -139,8 +141,8 @@ def survey_directions(survey, *, sensor=None, guard=True, title=None):
         t50 = []
         for ph in phis:
             m = theory.mtf_polar(sensor, f, ph - sensor.array_angle, guard=guard)
-            k = np.nonzero(m <= 0.5)[0]
-            t50.append(f[k[0]] if k.size and k[0] > 0 else math.nan)
+            k = first_below(m)
+            t50.append(f[k] if k else math.nan)
         ax.plot(phis, t50, "-", color="0.4", lw=1, label="theory (eq. (21)" + (", guard)" if guard else ")"))
     ax.set_xlim(0, 180)
     ax.set_xlabel("direction of the edge normal (deg, mod 180)")

@@ -1,0 +1,258 @@
+"""`measure_edges`: every straight edge of an image, found and measured.
+
+Each edge that `pushbroom.edge.find_edges` accepts is measured with the
+stages of `pushbroom.edge.measure` on its band (the first estimate of the
+line is the detected segment), in parallel worker processes (fork) when
+there are many.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+import numpy.typing as npt
+
+from pushbroom._shared.checks import positive
+from pushbroom.measure.edge._find import (
+    EdgeSearch,
+    FoundEdge,
+    _band_noise,
+    _find,
+    _frame,
+    _in_band,
+)
+from pushbroom.measure.edge._inputs import scene_values
+from pushbroom.measure.edge._measure import _measure_located
+from pushbroom.measure.edge._numeric import _percentiles
+from pushbroom.measure.edge._result import EdgeMTF
+from pushbroom.measure.edge._stages import _Located, _Samples
+
+if TYPE_CHECKING:
+    from pushbroom.io.scene import Scene
+
+__all__ = ["MeasuredEdge", "EdgeSurvey", "measure_edges"]
+
+#: Edges per worker process below which the measurement stays in-process.
+_PARALLEL_MIN = 8
+
+
+@dataclass(frozen=True)
+class MeasuredEdge:
+    """One measured edge of `measure_edges`: where it is and its `EdgeMTF`.
+
+    Parameters
+    ----------
+    edge : FoundEdge
+        The edge as `pushbroom.edge.find_edges` found it, with its band.
+    result : EdgeMTF
+        Its measurement (`pushbroom.edge.measure`'s stages on the band).
+    """
+
+    edge: FoundEdge
+    result: EdgeMTF
+
+    @property
+    def id(self) -> int:
+        """The edge's number, `FoundEdge.id`."""
+        return self.edge.id
+
+
+@dataclass(frozen=True)
+class EdgeSurvey:
+    """Result of `measure_edges`.
+
+    Parameters
+    ----------
+    edges : tuple of MeasuredEdge
+        The measured edges, in id order.
+    rejected : tuple of FoundEdge
+        Edges found unfit (or whose measurement failed), each with its reason.
+    unit : str
+        ``"px"`` for an image on its pixel grid at pixel size 1, else
+        ``"length unit"``.
+    """
+
+    edges: tuple[MeasuredEdge, ...]
+    rejected: tuple[FoundEdge, ...]
+    unit: str
+
+
+def _measure_one(fr, e, window, frequencies):
+    """Measure edge `e` on its band with the stages of `edge.measure`."""
+    a, b = e.p0, e.p1
+    L = float(np.hypot(*(b - a)))
+    t = (b - a) / L
+    n = np.array([-t[1], t[0]])
+    got = _in_band(fr, a, t, n, 0.0, L, e.half_width)
+    (r0, r1, c0, c1), P, mask, _, pd = got
+    V = fr.V[r0:r1, c0:c1].astype(float)
+    if fr.grid:
+        rr, cc = np.nonzero(mask)
+        Pm = np.column_stack([(cc + c0) * fr.pixel_size, (rr + r0) * fr.pixel_size])
+        origin, r1v, r2v, lattice = np.array([c0, r0], float) * fr.pixel_size, fr.r1, fr.r2, True
+    else:
+        Pm = P[mask]
+        origin, r1v, r2v = fr.origin + c0 * fr.r1 + r0 * fr.r2, fr.r1, fr.r2
+        lattice = fr.lattice
+    XY = np.ascontiguousarray(Pm.T)
+    cen = XY.mean(axis=1)
+    XY -= cen[:, None]
+    S = _Samples(V=V, X=XY[0], Y=XY[1], v=V[mask], centroid=cen, origin=origin,
+                 r1=r1v, r2=r2v, spacing=fr.spacing, lattice=lattice, grid=fr.grid, int_limits=fr.int_limits,
+                 XY=XY)
+    phi = math.radians(e.normal_angle)
+    nrm = np.array([math.cos(phi), math.sin(phi)])
+    rho = float(nrm @ (a - cen))
+    noise0 = _band_noise(V, mask)
+    lo0, hi0 = _percentiles(S.v, (2.0, 98.0))
+    loc = _Located(phi=phi, rho=rho, rows=int(L / fr.spacing), low=float(lo0), high=float(hi0), noise=noise0)
+    freq = None if frequencies is None else np.asarray(frequencies, dtype=float).ravel()
+    return _measure_located(S, loc, window=window, freq_req=freq)
+
+
+_WORK = {}
+
+
+def _worker_signals():
+    """In a forked worker: SIGTERM kills (the parent's handler, such as the CLI's, would turn it into an
+    exception in a process that must not clean up the parent's files), SIGINT is left to the parent."""
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _work(i):
+    fr, edges, window, frequencies = _WORK["args"]
+    try:
+        return i, _measure_one(fr, edges[i], window, frequencies), None
+    except ValueError as exc:
+        return i, None, str(exc)
+
+
+def _busy_tasks(path="/proc/loadavg"):
+    """Tasks running on the machine now, this one excluded (``/proc/loadavg``; else the load average)."""
+    try:
+        with open(path, encoding="ascii") as f:
+            running = int(f.read().split()[3].split("/")[0])
+        return max(0, running - 1)
+    except (OSError, ValueError, IndexError):
+        try:
+            return os.getloadavg()[0]
+        except OSError:  # pragma: no cover
+            return 0.0
+
+
+def _workers(requested, n_edges):
+    if requested is not None:
+        w = int(requested)
+        if w < 1:
+            raise ValueError(f"workers must be at least 1, got {requested!r}")
+        return w
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        cpus = os.cpu_count() or 1
+    # cores other jobs leave free (more workers than that only contend): the tasks running
+    # now, this one aside; not the load average, which counts this process's own past runs
+    free = cpus - _busy_tasks()
+    return max(1, min(cpus, int(math.floor(free + 0.5)), n_edges // _PARALLEL_MIN))
+
+
+def measure_edges(
+    image: npt.ArrayLike | str | os.PathLike | Scene,
+    found: EdgeSearch | None = None,
+    *,
+    positions: npt.ArrayLike | None = None,
+    pixel_size: float | None = None,
+    window: float | None = None,
+    frequencies: npt.ArrayLike | None = None,
+    workers: int | None = None,
+    mask: npt.ArrayLike | None = None,
+    **find_options: float | None,
+) -> EdgeSurvey:
+    """Find (or take) the straight edges of `image` and measure each one's MTF.
+
+    Parameters
+    ----------
+    image : (M, N) array_like, path or Scene
+        One band (as `find_edges`; NaN and `mask` are nodata).
+    found : EdgeSearch, optional
+        Edges from `find_edges`; default: ``find_edges(image, positions=...,
+        pixel_size=..., **find_options)``.
+    positions, pixel_size
+        As `pushbroom.edge.measure` (lattice samples, or the pixel pitch).
+    window, frequencies
+        As `pushbroom.edge.measure`, for every edge.
+    workers : int, optional
+        Worker processes (fork). Default: one per core that other jobs leave
+        free (the tasks running now), at most one per 8 edges (one
+        process for fewer than 16 edges).
+    mask : (M, N) array_like of bool, optional
+        Nodata, as `find_edges`.
+    **find_options
+        `find_edges`' ``min_length``, ``max_half_width`` and ``min_cnr``,
+        for the search when `found` is not given.
+
+    Returns
+    -------
+    EdgeSurvey
+        The measured edges and the rejected ones (an edge whose measurement
+        refuses it, such as a second edge in its band, joins the rejected).
+
+    Raises
+    ------
+    ValueError
+        As `find_edges`, and if `workers` is below 1.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from pushbroom import targets
+    >>> img, rects = targets.square_chart(256, count=1, angles=[8.0], sigma=1.0)
+    >>> s = measure_edges(img)
+    >>> f = s.edges[0].result.frequency
+    >>> err = max(float(np.max(np.abs(e.result.mtf - targets.edge_mtf(f, sigma=1.0))[f <= 0.5])) for e in s.edges)
+    >>> len(s.edges), err < 1e-3
+    (4, True)
+    """
+    image, mask, pixel_size = scene_values(image, mask, pixel_size)
+    fr = _frame(image, positions, pixel_size, mask)
+    if found is None:
+        found = _find(fr, **find_options)
+    if window is not None:
+        positive("window", window)
+    edges = list(found.edges)
+    nw = _workers(workers, len(edges))
+    _WORK["args"] = (fr, edges, window, frequencies)
+    try:
+        if nw > 1 and len(edges) > 1:
+            import multiprocessing
+
+            ctx = multiprocessing.get_context("fork")
+            pool = ctx.Pool(nw, initializer=_worker_signals)
+            try:
+                out = pool.map(_work, range(len(edges)), chunksize=max(1, len(edges) // (4 * nw)))
+                pool.close()
+            except BaseException:
+                pool.terminate()
+                raise
+            finally:
+                pool.join()
+        else:
+            out = [_work(i) for i in range(len(edges))]
+    finally:
+        _WORK.clear()
+    measured, rejected = [], list(found.rejected)
+    for i, res, err in out:
+        if res is None:
+            e = edges[i]
+            rejected.append(FoundEdge(**{**e.__dict__, "reason": f"measurement refused: {err}"}))
+        else:
+            measured.append(MeasuredEdge(edge=edges[i], result=res))
+    rejected.sort(key=lambda e: e.id)
+    unit = "px" if positions is None and float(pixel_size) == 1.0 else "length unit"
+    return EdgeSurvey(edges=tuple(measured), rejected=tuple(rejected), unit=unit)
