@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from pushbroom._shared import _atomic_fs
 from pushbroom._shared import atomic as _atomic
 from pushbroom._shared import memory as _memory
 
@@ -484,7 +485,7 @@ def test_a_swap_in_the_instant_of_the_commit_cannot_redirect_it(tmp_path, monkey
     checked it, before its renames: they go through the descriptors opened at the check, into the
     folder that was checked (now ``*.orig``); ``victim/`` is untouched."""
     if through == "dir_fd":  # the renames by src_dir_fd/dst_dir_fd rather than /proc/self/fd paths
-        monkeypatch.setattr(_atomic, "_fd_path", lambda fd: None)
+        monkeypatch.setattr(_atomic_fs, "_fd_path", lambda fd: None)
     base = tmp_path / "base"
     base.mkdir()
     victim, kept = _victim(tmp_path)

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["positive", "non_negative", "finite"]
+__all__ = ["finite", "non_negative", "positive"]
 
 
 def _as_float(value: Any) -> float:

@@ -34,8 +34,6 @@ then a rename) and never over an existing file unless ``overwrite=True``.
 
 from __future__ import annotations
 
-import contextlib
-import logging
 import os
 import struct
 import zlib
@@ -43,9 +41,16 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import numpy.typing as npt
 
-from pushbroom._shared import memory as _memory
 from pushbroom._shared.atomic import OutputFiles, save_npy
+from pushbroom.io._readers import (  # noqa: F401 - imported from here by geo, scene, chunked and the CLI
+    _READERS,
+    _npy_header,
+    _read_npy,
+    _rgb_names,
+    quiet_tifffile,
+)
 from pushbroom.io.colour import linear_to_srgb, srgb_to_linear
 
 __all__ = ["Image", "read_image", "write_image", "READ_FORMATS", "WRITE_FORMATS"]
@@ -74,16 +79,12 @@ _MAGIC = {
     "npy": (b"\x93NUMPY",),
 }
 
-#: A PNG gAMA value this close to 1/2.2 is read as sRGB (encoders that
-#: write sRGB files store gAMA = 45455 alongside, or alone).
-_SRGB_GAMA_TOL = 5e-3
-
 
 @dataclass(frozen=True)
 class Image:
     """An image read by `read_image`, with what is known about its values.
 
-    Attributes
+    Parameters
     ----------
     data : (H, W) or (H, W, C) ndarray of float32 or float64
         Linear values (radiance in arbitrary units; [0, 1] for integer files)
@@ -172,320 +173,6 @@ def _sniff(p: Path, fmt: str) -> None:
         raise ValueError(f"path {str(p)!r} has a {fmt.upper()} extension but holds {what}")
 
 
-def _check_declared(p: Path, shape, dtype) -> None:
-    """Refuse, before decoding, a file whose header declares more samples than memory holds.
-
-    The peak of `read_image` is the decoded samples plus two float copies
-    (the conversion and the contiguous result): ``n (stored + 2 out)`` bytes
-    for ``n`` samples, ``out`` 4 or 8 bytes (float32 up to 4-byte samples,
-    else float64).
-    """
-    dt = np.dtype(dtype)
-    n = float(np.prod([float(k) for k in shape])) if len(shape) else 1.0
-    out = 4 if dt.itemsize <= 4 else 8
-    dims = " x ".join(str(int(k)) for k in shape)
-    _memory.check(
-        n * (dt.itemsize + 2 * out),
-        what=f"reading {str(p)!r}, whose header declares {dims} {dt.name} samples,",
-        advice="check that the file is what it claims; an image this large is simulated out of core "
-        "(pushbroom simulate --chunks N on a zarr store, tiled TIFF or .npy)",
-    )
-
-
-def _png_info(p: Path) -> dict:
-    """IHDR bit depth and colour type, and the colour chunks before IDAT."""
-    info = {"bit_depth": None, "colour_type": None, "srgb": False, "gamma": None, "iccp": False, "size": None}
-    with open(p, "rb") as f:
-        f.read(8)
-        while True:
-            head = f.read(8)
-            if len(head) < 8:
-                break
-            length, kind = struct.unpack(">I4s", head)
-            if kind == b"IDAT" or kind == b"IEND":
-                break
-            body = f.read(length)
-            f.read(4)  # CRC
-            if len(body) < length:
-                break
-            if kind == b"IHDR" and length >= 10:
-                info["bit_depth"], info["colour_type"] = body[8], body[9]
-                info["size"] = struct.unpack(">II", body[:8])  # width, height
-            elif kind == b"sRGB":
-                info["srgb"] = True
-            elif kind == b"gAMA" and length == 4:
-                info["gamma"] = struct.unpack(">I", body)[0] / 100000.0
-            elif kind == b"iCCP":
-                info["iccp"] = True
-    if info["bit_depth"] is None:
-        raise ValueError(f"path {str(p)!r} is not a readable PNG file (no IHDR chunk)")
-    return info
-
-
-def _cv2_decode(p: Path, fmt: str, flags: int | None = None) -> np.ndarray:
-    import cv2
-
-    try:
-        buf = np.fromfile(p, dtype=np.uint8)
-        arr = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED if flags is None else flags)
-    except Exception as exc:  # OpenCV raises cv2.error on some corrupt streams
-        raise ValueError(f"path {str(p)!r} is not a readable {fmt.upper()} file: {exc}") from None
-    if arr is None:
-        raise ValueError(f"path {str(p)!r} is not a readable {fmt.upper()} file (decoding failed)")
-    if arr.ndim == 3:
-        order = [2, 1, 0] + list(range(3, arr.shape[2]))
-        arr = arr[..., order] if arr.shape[2] >= 3 else arr
-    return np.ascontiguousarray(arr)
-
-
-def _rgb_names(n: int) -> tuple:
-    if n == 1:
-        return ("Y",)
-    if n == 2:
-        return ("Y", "A")
-    if n == 3:
-        return ("R", "G", "B")
-    if n == 4:
-        return ("R", "G", "B", "A")
-    return tuple(f"band{k}" for k in range(n))
-
-
-def _read_png(p: Path):
-    info = _png_info(p)
-    width, height = info["size"]
-    samples = {0: 1, 2: 3, 3: 3, 4: 4, 6: 4}.get(info["colour_type"], 4)  # as OpenCV decodes them
-    _check_declared(p, (height, width, samples), np.uint16 if info["bit_depth"] == 16 else np.uint8)
-    arr = _cv2_decode(p, "png")
-    if info["colour_type"] == 4 and arr.ndim == 3 and arr.shape[2] == 4:  # grey + alpha, expanded
-        arr = np.ascontiguousarray(arr[..., [0, 3]])
-    names = _rgb_names(1 if arr.ndim == 2 else arr.shape[2])
-    hint, extra = None, {"_bits": 8 if info["colour_type"] == 3 else int(info["bit_depth"])}
-    g = info["gamma"]
-    if info["srgb"]:
-        hint = "srgb"
-    elif g is not None and g > 0:
-        if abs(g - 1.0) < 1e-3:
-            hint = "linear"
-        elif abs(g * 2.2 - 1.0) < _SRGB_GAMA_TOL:
-            hint = "srgb"
-        else:
-            hint = f"gamma {1.0 / g:.4g}"
-            extra["_exponent"] = 1.0 / g
-    return arr, names, hint, extra
-
-
-def _jpeg_size(p: Path):
-    """(height, width, components) from the first SOF segment, or None if not found before the scan."""
-    with open(p, "rb") as f:
-        f.read(2)  # SOI
-        while True:
-            head = f.read(4)
-            if len(head) < 4 or head[0] != 0xFF:
-                return None
-            marker, length = head[1], struct.unpack(">H", head[2:])[0]
-            if marker in (0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF):
-                body = f.read(6)
-                if len(body) < 6:
-                    return None
-                height, width = struct.unpack(">HH", body[1:5])
-                return height, width, body[5]
-            if marker == 0xDA or length < 2:  # start of scan: no frame header before it
-                return None
-            f.seek(length - 2, os.SEEK_CUR)
-
-
-def _read_jpeg(p: Path):
-    size = _jpeg_size(p)
-    if size is not None:
-        _check_declared(p, size, np.uint8)
-    import cv2
-
-    # JPEG is display-referred: always sRGB. Any flags but IMREAD_UNCHANGED make
-    # OpenCV apply the EXIF orientation, as viewers do (native depth and bands kept).
-    arr = _cv2_decode(p, "jpeg", cv2.IMREAD_ANYDEPTH | cv2.IMREAD_ANYCOLOR)
-    return arr, _rgb_names(1 if arr.ndim == 2 else arr.shape[2]), "srgb", {}
-
-
-@contextlib.contextmanager
-def quiet_tifffile():
-    """tifffile's log of a damaged file (a warning per bad tag) kept off stderr: the error names the file."""
-    log = logging.getLogger("tifffile")
-    level = log.level
-    log.setLevel(logging.CRITICAL)
-    try:
-        yield
-    finally:
-        log.setLevel(level)
-
-
-def _read_tiff(p: Path):
-    import tifffile
-
-    try:
-        with quiet_tifffile(), tifffile.TiffFile(p) as tf:
-            series = tf.series[0]
-            axes = series.axes
-            _check_declared(p, series.shape, series.dtype)
-            arr = series.asarray()
-            page = tf.pages[0]
-            photometric = getattr(page.photometric, "name", str(page.photometric))
-            extrasamples = tuple(getattr(page, "extrasamples", ()) or ())
-            tags = page.tags
-            scale = tags.get(33550)
-            tie = tags.get(33922)
-            scale = tuple(scale.value) if scale is not None else None
-            tie = tuple(tie.value) if tie is not None else None
-            crs, point = _geokeys(tf)
-            shaped = tf.shaped_metadata or ({},)
-            hint = shaped[0].get("encoding") if isinstance(shaped[0], dict) else None
-    except MemoryError:  # NotEnoughMemory included: not a decoding failure
-        raise
-    except Exception as exc:  # tifffile raises TiffFileError, struct.error, KeyError...
-        raise ValueError(f"path {str(p)!r} is not a readable TIFF file: {exc}") from None
-    # bring samples / channels last, refuse stacks
-    keep = [i for i, ax in enumerate(axes) if not (arr.shape[i] == 1 and ax not in "YX")]
-    axes = "".join(axes[i] for i in keep)
-    arr = arr.reshape([arr.shape[i] for i in keep])
-    if axes in ("SYX", "CYX"):
-        arr = np.moveaxis(arr, 0, -1)
-    elif axes not in ("YX", "YXS", "YXC"):
-        raise ValueError(
-            f"path {str(p)!r} holds a TIFF series with axes {series.axes!r} and shape "
-            f"{tuple(series.shape)}; expected one image (Y, X[, samples])"
-        )
-    n = 1 if arr.ndim == 2 else arr.shape[2]
-    if photometric.upper() == "RGB" and n >= 3:
-        names = ("R", "G", "B") + tuple("A" if k == 0 and extrasamples and int(extrasamples[0]) in (1, 2) else f"band{3 + k}" for k in range(n - 3))
-    elif n == 1:
-        names = ("Y",)
-    elif n == 2 and extrasamples and int(extrasamples[0]) in (1, 2):
-        names = ("Y", "A")
-    else:
-        names = tuple(f"band{k}" for k in range(n))
-    geo = {}
-    if scale is not None and len(scale) >= 2:
-        sx, sy = float(scale[0]), float(scale[1])
-        if sx > 0 and np.isclose(sx, sy, rtol=1e-9):
-            geo["pixel_size"] = sx
-        if tie is not None and len(tie) >= 6:
-            i0, j0, x0, y0 = float(tie[0]), float(tie[1]), float(tie[3]), float(tie[4])
-            if point:  # PixelIsPoint: the tie point is a pixel centre
-                i0, j0 = i0 + 0.5, j0 + 0.5
-            geo["transform"] = (x0 - i0 * sx, sx, 0.0, y0 + j0 * sy, 0.0, -sy)
-    if crs is not None:
-        geo["crs"] = crs
-    return arr, names, hint if hint in ("srgb", "linear") else None, geo
-
-
-def _geokeys(tf) -> tuple:
-    """(``"EPSG:n"`` or None, whether the raster is PixelIsPoint) from GeoTIFF keys."""
-    if not getattr(tf, "is_geotiff", False):
-        return None, False
-    keys = tf.geotiff_metadata or {}
-    crs = None
-    for key in ("ProjectedCSTypeGeoKey", "GeographicTypeGeoKey"):
-        try:
-            code = int(keys.get(key))
-        except (TypeError, ValueError):
-            continue
-        if 1024 <= code < 32767:  # 32767 is "user-defined"
-            crs = f"EPSG:{code}"
-            break
-    try:
-        point = int(keys.get("GTRasterTypeGeoKey", 1)) == 2
-    except (TypeError, ValueError):
-        point = False
-    return crs, point
-
-
-def _exr_key(name: str):
-    base = name.rsplit(".", 1)[-1]
-    rank = {"Y": 0, "R": 1, "G": 2, "B": 3, "A": 4}.get(base, 5)
-    # natural order of numbered names (band2 before band10)
-    digits = "".join(ch for ch in name if ch.isdigit())
-    return (rank, name.rstrip("0123456789"), int(digits) if digits else -1, name)
-
-
-def _read_exr(p: Path):
-    import OpenEXR
-
-    try:
-        head = OpenEXR.File(str(p), header_only=True).header()
-        (x0, y0), (x1, y1) = head["dataWindow"]
-        _check_declared(p, (int(y1) - int(y0) + 1, int(x1) - int(x0) + 1, len(head["channels"])), np.float32)
-        f = OpenEXR.File(str(p), separate_channels=True)
-        chans = f.channels()
-        header = f.header()
-    except MemoryError:
-        raise
-    except Exception as exc:  # OpenEXR raises RuntimeError on corrupt files
-        raise ValueError(f"path {str(p)!r} is not a readable OpenEXR file: {exc}") from None
-    if len(getattr(f, "parts", [None])) > 1:
-        raise ValueError(f"path {str(p)!r} is a multi-part OpenEXR file; only single-part files are read")
-    if not chans:
-        raise ValueError(f"path {str(p)!r} is an OpenEXR file with no channels")
-    names = sorted(chans, key=_exr_key)
-    planes = []
-    for name in names:
-        px = np.asarray(chans[name].pixels)
-        if px.dtype.kind != "f":
-            raise ValueError(
-                f"path {str(p)!r}: OpenEXR channel {name!r} holds {px.dtype} samples (UINT), not radiance"
-            )
-        planes.append(px)
-    shapes = {x.shape for x in planes}
-    if len(shapes) != 1:
-        raise ValueError(f"path {str(p)!r}: OpenEXR channels are subsampled differently {sorted(shapes)}")
-    depth = max(x.dtype.itemsize * 8 for x in planes)
-    arr = planes[0] if len(planes) == 1 else np.stack(planes, axis=-1)
-    hint = header.get("encoding")
-    hint = hint if hint in ("srgb", "linear") else None
-    return arr, tuple(names), hint, {"_bits": depth}
-
-
-def _npy_header(p: Path, *, memory: bool = True) -> None:
-    """Check an NPY header's declared shape against the file's size and (`memory`) the memory available."""
-    fmt = np.lib.format
-    try:
-        with open(p, "rb") as f:
-            version = fmt.read_magic(f)
-            read = fmt.read_array_header_1_0 if version == (1, 0) else fmt.read_array_header_2_0
-            shape, _, dtype = read(f)
-            start = f.tell()
-    except Exception as exc:
-        raise ValueError(f"path {str(p)!r} is not a readable NPY file: {exc}") from None
-    if dtype.hasobject:
-        return  # refused by np.load (allow_pickle=False) with its own message
-    declared = float(np.prod([float(k) for k in shape])) * dtype.itemsize
-    held = p.stat().st_size - start
-    if declared > held:
-        dims = " x ".join(str(int(k)) for k in shape)
-        raise ValueError(
-            f"path {str(p)!r} is not a readable NPY file: its header declares {dims} {dtype.name} samples "
-            f"({_memory.format_bytes(declared)}) but the file holds {_memory.format_bytes(held)} of data"
-        )
-    if memory:
-        _check_declared(p, shape, dtype)
-
-
-def _read_npy(p: Path):
-    _npy_header(p)
-    try:
-        arr = np.load(p, allow_pickle=False)
-    except MemoryError:
-        raise
-    except Exception as exc:
-        raise ValueError(f"path {str(p)!r} is not a readable NPY file: {exc}") from None
-    if not isinstance(arr, np.ndarray):
-        raise ValueError(f"path {str(p)!r} is not a single NPY array")
-    n = 1 if arr.ndim == 2 else (arr.shape[-1] if arr.ndim == 3 else 0)
-    names = ("Y",) if n == 1 else (("R", "G", "B") if n == 3 else tuple(f"band{k}" for k in range(n)))
-    return arr, names, None, {}
-
-
-_READERS = {"png": _read_png, "jpeg": _read_jpeg, "tiff": _read_tiff, "exr": _read_exr, "npy": _read_npy}
-
-
 def _lut_decode(arr: np.ndarray, curve) -> np.ndarray:
     """Apply `curve` to unsigned 8/16-bit codes through a lookup table (exact)."""
     top = np.iinfo(arr.dtype).max
@@ -493,7 +180,7 @@ def _lut_decode(arr: np.ndarray, curve) -> np.ndarray:
     return lut[arr]
 
 
-def read_image(path, *, linear: bool = False) -> Image:
+def read_image(path: str | os.PathLike[str], *, linear: bool = False) -> Image:
     """Read an image file as linear values for the simulator.
 
     Parameters
@@ -632,18 +319,6 @@ def _encode_png(q: np.ndarray, encoding: str) -> bytes:
     return raw[:33] + extra + raw[33:]
 
 
-def _exr_names(n: int) -> list:
-    if n == 1:
-        return ["Y"]
-    if n == 2:
-        return ["Y", "A"]
-    if n == 3:
-        return ["R", "G", "B"]
-    if n == 4:
-        return ["R", "G", "B", "A"]
-    return [f"band{k}" for k in range(n)]
-
-
 def _check_storable(arr: np.ndarray, fmt: str) -> None:
     """Refuse finite values that the format's float32 would turn into inf."""
     if fmt in ("exr", "tiff") and arr.dtype.itemsize > 4:
@@ -679,7 +354,7 @@ def _write_payload(tmp: str, fmt: str, data: np.ndarray, encoding: str) -> None:
         import OpenEXR
 
         planes = [data] if data.ndim == 2 else [data[..., k] for k in range(data.shape[2])]
-        names = _exr_names(len(planes))
+        names = _rgb_names(len(planes))
         channels = {nm: np.ascontiguousarray(pl, dtype=np.float32) for nm, pl in zip(names, planes)}
         header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage, "encoding": encoding}
         try:
@@ -701,7 +376,8 @@ def _exr_reason(message: str) -> str:
     return tail[1].rstrip(".") if len(tail) == 2 and tail[1].strip() else message
 
 
-def write_image(path, data, *, format: str | None = None, encoding: str | None = None, overwrite: bool = False) -> Path:
+def write_image(path: str | os.PathLike[str], data: npt.ArrayLike, *, format: str | None = None,
+                encoding: str | None = None, overwrite: bool = False) -> Path:
     """Write an image atomically.
 
     Parameters

@@ -11,8 +11,12 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    import dask.array as da
 
 __all__ = ["open_chunked", "linear_values"]
 
@@ -107,7 +111,8 @@ def _is_zarr(path: Path) -> bool:
         (path / name).exists() for name in ("zarr.json", ".zarray", ".zgroup")))
 
 
-def open_chunked(source, *, chunks=None):
+def open_chunked(source: da.Array | np.ndarray | str | os.PathLike[str], *,
+                 chunks: int | tuple | str | None = None) -> da.Array:
     """A dask array over an image held anywhere: in memory, in a chunked store or a file.
 
     Parameters
@@ -201,7 +206,7 @@ def open_chunked(source, *, chunks=None):
     return arr
 
 
-def linear_values(arr, *, linear: bool = False):
+def linear_values(arr: da.Array, *, linear: bool = False) -> tuple[da.Array, str]:
     """Stored samples to linear radiance, lazily, by the policy of `pushbroom.io.read_image`.
 
     Parameters

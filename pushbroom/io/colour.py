@@ -11,7 +11,10 @@ undershoot of a band-limited image survives a round trip.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
+import numpy.typing as npt
 
 __all__ = ["srgb_to_linear", "linear_to_srgb", "SRGB_DECODE_BREAK", "SRGB_ENCODE_BREAK"]
 
@@ -33,7 +36,15 @@ def _float_array(x, name: str) -> np.ndarray:
     raise ValueError(f"{name} must be real and numeric, got dtype {a.dtype}")
 
 
-def srgb_to_linear(encoded):
+def _odd(x, name: str, curve: Callable[[np.ndarray, type], np.ndarray]) -> np.ndarray:
+    """``curve(|x|, t)`` with the sign of `x` (odd symmetry), in the float type ``t`` of `x`; NaN propagates."""
+    v = _float_array(x, name)
+    with np.errstate(invalid="ignore"):
+        out = curve(np.abs(v), v.dtype.type)
+    return np.copysign(out, v).astype(v.dtype, copy=False)
+
+
+def srgb_to_linear(encoded: npt.ArrayLike) -> npt.NDArray[np.floating]:
     """Decode sRGB-encoded values to linear radiance (IEC 61966-2-1).
 
     Parameters
@@ -67,17 +78,14 @@ def srgb_to_linear(encoded):
     >>> float(srgb_to_linear(1.0))
     1.0
     """
-    v = _float_array(encoded, "encoded")
-    mag = np.abs(v)
-    t = v.dtype.type
-    with np.errstate(invalid="ignore"):
+    def decode(mag, t):
         high = ((mag + t(_OFFSET)) / t(1 + _OFFSET)) ** t(_GAMMA)
-        out = np.where(mag <= t(SRGB_DECODE_BREAK), mag / t(_SLOPE), high)
-    out = np.copysign(out, v)
-    return out.astype(v.dtype, copy=False)
+        return np.where(mag <= t(SRGB_DECODE_BREAK), mag / t(_SLOPE), high)
+
+    return _odd(encoded, "encoded", decode)
 
 
-def linear_to_srgb(linear):
+def linear_to_srgb(linear: npt.ArrayLike) -> npt.NDArray[np.floating]:
     """Encode linear radiance with the sRGB curve (IEC 61966-2-1).
 
     Parameters
@@ -90,18 +98,22 @@ def linear_to_srgb(linear):
     Returns
     -------
     ndarray
-        Encoded values, same shape as `linear`.
+        Encoded values, same shape as `linear`, in its float type (float64
+        for integers).
 
     Raises
     ------
     ValueError
         If `linear` is complex or not numeric.
 
+    See Also
+    --------
+    srgb_to_linear : The inverse curve.
+
     Notes
     -----
     ``V = 12.92 L`` for ``|L| <= 0.0031308``, otherwise
-    ``V = 1.055 |L| ** (1 / 2.4) - 0.055`` with the sign of L; the inverse of
-    `srgb_to_linear`.
+    ``V = 1.055 |L| ** (1 / 2.4) - 0.055`` with the sign of L.
 
     Examples
     --------
@@ -110,11 +122,8 @@ def linear_to_srgb(linear):
     >>> round(float(linear_to_srgb(srgb_to_linear(0.5))), 12)
     0.5
     """
-    L = _float_array(linear, "linear")
-    mag = np.abs(L)
-    t = L.dtype.type
-    with np.errstate(invalid="ignore"):
+    def encode(mag, t):
         high = t(1 + _OFFSET) * mag ** t(1 / _GAMMA) - t(_OFFSET)
-        out = np.where(mag <= t(SRGB_ENCODE_BREAK), mag * t(_SLOPE), high)
-    out = np.copysign(out, L)
-    return out.astype(L.dtype, copy=False)
+        return np.where(mag <= t(SRGB_ENCODE_BREAK), mag * t(_SLOPE), high)
+
+    return _odd(linear, "linear", encode)

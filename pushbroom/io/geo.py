@@ -24,12 +24,20 @@ works without it.
 from __future__ import annotations
 
 import math
+import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import numpy.typing as npt
 
 from pushbroom._shared.checks import positive
+
+if TYPE_CHECKING:
+    from affine import Affine
+    from rasterio.crs import CRS
 
 __all__ = [
     "GeoImage",
@@ -53,8 +61,19 @@ def _rasterio():
     return rasterio
 
 
-def has_geokeys(path) -> bool:
-    """True if `path` is a TIFF carrying GeoTIFF tags (read with tifffile: no rasterio needed)."""
+def has_geokeys(path: str | os.PathLike[str]) -> bool:
+    """True if `path` is a TIFF carrying GeoTIFF tags (read with tifffile: no rasterio needed).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Any path; only a ``.tif`` or ``.tiff`` file can say yes.
+
+    Returns
+    -------
+    bool
+        False for another extension or a file tifffile cannot read.
+    """
     if Path(path).suffix.lower() not in (".tif", ".tiff"):
         return False
     import tifffile
@@ -86,9 +105,10 @@ def _affine(t):
 class GeoImage:
     """A GeoTIFF read by `read_geotiff`.
 
-    Attributes
+    Parameters
     ----------
     image : (H, W) or (H, W, bands) ndarray of float64 (float32 stays float32)
+        The bands, last.
     crs : str or None
         The coordinate reference system as WKT, None if the file has none.
     transform : affine.Affine
@@ -97,11 +117,12 @@ class GeoImage:
         Lengths (CRS units) of one pixel step along a row and down a column,
         from the transform: ``hypot(a, d)`` and ``hypot(b, e)``.
     nodata : float or None
+        The file's nodata value, None if it declares none.
     """
 
     image: np.ndarray
     crs: str | None
-    transform: object
+    transform: Affine
     pixel_size_x: float
     pixel_size_y: float
     nodata: float | None
@@ -127,8 +148,19 @@ class GeoImage:
         return sx
 
 
-def is_geotiff(path) -> bool:
-    """True if `path` is a TIFF with georeferencing (a CRS or a non-trivial transform) and rasterio is there."""
+def is_geotiff(path: str | os.PathLike[str]) -> bool:
+    """True if `path` is a TIFF with georeferencing (a CRS or a non-trivial transform) and rasterio is there.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Any path; only a ``.tif`` or ``.tiff`` file that rasterio opens can say yes.
+
+    Returns
+    -------
+    bool
+        False when rasterio is not installed or the file cannot be read.
+    """
     if Path(path).suffix.lower() not in (".tif", ".tiff"):
         return False
     try:
@@ -147,12 +179,13 @@ def is_geotiff(path) -> bool:
         return False
 
 
-def read_geotiff(path) -> GeoImage:
+def read_geotiff(path: str | os.PathLike[str]) -> GeoImage:
     """Read a GeoTIFF: image, CRS and geotransform.
 
     Parameters
     ----------
-    path : str or Path
+    path : str or os.PathLike
+        The raster (any format GDAL reads).
 
     Returns
     -------
@@ -208,10 +241,26 @@ def read_geotiff(path) -> GeoImage:
     )
 
 
-def image_to_world(x, y, *, input_transform, pixel_size: float):
+def image_to_world(x: npt.ArrayLike, y: npt.ArrayLike, *, input_transform: Affine | Sequence[float],
+                   pixel_size: float) -> tuple[float | npt.NDArray[np.float64], float | npt.NDArray[np.float64]]:
     """World coordinates of image points ``(x, y)`` (length unit, pixel-centre convention).
 
     ``world = A (x / p + 1/2, y / p + 1/2)`` (module docstring).
+
+    Parameters
+    ----------
+    x, y : float or array_like
+        Image coordinates (length unit): ``x = col p``, ``y = row p`` at pixel centres.
+    input_transform : affine.Affine or 6 numbers
+        The input's geotransform ``A`` (GDAL corner convention).
+    pixel_size : float
+        ``p``: the length of one input pixel.
+
+    Returns
+    -------
+    (float, float) or (ndarray, ndarray)
+        World ``x`` and ``y``: floats for scalar input, float64 arrays of the
+        broadcast shape otherwise.
 
     Examples
     --------
@@ -244,7 +293,8 @@ def _lattice_from_positions(positions):
 _ROUNDING_TERM = 1e-12
 
 
-def charge_transform(positions, *, input_transform, pixel_size: float):
+def charge_transform(positions: npt.ArrayLike, *, input_transform: Affine | Sequence[float],
+                     pixel_size: float) -> Affine:
     """The geotransform of the charge image: cell centre (m + 1/2, n + 1/2) -> world of r_mn.
 
     Parameters
@@ -460,19 +510,23 @@ def _check_complete(path, shape) -> None:
         raise OSError("the file was cut short (the disk is full or a file size limit was reached)")
 
 
-def write_geotiff(path, data, *, transform, crs, nodata=None, band_names=None, units=None, cog: bool = False,
-                  compress="deflate", overwrite: bool = False) -> None:
+def write_geotiff(path: str | os.PathLike[str], data: npt.ArrayLike, *,
+                  transform: Affine | Sequence[float], crs: str | CRS | None, nodata: float | None = None,
+                  band_names: Sequence[str] | None = None, units: str | None = None, cog: bool = False,
+                  compress: str | None = "deflate", overwrite: bool = False) -> None:
     """Write any (rows, cols[, bands]) array as a GeoTIFF with the given transform.
 
     Parameters
     ----------
-    path : str or Path
+    path : str or os.PathLike
+        The file written; its folder must exist.
     data : (rows, cols) or (rows, cols, bands) array_like
         Float32/float64, uint8/16/32 and int16/32 arrays keep their type;
         other types are stored as float64.
     transform : affine.Affine or 6 numbers
         GDAL geotransform (corner convention): raster ``(col, row)`` -> world.
     crs : str, rasterio CRS or None
+        The coordinate reference system (WKT, ``"EPSG:n"``), None for none.
     nodata : int, float or NaN, optional
         The GDAL nodata value of every band. It must be exactly representable
         in the stored data type; NaN only for float data.
@@ -515,13 +569,16 @@ def write_geotiff(path, data, *, transform, crs, nodata=None, band_names=None, u
            cog=cog, compress=compress)
 
 
-def write_charge_geotiff(path, result, *, input_transform, crs, nodata=None, band_names=None, units=None,
-                         cog: bool = False, compress="deflate", overwrite: bool = False) -> None:
+def write_charge_geotiff(path: str | os.PathLike[str], result: Any, *, input_transform: Affine | Sequence[float],
+                         crs: str | CRS | None, nodata: float | None = None, band_names: Sequence[str] | None = None,
+                         units: str | None = None, cog: bool = False, compress: str | None = "deflate",
+                         overwrite: bool = False) -> None:
     """Write the charge image as a GeoTIFF whose transform puts each sample at r_mn.
 
     Parameters
     ----------
-    path : str or Path
+    path : str or os.PathLike
+        The charge GeoTIFF written (as in `write_geotiff`).
     result : SimulationResult
         From `pushbroom.simulate` (uses ``charge``, ``positions``, ``pixel_size``).
     input_transform : affine.Affine or 6 numbers
@@ -554,17 +611,21 @@ def write_charge_geotiff(path, result, *, input_transform, crs, nodata=None, ban
            units=units, cog=cog, compress=compress)
 
 
-def write_restored_geotiff(path, restored, *, input_transform, crs, nodata=None, band_names=None, units=None,
-                           cog: bool = False, compress="deflate", overwrite: bool = False) -> None:
+def write_restored_geotiff(path: str | os.PathLike[str], restored: Any, *,
+                           input_transform: Affine | Sequence[float], crs: str | CRS | None,
+                           nodata: float | None = None, band_names: Sequence[str] | None = None,
+                           units: str | None = None, cog: bool = False,
+                           compress: str | None = "deflate", overwrite: bool = False) -> None:
     """Write an image on the input grid (the restored image) with the input's georeferencing.
 
     Parameters
     ----------
-    path : str or Path
+    path, input_transform, crs
+        As in `write_charge_geotiff`.
     restored : (H, W[, bands]) array_like or SimulationResult
         The image, or a result whose ``restored`` is written.
-    input_transform, crs, overwrite
-        As in `write_charge_geotiff`.
+    overwrite : bool, default False
+        Replace an existing file.
     nodata, band_names, units, cog, compress
         As in `write_geotiff`.
 

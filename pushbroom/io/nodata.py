@@ -30,7 +30,13 @@ residual is measured in docs/real-data.md.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+import numpy.typing as npt
+
+if TYPE_CHECKING:
+    from pushbroom.sensor import Sensor
 
 __all__ = ["FILL_REACH", "FOOTPRINT_THRESHOLD", "fill", "footprint", "output_masks", "Footprint"]
 
@@ -45,7 +51,7 @@ FOOTPRINT_THRESHOLD = 1e-2
 _FRAME_MIN, _FRAME_MAX = 64, 4096
 
 
-def fill(data: np.ndarray, mask: np.ndarray, *, means=None) -> np.ndarray:
+def fill(data: np.ndarray, mask: np.ndarray, *, means: npt.ArrayLike | None = None) -> np.ndarray:
     """A copy of `data` with the pixels under `mask` filled by the module's rule.
 
     Parameters
@@ -86,11 +92,16 @@ def fill(data: np.ndarray, mask: np.ndarray, *, means=None) -> np.ndarray:
 class Footprint:
     """The thresholded support of a sample's weights on the input grid.
 
-    Attributes
+    Parameters
     ----------
     element : 2-D ndarray of bool, odd sides
         Offsets ``d = r - x_j`` (pixels; the centre is 0) where a masked
         pixel ``x_j`` makes the sample at ``r`` nodata.
+
+    Attributes
+    ----------
+    element : 2-D ndarray of bool
+        As given.
     radius : (int, int)
         Half-sizes (rows, cols) of `element`.
     """
@@ -100,7 +111,24 @@ class Footprint:
         self.radius = (element.shape[0] // 2, element.shape[1] // 2)
 
     def spread(self, mask: np.ndarray, boundary: str) -> np.ndarray:
-        """Pixels whose sample position would see a masked pixel: ``mask`` grown by `element`."""
+        """Pixels whose sample position would see a masked pixel: ``mask`` grown by `element`.
+
+        Parameters
+        ----------
+        mask : (H, W) ndarray of bool
+            True where the input has no data.
+        boundary : {"reflect", "periodic"}
+            How the image continues past its edges (as in `pushbroom.simulate`).
+
+        Returns
+        -------
+        (H, W) ndarray of bool
+
+        Raises
+        ------
+        pushbroom._shared.memory.NotEnoughMemory
+            If the padded mask's convolution does not fit in the memory available.
+        """
         from scipy.signal import fftconvolve
 
         from pushbroom._shared import memory as _memory
@@ -157,18 +185,20 @@ def _kernel_support(transfer, pixel_size: float, threshold: float) -> np.ndarray
     return binary_dilation(element, structure=np.ones((3, 3), bool))   # the sample anywhere within its pixel
 
 
-def footprint(sensor, pixel_size: float, *, guard: bool, guard_cell: str = "parallelogram",
+def footprint(sensor: Sensor, pixel_size: float, *, guard: bool, guard_cell: str = "parallelogram",
               threshold: float = FOOTPRINT_THRESHOLD) -> Footprint:
     """The footprint of one charge sample on the input grid (module docstring).
 
     Parameters
     ----------
     sensor : Sensor
+        The sensor whose transfer function (eqs. (18)-(19), `pushbroom.theory.transfer`) weights the sample.
     pixel_size : float
         Input pixel size in the sensor's length unit.
     guard : bool
         Include the guard filter (its kernel's tails widen the footprint).
     guard_cell : {"parallelogram", "voronoi"}
+        The guard filter's cell (as in `pushbroom.theory.transfer`).
     threshold : float
         Fraction of the kernel's peak weight (`FOOTPRINT_THRESHOLD`).
 
@@ -221,8 +251,9 @@ def sample_lookup(grown: np.ndarray, positions: np.ndarray, pixel_size: float, b
     return grown[row, col]
 
 
-def output_masks(mask, sensor, pixel_size: float, *, guard: bool, boundary: str, positions,
-                 restored_shape=None, guard_cell: str = "parallelogram"):
+def output_masks(mask: npt.ArrayLike, sensor: Sensor, pixel_size: float, *, guard: bool, boundary: str,
+                 positions: npt.ArrayLike, restored_shape: tuple[int, int] | None = None,
+                 guard_cell: str = "parallelogram") -> tuple[np.ndarray, np.ndarray | None]:
     """The nodata masks of the charge and of the restored image.
 
     Parameters
@@ -257,4 +288,3 @@ def output_masks(mask, sensor, pixel_size: float, *, guard: bool, boundary: str,
 def masked_fraction_note(n: int, total: int) -> str:
     """``"12 of 4096 (0.29 %)"``."""
     return f"{n} of {total} ({100.0 * n / max(total, 1):.3g} %)" if total else "0"
-

@@ -18,10 +18,13 @@ picture is ever held in memory.
 from __future__ import annotations
 
 import math
+import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import numpy.typing as npt
 
 __all__ = ["MAX_SIZE", "PERCENTILES", "QuickLook", "quicklook", "write_quicklook"]
 
@@ -40,7 +43,7 @@ _STRIP_ELEMENTS = 1 << 22
 class QuickLook:
     """A display picture of an image (`quicklook`).
 
-    Attributes
+    Parameters
     ----------
     codes : (h, w) or (h, w, 3) ndarray of uint8
         sRGB-encoded 8-bit codes: grey for one band, RGB for three or more
@@ -50,6 +53,7 @@ class QuickLook:
         `percentiles` of the picture's pixels (all bands together, so colour
         balance is kept).
     percentiles : (float, float)
+        The percentiles `low` and `high` are taken at.
     decimation : (int, int)
         ``(k_rows, k_cols)``: each code is the mean of a block of that many
         input rows and columns; ``(k, k)`` with ``k`` the factor that brings
@@ -106,7 +110,8 @@ def _block_mean(arr, ky: int, kx: int) -> np.ndarray:
     return out
 
 
-def quicklook(image, *, percentiles=PERCENTILES, max_size: int = MAX_SIZE) -> QuickLook:
+def quicklook(image: npt.ArrayLike, *, percentiles: Sequence[float] = PERCENTILES,
+              max_size: int = MAX_SIZE) -> QuickLook:
     """A percentile-stretched, sRGB-encoded 8-bit picture of `image`.
 
     Parameters
@@ -181,7 +186,8 @@ def _stretched(image, *, percentiles, max_size):
     return q, display
 
 
-def write_quicklook(path, image, *, percentiles=PERCENTILES, max_size: int = MAX_SIZE,
+def write_quicklook(path: str | os.PathLike[str], image: npt.ArrayLike, *,
+                    percentiles: Sequence[float] = PERCENTILES, max_size: int = MAX_SIZE,
                     overwrite: bool = False) -> dict:
     """Write the quick-look of `image` as an sRGB 8-bit PNG; return its stretch.
 

@@ -44,12 +44,18 @@ from __future__ import annotations
 import json
 import math
 import sys
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from pushbroom._shared.checks import positive
 from pushbroom._shared.extras import install_command
+
+if TYPE_CHECKING:
+    import xarray as xr
+    from affine import Affine
 
 __all__ = ["to_dataset", "read_dataarray", "DataArrayInput", "SAMPLE_DIMS", "GRID_DIMS"]
 
@@ -258,25 +264,29 @@ def _coordinate_attrs(crs, transform, length_unit):
     return x, y, f"the input's CRS, in {unit}" if unit else "the input's CRS, in its units"
 
 
-def _nodata_flag(xr, mask, *, name, of, dims, shape, attrs):
-    """The CF flag variable of a nodata mask (uint8, 1 = nodata) and the mask's count of True.
+def _flag_nodata(xr, data_vars: dict, of: str, mask, *, dims, shape, attrs) -> None:
+    """Add the CF flag variable ``{of}_nodata`` (uint8, 1 = nodata) of the mask ``{of}_mask`` of
+    ``data_vars[of]``, and point that variable at it (`_mark_nodata`); no mask (None), no flag.
 
-    The count is None for a lazy (dask) mask: it is not computed.
+    A lazy (dask) mask is not computed to count its nodata samples.
     """
+    if mask is None:
+        return
     lazy = hasattr(mask, "dask")
     if not lazy:
         mask = np.asarray(mask, dtype=bool)
     if tuple(mask.shape) != tuple(shape):
-        raise ValueError(f"{name} must have the shape {tuple(shape)} of {of}, got {tuple(mask.shape)}")
-    flag = xr.Variable(dims, mask.astype(np.uint8), {
+        raise ValueError(f"{of}_mask must have the shape {tuple(shape)} of {of}, got {tuple(mask.shape)}")
+    data_vars[f"{of}_nodata"] = xr.Variable(dims, mask.astype(np.uint8), {
         "long_name": f"nodata flag of {of}: 1 where {of} is nodata (NaN)",
         "flag_values": np.array(_NODATA_FLAG_VALUES, dtype=np.uint8),
         "flag_meanings": _NODATA_FLAG_MEANINGS, **attrs}, encoding={"_FillValue": None})
-    return flag, None if lazy else int(mask.sum())
+    _mark_nodata(data_vars[of], f"{of}_nodata", None if lazy else int(mask.sum()))
 
 
 # ---------------------------------------------------------------------------- out
-def to_dataset(result, *, crs=None, transform=None):
+def to_dataset(result: Any, *, crs: object | None = None,
+               transform: Affine | Sequence[float] | None = None) -> xr.Dataset:
     """The result as an `xarray.Dataset` (`SimulationResult.to_xarray`).
 
     Parameters
@@ -377,12 +387,8 @@ def to_dataset(result, *, crs=None, transform=None):
         "long_name": "charge q(r_mn), eqs. (4)-(6): line n, photosite m"
                      + ("" if units is not None else ", in the input's radiance units"),
         **radiometric, **on_samples})}
-    charge_mask = getattr(result, "charge_mask", None)
-    if charge_mask is not None:
-        data_vars["charge_nodata"], count = _nodata_flag(
-            xr, charge_mask, name="charge_mask", of="charge", dims=SAMPLE_DIMS, shape=(lines, detectors),
-            attrs=on_samples)
-        _mark_nodata(data_vars["charge"], "charge_nodata", count)
+    _flag_nodata(xr, data_vars, "charge", getattr(result, "charge_mask", None), dims=SAMPLE_DIMS,
+                 shape=(lines, detectors), attrs=on_samples)
     restored = result.restored
     if restored is not None:
         H, W = restored.shape[:2]
@@ -396,12 +402,8 @@ def to_dataset(result, *, crs=None, transform=None):
         data_vars["restored"] = xr.Variable(rdims, restored, {
             "long_name": "restored image on the input grid (eq. (14) with the guard filter, the aliased "
                          "image without it)", **radiometric, **mapping})
-        restored_mask = getattr(result, "restored_mask", None)
-        if restored_mask is not None:
-            data_vars["restored_nodata"], count = _nodata_flag(
-                xr, restored_mask, name="restored_mask", of="restored", dims=GRID_DIMS, shape=(H, W),
-                attrs=mapping)
-            _mark_nodata(data_vars["restored"], "restored_nodata", count)
+        _flag_nodata(xr, data_vars, "restored", getattr(result, "restored_mask", None), dims=GRID_DIMS,
+                     shape=(H, W), attrs=mapping)
     if crs is not None:
         coords[GRID_MAPPING] = ((), np.int32(0), _grid_mapping(crs, transform))
     return xr.Dataset(data_vars=data_vars, coords=coords, attrs=_attributes(result, crs, transform))
@@ -420,9 +422,10 @@ def _mark_nodata(var, flag_name, count):
 class DataArrayInput:
     """What `read_dataarray` finds in a DataArray.
 
-    Attributes
+    Parameters
     ----------
     data : (H, W[, bands]) ndarray or dask array
+        The values, spatial dims first (band last).
     pixel_size : float or None
         The coordinates' spacing (None when the spatial dims have no coordinates).
     transform : tuple of 6 floats or None
@@ -500,7 +503,7 @@ def _rotation_of(arr):
     return b, d
 
 
-def read_dataarray(arr, *, pixel_size=None) -> DataArrayInput:
+def read_dataarray(arr: xr.DataArray, *, pixel_size: float | None = None) -> DataArrayInput:
     """Values, pixel size, transform and CRS of a DataArray, for `pushbroom.simulate`.
 
     Parameters
