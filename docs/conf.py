@@ -39,3 +39,6 @@ html_title = f"pushbroom-mtf {release}"
 # checks that fail the build (it runs with -W): a public object without a
 # docstring, a documented parameter the signature does not have
 numpydoc_validation_checks = {"GL08", "PR02"}
+# and a parameter of the signature that the docstring does not document (PR01):
+# enabled once every module passes
+# numpydoc_validation_checks = {"GL08", "PR01", "PR02"}

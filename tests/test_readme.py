@@ -1,6 +1,7 @@
 """The README runs top to bottom: its shell blocks pasted in order into a
 shell in an empty folder (beside a copy of samples/), then its Python blocks
-in one interpreter, every output name distinct."""
+in one interpreter, every output name distinct; and every output it quotes
+is what the command prints."""
 
 from __future__ import annotations
 
@@ -97,3 +98,121 @@ def test_readme_runs_top_to_bottom(tmp_path):
     res = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True,
                          timeout=README_TIMEOUT_S)
     assert res.returncode == 0, res.stderr[-3000:]
+
+
+# ------------------------------------------------------------------ what the README quotes is what the commands print
+#: The README quotes what a command prints in ```text blocks: a `$ COMMAND` line, then lines of its
+#: output in the order it prints them (other lines may come between); `...` stands for any text.
+#: Inline, "`pushbroom ...` prints `...`" quotes a whole line the same way.
+INLINE_QUOTE = re.compile(r"`(pushbroom [^`]+)` prints `([^`]+)`")
+#: The quoted commands with the earlier README commands that make their inputs take ~25 s on the
+#: project's 2-core machine (the 512^2 GeoTIFF through Sentinel-2 and verify's 8 directions the most).
+QUOTES_TIMEOUT_S = 300
+
+
+def _normal(text: str) -> str:
+    return " ".join(text.split())
+
+
+def _quotes() -> list[tuple[str, list[str]]]:
+    """(command, quoted lines) of every ```text block, then of every inline quote, in README order."""
+    out: list[tuple[str, list[str]]] = []
+    for block in _blocks("text"):
+        for line in block.splitlines():
+            if line.startswith("$ "):
+                out.append((line[2:].strip(), []))
+            elif line.strip() and line.strip() != "...":
+                assert out, f"README quotes {line!r} before naming its command ($ ...)"
+                out[-1][1].append(line)
+    text = _normal(README.read_text(encoding="utf-8"))
+    out += [(m.group(1), [m.group(2)]) for m in INLINE_QUOTE.finditer(text)]
+    return out
+
+
+def _pattern(quoted: str) -> re.Pattern:
+    return re.compile(".*".join(re.escape(p) for p in _normal(quoted).split("...")))
+
+
+def _mismatch(quoted: list[str], printed: str) -> str | None:
+    """The first quoted line not printed, in order, by the command; None when all are."""
+    lines = [_normal(x) for x in printed.splitlines()]
+    k = 0
+    for q in quoted:
+        pat = _pattern(q)
+        while k < len(lines) and not pat.fullmatch(lines[k]):
+            k += 1
+        if k == len(lines):
+            return q
+        k += 1
+    return None
+
+
+def _same_command(a: str, b: str) -> bool:
+    return shlex.split(a, comments=True) == shlex.split(b, comments=True)
+
+
+def _inputs(command: str) -> list[str]:
+    words = shlex.split(command, comments=True)
+    return [w for w in words[2:] if re.search(r"\.(png|jpe?g|tiff?|exr|npy|toml|zarr)$", w)
+            and w not in _outputs(command) and not w.startswith("samples/")]
+
+
+def _with_what_they_read(quoted: list[str]) -> list[str]:
+    """The README commands to run, in README order: the quoted ones and those making their inputs."""
+    commands = _commands()
+    need: set[int] = set()
+    todo = [next(k for k, c in enumerate(commands) if _same_command(c, q)) for q in quoted]
+    while todo:
+        k = todo.pop()
+        if k in need:
+            continue
+        need.add(k)
+        for name in _inputs(commands[k]):
+            todo += [j for j in range(k) if name in _outputs(commands[j])
+                     or name in (str(Path(o).with_name(Path(o).stem + ".positions.npy")) for o in _outputs(commands[j]))]
+    return [commands[k] for k in sorted(need)]
+
+
+def test_readme_quotes_commands_it_runs():
+    quotes = _quotes()
+    assert len(quotes) >= 6, quotes          # the blocks were found
+    commands = _commands()
+    for command, lines in quotes:
+        assert lines, f"README names `$ {command}` without quoting what it prints"
+        if command != "pushbroom --version":
+            assert any(_same_command(command, c) for c in commands), \
+                f"README quotes `{command}`, which none of its shell blocks runs"
+
+
+@pytest.mark.parametrize("quoted, printed, first_missing", [
+    (["a 1", "c ... 3"], "a 1\nb 2\nc  and 3\n", None),
+    (["c 3", "a 1"], "a 1\nc 3\n", "a 1"),                  # out of order
+    (["a 1"], "a 12\n", "a 1"),                              # a whole line, not a part of one
+    (["x (1) [2]"], "x (1) [2]\n", None),                    # no regex in the quote
+])
+def test_the_quote_check_tells_them_apart(quoted, printed, first_missing):
+    assert _mismatch(quoted, printed) == first_missing
+
+
+@pytest.mark.slow
+def test_readme_quoted_outputs_are_what_the_commands_print(tmp_path):
+    shutil.copytree(ROOT / "samples", tmp_path / "samples")
+    env = dict(os.environ, PATH=os.path.dirname(sys.executable) + os.pathsep + os.environ.get("PATH", ""),
+               MPLBACKEND="Agg")
+    quotes = _quotes()
+    printed: dict[str, str] = {}
+    for command in _with_what_they_read([c for c, _ in quotes if c != "pushbroom --version"]) + ["pushbroom --version"]:
+        res = subprocess.run(["bash", "-c", command], cwd=tmp_path, env=env, capture_output=True, text=True,
+                             timeout=QUOTES_TIMEOUT_S)
+        assert res.returncode == 0, f"{command}: exit {res.returncode}\n{res.stderr[-3000:]}"
+        printed[" ".join(shlex.split(command, comments=True))] = res.stdout + res.stderr
+    for command, lines in quotes:
+        out = printed[" ".join(shlex.split(command, comments=True))]
+        missing = _mismatch(lines, out)
+        assert missing is None, f"README quotes {missing!r} from `{command}`, which printed:\n{out[-3000:]}"
+    # the directions the README says verify measures are the rows of its table
+    verify = next(c for c in printed if c.startswith("pushbroom verify --scan-angle"))
+    measured = sorted({float(m) for m in re.findall(r"^\| ([0-9.]+) \|", printed[verify], flags=re.M)})
+    listed = re.search(r"that leaves ([0-9, and]+)°", _normal(README.read_text(encoding="utf-8")))
+    assert listed, "README lists the directions verify measures"
+    assert [float(x) for x in re.split(r", | and ", listed.group(1))] == measured

@@ -1,12 +1,14 @@
 """Words that mean what users think: along-track is the scan direction,
 ``verify`` checks the track directions, the defaults and sizes ``simulate``
 chooses are said, presets and image paths work where the docs promise,
-errors name the option to give."""
+errors name the option to give; the docs speak of the code as it is (no dates
+of runs, no "this version", no test node ids)."""
 
 from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -304,3 +306,52 @@ def test_verify_json_records_the_track_checks(capsys):
     assert [(t["name"], t["direction_deg"], t["measured_at_deg"]) for t in track] == [
         ("across-track", 0.0, None), ("along-track", 90.0, None)]
     assert all(t["reason"] == "not among the directions given" for t in track)
+
+
+# ------------------------------------------------------------------ the docs speak of the code as it is
+#: What only the code's history says: the date or clock time of a run, "this version" and its kin, a
+#: test's node id. A run's date belongs in benchmarks/RESULTS.md, the log of runs; a test is cited by
+#: its file.
+HISTORY = re.compile(
+    r"\b(?:19|20)\d\d-[01]\d-[0-3]\d\b"                                        # 2026-12-16
+    r"|\b(?:January|February|March|April|May|June|July|August|September|October|November|December)"
+    r",?\s+(?:19|20)\d\d\b"                                                    # December 2026
+    r"|\b(?:UTC|GMT)\b"
+    r"|\b[0-2]?\d:[0-5]\d\s*(?:-\s*[0-2]?\d:[0-5]\d\s*)?(?:h|am|pm)\b"         # 07:07-07:12 h
+    r"|(?i:\b(?:this|that|the previous|a later|the later|the former|an earlier|the earlier) version\b"
+    r"|\bthe version before\b|\b(?:in )?the last run\b|\bthe previous code\b|\bthis file's history\b)"
+    r"|::test_\w+|`test_\w+`")                                                 # tests/test_x.py::test_y
+
+
+def _docs_users_read():
+    yield ROOT / "README.md"
+    for pattern in ("docs/**/*.md", "docs/**/*.rst"):
+        yield from sorted(ROOT.glob(pattern))
+
+
+def test_the_docs_carry_no_history():
+    hits = []
+    for path in _docs_users_read():
+        for k, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+            if HISTORY.search(line):
+                hits.append(f"{path.relative_to(ROOT)}:{k}: {line.strip()[:160]}")
+    assert not hits, "\n".join(hits)
+
+
+@pytest.mark.parametrize("line, historical", [
+    ("Measured 2026-12-16 on the 2-core machine.", True),
+    ("on the project's 2-core machine, December 2026;", True),
+    ("| reflect, this version (18:33 UTC) | 87.2 s |", True),
+    ("a run at 07:07-07:12 h", True),
+    ("The tables above are from the version before this one.", True),
+    ("6.6-7.2x (reflect) in the last run", True),
+    ("`tests/test_faults.py::test_kill_mid_write_leaves_outdir_untouched`", True),
+    ("`test_npy_header_bomb_refused` (sparse file)", True),
+    ("`pushbroom --version` prints the distribution's version", False),
+    ("checked by `tests/test_scale.py` (float64, 1e-14)", False),
+    ("image[384:640, 384:640] and mask[100:112, 120:140]", False),
+    ("MTF at Nyquist 0.09 before, 0.17-0.19 after restoration", False),
+    ("one line \"OUTDIR ... already holds ...\"", False),
+])
+def test_the_history_check_tells_them_apart(line, historical):
+    assert bool(HISTORY.search(line)) is historical
