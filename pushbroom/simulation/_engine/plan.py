@@ -90,20 +90,17 @@ ENGINES = ("memory", "chunked")
 _SPREAD_ABOVE_TRANSFORMS = {"periodic": 5.0, "reflect": 1.5}
 
 
-#: Expected time of each (route, charge) in rfft2+irfft2 pairs of the same image, per band (medians of
-#: benchmarks/bench_simulate.py and bench_scale.py, 4096^2 and 16384^2, 2 cores, generic lattices):
-#: (periodic, reflect).  Keys with charge None hold for every charge of the route.
+#: Expected time of one band in rfft2+irfft2 pairs of the same image, (periodic, reflect), by the
+#: classes benchmarks/bench_simulate.py measures (medians, 4096^2, 2 cores, generic lattices): guard on;
+#: guard off with a lattice vector along an axis or rotated, with the restored image or the charge alone.
+#: The Voronoi cell's NUFFT is costed as the rotated array's fold.
 _COST = {
-    ("guard-box", None): (1.6, 3.3),
-    ("off-fold", None): (3.5, 6.0),
-    ("off-spread", None): (10.3, 7.4),
-    ("off-nufft", None): (10.3, 7.4),
-    ("off-voronoi", None): (10.3, 7.4),
-    ("off-charge", "chirp-z-alone"): (0.4, 0.4),
-    ("off-charge", "nufft-alone"): (3.1, 3.1),
-    ("off-charge", "mirrored"): (3.1, 3.1),
-    ("off-spread", "cell-grid"): (3.1, 3.1),
-    ("chunked-box", None): (6.4, 6.4),
+    "guard": (1.6, 3.3),
+    ("aligned", True): (3.5, 6.0),
+    ("rotated", True): (10.3, 7.4),
+    ("aligned", False): (0.4, 0.4),
+    ("rotated", False): (3.1, 3.1),
+    "chunked-box": (6.4, 6.4),
 }
 
 #: The chunked guard-off graph against the in-memory run of the same route (16384^2, threads).
@@ -260,17 +257,17 @@ def _off_routes(sensor: Sensor, frame, *, boundary, pixel_size, block, restored,
     return "off-fold", streamed
 
 
-def _cost(engine: str, route: str, charge: str, boundary: str, guard: bool, arrays: int) -> float:
-    k = BOUNDARIES.index(boundary) if boundary in BOUNDARIES else 0
-    col = 1 - k          # _COST columns are (periodic, reflect); BOUNDARIES is (reflect, periodic)
+def _cost(engine: str, route: str, boundary: str, guard: bool, aligned: bool, restored: bool,
+          arrays: int) -> float:
+    """Expected time of one band in FFT pairs (`_COST`)."""
+    col = 0 if boundary == "periodic" else 1
+    if route == "chunked-box":
+        return _COST["chunked-box"][col]
+    kind = "aligned" if aligned and route != "off-voronoi" else "rotated"
+    base = _COST["guard"][col] if guard else _COST[(kind, bool(restored))][col]
     if route == "focal":
-        base = _COST[("guard-box", None) if guard else ("off-fold", None)][col]
         return base * max(1, arrays)
-    if engine == "chunked" and route != "chunked-box":
-        inner = ("off-charge", charge.replace("slab-nufft", "nufft-alone").replace("chirp-z", "chirp-z-alone")) \
-            if route == "chunked-charge" else ("off-fold", None)
-        return _CHUNKED_OFF_FACTOR * _COST.get(inner, _COST[("off-fold", None)])[col]
-    return _COST.get((route, charge), _COST.get((route, None), (float("nan"),) * 2))[col]
+    return base * (_CHUNKED_OFF_FACTOR if engine == "chunked" else 1.0)
 
 
 def make_plan(
@@ -364,10 +361,10 @@ def make_plan(
         mem = _memory.simulate_bytes((H, W, bands) if bands > 1 else (H, W), dtype, guard=guard,
                                      boundary=boundary, restored=restored, rotated=rotated)
     else:
-        mem = float(H) * W * bands * dt.itemsize * _CHUNKED_PEAK[bool(guard)][1 - BOUNDARIES.index(boundary)]
+        mem = float(H) * W * bands * dt.itemsize * _CHUNKED_PEAK[bool(guard)][0 if boundary == "periodic" else 1]
     return Plan(engine=engine, route=route, charge=charge, guard=bool(guard), boundary=boundary,
                 restored=bool(restored), guard_cell=guard_cell, frame=(H, W), bands=int(bands), dtype=dt,
                 input_dtype=np.dtype(dtype), block=block, arrays=arrays, moved_lines=bool(moved_lines), aligned=aligned,
                 fold_axis=None if guard else fold_axis(sensor), memory_bytes=float(mem),
-                cost_pairs=_cost(engine, route, charge, boundary, guard, arrays),
+                cost_pairs=_cost(engine, route, boundary, guard, aligned, restored, arrays),
                 resources=current() if resources is None else resources)
