@@ -15,12 +15,19 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import numpy.typing as npt
 
 from pushbroom import theory
 from pushbroom._shared.checks import positive
 from pushbroom.sensor import Sensor
+
+if TYPE_CHECKING:   # matplotlib is imported where a figure is made
+    from matplotlib.figure import Figure
+
+    from pushbroom.measure.edge import EdgeMTF
 
 __all__ = ["mtf_surface", "polar_cuts", "lattice", "overview", "save_overview", "SAVE_FORMATS", "edge_mtf"]
 
@@ -28,7 +35,7 @@ __all__ = ["mtf_surface", "polar_cuts", "lattice", "overview", "save_overview", 
 SAVE_FORMATS = {".png": "png", ".pdf": "pdf", ".svg": "svg"}
 
 
-def _figure(width: float, height: float):
+def _figure(width: float, height: float) -> Figure:
     from matplotlib.figure import Figure
 
     return Figure(figsize=(width, height), layout="constrained")
@@ -197,7 +204,7 @@ def _default_frequencies(sensor: Sensor) -> np.ndarray:
 
 # --------------------------------------------------------------------------- public
 def mtf_surface(sensor: Sensor, *, guard: bool = True, extent: float | None = None,
-                resolution: int = 101, unit: str = "unit"):
+                resolution: int = 101, unit: str = "unit") -> Figure:
     """MTF over the w-plane as a 3-D surface and a contour map (figs. 5-7).
 
     Parameters
@@ -251,7 +258,8 @@ def mtf_surface(sensor: Sensor, *, guard: bool = True, extent: float | None = No
     return fig
 
 
-def polar_cuts(sensor: Sensor, frequencies=None, *, guard: bool = True, unit: str = "unit"):
+def polar_cuts(sensor: Sensor, frequencies: npt.ArrayLike | None = None, *, guard: bool = True,
+               unit: str = "unit") -> Figure:
     """MTF_phi against direction phi at chosen frequencies, on polar axes.
 
     Parameters
@@ -296,7 +304,7 @@ def polar_cuts(sensor: Sensor, frequencies=None, *, guard: bool = True, unit: st
     return fig
 
 
-def lattice(sensor: Sensor, *, cells: int = 3, unit: str = "unit"):
+def lattice(sensor: Sensor, *, cells: int = 3, unit: str = "unit") -> Figure:
     """The sampling lattice and the reciprocal lattice with the guard cell (figs. 2, A-1).
 
     Parameters
@@ -343,8 +351,8 @@ def lattice(sensor: Sensor, *, cells: int = 3, unit: str = "unit"):
     return fig
 
 
-def overview(sensor: Sensor, *, guard: bool = True, frequencies=None, resolution: int = 81,
-             unit: str = "unit"):
+def overview(sensor: Sensor, *, guard: bool = True, frequencies: npt.ArrayLike | None = None,
+             resolution: int = 81, unit: str = "unit") -> Figure:
     """All panels in one figure: surface, contours, polar cuts, lattice, reciprocal lattice.
 
     Parameters
@@ -429,8 +437,9 @@ def _binned(d, v, step):
     return (np.bincount(k, weights=d)[have] / n[have], np.bincount(k, weights=v)[have] / n[have])
 
 
-def edge_mtf(measurement, image=None, *, positions=None, pixel_size: float = 1.0, roi=None,
-             unit: str = "pixel", max_samples: int = 4000):
+def edge_mtf(measurement: EdgeMTF, image: npt.ArrayLike | None = None, *, positions: npt.ArrayLike | None = None,
+             pixel_size: float = 1.0, roi: tuple[int, int, int, int] | None = None, unit: str = "pixel",
+             max_samples: int = 4000) -> Figure:
     """A slanted-edge measurement: the ESF and its samples, the LSF, the MTF with MTF50 and Nyquist.
 
     Parameters
@@ -537,8 +546,8 @@ def edge_mtf(measurement, image=None, *, positions=None, pixel_size: float = 1.0
     return fig
 
 
-def save_overview(sensor: Sensor, path, *, guard: bool = True, dpi: float = 100.0, overwrite: bool = True,
-                  **kwargs) -> Path:
+def save_overview(sensor: Sensor, path: str | Path, *, guard: bool = True, dpi: float = 100.0,
+                  overwrite: bool = True, **kwargs: Any) -> Path:
     """Write `overview` to `path` atomically (a temporary file, then a rename).
 
     Parameters

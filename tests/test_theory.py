@@ -465,7 +465,7 @@ def test_isotropy_rejects_bad_samples(samples):
         theory.isotropy(make(), 0.2, samples=samples)
 
 
-#: N_e with factors and no guard is a numerical integral (theory._NE_SPAN):
+#: N_e with factors and no guard is a numerical integral (theory._bandwidth.NE_SPAN):
 #: its documented accuracy is about 1e-6 relative.
 NE_FACTORS_RTOL = 1e-6
 

@@ -11,6 +11,7 @@ import dataclasses
 import math
 import tomllib
 from dataclasses import dataclass, field
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -190,7 +191,7 @@ class Sensor:
         scan_angle: float = 90.0,
         array_angle: float = 0.0,
         scan_speed: float = 1.0,
-        arrays=((0.0, 0.0),),
+        arrays: Sequence[Sequence[float]] = ((0.0, 0.0),),
     ) -> "Sensor":
         """A sensor from its pitch and dimensionless ratios.
 
@@ -278,6 +279,7 @@ class Sensor:
         Returns
         -------
         Sensor
+            The copy, checked as the constructor checks (its factors bound to it).
 
         Raises
         ------
@@ -449,34 +451,57 @@ class Sensor:
         return float(abs(u1[0] * u2[1] - u1[1] * u2[0]))
 
     # ------------------------------------------------------------------ files
-    def to_dict(self) -> dict[str, float]:
-        """The fields as a plain dict (what a sensor file holds)."""
-        d = self._fields_dict()
+    def to_dict(self) -> dict[str, Any]:
+        """The fields as a plain dict (what a sensor file holds).
+
+        Returns
+        -------
+        dict
+            `SENSOR_FIELDS`, then ``arrays`` (several arrays only), ``factors``
+            (each factor's ``to_dict()``, or its repr) and the unit's fields
+            when there are any.
+        """
+        d: dict[str, Any] = {name: getattr(self, name) for name in SENSOR_FIELDS}
+        if len(self.arrays) > 1:
+            d["arrays"] = [list(a) for a in self.arrays]
+        if self.factors:
+            d["factors"] = [f.to_dict() if hasattr(f, "to_dict") else repr(f) for f in self.factors]
         if self.length_unit is not None:
             d.update(self.length_unit.to_dict())
         return d
-
-    def _fields_dict(self) -> dict:
-        if len(self.arrays) > 1:
-            d = {name: getattr(self, name) for name in SENSOR_FIELDS}
-            d["arrays"] = [list(a) for a in self.arrays]
-            if self.factors:
-                d["factors"] = [f.to_dict() if hasattr(f, "to_dict") else repr(f) for f in self.factors]
-            return d
-        if self.factors:
-            d = {name: getattr(self, name) for name in SENSOR_FIELDS}
-            d["factors"] = [f.to_dict() if hasattr(f, "to_dict") else repr(f) for f in self.factors]
-            return d
-        return {name: getattr(self, name) for name in SENSOR_FIELDS}
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], *, source: str = "sensor") -> "Sensor":
         """A sensor from a dict of its fields (unknown keys are an error).
 
-        A ``[sensor]`` table is accepted as the dict itself; keys ``name``,
-        ``description`` and ``source``/``notes`` tables are ignored. Sensor
-        fields both at the top level and in a ``[sensor]`` table are an error
-        (ambiguous), not ignored.
+        Parameters
+        ----------
+        data : dict
+            The fields of `Sensor` (`SENSOR_FIELDS`, ``arrays``,
+            ``length_unit``, ``ground_sample_distance``) and ``factors`` (a list
+            of tables, `pushbroom.chain.factors_from_list`), or a dict with a
+            ``[sensor]`` table holding them. Keys ``name``, ``description``,
+            ``notes``, ``source``, ``sources``, ``units`` and ``assumptions``
+            are ignored.
+        source : str, default "sensor"
+            Where `data` came from, named in error messages.
+
+        Returns
+        -------
+        Sensor
+            Checked as the constructor checks.
+
+        Raises
+        ------
+        ValueError
+            If a field is unknown or missing, a sensor field stands both at
+            the top level and in a ``[sensor]`` table (ambiguous, not
+            ignored), or a value is invalid; the message starts with `source`.
+
+        Examples
+        --------
+        >>> Sensor.from_dict({"sensor": Sensor(2, 1, 1, 1, 1, 1).to_dict()}).pitch
+        2.0
         """
         if "sensor" in data and isinstance(data["sensor"], dict):
             outside = [n for n in SENSOR_FIELDS + ("factors",) if n in data]
@@ -508,11 +533,34 @@ class Sensor:
 
     @classmethod
     def from_toml(cls, path: str | Path) -> "Sensor":
-        """Read a sensor file (TOML with the field names of `Sensor`)."""
+        """Read a sensor file (TOML with the field names of `Sensor`): `load_sensor`.
+
+        Parameters
+        ----------
+        path : str or Path
+            The sensor file.
+
+        Returns
+        -------
+        Sensor
+            As `load_sensor` reads it.
+        """
         return load_sensor(path)
 
     def to_toml(self) -> str:
-        """The sensor as TOML text, readable by `from_toml`."""
+        """The sensor as TOML text, readable by `from_toml`.
+
+        Returns
+        -------
+        str
+            A ``[sensor]`` table of the fields, then a ``[[sensor.factors]]``
+            table per factor.
+
+        Raises
+        ------
+        ValueError
+            If a factor has no ``to_dict()``.
+        """
         lines = ["[sensor]"]
         for name in SENSOR_FIELDS:
             lines.append(f"{name} = {getattr(self, name)!r}")
@@ -552,6 +600,7 @@ def load_sensor(path: str | Path) -> Sensor:
     Returns
     -------
     Sensor
+        The file's sensor, checked as the constructor checks.
 
     Raises
     ------

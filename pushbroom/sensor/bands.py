@@ -29,8 +29,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 
 import numpy as np
+import numpy.typing as npt
 
 from pushbroom.sensor import Sensor
 from pushbroom.theory import transfer
@@ -42,8 +44,9 @@ __all__ = ["band_sensors", "band_transfer", "check_bands", "check_band_offsets"]
 _LATTICE_TOL = 1e-12
 
 
-def band_sensors(sensor: Sensor, *, wavelengths=None, aperture_lengths=None, aperture_widths=None,
-                 integration_times=None) -> tuple:
+def band_sensors(sensor: Sensor, *, wavelengths: Sequence[float] | None = None,
+                 aperture_lengths: Sequence[float] | None = None, aperture_widths: Sequence[float] | None = None,
+                 integration_times: Sequence[float] | None = None) -> tuple[Sensor, ...]:
     """Per-band copies of `sensor` on its lattice, each with its own wavelength and photosite.
 
     Parameters
@@ -104,7 +107,8 @@ def band_sensors(sensor: Sensor, *, wavelengths=None, aperture_lengths=None, ape
     return tuple(out)
 
 
-def check_bands(sensor, band_offsets, bands: int | None):
+def check_bands(sensor: Sensor | Sequence[Sensor], band_offsets: npt.ArrayLike | None,
+                bands: int | None) -> tuple[tuple[Sensor, ...], npt.NDArray[np.float64] | None]:
     """``(sensors, offsets)``: one `Sensor` and one ``(x, y)`` offset per band, checked.
 
     Parameters
@@ -158,8 +162,21 @@ def check_bands(sensor, band_offsets, bands: int | None):
     return sensors, check_band_offsets(band_offsets, bands)
 
 
-def check_band_offsets(band_offsets, bands: int | None):
-    """`band_offsets` as a finite ``(bands, 2)`` float array, or None; `bands` None for one 2-D band.
+def check_band_offsets(band_offsets: npt.ArrayLike | None, bands: int | None) -> npt.NDArray[np.float64] | None:
+    """`band_offsets` as a finite ``(bands, 2)`` float array, or None.
+
+    Parameters
+    ----------
+    band_offsets : (bands, 2) array_like or None
+        Each band's registration offset ``delta_k``, length unit.
+    bands : int or None
+        The image's band count; None for a 2-D image (then no offsets are
+        allowed).
+
+    Returns
+    -------
+    (bands, 2) ndarray or None
+        None when `band_offsets` is.
 
     Raises
     ------
@@ -181,8 +198,8 @@ def check_band_offsets(band_offsets, bands: int | None):
     return off
 
 
-def band_transfer(sensor: Sensor, wx, wy, *, offset=(0.0, 0.0), guard: bool = True,
-                  guard_cell: str = "parallelogram"):
+def band_transfer(sensor: Sensor, wx: npt.ArrayLike, wy: npt.ArrayLike, *, offset: npt.ArrayLike = (0.0, 0.0),
+                  guard: bool = True, guard_cell: str = "parallelogram") -> npt.NDArray[np.complex128]:
     """A band's transfer seen from the nominal lattice: ``H_k(w) exp(i 2 pi w.delta_k)``.
 
     Parameters
@@ -194,11 +211,20 @@ def band_transfer(sensor: Sensor, wx, wy, *, offset=(0.0, 0.0), guard: bool = Tr
     offset : (2,) array_like, default (0, 0)
         The band's registration offset ``delta_k``, length unit.
     guard : bool, default True
+        Include the guard filter (`pushbroom.theory.transfer`).
     guard_cell : {"parallelogram", "voronoi"}, default "parallelogram"
+        The guard filter's cell (docs/theory.md sec. 9).
 
     Returns
     -------
     ndarray of complex
+        The broadcast shape of `wx`, `wy`.
+
+    Raises
+    ------
+    ValueError
+        If `offset` is not a pair of finite lengths, or `guard_cell` is not
+        one of `pushbroom.theory.GUARD_CELLS`.
 
     Notes
     -----

@@ -24,11 +24,16 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from pushbroom._shared.checks import finite, non_negative, positive
+from pushbroom.sensor._docstrings import filler
+from pushbroom.sensor._typing import SensorLike
 
 __all__ = [
     "DiffractionOptics",
@@ -41,12 +46,20 @@ __all__ = [
 ]
 
 
-def _freqs(wx, wy):
+#: Fills the docstrings of a factor's methods: the parameters of ``transfer(wx, wy)``.
+_fill = filler({"frequencies": """\
+Parameters
+----------
+wx, wy : array_like
+    Image-frame frequency components, cycles per length unit; broadcast."""})
+
+
+def _freqs(wx: npt.ArrayLike, wy: npt.ArrayLike) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     return np.asarray(wx, dtype=float), np.asarray(wy, dtype=float)
 
 
 # --------------------------------------------------------------------------- optics
-def circle_overlap_area(r1, r2, d):
+def circle_overlap_area(r1: float, r2: float, d: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """Area of the intersection of two discs of radii `r1`, `r2` at centre distance `d`.
 
     Parameters
@@ -92,6 +105,7 @@ def circle_overlap_area(r1, r2, d):
     return out
 
 
+@_fill
 @dataclass(frozen=True)
 class DiffractionOptics:
     """Diffraction-limited incoherent OTF of a circular (optionally annular) pupil.
@@ -158,8 +172,19 @@ class DiffractionOptics:
         """``1 / (lambda N)``, cycles per length unit."""
         return 1.0 / (self.wavelength * self.f_number)
 
-    def mtf_radial(self, nu):
-        """The OTF at normalised frequency ``nu = |w| / cutoff`` (real, >= 0)."""
+    def mtf_radial(self, nu: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """The OTF at normalised frequency ``nu = |w| / cutoff`` (real, >= 0).
+
+        Parameters
+        ----------
+        nu : array_like
+            ``|w| / cutoff``; the sign is ignored.
+
+        Returns
+        -------
+        ndarray of float64
+            The shape of `nu`; 0 from ``|nu| = 1`` on.
+        """
         nu = np.abs(np.asarray(nu, dtype=float))
         out = np.zeros(nu.shape)
         inside = nu < 1.0
@@ -183,8 +208,16 @@ class DiffractionOptics:
         out[inside] = np.maximum(clear / (math.pi * (1.0 - eps * eps)), 0.0)
         return out
 
-    def transfer(self, wx, wy):
-        """The OTF at image-frame frequencies (float64: it is real)."""
+    def transfer(self, wx: npt.ArrayLike, wy: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """The OTF at image-frame frequencies, `mtf_radial` of ``|w| lambda N``.
+
+        %(frequencies)s
+
+        Returns
+        -------
+        ndarray of float64
+            Real (no aberrations) and isotropic.
+        """
         wx, wy = _freqs(wx, wy)
         return self.mtf_radial(np.hypot(wx, wy) * (self.wavelength * self.f_number))
 
@@ -196,6 +229,7 @@ class DiffractionOptics:
                 "obscuration": self.obscuration}
 
 
+@_fill
 @dataclass(frozen=True)
 class GaussianBlur:
     """Gaussian blur (jitter, residual aberrations): ``exp(-2 pi^2 sigma^2 |w|^2)``.
@@ -243,8 +277,16 @@ class GaussianBlur:
         object.__setattr__(self, "sigma_cross", sc)
         object.__setattr__(self, "angle", finite("angle", self.angle))
 
-    def transfer(self, wx, wy):
-        """The Gaussian's transform at image-frame frequencies (float64: it is real)."""
+    def transfer(self, wx: npt.ArrayLike, wy: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """The Gaussian's transform at image-frame frequencies.
+
+        %(frequencies)s
+
+        Returns
+        -------
+        ndarray of float64
+            Real and positive, 1 at zero frequency.
+        """
         wx, wy = _freqs(wx, wy)
         a = math.radians(self.angle)
         w1 = wx * math.cos(a) + wy * math.sin(a)
@@ -259,6 +301,7 @@ class GaussianBlur:
         return {"kind": self.kind, "sigma": self.sigma, "sigma_cross": self.sigma_cross, "angle": self.angle}
 
 
+@_fill
 @dataclass(frozen=True)
 class Defocus:
     """Geometric-optics defocus: a uniform blur disc, ``OTF = 2 J1(x) / x``.
@@ -312,7 +355,25 @@ class Defocus:
     def from_wavefront(cls, w020: float, *, f_number: float, wavelength: float) -> "Defocus":
         """The defocus whose peak wavefront error is `w020` waves at `wavelength`.
 
-        ``dz = 8 N^2 W020 lambda`` (W020 in waves, lambda in the sensor's length unit).
+        Parameters
+        ----------
+        w020 : float
+            Peak wavefront error ``W020`` of the defocus, waves (non-negative).
+        f_number : float
+            Working f-number N of the beam.
+        wavelength : float
+            Wavelength lambda, in the sensor's length unit.
+
+        Returns
+        -------
+        Defocus
+            With ``distance = dz = 8 N^2 W020 lambda``.
+
+        Raises
+        ------
+        ValueError
+            If `w020` is negative or a number is not finite, or `f_number` or
+            `wavelength` is not positive.
 
         Examples
         --------
@@ -329,8 +390,16 @@ class Defocus:
         """``dz / N``: the diameter of the geometric blur disc."""
         return self.distance / self.f_number
 
-    def transfer(self, wx, wy):
-        """``2 J1(x) / x`` at image-frame frequencies (float64: it is real)."""
+    def transfer(self, wx: npt.ArrayLike, wy: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """``2 J1(x) / x``, ``x = pi D_b |w|``, at image-frame frequencies.
+
+        %(frequencies)s
+
+        Returns
+        -------
+        ndarray of float64
+            Real; negative beyond the first zero (contrast reversal).
+        """
         from scipy.special import j1
 
         wx, wy = _freqs(wx, wy)
@@ -350,6 +419,7 @@ class Defocus:
 
 
 # --------------------------------------------------------------------------- TDI
+@_fill
 @dataclass(frozen=True)
 class TDI:
     """N-stage time delay integration with a synchrony error (speed mismatch, drift).
@@ -440,8 +510,21 @@ class TDI:
                 raise ValueError(f"line_step must be two finite numbers, got {self.line_step!r}")
             object.__setattr__(self, "line_step", step)
 
-    def bind(self, sensor) -> "TDI":
-        """The factor with `line_step` taken from `sensor` (``r2 = T v``)."""
+    def bind(self, sensor: SensorLike) -> "TDI":
+        """The factor with `line_step` taken from `sensor` (``r2 = T v``).
+
+        `Sensor` calls it on every factor that has it.
+
+        Parameters
+        ----------
+        sensor : Sensor
+            The sensor the factor is placed in.
+
+        Returns
+        -------
+        TDI
+            `self` when its `line_step` already is the sensor's, else a copy.
+        """
         r2 = sensor.lattice_vectors[1]
         step = (float(r2[0]), float(r2[1]))
         return self if step == self.line_step else dataclasses.replace(self, line_step=step)
@@ -469,8 +552,21 @@ class TDI:
         h = 0.5 * (self.stages - 1)
         return (h * dx, h * dy)
 
-    def even_transfer(self, wx, wy):
-        """``sin(pi N u) / (N sin(pi u))``, ``u = w.delta``: `transfer` without its phase (float64: real)."""
+    def even_transfer(self, wx: npt.ArrayLike, wy: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """``sin(pi N u) / (N sin(pi u))``, ``u = w.delta``: `transfer` without its phase.
+
+        %(frequencies)s
+
+        Returns
+        -------
+        ndarray of float64
+            Real: the transfer of the stages' kernel about its `centre`.
+
+        Raises
+        ------
+        ValueError
+            If the factor has no `line_step` (see `slip`).
+        """
         wx, wy = _freqs(wx, wy)
         dx, dy = self.slip
         n = self.stages
@@ -489,8 +585,21 @@ class TDI:
             ratio = np.sin((math.pi * n) * u) / den
         return ratio.reshape(np.shape(u0))
 
-    def transfer(self, wx, wy):
-        """``H_TDI`` at image-frame frequencies (complex128)."""
+    def transfer(self, wx: npt.ArrayLike, wy: npt.ArrayLike) -> npt.NDArray[np.complex128]:
+        """``H_TDI`` at image-frame frequencies: `even_transfer` times the phase of `centre`.
+
+        %(frequencies)s
+
+        Returns
+        -------
+        ndarray of complex128
+            ``exp(-i 2 pi w.centre) sin(pi N u) / (N sin(pi u))``.
+
+        Raises
+        ------
+        ValueError
+            If the factor has no `line_step` (see `slip`).
+        """
         wx, wy = _freqs(wx, wy)
         ratio = self.even_transfer(wx, wy)
         dx, dy = self.slip
@@ -519,7 +628,7 @@ FACTOR_KINDS = {
 }
 
 
-def factors_from_list(items, *, source: str = "sensor") -> tuple:
+def factors_from_list(items: Sequence[dict[str, Any]], *, source: str = "sensor") -> tuple[Any, ...]:
     """Factors from the ``[[sensor.factors]]`` tables of a sensor file.
 
     Parameters
@@ -527,7 +636,7 @@ def factors_from_list(items, *, source: str = "sensor") -> tuple:
     items : list of dict
         Each with ``kind`` (one of `FACTOR_KINDS`) and that kind's fields,
         lengths in the sensor's unit.
-    source : str
+    source : str, default "sensor"
         Where the list came from, for error messages.
 
     Returns

@@ -22,20 +22,30 @@ beside them.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from pushbroom.sensor import Sensor
+from pushbroom.sensor._docstrings import filler
 
 __all__ = ["Jitter", "sinusoidal", "random", "sinusoidal_mtf", "gaussian_mtf"]
+
+#: Fills the docstrings of the jitter models: the sensor and the run they sample.
+_fill = filler({"sensor_lines": """\
+sensor : Sensor
+    Gives ``T`` and ``tau`` (its time unit).
+lines : int
+    Number of lines read, at least 2: line ``n`` at ``t_n = n T``."""})
 
 
 @dataclass(frozen=True)
 class Jitter:
     """Per-line pointing error of a pushbroom run.
 
-    Attributes
+    Parameters
     ----------
     offsets : (lines, 2) ndarray
         ``o(t_n)``, x and y, length unit: `simulate`'s ``line_offsets``.
@@ -45,9 +55,9 @@ class Jitter:
         ``t_n = n T``, the sensor's time unit.
     """
 
-    offsets: np.ndarray
-    smear: np.ndarray
-    times: np.ndarray
+    offsets: npt.NDArray[np.float64]
+    smear: npt.NDArray[np.float64]
+    times: npt.NDArray[np.float64]
 
 
 def _lines(lines) -> int:
@@ -65,14 +75,14 @@ def _pairs(name, value, n=None):
     return a
 
 
-def sinusoidal(sensor: Sensor, lines: int, *, amplitude, frequency, phase=0.0) -> Jitter:
+@_fill
+def sinusoidal(sensor: Sensor, lines: int, *, amplitude: npt.ArrayLike, frequency: npt.ArrayLike,
+               phase: npt.ArrayLike = 0.0) -> Jitter:
     """Offsets ``o(t) = sum_c A_c sin(2 pi f_c t + phi_c)``, per axis.
 
     Parameters
     ----------
-    sensor : Sensor
-        Gives ``T`` and ``tau`` (its time unit).
-    lines : int
+    %(sensor_lines)s
     amplitude : (2,) or (C, 2) array_like
         ``A_c`` along x and y, length unit.
     frequency : float or (C,) array_like
@@ -83,6 +93,8 @@ def sinusoidal(sensor: Sensor, lines: int, *, amplitude, frequency, phase=0.0) -
     Returns
     -------
     Jitter
+        ``o(t_n)`` and the chords ``o(t_n) - o(t_n - tau)`` of the sum of
+        sinusoids, exactly.
 
     Raises
     ------
@@ -115,20 +127,21 @@ def sinusoidal(sensor: Sensor, lines: int, *, amplitude, frequency, phase=0.0) -
     return Jitter(offsets=off, smear=off - o(t - sensor.integration_time), times=t)
 
 
-def random(sensor: Sensor, lines: int, *, psd, seed, max_frequency: float | None = None,
-           oversample: int = 4) -> Jitter:
+@_fill
+def random(sensor: Sensor, lines: int, *,
+           psd: Callable[..., npt.ArrayLike] | tuple[Callable[..., npt.ArrayLike], Callable[..., npt.ArrayLike]],
+           seed: int | None, max_frequency: float | None = None, oversample: int = 4) -> Jitter:
     """A seeded Gaussian pointing error of one-sided power spectral density `psd`, per axis.
 
     Parameters
     ----------
-    sensor : Sensor
-    lines : int
+    %(sensor_lines)s
     psd : callable or (callable, callable)
         ``S(f)``: one-sided PSD, length^2 per (cycle per time unit), of x and
         y (one callable for both, or one per axis); vectorised over `f`.
         The variance of each axis is ``integral_0^fmax S(f) df``.
-    seed : int
-        Seed of numpy's default generator.
+    seed : int or None
+        Seed of numpy's default generator (None: fresh entropy).
     max_frequency : float, optional
         Highest frequency, cycles per time unit; default the line rate's
         Nyquist ``1 / (2 T)`` raised to ``1 / tau`` (so the smear of one
@@ -140,6 +153,8 @@ def random(sensor: Sensor, lines: int, *, psd, seed, max_frequency: float | None
     Returns
     -------
     Jitter
+        One realisation of the process: the same `seed` gives the same
+        offsets and smears.
 
     Raises
     ------
@@ -197,7 +212,7 @@ def random(sensor: Sensor, lines: int, *, psd, seed, max_frequency: float | None
     return Jitter(offsets=off, smear=smear, times=np.arange(n) * T)
 
 
-def sinusoidal_mtf(w, amplitude):
+def sinusoidal_mtf(w: npt.ArrayLike, amplitude: float) -> npt.NDArray[np.float64]:
     """``|J0(2 pi w A)|``: the MTF of a sinusoidal jitter of amplitude ``A`` along ``w``.
 
     Parameters
@@ -209,7 +224,8 @@ def sinusoidal_mtf(w, amplitude):
 
     Returns
     -------
-    ndarray
+    ndarray of float
+        The shape of `w`, in [0, 1].
 
     Notes
     -----
@@ -228,8 +244,26 @@ def sinusoidal_mtf(w, amplitude):
     return np.abs(j0(2 * np.pi * np.asarray(w, dtype=float) * float(amplitude)))
 
 
-def gaussian_mtf(w, sigma):
+def gaussian_mtf(w: npt.ArrayLike, sigma: float) -> npt.NDArray[np.float64]:
     """``exp(-2 pi^2 sigma^2 w^2)``: the MTF of random Gaussian jitter of RMS ``sigma`` along ``w``.
+
+    Parameters
+    ----------
+    w : array_like
+        Frequency along the direction, cycles per length unit.
+    sigma : float
+        RMS of the offsets projected on the direction, length unit.
+
+    Returns
+    -------
+    ndarray of float
+        The shape of `w`, in (0, 1].
+
+    Notes
+    -----
+    The characteristic function of a normal law of standard deviation
+    ``sigma``: slow jitter spreads the lines' offsets over it
+    (`pushbroom.chain.GaussianBlur` is the same transfer in two dimensions).
 
     Examples
     --------

@@ -25,13 +25,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 __all__ = ["Radiometry", "RadiometryResult", "apply", "noise_variance"]
 
 
-def _nonneg(name, value, *, allow_inf=False):
+def _nonneg(name: str, value: Any, *, allow_inf: bool = False) -> float:
     try:
         x = float(value)
     except (TypeError, ValueError):
@@ -117,8 +119,32 @@ class Radiometry:
         return (1 << self.adc_bits) - 1
 
     @classmethod
-    def from_dict(cls, data: dict, *, source: str = "radiometry") -> "Radiometry":
-        """From a ``[radiometry]`` table; unknown keys are an error naming `source`."""
+    def from_dict(cls, data: dict[str, Any], *, source: str = "radiometry") -> "Radiometry":
+        """From a ``[radiometry]`` table; unknown keys are an error naming `source`.
+
+        Parameters
+        ----------
+        data : dict
+            Fields of `Radiometry`; keys ``note``, ``source`` and ``sources``
+            are ignored.
+        source : str, default "radiometry"
+            The file or preset the table is from, for the error messages.
+
+        Returns
+        -------
+        Radiometry
+            The camera model, each field checked.
+
+        Raises
+        ------
+        ValueError
+            If a key is unknown or a value invalid.
+
+        Examples
+        --------
+        >>> Radiometry.from_dict({"adc_bits": 10, "note": "published"}).dn_max
+        1023
+        """
         fields = cls.__dataclass_fields__
         unknown = sorted(set(data) - set(fields) - {"note", "source", "sources"})
         if unknown:
@@ -126,7 +152,8 @@ class Radiometry:
                              f"valid fields are {', '.join(fields)}")
         return cls(**{k: v for k, v in data.items() if k in fields})
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
+        """The fields as a plain dict (a ``[radiometry]`` table), readable by `from_dict`."""
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
 
 
@@ -134,7 +161,7 @@ class Radiometry:
 class RadiometryResult:
     """What `apply` returns; arrays have the shape of the charge image.
 
-    Attributes
+    Parameters
     ----------
     dn : ndarray of uint16 (adc_bits <= 16) or uint32
         The digital numbers.
@@ -154,17 +181,17 @@ class RadiometryResult:
         The seed used (None: fresh entropy).
     """
 
-    dn: np.ndarray
-    electrons: np.ndarray
-    noise_free: np.ndarray
-    gain_map: np.ndarray
-    offset_map: np.ndarray
-    saturated: np.ndarray
+    dn: npt.NDArray[np.unsignedinteger]
+    electrons: npt.NDArray[np.float64]
+    noise_free: npt.NDArray[np.float64]
+    gain_map: npt.NDArray[np.float64]
+    offset_map: npt.NDArray[np.float64]
+    saturated: npt.NDArray[np.bool_]
     seed: int | None
 
 
-def noise_variance(mean_signal, radiometry: Radiometry, *, tdi_stages: int = 1,
-                   integration_time: float = 0.0, unit: str = "dn"):
+def noise_variance(mean_signal: npt.ArrayLike, radiometry: Radiometry, *, tdi_stages: int = 1,
+                   integration_time: float = 0.0, unit: str = "dn") -> npt.NDArray[np.float64]:
     """Temporal noise variance of a flat field predicted by the model.
 
     Parameters
@@ -172,10 +199,12 @@ def noise_variance(mean_signal, radiometry: Radiometry, *, tdi_stages: int = 1,
     mean_signal : array_like
         Charge-image value (input radiance unit) of the flat field.
     radiometry : Radiometry
+        The camera model.
     tdi_stages : int, default 1
+        TDI stages N summed per output sample: signal and dark scale with N.
     integration_time : float, default 0
         Integration time of one stage, seconds (for the dark current).
-    unit : {"dn", "electrons"}
+    unit : {"dn", "electrons"}, default "dn"
         ``"electrons"``: ``S + D + sigma_read^2``; ``"dn"``: that divided by
         ``G^2`` plus the quantisation variance ``1/12`` DN^2.
 
@@ -184,6 +213,12 @@ def noise_variance(mean_signal, radiometry: Radiometry, *, tdi_stages: int = 1,
     ndarray
         Variance, e-^2 or DN^2 (without saturation and PRNU/DSNU, which are
         fixed patterns, not temporal noise).
+
+    Raises
+    ------
+    ValueError
+        If `unit` is not ``"dn"`` or ``"electrons"``, or `tdi_stages` is not
+        an integer >= 1.
 
     Notes
     -----
@@ -216,7 +251,7 @@ def noise_variance(mean_signal, radiometry: Radiometry, *, tdi_stages: int = 1,
 _POISSON_MAX = 1e14
 
 
-def _poisson(rng, lam: np.ndarray) -> np.ndarray:
+def _poisson(rng: np.random.Generator, lam: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     """Poisson draws of mean `lam` as floats; the normal limit beyond `_POISSON_MAX`."""
     big = lam > _POISSON_MAX
     if not big.any():
@@ -227,13 +262,13 @@ def _poisson(rng, lam: np.ndarray) -> np.ndarray:
     return out
 
 
-def _check_stages(tdi_stages) -> int:
+def _check_stages(tdi_stages: Any) -> int:
     if isinstance(tdi_stages, bool) or not isinstance(tdi_stages, (int, np.integer)) or tdi_stages < 1:
         raise ValueError(f"tdi_stages must be an integer >= 1, got {tdi_stages!r}")
     return int(tdi_stages)
 
 
-def apply(charge, radiometry: Radiometry, *, tdi_stages: int = 1, integration_time: float | None = None,
+def apply(charge: npt.ArrayLike, radiometry: Radiometry, *, tdi_stages: int = 1, integration_time: float | None = None,
           seed: int | None = None) -> RadiometryResult:
     """Turn a charge image into electrons and digital numbers, with noise.
 
@@ -243,6 +278,7 @@ def apply(charge, radiometry: Radiometry, *, tdi_stages: int = 1, integration_ti
         The sampled charge image ``q(r_mn)`` from `pushbroom.simulate`
         (input radiance unit), non-negative and finite.
     radiometry : Radiometry
+        The camera model.
     tdi_stages : int, default 1
         TDI stages N summed per output sample: signal and dark scale with N.
         Use the ``stages`` of the sensor's `pushbroom.chain.TDI` factor.
@@ -256,6 +292,8 @@ def apply(charge, radiometry: Radiometry, *, tdi_stages: int = 1, integration_ti
     Returns
     -------
     RadiometryResult
+        The digital numbers, the electrons before quantisation, the mean
+        electrons, the per-detector maps, the saturated samples and `seed`.
 
     Raises
     ------

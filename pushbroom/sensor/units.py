@@ -22,7 +22,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-__all__ = ["LengthUnit", "length_unit", "PIXELS", "PixelSize", "PixelSizeWarning", "input_pixel_size", "ground_step"]
+from pushbroom.sensor._typing import SensorLike
+
+__all__ = ["LengthUnit", "length_unit", "PIXELS", "PixelSize", "PixelSizeWarning", "input_pixel_size", "ground_step",
+           "PIXEL_SIZE_RTOL"]
 
 #: Relative difference between a given pixel size and the file's beyond
 #: which they are said to disagree (double rounding of a GeoTIFF's scale
@@ -48,7 +51,7 @@ _FOCAL_ONLY = ("um", "mm")
 class LengthUnit:
     """The length unit of a sensor, and its relation to the ground.
 
-    Attributes
+    Parameters
     ----------
     symbol : str
         ``"px"``, ``"m"``, ``"km"``, ``"mm"``, ``"um"``, ``"ft"`` or ``"us_survey_foot"``.
@@ -56,7 +59,7 @@ class LengthUnit:
         ``"image"`` (input pixels), ``"ground"`` or ``"focal"``.
     metres : float or None
         Metres per unit (in its plane); None for input pixels.
-    ground_sample_distance : float or None
+    ground_sample_distance : float or None, default None
         Focal plane only: metres on the ground that one pitch covers at nadir.
 
     Examples
@@ -72,14 +75,27 @@ class LengthUnit:
     ground_sample_distance: float | None = None
 
     def ground_metres(self, pitch: float) -> float | None:
-        """Metres on the ground per unit for a sensor of pitch `pitch` (None for input pixels)."""
+        """Metres on the ground per unit for a sensor of pitch `pitch` (None for input pixels).
+
+        Parameters
+        ----------
+        pitch : float
+            The sensor's pitch in this unit (a focal-plane unit divides the
+            ground sample distance by it).
+
+        Returns
+        -------
+        float or None
+            `metres` on the ground, ``ground_sample_distance / pitch`` in the
+            focal plane, None for input pixels.
+        """
         if self.plane == "image":
             return None
         if self.plane == "ground":
             return self.metres
         return self.ground_sample_distance / float(pitch)
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, str | float]:
         """The fields a sensor file holds: ``length_unit`` and, for the focal plane, ``ground_sample_distance``."""
         d = {"length_unit": self.symbol}
         if self.ground_sample_distance is not None:
@@ -91,7 +107,7 @@ class LengthUnit:
 PIXELS = LengthUnit("px", "image", None)
 
 
-def length_unit(name, *, ground_sample_distance=None) -> LengthUnit:
+def length_unit(name: str | LengthUnit, *, ground_sample_distance: float | None = None) -> LengthUnit:
     """The `LengthUnit` a sensor file names.
 
     Parameters
@@ -106,6 +122,8 @@ def length_unit(name, *, ground_sample_distance=None) -> LengthUnit:
     Returns
     -------
     LengthUnit
+        `name` itself when it is one; else the canonical symbol, its plane
+        (focal with a ground sample distance) and metres per unit.
 
     Raises
     ------
@@ -130,12 +148,7 @@ def length_unit(name, *, ground_sample_distance=None) -> LengthUnit:
             raise ValueError(f"length_unit {name!r} is a focal-plane unit: give ground_sample_distance, the "
                              "metres on the ground that one pitch covers at nadir")
         return LengthUnit(symbol, "image" if metres is None else "ground", metres)
-    try:
-        gsd = float(ground_sample_distance)
-    except (TypeError, ValueError):
-        gsd = math.nan
-    if not (math.isfinite(gsd) and gsd > 0):
-        raise ValueError(f"ground_sample_distance must be a positive number of metres, got {ground_sample_distance!r}")
+    gsd = _positive("ground_sample_distance", ground_sample_distance, kind="a positive number of metres")
     if metres is None:
         raise ValueError("ground_sample_distance is for focal-plane units; a sensor in input pixels has none")
     return LengthUnit(symbol, "focal", metres, gsd)
@@ -149,7 +162,7 @@ class PixelSizeWarning(UserWarning):
 class PixelSize:
     """The input pixel size a run uses, and where it comes from.
 
-    Attributes
+    Parameters
     ----------
     value : float
         Length of one input pixel in the sensor's unit.
@@ -158,7 +171,7 @@ class PixelSize:
         unit), ``"input pixels"`` (a sensor in input pixels), ``"scene"``
         (a sensor without a unit and a DataArray's coordinate spacing) or
         ``"default"``.
-    warning : str or None
+    warning : str or None, default None
         A disagreement between a given value and the file's, in words.
     """
 
@@ -167,17 +180,19 @@ class PixelSize:
     warning: str | None = None
 
 
-def _positive(name: str, value) -> float:
+def _positive(name: str, value: object, *, kind: str = "a positive finite number") -> float:
+    """`value` as a float if it is finite and > 0 (a numeric string counts), else ValueError naming `kind`."""
     try:
         v = float(value)
     except (TypeError, ValueError):
         v = math.nan
     if not (math.isfinite(v) and v > 0):
-        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+        raise ValueError(f"{name} must be {kind}, got {value!r}")
     return v
 
 
-def input_pixel_size(sensor, scene=None, *, pixel_size=None, default: float = 1.0) -> PixelSize:
+def input_pixel_size(sensor: SensorLike, scene: object | None = None, *, pixel_size: float | None = None,
+                     default: float = 1.0) -> PixelSize:
     """The length of one input pixel in `sensor`'s unit, from the scene's georeference or as given.
 
     Parameters
@@ -196,6 +211,8 @@ def input_pixel_size(sensor, scene=None, *, pixel_size=None, default: float = 1.
     Returns
     -------
     PixelSize
+        The value in the sensor's unit, where it came from and any
+        disagreement between a given value and the file's.
 
     Raises
     ------
@@ -256,11 +273,29 @@ def input_pixel_size(sensor, scene=None, *, pixel_size=None, default: float = 1.
     return PixelSize(_positive("default pixel size", default), "default")
 
 
-def ground_step(sensor, pixel_size: float, scene) -> float | None:
+def ground_step(sensor: SensorLike, pixel_size: float, scene: object | None) -> float | None:
     """Metres on the ground per sensor length unit implied by a run (None when unknown).
 
-    From the sensor's unit when it has one, else from the scene's ground
-    pixel size divided by `pixel_size`.
+    Parameters
+    ----------
+    sensor : Sensor
+        Its ``length_unit``, when it has one, gives the answer.
+    pixel_size : float
+        The run's input pixel size, in the sensor's unit.
+    scene : pushbroom.scene.Scene or None
+        Else its ``ground_pixel_size`` (metres) divided by `pixel_size`.
+
+    Returns
+    -------
+    float or None
+        Metres per length unit; None for a sensor in input pixels or without
+        a unit when the scene has no ground pixel size.
+
+    Examples
+    --------
+    >>> from pushbroom import Sensor
+    >>> ground_step(Sensor(10, 10, 10, 10, 1, 1, length_unit="km"), 0.5, None)
+    1000.0
     """
     unit = getattr(sensor, "length_unit", None)
     if unit is not None and unit.plane != "image":

@@ -9,11 +9,14 @@ docs/theory.md for the corrected forms used here.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from pushbroom.sensor import Sensor
+from pushbroom.theory import _bandwidth, _docstrings
 from pushbroom.theory._cells import GUARD_CELLS, check_guard_cell
 from pushbroom.theory._cells import cutoff as _cell_cutoff
 from pushbroom.theory._cells import inside as _inside
@@ -38,18 +41,8 @@ __all__ = [
     "alias_weight",
 ]
 
-#: N_e with the guard filter on is integrated by composite Gauss-Legendre:
-#: _GL_NODES nodes per panel, at least _GL_MIN_PANELS panels and one panel per
-#: zero of the sinc product on [0, w_cut] (there are at most w_cut times the
-#: sum of the projected lengths).  The integrand is analytic, so 32 nodes per
-#: zero interval reach machine precision; the panel count follows the zeros
-#: because b is not bounded by c and w_cut grows without bound on sheared
-#: lattices (small sin(theta)).
-_GL_NODES = 32
-_GL_MIN_PANELS = 8
 
-
-def _rect_open(x):
+def _rect_open(x: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """1 where |x| < 1/2, else 0: the open guard cell (docs/theory.md sec. 3)."""
     return (np.abs(x) < 0.5).astype(float)
 
@@ -74,14 +67,14 @@ def _voronoi(s: Sensor):
     return _voronoi_cell(*s.sampling_reciprocal_vectors)
 
 
-def in_guard_cell(s: Sensor, wx, wy, *, guard_cell: str = "parallelogram"):
+@_docstrings.fill
+def in_guard_cell(s: Sensor, wx: npt.ArrayLike, wy: npt.ArrayLike, *,
+                  guard_cell: str = "parallelogram") -> npt.NDArray[np.bool_]:
     """True where w is inside the open guard cell.
 
     Parameters
     ----------
-    s : Sensor
-    wx, wy : array_like
-        Image-frame frequency components, cycles per length unit; broadcast.
+    %(s_wx_wy)s
     guard_cell : {"parallelogram", "voronoi"}, default "parallelogram"
         The paper's cell ``|w.r1| < 1/2, |w.r2| < 1/2``, or the Voronoi
         (Brillouin) cell of the reciprocal lattice: the frequencies nearer to
@@ -92,10 +85,7 @@ def in_guard_cell(s: Sensor, wx, wy, *, guard_cell: str = "parallelogram"):
     ndarray of bool
         The broadcast shape of `wx`, `wy`.
 
-    Raises
-    ------
-    ValueError
-        If `guard_cell` is not one of `GUARD_CELLS`.
+    %(raises_guard_cell)s
 
     Notes
     -----
@@ -121,13 +111,15 @@ def in_guard_cell(s: Sensor, wx, wy, *, guard_cell: str = "parallelogram"):
     return (np.abs(w1) < 0.5) & (np.abs(w2) < 0.5)
 
 
-def guard_cell_vertices(s: Sensor, *, guard_cell: str = "parallelogram") -> np.ndarray:
+@_docstrings.fill
+def guard_cell_vertices(s: Sensor, *, guard_cell: str = "parallelogram") -> npt.NDArray[np.float64]:
     """The guard cell's corners, counter-clockwise, image-frame frequencies.
 
     Parameters
     ----------
-    s : Sensor
+    %(s)s
     guard_cell : {"parallelogram", "voronoi"}, default "parallelogram"
+        The paper's parallelogram or the Voronoi hexagon (docs/theory.md sec. 9).
 
     Returns
     -------
@@ -136,10 +128,7 @@ def guard_cell_vertices(s: Sensor, *, guard_cell: str = "parallelogram") -> np.n
         the six corners of the Voronoi hexagon (a rectangular lattice has
         two pairs of coincident corners).
 
-    Raises
-    ------
-    ValueError
-        If `guard_cell` is not one of `GUARD_CELLS`.
+    %(raises_guard_cell)s
 
     Examples
     --------
@@ -156,14 +145,14 @@ def guard_cell_vertices(s: Sensor, *, guard_cell: str = "parallelogram") -> np.n
     return v
 
 
-def fold(s: Sensor, wx, wy, *, guard_cell: str = "parallelogram"):
+@_docstrings.fill
+def fold(s: Sensor, wx: npt.ArrayLike, wy: npt.ArrayLike, *,
+         guard_cell: str = "parallelogram") -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """The alias of w inside the guard cell: ``w - p w1 - q w2`` (docs/theory.md sec. 6).
 
     Parameters
     ----------
-    s : Sensor
-    wx, wy : array_like
-        Image-frame frequency components, cycles per length unit; broadcast.
+    %(s_wx_wy)s
     guard_cell : {"parallelogram", "voronoi"}, default "parallelogram"
         The cell to fold into (docs/theory.md sec. 9).
 
@@ -172,10 +161,7 @@ def fold(s: Sensor, wx, wy, *, guard_cell: str = "parallelogram"):
     (fx, fy) : tuple of ndarray
         The folded frequency, image frame.
 
-    Raises
-    ------
-    ValueError
-        If `guard_cell` is not one of `GUARD_CELLS`.
+    %(raises_guard_cell)s
 
     Notes
     -----
@@ -207,14 +193,14 @@ def fold(s: Sensor, wx, wy, *, guard_cell: str = "parallelogram"):
     return wx - p * w1[0] - q * w2[0], wy - p * w1[1] - q * w2[1]
 
 
-def transfer(s: Sensor, wx, wy, *, guard: bool = True, guard_cell: str = "parallelogram"):
+@_docstrings.fill
+def transfer(s: Sensor, wx: npt.ArrayLike, wy: npt.ArrayLike, *, guard: bool = True,
+             guard_cell: str = "parallelogram") -> npt.NDArray[np.complex128]:
     """Complex transfer function H(w)/H(0) of the augmented system, eqs. (18)-(19).
 
     Parameters
     ----------
-    s : Sensor
-    wx, wy : array_like
-        Image-frame frequency components, cycles per length unit; broadcast.
+    %(s_wx_wy)s
     guard : bool, default True
         Include the guard filter rect(w.r1) rect(w.r2) (open cell).
     guard_cell : {"parallelogram", "voronoi"}, default "parallelogram"
@@ -226,10 +212,7 @@ def transfer(s: Sensor, wx, wy, *, guard: bool = True, guard_cell: str = "parall
         ``exp(-i pi w.v tau) sinc(w.v tau) sinc(a w.i) sinc(b w.j)`` times the
         guard factor and any extra factors of ``s.factors``.
 
-    Raises
-    ------
-    ValueError
-        If `guard_cell` is not one of `GUARD_CELLS`.
+    %(raises_guard_cell)s
 
     Notes
     -----
@@ -270,14 +253,14 @@ def _zero_at_infinity(h, infinite, nan):
     return h
 
 
-def mtf(s: Sensor, wx, wy, *, guard: bool = True, guard_cell: str = "parallelogram"):
+@_docstrings.fill
+def mtf(s: Sensor, wx: npt.ArrayLike, wy: npt.ArrayLike, *, guard: bool = True,
+        guard_cell: str = "parallelogram") -> npt.NDArray[np.float64]:
     """MTF(w) = ``|H(w)/H(0)|`` at image-frame frequencies, eq. (20).
 
     Parameters
     ----------
-    s : Sensor
-    wx, wy : array_like
-        Image-frame frequency components, cycles per length unit; broadcast.
+    %(s_wx_wy)s
     guard : bool, default True
         Include the guard-cell factors ``rect(c w.i) rect(T w.v)``.
     guard_cell : {"parallelogram", "voronoi"}, default "parallelogram"
@@ -289,10 +272,7 @@ def mtf(s: Sensor, wx, wy, *, guard: bool = True, guard_cell: str = "parallelogr
     ndarray of float
         In [0, 1], the broadcast shape of `wx`, `wy`.
 
-    Raises
-    ------
-    ValueError
-        If `guard_cell` is not one of `GUARD_CELLS`.
+    %(raises_guard_cell)s
 
     Notes
     -----
@@ -308,14 +288,13 @@ def mtf(s: Sensor, wx, wy, *, guard: bool = True, guard_cell: str = "parallelogr
     return np.abs(transfer(s, wx, wy, guard=guard, guard_cell=guard_cell))
 
 
-def direction_factors(s: Sensor, phi):
+@_docstrings.fill
+def direction_factors(s: Sensor, phi: npt.ArrayLike) -> tuple[npt.NDArray[np.float64], ...]:
     """Projections along a direction at angle `phi` (deg) from **i**.
 
     Parameters
     ----------
-    s : Sensor
-    phi : array_like
-        Direction from **i**, degrees.
+    %(s_phi)s
 
     Returns
     -------
@@ -352,7 +331,9 @@ def direction_factors(s: Sensor, phi):
     return s.aperture_length * cph, s.aperture_width * sph, vtau * cpt, s.pitch * cph, vT * cpt
 
 
-def mtf_polar(s: Sensor, w, phi, *, guard: bool = True, guard_cell: str = "parallelogram"):
+@_docstrings.fill
+def mtf_polar(s: Sensor, w: npt.ArrayLike, phi: npt.ArrayLike, *, guard: bool = True,
+              guard_cell: str = "parallelogram") -> npt.NDArray[np.float64]:
     """MTF along a direction at angle `phi` from **i**, eq. (21).
 
     ``|sinc(w v tau cos(phi-theta)) sinc(w a cos phi) sinc(w b sin phi)|
@@ -360,7 +341,7 @@ def mtf_polar(s: Sensor, w, phi, *, guard: bool = True, guard_cell: str = "paral
 
     Parameters
     ----------
-    s : Sensor
+    %(s)s
     w : array_like
         Frequency (cycles per length unit) along the direction; broadcast with `phi`.
     phi : array_like
@@ -376,10 +357,7 @@ def mtf_polar(s: Sensor, w, phi, *, guard: bool = True, guard_cell: str = "paral
     ndarray of float
         In [0, 1], the broadcast shape of `w` and `phi`.
 
-    Raises
-    ------
-    ValueError
-        If `guard_cell` is not one of `GUARD_CELLS`.
+    %(raises_guard_cell)s
 
     Notes
     -----
@@ -410,14 +388,13 @@ def mtf_polar(s: Sensor, w, phi, *, guard: bool = True, guard_cell: str = "paral
     return _zero_at_infinity(m, np.isinf(w) & np.isfinite(phi), np.isnan(w) | np.isnan(phi))
 
 
-def cutoff(s: Sensor, phi, *, guard_cell: str = "parallelogram"):
+@_docstrings.fill
+def cutoff(s: Sensor, phi: npt.ArrayLike, *, guard_cell: str = "parallelogram") -> npt.NDArray[np.float64]:
     """Distance from the origin to the guard-cell edge along `phi` (deg from **i**).
 
     Parameters
     ----------
-    s : Sensor
-    phi : array_like
-        Direction from **i**, degrees.
+    %(s_phi)s
     guard_cell : {"parallelogram", "voronoi"}, default "parallelogram"
         The guard filter's cell (docs/theory.md sec. 9).
 
@@ -426,10 +403,7 @@ def cutoff(s: Sensor, phi, *, guard_cell: str = "parallelogram"):
     ndarray of float
         Cycles per length unit, the shape of `phi`.
 
-    Raises
-    ------
-    ValueError
-        If `guard_cell` is not one of `GUARD_CELLS`.
+    %(raises_guard_cell)s
 
     Notes
     -----
@@ -454,26 +428,21 @@ def cutoff(s: Sensor, phi, *, guard_cell: str = "parallelogram"):
         return np.minimum(0.5 / np.abs(lc), 0.5 / np.abs(lvT))
 
 
-def nyquist_mtf(s: Sensor, phi, *, guard_cell: str = "parallelogram"):
+@_docstrings.fill
+def nyquist_mtf(s: Sensor, phi: npt.ArrayLike, *, guard_cell: str = "parallelogram") -> npt.NDArray[np.float64]:
     """MTF_phi at the cutoff, approached from inside the cell, eq. (24).
 
     Parameters
     ----------
-    s : Sensor
-    phi : array_like
-        Direction from **i**, degrees.
-    guard_cell : {"parallelogram", "voronoi"}, default "parallelogram"
-        The cell whose edge is the cutoff (docs/theory.md sec. 9).
+    %(s_phi)s
+    %(guard_cell_cutoff)s
 
     Returns
     -------
     ndarray of float
         The shape of `phi`.
 
-    Raises
-    ------
-    ValueError
-        If `guard_cell` is not one of `GUARD_CELLS`.
+    %(raises_guard_cell)s
 
     Notes
     -----
@@ -489,130 +458,41 @@ def nyquist_mtf(s: Sensor, phi, *, guard_cell: str = "parallelogram"):
     return mtf_polar(s, cutoff(s, phi, guard_cell=guard_cell), phi, guard=False)
 
 
-#: Width ratio below which the alternating sum of
-#: `_sum_of_uniforms_density_at_zero` is evaluated in exact rational
-#: arithmetic: in floating point it cancels catastrophically when widths
-#: differ by orders of magnitude (measured: relative error 3e-14 at ratio 0.1,
-#: 1e-9 at 1e-4, and a wrong sign at 1e-5 with two small widths).
-_EXACT_RATIO = 0.1
-
-#: Widths below this fraction of the largest are treated as deltas in the
-#: Parseval form of N_e (relative change of N_e at most of the same order).
-_DELTA_RATIO = 1e-12
-
-
-def _sum_of_uniforms_density_at_zero(widths):
-    """Density at 0 of a sum of independent centred uniforms of the given widths.
-
-    Exact alternating-sum formula for a sum of n uniforms on [-w_k/2, w_k/2]:
-    f(0) = sum_eps (prod eps) (sum eps w / 2)_+^{n-1} / ((n-1)! prod w).
-    Evaluated with `fractions.Fraction` (exactly, from the binary values of
-    the widths) when the widths span more than a factor 1/_EXACT_RATIO.
-    """
-    widths = [float(w) for w in widths if w > 0]
-    n = len(widths)
-    if n == 0:
-        return math.inf
-    if min(widths) < _EXACT_RATIO * max(widths):
-        from fractions import Fraction
-
-        widths = [Fraction(w) for w in widths]
-        zero, half = Fraction(0), Fraction(1, 2)
-    else:
-        zero, half = 0.0, 0.5
-    total = zero
-    for mask in range(1 << n):
-        sign = 1
-        shift = zero
-        for k, wk in enumerate(widths):
-            if mask >> k & 1:
-                sign = -sign
-                shift -= wk * half
-            else:
-                shift += wk * half
-        if shift > 0:
-            total += sign * shift ** (n - 1)
-    return float(total / (math.factorial(n - 1) * math.prod(widths)))
+def _per_direction(one: Callable[[float], float], phi: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    """`one(p)` for every direction `p` of `phi`: the shape of `phi`, a numpy scalar for a scalar."""
+    out = np.vectorize(lambda p: one(float(p)), otypes=[float])(np.asarray(phi, dtype=float))
+    return out[()] if out.ndim == 0 else out
 
 
 def _ne_one(s: Sensor, phi: float, guard: bool, guard_cell: str = "parallelogram") -> float:
-    la, lb, lvt, _, _ = direction_factors(s, phi)
+    """N_e along one direction `phi` (`pushbroom.theory._bandwidth`)."""
+    lengths = direction_factors(s, phi)[:3]
     if guard:
-        wc = float(cutoff(s, phi, guard_cell=guard_cell))
-        zeros = wc * (abs(float(la)) + abs(float(lb)) + abs(float(lvt)))
-        panels = max(_GL_MIN_PANELS, int(math.ceil(zeros)))
-        x, wt = np.polynomial.legendre.leggauss(_GL_NODES)
-        h = wc / panels
-        w = (np.arange(panels)[:, None] + 0.5 * (x + 1.0)) * h
-        return float(0.5 * h * np.sum(wt * mtf_polar(s, w, phi, guard=False) ** 2))
+        w_cut = float(cutoff(s, phi, guard_cell=guard_cell))
+        return _bandwidth.up_to_cutoff(lambda w: mtf_polar(s, w, phi, guard=False), w_cut, lengths)
     if s.factors:
-        return _ne_with_factors(s, phi, la, lb, lvt)
-    # Parseval: int_0^inf |H|^2 dw = (1/2) int lsf^2 dx, lsf the convolution of
-    # three boxes; int lsf^2 is the density at 0 of the sum of the six boxes
-    # (each box and its mirror).  Widths far below the largest act as deltas.
-    widths = [abs(float(la)), abs(float(lb)), abs(float(lvt))]
-    big = max(widths)
-    widths = [w for w in widths if w > _DELTA_RATIO * big]
-    return 0.5 * _sum_of_uniforms_density_at_zero(widths + widths)
+        return _bandwidth.with_factors(s.factors, phi + s.array_angle, lengths)
+    return _bandwidth.parseval(lengths)
 
 
-#: Without the guard filter and with extra factors, N_e is integrated
-#: numerically over [0, _NE_SPAN / L] (L the longest projected box), a
-#: Gauss-Legendre panel per half-period of that box's sinc.  The remainder of
-#: the three-box integral beyond that point is known in closed form (total
-#: minus the part integrated); it is added weighted by the factors' |H|^2 at
-#: the end point.  The remainder is about 1/(pi^2 _NE_SPAN) of N_e, so even
-#: where the factors do not decay the result is good to ~1e-6 relative.
-_NE_SPAN = 4000.0
-
-
-def _ne_with_factors(s: Sensor, phi: float, la, lb, lvt) -> float:
-    widths = [abs(float(la)), abs(float(lb)), abs(float(lvt))]
-    big = max(widths)
-    w_end = _NE_SPAN / big
-    panels = int(2 * _NE_SPAN)
-    x, wt = np.polynomial.legendre.leggauss(_GL_NODES)
-    h = w_end / panels
-    total0 = _ne_one(s.replace(factors=()), phi, False)
-    ang = math.radians(phi + s.array_angle)
-    acc = acc0 = 0.0
-    for start in range(0, panels, 1000):  # blocks keep memory small
-        stop = min(panels, start + 1000)
-        w = (np.arange(start, stop)[:, None] + 0.5 * (x + 1.0)) * h
-        m0 = np.abs(np.sinc(w * float(lvt)) * np.sinc(w * float(la)) * np.sinc(w * float(lb))) ** 2
-        f2 = np.ones_like(w)
-        for f in s.factors:
-            f2 = f2 * np.abs(f.transfer(w * math.cos(ang), w * math.sin(ang))) ** 2
-        acc += 0.5 * h * float(np.sum(wt * m0 * f2))
-        acc0 += 0.5 * h * float(np.sum(wt * m0))
-    f_end = 1.0
-    for f in s.factors:
-        f_end *= float(np.abs(f.transfer(w_end * math.cos(ang), w_end * math.sin(ang)))) ** 2
-    return acc + max(total0 - acc0, 0.0) * f_end
-
-
-def equivalent_bandwidth(s: Sensor, phi, *, guard: bool = True, guard_cell: str = "parallelogram"):
+@_docstrings.fill
+def equivalent_bandwidth(s: Sensor, phi: npt.ArrayLike, *, guard: bool = True,
+                         guard_cell: str = "parallelogram") -> npt.NDArray[np.float64]:
     """Equivalent square bandwidth ``N_e = int_0^inf MTF_phi(w)^2 dw``, eq. (25).
 
     Parameters
     ----------
-    s : Sensor
-    phi : array_like
-        Direction from **i**, degrees.
+    %(s_phi)s
     guard : bool, default True
         Stop the integral at the guard-cell cutoff.
-    guard_cell : {"parallelogram", "voronoi"}, default "parallelogram"
-        The cell whose edge is the cutoff (docs/theory.md sec. 9).
+    %(guard_cell_cutoff)s
 
     Returns
     -------
     ndarray of float
-        Cycles per length unit, the shape of `phi` (a 0-d array for a scalar).
+        Cycles per length unit, the shape of `phi` (a numpy scalar for a scalar `phi`).
 
-    Raises
-    ------
-    ValueError
-        If `guard_cell` is not one of `GUARD_CELLS`.
+    %(raises_guard_cell)s
 
     Notes
     -----
@@ -622,8 +502,9 @@ def equivalent_bandwidth(s: Sensor, phi, *, guard: bool = True, guard_cell: str 
     form from the line-spread function (Parseval: half the integral of the
     squared convolution of three boxes), which along **i** for theta = 90 deg
     is exactly ``1/(2a)``, eq. (27).  With extra factors (optics, TDI) and no
-    guard filter it is integrated numerically to about 1e-6 relative (see
-    ``_NE_SPAN``).
+    guard filter it is integrated numerically to about 1e-6 relative: the
+    tail beyond ``4000`` periods of the longest sinc comes from the closed
+    form.
 
     Examples
     --------
@@ -632,9 +513,7 @@ def equivalent_bandwidth(s: Sensor, phi, *, guard: bool = True, guard_cell: str 
     1.0
     """
     check_guard_cell(guard_cell)
-    phi = np.asarray(phi, dtype=float)
-    out = np.vectorize(lambda p: _ne_one(s, float(p), guard, guard_cell), otypes=[float])(phi)
-    return out[()] if out.ndim == 0 else out
+    return _per_direction(lambda p: _ne_one(s, p, guard, guard_cell), phi)
 
 
 def _mtf50_one(s: Sensor, phi: float, guard: bool, level: float, guard_cell: str = "parallelogram") -> float:
@@ -659,20 +538,19 @@ def _mtf50_one(s: Sensor, phi: float, guard: bool, level: float, guard_cell: str
     return float(brentq(lambda w: float(mtf_polar(s, w, phi, guard=False)) - level, grid[k - 1], grid[k], xtol=1e-15, rtol=1e-13))
 
 
-def mtf50(s: Sensor, phi, *, guard: bool = True, level: float = 0.5, guard_cell: str = "parallelogram"):
+@_docstrings.fill
+def mtf50(s: Sensor, phi: npt.ArrayLike, *, guard: bool = True, level: float = 0.5,
+          guard_cell: str = "parallelogram") -> npt.NDArray[np.float64]:
     """Lowest frequency where MTF_phi falls to `level` (0.5), nan if it never does.
 
     Parameters
     ----------
-    s : Sensor
-    phi : array_like
-        Direction from **i**, degrees.
+    %(s_phi)s
     guard : bool, default True
         Include the guard filter.
     level : float, default 0.5
         The MTF level, in (0, 1).
-    guard_cell : {"parallelogram", "voronoi"}, default "parallelogram"
-        The cell whose edge is the cutoff (docs/theory.md sec. 9).
+    %(guard_cell_cutoff)s
 
     Returns
     -------
@@ -704,30 +582,45 @@ def mtf50(s: Sensor, phi, *, guard: bool = True, level: float = 0.5, guard_cell:
     if not 0.0 < level < 1.0:
         raise ValueError(f"level must be in (0, 1), got {level!r}")
     check_guard_cell(guard_cell)
-    phi = np.asarray(phi, dtype=float)
-    out = np.vectorize(lambda p: _mtf50_one(s, float(p), guard, level, guard_cell), otypes=[float])(phi)
-    return out[()] if out.ndim == 0 else out
+    return _per_direction(lambda p: _mtf50_one(s, p, guard, level, guard_cell), phi)
 
 
 @dataclass(frozen=True)
 class Isotropy:
-    """How MTF_phi at one frequency varies with direction (docs/theory.md sec. 8)."""
+    """How MTF_phi at one frequency varies with direction (docs/theory.md sec. 8).
 
-    frequency: float        # cycles per length unit
-    spread: float           # max - min of MTF_phi over phi
-    worst_direction: float  # degrees from i where MTF_phi is lowest, in [0, 180)
-    best_direction: float   # degrees from i where MTF_phi is highest
+    Parameters
+    ----------
+    frequency : float
+        The frequency ``w``, cycles per length unit.
+    spread : float
+        ``maximum - minimum`` of MTF_phi(w) over phi.
+    worst_direction : float
+        Direction phi where MTF_phi(w) is lowest, degrees from **i** in [0, 180).
+    best_direction : float
+        Direction phi where MTF_phi(w) is highest, degrees from **i** in [0, 180).
+    minimum : float
+        The lowest MTF_phi(w).
+    maximum : float
+        The highest MTF_phi(w).
+    """
+
+    frequency: float
+    spread: float
+    worst_direction: float
+    best_direction: float
     minimum: float
     maximum: float
 
 
+@_docstrings.fill
 def isotropy(s: Sensor, w: float, *, guard: bool = False, samples: int = 3600,
              guard_cell: str = "parallelogram") -> Isotropy:
     """Spread of MTF_phi(w) over all directions phi, and the worst direction.
 
     Parameters
     ----------
-    s : Sensor
+    %(s)s
     w : float
         Frequency, cycles per length unit.
     guard : bool, default False
@@ -780,7 +673,7 @@ def isotropy(s: Sensor, w: float, *, guard: bool = False, samples: int = 3600,
     )
 
 
-def alias_weight(s: Sensor, p, q):
+def alias_weight(s: Sensor, p: npt.ArrayLike, q: npt.ArrayLike) -> npt.NDArray[np.complex128]:
     """Weight of the alias at ``g = p w1 + q w2`` in the spectrum of a focal plane's samples.
 
     Parameters

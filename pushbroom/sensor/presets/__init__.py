@@ -27,14 +27,32 @@ from __future__ import annotations
 import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
+from importlib.resources.abc import Traversable
 from pathlib import Path
+from typing import Any
 
 from pushbroom.sensor import Sensor
+from pushbroom.sensor._docstrings import filler
+from pushbroom.sensor.radiometry import Radiometry
 
 __all__ = ["names", "path", "load", "info", "PresetInfo"]
 
+#: Fills the docstrings of the functions that take a preset's name.
+_fill = filler({
+    "name": """\
+Parameters
+----------
+name : str
+    A bundled preset, one of `names`.""",
+    "raises": """\
+Raises
+------
+ValueError
+    If there is no such preset; the message lists the valid names.""",
+})
 
-def _folder():
+
+def _folder() -> Traversable:
     return resources.files(__name__)
 
 
@@ -43,13 +61,18 @@ def names() -> tuple[str, ...]:
     return tuple(sorted(p.name[:-5] for p in _folder().iterdir() if p.name.endswith(".toml")))
 
 
+@_fill
 def path(name: str) -> Path:
     """The file of preset `name`.
 
-    Raises
-    ------
-    ValueError
-        If there is no such preset; the message lists the valid names.
+    %(name)s
+
+    Returns
+    -------
+    Path
+        The preset's TOML file.
+
+    %(raises)s
     """
     if not isinstance(name, str) or name not in names():
         raise ValueError(f"unknown preset {name!r}; valid presets are {', '.join(names())}")
@@ -58,7 +81,39 @@ def path(name: str) -> Path:
 
 @dataclass(frozen=True)
 class PresetInfo:
-    """A preset's sensor and what its file says about it."""
+    """A preset's sensor and what its file says about it.
+
+    Parameters
+    ----------
+    name : str
+        The preset's name (one of `names`).
+    description : str
+        One line on the instrument or figure.
+    sensor : Sensor
+        The preset's sensor, lengths in its `length_unit`.
+    length_unit : str
+        The unit of the sensor's lengths, in words.
+    time_unit : str
+        The unit of its times, in words.
+    default_pixel_size : float
+        Input pixel size, in `length_unit`, that ``pushbroom simulate
+        --preset`` uses when ``--pixel-size`` is not given.
+    published_mtf : float or None
+        The instrument's published MTF, None where none is published.
+    published_mtf_note : str
+        Where `published_mtf` comes from and what it refers to.
+    sources : dict
+        Where each number comes from (not compared).
+    assumptions : dict
+        What is assumed rather than published (not compared).
+    radiometry : Radiometry or None
+        The published fields of the ``[radiometry]`` table, None without one.
+    path : Path
+        The preset's file.
+    published_mtf_frequency : float or None, default None
+        The frequency `published_mtf` refers to, cycles per length unit;
+        None: at the lattice's cutoff.
+    """
 
     name: str
     description: str
@@ -68,11 +123,11 @@ class PresetInfo:
     default_pixel_size: float
     published_mtf: float | None
     published_mtf_note: str
-    sources: dict = field(compare=False)
-    assumptions: dict = field(compare=False)
-    radiometry: object | None  # pushbroom.radiometry.Radiometry, or None
+    sources: dict[str, Any] = field(compare=False)
+    assumptions: dict[str, Any] = field(compare=False)
+    radiometry: Radiometry | None
     path: Path
-    published_mtf_frequency: float | None = None  # cycles per length unit; None: at the cutoff
+    published_mtf_frequency: float | None = None
 
     @property
     def has_optics(self) -> bool:
@@ -80,14 +135,24 @@ class PresetInfo:
         return any(getattr(f, "kind", None) == "diffraction" for f in self.sensor.factors)
 
 
-def _read(name: str) -> tuple[dict, Path]:
+def _read(name: str) -> tuple[dict[str, Any], Path]:
     p = path(name)
     with open(p, "rb") as f:
         return tomllib.load(f), p
 
 
+@_fill
 def load(name: str) -> Sensor:
     """The `Sensor` of preset `name` (lengths in its ``length_unit``).
+
+    %(name)s
+
+    Returns
+    -------
+    Sensor
+        As `pushbroom.load_sensor` reads the preset's file.
+
+    %(raises)s
 
     Examples
     --------
@@ -99,13 +164,19 @@ def load(name: str) -> Sensor:
     return Sensor.from_dict(data, source=f"preset {name!r}")
 
 
+@_fill
 def info(name: str) -> PresetInfo:
     """Everything about preset `name`: sensor, units, default pixel size, sources.
 
-    Raises
-    ------
-    ValueError
-        If there is no such preset.
+    %(name)s
+
+    Returns
+    -------
+    PresetInfo
+        The sensor and the ``[preset]``, ``[sources]``, ``[assumptions]`` and
+        ``[radiometry]`` tables of its file.
+
+    %(raises)s
 
     Examples
     --------
@@ -117,8 +188,6 @@ def info(name: str) -> PresetInfo:
     meta = data.get("preset", {})
     radiometry = None
     if "radiometry" in data:
-        from pushbroom.sensor.radiometry import Radiometry
-
         radiometry = Radiometry.from_dict(data["radiometry"], source=f"preset {name!r}")
     pm = meta.get("published_mtf")
     pf = meta.get("published_mtf_frequency")
