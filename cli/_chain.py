@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
+from pushbroom._shared.atomic import one_line
+
 from ._common import UserError, option_int
 
 #: option name -> (Radiometry field, type, help)
@@ -81,7 +83,7 @@ def radiometry_from_args(args: argparse.Namespace):
     try:
         radiometry = Radiometry.from_dict(base, source=f"--radiometry {path}" if path else "radiometry options")
     except ValueError as exc:
-        raise UserError(" ".join(str(exc).split())) from None
+        raise UserError(one_line(exc)) from None
     if radiometry.dark_current > 0 and integration_seconds(args) is None:
         where = ("--dark-current" if "dark_current" in overrides else
                  f"--radiometry {path}" if path is not None else f"--preset {args.preset}")
@@ -131,7 +133,7 @@ def apply_radiometry(charge, radiometry, *, sensor, args):
         res = apply(q, radiometry, tdi_stages=tdi_stages(sensor),
                     integration_time=integration_seconds(args), seed=seed_from_args(args))
     except ValueError as exc:
-        raise UserError(" ".join(str(exc).split())) from None
+        raise UserError(one_line(exc)) from None
     if nodata.any():
         res.dn[nodata] = nodata_dn(res.dn.dtype)
     for text in radiometry_warnings(q, res, radiometry, stages=tdi_stages(sensor),

@@ -101,10 +101,10 @@ def output_files(paths, *, overwrite: bool, what=None) -> _atomic.OutputFiles:
     return _atomic.OutputFiles(paths, overwrite=overwrite, what=what, hint=OVERWRITE_HINT)
 
 
-def output_folder(path, *, overwrite: bool, names=(), previous=None, what: str = "OUTDIR") -> _atomic.OutputFolder:
+def output_folder(path, *, overwrite: bool, names=(), previous=None, what: str = "OUTDIR",
+                  hint: str = "pass --overwrite to replace") -> _atomic.OutputFolder:
     """The folder a command writes into, checked now and committed at the end (`pushbroom._shared.atomic.OutputFolder`)."""
-    return _atomic.OutputFolder(path, overwrite=overwrite, names=names, previous=previous, what=what,
-                                hint="pass --overwrite to replace")
+    return _atomic.OutputFolder(path, overwrite=overwrite, names=names, previous=previous, what=what, hint=hint)
 
 
 def check_output_files(paths, *, overwrite: bool, what=None) -> None:
@@ -113,13 +113,6 @@ def check_output_files(paths, *, overwrite: bool, what=None) -> None:
     for path, w in zip(paths, whats):
         if path is not None:
             _atomic.check_file(path, what=w or "path", overwrite=overwrite, hint=OVERWRITE_HINT)
-
-
-def write_text_atomic(path: Path, text: str, *, overwrite: bool = True) -> None:
-    """Write `text` to `path` through a temporary file in the same folder (exclusive unless `overwrite`)."""
-    with output_files([Path(path)], overwrite=overwrite) as out:
-        out.temp(path).write_text(text, encoding="utf-8")
-        out.commit()
 
 
 def strict_json_values(obj):

@@ -6,7 +6,8 @@ import math
 import sys
 from pathlib import Path
 
-from ._common import dump_json
+from ._common import dump_json, output_files, output_folder
+from ._options import note, say
 
 #: Files of ``--report DIR``.
 REPORT_FILES = ("edges.csv", "edges.json", "curves.csv", "overview.png", "mtf50_direction.png")
@@ -199,8 +200,6 @@ def run_auto(args, data, positions, pixel_size, window, *, paths, mask=None) -> 
 
         return survey_directions(survey, sensor=sensor, guard=guard)
 
-    from ._common import output_files, output_folder
-
     loose = {k: v for k, v in (("--csv", csv_path), ("--curves", curves_path), ("--plot", plot_path),
                                 ("--direction-plot", dir_path)) if v is not None}
     if loose:   # every file or none, each exclusive unless --overwrite
@@ -227,8 +226,9 @@ def run_auto(args, data, positions, pixel_size, window, *, paths, mask=None) -> 
             folder.file(REPORT_MANIFEST).write_text(dump_json(manifest), encoding="utf-8")
             # the manifest last: a reader that sees edges.json sees the whole report
             folder.commit([n for n in REPORT_FILES if n != REPORT_MANIFEST] + [REPORT_MANIFEST])
+    written = [str(path) for path in (csv_path, curves_path, plot_path, dir_path, report) if path is not None]
     if args.json:
-        print(dump_json(obj), end="")
+        print(dump_json({**obj, "written": written}), end="")
     else:
         funit = "cycles/px" if unit == "px" else f"cycles per {unit}"
         print(f"{len(survey.edges)} edges measured, {len(survey.rejected)} rejected (frequencies in {funit})")
@@ -239,20 +239,19 @@ def run_auto(args, data, positions, pixel_size, window, *, paths, mask=None) -> 
             print(f"{e.id:>4} {e.edge.center[0]:9.1f} {e.edge.center[1]:9.1f} {m.normal_angle:8.2f} "
                   f"{e.edge.length:7.1f} {m.contrast:9.4g} {m.mtf50:7.4f} {m.mtf_at_nyquist:7.4f}  "
                   f"{len(m.warnings) or ''}")
-        for path in (csv_path, curves_path, plot_path, dir_path, report):
-            if path is not None:
-                print(f"wrote {path}")
+        for path in written:
+            say(args, f"wrote {path}")
     lines = rejected_csv_lines(survey)
     if len(lines) <= 20:
         for line in lines:
-            print(f"pushbroom edge-mtf: {line}", file=sys.stderr)
+            note(args, line)
     else:  # a scene: the reasons by kind (the table and JSON list every one)
         kinds = {}
         for e in survey.rejected:
             kind = e.reason.split(":")[0]
             kinds[kind] = kinds.get(kind, 0) + 1
-        print(f"pushbroom edge-mtf: rejected {len(lines)} segments: "
-              + ", ".join(f"{k} ({n})" for k, n in sorted(kinds.items(), key=lambda kv: -kv[1])), file=sys.stderr)
+        note(args, f"rejected {len(lines)} segments: "
+             + ", ".join(f"{k} ({n})" for k, n in sorted(kinds.items(), key=lambda kv: -kv[1])))
     for e in survey.edges:
         for w in e.result.warnings:
             print(f"pushbroom edge-mtf: warning: edge {e.id}: {w}", file=sys.stderr)

@@ -8,17 +8,27 @@ from pathlib import Path
 
 import numpy as np
 
-from ._common import UserError, check_output_files, dump_json, option_number, output_files
+from pushbroom._shared.atomic import one_line
+
+from ._common import (
+    UserError,
+    check_output_files,
+    dump_json,
+    option_number,
+    output_files,
+)
+from ._options import command, say
 
 
 def register(sub) -> None:
-    p = sub.add_parser(
-        "edge-mtf",
+    p = command(
+        sub, "edge-mtf",
         help="measure the MTF along the normal of a straight edge (slanted-edge method)",
         description="Find the edge in IMAGE (or in --roi), fit it, and print MTF50, the MTF at "
         "Nyquist and the quality figures; optionally write the curve (CSV) and a plot of "
         "ESF, LSF and MTF. Frequencies are in cycles per length unit (--pixel-size, or the "
         "unit of --positions).",
+        json="print the result as JSON (with the curve, the warnings and the files written)",
     )
     p.add_argument("image", metavar="IMAGE", help="image: .png .tif .exr .npy (one band, or pick one with --band)")
     p.add_argument("--roi", metavar="X,Y,W,H", help="region of interest: first column, first row, width, height")
@@ -35,7 +45,6 @@ def register(sub) -> None:
     p.add_argument("--unit", metavar="NAME",
                    help="name of the length unit, for the plot's labels (default: pixel, or 'length unit' "
                    "with --pixel-size or --positions)")
-    p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--overwrite", action="store_true", help="replace existing --csv / --plot files")
     g = p.add_argument_group("whole image (--auto): every straight edge found and measured")
     g.add_argument("--auto", action="store_true",
@@ -74,7 +83,7 @@ def _read(path: str, *, linear: bool, band: str | None):
     try:
         scene = open_scene(path, linear=linear, lazy=False)
     except ValueError as exc:
-        raise UserError(" ".join(str(exc).split())) from None
+        raise UserError(one_line(exc)) from None
     data = np.asarray(scene.data)
     if data.ndim == 3:
         if band is None:
@@ -187,38 +196,55 @@ def length_unit(args, *, positions, pixel_size: float, ground: str | None = None
     return "pixel" if positions is None and float(pixel_size) == 1.0 else "length unit"
 
 
+def _outputs(args, roi) -> tuple[Path | None, Path | None, dict | None]:
+    """The checked --csv and --plot paths, and with --auto every output it writes (before the work)."""
+    csv_path = _check_out(args.csv, (".csv",), "--csv", args.overwrite)
+    plot_path = _check_out(args.plot, (".png", ".pdf", ".svg"), "--plot", args.overwrite)
+    if not args.auto:
+        for name in ("curves", "direction_plot", "report", "sensor"):
+            if getattr(args, name) is not None:
+                raise UserError(f"--{name.replace('_', '-')} needs --auto")
+        return csv_path, plot_path, None
+    from ._edge_auto import check_report_dir
+
+    if roi is not None:
+        raise UserError("--roi and --auto exclude each other (--auto searches the whole image)")
+    return csv_path, plot_path, {
+        "csv": csv_path, "plot": plot_path,
+        "curves": _check_out(args.curves, (".csv",), "--curves", args.overwrite),
+        "directions": _check_out(args.direction_plot, (".png", ".pdf", ".svg"), "--direction-plot", args.overwrite),
+        "report": check_report_dir(args.report, args.overwrite),
+    }
+
+
+def _read_positions(path: str):
+    """The sample positions of --positions (a .npy, its declared shape checked first)."""
+    from pushbroom.io import (
+        _npy_header,  # the declared shape against the file and the memory
+    )
+
+    try:
+        _npy_header(Path(path))
+        return np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as exc:
+        raise UserError(f"--positions {path!r} cannot be read as .npy: {exc}") from None
+
+
 def run(args: argparse.Namespace) -> int:
-    from pushbroom import edge
     from pushbroom.scene import check_input_path
+
+    from pushbroom import edge
 
     try:   # before anything opens it: a FIFO's open would block
         check_input_path(args.image)
     except ValueError as exc:
-        raise UserError(" ".join(str(exc).split())) from None
+        raise UserError(one_line(exc)) from None
 
     p = 1.0 if args.pixel_size is None else option_number("pixel-size", args.pixel_size, kind="positive")
     window = None if args.window is None else option_number("window", args.window, kind="positive")
     roi = _roi(args.roi)
-    csv_path = _check_out(args.csv, (".csv",), "--csv", args.overwrite)
-    plot_path = _check_out(args.plot, (".png", ".pdf", ".svg"), "--plot", args.overwrite)
+    csv_path, plot_path, auto_paths = _outputs(args, roi)
     length_unit(args, positions=args.positions, pixel_size=p)     # --unit checked before the work
-    auto_paths = None
-    if args.auto:
-        from ._edge_auto import check_report_dir
-
-        if roi is not None:
-            raise UserError("--roi and --auto exclude each other (--auto searches the whole image)")
-        auto_paths = {
-            "csv": csv_path, "plot": plot_path,
-            "curves": _check_out(args.curves, (".csv",), "--curves", args.overwrite),
-            "directions": _check_out(args.direction_plot, (".png", ".pdf", ".svg"), "--direction-plot",
-                                     args.overwrite),
-            "report": check_report_dir(args.report, args.overwrite),
-        }
-    else:
-        for name in ("curves", "direction_plot", "report", "sensor"):
-            if getattr(args, name) is not None:
-                raise UserError(f"--{name.replace('_', '-')} needs --auto")
     scene = _read(args.image, linear=args.linear, band=args.band)
     data, mask = np.asarray(scene.data), scene.mask
     positions = None
@@ -226,13 +252,7 @@ def run(args: argparse.Namespace) -> int:
     if args.positions is None and args.pixel_size is None:
         p, positions, args.unit_name = _ground_units(scene, data.shape, p)
     if args.positions is not None:
-        from pushbroom.io import _npy_header  # the declared shape against the file and the memory
-
-        try:
-            _npy_header(Path(args.positions))
-            positions = np.load(args.positions, allow_pickle=False)
-        except (OSError, ValueError) as exc:
-            raise UserError(f"--positions {args.positions!r} cannot be read as .npy: {exc}") from None
+        positions = _read_positions(args.positions)
     unit = length_unit(args, positions=positions, pixel_size=p, ground=args.unit_name)
     if auto_paths is not None:
         from ._edge_auto import run_auto
@@ -258,27 +278,30 @@ def run(args: argparse.Namespace) -> int:
         out = summary(m)
         out["frequency"] = [float(x) for x in m.frequency]
         out["mtf"] = [float(x) for x in m.mtf]
+        out["written"] = [str(w) for w in written]
         print(dump_json(out), end="")
     else:
-        s = summary(m)
         unit = "cycles/px" if positions is None and p == 1.0 else "cycles per length unit"
-        if args.unit_name:
-            unit = f"cycles per {args.unit_name}"
-        print(f"edge normal      {s['normal_angle']:.3f} deg (edge {s['edge_angle']:.2f} deg from the nearest lattice row)")
-        print(f"MTF50            {s['mtf50']:.4f} {unit}")
-        if positions is None:
-            print(f"MTF at Nyquist   {s['mtf_at_nyquist']:.4f} at {s['nyquist']:.4f} {unit}")
-        else:
-            print(f"MTF at Nyquist   {s['mtf_at_nyquist']:.4f} ({m.nyquist_label}, {unit})")
-        print(f"MTF at cutoff    {s['mtf_at_cutoff']:.4f} at {s['cutoff']:.4f} {unit}")
-        print(f"oversampling     {s['oversampling']:.2f}x ({s['method']}, spacing {s['knot_spacing']:.4g}, "
-              f"{s['empty_bins']} empty bins)")
-        print(f"levels           {s['levels'][0]:.5g} .. {s['levels'][1]:.5g} (contrast {s['contrast']:.5g}, "
-              f"noise {s['noise']:.3g})")
-        print(f"samples          {s['samples']} (window +-{s['window']:.3g} + taper {s['taper']:.3g})")
-        for path in (csv_path, plot_path):
-            if path is not None:
-                print(f"wrote {path}")
+        _print_summary(summary(m), m, unit=f"cycles per {args.unit_name}" if args.unit_name else unit,
+                       positions=positions)
+        for path in written:
+            say(args, f"wrote {path}")
     for w in m.warnings:
         print(f"pushbroom edge-mtf: warning: {w}", file=sys.stderr)
     return 0
+
+
+def _print_summary(s: dict, m, *, unit: str, positions) -> None:
+    """The human output of one measurement: one figure a line."""
+    print(f"edge normal      {s['normal_angle']:.3f} deg (edge {s['edge_angle']:.2f} deg from the nearest lattice row)")
+    print(f"MTF50            {s['mtf50']:.4f} {unit}")
+    if positions is None:
+        print(f"MTF at Nyquist   {s['mtf_at_nyquist']:.4f} at {s['nyquist']:.4f} {unit}")
+    else:
+        print(f"MTF at Nyquist   {s['mtf_at_nyquist']:.4f} ({m.nyquist_label}, {unit})")
+    print(f"MTF at cutoff    {s['mtf_at_cutoff']:.4f} at {s['cutoff']:.4f} {unit}")
+    print(f"oversampling     {s['oversampling']:.2f}x ({s['method']}, spacing {s['knot_spacing']:.4g}, "
+          f"{s['empty_bins']} empty bins)")
+    print(f"levels           {s['levels'][0]:.5g} .. {s['levels'][1]:.5g} (contrast {s['contrast']:.5g}, "
+          f"noise {s['noise']:.3g})")
+    print(f"samples          {s['samples']} (window +-{s['window']:.3g} + taper {s['taper']:.3g})")

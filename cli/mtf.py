@@ -10,15 +10,24 @@ import numpy as np
 
 from pushbroom import theory
 
-from ._common import UserError, add_sensor_arguments, check_output_files, default_sensor_path, dump_json, \
-    sensor_from_args
+from ._common import (
+    UserError,
+    add_sensor_arguments,
+    check_output_files,
+    default_sensor_path,
+    dump_json,
+    sensor_from_args,
+)
+from ._options import add_guard_cell, command, say
+
 
 def register(sub) -> None:
-    p = sub.add_parser(
-        "mtf",
+    p = command(
+        sub, "mtf",
         help="cutoff, MTF at cutoff, MTF50 and N_e per direction (Gu 1982 eqs. 21-26)",
         description="Print, for a set of directions phi (degrees from the array), the "
         "guard-cell cutoff, the MTF at the cutoff, MTF50 and the equivalent bandwidth N_e.",
+        json="print JSON instead of a table (mtf50 is null where the MTF never falls to 0.5)",
     )
     add_sensor_arguments(p)
     p.add_argument(
@@ -26,15 +35,7 @@ def register(sub) -> None:
         help="directions phi from the array, degrees (default every 15)",
     )
     p.add_argument("--no-guard", action="store_true", help="MTF50 and N_e without the guard filter")
-    p.add_argument(
-        "--guard-cell", default="parallelogram", metavar="CELL",
-        help="the guard cell whose edge is the cutoff: parallelogram (default, the paper's) or voronoi "
-        "(docs/theory.md sec. 9)",
-    )
-    p.add_argument(
-        "--json", action="store_true",
-        help="print JSON instead of a table (mtf50 is null where the MTF never falls to 0.5)",
-    )
+    add_guard_cell(p, "the guard cell whose edge is the cutoff")
     p.add_argument("--plot", metavar="OUT.png", help="write the MTF surface, polar cuts and lattice figure")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --plot file")
     p.set_defaults(func=run)
@@ -106,18 +107,21 @@ def run(args: argparse.Namespace) -> int:
     guard = not args.no_guard
     cell = args.guard_cell
     rows = summary(sensor, phi, guard=guard, guard_cell=cell)
-    nyq_along_array = float(theory.nyquist_mtf(sensor, 0.0, guard_cell=cell))
-    nyq_across_array = float(theory.nyquist_mtf(sensor, 90.0, guard_cell=cell))
+    if args.plot is not None:   # before the results: stdout never claims a figure that failed
+        from pushbroom import plot
+
+        plot.save_overview(sensor, args.plot, overwrite=args.overwrite)
     if args.json:
         nyq = {"across_track": float(theory.nyquist_mtf(sensor, sensor.across_track_direction, guard_cell=cell)),
                "along_track": float(theory.nyquist_mtf(sensor, sensor.along_track_direction, guard_cell=cell)),
                "across_track_direction_deg": sensor.across_track_direction,
                "along_track_direction_deg": sensor.along_track_direction,
-               "along_array": nyq_along_array, "across_array": nyq_across_array}
+               "along_array": float(theory.nyquist_mtf(sensor, 0.0, guard_cell=cell)),
+               "across_array": float(theory.nyquist_mtf(sensor, 90.0, guard_cell=cell))}
         # strict JSON (RFC 8259) has no NaN: "never falls to 0.5" is null
         rows = [{k: (None if isinstance(x, float) and math.isnan(x) else x) for k, x in r.items()} for r in rows]
         print(dump_json({"sensor": sensor.to_dict(), "guard": guard, "guard_cell": cell, "mtf_at_nyquist": nyq,
-                         "directions": rows}), end="")
+                         "directions": rows, "written": [] if args.plot is None else [args.plot]}), end="")
     else:
         print(f"sensor: {sensor.to_dict()}")
         cell_text = "" if cell == "parallelogram" else f", {cell} cell"
@@ -130,9 +134,5 @@ def run(args: argparse.Namespace) -> int:
                 f"{_fmt(r['mtf50'])} {_fmt(r['equivalent_bandwidth'])}"
             )
     if args.plot is not None:
-        from pushbroom import plot
-
-        plot.save_overview(sensor, args.plot, overwrite=args.overwrite)
-        if not args.json:
-            print(f"wrote {args.plot}")
+        say(args, f"wrote {args.plot}")
     return 0

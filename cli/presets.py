@@ -7,19 +7,21 @@ import argparse
 from pushbroom import presets, theory
 
 from ._common import UserError, dump_json
+from ._options import command
 
 
 def register(sub) -> None:
-    p = sub.add_parser(
-        "presets",
+    p = command(
+        sub, "presets",
         help="list the bundled sensor presets (paper figures, published instruments)",
         description="List the bundled sensor presets: name, units, modelled MTF at Nyquist "
         "across and along the track (the scan direction theta; phi = 0 and 90 deg from the array when "
         "theta = 90) and the published value where known. "
         "Use one with --preset NAME wherever a sensor is taken.",
+        json="print JSON instead of a table (with NAME: the preset's figures instead of its file)",
+        quiet=False,   # no notes, no progress and no files: nothing to silence
     )
     p.add_argument("name", nargs="?", metavar="NAME", help="show this preset's file (sources, assumptions)")
-    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=run)
 
 

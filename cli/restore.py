@@ -15,14 +15,15 @@ import argparse
 import datetime
 import json
 import shlex
-import sys
 from pathlib import Path
 
 import numpy as np
 
 import pushbroom
+from pushbroom._shared.atomic import one_line
 
-from ._common import UserError, dump_json, option_number, write_text_atomic
+from ._common import UserError, dump_json, option_number, output_folder
+from ._options import command, note, say
 
 #: Image formats of the product, with their extension (as ``simulate``).
 FORMATS = {"exr": ".exr", "tiff": ".tif", "png16": ".png", "npy": ".npy", "geotiff": ".tif"}
@@ -40,8 +41,8 @@ _TABLE_FREQUENCIES = 33
 
 
 def register(sub) -> None:
-    p = sub.add_parser(
-        "restore",
+    p = command(
+        sub, "restore",
         help="turn a simulation's lattice samples into a product image: resample, deconvolve, denoise",
         description="Read a 'pushbroom simulate' OUTDIR and write into PRODUCT_DIR the product image "
         "(product.<ext>: the samples resampled onto a square grid, deconvolved to a target MTF by a Wiener "
@@ -49,6 +50,7 @@ def register(sub) -> None:
         "with the predicted product MTF in every direction and the predicted noise gain. "
         "When the simulation applied the radiometry (--noise), its DN are restored and its noise model "
         "drives the filter.",
+        json="print what was written (the product's size, pixel size and noise) as JSON",
     )
     p.add_argument("simulation", metavar="SIMULATE_OUTDIR", help="output folder of 'pushbroom simulate'")
     p.add_argument("-o", "--output", dest="outdir", metavar="PRODUCT_DIR", required=True, help="output folder")
@@ -73,12 +75,7 @@ def register(sub) -> None:
     p.add_argument("--format", default=None, metavar="FMT",
                    help="product format: exr, tiff, png16, npy, geotiff (default: the simulation's)")
     p.add_argument("--overwrite", action="store_true", help="replace a product already in PRODUCT_DIR")
-    p.add_argument("--quiet", action="store_true", help="no summary")
     p.set_defaults(func=run)
-
-
-def _one_line(exc: BaseException) -> str:
-    return " ".join(str(exc).split())
 
 
 def _read_simulation(folder: Path) -> dict:
@@ -117,15 +114,15 @@ def _read_simulation(folder: Path) -> dict:
         sensor = Sensor.from_dict(meta["sensor"], source=str(meta_path))
         pixel_size = float(meta["pixel_size"])
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise UserError(f"{str(meta_path)!r} is not valid JSON: {_one_line(exc)}") from None
+        raise UserError(f"{str(meta_path)!r} is not valid JSON: {one_line(exc)}") from None
     except (KeyError, TypeError) as exc:
         raise UserError(f"{str(meta_path)!r} lacks {exc} (not a 'pushbroom simulate' metadata.json)") from None
     except ValueError as exc:
-        raise UserError(f"{str(meta_path)!r}: {_one_line(exc)}") from None
+        raise UserError(f"{str(meta_path)!r}: {one_line(exc)}") from None
     try:
         positions = np.load(folder / files["positions"], allow_pickle=False)
     except (OSError, ValueError, KeyError) as exc:
-        raise UserError(f"SIMULATE_OUTDIR {str(folder)!r}: cannot read positions.npy ({_one_line(exc)})") from None
+        raise UserError(f"SIMULATE_OUTDIR {str(folder)!r}: cannot read positions.npy ({one_line(exc)})") from None
     rad = meta.get("radiometry") or {}
     noise = None
     if rad.get("applied") and "charge_dn" in files:
@@ -145,13 +142,13 @@ def _read_simulation(folder: Path) -> dict:
                 charge = np.where(np.asarray(dn) == int(rad["nodata_dn"]), np.nan, charge)
             noise = (r, stages, seconds)
         except (KeyError, TypeError, ValueError, OSError) as exc:
-            raise UserError(f"SIMULATE_OUTDIR {str(folder)!r}: cannot read the DN ({_one_line(exc)})") from None
+            raise UserError(f"SIMULATE_OUTDIR {str(folder)!r}: cannot read the DN ({one_line(exc)})") from None
         source = files["charge_dn"]
     else:
         try:
             charge = _read_array(folder / files["charge"])
         except (OSError, ValueError, KeyError) as exc:
-            raise UserError(f"SIMULATE_OUTDIR {str(folder)!r}: cannot read the charge ({_one_line(exc)})") from None
+            raise UserError(f"SIMULATE_OUTDIR {str(folder)!r}: cannot read the charge ({one_line(exc)})") from None
         source = files["charge"]
     charge = np.asarray(charge, dtype=np.float64)
     if charge.ndim == 3 and charge.shape[2] == 1:
@@ -282,7 +279,7 @@ def run(args: argparse.Namespace) -> int:
         try:
             spacing = restore.default_spacing(restore.union_lattice(charge, positions).vectors)
         except ValueError as exc:
-            raise UserError(f"SIMULATE_OUTDIR {str(simulation)!r}: {_one_line(exc)}") from None
+            raise UserError(f"SIMULATE_OUTDIR {str(simulation)!r}: {one_line(exc)}") from None
     target = _target(args, spacing)
     mean = float(np.nanmean(charge)) if np.isfinite(charge).any() else 0.0   # nodata samples are NaN
     if noise_opt is not None:
@@ -294,14 +291,14 @@ def run(args: argparse.Namespace) -> int:
     else:
         sigma = DEFAULT_RELATIVE_NOISE * abs(mean) if mean != 0 else DEFAULT_RELATIVE_NOISE
         noise_source = f"a noise-free simulation: {DEFAULT_RELATIVE_NOISE:g} of the mean charge"
-        if target is not None and not args.quiet:
-            print(f"pushbroom restore: the simulation is noise-free; the filter assumes a noise of {sigma:.4g} "
-                  f"({noise_source}); pass --noise to change it", file=sys.stderr)
+        if target is not None:
+            note(args, f"the simulation is noise-free; the filter assumes a noise of {sigma:.4g} "
+                 f"({noise_source}); pass --noise to change it")
     try:
         product = restore.restore(charge, positions, sensor, spacing=spacing, kernel=args.kernel, target=target,
                                   noise=sigma, scene_power=power, denoise="wavelet" if args.denoise else None)
     except ValueError as exc:
-        raise UserError(_one_line(exc)) from None
+        raise UserError(one_line(exc)) from None
     except MemoryError:
         raise UserError(f"not enough memory for a product of spacing {spacing!r}; use a coarser --spacing") from None
 
@@ -318,10 +315,14 @@ def run(args: argparse.Namespace) -> int:
         path_of(files["metadata"]).write_text(dump_json(meta), encoding="utf-8")
 
     _write_outputs(outdir, list(files.values()), write, simulation=simulation, overwrite=args.overwrite)
-    if not args.quiet:
-        h, w = product.image.shape[:2]
-        print(f"wrote {outdir}/: {files['product']} {h}x{w} at {product.pixel_size:.6g}, quicklook.png, "
-              f"metadata.json; noise gain {product.noise_gain:.4g}")
+    h, w = product.image.shape[:2]
+    if args.json:
+        print(dump_json({"outdir": str(outdir), "files": files, "shape": [h, w], "pixel_size": product.pixel_size,
+                         "kernel": product.kernel, "noise_sigma": sigma, "noise_source": noise_source,
+                         "noise_gain": product.noise_gain, "written": [str(outdir / n) for n in files.values()]}),
+              end="")
+    say(args, f"wrote {outdir}/: {files['product']} {h}x{w} at {product.pixel_size:.6g}, quicklook.png, "
+        f"metadata.json; noise gain {product.noise_gain:.4g}")
     return 0
 
 
@@ -334,9 +335,7 @@ def _write_outputs(outdir: Path, names, write, *, simulation: Path, overwrite: b
     """
     from pushbroom._shared.atomic import manifest_names
 
-    from . import _common
-
-    staging = _common.output_folder(outdir, overwrite=overwrite, names=names, previous=manifest_names,
+    staging = output_folder(outdir, overwrite=overwrite, names=names, previous=manifest_names,
                                     what="PRODUCT_DIR")
     try:
         write(staging.file)
@@ -420,14 +419,26 @@ def _metadata(args, sim, product, files, fmt, sigma, noise_source, simulation) -
     }
 
 
+#: The files of ``pushbroom verify --restore --report DIR``.
+RESTORE_REPORT = ("verify_restore.md", "verify_restore.csv")
+
+
+def _restore_report(folder) -> set[str]:
+    """The files of a ``verify --restore`` report in `folder` (replaced with ``--overwrite``, refused without)."""
+    return {name for name in RESTORE_REPORT if (Path(folder) / name).exists()}
+
+
 def run_verify(args, sensor, *, directions, size, sigma, pixel_size, report_dir) -> int:
     """``pushbroom verify --restore``: `pushbroom.restore.verify`, printed (and written with --report)."""
     from pushbroom import restore
 
     if args.kernel not in restore.KERNELS:
         raise UserError(f"--kernel must be one of {', '.join(restore.KERNELS)}, got {args.kernel!r}")
-    if report_dir is not None and (report_dir / "verify_restore.csv").exists() and not args.overwrite:
-        raise UserError(f"{str(report_dir / 'verify_restore.csv')!r} exists; pass --overwrite to replace the report")
+    if report_dir is not None:   # before the work
+        from pushbroom._shared.atomic import check_folder
+
+        check_folder(report_dir, what="--report", overwrite=args.overwrite, names=RESTORE_REPORT,
+                     previous=_restore_report, hint="pass --overwrite to replace the report")
     spacing = None if args.spacing is None else option_number("spacing", args.spacing, kind="positive")
     m = option_number("target-nyquist", args.target_nyquist, kind="positive")
     if not m < 1:
@@ -437,7 +448,7 @@ def run_verify(args, sensor, *, directions, size, sigma, pixel_size, report_dir)
         rep = restore.verify(sensor, directions=directions, sigma=sigma, pixel_size=pixel_size, spacing=spacing,
                              kernel=args.kernel, target_nyquist_mtf=m, **kw)
     except ValueError as exc:
-        raise UserError(_one_line(exc)) from None
+        raise UserError(one_line(exc)) from None
     head = (f"sensor: {sensor.to_dict()}\nproduct: kernel {rep.kernel}, spacing {rep.spacing:.6g}, target MTF "
             f"{m:g} at Nyquist {0.5 / rep.spacing:.6g}, noise gain {rep.noise_gain:.4g}\n"
             f"edge images: {rep.size} x {rep.size} px, guard off; checked: max |measured - predicted| <= "
@@ -445,23 +456,25 @@ def run_verify(args, sensor, *, directions, size, sigma, pixel_size, report_dir)
             f"w_cut; flat-field noise within {100 * restore.MAX_NOISE_ERROR:g} %\n"
             + (f"moved off a lattice row: {', '.join(f'{x:g}' for x in rep.skipped)}\n" if rep.skipped else ""))
     result = f"result: {'PASS' if rep.passed else 'FAIL'}\n"
-    if args.json:
-        print(dump_json({"sensor": sensor.to_dict(), "passed": rep.passed, "kernel": rep.kernel,
-                         "spacing": rep.spacing, "noise_gain": rep.noise_gain, "size": rep.size,
-                         "rows": rep.rows()}), end="")
-    else:
-        print(head + rep.table_markdown() + result, end="")
-    if report_dir is not None:
-        report_dir.mkdir(exist_ok=True)
-        write_text_atomic(report_dir / "verify_restore.md",
-                          "# Restored-product verification\n\n" + head + "\n" + rep.table_markdown() + "\n" + result,
-                          overwrite=True)
+    if report_dir is not None:   # both files or neither, in the folder's one commit
         rows = rep.rows()
         cols = sorted({k for r in rows for k in r}, key=lambda k: (k != "check", k))
         csv = ",".join(cols) + "\n" + "".join(",".join(str(r.get(c, "")) for c in cols) + "\n" for r in rows)
-        write_text_atomic(report_dir / "verify_restore.csv", csv, overwrite=True)
-        if not args.json:
-            print(f"wrote verify_restore.md and verify_restore.csv into {report_dir}")
+        with output_folder(report_dir, overwrite=args.overwrite, names=RESTORE_REPORT, previous=_restore_report,
+                           what="--report", hint="pass --overwrite to replace the report") as folder:
+            folder.file(RESTORE_REPORT[0]).write_text("# Restored-product verification\n\n" + head + "\n"
+                                                      + rep.table_markdown() + "\n" + result, encoding="utf-8")
+            folder.file(RESTORE_REPORT[1]).write_text(csv, encoding="utf-8")
+            folder.commit(list(RESTORE_REPORT))
+    if args.json:
+        print(dump_json({"sensor": sensor.to_dict(), "passed": rep.passed, "kernel": rep.kernel,
+                         "spacing": rep.spacing, "noise_gain": rep.noise_gain, "size": rep.size, "rows": rep.rows(),
+                         "written": [] if report_dir is None else [str(report_dir / n) for n in RESTORE_REPORT]}),
+              end="")
+    else:
+        print(head + rep.table_markdown() + result, end="")
+    if report_dir is not None:
+        say(args, f"wrote {' and '.join(RESTORE_REPORT)} into {report_dir}")
     return 0 if rep.passed else 1
 
 

@@ -9,19 +9,28 @@ import numpy as np
 
 from pushbroom import load_sensor
 from pushbroom._shared import atomic as _atomic
+from pushbroom._shared.atomic import one_line
 
-from ._common import UserError, check_output_files, option_number, output_files
+from ._common import (
+    UserError,
+    check_output_files,
+    dump_json,
+    option_number,
+    output_files,
+)
+from ._options import command, say
 
 _IMAGE_SUFFIXES = (".png", ".tif", ".tiff", ".exr", ".npy")
 
 
 def register(sub) -> None:
-    p = sub.add_parser(
-        "target",
+    p = command(
+        sub, "target",
         help="write a slanted edge of known MTF (optionally imaged by a sensor) and its theoretical MTF",
         description="Render a Gaussian-blurred straight edge analytically (point-sampled: its MTF is "
         "exp(-2 pi^2 sigma^2 f^2)), or the charge a sensor records of it (--through: the MTF is then "
         "that times Gu's eq. (21) along the normal), and write the MTF it should show (--truth).",
+        json="print what was written, and the target's parameters, as JSON",
     )
     p.add_argument("--normal", required=True, metavar="DEG", help="edge normal, degrees from image +x (dark to bright)")
     p.add_argument("--size", required=True, metavar="N", help="image side, pixels")
@@ -67,6 +76,29 @@ def truth_csv(freq, mtf, *, normal, sigma, through=None, guard=None, pixel_size=
     return "\n".join(head + [f"{f:.10g},{m:.10g}" for f, m in zip(freq, mtf)]) + "\n"
 
 
+def _sensor(args: argparse.Namespace):
+    """(sensor or None, target pixel size in its length unit, how the truth's header names it) of
+    --through / --preset / --pixel-size."""
+    if args.through is not None and args.preset is not None:
+        raise UserError("give either --through or --preset, not both")
+    if args.no_guard and args.through is None and args.preset is None:
+        raise UserError("--no-guard needs --through SENSOR.toml or --preset NAME")
+    if args.pixel_size is not None and args.through is None and args.preset is None:
+        raise UserError("--pixel-size needs --through SENSOR.toml or --preset NAME")
+    sensor, pixel_size, through = None, 1.0, args.through
+    if args.through is not None:
+        sensor = load_sensor(args.through)
+    elif args.preset is not None:
+        from pushbroom import presets
+
+        sensor = presets.load(args.preset)
+        pixel_size = presets.info(args.preset).default_pixel_size or 1.0
+        through = f"preset {args.preset}"
+    if args.pixel_size is not None:
+        pixel_size = option_number("pixel-size", args.pixel_size, kind="positive")
+    return sensor, pixel_size, through
+
+
 def run(args: argparse.Namespace) -> int:
     from pushbroom import targets, theory
     from pushbroom.io import write_image
@@ -89,23 +121,7 @@ def run(args: argparse.Namespace) -> int:
     truth = Path(args.truth)
     if truth.suffix.lower() != ".csv":
         raise UserError(f"--truth must end in .csv, got {args.truth!r}")
-    if args.through is not None and args.preset is not None:
-        raise UserError("give either --through or --preset, not both")
-    if args.no_guard and args.through is None and args.preset is None:
-        raise UserError("--no-guard needs --through SENSOR.toml or --preset NAME")
-    if args.pixel_size is not None and args.through is None and args.preset is None:
-        raise UserError("--pixel-size needs --through SENSOR.toml or --preset NAME")
-    sensor, pixel_size, through = None, 1.0, args.through
-    if args.through is not None:
-        sensor = load_sensor(args.through)
-    elif args.preset is not None:
-        from pushbroom import presets
-
-        sensor = presets.load(args.preset)
-        pixel_size = presets.info(args.preset).default_pixel_size or 1.0
-        through = f"preset {args.preset}"
-    if args.pixel_size is not None:
-        pixel_size = option_number("pixel-size", args.pixel_size, kind="positive")
+    sensor, pixel_size, through = _sensor(args)
     if sensor is not None and sigma < 0.7:
         raise UserError(f"--sigma must be at least 0.7 px with --through or --preset (a band-limited input), "
                         f"got {args.sigma!r}")
@@ -133,7 +149,7 @@ def run(args: argparse.Namespace) -> int:
         try:
             r = simulate(img, sensor, guard=guard, pixel_size=pixel_size)
         except ValueError as exc:
-            raise UserError(" ".join(str(exc).split())) from None
+            raise UserError(one_line(exc)) from None
         data, positions = r.charge, np.asarray(r.positions) / pixel_size   # in target pixels
         mtf = mtf * theory.mtf_polar(sensor, freq / pixel_size, normal - sensor.array_angle, guard=guard)
     text = truth_csv(freq, mtf, normal=normal, sigma=sigma, through=through,
@@ -145,5 +161,12 @@ def run(args: argparse.Namespace) -> int:
             _atomic.save_npy(files.temp(positions_path(out)), positions)
         files.temp(truth).write_text(text, encoding="utf-8")
         files.commit()
-    print(f"wrote {out}" + (f", {positions_path(out)}" if positions is not None else "") + f", {truth}")
+    written = [out] + ([positions_path(out)] if positions is not None else []) + [truth]
+    if args.json:
+        print(dump_json({"image": str(out), "positions": None if positions is None else str(positions_path(out)),
+                         "truth": str(truth), "normal_deg": normal, "size": size, "sigma": sigma,
+                         "contrast": contrast, "offset": offset, "sampling": args.sampling, "through": through,
+                         "guard": None if sensor is None else not args.no_guard, "pixel_size": pixel_size,
+                         "written": [str(w) for w in written]}), end="")
+    say(args, "wrote " + ", ".join(str(w) for w in written))
     return 0

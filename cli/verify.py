@@ -16,11 +16,12 @@ from ._common import (
     preset_pixel_size,
     sensor_from_args,
 )
+from ._options import add_guard_cell, command, say
 
 
 def register(sub) -> None:
-    p = sub.add_parser(
-        "verify",
+    p = command(
+        sub, "verify",
         help="image edges at a sweep of directions, measure their MTF, compare with theory (exit 1 on failure)",
         description="For a sensor, image a band-limited edge at each direction (default every 15 deg and "
         "the across- and along-track directions, skipping edges along a lattice row: a track direction whose "
@@ -29,6 +30,7 @@ def register(sub) -> None:
         "theory.mtf_polar times the edge's own MTF. "
         "Floors: guard off, max error <= 0.01 on [0, 2 w_cut]; guard on, <= 0.01 on [0, 0.85 w_cut] and "
         "mean MTF <= 0.03 on [1.15, 1.5] w_cut. Exit status 1 if any direction fails.",
+        json="print the table as JSON",
     )
     add_sensor_arguments(p)
     p.add_argument("--directions", metavar="DEG,...", help="directions phi from the array, degrees")
@@ -40,10 +42,7 @@ def register(sub) -> None:
     p.add_argument("--report", metavar="DIR", help="write verify.csv, verify.md and plots into DIR")
     p.add_argument("--no-plots", action="store_true", help="with --report: tables only")
     p.add_argument("--overwrite", action="store_true", help="replace an existing report in DIR")
-    p.add_argument("--json", action="store_true", help="print the table as JSON")
-    p.add_argument("--guard-cell", default="parallelogram", metavar="CELL",
-                   help="cell of the guard and recovery filters: parallelogram (default) or voronoi "
-                   "(docs/theory.md sec. 9)")
+    add_guard_cell(p, "cell of the guard and recovery filters")
     g = p.add_argument_group("--restore: the ground-segment product instead of the charge (pushbroom restore)")
     g.add_argument("--restore", action="store_true",
                    help="restore each edge (guard off) and check the product's measured MTF against the predicted "
@@ -108,12 +107,14 @@ def run(args: argparse.Namespace) -> int:
                           report_dir=report_dir)
     rep = verify.run(sensor, directions=directions, size=size, sigma=sigma, pixel_size=pixel_size,
                      guard_cell=args.guard_cell)
+    files = [] if report_dir is None else verify.write_report(rep, report_dir, plots=not args.no_plots,
+                                                              overwrite=args.overwrite)
     if args.json:
         print(dump_json({"sensor": sensor.to_dict(), "passed": rep.passed, "size": rep.size,
                          "tail_fraction": rep.tail_fraction, "skipped": list(rep.skipped),
                          "track": [{"name": t.name, "direction_deg": t.direction, "measured_at_deg": t.measured_at,
                                     "reason": t.reason} for t in rep.track],
-                         "rows": rep.rows()}), end="")
+                         "rows": rep.rows(), "written": [str(f) for f in files]}), end="")
     else:
         print(f"sensor: {sensor.to_dict()}")
         if rep.skipped:
@@ -124,7 +125,5 @@ def run(args: argparse.Namespace) -> int:
         print(verify.table_markdown(rep), end="")
         print(f"result: {'PASS' if rep.passed else 'FAIL'}")
     if report_dir is not None:
-        files = verify.write_report(rep, report_dir, plots=not args.no_plots, overwrite=args.overwrite)
-        if not args.json:
-            print(f"wrote {len(files)} files into {report_dir}")
+        say(args, f"wrote {len(files)} files into {report_dir}")
     return 0 if rep.passed else 1

@@ -352,6 +352,8 @@ def test_library_errors_become_one_line(tmp_path, scene, capsys, monkeypatch):
 # ---------------------------------------------------------------------- layering
 def test_library_never_imports_the_cli():
     for path in sorted((ROOT / "pushbroom").rglob("*.py")):
+        if path == ROOT / "pushbroom" / "__main__.py":   # `python -m pushbroom`: the command line's entry point
+            continue
         tree = ast.parse(path.read_text(encoding="utf-8"))
         for node in ast.walk(tree):
             names = []

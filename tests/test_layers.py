@@ -59,6 +59,9 @@ def test_library_files_found():
 
 @pytest.mark.parametrize("path", LIBRARY_FILES, ids=lambda p: str(p.relative_to(PACKAGE)))
 def test_library_never_imports_the_command_line(path):
+    if path == PACKAGE / "__main__.py":
+        # `python -m pushbroom`: the command line's entry point, run as __main__ and never imported by the library
+        return
     bad = sorted({name for name, rel, _ in _imports(_parse(path)) if not rel and name in CLI_NAMES})
     assert not bad, f"{path.name} imports {bad}: the library must not depend on the CLI"
 
