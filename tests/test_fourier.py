@@ -11,6 +11,7 @@ from pushbroom import Sensor, theory
 from pushbroom.simulation._engine import folding as _folding
 from pushbroom.simulation._engine import fourier as F
 from pushbroom.simulation._engine import guard_off as _guard_off
+from pushbroom.simulation._engine import interpolation as _interpolation
 from pushbroom.simulation._engine import plan as _plan
 from pushbroom.simulation._engine import sampling as _sampling
 from pushbroom.simulation._engine import spectrum as _spectrum
@@ -770,24 +771,24 @@ def test_zone_fold_charge_read_from_its_buffers_is_the_direct_sum(alpha, theta, 
 @pytest.mark.parametrize("band", [0.05, 0.125, 0.2165, 0.3])
 def test_interpolation_filters_move_a_band_limited_series_exactly(band):
     """The filters of the buffers' read: a random series of the band, moved by any fraction of a sample."""
-    taps = _folding._interpolation_taps(band)
-    assert taps is not None and taps <= _folding._INTERPOLATION_MAX_TAPS
+    taps = _interpolation.interpolation_taps(band)
+    assert taps is not None and taps <= _interpolation.INTERPOLATION_MAX_TAPS
     rng = np.random.default_rng(4)
     f = rng.uniform(-band, band, 200)
     a = rng.normal(size=200) + 1j * rng.normal(size=200)
     n = np.arange(taps) - (taps // 2 - 1)
     t = rng.uniform(0.0, 1.0, 50)
-    h = _folding._interpolation_weights(t, band, taps)
+    h = _interpolation.interpolation_weights(t, band, taps)
     got = np.exp(2j * np.pi * np.outer(n, f)) @ a          # x(n), then weighted for each t
     got = h @ got
     ref = np.exp(2j * np.pi * np.outer(t, f)) @ a
-    assert np.abs(got - ref).max() < _folding._INTERPOLATION_TOL * np.abs(a).sum()
+    assert np.abs(got - ref).max() < _interpolation.INTERPOLATION_TOL * np.abs(a).sum()
 
 
 def test_interpolation_refuses_a_band_near_nyquist():
     """A cell reaching 0.45 cycles per pixel along B needs more taps than allowed: the chirp-z is used."""
-    assert _folding._interpolation_taps(0.45) is None
-    assert _folding._interpolation_taps(0.5) is None
+    assert _interpolation.interpolation_taps(0.45) is None
+    assert _interpolation.interpolation_taps(0.5) is None
 
 
 @pytest.mark.parametrize("periodic", [True, False])

@@ -8,6 +8,11 @@ sec. 6), or, with ``boundary="reflect"``, its half-sample-symmetric extension
 is.  `reconstruct` rebuilds an image on a grid from lattice samples with the
 recovery filter (the ideal low-pass of the guard cell).
 
+Each run is chosen once by `make_plan` (the route of the restored image,
+the method of the charge, the memory estimate and the cost) and executes
+that `Plan`; the result keeps it (``result.plan.route``,
+``result.plan.describe()``).
+
 Conventions: pixel ``(row, col)`` has its centre at ``x = col p``,
 ``y = row p`` (``p`` the pixel size); the sensor's lengths are in the unit of
 ``p``.  See docs/simulator.md for the algorithm, its exactness and its speed.
@@ -16,49 +21,46 @@ Conventions: pixel ``(row, col)`` has its centre at ``x = col p``,
 from __future__ import annotations
 
 import math
+import os
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import numpy.typing as npt
 
 from pushbroom._shared import memory as _memory
 from pushbroom.sensor import Sensor
-from pushbroom.sensor.bands import check_band_offsets, check_bands
+from pushbroom.sensor.bands import check_bands
 from pushbroom.simulation._engine import focal as _focal
 from pushbroom.simulation._engine import fourier as _fourier
 from pushbroom.simulation._engine import guard_off as _guard_off
 from pushbroom.simulation._engine.fourier import IndexBox
-from pushbroom.simulation._engine.plan import Plan, make_plan
-from pushbroom.simulation._engine.resources import use
 
-# the block, the result type and the checks shared with pushbroom.scale,
-# re-exported under their old names (pushbroom.simulator.SimulationResult, ...)
-from pushbroom.simulation._engine.lattice import (
+# the block, the result type and the plan shared with pushbroom.scale, public here
+from pushbroom.simulation._engine.lattice import (  # noqa: F401 - lattice_positions, max_pixel_size: importable here
     BOUNDARIES,
-    _check_boundary,
-    _FIT_TOL,
     LatticeBlock,
-    SimulationResult,
     _check_block_fits,
-    _check_count,
     _check_fine_enough,
-    _check_flag,
-    _check_origin,
-    _check_pixel_size,
     _check_sensor,
     _check_value_range,
-    _extent,
-    _max_counts,
+    check_run_options,
     default_block,
     lattice_positions,
     max_pixel_size,
 )
+from pushbroom.simulation._engine.plan import Plan, make_plan, working_dtype
+from pushbroom.simulation._engine.resources import use
+from pushbroom.simulation._engine.result import SimulationResult
+from pushbroom.simulation._reconstruct import _infer_lattice, reconstruct  # noqa: F401 - restoration's
 from pushbroom.theory import _cells
 
-__all__ = ["simulate", "reconstruct", "SimulationResult", "default_block", "LatticeBlock", "BOUNDARIES"]
+if TYPE_CHECKING:
+    from pushbroom.io.scene import Scene
 
-
-#: Relative slack when checking that positions form a lattice in `reconstruct`.
-_LATTICE_TOL = 1e-7
+__all__ = ["simulate", "reconstruct", "SimulationResult", "default_block", "LatticeBlock", "BOUNDARIES", "Plan",
+           "make_plan"]
 
 
 # ---------------------------------------------------------------------------- checks
@@ -66,20 +68,12 @@ _LATTICE_TOL = 1e-7
 def _check_image(image) -> tuple[np.ndarray, float]:
     """The image as float32/float64, checked, and a bound on its largest magnitude (for `_check_value_range`)."""
     img = np.asarray(image)
-    if img.ndim not in (2, 3):
-        raise ValueError(f"image must be (H, W) or (H, W, bands), got shape {img.shape}")
-    if img.shape[0] < 2 or img.shape[1] < 2 or (img.ndim == 3 and img.shape[2] < 1):
-        raise ValueError(f"image must be at least 2 x 2 pixels with one band, got shape {img.shape}")
+    _check_shape(img.shape)
     if img.dtype.kind == "c":
         raise ValueError(f"image must be real, got dtype {img.dtype}")
     if img.dtype.kind not in "biuf":
         raise ValueError(f"image must be numeric, got dtype {img.dtype}")
-    if img.dtype == np.float32 or img.dtype == np.float64:
-        out = img
-    elif img.dtype.kind == "f" and img.dtype.itemsize < 4:
-        out = img.astype(np.float32)
-    else:
-        out = img.astype(np.float64)
+    out = img.astype(working_dtype(img.dtype), copy=False)     # float32 and float64 as they are
     # one pass where it settles both checks: the sum of squares is finite only
     # if every pixel is, and bounds max |x| from above (amax^2 <= sum x^2; twice
     # the root for the sum's rounding); it settles `_check_value_range` when the
@@ -113,21 +107,21 @@ def _check_finite_outputs(charge, restored) -> None:
 # ---------------------------------------------------------------------------- simulate
 
 def simulate(
-    image,
-    sensor: Sensor,
+    image: npt.ArrayLike | str | os.PathLike[str],
+    sensor: Sensor | Sequence[Sensor],
     *,
     pixel_size: float | None = None,
     guard: bool = True,
     boundary: str = "reflect",
     detectors: int | None = None,
     lines: int | None = None,
-    origin=None,
+    origin: npt.ArrayLike | None = None,
     restored: bool = True,
     guard_cell: str = "parallelogram",
-    band_offsets=None,
-    line_offsets=None,
-    line_smear=None,
-    bands=None,
+    band_offsets: npt.ArrayLike | None = None,
+    line_offsets: npt.ArrayLike | None = None,
+    line_smear: npt.ArrayLike | None = None,
+    bands: str | int | Sequence[str | int] | None = None,
 ) -> SimulationResult:
     """Image `image` with the pushbroom `sensor`: charge at the lattice, restored image.
 
@@ -199,10 +193,17 @@ def simulate(
         minus start), length unit: the photosite's path becomes
         ``v tau + s_n``, a straight path (the approximation: the motion within
         one integration is taken as linear).  ``restored`` is then None.
+    bands : str, int or sequence of them, optional
+        The bands of a file or DataArray to simulate, by name (a raster's
+        band description, else its colour interpretation such as ``red``)
+        or 0-based index, in the order given (`pushbroom.scene.open_scene`);
+        default every band.
 
     Returns
     -------
     SimulationResult
+        Its ``plan`` is the `Plan` the run executed (``result.plan.route``,
+        ``result.plan.describe()``).
 
     Raises
     ------
@@ -272,7 +273,7 @@ def simulate(
     from pushbroom.io.scene import open_scene
 
     scene = open_scene(image, bands=bands, check=False)
-    return simulate_scene(scene, sensor, pixel_size=pixel_size, guard=guard, boundary=boundary,
+    return _simulate_scene(scene, sensor, pixel_size=pixel_size, guard=guard, boundary=boundary,
                           detectors=detectors, lines=lines, origin=origin, restored=restored,
                           guard_cell=guard_cell, band_offsets=band_offsets, line_offsets=line_offsets,
                           line_smear=line_smear)
@@ -282,7 +283,8 @@ def _reference_sensor(sensor):
     return sensor[0] if isinstance(sensor, (list, tuple)) and sensor else sensor
 
 
-def simulate_scene(scene, sensor, *, pixel_size=None, **options) -> SimulationResult:
+def _simulate_scene(scene: Scene, sensor: Sensor | Sequence[Sensor], *, pixel_size: float | None = None,
+                   **options: Any) -> SimulationResult:
     """`simulate` of a `pushbroom.scene.Scene`: the pixel size from its georeference, its nodata honoured.
 
     The one path every input takes (`simulate` opens the scene first).
@@ -423,13 +425,10 @@ def _prepare(
     per_band = isinstance(sensor, (list, tuple))
     if not per_band:
         _check_sensor(sensor)
-    _check_boundary(boundary)
-    guard = _check_flag("guard", guard)
-    want_restored = _check_flag("restored", restored)
-    p = _check_pixel_size(pixel_size)
-    detectors = _check_count("detectors", detectors)
-    lines = _check_count("lines", lines)
-    r0 = _check_origin(origin)
+    opts = check_run_options(boundary=boundary, guard=guard, restored=restored, pixel_size=pixel_size,
+                             detectors=detectors, lines=lines, origin=origin)
+    guard, want_restored, p = opts.guard, opts.restored, opts.pixel_size
+    detectors, lines, r0 = opts.detectors, opts.lines, opts.origin
     shape = _check_shape(shape)
     sensors, offsets = check_bands(sensor, band_offsets, shape[2] if len(shape) == 3 else None)
     if per_band:
@@ -472,11 +471,6 @@ def _check_memory(plan: Plan) -> None:
         + (", without the restored image (restored=False, --charge-only)" if plan.restored else "")
         + " or on a smaller crop",
     )
-
-
-def _simulate_array(image, sensor, *, pixel_size: float = 1.0, **options) -> SimulationResult:
-    """The in-memory engine of `simulate` on an array of values (no nodata)."""
-    return _execute(image, _prepare(np.shape(image), np.asarray(image).dtype, sensor, pixel_size, **options))
 
 
 def _execute(image, run: _Run) -> SimulationResult:
@@ -529,6 +523,7 @@ def _execute(image, run: _Run) -> SimulationResult:
         guard_cell=plan.guard_cell,
         band_sensors=run.sensors if run.per_band else None,
         band_offsets=run.offsets,
+        plan=plan,
     )
 
 
@@ -577,7 +572,7 @@ def _simulate_focal_plane(img, run: _Run) -> SimulationResult:
         charge=charge, positions=pos, restored=rest_image, sensor=sensor, pixel_size=p, guard=plan.guard,
         boundary=plan.boundary, origin=np.array(blk.origin, dtype=float), lines=blk.lines, detectors=blk.detectors,
         lattice_vectors=np.array([r1, r2], dtype=float), period_shape=period,
-        line_offsets=line_offsets, line_smear=line_smear,
+        line_offsets=line_offsets, line_smear=line_smear, plan=plan,
     )
 
 
@@ -595,320 +590,3 @@ def _simulate_band(band, sensor, p, box: IndexBox | None, plan: Plan):
         _fourier.apply_transfer(spec, sensor, guard=True, guard_cell=plan.guard_cell)
         q = _fourier.sample_series(spec, origin=blk.origin, r1=r1, r2=r2, lines=blk.lines, detectors=blk.detectors)
         return q, (_fourier.grid_series(spec, band.shape) if plan.restored else None)
-
-
-# ---------------------------------------------------------------------------- reconstruct
-
-def _infer_lattice(positions):
-    pos = np.asarray(positions, dtype=float)
-    if pos.ndim != 3 or pos.shape[2] != 2 or pos.shape[0] < 2 or pos.shape[1] < 2:
-        raise ValueError(f"positions must be (lines, detectors, 2) with at least 2 x 2 points, got shape {pos.shape}")
-    if not np.all(np.isfinite(pos)):
-        raise ValueError("positions must be finite, got NaN/Inf")
-    N, M = pos.shape[:2]
-    r0 = pos[0, 0]
-    r1 = (pos[0, -1] - pos[0, 0]) / (M - 1)
-    r2 = (pos[-1, 0] - pos[0, 0]) / (N - 1)
-    det = r1[0] * r2[1] - r1[1] * r2[0]
-    scale = max(np.abs(r1).max(), np.abs(r2).max())
-    if abs(det) <= 1e-12 * scale * scale:
-        raise ValueError("positions must form a lattice: the first row and column are parallel (collapsed lattice)")
-    model = lattice_positions(r0, r1, r2, N, M)
-    err = float(np.abs(model - pos).max())
-    if err > _LATTICE_TOL * max(scale, float(np.abs(pos).max())):
-        raise ValueError(
-            f"positions must form a lattice r0 + m r1 + n r2, got a deviation of {err:.3g} "
-            f"(length unit) from the lattice through the corners"
-        )
-    return r0, r1, r2
-
-
-def reconstruct(charge, positions, shape, *, pixel_size: float = 1.0, periodic: bool | None = None,
-                guard_cell: str = "parallelogram", band_offsets=None):
-    """Rebuild an image on the grid from lattice samples with the recovery filter.
-
-    Parameters
-    ----------
-    charge : (lines, detectors[, bands]) or (arrays, lines, detectors[, bands]) array_like
-        Samples ``q(r_mn)``; of each array for a focal plane of several.
-    positions : (lines, detectors, 2) or (arrays, lines, detectors, 2) array_like
-        ``(x, y)`` of each sample, length unit; must be a lattice
-        ``r0 + m r1 + n r2`` (inferred from the corners, then checked).
-        Several arrays: each a lattice with the same ``r1, r2``, their union
-        a lattice (``Sensor.sampling_vectors``), whose recovery filter is used.
-    shape : (int, int)
-        ``(H, W)`` of the output grid; pixel ``(row, col)`` at ``(col p, row p)``.
-    pixel_size : float, default 1
-        ``p``, length unit per output pixel.
-    periodic : bool or None, default None
-        True: sum the periodic images of the block as well; the frame
-        ``W p x H p`` must be commensurate with the lattice and the block must
-        tile it (one sample per lattice point of the period).  This is the
-        exact inverse of sampling a periodic scene band-limited to the cell
-        (it matches `simulate`'s ``restored`` with ``boundary="periodic"``).
-        False: the finite block only.  None: True exactly when the block
-        tiles the frame, False otherwise.
-    guard_cell : {"parallelogram", "voronoi"}, default "parallelogram"
-        The recovery filter's cell (docs/theory.md sec. 9), as in `simulate`.
-    band_offsets : (bands, 2) array_like, optional
-        Band k's samples sit at ``positions + band_offsets[k]`` (as
-        `simulate` records them); default: every band at `positions`.
-
-    Returns
-    -------
-    (H, W[, bands]) ndarray
-        float32 for float32 charge, float64 otherwise.
-
-    Raises
-    ------
-    ValueError
-        If the shapes disagree, positions are not a lattice, charge is not
-        finite, `pixel_size`, `shape`, `periodic` or `guard_cell` is invalid,
-        or ``periodic=True`` and the block does not tile the frame.
-
-    Notes
-    -----
-    The recovery filter is ``G(w) = A rect(w.r1) rect(w.r2)`` (eq. (13));
-    its impulse response, in lattice coordinates ``(u, v) = R^{-1} (r - r0)``,
-    is ``sinc(u) sinc(v)``, so
-    ``f(r) = sum_{n, m} q_mn sinc(u - m) sinc(v - n)``, an exact finite sum
-    done as matrix products per block of output rows (two matrix products in
-    all when the lattice is rectangular along the image axes).  A finite block truncates
-    the infinite sum of eq. (14): the error falls with the distance from the
-    block's edge (docs/simulator.md).  With ``periodic=True`` the sum over
-    the periodic images is done in the frequency domain: the block's DFT at
-    the frame frequencies inside the open cell, times ``A / (H W p^2)``.
-
-    With ``guard_cell="voronoi"`` the impulse response is the transform of
-    the hexagon, ``A int_cell exp(i 2 pi w.x) dw``, the sum over the three
-    parallelograms that tile it of ``area exp(i 2 pi m.x) sinc(e_a.x)
-    sinc(e_b.x)`` (docs/theory.md sec. 9).  It is not separable in lattice
-    coordinates, so the finite-block sum costs ``H W M N`` kernel values
-    (done in blocks of output rows); the periodic sum is the same frequency
-    -domain product over the Voronoi cell's frame frequencies.
-
-    Examples
-    --------
-    >>> s = Sensor(4.0, 4.0, 4.0, 1.0, 4.0, 4.0)
-    >>> r = simulate(np.full((32, 32), 1.0), s, boundary="periodic", origin=(0.0, 0.0))
-    >>> f = reconstruct(r.charge, r.positions, (32, 32), periodic=True)
-    >>> bool(np.allclose(f, 1.0))
-    True
-
-    Several arrays (a quincunx) reconstruct on their union's lattice:
-
-    >>> q = Sensor(4.0, 4.0, 4.0, 1.0, 4.0, 4.0, arrays=((0, 0), (0.5, 0.5)))
-    >>> r = simulate(np.full((32, 32), 1.0), q, boundary="periodic", origin=(0.0, 0.0))
-    >>> bool(np.allclose(reconstruct(r.charge, r.positions, (32, 32)), 1.0))
-    True
-    """
-    p = _check_pixel_size(pixel_size)
-    try:
-        H, W = (int(shape[0]), int(shape[1]))
-        ok = len(shape) == 2 and H >= 1 and W >= 1
-    except (TypeError, ValueError, IndexError):
-        ok = False
-    if not ok:
-        raise ValueError(f"shape must be (H, W) with positive integers, got {shape!r}")
-    q = np.asarray(charge)
-    if q.dtype.kind not in "biuf":
-        raise ValueError(f"charge must be real numbers, got dtype {q.dtype}")
-    rdtype = np.float32 if q.dtype == np.float32 else np.float64
-    q = q.astype(rdtype, copy=False)
-    pos = np.asarray(positions, dtype=float)
-    if pos.ndim == 4:
-        return _reconstruct_union(q, pos, H, W, p, periodic, rdtype)
-    if q.ndim not in (2, 3) or pos.ndim != 3 or q.shape[:2] != pos.shape[:2]:
-        raise ValueError(
-            f"charge must be (lines, detectors[, bands]) matching positions (lines, detectors, 2), "
-            f"got charge shape {q.shape} and positions shape {pos.shape}"
-        )
-    if not np.all(np.isfinite(q)):
-        raise ValueError("charge must be finite, got NaN/Inf")
-    guard_cell = _cells.check_guard_cell(guard_cell)
-    r0, r1, r2 = _infer_lattice(pos)
-    if periodic is None:
-        periodic = _tiling_problem(q.shape[0], q.shape[1], r1, r2, H, W, p) is None
-    elif not isinstance(periodic, (bool, np.bool_)):
-        raise ValueError(f"periodic must be True, False or None, got {periodic!r}")
-    bands = [q] if q.ndim == 2 else [q[:, :, k] for k in range(q.shape[2])]
-    if band_offsets is None:
-        origins = [r0] * len(bands)
-    else:
-        origins = [r0 + d for d in check_band_offsets(band_offsets, q.shape[2] if q.ndim == 3 else None)]
-    if guard_cell == "voronoi":
-        fn = _reconstruct_periodic if periodic else _reconstruct_block_voronoi
-        outs = [fn(b.astype(np.float64), o, r1, r2, H, W, p, guard_cell="voronoi").astype(rdtype)
-                for b, o in zip(bands, origins)]
-    else:
-        fn = _reconstruct_periodic if periodic else _reconstruct_block
-        outs = [fn(b.astype(np.float64), o, r1, r2, H, W, p).astype(rdtype) for b, o in zip(bands, origins)]
-    return outs[0] if q.ndim == 2 else np.stack(outs, axis=-1)
-
-
-def _reconstruct_union(q, pos, H, W, p, periodic, rdtype):
-    """`reconstruct` for ``(arrays, lines, detectors[, bands])`` samples: the union's recovery filter."""
-    from pushbroom.sensor._arrays import union_basis
-
-    if q.ndim not in (3, 4) or pos.shape[-1] != 2 or q.shape[:3] != pos.shape[:3]:
-        raise ValueError(
-            f"charge must be (arrays, lines, detectors[, bands]) matching positions (arrays, lines, detectors, 2), "
-            f"got charge shape {q.shape} and positions shape {pos.shape}"
-        )
-    if not np.all(np.isfinite(q)):
-        raise ValueError("charge must be finite, got NaN/Inf")
-    lat = [_infer_lattice(pk) for pk in pos]
-    r1, r2 = lat[0][1], lat[0][2]
-    scale = max(np.abs(r1).max(), np.abs(r2).max())
-    for _, a1, a2 in lat[1:]:
-        if max(np.abs(a1 - r1).max(), np.abs(a2 - r2).max()) > _LATTICE_TOL * scale:
-            raise ValueError("positions of every array must form lattices with the same r1 and r2")
-    R = np.column_stack([r1, r2])
-    st = np.linalg.solve(R, np.array([lk[0] - lat[0][0] for lk in lat]).T).T
-    u = union_basis(R, st)
-    if u is None:
-        raise ValueError(
-            f"positions of the {len(lat)} arrays together are not a lattice (offsets {st.round(6).tolist()} in "
-            f"lattice units): a lattice with a basis has no single recovery filter; reconstruct one array at a time"
-        )
-    u1, u2 = u
-    N, M = q.shape[1:3]
-    if periodic is None:
-        periodic = _tiling_problem(N, M, r1, r2, H, W, p) is None
-    elif not isinstance(periodic, (bool, np.bool_)):
-        raise ValueError(f"periodic must be True, False or None, got {periodic!r}")
-    if periodic:
-        problem = _tiling_problem(N, M, r1, r2, H, W, p)
-        if problem:
-            raise ValueError(problem)
-    bands = [q] if q.ndim == 3 else [q[..., k] for k in range(q.shape[3])]
-    outs = []
-    for b in bands:
-        b = b.astype(np.float64)
-        if periodic:
-            # each array's block tiles the frame on (r1, r2); their sum is the union's DFT
-            f = sum(_reconstruct_periodic(b[k], lat[k][0], r1, r2, H, W, p, cell=(u1, u2)) for k in range(len(lat)))
-        else:
-            f = _reconstruct_scattered(b.ravel(), pos.reshape(-1, 2), u1, u2, H, W, p)
-        outs.append(f.astype(rdtype))
-    return outs[0] if q.ndim == 3 else np.stack(outs, axis=-1)
-
-
-def _reconstruct_scattered(qv, pts, u1, u2, H, W, p):
-    """``sum_j q_j sinc(u_j) sinc(v_j)``, ``(u_j, v_j) = U^{-1} (r - p_j)``: the recovery filter of the
-    lattice ``(u1, u2)`` from samples at points of it (a finite block: eq. (14) truncated)."""
-    Uinv = np.linalg.inv(np.column_stack([u1, u2]))
-    a = pts @ Uinv.T                                   # (J, 2) sample points in union coordinates
-    cols = np.arange(W) * p
-    out = np.empty((H, W))
-    rows_per = max(1, (1 << 21) // max(1, W * qv.size))
-    for y0 in range(0, H, rows_per):
-        y1 = min(H, y0 + rows_per)
-        X, Y = np.meshgrid(cols, np.arange(y0, y1) * p)
-        uu = Uinv[0, 0] * X + Uinv[0, 1] * Y
-        vv = Uinv[1, 0] * X + Uinv[1, 1] * Y
-        K = np.sinc(uu[..., None] - a[:, 0]) * np.sinc(vv[..., None] - a[:, 1])
-        out[y0:y1] = K @ qv
-    return out
-
-
-def _reconstruct_block(q, r0, r1, r2, H, W, p):
-    N, M = q.shape
-    Rinv = np.linalg.inv(np.column_stack([r1, r2]))
-    cols = np.arange(W) * p
-    m = np.arange(M)
-    n = np.arange(N)
-    scale = np.abs(Rinv).max()
-    if abs(Rinv[0, 1]) <= 1e-14 * scale and abs(Rinv[1, 0]) <= 1e-14 * scale:
-        # rectangular lattice along the axes: u depends on x only, v on y only
-        Su = np.sinc(Rinv[0, 0] * (cols - r0[0])[:, None] - m)              # (W, M)
-        Sv = np.sinc(Rinv[1, 1] * (np.arange(H) * p - r0[1])[:, None] - n)  # (H, N)
-        return (Sv @ q) @ Su.T
-    out = np.empty((H, W))
-    rows_per = max(1, (1 << 21) // max(1, W * max(M, N)))
-    for y0 in range(0, H, rows_per):
-        y1 = min(H, y0 + rows_per)
-        ys = np.arange(y0, y1) * p
-        dx = cols[None, :] - r0[0]
-        dy = ys[:, None] - r0[1]
-        u = Rinv[0, 0] * dx + Rinv[0, 1] * dy           # (rows, W)
-        v = Rinv[1, 0] * dx + Rinv[1, 1] * dy
-        Su = np.sinc(u[..., None] - m)                 # (rows, W, M)
-        Sv = np.sinc(v[..., None] - n)                 # (rows, W, N)
-        T = np.einsum("rwm,nm->rwn", Su, q, optimize=True)
-        out[y0:y1] = np.einsum("rwn,rwn->rw", T, Sv)
-    return out
-
-
-def _reconstruct_block_voronoi(q, r0, r1, r2, H, W, p, guard_cell="voronoi"):
-    """``sum_{n, m} q_mn K(r - r_mn)`` with K the Voronoi cell's impulse response (`_cells.kernel`)."""
-    N, M = q.shape
-    cell = _cells.voronoi(*np.linalg.inv(np.column_stack([r1, r2])))
-    pts = lattice_positions(r0, r1, r2, N, M).reshape(-1, 2)
-    qf = q.ravel()
-    cols = np.arange(W) * p
-    out = np.empty((H, W))
-    rows_per = max(1, (1 << 21) // max(1, W * N * M))
-    for y0 in range(0, H, rows_per):
-        y1 = min(H, y0 + rows_per)
-        X = np.broadcast_to(cols[None, :], (y1 - y0, W)).reshape(-1)
-        Y = np.broadcast_to((np.arange(y0, y1) * p)[:, None], (y1 - y0, W)).reshape(-1)
-        K = _cells.kernel(cell, X[:, None] - pts[None, :, 0], Y[:, None] - pts[None, :, 1])
-        out[y0:y1] = (K @ qf).reshape(y1 - y0, W)
-    return out
-
-
-def _tiling_problem(N, M, r1, r2, H, W, p):
-    """None when the N x M block tiles the H x W frame (commensurate lattice), else why not."""
-    R = np.column_stack([r1, r2])
-    Rinv = np.linalg.inv(R)
-    # the frame's periods in lattice coordinates must be integers
-    P = Rinv @ np.array([[W * p, 0.0], [0.0, H * p]])
-    Pi = np.rint(P)
-    if np.abs(P - Pi).max() > 1e-6 or abs(round(np.linalg.det(Pi))) != M * N:
-        return (
-            f"periodic=True needs a lattice commensurate with the {H} x {W} frame whose "
-            f"{N} x {M} block tiles it; the frame periods in lattice units are {P.round(6).tolist()}"
-        )
-    # every block point must be a distinct class modulo the period lattice
-    mm, nn = np.meshgrid(np.arange(M), np.arange(N))
-    frac = np.linalg.solve(Pi, np.stack([mm.ravel(), nn.ravel()]).astype(float))
-    frac -= np.floor(frac + 1e-9)
-    d = int(abs(round(np.linalg.det(Pi))))
-    keys = np.rint(frac * d).astype(np.int64) % d
-    if np.unique(keys[0] * d + keys[1]).size != M * N:
-        return f"periodic=True needs the {N} x {M} block to tile the {H} x {W} frame; it repeats lattice points"
-    return None
-
-
-def _reconstruct_periodic(q, r0, r1, r2, H, W, p, guard_cell="parallelogram", cell=None):
-    """`cell`: the basis of the lattice whose recovery filter is used (default ``(r1, r2)``;
-    one array of a union, whose arrays' results add); `guard_cell` its shape."""
-    N, M = q.shape
-    R = np.column_stack([r1, r2])
-    problem = _tiling_problem(N, M, r1, r2, H, W, p)
-    if problem:
-        raise ValueError(problem)
-    g1, g2 = (r1, r2) if cell is None else cell
-    ky = np.fft.fftfreq(H) * H
-    kx = np.fft.fftfreq(W) * W
-    wy = ky[:, None] / (H * p)
-    wx = kx[None, :] / (W * p)
-    u1 = wx * g1[0] + wy * g1[1]
-    u2 = wx * g2[0] + wy * g2[1]
-    if guard_cell == "voronoi":
-        w1, w2 = np.linalg.inv(np.column_stack([g1, g2]))
-        inside = np.broadcast_to(_cells.inside(_cells.voronoi(w1, w2), wx, wy), u1.shape)
-    else:
-        inside = (np.abs(u1) < 0.5 - 1e-12) & (np.abs(u2) < 0.5 - 1e-12)
-    iy, ix = np.nonzero(inside)
-    w1 = (wx * r1[0] + wy * r1[1])[iy, ix]
-    w2 = (wx * r2[0] + wy * r2[1])[iy, ix]
-    e1 = np.exp(-2j * np.pi * np.outer(w1, np.arange(M)))   # (K, M)
-    e2 = np.exp(-2j * np.pi * np.outer(w2, np.arange(N)))   # (K, N)
-    ck = np.einsum("kn,nm,km->k", e2, q, e1, optimize=True)
-    ck *= np.exp(-2j * np.pi * (wx[0, ix] * r0[0] + wy[iy, 0] * r0[1]))
-    A = abs(g1[0] * g2[1] - g1[1] * g2[0])
-    Z = np.zeros((H, W), complex)
-    Z[iy, ix] = ck * (A / (H * W * p * p))
-    return np.fft.ifft2(Z, norm="forward").real

@@ -27,7 +27,13 @@ from pushbroom.sensor import Sensor
 from pushbroom.simulation._engine import fourier as _fourier
 from pushbroom.simulation._engine import guard_off as _guard_off
 from pushbroom.simulation._engine import nufft as _nufft
-from pushbroom.simulation._engine.lattice import _FIT_TOL, LatticeBlock, default_block
+from pushbroom.simulation._engine.lattice import (
+    _FIT_TOL,
+    LatticeBlock,
+    check_span_fits,
+    default_block,
+    float_array,
+)
 from pushbroom.simulation._engine.spectrum import HalfSpectrum, _cis, _frac, _real_dtype
 
 __all__ = ["focal_block", "sample_points", "simulate_focal", "check_line_vectors"]
@@ -36,10 +42,7 @@ def check_line_vectors(name, value, lines):
     """`value` as a finite ``(lines, 2)`` float64 array (or None); `lines` may be None (then any length >= 2)."""
     if value is None:
         return None
-    try:
-        a = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a (lines, 2) array of finite lengths, got {value!r}") from None
+    a = float_array(name, value, "a (lines, 2) array of finite lengths")
     if a.ndim != 2 or a.shape[1] != 2 or a.shape[0] < 2:
         raise ValueError(f"{name} must be a (lines, 2) array with at least 2 lines, got shape {a.shape}")
     if not np.all(np.isfinite(a)):
@@ -86,14 +89,8 @@ def check_fits(pos, shape, p, blk: LatticeBlock) -> None:
     L = np.array([(W - 1) * p, (H - 1) * p])
     flat = pos.reshape(-1, 2)
     lo, hi = flat.min(axis=0), flat.max(axis=0)
-    slack = _FIT_TOL * max(L.max(), float(np.abs(flat).max()))
-    if np.any(lo < -slack) or np.any(hi > L + slack):
-        raise ValueError(
-            f"the block of {blk.lines} lines x {blk.detectors} detectors at origin "
-            f"({blk.origin[0]:.6g}, {blk.origin[1]:.6g}), with its arrays and line offsets, does not fit: "
-            f"it spans x in [{lo[0]:.6g}, {hi[0]:.6g}], y in [{lo[1]:.6g}, {hi[1]:.6g}], outside the frame "
-            f"[0, {L[0]:.6g}] x [0, {L[1]:.6g}]; use fewer lines/detectors, another origin, or boundary='periodic'"
-        )
+    check_span_fits(blk, lo, hi, L, _FIT_TOL * max(L.max(), float(np.abs(flat).max())),
+                    what=", with its arrays and line offsets,")
 
 
 def sample_points(spec: HalfSpectrum, points) -> np.ndarray:

@@ -54,7 +54,6 @@ symmetric there: the half-plane coefficient is split into the part of index
 
 from __future__ import annotations
 
-import functools
 import math
 from collections import defaultdict
 from dataclasses import dataclass
@@ -67,6 +66,7 @@ from pushbroom import theory
 from pushbroom.sensor import Sensor
 from pushbroom.simulation._engine import fft as _fft
 from pushbroom.simulation._engine import nufft as _nufft
+from pushbroom.simulation._engine.interpolation import interpolate_columns, interpolation_taps, interpolation_weights
 from pushbroom.simulation._engine.sampling import aligned_vector, czt, multiply_line_phases
 from pushbroom.simulation._engine.spectrum import (
     HalfSpectrum,
@@ -491,7 +491,7 @@ class AliasFold:
         Applies (returns True) to complex64 coefficients, a lattice vector
         along axis A, the exact per-class pass (not the low-rank one), a
         band along B that a short interpolation filter holds
-        (`_interpolation_taps`) and lines whose filters stay within
+        (`interpolation_taps`) and lines whose filters stay within
         `margin` positions of the output grid; the buffers then keep
         `margin` positions past each end along B.
         """
@@ -504,7 +504,7 @@ class AliasFold:
         vec_a, vec_b, a_is_r1 = aligned
         B = self.B
         band = 0.5 * (abs(self.w1[B]) + abs(self.w2[B])) * self.p      # cycles per pixel
-        taps = _interpolation_taps(band)
+        taps = interpolation_taps(band)
         if taps is None:
             return False
         nb = lines if a_is_r1 else detectors
@@ -525,7 +525,7 @@ class AliasFold:
         ``r0``).  Along B the buffers are band-limited to the cell (``|f_B| <=
         (|w1_B| + |w2_B|) / 2``), well inside the pixels' Nyquist frequency, so
         an interpolation filter of a few taps moves them exactly (to
-        `_INTERPOLATION_TOL`) to each line; along A each class is the series
+        `INTERPOLATION_TOL`) to each line; along A each class is the series
         ``Re sum_k' Z_k' exp(i 2 pi (k' - phi) t_A / P_A)``, summed at the
         detectors by a chirp-z with the line phases (`pushbroom.simulation._engine.sampling`).
         Call after the last `add` and before `result`.
@@ -541,13 +541,13 @@ class AliasFold:
         na = detectors if a_is_r1 else lines
         whole = np.floor(u)
         first = (whole - (taps // 2 - 1) + self.margin).astype(np.int64)     # buffer column of tap 0
-        weights = _interpolation_weights(u - whole, band, taps).astype(self.rdt)
+        weights = interpolation_weights(u - whole, band, taps).astype(self.rdt)
         PAp = self.PA * p
         kk = np.arange(2 * K + 1, dtype=np.float64) - K
         ma = np.arange(na)
         q = np.zeros((u.size, na), np.float64)
         for key, buf in self.buffers.items():
-            G = _interpolate_columns(buf, first, weights)                     # (lines along b, 2K + 1)
+            G = interpolate_columns(buf, first, weights)                     # (lines along b, 2K + 1)
             multiply_line_phases(G, vec_b[A] / PAp, kk - key)
             Z = czt(G, axis=1, k0=-K, t0=self.r0[A], step=vec_a[A], period=PAp, n_out=na)
             if key != 0.0:
@@ -628,75 +628,6 @@ class AliasFold:
         return np.zeros((b1 - b0, nA_out), rdt) if acc is None else acc
 
 
-#: The interpolation filters of `AliasFold.sample`: the largest error of a filter on any component of
-#: the band, relative to it (float32 rounds at 6e-8), and the longest filter tried; a wider band (a
-#: cell reaching near the pixels' Nyquist frequency along B) takes the chirp-z from the spectrum.
-_INTERPOLATION_TOL = 1.5e-7
-_INTERPOLATION_MAX_TAPS = 24
-
-
-@functools.lru_cache(maxsize=32)
-def _interpolation_matrix(band: float, taps: int):
-    """``(n, f, P)``: taps ``n = -(taps/2 - 1) .. taps/2``, design frequencies and the least-squares solver.
-
-    The weights ``h`` of a delay ``t`` minimise ``sum_f |sum_n h_n exp(i 2 pi f
-    n) - exp(i 2 pi f t)|^2`` over ``8 taps + 1`` frequencies spread over
-    ``[-band, band]``: ``h = P exp(i 2 pi f t)`` with ``P`` the pseudo-inverse
-    of ``A_fn = exp(i 2 pi f n)`` (by SVD; the normal equations would square
-    its condition, which grows quickly with the taps).
-    """
-    n = np.arange(taps) - (taps // 2 - 1)
-    f = np.linspace(-band, band, 8 * taps + 1)
-    P = np.linalg.pinv(np.exp(2j * np.pi * np.outer(f, n)), rcond=1e-13)
-    P.setflags(write=False)
-    return n, f, P
-
-
-def _interpolation_weights(t, band: float, taps: int):
-    """``(len(t), taps)`` float64: the filter that moves a series of band ``|f| <= band`` (cycles per
-    sample) by ``t`` in ``[0, 1)`` samples: ``x(j + t) ~ sum_n h_n x(j + n)``."""
-    n, f, P = _interpolation_matrix(float(band), int(taps))
-    return (P @ np.exp(2j * np.pi * np.outer(f, np.asarray(t, np.float64)))).T.real
-
-
-@functools.lru_cache(maxsize=32)
-def _interpolation_taps(band: float):
-    """The fewest taps (even) whose filters hold `_INTERPOLATION_TOL` over the band, or None."""
-    if not 0.0 < band < 0.5:
-        return None
-    f = np.linspace(-band, band, 1601)
-    t = np.linspace(0.0, 1.0, 33)
-    for taps in range(8, _INTERPOLATION_MAX_TAPS + 1, 2):
-        n = _interpolation_matrix(float(band), taps)[0]
-        h = _interpolation_weights(t, band, taps)
-        err = np.exp(2j * np.pi * np.outer(f, n)) @ h.T - np.exp(2j * np.pi * np.outer(f, t))
-        if np.abs(err).max() <= _INTERPOLATION_TOL:
-            return taps
-    return None
-
-
-def _interpolate_columns(buf, first, weights, block: int = 32):
-    """``G[l, :] = sum_t weights[l, t] buf[:, first[l] + t]``: ``(len(first), rows)`` of `buf`'s dtype.
-
-    Blocks of `block` lines, each one real matrix product on the columns it reaches (copied
-    transposed, so that the product runs on contiguous rows of real and imaginary parts).
-    """
-    nl, taps = weights.shape
-    rdt = weights.dtype
-    G = np.empty((nl, buf.shape[0]), buf.dtype)
-    Gf = G.view(rdt)
-    for l0 in range(0, nl, block):
-        l1 = min(nl, l0 + block)
-        c0 = int(first[l0:l1].min())
-        c1 = int(first[l0:l1].max()) + taps
-        Hb = np.zeros((l1 - l0, c1 - c0), rdt)
-        cols = (first[l0:l1] - c0)[:, None] + np.arange(taps)[None, :]
-        np.put_along_axis(Hb, cols, weights[l0:l1], axis=1)
-        cb = np.ascontiguousarray(buf[:, c0:c1].T).view(rdt)          # (columns, 2 rows) real
-        np.matmul(Hb, cb, out=Gf[l0:l1])
-    return G
-
-
 def _wrapped(j0, j1, start, P):
     """Split entries ``j0 .. j1-1`` placed from index `start` modulo `P` into ``(a, b, target)`` runs."""
     out = []
@@ -755,12 +686,13 @@ def folded_grid_series(spec: HalfSpectrum, sensor: Sensor, *, origin, out_shape,
 
     Returns
     -------
-    (H, W) ndarray of float32 or float64
+    (H, W) ndarray
+        The real dtype of the coefficients (float32 for complex64).
 
     Raises
     ------
     ValueError
-        If `method` is unknown.
+        If `method` is unknown, or a `fold` is given with another method.
 
     Notes
     -----

@@ -1,4 +1,4 @@
-"""The block of lattice points, the result type, and the shared argument checks.
+"""The block of lattice points and the argument checks both simulators share.
 
 Used by both simulators, the in-memory one (`pushbroom.simulator`) and the
 out-of-core one (`pushbroom.scale`).  The simulator dispatches to scale
@@ -8,7 +8,6 @@ never imports the simulator, so there is no import circle.  This module holds:
 - :class:`LatticeBlock` and :func:`default_block`: the block of lattice
   points ``r0 + m r1 + n r2`` of eq. (1) inside the frame (largest, centred),
   with :func:`lattice_positions` and the bounding box ``_extent``;
-- :class:`SimulationResult`: what `pushbroom.simulate` returns;
 - :func:`max_pixel_size` and the argument checks that both simulators make
   (sensor, flags, pixel size, counts, origin, the input fine enough for the
   guard cell, the block inside the frame).
@@ -19,14 +18,17 @@ from __future__ import annotations
 import math
 import numbers
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
+import numpy.typing as npt
 
 from pushbroom._shared.checks import positive
 from pushbroom.sensor import Sensor
 from pushbroom.simulation._engine.spectrum import guard_extent
 
-__all__ = ["LatticeBlock", "SimulationResult", "default_block", "lattice_positions", "max_pixel_size"]
+__all__ = ["LatticeBlock", "RunOptions", "check_run_options", "check_span_fits", "default_block", "float_array",
+           "lattice_positions", "max_pixel_size"]
 
 #: Relative slack when testing whether a lattice point lies inside the frame
 #: (points computed as r0 + m r1 + n r2 carry rounding of ~1e-15 relative).
@@ -40,125 +42,54 @@ BOUNDARIES = ("reflect", "periodic")
 
 @dataclass(frozen=True)
 class LatticeBlock:
-    """A block of lattice points ``r0 + m r1 + n r2``, ``m < detectors``, ``n < lines``."""
+    """A block of lattice points ``r0 + m r1 + n r2``, ``m < detectors``, ``n < lines`` (eq. (1)).
 
-    origin: np.ndarray   # r0, (2,), image (x, y), length unit
-    lines: int
-    detectors: int
-
-
-@dataclass(frozen=True)
-class SimulationResult:
-    """What `simulate` returns.
-
-    Attributes
+    Parameters
     ----------
-    charge : (lines, detectors[, bands]) ndarray
-        ``q(r_mn)``, eqs. (4)-(6): the sample of photosite ``m`` in line ``n``,
-        in the input's units of radiance (a flat field L gives L).
-    positions : (lines, detectors, 2) ndarray of float64
-        ``(x, y)`` of each ``r_mn``, length unit (the unit of `pixel_size`).
-    restored : (H, W[, bands]) ndarray or None
-        The augmented system's output on the input grid: with the guard
-        filter eq. (14), ``G H F`` transformed back; without it the aliased
-        image (components at their folded frequencies, phases referred to
-        the lattice origin).  None when simulated with ``restored=False``
-        (charge and positions only), or with moved lines (``line_offsets``,
-        ``line_smear``: the samples are then not a lattice).
-    sensor : Sensor
-    pixel_size : float
-        ``p``: length unit per input pixel.
-    guard : bool
-        Whether the guard filter of eq. (13) was applied before sampling.
-    boundary : str
-        ``"reflect"`` or ``"periodic"``.
     origin : (2,) ndarray of float64
-        ``r0``, the position of ``r_00``.
-    lines, detectors : int
-        The block's size.
-    lattice_vectors : (2, 2) ndarray of float64
-        Rows ``r1`` and ``r2`` (eq. (1)), length unit.
-    period_shape : (int, int)
-        The period of the scene in pixels: ``(H, W)`` periodic, ``(2H, 2W)`` reflect.
-    crs : str or None
-        The input's coordinate reference system (WKT), when `simulate` was
-        given a georeferenced `xarray.DataArray`; else None.
-    transform : tuple of 6 floats or None
-        The input's transform ``(a, b, c, d, e, f)`` (GDAL corner
-        convention, `pushbroom.geo`), when `simulate` was given a
-        DataArray with coordinates; else None.
-    guard_cell : str
-        The cell of the guard and recovery filters, ``"parallelogram"`` or
-        ``"voronoi"`` (docs/theory.md sec. 9).
-    band_sensors : tuple of Sensor or None
-        With one sensor per band (`pushbroom.bands`): each band's sensor
-        (`sensor` is then the first); None otherwise.
-    band_offsets : (bands, 2) ndarray or None
-        The bands' registration offsets ``delta_k``: band k's sample
-        ``(n, m)`` sits at ``positions[n, m] + delta_k``; None when none were
-        given (every band at `positions`).
-    line_offsets, line_smear : (lines, 2) ndarray or None
-        The lines' moves and smears given to `simulate` (jitter), length unit.
-    charge_mask : (lines, detectors) ndarray of bool or None
-        True where a sample's footprint reaches a nodata pixel of the input
-        (`pushbroom.scene`); those samples of `charge` are NaN. None when the
-        input had no nodata.
-    restored_mask : (H, W) ndarray of bool or None
-        The same for the restored image.
-    nodata_pixels : int
-        Input pixels that were nodata (filled for the transform, docs/real-data.md).
-    units : str or None
-        The radiometric unit of the input's values, which charge and restored
-        keep (``"DN"``, ``"reflectance"``, a file's unit tag); None when unknown.
-    length_unit : str or None
-        The sensor's length unit (``"m"``, ``"um"``, ``"px"``), None when the
-        sensor does not say (`pushbroom.units`).
-    band_names : tuple of str or None
-        The input's band names (a raster's band descriptions), one per band.
-
-    Notes
-    -----
-    A sensor of K > 1 arrays (``Sensor.arrays``) gives ``charge`` of shape
-    ``(K, lines, detectors[, bands])`` and ``positions`` ``(K, lines,
-    detectors, 2)``; array ``k``'s samples are at ``origin + d_k + m r1 + n r2``.
+        ``r0``, the point ``r_00`` in image coordinates ``(x, y)``, length unit.
+    lines : int
+        ``N``: lines ``n = 0 .. N-1``.
+    detectors : int
+        ``M``: photosites ``m = 0 .. M-1``.
     """
 
-    charge: np.ndarray
-    positions: np.ndarray
-    restored: np.ndarray | None
-    sensor: Sensor
-    pixel_size: float
-    guard: bool
-    boundary: str
-    origin: np.ndarray
+    origin: npt.NDArray[np.float64]
     lines: int
     detectors: int
-    lattice_vectors: np.ndarray
-    period_shape: tuple
-    guard_cell: str = "parallelogram"
-    band_sensors: tuple | None = None
-    band_offsets: np.ndarray | None = None
-    crs: str | None = None
-    transform: tuple | None = None
 
-    line_offsets: np.ndarray | None = None
-    line_smear: np.ndarray | None = None
-    charge_mask: np.ndarray | None = None
-    restored_mask: np.ndarray | None = None
-    nodata_pixels: int = 0
-    units: str | None = None
-    length_unit: str | None = None
-    band_names: tuple | None = None
 
-    def to_xarray(self, *, crs=None, transform=None):
-        """The result as an `xarray.Dataset`: charge, restored image, sensor and lattice (extra ``xarray``).
+class RunOptions(NamedTuple):
+    """The options both simulators take, checked (`check_run_options`)."""
 
-        See `pushbroom.xarray_io.to_dataset` (`crs` and `transform` default
-        to the result's own, e.g. from `pushbroom.geo.read_geotiff`).
-        """
-        from pushbroom.io.xarray_io import to_dataset
+    guard: bool
+    restored: bool
+    pixel_size: float | None
+    detectors: int | None
+    lines: int | None
+    origin: npt.NDArray[np.float64] | None
 
-        return to_dataset(self, crs=crs, transform=transform)
+
+def check_run_options(*, boundary: str, guard: bool, restored: bool, pixel_size: float | None,
+                      detectors: int | None, lines: int | None, origin: npt.ArrayLike | None) -> RunOptions:
+    """Check the options of a run in the order `pushbroom.simulate` names them (the first wrong one raises).
+
+    `pixel_size`, `detectors`, `lines` and `origin` may be None (not given).
+    """
+    _check_boundary(boundary)
+    guard = _check_flag("guard", guard)
+    restored = _check_flag("restored", restored)
+    p = None if pixel_size is None else _check_pixel_size(pixel_size)
+    return RunOptions(guard=guard, restored=restored, pixel_size=p, detectors=_check_count("detectors", detectors),
+                      lines=_check_count("lines", lines), origin=_check_origin(origin))
+
+
+def float_array(name: str, value: object, expected: str) -> npt.NDArray[np.float64]:
+    """`value` as a new float64 array; if it is not numbers, ``ValueError("{name} must be {expected}, got ...")``."""
+    try:
+        return np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be {expected}, got {value!r}") from None
 
 
 # ---------------------------------------------------------------------------- checks
@@ -180,12 +111,10 @@ def _check_count(name, value):
 def _check_origin(origin):
     if origin is None:
         return None
-    try:
-        r0 = np.asarray(origin, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"origin must be a pair of finite numbers (x, y), got {origin!r}") from None
+    expected = "a pair of finite numbers (x, y)"
+    r0 = float_array("origin", origin, expected)
     if r0.shape != (2,) or not np.all(np.isfinite(r0)):
-        raise ValueError(f"origin must be a pair of finite numbers (x, y), got {origin!r}")
+        raise ValueError(f"origin must be {expected}, got {origin!r}")
     return r0
 
 
@@ -245,12 +174,21 @@ def _check_block_fits(blk: LatticeBlock, r1, r2, shape, p: float) -> None:
     lo, hi = _extent(r1, r2, blk.detectors, blk.lines)
     lo, hi = blk.origin + lo, blk.origin + hi
     L = np.array([(W - 1) * p, (H - 1) * p])
-    slack = _FIT_TOL * max(L.max(), np.abs(r1).max(), np.abs(r2).max())
+    check_span_fits(blk, lo, hi, L, _FIT_TOL * max(L.max(), np.abs(r1).max(), np.abs(r2).max()))
+
+
+def check_span_fits(blk: LatticeBlock, lo: np.ndarray, hi: np.ndarray, frame: np.ndarray, slack: float, *,
+                    what: str = "") -> None:
+    """Raise unless the span ``[lo, hi]`` of `blk`'s points lies in ``[0, frame]`` (x, y), up to `slack`.
+
+    `what` tells the message what else moves the points (arrays, line offsets).
+    """
+    L = frame
     if np.any(lo < -slack) or np.any(hi > L + slack):
         raise ValueError(
             f"the block of {blk.lines} lines x {blk.detectors} detectors at origin "
-            f"({blk.origin[0]:.6g}, {blk.origin[1]:.6g}) does not fit: it spans x in [{lo[0]:.6g}, {hi[0]:.6g}], "
-            f"y in [{lo[1]:.6g}, {hi[1]:.6g}], outside the frame [0, {L[0]:.6g}] x [0, {L[1]:.6g}]; "
+            f"({blk.origin[0]:.6g}, {blk.origin[1]:.6g}){what} does not fit: it spans x in [{lo[0]:.6g}, "
+            f"{hi[0]:.6g}], y in [{lo[1]:.6g}, {hi[1]:.6g}], outside the frame [0, {L[0]:.6g}] x [0, {L[1]:.6g}]; "
             f"use fewer lines/detectors, another origin, or boundary='periodic'"
         )
 
@@ -299,13 +237,15 @@ def _max_counts(cons, lines, detectors):
     return best
 
 
-def default_block(sensor: Sensor, shape, *, pixel_size: float = 1.0, lines=None, detectors=None, origin=None,
-                  offsets=None) -> LatticeBlock:
+def default_block(sensor: Sensor, shape: tuple[int, ...], *, pixel_size: float = 1.0, lines: int | None = None,
+                  detectors: int | None = None, origin: npt.ArrayLike | None = None,
+                  offsets: npt.ArrayLike | None = None) -> LatticeBlock:
     """The block of lattice points `simulate` uses when some of its size or origin is not given.
 
     Parameters
     ----------
     sensor : Sensor
+        Its lattice vectors ``r1``, ``r2`` (eq. (1)), in the unit of `pixel_size`.
     shape : (int, int)
         ``(H, W)`` of the input; the frame is ``[0, (W-1) p] x [0, (H-1) p]``
         (pixel centres).
@@ -371,10 +311,11 @@ def _extent(r1, r2, M, N):
     return np.minimum(e, 0).sum(0), np.maximum(e, 0).sum(0)
 
 
-def lattice_positions(origin, r1, r2, lines: int, detectors: int) -> np.ndarray:
-    """``(lines, detectors, 2)`` array of ``r0 + m r1 + n r2``."""
+def lattice_positions(origin: npt.ArrayLike, r1: npt.ArrayLike, r2: npt.ArrayLike, lines: int, detectors: int,
+                      *, n_start: int = 0) -> npt.NDArray[np.float64]:
+    """``(lines, detectors, 2)`` array of ``r0 + m r1 + n r2``, lines ``n = n_start .. n_start+lines-1``."""
     m = np.arange(detectors)[None, :, None]
-    n = np.arange(lines)[:, None, None]
+    n = (n_start + np.arange(lines))[:, None, None]
     return np.asarray(origin, float) + m * np.asarray(r1, float) + n * np.asarray(r2, float)
 
 

@@ -29,6 +29,7 @@ import numpy as np
 import numpy.typing as npt
 
 from pushbroom._shared import memory as _memory
+from pushbroom._shared.checks import working_dtype
 from pushbroom.sensor import Sensor
 from pushbroom.simulation._engine.folding import AliasFold, _Layout, fold_axis
 from pushbroom.simulation._engine.lattice import BOUNDARIES, LatticeBlock, default_block
@@ -37,7 +38,7 @@ from pushbroom.simulation._engine.sampling import aligned_vector
 from pushbroom.simulation._engine.spectrum import _complex_dtype, full_box, period_shape_for, real_kernel
 from pushbroom.simulation._engine.spread_fold import SpreadFold
 
-__all__ = ["Plan", "make_plan", "ROUTES", "CHARGES", "ENGINES"]
+__all__ = ["Plan", "make_plan", "working_dtype", "ROUTES", "CHARGES", "ENGINES"]
 
 #: How the restored image is made (and, for the charge alone, that no image is).
 ROUTES = {
@@ -184,12 +185,6 @@ class Plan:
         return (f"{H} x {W} {self.dtype.name} {where}, guard {'on' if self.guard else 'off'}, {self.boundary}: "
                 f"{ROUTES[self.route]}; charge: {CHARGES[self.charge]}; about "
                 f"{_memory.format_bytes(self.memory_bytes)} and {self.cost_pairs:.1f}x an FFT pair per band")
-
-
-def _working_dtype(dtype: npt.DTypeLike) -> np.dtype:
-    """float32 for float32 (and smaller floats), float64 otherwise, as `pushbroom.simulate` converts."""
-    dt = np.dtype(dtype)
-    return np.dtype(np.float32) if dt.kind == "f" and dt.itemsize <= 4 else np.dtype(np.float64)
 
 
 def block_in_frame(block: LatticeBlock, r1: npt.ArrayLike, r2: npt.ArrayLike, frame: tuple[float, float]) -> bool:
@@ -339,7 +334,7 @@ def make_plan(
     if engine not in ENGINES:
         raise ValueError(f"engine must be one of {', '.join(map(repr, ENGINES))}, got {engine!r}")
     H, W = (int(n) for n in frame)
-    dt = _working_dtype(dtype)
+    dt = working_dtype(dtype)
     if block is None:
         block = default_block(sensor, (H, W), pixel_size=pixel_size, lines=lines, detectors=detectors,
                               origin=origin, offsets=offsets)

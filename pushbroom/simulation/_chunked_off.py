@@ -1,0 +1,445 @@
+"""The chunked engine, guard off: the in-memory guard-off stages as dask tasks, with transposes (private).
+
+Every frequency reaches the samples, so the whole spectrum matters.  The
+stages of `pushbroom.simulation._engine.guard_off.run` run as dask tasks:
+the transform along the fold axis A of each input block; per slab of lines
+of the fold the transform along the other axis, the weights and H(w) of
+eqs. (18)-(19), the charge's first chirp-z pass (or a type-2 NUFFT) and the
+alias-zone fold's pass 1 (`pushbroom.simulation._engine.folding.AliasFold.contributions`);
+then per block of lattice lines the charge's second pass, and per block of
+output positions the fold's pass 2.  `pushbroom.scale.simulate_chunked`
+documents the method (its Notes).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from pushbroom.io.chunked import _TARGET_BLOCK_BYTES
+from pushbroom.sensor import Sensor
+from pushbroom.simulation._chunking import chunk_sizes
+from pushbroom.simulation._engine import fourier as fr
+from pushbroom.simulation._engine.folding import AliasFold, _Layout, fold_axis
+from pushbroom.simulation._engine.guard_off import weighted_block
+from pushbroom.simulation._engine.lattice import LatticeBlock, _check_value_range
+from pushbroom.simulation._engine.resources import Resources, bound, use, workers
+from pushbroom.simulation._engine.sampling import (
+    aligned_vector,
+    charge_rows,
+    czt,
+    sample_series,
+)
+from pushbroom.simulation._engine.spectrum import (
+    HalfSpectrum,
+    full_box,
+    period_shape_for,
+)
+
+if TYPE_CHECKING:
+    import dask.array as da
+
+    from pushbroom.simulation._engine.plan import Plan
+
+__all__ = ["exact_off"]
+
+#: Target size of a slab of the guard-off spectrum (and of the other blocks
+#: of that graph), bytes.
+_SLAB_BYTES = 64 << 20
+
+
+@dataclass(frozen=True)
+class _OffGeometry:
+    """What every task of the exact guard-off graph needs (picklable)."""
+
+    sensor: Sensor
+    frame: tuple[int, int]         # (H, W) of one band
+    boundary: str
+    p: float                       # pixel size, length unit
+    cdt: np.dtype                  # complex64 or complex128
+    box: IndexBox                  # the full half plane (`full_box`)
+    period: tuple[int, int]
+    origin: np.ndarray
+    lines: int
+    detectors: int
+    A: int               # fold axis: lines of the fold are kx (0) or ky (1)
+    aligned: tuple | None  # (vec_a, vec_b, a_is_r1) when a lattice vector lies along an axis
+    resources: Resources = Resources()   # the plan's thread count and block sizes
+
+    @property
+    def periods(self):
+        Py, Px = self.period
+        return (Px * self.p, Py * self.p)
+
+    @property
+    def k0s(self):
+        return (self.box.kx0, self.box.ky0)
+
+    def points(self):
+        """(na, nb): lattice points along the aligned vector and along the other."""
+        a_is_r1 = self.aligned[2]
+        return (self.detectors, self.lines) if a_is_r1 else (self.lines, self.detectors)
+
+
+def _finite_or_raise(block, row0, col0):
+    if not np.isfinite(block).all():
+        bad = np.argwhere(~np.isfinite(block))[0]
+        raise ValueError(f"image must be finite, got {float(block[tuple(bad)])!r} at row {row0 + int(bad[0])}, "
+                         f"column {col0 + int(bad[1])} (a dask array's nodata must be declared: "
+                         "pushbroom.scene.Scene(data=..., mask=...), or a nodata value)")
+
+
+def _off_first(block, *, g: _OffGeometry, start: int):
+    """Stage 1 of one input block: along x for A = 0 (rows ``start ..``), along y for A = 1 (columns ``start ..``).
+
+    A = 0: ``rfft`` (periodic, columns kx = 0 .. W//2) or DCT-II (reflect, columns
+    0 .. W-1) of each row.  A = 1: ``fft`` (periodic) or DCT-II (reflect) of
+    each column, its rows taken at the box's ky (``ky mod H``, or ``|ky|``).
+    """
+    import scipy.fft as sfft
+
+    block = np.asarray(block)
+    rdt = fr._real_dtype(g.cdt)
+    _finite_or_raise(block, start if g.A == 0 else 0, 0 if g.A == 0 else start)
+    _check_value_range(block, g.period, where=f" in the block from {'row' if g.A == 0 else 'column'} {start}")
+    block = block.astype(rdt, copy=False)
+    periodic = g.boundary == "periodic"
+    if g.A == 0:
+        if periodic:
+            return sfft.rfft(block, axis=1, workers=workers())
+        return sfft.dct(block, type=2, axis=1, workers=workers())
+    H = g.frame[0]
+    ky = g.box.ky0 + np.arange(g.box.ny)
+    if periodic:
+        return sfft.fft(block, axis=0, workers=workers())[np.mod(ky, H)]
+    return sfft.dct(block, type=2, axis=0, workers=workers())[np.abs(ky)]
+
+
+def _off_first_block(block, g, block_info=None):
+    loc = block_info[0]["array-location"] if block_info else ((0, 0), (0, 0))
+    with use(g.resources):   # dask passes block_info to this function itself, not to a wrapper
+        return _off_first(block, g=g, start=loc[0][0] if g.A == 0 else loc[1][0])
+
+
+def _off_coefficients(slab, *, g: _OffGeometry, lo: int, hi: int):
+    """Stage 2: ``c = S H(w)`` on a slab of the half plane, exactly as `_guard_off._Coefficients.lines`.
+
+    A = 0: all ky by kx indices ``lo .. hi-1``; A = 1: ky indices ``lo .. hi-1``
+    by all kx.  `slab` is stage 1's output on those columns (A = 0) or rows.
+    """
+    import scipy.fft as sfft
+
+    H, W = g.frame
+    box, cdt = g.box, g.cdt
+    ky = box.ky0 + np.arange(box.ny)
+    kx = box.kx0 + np.arange(box.nx)
+    slab = np.asarray(slab)
+    periodic = g.boundary == "periodic"
+    if g.A == 0:
+        kx = kx[lo:hi]
+        if periodic:
+            blk = sfft.fft(slab, axis=0, workers=workers())[np.mod(ky, H)]
+        else:
+            blk = sfft.dct(slab, type=2, axis=0, workers=workers())[np.abs(ky)]
+    else:
+        ky = ky[lo:hi]
+        if periodic:
+            blk = np.ascontiguousarray(sfft.fft(slab, axis=1, workers=workers())[:, : W // 2 + 1])
+        else:
+            blk = sfft.dct(slab, type=2, axis=1, workers=workers())
+    return weighted_block(blk, False, ky, kx, shape=(H, W), periodic=periodic, sensor=g.sensor,
+                          period=g.period, pixel_size=g.p, dtype=cdt)
+
+
+def _fold_plan(fold, g: _OffGeometry, lo: int, hi: int, rc: int):
+    """Buffer rows that lines ``lo .. hi-1`` of `fold` may touch: ``{chunk: (row0, row1)}``.
+
+    A superset from the geometry alone (orders of the slab's corners, +-1):
+    zone ``(a, b)`` moves line ``i`` to buffer row ``kA0 + i - n + K`` with
+    ``n`` the whole-bin part of ``(a w1 + b w2)_A P_A p``.
+    """
+    A, B = g.A, 1 - g.A
+    Py, Px = g.period
+    PA, PB = (Px, Py) if A == 0 else (Py, Px)
+    kA0 = g.box.kx0 if A == 0 else g.box.ky0
+    kB0 = g.box.ky0 if A == 0 else g.box.kx0
+    wA = (kA0 + np.array([lo, hi - 1])) / (PA * g.p)
+    wB = (kB0 + np.array([0, fold.nB - 1])) / (PB * g.p)
+    r1, r2 = g.sensor.lattice_vectors
+    w1, w2 = g.sensor.reciprocal_vectors
+    orders = []
+    for r in (r1, r2):
+        u = wA[:, None] * r[A] + wB[None, :] * r[B]
+        orders.append(range(int(np.floor(u.min() + 0.5)) - 1, int(np.floor(u.max() + 0.5)) + 2))
+    K = fold.K
+    spans = set()
+    for a in orders[0]:
+        for b in orders[1]:
+            t = (a * w1[A] + b * w2[A]) * PA * g.p
+            n = int(np.floor(t + 0.5))
+            r0_ = max(0, kA0 + lo - n + K - 1)
+            r1_ = min(2 * K + 1, kA0 + hi - n + K + 1)
+            if r1_ > r0_:
+                spans.add((r0_, r1_))
+    plan = {}
+    for s0, s1 in spans:
+        for c in range(s0 // rc, (s1 - 1) // rc + 1):
+            a0, a1 = max(s0, c * rc), min(s1, (c + 1) * rc)
+            if c in plan:
+                a0, a1 = min(a0, plan[c][0]), max(a1, plan[c][1])
+            plan[c] = (a0, a1)
+    return plan
+
+
+def _off_slab(slab, *, g: _OffGeometry, lo: int, hi: int, fold, plan):
+    """Stages 2 and 3 of one slab: the charge's first pass and the fold's pass 1.
+
+    Returns a dict: ``"g1"`` (aligned lattice: the slab's columns of the first
+    chirp-z pass, ``(nb, hi - lo)``) or ``"q"`` (rotated: the slab's share of
+    the charge, a type-2 NUFFT), and, with `fold`, ``(target, chunk)`` ->
+    ``(row0, partial buffer)`` for the buffer rows the slab touched
+    (target: the class key, or None for the low-rank basis buffers).
+    """
+    import copy
+
+    C = _off_coefficients(slab, g=g, lo=lo, hi=hi)
+    del slab
+    out = {}
+    A, B = g.A, 1 - g.A
+    if g.aligned is not None:
+        vec_a, vec_b, _ = g.aligned
+        nb = g.points()[1]
+        along_b = C if A == 0 else C.T
+        out["g1"] = czt(along_b, axis=0, k0=g.k0s[B], t0=g.origin[B], step=vec_b[B], period=g.periods[B], n_out=nb)
+    else:
+        r1, r2 = g.sensor.lattice_vectors
+        ky0 = g.box.ky0 + (lo if A == 1 else 0)
+        kx0 = g.box.kx0 + (lo if A == 0 else 0)
+        spec = HalfSpectrum(C, ky0, kx0, g.period, g.p)
+        out["q"] = sample_series(spec, origin=g.origin, r1=r1, r2=r2, lines=g.lines, detectors=g.detectors,
+                                 method="nufft")
+        del spec
+    if fold is None:
+        return out
+    f = copy.deepcopy(fold)       # its work buffer is per task (threads share the graph's object)
+    T = np.ascontiguousarray(C.T) if A == 0 else C
+    del C
+    rc = plan["rc"]
+    nB_out = f.nB_out
+    L = f.new_buffers(columns=0).shape[0] if f.lowrank else None
+    for key, idx, Y in f.contributions(T, i0=lo):
+        t = None if f.lowrank else key
+        cuts = np.r_[0, np.nonzero(np.diff(idx // rc))[0] + 1, idx.size]
+        for s0, s1 in zip(cuts[:-1].tolist(), cuts[1:].tolist()):
+            c = int(idx[s0] // rc)
+            span = plan["chunks"].get(c)
+            if span is None or idx[s0] < span[0] or idx[s1 - 1] >= span[1]:
+                raise AssertionError(f"the fold touched buffer rows {idx[s0]}..{idx[s1 - 1]} outside the planned "
+                                     f"ones ({span}) for lines {lo}..{hi - 1}")
+            if (t, c) not in out:
+                shape = (span[1] - span[0], nB_out) if L is None else (L, span[1] - span[0], nB_out)
+                out[(t, c)] = (span[0], np.zeros(shape, g.cdt))
+            r0_, buf = out[(t, c)]
+            f.accumulate(buf if L is not None else {key: buf}, key, idx[s0:s1] - r0_, Y[s0:s1])
+    return out
+
+
+def _pick(d, key):
+    return d.get(key)
+
+
+def _off_sum(*pieces, c0: int, c1: int, lead: tuple, ncols: int, cdt):
+    """One chunk of a pass-2 buffer (rows ``c0 .. c1-1``): the slabs' partial buffers summed."""
+    out = np.zeros(lead + (c1 - c0, ncols), cdt)
+    for piece in pieces:
+        if piece is None:
+            continue
+        r0_, arr = piece
+        n = arr.shape[-2]
+        out[..., r0_ - c0 : r0_ - c0 + n, :] += arr
+    return out
+
+
+def _off_restored_rows(fold, *bufs, b0: int, b1: int, keys):
+    """Pass 2 of the fold for output positions ``b0 .. b1-1`` along B: rows (A = 0) or columns of the image."""
+    buffers = bufs[0] if fold.lowrank else dict(zip(keys, bufs))
+    out = fold.rows(buffers, b0, b1, offset=b0)
+    return out if fold.A == 0 else np.ascontiguousarray(out.T)
+
+
+def _off_charge_rows(G1, *, g: _OffGeometry, n0: int):
+    """Charge pass 2 for first-pass rows ``n0 ..``: the phase along A and the chirp-z along the aligned vector."""
+    return charge_rows(np.array(G1, dtype=g.cdt), aligned=g.aligned, A=g.A, k0=g.k0s[g.A], origin=g.origin,
+                       periods=g.periods, n_out=g.points()[0], rdtype=fr._real_dtype(g.cdt), n0=n0)
+
+
+def _add_all(*qs):
+    out = np.array(qs[0])
+    for q in qs[1:]:
+        out += q
+    return out
+
+
+def _off_geometry(plan: Plan, sensor: Sensor, p: float, blk: LatticeBlock, frame: tuple[int, int], boundary: str,
+                  rdtype: np.dtype) -> _OffGeometry:
+    """What every task of one band's guard-off graph needs; the charge by the plan's method."""
+    H, W = frame
+    r1, r2 = sensor.lattice_vectors
+    aligned = None
+    if plan.charge == "chirp-z":
+        vec_a, vec_b, a_is_r1 = aligned_vector(r1, r2)
+        aligned = (np.asarray(vec_a, float), np.asarray(vec_b, float), a_is_r1)
+    return _OffGeometry(sensor=sensor, frame=(H, W), boundary=boundary, p=p, cdt=np.dtype(fr._complex_dtype(rdtype)),
+                        box=full_box((H, W), boundary), period=period_shape_for((H, W), boundary),
+                        origin=np.asarray(blk.origin, float), lines=blk.lines, detectors=blk.detectors,
+                        A=fold_axis(sensor), aligned=aligned, resources=plan.resources)
+
+
+def _off_fold(g: _OffGeometry) -> AliasFold:
+    """The zone fold of the restored image, its low-rank basis fixed once for every task."""
+    box = g.box
+    layout = _Layout(box.ky0, box.ny, box.kx0, box.nx, g.period, g.p)
+    fold = AliasFold(layout, g.sensor, origin=g.origin, out_shape=g.frame, dtype=g.cdt, axis=g.A)
+    fold.new_buffers(columns=0)
+    return fold
+
+
+def _lowrank_terms(fold: AliasFold | None) -> int:
+    """Terms ``L`` of the low-rank fold's buffers (1 for the exact per-class pass, or no fold)."""
+    return fold.new_buffers(columns=0).shape[0] if fold is not None and fold.lowrank else 1
+
+
+def _off_lines(g: _OffGeometry) -> int:
+    """Lines of the fold (kx indices for A = 0, ky for A = 1)."""
+    return g.box.nx if g.A == 0 else g.box.ny
+
+
+def _off_slabs(band: da.Array, g: _OffGeometry, fold: AliasFold | None, chunks: tuple[int, int] | None,
+               rdtype: np.dtype) -> tuple[list, list[tuple[int, int]], dict[int, list[int]], int]:
+    """Stages 1 to 3: ``(outs, bounds, feeds, rc)``.
+
+    `outs`: a delayed `_off_slab` per slab of lines ``bounds[i]``; `feeds`: the slabs that touch
+    each chunk of `rc` rows of the fold's buffers.
+    """
+    import dask
+    import dask.array as da
+
+    H, W = g.frame
+    A, box, cdt = g.A, g.box, g.cdt
+    nA = _off_lines(g)
+    nB = box.ny if A == 0 else box.nx
+    L = _lowrank_terms(fold)
+    # stage-1 blocks (input rows for A = 0, columns for A = 1) and slabs of
+    # lines of the fold (kx for A = 0, ky for A = 1): about 64 MB each
+    in_len = W if A == 0 else H
+    first = chunks[0] if chunks and A == 0 else (chunks[1] if chunks else None)
+    first = first or max(16, _TARGET_BLOCK_BYTES // (in_len * rdtype.itemsize))
+    wide = chunks[1] if chunks and A == 0 else (chunks[0] if chunks else None)
+    wide = wide or max(8, (_SLAB_BYTES // L) // (max(nB, H if A == 0 else W) * cdt.itemsize))
+    first, wide = min(first, H if A == 0 else W), min(wide, nA)
+    t1dtype = cdt if g.boundary == "periodic" else rdtype
+    if A == 0:
+        x = band.rechunk((tuple(chunk_sizes(H, first)), (W,)))
+        ncol = W // 2 + 1 if g.boundary == "periodic" else W
+        t1 = da.map_blocks(_off_first_block, x, g=g, dtype=t1dtype, chunks=(x.chunks[0], (ncol,)))
+        slabs = t1.rechunk(((H,), tuple(chunk_sizes(nA, wide)))).to_delayed()[0]
+    else:
+        x = band.rechunk(((H,), tuple(chunk_sizes(W, first))))
+        t1 = da.map_blocks(_off_first_block, x, g=g, dtype=t1dtype, chunks=((box.ny,), x.chunks[1]))
+        slabs = t1.rechunk((tuple(chunk_sizes(nA, wide)), (W,))).to_delayed()[:, 0]
+    rc = wide
+    outs, bounds, feeds = [], [], {}
+    lo = 0
+    for s in slabs:
+        n = min(wide, nA - lo)
+        slab_plan = None
+        if fold is not None:
+            slab_plan = {"rc": rc, "chunks": _fold_plan(fold, g, lo, lo + n, rc)}
+            for c in slab_plan["chunks"]:
+                feeds.setdefault(c, []).append(len(outs))
+        outs.append(dask.delayed(bound(_off_slab, g.resources), pure=True)(s, g=g, lo=lo, hi=lo + n, fold=fold,
+                                                                          plan=slab_plan))
+        bounds.append((lo, lo + n))
+        lo += n
+    return outs, bounds, feeds, rc
+
+
+def _off_charge(outs: list, bounds: list[tuple[int, int]], g: _OffGeometry, rdtype: np.dtype) -> da.Array:
+    """Stage 4: the charge, from the slabs' first chirp-z passes (aligned) or their NUFFT shares summed."""
+    import dask
+    import dask.array as da
+
+    cdt = g.cdt
+    if g.aligned is None:
+        parts = [dask.delayed(_pick, pure=True)(o, "q") for o in outs]
+        while len(parts) > 1:   # pairwise tree
+            parts = [dask.delayed(_add_all, pure=True)(*parts[i:i + 2]) for i in range(0, len(parts), 2)]
+        return da.from_delayed(parts[0], (g.lines, g.detectors), dtype=rdtype)
+    nA = _off_lines(g)
+    na, nb = g.points()
+    g1 = da.concatenate([da.from_delayed(dask.delayed(_pick, pure=True)(o, "g1"), (nb, b1 - b0), dtype=cdt)
+                         for o, (b0, b1) in zip(outs, bounds)], axis=1)
+    rows = max(1, min(nb, _SLAB_BYTES // max(1, nA * cdt.itemsize)))
+    g1 = g1.rechunk((tuple(chunk_sizes(nb, rows)), (nA,)))
+    qs, n0 = [], 0
+    for d, m in zip(g1.to_delayed()[:, 0], g1.chunks[0]):
+        task = dask.delayed(bound(_off_charge_rows, g.resources), pure=True)(d, g=g, n0=n0)
+        qs.append(da.from_delayed(task, (m, na) if g.aligned[2] else (na, m), dtype=rdtype))
+        n0 += m
+    return da.concatenate(qs, axis=0 if g.aligned[2] else 1)
+
+
+def _off_restored(outs: list, feeds: dict[int, list[int]], fold: AliasFold, g: _OffGeometry, rc: int,
+                  rdtype: np.dtype) -> da.Array:
+    """Stage 5: the fold's buffers, partial pieces summed per chunk of `rc` rows, then rechunked to
+    blocks of output positions along B for pass 2 (the restored image)."""
+    import dask
+    import dask.array as da
+
+    H, W = g.frame
+    A, cdt = g.A, g.cdt
+    L = _lowrank_terms(fold)
+    keys = [None] if fold.lowrank else list(fold.new_buffers(columns=0))
+    lead = (L,) if fold.lowrank else ()
+    nrows, ncols = 2 * fold.K + 1, fold.nB_out
+    nchunks = -(-nrows // rc)
+    PA = g.period[1] if A == 0 else g.period[0]
+    per_out = max(1, _SLAB_BYTES // max(1, (PA + nrows * len(keys) * L) * cdt.itemsize))
+    buffers = []
+    for t in keys:
+        blocks = []
+        for c in range(nchunks):
+            c0, c1 = c * rc, min(nrows, (c + 1) * rc)
+            pieces = [dask.delayed(_pick, pure=True)(outs[i], (t, c)) for i in feeds.get(c, [])]
+            task = dask.delayed(_off_sum, pure=True)(*pieces, c0=c0, c1=c1, lead=lead, ncols=ncols, cdt=cdt)
+            blocks.append(da.from_delayed(task, lead + (c1 - c0, ncols), dtype=cdt))
+        buf = da.concatenate(blocks, axis=len(lead))
+        buf = buf.rechunk(lead + (nrows, tuple(chunk_sizes(ncols, per_out))))
+        buffers.append(buf.to_delayed().ravel())
+    pieces, b0 = [], 0
+    for j, m in enumerate(chunk_sizes(ncols, per_out)):
+        task = dask.delayed(bound(_off_restored_rows, g.resources), pure=True)(
+            fold, *[b[j] for b in buffers], b0=b0, b1=b0 + m, keys=keys)
+        pieces.append(da.from_delayed(task, (m, W) if A == 0 else (H, m), dtype=rdtype))
+        b0 += m
+    return da.concatenate(pieces, axis=0 if A == 0 else 1)
+
+
+def exact_off(band: da.Array, *, plan: Plan, sensor: Sensor, p: float, blk: LatticeBlock, frame: tuple[int, int],
+              boundary: str, rdtype: np.dtype, chunks: tuple[int, int] | None = None,
+              restored: bool = True) -> tuple[da.Array, da.Array | None]:
+    """Guard off, exact: the charge and the aliased restored image of one band (dask; image None without `restored`).
+
+    The stages of `pushbroom.simulation._engine.guard_off.run` with transposes between them
+    (see `pushbroom.scale.simulate_chunked`, Notes); the charge by the plan's method (chirp-z along
+    an aligned vector, else a NUFFT per slab). Every task runs with the plan's resources.
+    """
+    g = _off_geometry(plan, sensor, p, blk, frame, boundary, rdtype)
+    fold = _off_fold(g) if restored else None
+    outs, bounds, feeds, rc = _off_slabs(band, g, fold, chunks, rdtype)
+    charge = _off_charge(outs, bounds, g, rdtype)
+    if fold is None:
+        return charge, None
+    return charge, _off_restored(outs, feeds, fold, g, rc, rdtype)
