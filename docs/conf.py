@@ -29,6 +29,14 @@ myst_heading_anchors = 3
 # API reference: members in source order, type hints in the signature only
 autodoc_member_order = "bysource"
 autodoc_typehints = "signature"
+# numpy.typing's aliases by name, not as the unions they expand to
+autodoc_type_aliases = {
+    "npt.ArrayLike": "numpy.typing.ArrayLike",
+    "ArrayLike": "numpy.typing.ArrayLike",
+    "npt.DTypeLike": "numpy.typing.DTypeLike",
+    "DTypeLike": "numpy.typing.DTypeLike",
+    "SensorLike": "pushbroom.Sensor",
+}
 # numpydoc: the classes' attributes and methods are listed by autodoc itself
 numpydoc_show_class_members = False
 numpydoc_class_members_toctree = False
@@ -37,8 +45,6 @@ numpydoc_attributes_as_param_list = False
 html_theme = "alabaster"
 html_title = f"pushbroom-mtf {release}"
 # checks that fail the build (it runs with -W): a public object without a
-# docstring, a documented parameter the signature does not have
-numpydoc_validation_checks = {"GL08", "PR02"}
-# and a parameter of the signature that the docstring does not document (PR01):
-# enabled once every module passes
-# numpydoc_validation_checks = {"GL08", "PR01", "PR02"}
+# docstring, a parameter of the signature that the docstring does not document,
+# a documented parameter the signature does not have
+numpydoc_validation_checks = {"GL08", "PR01", "PR02"}

@@ -11,8 +11,9 @@ import math
 from typing import Any
 
 import numpy as np
+from numpy.typing import DTypeLike
 
-__all__ = ["finite", "non_negative", "positive"]
+__all__ = ["finite", "non_negative", "positive", "working_dtype"]
 
 
 def _as_float(value: Any) -> float:
@@ -54,3 +55,27 @@ def non_negative(name: str, value: Any) -> float:
 def finite(name: str, value: Any) -> float:
     """`value` as a float if it is finite."""
     return _checked(name, value, "finite", lambda x: True)
+
+
+def working_dtype(dtype: DTypeLike) -> np.dtype:
+    """The real dtype a simulation of `dtype` input runs in: the one home of the dtype rule.
+
+    Parameters
+    ----------
+    dtype : dtype
+        The input image's dtype.
+
+    Returns
+    -------
+    numpy.dtype
+        float32 for float32 (which stays as it is: complex64 spectra,
+        float32 outputs) and float16; float64 for everything else (float64,
+        integers, booleans).
+
+    Examples
+    --------
+    >>> working_dtype(np.float16), working_dtype(np.uint8), working_dtype(np.float32)
+    (dtype('float32'), dtype('float64'), dtype('float32'))
+    """
+    dt = np.dtype(dtype)
+    return np.dtype(np.float32) if dt.kind == "f" and dt.itemsize <= 4 else np.dtype(np.float64)

@@ -24,6 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
+from pushbroom._shared.checks import working_dtype
+
 __all__ = ["NotEnoughMemory", "available_bytes", "check", "check_simulate", "format_bytes", "simulate_bytes"]
 
 
@@ -258,8 +260,7 @@ def simulate_bytes(shape, dtype, *, guard: bool, boundary: str, restored: bool, 
     79600000.0
     """
     dt = np.dtype(dtype)
-    work = dt if dt in (np.dtype(np.float32), np.dtype(np.float64)) else (
-        np.dtype(np.float32) if dt.kind == "f" and dt.itemsize < 4 else np.dtype(np.float64))
+    work = working_dtype(dt)
     H, W = int(shape[0]), int(shape[1])
     bands = int(shape[2]) if len(shape) == 3 else 1
     band = float(H) * float(W) * work.itemsize
