@@ -617,3 +617,20 @@ def test_moving_the_scene_and_the_lattice_together_changes_nothing(theta, alpha,
     ya, yb = slice(max(0, -dy), H - max(0, dy)), slice(max(0, dy), H - max(0, -dy))
     xa, xb = slice(max(0, -dx), W - max(0, dx)), slice(max(0, dx), W - max(0, -dx))
     assert_allclose(b.restored[yb, xb], a.restored[ya, xa], rtol=0, atol=1e-9 * np.abs(a.restored).max())
+
+
+# ---------------------------------------------------------------------- values near the subnormal range
+
+@pytest.mark.parametrize("guard", [True, False])
+def test_a_tiny_image_runs_exactly_as_its_scaled_copy(guard):
+    """Values far below 1 (down to the smallest subnormal) are simulated by a power-of-two scaling,
+    which is exact: the outputs are the scaled outputs of the scaled input, bit for bit, and a constant
+    5e-324 field gives a constant 5e-324 charge (flat field in, flat field out)."""
+    s = Sensor(4.0, 4.0, 4.0, 1.0, 3.46, 3.46, scan_angle=60.0)
+    base = np.random.default_rng(3).normal(size=(64, 60))
+    ref = pushbroom.simulate(base, s, pixel_size=1.0, guard=guard)
+    tiny = pushbroom.simulate(np.ldexp(base, -1000), s, pixel_size=1.0, guard=guard)
+    np.testing.assert_array_equal(np.ldexp(tiny.charge, 1000), ref.charge)
+    np.testing.assert_array_equal(np.ldexp(tiny.restored, 1000), ref.restored)
+    flat = pushbroom.simulate(np.full((64, 60), 5e-324), s, pixel_size=1.0, guard=guard)
+    assert np.all(flat.charge == 5e-324) and np.all(flat.restored == 5e-324)

@@ -20,6 +20,7 @@ Conventions: pixel ``(row, col)`` has its centre at ``x = col p``,
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from collections.abc import Sequence
@@ -473,13 +474,34 @@ def _check_memory(plan: Plan) -> None:
     )
 
 
+#: An image whose largest magnitude is below this runs scaled by a power of two: the spectrum's weights
+#: (1 / (H W), the transfer's small values) would otherwise take its values into the subnormal range,
+#: where they keep few significant bits (a constant 5e-324 image gave a charge of 1e-323).
+_TINY = 2.0 ** -64
+
+
 def _execute(image, run: _Run) -> SimulationResult:
     """Run a prepared in-memory simulation (`_prepare`) on the image's values."""
-    plan, sensor, p = run.plan, run.sensor, run.pixel_size
     img, amax = _check_image(image)   # its memory was estimated with the plan, before the scan
+    shift = 0
+    if amax < _TINY and img.size:     # the bound may have underflowed: the values themselves
+        amax = max(-float(img.min()), float(img.max()))
+    if 0.0 < amax < _TINY:
+        # exact: scaled by 2^shift here and by 2^-shift at the end (the run is linear)
+        shift = -math.frexp(amax)[1]
+        img, amax = np.ldexp(img, shift).astype(img.dtype, copy=False), math.ldexp(amax, shift)
+    out = _simulate_focal_plane(img, run) if run.plan.route == "focal" else _run_bands(img, amax, run)
+    if shift:
+        out = dataclasses.replace(out, charge=np.ldexp(out.charge, -shift).astype(out.charge.dtype, copy=False),
+                                  restored=None if out.restored is None else
+                                  np.ldexp(out.restored, -shift).astype(out.restored.dtype, copy=False))
+    return out
+
+
+def _run_bands(img, amax: float, run: _Run) -> SimulationResult:
+    """The lattice run of every band of a checked image, each by its plan."""
+    plan, sensor, p = run.plan, run.sensor, run.pixel_size
     H, W = img.shape[:2]
-    if plan.route == "focal":
-        return _simulate_focal_plane(img, run)
     blk = plan.block
     r1, r2 = sensor.lattice_vectors
     positions = lattice_positions(blk.origin, r1, r2, blk.lines, blk.detectors)
