@@ -66,15 +66,16 @@ for _b in ("periodic", "reflect"):
 #: (docs/simulator.md), or for the charge alone through NUFFTs straight from
 #: the half spectrum, not a type-1 NUFFT over every coefficient: their own
 #: multiples, by (boundary, restored), the larger of the peak resident memory
-#: at 4096^2 (5.8x, 6.2x, 6.6x, 7.4x) and numpy's peak at 2048^2 (7.25x,
-#: 6.1x, 5.6x, 5.6x), plus about 10 %.  The reflect charge alone goes
+#: at 4096^2 (5.8x, 4.5x, 6.6x, 7.4x) and numpy's peak at 2048^2 (7.25x,
+#: 5.3x, 5.6x, 5.6x), plus about 10 %.  The periodic charge alone goes
+#: through two NUFFTs of half the box each.  The reflect charge alone goes
 #: through two quarter-plane NUFFTs (5.7x at 4096^2) or, for a kernel that is
 #: not point-symmetric (TDI), the spread fold's cell grid (4.2-4.9x); its
 #: figure still covers the box's NUFFT that the latter falls back to
 #: (sensors of several arrays, blocks past the frame).  float64 keeps the
 #: figures above (its reflect charge alone: 4.9x at 2048^2 by quarter planes).
 _SIMULATE_PEAK_ROTATED_FLOAT32 = {
-    ("periodic", True): 8.0, ("periodic", False): 6.8, ("reflect", True): 7.3, ("reflect", False): 8.2,
+    ("periodic", True): 8.0, ("periodic", False): 5.9, ("reflect", True): 7.3, ("reflect", False): 8.2,
 }
 
 #: Buffers of the simulator whose size is capped, not proportional to the

@@ -100,11 +100,13 @@ _WEIGHT_BLOCK = 1 << 17
 
 
 #: Column blocks of `charge_nufft`'s box, one NUFFT each (each interpolates
-#: every lattice point again, about 0.05 s at 4096^2). The periodic box is
-#: the input's size in float32 and goes whole: peak 6.1-6.4x the input at
-#: 4096^2, 0.39-0.41 s (two blocks: 5.1x, 0.45-0.56 s). The reflect box is
-#: 4x the input; four blocks give 7.4x.
-_CHARGE_BLOCKS = {"periodic": 1, "reflect": 4}
+#: every lattice point again, about 0.05 s at 4096^2; its oversampled grid is
+#: about 4x its block). The periodic box is the input's size in float32: whole,
+#: the run peaked at 6.1-6.4x the input at 4096^2; in two blocks, each made
+#: on its own from the transform along x (`_periodic_blocks`, no full 2-D
+#: transform beside them), 4.6x. The reflect box is 4x the input; four blocks
+#: give 7.4x.
+_CHARGE_BLOCKS = {"periodic": 2, "reflect": 4}
 
 #: Column blocks of each of `charge_mirrored`'s two grids, one NUFFT each (each again at every lattice
 #: point and its mirror image).  At 4096^2, float32, rotated, best of 5 in one process: whole grids
@@ -575,29 +577,32 @@ def charge_nufft(image, sensor: Sensor, *, boundary: str, pixel_size: float, ori
     r1, r2 = sensor.lattice_vectors
     ky = fb.ky0 + np.arange(fb.ny)
     kx = fb.kx0 + np.arange(fb.nx)
-    if periodic:
-        src = sfft.rfft2(img, workers=workers())
-        rows = np.mod(ky, H)
+    cols = -(-fb.nx // _CHARGE_BLOCKS[boundary])
+    if periodic:      # each block of columns of the centred transform, made on its own
+        parts = _periodic_blocks(img, fb, cols, cdt)
     else:
         src = sfft.dctn(img, type=2, workers=workers())
         rows = np.abs(ky)
-    cols = -(-fb.nx // _CHARGE_BLOCKS[boundary])
     ty, tx = lattice_cycles(r0, r1, r2, lines, detectors, period, p)
     plan = Type2Plan(ty, tx, (fb.ny, cols), cdt)     # the last block is padded to the plan's shape
     ty, tx = plan.ty, plan.tx                        # the plan's (centred) copies: the same phases
     q = np.zeros(ty.size, np.float64)
     for c0 in range(0, fb.nx, cols):
         c1 = min(fb.nx, c0 + cols)
-        box = np.zeros((fb.ny, cols), cdt) if c1 - c0 < cols else np.empty((fb.ny, cols), cdt)
+        if periodic:
+            box = parts.pop(0)               # weighted in place, released after its NUFFT
+        else:
+            box = np.zeros((fb.ny, cols), cdt) if c1 - c0 < cols else np.empty((fb.ny, cols), cdt)
         step = max(1, _WEIGHT_BLOCK // cols)
 
         def weigh(a0):
             a1 = min(fb.ny, a0 + step)
-            weighted_block(src[rows[a0:a1], c0:c1], False, ky[a0:a1], kx[c0:c1], shape=(H, W), periodic=periodic,
+            raw = box[a0:a1, : c1 - c0] if periodic else src[rows[a0:a1], c0:c1]
+            weighted_block(raw, False, ky[a0:a1], kx[c0:c1], shape=(H, W), periodic=periodic,
                            sensor=sensor, period=period, pixel_size=p, dtype=cdt, out=box[a0:a1, : c1 - c0])
 
         on_cores(weigh, range(0, fb.ny, step))
-        if c1 == fb.nx:
+        if not periodic and c1 == fb.nx:
             del src
         c = plan.execute(box)
         del box
@@ -606,6 +611,35 @@ def charge_nufft(image, sensor: Sensor, *, boundary: str, pixel_size: float, ori
         q += c.real
         del c
     return np.ascontiguousarray(q.reshape(lines, detectors), dtype=_real_dtype(cdt))
+
+
+def _periodic_blocks(img, fb, cols: int, cdt) -> list:
+    """The periodic half plane of `fb` as blocks of `cols` columns, rows in centred order (``ky0 ..``).
+
+    The transform along x, then per block: the rows multiplied by
+    ``exp(i 2 pi s y / H)`` (``s = -ky0``), so that the transform along y
+    in place gives ``ky = ky0 + j`` at row ``j`` with no gathered copy; an
+    even H's Nyquist row ``ky = H/2`` repeats ``ky0 = -H/2``.  The last block
+    is padded with zeros to `cols` columns.
+    """
+    H = img.shape[0]
+    half = sfft.rfft(img, axis=1, workers=workers())
+    phase = _cis(np.mod(-fb.ky0 * np.arange(H, dtype=np.int64), H) / H, cdt)[:, None]
+    parts = []
+    for c0 in range(0, fb.nx, cols):
+        c1 = min(fb.nx, c0 + cols)
+        part = np.zeros((fb.ny, cols), cdt) if c1 - c0 < cols else np.empty((fb.ny, cols), cdt)
+        np.multiply(half[:, c0:c1], phase, out=part[:H, : c1 - c0])
+        parts.append(part)
+    del half
+    for part in parts:
+        rows = part[:H]
+        done = sfft.fft(rows, axis=0, overwrite_x=True, workers=workers())
+        if not np.shares_memory(done, rows):
+            rows[...] = done
+        if fb.ny > H:
+            part[H] = part[0]
+    return parts
 
 
 def charge_mirrored(image, sensor: Sensor, *, pixel_size: float, origin, lines: int, detectors: int):
