@@ -11,9 +11,13 @@ decoded.
 from __future__ import annotations
 
 import contextlib
+import io
 import logging
 import os
 import struct
+import sys
+import tempfile
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +27,100 @@ from pushbroom._shared import memory as _memory
 #: A PNG gAMA value this close to 1/2.2 is read as sRGB (encoders that
 #: write sRGB files store gAMA = 45455 alongside, or alone).
 _SRGB_GAMA_TOL = 5e-3
+
+#: One decode at a time while a codec's standard error is captured: the file
+#: descriptor 2 it writes to is shared by every thread of the process.
+_CODEC_LOCK = threading.Lock()
+
+#: The file descriptors a codec's own lines go to: standard error, and standard
+#: output (where OpenEXR's binding writes its warnings), kept for results.
+_CODEC_FDS = (2, 1)
+
+#: Characters of a codec's own message kept in the error (one line).
+_CODEC_MESSAGE_CHARS = 240
+
+#: What libjpeg writes when it decodes damaged data (missing or garbled
+#: entropy-coded segments, a file cut short): it fills the gaps and returns an
+#: image, which is refused instead of simulated.
+_JPEG_DAMAGE = ("Corrupt JPEG data", "Premature end of JPEG file")
+
+
+class _CodecOutput:
+    """What a C codec wrote on file descriptor 2 during `_codec_stderr`, as one line (``text``)."""
+
+    def __init__(self):
+        self.text = ""
+
+
+@contextlib.contextmanager
+def _codec_stderr(p: Path):
+    """Keep a codec's own lines (libpng, libjpeg, OpenCV, OpenEXR) off the terminal, kept for the message.
+
+    File descriptors 2 and 1 (OpenEXR's binding warns on standard output)
+    are pointed at a temporary file for the block (under `_CODEC_LOCK`), and
+    Python's `sys.stdout` and `sys.stderr` at a buffer; both are restored in
+    a ``finally``, and the captured lines become the reason of the error
+    that names the file. Without the descriptors (or a temporary
+    file) the block runs as it is.
+    """
+    out = _CodecOutput()
+    with _CODEC_LOCK:
+        sink, saved = None, []
+        try:
+            sink = tempfile.TemporaryFile()  # noqa: SIM115 - closed in the finally below
+            for fd in _CODEC_FDS:
+                saved.append(os.dup(fd))
+        except OSError:
+            for dup in saved:
+                os.close(dup)
+            if sink is not None:
+                sink.close()
+            saved = []
+        if not saved:
+            yield out
+            return
+        try:
+            _flush_streams()
+            for fd in _CODEC_FDS:
+                os.dup2(sink.fileno(), fd)
+            python = io.StringIO()   # a binding that prints through sys.stdout / sys.stderr
+            try:
+                with contextlib.redirect_stdout(python), contextlib.redirect_stderr(python):
+                    yield out
+            finally:
+                _flush_streams()   # what a codec wrote through C's buffers
+                for fd, dup in zip(_CODEC_FDS, saved):
+                    os.dup2(dup, fd)
+            sink.seek(0)
+            out.text = _codec_line(sink.read().decode("utf-8", "replace") + python.getvalue(), p)
+        finally:
+            for dup in saved:
+                os.close(dup)
+            sink.close()
+
+
+def _flush_streams() -> None:
+    """Flush Python's standard streams and C's (``fflush(NULL)``: a codec's ``std::cout`` is buffered there)."""
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    with contextlib.suppress(Exception):
+        import ctypes
+
+        ctypes.CDLL(None).fflush(None)
+
+
+def _codec_line(text: str, p: Path) -> str:
+    """A codec's lines as one, without the file's name some codecs start them with."""
+    lines = []
+    for line in text.splitlines():
+        line = line.strip()
+        for prefix in (f"{p}: ", f"{p.name}: "):
+            line = line.removeprefix(prefix)
+        if line and line not in lines:
+            lines.append(line)
+    text = "; ".join(lines)
+    return text if len(text) <= _CODEC_MESSAGE_CHARS else text[:_CODEC_MESSAGE_CHARS - 3] + "..."
 
 
 def _check_declared(p: Path, shape, dtype) -> None:
@@ -76,15 +174,21 @@ def _png_info(p: Path) -> dict:
 
 
 def _cv2_decode(p: Path, fmt: str, flags: int | None = None) -> np.ndarray:
+    """The samples of a PNG or JPEG file through OpenCV, its codec's lines on stderr kept for the error."""
     import cv2
 
-    try:
-        buf = np.fromfile(p, dtype=np.uint8)
-        arr = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED if flags is None else flags)
-    except Exception as exc:  # OpenCV raises cv2.error on some corrupt streams
-        raise ValueError(f"path {str(p)!r} is not a readable {fmt.upper()} file: {exc}") from None
+    failure = None
+    buf = np.fromfile(p, dtype=np.uint8)
+    with _codec_stderr(p) as codec:
+        try:
+            arr = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED if flags is None else flags)
+        except cv2.error as exc:  # OpenCV raises on some corrupt streams
+            arr, failure = None, " ".join(str(exc).split())
+    if arr is not None and fmt == "jpeg" and any(word in codec.text for word in _JPEG_DAMAGE):
+        arr = None   # libjpeg filled the damaged part in: not the picture the file held
     if arr is None:
-        raise ValueError(f"path {str(p)!r} is not a readable {fmt.upper()} file (decoding failed)")
+        reason = codec.text or failure or "decoding failed"
+        raise ValueError(f"path {str(p)!r} is not a readable {fmt.upper()} file ({reason})")
     if arr.ndim == 3:
         order = [2, 1, 0] + list(range(3, arr.shape[2]))
         arr = arr[..., order] if arr.shape[2] >= 3 else arr
@@ -103,11 +207,55 @@ def _rgb_names(n: int) -> tuple:
     return tuple(f"band{k}" for k in range(n))
 
 
-def _read_png(p: Path):
-    info = _png_info(p)
+def _png_samples(info: dict) -> tuple:
+    """(shape, dtype) of the samples OpenCV decodes from a PNG of IHDR `info`."""
     width, height = info["size"]
     samples = {0: 1, 2: 3, 3: 3, 4: 4, 6: 4}.get(info["colour_type"], 4)  # as OpenCV decodes them
-    _check_declared(p, (height, width, samples), np.uint16 if info["bit_depth"] == 16 else np.uint8)
+    return (height, width, samples), np.dtype(np.uint16 if info["bit_depth"] == 16 else np.uint8)
+
+
+def declared_samples(p: Path, fmt: str) -> tuple | None:
+    """``(shape, dtype)`` of the samples a file's header declares, read without decoding any; None if unknown.
+
+    What `read_image` checks against the memory before it decodes; a caller
+    can check its own estimate (a simulation of the image) first the same
+    way. PNG IHDR, JPEG SOF (None when no frame header precedes the scan),
+    the first TIFF series, the EXR data window and channels (float32), the
+    NPY header.
+
+    Raises
+    ------
+    ValueError
+        If the header cannot be read.
+    """
+    if fmt == "png":
+        return _png_samples(_png_info(p))
+    if fmt == "jpeg":
+        size = _jpeg_size(p)
+        return None if size is None else (size, np.dtype(np.uint8))
+    if fmt == "npy":
+        return _npy_header(p, memory=False)
+    try:
+        if fmt == "tiff":
+            import tifffile
+
+            with quiet_tifffile(), tifffile.TiffFile(p) as tf:
+                return tuple(tf.series[0].shape), np.dtype(tf.series[0].dtype)
+        if fmt == "exr":
+            import OpenEXR
+
+            with _codec_stderr(p):
+                head = OpenEXR.File(str(p), header_only=True).header()
+            (x0, y0), (x1, y1) = head["dataWindow"]
+            return (int(y1) - int(y0) + 1, int(x1) - int(x0) + 1, len(head["channels"])), np.dtype(np.float32)
+    except Exception as exc:  # tifffile's and OpenEXR's errors on a damaged header
+        raise ValueError(f"path {str(p)!r} is not a readable {fmt.upper()} file: {' '.join(str(exc).split())}") from None
+    return None
+
+
+def _read_png(p: Path):
+    info = _png_info(p)
+    _check_declared(p, *_png_samples(info))
     arr = _cv2_decode(p, "png")
     if info["colour_type"] == 4 and arr.ndim == 3 and arr.shape[2] == 4:  # grey + alpha, expanded
         arr = np.ascontiguousarray(arr[..., [0, 3]])
@@ -262,17 +410,21 @@ def _exr_key(name: str):
 def _read_exr(p: Path):
     import OpenEXR
 
-    try:
-        head = OpenEXR.File(str(p), header_only=True).header()
-        (x0, y0), (x1, y1) = head["dataWindow"]
-        _check_declared(p, (int(y1) - int(y0) + 1, int(x1) - int(x0) + 1, len(head["channels"])), np.float32)
-        f = OpenEXR.File(str(p), separate_channels=True)
-        chans = f.channels()
-        header = f.header()
-    except MemoryError:
-        raise
-    except Exception as exc:  # OpenEXR raises RuntimeError on corrupt files
-        raise ValueError(f"path {str(p)!r} is not a readable OpenEXR file: {exc}") from None
+    failure = None
+    with _codec_stderr(p) as codec:
+        try:
+            head = OpenEXR.File(str(p), header_only=True).header()
+            (x0, y0), (x1, y1) = head["dataWindow"]
+            _check_declared(p, (int(y1) - int(y0) + 1, int(x1) - int(x0) + 1, len(head["channels"])), np.float32)
+            f = OpenEXR.File(str(p), separate_channels=True)
+            chans = f.channels()
+            header = f.header()
+        except MemoryError:
+            raise
+        except Exception as exc:  # OpenEXR raises RuntimeError on corrupt files
+            failure = " ".join(str(exc).split()) or type(exc).__name__
+    if failure is not None:   # the codec's own account first: its exception is often generic ("0 parts")
+        raise ValueError(f"path {str(p)!r} is not a readable OpenEXR file: {codec.text or failure}")
     if len(getattr(f, "parts", [None])) > 1:
         raise ValueError(f"path {str(p)!r} is a multi-part OpenEXR file; only single-part files are read")
     if not chans:
@@ -296,8 +448,11 @@ def _read_exr(p: Path):
     return arr, tuple(names), hint, {"_bits": depth}
 
 
-def _npy_header(p: Path, *, memory: bool = True) -> None:
-    """Check an NPY header's declared shape against the file's size and (`memory`) the memory available."""
+def _npy_header(p: Path, *, memory: bool = True) -> tuple | None:
+    """Check an NPY header's declared shape against the file's size and (`memory`) the memory available.
+
+    Returns its ``(shape, dtype)``; None for an object array (refused by `np.load`).
+    """
     fmt = np.lib.format
     try:
         with open(p, "rb") as f:
@@ -308,7 +463,7 @@ def _npy_header(p: Path, *, memory: bool = True) -> None:
     except Exception as exc:
         raise ValueError(f"path {str(p)!r} is not a readable NPY file: {exc}") from None
     if dtype.hasobject:
-        return  # refused by np.load (allow_pickle=False) with its own message
+        return None  # refused by np.load (allow_pickle=False) with its own message
     declared = float(np.prod([float(k) for k in shape])) * dtype.itemsize
     held = p.stat().st_size - start
     if declared > held:
@@ -319,6 +474,7 @@ def _npy_header(p: Path, *, memory: bool = True) -> None:
         )
     if memory:
         _check_declared(p, shape, dtype)
+    return tuple(int(k) for k in shape), dtype
 
 
 def _read_npy(p: Path):

@@ -124,7 +124,10 @@ def open_chunked(source: da.Array | np.ndarray | str | os.PathLike[str], *,
         window with rasterio, or an ``.npy`` file (memory-mapped by each task
         that reads a chunk). For paths the graph holds a reader (path,
         header, layout), not the pixels: the workers of a cluster read the
-        file themselves.
+        file themselves. A zarr chunk that is missing reads as the array's
+        ``fill_value``, as zarr defines it (a writer may skip the chunks
+        that hold the fill value alone); one that cannot be decoded raises
+        `ValueError` when it is computed.
     chunks : int, tuple or str, optional
         Chunks of the returned array (as in `dask.array.rechunk`); by default
         those of the store (zarr, TIFF tiles grouped to about 32 MB) or
@@ -138,8 +141,12 @@ def open_chunked(source: da.Array | np.ndarray | str | os.PathLike[str], *,
     Raises
     ------
     ValueError
-        If the path does not exist, its kind is not known, a zarr group does
-        not hold exactly one array, or the array is not 2-D or 3-D.
+        If the path does not exist, its kind is not known, a zarr store's
+        metadata cannot be parsed (its file and, for a bad ``fill_value``,
+        that value named), a zarr group does not hold exactly one array, or
+        the array is not 2-D or 3-D; when computed, if a zarr chunk cannot be
+        decoded (a truncated or overwritten chunk file: the store and the
+        chunk's key named).
 
     Examples
     --------
@@ -159,17 +166,13 @@ def open_chunked(source: da.Array | np.ndarray | str | os.PathLike[str], *,
             raise ValueError(f"source {str(path)!r} does not exist")
         suffix = path.suffix.lower()
         if _is_zarr(path):
-            import zarr
+            from dask.base import tokenize
 
-            node = zarr.open(str(path), mode="r")
-            if isinstance(node, zarr.Group):
-                names = [name for name, _ in node.arrays()]
-                if len(names) != 1:
-                    raise ValueError(
-                        f"source {str(path)!r} is a zarr group with {len(names)} arrays "
-                        f"({', '.join(names) or 'none'}); give the path of one array")
-                node = node[names[0]]
-            arr = da.from_zarr(node)
+            from pushbroom.io._zarr import ZarrReader, open_array
+
+            reader = ZarrReader(path, *open_array(path))
+            arr = da.from_array(reader, chunks=reader.chunks, asarray=True, fancy=False,
+                                name=f"zarr-{path.name}-{tokenize(reader.token())}")
         elif suffix in (".tif", ".tiff"):
             from dask.base import tokenize
 

@@ -366,7 +366,7 @@ def _lazy_gdal(path, keep, scales, offsets, out_dt, has_mask, common) -> Scene:
         reader = _RasterMaskReader(path, keep, raw.shape)
         mask = da.from_array(reader, chunks=raw.chunks[:2], asarray=True, fancy=False,
                              name=f"mask-{Path(path).name}-{data.name}")
-    return Scene(data=data, mask=_or_nan(mask, raw), **common)
+    return _check_held_mask(Scene(data=data, mask=_or_nan(mask, raw), **common), stored=np.dtype(raw.dtype))
 
 
 # ---------------------------------------------------------------------------- other sources
@@ -589,15 +589,47 @@ def _from_store(path: Path) -> Scene:
     _require_dask(path)
     from pushbroom.io.chunked import open_chunked
 
-    data = open_chunked(path)
-    dt = np.dtype(data.dtype)
-    if dt.kind in "ui" or (dt.kind == "f" and dt.itemsize < 4):
-        data = data.astype(_value_dtype(dt))
+    raw = open_chunked(path)
+    dt = np.dtype(raw.dtype)
+    data = raw.astype(_value_dtype(dt)) if dt.kind in "ui" or (dt.kind == "f" and dt.itemsize < 4) else raw
     names = tuple(f"band{k}" for k in range(_band_count(data)))
-    return _nodata_mask(Scene(data=data, mask=_or_nan(None, data), band_names=names, source=str(path),
-                              format="npy" if path.suffix.lower() == ".npy" else "zarr",
-                              sample_format={"u": "uint", "i": "int", "f": "float"}.get(dt.kind),
-                              bit_depth=dt.itemsize * 8, units="DN" if dt.kind in "ui" else None))
+    # NaN is looked for in stored floats only: integers hold none (the converted values neither)
+    return _check_held_mask(_nodata_mask(Scene(
+        data=data, mask=_or_nan(None, raw), band_names=names, source=str(path),
+        format="npy" if path.suffix.lower() == ".npy" else "zarr",
+        sample_format={"u": "uint", "i": "int", "f": "float"}.get(dt.kind),
+        bit_depth=dt.itemsize * 8, units="DN" if dt.kind in "ui" else None)), stored=dt)
+
+
+#: Peak bytes per pixel of an out-of-core scene's nodata mask computed whole, as
+#: `pushbroom.scale.simulate_chunked` holds it in memory: the mask's pieces and
+#: their concatenation (1 byte each) and the chunks being read; tracemalloc's
+#: peak is 2.19 at 8000 x 8000 float32 in 1000 x 1000 chunks.
+_HELD_MASK_PEAK = 2.2
+
+
+def _check_held_mask(scene: Scene, *, stored: np.dtype) -> Scene:
+    """Refuse an out-of-core scene whose nodata mask (one byte a pixel) cannot be held in memory.
+
+    The samples stay on disk, read chunk by chunk, but a run holds the mask
+    of the whole frame: a store that declares more pixels than that allows is
+    refused when it is opened, with both sizes, not when the run computes it.
+    """
+    if not scene.lazy or scene.mask is None:
+        return scene
+    from pushbroom._shared import memory as _memory
+
+    shape = tuple(int(n) for n in scene.data.shape)
+    pixels = float(shape[0]) * float(shape[1])
+    dims = " x ".join(str(n) for n in shape)
+    _memory.check(pixels * _HELD_MASK_PEAK,
+                  what=f"the {shape[0]} x {shape[1]} nodata mask of {scene.source!r} (its NaN or nodata pixels), "
+                  f"which an out-of-core run holds in memory while the {dims} {stored.name} samples "
+                  f"({_memory.format_bytes(pixels * (1 if len(shape) == 2 else shape[2]) * stored.itemsize)}) "
+                  "stay on disk,",
+                  advice="give a crop of it, or samples without nodata (integers hold no NaN; "
+                  "no nodata value or mask)")
+    return scene
 
 
 # ---------------------------------------------------------------------------- the one entry point
