@@ -38,7 +38,8 @@ import numpy.typing as npt
 if TYPE_CHECKING:
     from pushbroom.sensor import Sensor
 
-__all__ = ["FILL_REACH", "FOOTPRINT_THRESHOLD", "fill", "footprint", "output_masks", "Footprint"]
+__all__ = ["FILL_REACH", "FOOTPRINT_THRESHOLD", "fill", "footprint", "output_masks", "Footprint", "recovery_footprint",
+           "sample_lookup", "masked_fraction_note"]
 
 #: Pixels: a masked pixel this close to valid data takes the nearest valid value; farther, the band's mean.
 FILL_REACH = 64
@@ -221,9 +222,26 @@ def footprint(sensor: Sensor, pixel_size: float, *, guard: bool, guard_cell: str
     return Footprint(_kernel_support(transfer, float(pixel_size), threshold))
 
 
-def recovery_footprint(sensor, pixel_size: float, *, guard_cell: str = "parallelogram",
+def recovery_footprint(sensor: Sensor, pixel_size: float, *, guard_cell: str = "parallelogram",
                        threshold: float = FOOTPRINT_THRESHOLD) -> Footprint:
-    """The footprint of the recovery filter (the cell's ideal low-pass) around one sample."""
+    """The footprint of the recovery filter (the cell's ideal low-pass) around one sample.
+
+    Parameters
+    ----------
+    sensor : Sensor
+        Its cell (eq. (13); the union's cell for several arrays) is the filter's pass band.
+    pixel_size : float
+        Input pixel size, the sensor's length unit.
+    guard_cell : {"parallelogram", "voronoi"}, default "parallelogram"
+        The cell's shape.
+    threshold : float, default FOOTPRINT_THRESHOLD
+        The kernel's magnitude, relative to its peak, below which it counts as zero.
+
+    Returns
+    -------
+    Footprint
+        The pixels a sample's value reaches in the restored image.
+    """
     from pushbroom import theory
 
     vectors = sensor.sampling_vectors if len(sensor.arrays) > 1 else None
@@ -239,7 +257,24 @@ def recovery_footprint(sensor, pixel_size: float, *, guard_cell: str = "parallel
 
 
 def sample_lookup(grown: np.ndarray, positions: np.ndarray, pixel_size: float, boundary: str) -> np.ndarray:
-    """`grown` at the pixel nearest each position ``(..., 2)`` (x, y in the length unit)."""
+    """`grown` at the pixel nearest each position ``(..., 2)`` (x, y in the length unit).
+
+    Parameters
+    ----------
+    grown : (H, W) ndarray
+        A mask (or any image) on the input grid.
+    positions : (..., 2) ndarray
+        ``(x, y)`` of each sample, length unit.
+    pixel_size : float
+        Input pixel size, length unit.
+    boundary : {"periodic", "reflect"}
+        Positions past the frame wrap around (periodic) or take the nearest border pixel.
+
+    Returns
+    -------
+    ndarray
+        ``grown`` at each position, of the positions' leading shape.
+    """
     H, W = grown.shape
     pos = np.asarray(positions, dtype=float)
     col = np.rint(pos[..., 0] / pixel_size).astype(np.int64)
@@ -286,5 +321,22 @@ def output_masks(mask: npt.ArrayLike, sensor: Sensor, pixel_size: float, *, guar
 
 
 def masked_fraction_note(n: int, total: int) -> str:
-    """``"12 of 4096 (0.29 %)"``."""
+    """How many of `total` outputs are masked, for a user: ``"12 of 4096 (0.293 %)"``.
+
+    Parameters
+    ----------
+    n : int
+        Masked outputs.
+    total : int
+        All outputs.
+
+    Returns
+    -------
+    str
+
+    Examples
+    --------
+    >>> masked_fraction_note(12, 4096)
+    '12 of 4096 (0.293 %)'
+    """
     return f"{n} of {total} ({100.0 * n / max(total, 1):.3g} %)" if total else "0"

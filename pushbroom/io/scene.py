@@ -58,7 +58,7 @@ from pushbroom.io._raster import (  # noqa: F401 - is_georeferenced_raster, may_
     may_be_georeferenced,
 )
 
-__all__ = ["Scene", "open_scene", "check_values", "GDAL_SUFFIXES"]
+__all__ = ["Scene", "open_scene", "check_values", "check_input_path", "GDAL_SUFFIXES"]
 
 #: Extensions read through GDAL (rasterio): TIFF/GeoTIFF/COG when georeferenced
 #: or compressed with a codec tifffile lacks, JPEG 2000, VRT, ERDAS Imagine,
@@ -558,8 +558,19 @@ def _from_npy(path: Path) -> Scene:
     return check_values(replace(scene, data=data, format="npy", units="DN" if dt.kind in "ui" else None))
 
 
-def check_input_path(path) -> None:
-    """Refuse a missing path, a FIFO, a socket or a device as input before anything opens it."""
+def check_input_path(path: str | os.PathLike) -> None:
+    """Refuse a missing path, a FIFO, a socket or a device as input before anything opens it.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The input file or folder.
+
+    Raises
+    ------
+    ValueError
+        Naming the path and what it is.
+    """
     p = Path(os.fspath(path))
     if not os.path.lexists(p):
         raise ValueError(f"path {str(p)!r} does not exist")

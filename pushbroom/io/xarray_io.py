@@ -57,7 +57,7 @@ if TYPE_CHECKING:
     import xarray as xr
     from affine import Affine
 
-__all__ = ["to_dataset", "read_dataarray", "DataArrayInput", "SAMPLE_DIMS", "GRID_DIMS"]
+__all__ = ["to_dataset", "read_dataarray", "is_dataarray", "DataArrayInput", "SAMPLE_DIMS", "GRID_DIMS"]
 
 #: Dims of the charge and of the restored image (a band axis adds "band").
 SAMPLE_DIMS = ("lines", "detectors")
@@ -92,8 +92,18 @@ def _xarray():
     return xarray
 
 
-def is_dataarray(obj) -> bool:
-    """True if `obj` is an `xarray.DataArray` (xarray is not imported to find out)."""
+def is_dataarray(obj: object) -> bool:
+    """True if `obj` is an `xarray.DataArray` (xarray is not imported to find out).
+
+    Parameters
+    ----------
+    obj : object
+        Anything.
+
+    Returns
+    -------
+    bool
+    """
     xr = sys.modules.get("xarray")
     return xr is not None and isinstance(obj, xr.DataArray)
 
