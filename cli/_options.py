@@ -22,8 +22,11 @@ EXIT_CODES = (
     (1, "verify: a check failed; any command: an internal error, a bug (Python prints a traceback)"),
     (2, ("user error: an unknown or mistyped option or command, a bad value, an unreadable input, an output "
          "that exists or cannot be written, too little memory; one line on stderr")),
+    (3, ("stdout or stderr cannot be written: the results could not be printed (the files written are complete "
+         "and kept), or stderr is closed (nothing is done)")),
     (129, "hung up (SIGHUP): 128 + 1; the run's temporaries are removed"),
     (130, "interrupted (Ctrl-C, SIGINT): 128 + 2; the run's temporaries are removed"),
+    (131, "quit (Ctrl-\\, SIGQUIT): 128 + 3; the run's temporaries are removed"),
     (143, "terminated (SIGTERM): 128 + 15; the run's temporaries are removed"),
 )
 

@@ -10,6 +10,7 @@ import numpy as np
 
 from pushbroom._shared.atomic import one_line
 
+from ._environment import load
 from ._common import (
     UserError,
     check_output_files,
@@ -244,6 +245,7 @@ def run(args: argparse.Namespace) -> int:
     window = None if args.window is None else option_number("window", args.window, kind="positive")
     roi = _roi(args.roi)
     csv_path, plot_path, auto_paths = _outputs(args, roi)
+    load("scipy", "images", "measure", "plots")
     length_unit(args, positions=args.positions, pixel_size=p)     # --unit checked before the work
     scene = _read(args.image, linear=args.linear, band=args.band)
     data, mask = np.asarray(scene.data), scene.mask

@@ -13,6 +13,7 @@ from pushbroom._shared import atomic as _atomic
 from pushbroom._shared.atomic import one_line
 from pushbroom._shared.extras import DISTRIBUTION
 
+from . import _environment as _env
 from ._common import UserError
 from ._options import Parser, exit_codes_text
 
@@ -63,8 +64,19 @@ def _requested(argv) -> str | None:
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
-    """The parser of every subcommand, or of `only` (a module of COMMANDS): importing
-    one subcommand's module (and what it imports) instead of all keeps a run short."""
+    """The parser of every subcommand, or of one: importing one subcommand's module
+    (and what it imports) instead of all keeps a run short.
+
+    Parameters
+    ----------
+    only : str, optional
+        A module of `COMMANDS`; None: every command.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        The parser.
+    """
     parser = Parser(
         prog="pushbroom",
         description="What a pushbroom (line-array CCD) sensor sees: MTF theory, exact lattice simulation\n"
@@ -83,10 +95,33 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the command line; return the exit code (`_options.EXIT_CODES`: 0 ok, 1 check failed, 2 bad input,
-    128 + the signal's number when a signal stopped it)."""
+    """Run the command line; return the exit code.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The words after ``pushbroom`` (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        `_options.EXIT_CODES`: 0 ok, 1 check failed, 2 bad input, 3 stdout or
+        stderr unwritable, 128 + the signal's number when a signal stopped it.
+    """
+    if not _env.stderr_usable():  # 2>&-: no error could be reported, so nothing is done
+        return _env.STREAMS_EXIT
     argv = sys.argv[1:] if argv is None else list(argv)
-    parser = build_parser(only=_requested(argv))
+    only = _requested(argv)
+    try:
+        with _env.own_sigint_held("loading the command"):
+            parser = build_parser(only=only)
+    except Exception as exc:  # the command's modules (numpy, scipy) met a limit of memory or threads
+        if not _env.is_limit(exc):
+            raise
+        text = exc if isinstance(exc, _env.EnvironmentLimit) else _env.limit_text(exc, while_="loading the command")
+        prog = "pushbroom" if only is None else f"pushbroom {only.replace('_', '-')}"
+        print(f"{prog}: error: {text}", file=sys.stderr)
+        return 2
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help, --version, usage errors: already printed
@@ -94,32 +129,60 @@ def main(argv: list[str] | None = None) -> int:
     if getattr(args, "func", None) is None:
         parser.print_help()
         return 2
+    stdout, sys.stdout = sys.stdout, _env.Results(sys.stdout)
     try:
-        with _atomic.handle_termination():  # SIGTERM/SIGINT/SIGHUP: temporaries removed on the way out
-            return int(args.func(args) or 0)
+        return _run(args)
+    finally:
+        sys.stdout = stdout
+
+
+def _error(args: argparse.Namespace, text: str) -> None:
+    """``pushbroom COMMAND: error: TEXT`` on stderr (a stderr that fails, /dev/full, is left silent)."""
+    try:
+        print(f"pushbroom {args.command}: {text}", file=sys.stderr, flush=True)
+    except (OSError, ValueError):
+        pass
+
+
+def _run(args: argparse.Namespace) -> int:
+    """The command of `args`, every failure of a user's or of the environment as one line and an exit status."""
+    try:
+        with _atomic.handle_termination():  # SIGTERM/SIGINT/SIGHUP/SIGQUIT: temporaries removed on the way out
+            code = int(args.func(args) or 0)
+            sys.stdout.flush()   # the results reach stdout now, or fail here with a message
+            return code
     except BrokenPipeError:  # output piped into a reader that stopped (e.g. head)
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    except _env.ResultsUnwritten as exc:  # the files written are complete and stay
+        _error(args, f"error: cannot write the results to stdout: {one_line(exc.error)}")
+        return _env.STREAMS_EXIT
     except (UserError, ValueError, OSError) as exc:
         text = one_line(exc)
         if isinstance(exc, _atomic.OutputExists):  # the library's wording, in options
             text = text.replace("overwrite=True", "--overwrite")
-        print(f"pushbroom {args.command}: error: {text}", file=sys.stderr)
-        return 2
-    except ArithmeticError as exc:  # a magnitude no check foresaw (1e308 and the like): still one line
-        print(f"pushbroom {args.command}: error: a value is out of range ({one_line(exc)}); "
-              "check the magnitudes of the options and the input", file=sys.stderr)
+        if isinstance(exc, OSError) and _env.is_limit(exc) and not isinstance(exc, _atomic.OutputError):
+            text = _env.limit_text(exc)
+        _error(args, f"error: {text}")
         return 2
     except MemoryError as exc:  # an allocation the memory estimates did not foresee: still one line
         detail = f" ({exc})" if str(exc) else ""
-        print(f"pushbroom {args.command}: error: out of memory{detail}; use a smaller input or --chunks N",
-              file=sys.stderr)
+        _error(args, f"error: out of memory{detail}{_env.address_space_note()}; use a smaller input or --chunks N")
+        return 2
+    except ArithmeticError as exc:  # a magnitude no check foresaw (1e308 and the like): still one line
+        _error(args, f"error: a value is out of range ({one_line(exc)}); check the magnitudes of the options "
+               "and the input")
         return 2
     except (KeyboardInterrupt, _atomic.Terminated) as exc:
         signum = getattr(exc, "signum", signal.SIGINT)
         what = "interrupted" if signum == signal.SIGINT else f"terminated by {signal.Signals(signum).name}"
-        print(f"pushbroom {args.command}: {what}", file=sys.stderr)
+        _error(args, what)
         return 128 + int(signum)
+    except Exception as exc:  # an import, a thread or a library's allocation that a limit made fail
+        if not _env.is_limit(exc):
+            raise
+        _error(args, f"error: {_env.limit_text(exc)}")
+        return 2
 
 
 if __name__ == "__main__":  # pragma: no cover

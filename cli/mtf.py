@@ -10,6 +10,7 @@ import numpy as np
 
 from pushbroom import theory
 
+from ._environment import load
 from ._common import (
     UserError,
     add_sensor_arguments,
@@ -104,6 +105,7 @@ def run(args: argparse.Namespace) -> int:
     if args.guard_cell not in theory.GUARD_CELLS:
         raise UserError(f"--guard-cell must be parallelogram or voronoi, got {args.guard_cell!r}")
     sensor = sensor_from_args(args, default=default_sensor_path())
+    load("scipy", *(("plots",) if args.plot is not None else ()))
     guard = not args.no_guard
     cell = args.guard_cell
     rows = summary(sensor, phi, guard=guard, guard_cell=cell)

@@ -22,6 +22,7 @@ import numpy as np
 import pushbroom
 from pushbroom._shared.atomic import one_line
 
+from ._environment import load
 from ._common import UserError, dump_json, option_number, output_folder
 from ._options import command, note, say
 
@@ -260,6 +261,8 @@ def run(args: argparse.Namespace) -> int:
     noise_opt = None if args.noise_sigma is None else option_number("noise", args.noise_sigma, kind="positive")
     power = None if args.scene_power is None else option_number("scene-power", args.scene_power, kind="positive")
     _check_outdir(outdir, simulation, args.overwrite)
+    geo = (args.format or "").lower() == "geotiff" or (simulation / "charge.tif").is_file()
+    load("fft", "scipy", "images", "restoration", *(("geo",) if geo else ()))
     sim = _read_simulation(simulation)
     fmt = args.format if args.format is not None else str(sim["meta"].get("format", "exr"))
     fmt = fmt.lower()

@@ -29,6 +29,7 @@ from pushbroom.simulator import BOUNDARIES
 from pushbroom._shared import atomic as _atomic
 from pushbroom._shared.atomic import one_line
 
+from . import _environment as _env
 from . import _simulate_outputs as _out
 from ._chain import (
     add_radiometry_arguments,
@@ -211,6 +212,7 @@ class _Progress:
     def __init__(self, quiet: bool):
         from tqdm import tqdm
 
+        tqdm.monitor_interval = 0   # no monitor thread: one less thread to start under a limit
         self.bar = tqdm(
             total=len(self.STAGES), file=sys.stderr, leave=False,
             disable=quiet or not sys.stderr.isatty(), bar_format="{desc:<22} {bar} {n}/{total} [{elapsed}]",
@@ -321,6 +323,25 @@ def _format(args: argparse.Namespace, *, chunked: bool) -> str:
     return fmt
 
 
+#: Bytes each sample of a block given by --lines and --detectors holds at least in memory: its position
+#: (two float64), its charge (float64) and the complex spectrum sample it is read from (complex128).
+BLOCK_BYTES_PER_SAMPLE = 40
+
+
+def _check_block_memory(lines: int | None, detectors: int | None) -> None:
+    """A block of --lines x --detectors samples that cannot fit in memory is refused before the work."""
+    if lines is None or detectors is None:
+        return
+    from pushbroom._shared import memory as _memory
+
+    try:
+        _memory.check(float(lines) * float(detectors) * BLOCK_BYTES_PER_SAMPLE,
+                      what=f"the block of {lines} x {detectors} samples (--lines x --detectors)",
+                      advice="it is too large; use fewer --lines or --detectors")
+    except _memory.NotEnoughMemory as exc:
+        raise UserError(str(exc)) from None
+
+
 def _plan(args: argparse.Namespace) -> _Plan:
     """Every option checked, OUTDIR too, before the work (a mistake costs no simulation)."""
     from pushbroom.scene import check_input_path
@@ -338,6 +359,7 @@ def _plan(args: argparse.Namespace) -> _Plan:
     bands = _bands(args)
     block = {"detectors": option_int("detectors", args.detectors), "lines": option_int("lines", args.lines),
              "origin": _origin(args.origin)}
+    _check_block_memory(block["lines"], block["detectors"])
     outdir = Path(args.outdir)
     planned = _out.planned_outputs(fmt, args)
     _atomic.check_folder(outdir, what="OUTDIR", overwrite=args.overwrite, names=planned,
@@ -370,8 +392,21 @@ def _plan(args: argparse.Namespace) -> _Plan:
                  bands=bands, moved=moved, chunked=chunked)
 
 
+def _dependencies(args: argparse.Namespace, plan: _Plan) -> list[str]:
+    """The groups of dependencies of this run (`pushbroom_cli._environment.GROUPS`)."""
+    from pushbroom.scene import GDAL_SUFFIXES
+
+    groups = ["fft", "scipy", "images", "simulation"]
+    if plan.fmt in GEOTIFFS or Path(args.input).suffix.lower() in GDAL_SUFFIXES:
+        groups.append("geo")
+    if plan.chunked:
+        groups += ["dask"] + (["distributed"] if args.scheduler is not None else [])
+    return groups
+
+
 def run(args: argparse.Namespace) -> int:
     plan = _plan(args)
+    _env.load(*_dependencies(args, plan))   # every import now: a limit stops the run before any temporary
     if plan.chunked:
         return _run_chunked(args, plan.sensor, radiometry=plan.radiometry, bands=plan.bands, **plan.block)
     progress = _Progress(args.quiet)
@@ -437,9 +472,12 @@ def _simulate_scene(args: argparse.Namespace, plan: _Plan, scene, pixel_size: fl
     except ValueError as exc:
         raise UserError(one_line(exc)) from None
     except MemoryError:
-        raise UserError(
-            f"not enough memory to simulate a {scene.data.shape} {scene.data.dtype} image; use a smaller input"
-        ) from None
+        given = plan.block["lines"] is not None or plan.block["detectors"] is not None
+        what = (f"a block of {plan.block['lines'] or 'the default'} lines x {plan.block['detectors'] or 'the default'} "
+                "detectors (--lines, --detectors) of " if given else "")
+        shape = " x ".join(str(n) for n in scene.data.shape)
+        raise UserError(f"not enough memory to simulate {what}a {shape} {scene.data.dtype} image; use "
+                        f"{'fewer --lines or --detectors' if given else 'a smaller input or --chunks N'}") from None
 
 
 def _write_outputs(args, plan: _Plan, staging, result, *, scene, sized, checksum: str) -> dict:

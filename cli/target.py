@@ -11,6 +11,7 @@ from pushbroom import load_sensor
 from pushbroom._shared import atomic as _atomic
 from pushbroom._shared.atomic import one_line
 
+from ._environment import load
 from ._common import (
     UserError,
     check_output_files,
@@ -99,6 +100,10 @@ def _sensor(args: argparse.Namespace):
     return sensor, pixel_size, through
 
 
+#: The widest blur of a target, in multiples of its size: wider, the image holds no edge to measure.
+MAX_SIGMA_SIZES = 1.0
+
+
 def run(args: argparse.Namespace) -> int:
     from pushbroom import targets, theory
     from pushbroom.io import write_image
@@ -111,6 +116,9 @@ def run(args: argparse.Namespace) -> int:
     if size < 16:
         raise UserError(f"--size must be at least 16 pixels, got {args.size!r}")
     sigma = option_number("sigma", args.sigma, kind="non-negative")
+    if sigma > MAX_SIGMA_SIZES * size:
+        raise UserError(f"--sigma must be at most {MAX_SIGMA_SIZES * size:g} px ({MAX_SIGMA_SIZES:g} x --size): a "
+                        f"wider blur leaves no edge in the {size} x {size} image, got {args.sigma!r}")
     contrast = option_number("contrast", args.contrast, kind="positive")
     if contrast > 1:
         raise UserError(f"--contrast must be in (0, 1], got {args.contrast!r}")
@@ -130,6 +138,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("-o and --truth must name different files")
     whats = ["-o", "--truth", "the positions of -o"][:len(outputs)]
     check_output_files(outputs, overwrite=args.overwrite, what=whats)  # before the work
+    load("scipy", "images", "measure", *(("fft", "simulation") if sensor is not None else ()))
     if sensor is not None:  # before rendering: the run's memory is the simulation's
         from pushbroom._shared import memory as _memory
 

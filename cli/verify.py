@@ -8,6 +8,7 @@ from pathlib import Path
 
 from pushbroom._shared import atomic as _atomic
 
+from ._environment import load
 from ._common import (
     UserError,
     add_sensor_arguments,
@@ -90,6 +91,8 @@ def run(args: argparse.Namespace) -> int:
                              names=["verify.md", "verify.csv"], previous=report_files,
                              hint="pass --overwrite to replace the report")
     sensor = sensor_from_args(args, default=default_sensor_path())
+    load("fft", "scipy", "images", "simulation", "measure", *(("restoration",) if args.restore else ()),
+         *(("plots",) if report_dir is not None and not args.no_plots else ()))
     # a preset is in physical units: image its edges at the preset's suggested input pixel size
     if args.pixel_size is not None:
         try:

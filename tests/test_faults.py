@@ -1540,5 +1540,6 @@ def test_a_damaged_tiff_is_one_line_without_tifffile_s_log(tmp_path, capsys):
 def test_an_overflowing_option_is_one_line(tmp_path, capsys):
     assert main(["target", "--normal", "5", "--size", "64", "--sigma", "1e308", "-o", str(tmp_path / "t.png"),
                  "--truth", str(tmp_path / "t.csv")]) == 2
-    assert "out of range" in _one_line_stderr(capsys, "target")
+    line = _one_line_stderr(capsys, "target")
+    assert "--sigma" in line and "'1e308'" in line   # the option and its value (tests/test_faults_process.py)
     assert sorted(os.listdir(tmp_path)) == []

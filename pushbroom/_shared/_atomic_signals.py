@@ -1,4 +1,4 @@
-"""SIGTERM, SIGINT and SIGHUP as a `Terminated` exception, held back during a commit's renames.
+"""SIGTERM, SIGINT, SIGHUP and SIGQUIT as a `Terminated` exception, held back during a commit's renames.
 
 Part of `pushbroom._shared.atomic` (its module docstring states the policy).
 """
@@ -11,7 +11,7 @@ import sys
 
 
 class Terminated(BaseException):
-    """SIGTERM or SIGINT arrived (see `handle_termination`); `signum` says which."""
+    """SIGTERM, SIGINT, SIGHUP or SIGQUIT arrived (see `handle_termination`); `signum` says which."""
 
     def __init__(self, signum: int):
         super().__init__(signum)
@@ -24,7 +24,7 @@ _requested: int | None = None
 
 
 #: The signals `handle_termination` turns into `Terminated` (those this platform has).
-_SIGNALS = tuple(getattr(signal, name) for name in ("SIGTERM", "SIGINT", "SIGHUP") if hasattr(signal, name))
+_SIGNALS = tuple(getattr(signal, name) for name in ("SIGTERM", "SIGINT", "SIGHUP", "SIGQUIT") if hasattr(signal, name))
 
 
 def _on_signal(signum, frame):
@@ -64,7 +64,7 @@ def _quiet_unraisable(hook):
 
 @contextlib.contextmanager
 def handle_termination():
-    """Within the block, SIGTERM, SIGINT and SIGHUP raise `Terminated` (main thread only; else a no-op).
+    """Within the block, SIGTERM, SIGINT, SIGHUP and SIGQUIT raise `Terminated` (main thread only; else a no-op).
 
     Cleanup code (``finally``, context managers) then runs, so the run's
     temporaries are removed; a commit in progress completes first. Only the

@@ -38,7 +38,7 @@ through this module, so they share one policy:
   naming the destination, never the hidden temporary.
 
 Termination: `handle_termination` (used by the command line) turns SIGTERM,
-SIGINT and SIGHUP into a `Terminated` exception, so temporaries are removed
+SIGINT, SIGHUP and SIGQUIT into a `Terminated` exception, so temporaries are removed
 on the way out; during the few renames of a commit the signal is held back
 until the commit is complete, and further signals are ignored while the
 first is acted on. A SIGKILL leaves its temporaries, which the next run

@@ -117,6 +117,12 @@ def _g2(z):
     return 0.5 * ((z * z + 1.0) * _g0(z) + z * np.exp(-0.5 * z * z) / math.sqrt(2 * math.pi))
 
 
+def _gaussian_mtf(sigma: float, frequency) -> npt.NDArray[np.float64]:
+    """``exp(-2 pi^2 (sigma f)^2)``, the MTF of a Gaussian blur: 0 where ``(sigma f)^2`` overflows."""
+    with np.errstate(over="ignore"):
+        return np.exp(-2.0 * math.pi ** 2 * np.square(sigma * np.asarray(frequency, dtype=float)))
+
+
 def edge(size: int | tuple[int, int], *, normal: float = 5.0, sigma: float = 1.0, low: float = 0.1, high: float = 0.9,
          offset: float = 0.0, pixel_size: float = 1.0, sampling: str = "point",
          dtype: npt.DTypeLike = np.float64) -> np.ndarray:
@@ -271,7 +277,7 @@ def edge_mtf(frequency: npt.ArrayLike, *, sigma: float, normal: float = 0.0, pix
     if sampling not in _SAMPLINGS:
         raise ValueError(f"sampling must be one of {', '.join(_SAMPLINGS)}, got {sampling!r}")
     f = np.asarray(frequency, dtype=float)
-    m = np.exp(-2.0 * math.pi ** 2 * sg ** 2 * f ** 2)
+    m = _gaussian_mtf(sg, f)
     if sampling == "area":
         m = m * np.abs(np.sinc(f * p * math.cos(phi)) * np.sinc(f * p * math.sin(phi)))
     return m
@@ -317,7 +323,7 @@ def square_wave_amplitudes(frequency: float, *, sigma: float = 0.0, harmonics: i
     if int(harmonics) < 1:
         raise ValueError(f"harmonics must be at least 1, got {harmonics!r}")
     k = 2 * np.arange(int(harmonics)) + 1
-    return 4.0 / (math.pi * k) * np.exp(-2.0 * math.pi ** 2 * sg ** 2 * (k * f) ** 2)
+    return 4.0 / (math.pi * k) * _gaussian_mtf(sg, k * f)
 
 
 def _square_series(phase, amp_fn):
@@ -386,7 +392,7 @@ def bars(size: int | tuple[int, int], *, frequency: float, normal: float = 0.0, 
     x, y = _coords(rows, cols, p)
     d = math.cos(phi) * x + math.sin(phi) * y
     phase = np.broadcast_to(2.0 * math.pi * f * d, (rows, cols)).astype(float)
-    series = _square_series(phase, lambda k: 4.0 / (math.pi * k) * math.exp(-2.0 * math.pi ** 2 * sg ** 2 * (k * f) ** 2))
+    series = _square_series(phase, lambda k: 4.0 / (math.pi * k) * float(_gaussian_mtf(sg, k * f)))
     img = 0.5 * (lo + hi) + 0.5 * (hi - lo) * series
     return _finish(img, dtype)
 

@@ -24,6 +24,9 @@ __all__ = ["Sensor", "load_sensor", "SENSOR_FIELDS"]
 #: |sin(theta)| below this means the scan runs along the array and the
 #: lattice collapses (r1 and r2 parallel to within ~0.06 deg).
 _MIN_SIN_SCAN = 1e-3
+#: The largest ratio of the lattice's two steps, the pitch c and the line step |v| T, that float64 keeps
+#: apart: beyond 2**52 a sum of the two loses the smaller one, and the sample positions with it.
+_MAX_STEP_RATIO = 2.0 ** 52
 
 #: The numeric fields of a sensor file / constructor, in order.
 SENSOR_FIELDS = (
@@ -39,6 +42,24 @@ SENSOR_FIELDS = (
 
 #: The fields of a sensor file that name its length unit (`pushbroom.units`).
 _UNIT_FIELDS = ("length_unit", "ground_sample_distance")
+
+
+def _check_scales(pitch: float, scan_speed: float, line_period: float, scan_angle: float) -> None:
+    """Refuse lengths whose lattice float64 cannot hold: a line step |v| T or a cell area c |v| T sin(theta)
+    (or its reciprocal) beyond the float64 range, or steps more than `_MAX_STEP_RATIO` apart."""
+    step = scan_speed * line_period
+    if not math.isfinite(step):
+        raise ValueError(f"the line step scan_speed x line_period = {scan_speed!r} x {line_period!r} overflows "
+                         "float64; express the lengths and times in other units")
+    area = pitch * step * abs(math.sin(math.radians(scan_angle)))
+    if not (math.isfinite(area) and math.isfinite(1.0 / area)):
+        raise ValueError(f"the sampling cell's area pitch x line step x sin(scan_angle) = {pitch!r} x {step!r} x "
+                         f"sin({scan_angle!r} deg) is beyond the float64 range; express the lengths in another unit")
+    ratio = max(pitch, step) / min(pitch, step)
+    if ratio > _MAX_STEP_RATIO:
+        raise ValueError(f"pitch={pitch!r} and the line step scan_speed x line_period = {step!r} are {ratio:.3g} "
+                         f"times apart, more than float64 resolves ({_MAX_STEP_RATIO:.3g}): the sample positions "
+                         "would lose the smaller step")
 
 
 @dataclass(frozen=True)
@@ -167,6 +188,7 @@ class Sensor:
                 f"scan_angle must not be a multiple of 180 deg (the lattice collapses), "
                 f"got {self.scan_angle!r}"
             )
+        _check_scales(self.pitch, self.scan_speed, self.line_period, self.scan_angle)
         factors = tuple(self.factors)
         for f in factors:
             if not callable(getattr(f, "transfer", None)):
