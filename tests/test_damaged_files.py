@@ -250,6 +250,34 @@ def test_png_bomb_is_refused_before_it_is_decoded(tmp_path, monkeypatch):
     assert declared_samples(bomb, "png") == ((BOMB_SIDE, BOMB_SIDE, 1), np.dtype(np.uint8))
 
 
+#: Memory that holds the bomb's decoded samples (8.1 GB) but not a simulation of them (about 30 GB).
+NINE_GB = 9 * 10**9
+
+
+def test_a_simulation_of_a_png_bomb_is_refused_before_it_is_decoded(tmp_path, monkeypatch, capfd):
+    """The read would fit; the simulation would not: both `pushbroom.simulate(path)` and the command
+    refuse by the simulation's estimate of the header's declared samples, with no decode and no output."""
+    import pushbroom
+    from pushbroom.io import declared_shape
+    from pushbroom_cli.main import main
+
+    bomb = _zero_png(tmp_path / "bomb.png", BOMB_SIDE)
+    assert declared_shape(bomb) == ((BOMB_SIDE, BOMB_SIDE, 1), np.dtype(np.uint8))
+    monkeypatch.setattr(_memory, "available_bytes", lambda: NINE_GB)
+
+    def no_decode(*args, **kwargs):
+        raise AssertionError("the file was decoded")
+
+    monkeypatch.setattr(cv2, "imdecode", no_decode)
+    s = pushbroom.Sensor(4.0, 4.0, 4.0, 1.0, 3.46, 3.46, scan_angle=60.0)
+    with pytest.raises(_memory.NotEnoughMemory, match=r"simulating a 30000 x 30000 x 1 uint8 image .* needs about"):
+        pushbroom.simulate(bomb, s, pixel_size=1.0)
+    assert main(["simulate", str(bomb), "-o", str(tmp_path / "out")]) == 2
+    line = _cli_one_line(capfd, "simulate")
+    assert "INPUT: simulating a 30000 x 30000 x 1 uint8 image" in line and "9 GB is available" in line
+    assert sorted(os.listdir(tmp_path)) == ["bomb.png"]
+
+
 def test_declared_samples_of_every_format(photos, tmp_path):
     from pushbroom.io._readers import declared_samples
 

@@ -47,13 +47,14 @@ from pushbroom._shared.atomic import OutputFiles, save_npy
 from pushbroom.io._readers import (  # noqa: F401 - imported from here by geo, scene, chunked and the CLI
     _READERS,
     _npy_header,
+    declared_samples,
     _read_npy,
     _rgb_names,
     quiet_tifffile,
 )
 from pushbroom.io.colour import linear_to_srgb, srgb_to_linear
 
-__all__ = ["Image", "read_image", "write_image", "READ_FORMATS", "WRITE_FORMATS"]
+__all__ = ["Image", "read_image", "write_image", "declared_shape", "READ_FORMATS", "WRITE_FORMATS"]
 
 #: Formats `read_image` knows, by file-name suffix (lower case).
 READ_FORMATS = {
@@ -178,6 +179,36 @@ def _lut_decode(arr: np.ndarray, curve) -> np.ndarray:
     top = np.iinfo(arr.dtype).max
     lut = curve(np.arange(top + 1, dtype=np.float64) / top).astype(np.float32)
     return lut[arr]
+
+
+def declared_shape(path: str | os.PathLike[str]) -> tuple[tuple[int, ...], np.dtype] | None:
+    """``(shape, dtype)`` of the samples an image file's header declares, without decoding them.
+
+    What a caller checks its own memory estimate against before reading a
+    file whose decoded size may be far beyond its size on disk (a small PNG
+    can declare 30000 x 30000 samples): PNG, JPEG, TIFF, EXR and NPY headers.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        An image file of a `READ_FORMATS` suffix.
+
+    Returns
+    -------
+    tuple or None
+        ``(shape, dtype)``, shape ``(H, W)`` or ``(H, W, channels)``; None
+        when the header does not say (a JPEG whose frame header follows its
+        scan) or the suffix is not one `read_image` knows.
+
+    Raises
+    ------
+    ValueError
+        If the header cannot be read.
+    """
+    p = Path(path)
+    if p.suffix.lower() not in READ_FORMATS or not p.is_file():
+        return None
+    return declared_samples(p, _format_of(p))
 
 
 def read_image(path: str | os.PathLike[str], *, linear: bool = False) -> Image:

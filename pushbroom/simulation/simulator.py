@@ -273,6 +273,7 @@ def simulate(
     """
     from pushbroom.io.scene import open_scene
 
+    _check_declared(image, sensor, guard=guard, boundary=boundary, restored=restored)
     scene = open_scene(image, bands=bands, check=False)
     return _simulate_scene(scene, sensor, pixel_size=pixel_size, guard=guard, boundary=boundary,
                           detectors=detectors, lines=lines, origin=origin, restored=restored,
@@ -282,6 +283,23 @@ def simulate(
 
 def _reference_sensor(sensor):
     return sensor[0] if isinstance(sensor, (list, tuple)) and sensor else sensor
+
+
+#: Image files that are always decoded into memory (their headers declare the decoded samples).
+_DECODED_SUFFIXES = (".png", ".jpg", ".jpeg", ".exr")
+
+
+def _check_declared(image, sensor, *, guard, boundary, restored) -> None:
+    """A PNG, JPEG or EXR path whose header declares more samples than the run can hold is refused
+    before it is decoded (a small file can declare 30000 x 30000 samples)."""
+    if not isinstance(image, (str, os.PathLike)) or not os.fspath(image).lower().endswith(_DECODED_SUFFIXES):
+        return
+    from pushbroom.io import declared_shape
+
+    declared = declared_shape(image)
+    if declared is not None and isinstance(sensor, Sensor):
+        _memory.check_simulate(declared[0], declared[1], sensor, guard=bool(guard), boundary=boundary,
+                               restored=bool(restored))
 
 
 def _simulate_scene(scene: Scene, sensor: Sensor | Sequence[Sensor], *, pixel_size: float | None = None,
