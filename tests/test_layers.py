@@ -231,3 +231,37 @@ def test_cycle_finder_finds_a_cycle_and_only_it():
 def test_no_two_modules_import_each_other():
     """Lazy imports included: a cycle at any level makes the layers unreadable."""
     assert _cycles(_import_graph()) == []
+
+
+#: The size a newcomer reads at once: a function's code lines (no docstring, blank or comment lines)
+#: and a module's lines.
+MAX_FUNCTION_LINES, MAX_MODULE_LINES = 80, 800
+CLI_FILES = sorted((PACKAGE.parent / "cli").rglob("*.py"))
+
+
+def _code_lines(node: ast.AST, lines: list[str]) -> int:
+    body = node.body
+    if body and isinstance(body[0], ast.Expr) and isinstance(getattr(body[0], "value", None), ast.Constant) \
+            and isinstance(body[0].value.value, str):
+        body = body[1:]
+    if not body:
+        return 0
+    return sum(1 for text in lines[body[0].lineno - 1: node.end_lineno]
+               if text.strip() and not text.strip().startswith("#"))
+
+
+@pytest.mark.parametrize("path", LIBRARY_FILES + CLI_FILES, ids=lambda p: str(p.relative_to(PACKAGE.parent)))
+def test_no_long_function_and_no_long_module(path):
+    text = path.read_text(encoding="utf-8")
+    lines = text.splitlines()
+    assert len(lines) <= MAX_MODULE_LINES, f"{path.name}: {len(lines)} lines"
+    long = [(node.name, n) for node in ast.walk(ast.parse(text))
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef))
+            and (n := _code_lines(node, lines)) > MAX_FUNCTION_LINES]
+    assert not long, f"{path.name}: functions over {MAX_FUNCTION_LINES} code lines: {long}"
+
+
+def test_the_length_counter_skips_docstrings_blank_lines_and_comments():
+    src = 'def f():\n    """Doc.\n\n    more\n    """\n    # note\n\n    a = 1\n    return a\n'
+    node = ast.parse(src).body[0]
+    assert _code_lines(node, src.splitlines()) == 2
