@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
-import functools
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
@@ -87,15 +86,34 @@ def use(resources: Resources | None) -> Iterator[Resources]:
         _CURRENT.reset(token)
 
 
-def _call_with(resources: Resources, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> Any:
-    with use(resources):
-        return fn(*args, **kwargs)
+class _Bound:
+    """`fn` run with fixed resources; picklable, and named as `fn` (dask names its tasks by it)."""
+
+    def __init__(self, fn: Callable[..., Any], resources: Resources):
+        self.fn, self.resources = fn, resources
+        self.__name__ = getattr(fn, "__name__", type(fn).__name__)
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        with use(self.resources):
+            return self.fn(*args, **kwargs)
+
+    def __reduce__(self):
+        return (_Bound, (self.fn, self.resources))
 
 
 def bound(fn: Callable[..., Any], resources: Resources | None = None) -> Callable[..., Any]:
     """`fn` that runs with `resources` (default: the current ones) wherever it is called.
 
-    For work handed to another thread or process (a thread pool, a dask
-    task): a picklable partial, so a distributed worker gets the value too.
+    Parameters
+    ----------
+    fn : callable
+        The work handed to another thread or process (a thread pool, a dask task).
+    resources : Resources, optional
+        What it runs with (default: the caller's current resources).
+
+    Returns
+    -------
+    callable
+        Picklable, so a distributed worker gets the value too; named as `fn`.
     """
-    return functools.partial(_call_with, current() if resources is None else resources, fn)
+    return _Bound(fn, current() if resources is None else resources)
