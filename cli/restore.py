@@ -32,10 +32,6 @@ FORMATS = {"exr": ".exr", "tiff": ".tif", "png16": ".png", "npy": ".npy", "geoti
 OUTPUTS = tuple(f"product{e}" for e in sorted(set(FORMATS.values()))) + ("quicklook.png", "metadata.json")
 #: Names of a simulation's outputs: PRODUCT_DIR must not hold them.
 SIMULATION_NAMES = ("positions.npy", "charge.exr", "charge.tif", "charge.png", "charge.npy")
-#: Without a noise model in the simulation (noise-free run) and without
-#: --noise, the filter assumes this fraction of the mean charge as the
-#: samples' noise (a 60 dB signal-to-noise ratio).
-DEFAULT_RELATIVE_NOISE = 1e-3
 #: Directions (deg from the array direction) and frequencies of the MTF table in metadata.json.
 _TABLE_DIRECTIONS = tuple(float(d) for d in range(0, 180, 15))
 _TABLE_FREQUENCIES = 33
@@ -292,8 +288,8 @@ def run(args: argparse.Namespace) -> int:
         sigma = restore.noise_sigma(max(mean, 0.0), r, tdi_stages=stages, integration_time=seconds)
         noise_source = "the simulation's radiometric model at the mean charge (pushbroom.radiometry.noise_variance)"
     else:
-        sigma = DEFAULT_RELATIVE_NOISE * abs(mean) if mean != 0 else DEFAULT_RELATIVE_NOISE
-        noise_source = f"a noise-free simulation: {DEFAULT_RELATIVE_NOISE:g} of the mean charge"
+        sigma = restore.default_noise(charge)
+        noise_source = f"a noise-free simulation: {restore.DEFAULT_RELATIVE_NOISE:g} of the mean charge"
         if target is not None:
             note(args, f"the simulation is noise-free; the filter assumes a noise of {sigma:.4g} "
                  f"({noise_source}); pass --noise to change it")

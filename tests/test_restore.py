@@ -199,6 +199,26 @@ def test_target_nyquist_and_gaussian():
     assert float(g.transfer(0.4, 0.3)) == pytest.approx(math.exp(-2 * math.pi ** 2 * 0.09 * 0.25), rel=1e-14)
 
 
+def test_api_defaults_are_the_command_lines():
+    """No noise given: DEFAULT_RELATIVE_NOISE of the mean charge, as `pushbroom restore` assumes for a
+    noise-free simulation; a Nyquist target without a spacing takes the product's own (given once)."""
+    pos = _block(GENERIC, 40, 40)
+    q = _cosine_samples(pos, (0.03, 0.05))
+    mean = float(np.mean(q))
+    assert R.default_noise(q) == pytest.approx(R.DEFAULT_RELATIVE_NOISE * mean, rel=1e-15)
+    late = R.restore(q, pos, GENERIC, target=R.target_nyquist(0.2))
+    X = R.default_spacing(R.union_lattice(q, pos).vectors)
+    given = R.restore(q, pos, GENERIC, spacing=X, target=R.target_nyquist(0.2, X),
+                      noise=R.DEFAULT_RELATIVE_NOISE * mean)
+    assert late.pixel_size == X and late.noise == given.noise
+    assert late.target == given.target
+    np.testing.assert_array_equal(late.image, given.image)
+    with pytest.raises(ValueError, match="needs the product's spacing"):
+        R.target_nyquist(0.2).transfer(0.1, 0.0)
+    with pytest.raises(ValueError, match="noise must be positive with a target"):
+        R.restore(q, pos, GENERIC, target=R.target_nyquist(0.2), noise=0.0)
+
+
 # ---------------------------------------------------------------------------- noise gain
 def test_noise_gain_closed_forms_without_a_target():
     # exact resampling keeps white noise white with its variance (gain 1);
@@ -366,7 +386,7 @@ def test_verify_eight_directions_and_flat_field_generic_lattice():
     (dict(denoise="tv"), "denoise must be None or 'wavelet', got 'tv'"),
     (dict(spacing=-1.0), "spacing must be a positive finite number, got -1.0"),
     (dict(spacing=float("nan")), "spacing must be a positive finite number"),
-    (dict(target=R.target_gaussian(1.0)), "noise must be positive with a target"),
+    (dict(target=R.target_gaussian(1.0), noise=0.0), "noise must be positive with a target"),
     (dict(target=0.2, noise=0.1), "target must have a transfer"),
     (dict(noise=-0.1), "noise must be a non-negative finite number, got -0.1"),
     (dict(margin=-1), "margin must be a non-negative finite number, got -1"),

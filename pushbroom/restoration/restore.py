@@ -108,8 +108,11 @@ __all__ = [
     "KERNELS",
     "KEYS_A",
     "Target",
+    "NyquistTarget",
     "target_gaussian",
     "target_nyquist",
+    "DEFAULT_RELATIVE_NOISE",
+    "default_noise",
     "kernel_transfer",
     "noise_sigma",
     "charge_from_dn",
@@ -207,19 +210,70 @@ def target_gaussian(sigma: float) -> Target:
     return Target(non_negative("sigma", sigma))
 
 
-def target_nyquist(value: float, spacing: float) -> Target:
+@dataclass(frozen=True)
+class NyquistTarget:
+    """The Gaussian target whose MTF is `value` at the product's Nyquist frequency, whatever its spacing.
+
+    `restore` binds it to the spacing it uses (`at`); `target_nyquist` without
+    a spacing returns one, so the spacing is given once (or not at all).
+
+    Parameters
+    ----------
+    value : float
+        MTF at Nyquist, in (0, 1).
+    """
+
+    value: float
+
+    def at(self, spacing: float) -> Target:
+        """The `Target` of this MTF at the Nyquist frequency ``1/(2 spacing)``.
+
+        Parameters
+        ----------
+        spacing : float
+            Product pixel size ``X``, length units.
+
+        Returns
+        -------
+        Target
+        """
+        return target_nyquist(self.value, spacing)
+
+    def transfer(self, wx: npt.ArrayLike, wy: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """Not defined before a spacing is chosen: `restore` calls `at` first.
+
+        Parameters
+        ----------
+        wx, wy : array_like
+            Frequencies along x and y, cycles per length unit.
+
+        Returns
+        -------
+        ndarray of float
+
+        Raises
+        ------
+        ValueError
+            Always: the target's frequency scale is the product's spacing.
+        """
+        raise ValueError(f"the target MTF {self.value!r} at Nyquist needs the product's spacing: pass it to "
+                         f"restore (which binds it), or use target_nyquist(value, spacing)")
+
+
+def target_nyquist(value: float, spacing: float | None = None) -> Target | NyquistTarget:
     """The Gaussian target whose MTF is `value` at the Nyquist frequency ``1/(2 spacing)``.
 
     Parameters
     ----------
     value : float
         MTF at Nyquist, in (0, 1).
-    spacing : float
-        Product pixel size ``X``, length units.
+    spacing : float, optional
+        Product pixel size ``X``, length units. None: the spacing `restore`
+        will use (a `NyquistTarget`, bound there).
 
     Returns
     -------
-    Target
+    Target or NyquistTarget
         ``sigma = X sqrt(-2 ln value) / pi``.
 
     Raises
@@ -236,13 +290,44 @@ def target_nyquist(value: float, spacing: float) -> Target:
     v = positive("value", value)
     if not v < 1.0:
         raise ValueError(f"value must be in (0, 1) (the target MTF at Nyquist), got {value!r}")
+    if spacing is None:
+        return NyquistTarget(v)
     x = positive("spacing", spacing)
     return Target(x * math.sqrt(-2.0 * math.log(v)) / math.pi)
 
 
 # ---------------------------------------------------------------------------- restore
+#: Without a given noise, the filter assumes this fraction of the samples' mean charge as their noise
+#: (a 60 dB signal-to-noise ratio): the command line's default for a noise-free simulation too.
+DEFAULT_RELATIVE_NOISE = 1e-3
+
+
+def default_noise(charge: npt.ArrayLike) -> float:
+    """The noise `restore` assumes when none is given: `DEFAULT_RELATIVE_NOISE` of the mean charge.
+
+    Parameters
+    ----------
+    charge : array_like
+        The samples (NaN marks nodata and is left out of the mean).
+
+    Returns
+    -------
+    float
+        ``DEFAULT_RELATIVE_NOISE * |mean|``, or `DEFAULT_RELATIVE_NOISE` itself
+        for samples of mean 0 (or no valid sample).
+
+    Examples
+    --------
+    >>> default_noise([[2.0, 4.0], [np.nan, 3.0]])
+    0.003
+    """
+    q = np.asarray(charge, dtype=float)
+    mean = float(np.nanmean(q)) if np.isfinite(q).any() else 0.0
+    return DEFAULT_RELATIVE_NOISE * abs(mean) if mean != 0 else DEFAULT_RELATIVE_NOISE
+
+
 def restore(charge: npt.ArrayLike, positions: npt.ArrayLike, sensor: Sensor, *, spacing: float | None = None,
-            kernel: str = "exact", target: Target | None = None, noise: float = 0.0,
+            kernel: str = "exact", target: Target | NyquistTarget | None = None, noise: float | None = None,
             scene_power: float | None = None, scene_exponent: float = 2.0, denoise: str | None = None,
             margin: float = 4.0) -> Product:
     """Turn lattice samples into a product image: resample, deconvolve, denoise.
@@ -266,10 +351,11 @@ def restore(charge: npt.ArrayLike, positions: npt.ArrayLike, sensor: Sensor, *, 
     target : Target, optional
         Target MTF of the deconvolution (`target_nyquist`, `target_gaussian`,
         or any object with ``transfer(wx, wy)``). None: resampling only.
-    noise : float, default 0
+    noise : float, optional
         Standard deviation of the samples' temporal noise, charge units
-        (`noise_sigma` from the radiometric model). Must be positive with a
-        target.
+        (`noise_sigma` from the radiometric model). Default, as the command
+        line's: `DEFAULT_RELATIVE_NOISE` of the samples' mean charge (a 60 dB
+        signal-to-noise ratio). An explicit 0 is refused with a target.
     scene_power : float, optional
         Scene spectrum at ``w_ref = 1/(2X)``, charge units^2 length units^2.
         Default: estimated from the samples' periodogram (see Notes).
@@ -323,17 +409,19 @@ def restore(charge: npt.ArrayLike, positions: npt.ArrayLike, sensor: Sensor, *, 
         raise ValueError(f"denoise must be None or 'wavelet', got {denoise!r}")
     if target is not None and not callable(getattr(target, "transfer", None)):
         raise ValueError(f"target must have a transfer(wx, wy) method (e.g. target_nyquist), got {target!r}")
-    sigma_n = non_negative("noise", noise)
+    q, pos = _split(charge, positions)
+    sigma_n = default_noise(q) if noise is None else non_negative("noise", noise)
     if target is not None and sigma_n == 0.0:
         raise ValueError("noise must be positive with a target: the inverse filter of noise-free samples is "
                          "unbounded where the MTF vanishes; give the samples' noise (restore.noise_sigma)")
     beta = non_negative("scene_exponent", scene_exponent)
     mg = non_negative("margin", margin)
-    q, pos = _split(charge, positions)
     q, bad = _fill_nodata(q)
     bands = q.shape[-1]
     lat0 = union_lattice(q, pos, band=0)
     X = default_spacing(lat0.vectors) if spacing is None else positive("spacing", spacing)
+    if isinstance(target, NyquistTarget):
+        target = target.at(X)
     A = lat0.cell_area
     if scene_power is None:
         P = _scene_power(lat0, sensor, beta, X, sigma_n) if target is not None else math.nan
