@@ -516,3 +516,28 @@ def test_coincident_replicas_of_linear_interpolation_on_the_quincunx(thr):
     q = R.restore(np.ones((2, 20, 20)), pos, thr, spacing=2.37, kernel="linear")
     assert q._chain.coincident() == ()
     assert_allclose(q._chain.coincident_kernel(wx, wy), q._chain.kernel_response(wx, wy), rtol=0, atol=0)
+
+
+# ---------------------------------------------------------------------------- the default grid
+#: Relative rounding put on lattice vectors to move a tie of the basis reduction (the positions a
+#: block's size gives carry rounding of about this size).
+ROUNDING = 1e-13
+
+
+@pytest.mark.parametrize("scan,pitch,step", [(60.0, 2.0, 2.0), (120.0, 3.0, 3.0), (60.0, 2.0, 2.0 + 1e-11),
+                                             (90.0, 2.0, 2.0), (50.0, 5.3, 4.7)])
+def test_the_default_grid_does_not_depend_on_the_block_nor_on_the_basis(scan, pitch, step):
+    """Hexagonal (three shortest vectors of one length), near-hexagonal, square and generic lattices:
+    one default spacing for every block size, every basis of the lattice and rounding of the vectors,
+    and `verify`'s (from the sensor's vectors) is `restore`'s (from the positions)."""
+    s = Sensor(pitch, pitch, pitch, 1.0, step, step, scan_angle=scan)
+    r1, r2 = s.lattice_vectors
+    want = R.default_spacing(s.sampling_vectors)
+    for n in (16, 64, 256, 1000):
+        pos = lattice_positions(np.array([0.31, 0.77]), r1, r2, n, n)
+        assert R.default_spacing(R.union_lattice(np.zeros((n, n)), pos).vectors) == pytest.approx(want, rel=1e-12)
+    rng = np.random.default_rng(4)
+    for a, b in [(r1, r2), (r2, r1), (r1, r2 - r1), (r1 + r2, r2), (-r1, r2 + 2 * r1)]:
+        for _ in range(4):
+            jitter = 1 + ROUNDING * rng.standard_normal((2, 2))
+            assert R.default_spacing(np.array([a, b]) * jitter) == pytest.approx(want, rel=1e-9)

@@ -266,16 +266,20 @@ def default_spacing(vectors: npt.ArrayLike) -> float:
     Returns
     -------
     float
-        ``0.5 / max |w_x|, |w_y|`` over the cell's corners
-        ``(+-w1 +- w2) / 2``: no frequency the samples hold aliases on the
-        product grid (as `pushbroom.simulator.max_pixel_size`).
+        ``0.5 / max |w_x|, |w_y|`` over the corners ``(+-w1 +- w2) / 2`` of
+        the cell of the lattice's reduced basis (the cell `restore` folds
+        into, whatever basis is given; ties of a hexagonal lattice settled
+        by direction, so the answer does not depend on the vectors'
+        rounding): no frequency the samples hold aliases on the product grid
+        (as `pushbroom.simulator.max_pixel_size`).
 
     Examples
     --------
     >>> default_spacing([[0.7, 0.0], [0.0, 0.7]])
     0.7
     """
-    W = _reciprocal(vectors)
+    v = np.asarray(vectors, dtype=float)
+    W = _reciprocal(np.array(_reduce(v[0], v[1])))    # the reduced cell: one answer for every basis of the lattice
     corners = 0.5 * np.array([W[0] + W[1], W[0] - W[1]])
     return float(0.5 / np.abs(corners).max())
 

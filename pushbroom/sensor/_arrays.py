@@ -96,8 +96,20 @@ def _hnf_basis(vectors):
     return np.array(basis, dtype=float).T
 
 
+#: Lengths equal to this relative tolerance are a tie of the reduction (a hexagonal lattice's three
+#: shortest vectors): the tie is settled by the vectors' direction, not by their rounding.
+_TIE_TOL = 1e-9
+
+
 def _reduce(b1, b2):
-    """Lagrange-Gauss reduction: the two shortest independent vectors of the lattice (b1, b2)."""
+    """Lagrange-Gauss reduction: the two shortest independent vectors of the lattice (b1, b2).
+
+    Where the reduction has a choice (``b2``, ``b2 - b1`` and ``b2 + b1`` of
+    equal length, as in a hexagonal lattice), the result does not depend on
+    the rounding of the input: among the shortest candidates, the one that
+    points most along +x (then +y) after the sign that makes its x (then y)
+    component positive.
+    """
     b1, b2 = np.array(b1, float), np.array(b2, float)
     if b1 @ b1 > b2 @ b2:
         b1, b2 = b2, b1
@@ -107,6 +119,35 @@ def _reduce(b1, b2):
         if b2 @ b2 >= b1 @ b1 * (1 - 1e-12):
             break
         b1, b2 = b2, b1
+    return _settle_ties(b1, b2)
+
+
+def _canonical_sign(v):
+    scale = max(float(np.abs(v).max()), 1e-300)
+    x, y = (float(c) if abs(c) > _TIE_TOL * scale else 0.0 for c in v)
+    return -v if (x < 0 or (x == 0 and y < 0)) else v
+
+
+def _settle_ties(b1, b2):
+    """The reduced basis whose vectors are chosen by direction among the equally short ones."""
+    n1 = float(b1 @ b1)
+    cands = [b2, b2 - b1, b2 + b1]
+    short = min(float(c @ c) for c in cands)
+    ties = [c for c in cands if float(c @ c) <= short * (1 + _TIE_TOL)]
+    if abs(short - n1) <= _TIE_TOL * n1:        # b1 is as short: it takes part in the choice
+        ties = ties + [b1]
+    scale = np.sqrt(short)
+    ties = [_canonical_sign(c) for c in ties]
+    # the most along +x first, then +y (components rounded to the tolerance: rounding cannot flip it)
+    key = lambda c: (-round(float(c[0]) / scale / _TIE_TOL), -round(float(c[1]) / scale / _TIE_TOL))  # noqa: E731
+    ties.sort(key=key)
+    if len(ties) == 1:
+        return b1, ties[0] if float(ties[0] @ b2) >= 0 else -ties[0]
+    u1 = ties[0]
+    # the second: the next in the same order that is independent of the first
+    for c in ties[1:]:
+        if abs(float(u1[0] * c[1] - u1[1] * c[0])) > _TIE_TOL * float(u1 @ u1):
+            return u1, c
     return b1, b2
 
 
