@@ -119,7 +119,7 @@ def test_plan_is_frozen_and_describes_itself():
     with pytest.raises(dataclasses.FrozenInstanceError):
         p.route = "off-fold"
     text = p.describe()
-    assert "256 x 240 float32 in memory, guard off, reflect" in text
+    assert text.startswith("256 x 240 float32 in memory, reflect: guard off: ")
     assert plan.ROUTES["off-spread"] in text and plan.CHARGES["cell-grid"] in text
     assert p.resources.workers == 1
     with pytest.raises(ValueError, match="engine must be one of 'memory', 'chunked', got 'gpu'"):

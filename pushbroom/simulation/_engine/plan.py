@@ -182,8 +182,10 @@ class Plan:
         """One line for a user: the route, the charge, the memory and the expected cost."""
         H, W = self.frame
         where = "in memory" if self.engine == "memory" else "out of core"
-        return (f"{H} x {W} {self.dtype.name} {where}, guard {'on' if self.guard else 'off'}, {self.boundary}: "
-                f"{ROUTES[self.route]}; charge: {CHARGES[self.charge]}; about "
+        route = ROUTES[self.route]
+        guard = "" if "guard o" in route else f"guard {'on' if self.guard else 'off'}, "   # the route may say it
+        return (f"{H} x {W} {self.dtype.name} {where}, {guard}{self.boundary}: "
+                f"{route}; charge: {CHARGES[self.charge]}; about "
                 f"{_memory.format_bytes(self.memory_bytes)} and {self.cost_pairs:.1f}x an FFT pair per band")
 
 
