@@ -441,10 +441,12 @@ def run(args: argparse.Namespace) -> int:
 def _read_scene(args: argparse.Namespace, plan: _Plan):
     """INPUT as a scene (`pushbroom.scene.open_scene`) and its pixel size, checked against the format."""
     from pushbroom.scene import open_scene
+    from pushbroom.simulator import check_declared
 
     input_path, fmt = Path(args.input), plan.fmt
     try:
-        _check_declared(args, plan, input_path)
+        check_declared(input_path, plan.sensor, guard=not args.no_guard, boundary=args.boundary,
+                       restored=not args.charge_only, in_memory=True)
         scene = open_scene(input_path, bands=plan.bands, linear=args.linear, lazy=False,
                            reproject=getattr(args, "reproject", None))
     except ValueError as exc:
@@ -460,17 +462,6 @@ def _read_scene(args: argparse.Namespace, plan: _Plan):
     if fmt == "png16" and nbands not in (1, 3, 4):
         raise UserError(f"--format png16 holds 1, 3 or 4 bands; INPUT has {nbands}: use exr, tiff or npy")
     return scene, sized
-
-
-def _check_declared(args: argparse.Namespace, plan: _Plan, path: Path) -> None:
-    """Refuse, before decoding it, an input whose header declares more samples than the run can hold."""
-    from pushbroom._shared import memory
-    from pushbroom.io import declared_shape
-
-    declared = declared_shape(path)
-    if declared is not None:
-        memory.check_simulate(declared[0], declared[1], plan.sensor, guard=not args.no_guard,
-                              boundary=args.boundary, restored=not args.charge_only)
 
 
 def _simulate_scene(args: argparse.Namespace, plan: _Plan, scene, pixel_size: float):

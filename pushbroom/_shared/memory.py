@@ -26,7 +26,8 @@ import numpy as np
 
 from pushbroom._shared.checks import working_dtype
 
-__all__ = ["NotEnoughMemory", "available_bytes", "check", "check_simulate", "format_bytes", "simulate_bytes"]
+__all__ = ["NotEnoughMemory", "available_bytes", "check", "check_simulate", "check_simulate_bytes", "format_bytes",
+           "simulate_bytes"]
 
 
 class NotEnoughMemory(MemoryError, ValueError):
@@ -282,6 +283,11 @@ def check_simulate(shape, dtype, sensor, *, guard: bool, boundary: str, restored
     r1, r2 = sensor.lattice_vectors
     rotated = _axis_aligned(r1) is None and _axis_aligned(r2) is None
     need = simulate_bytes(shape, dtype, guard=guard, boundary=boundary, restored=restored, rotated=rotated)
+    check_simulate_bytes(need, shape, dtype, guard=guard, boundary=boundary, restored=restored)
+
+
+def check_simulate_bytes(need: float, shape, dtype, *, guard: bool, boundary: str, restored: bool) -> None:
+    """Refuse an in-memory simulation of `shape` and `dtype` that needs `need` bytes, in `simulate`'s words."""
     dims = " x ".join(str(int(n)) for n in shape)
     check(
         need, what=f"simulating a {dims} {np.dtype(dtype).name} image (guard {'on' if guard else 'off'}, "

@@ -61,7 +61,7 @@ if TYPE_CHECKING:
     from pushbroom.io.scene import Scene
 
 __all__ = ["simulate", "reconstruct", "SimulationResult", "default_block", "LatticeBlock", "BOUNDARIES", "Plan",
-           "make_plan"]
+           "make_plan", "check_declared"]
 
 
 # ---------------------------------------------------------------------------- checks
@@ -273,7 +273,7 @@ def simulate(
     """
     from pushbroom.io.scene import open_scene
 
-    _check_declared(image, sensor, guard=guard, boundary=boundary, restored=restored)
+    check_declared(image, sensor, guard=guard, boundary=boundary, restored=restored)
     scene = open_scene(image, bands=bands, check=False)
     return _simulate_scene(scene, sensor, pixel_size=pixel_size, guard=guard, boundary=boundary,
                           detectors=detectors, lines=lines, origin=origin, restored=restored,
@@ -289,15 +289,40 @@ def _reference_sensor(sensor):
 _DECODED_SUFFIXES = (".png", ".jpg", ".jpeg", ".exr")
 
 
-def _check_declared(image, sensor, *, guard, boundary, restored) -> None:
-    """A PNG, JPEG or EXR path whose header declares more samples than the run can hold is refused
-    before it is decoded (a small file can declare 30000 x 30000 samples)."""
-    if not isinstance(image, (str, os.PathLike)) or not os.fspath(image).lower().endswith(_DECODED_SUFFIXES):
+def check_declared(path: object, sensor: object, *, guard: bool = True, boundary: str = "reflect",
+                   restored: bool = True, in_memory: bool = False) -> None:
+    """Refuse, before it is decoded, an image file whose header declares more samples than a run can hold.
+
+    A small file can declare 30000 x 30000 samples; the simulation's own
+    estimate (`pushbroom._shared.memory.check_simulate`) of the declared
+    samples decides, before any pixel is read.
+
+    Parameters
+    ----------
+    path : object
+        The input; anything but a path (an array, a scene) and a path whose header says nothing pass.
+    sensor : object
+        The sensor (one sensor per band: not checked here, `simulate` checks the decoded image).
+    guard, boundary, restored : optional
+        As for `simulate`.
+    in_memory : bool, default False
+        The file will be read into memory whatever its format (the command line's reading);
+        otherwise only the formats that are always decoded (PNG, JPEG, EXR) are checked, as TIFF
+        and NPY inputs may be read out of core.
+
+    Raises
+    ------
+    pushbroom._shared.memory.NotEnoughMemory
+        (a ValueError) With the estimate and the memory available.
+    """
+    if not isinstance(path, (str, os.PathLike)) or not isinstance(sensor, Sensor):
+        return
+    if not in_memory and not os.fspath(path).lower().endswith(_DECODED_SUFFIXES):
         return
     from pushbroom.io import declared_shape
 
-    declared = declared_shape(image)
-    if declared is not None and isinstance(sensor, Sensor):
+    declared = declared_shape(path)
+    if declared is not None:
         _memory.check_simulate(declared[0], declared[1], sensor, guard=bool(guard), boundary=boundary,
                                restored=bool(restored))
 
@@ -480,16 +505,9 @@ def _prepare(
 
 def _check_memory(plan: Plan) -> None:
     """Refuse a run whose estimated peak (`Plan.memory_bytes`) exceeds what the machine has."""
-    H, W = plan.frame
-    dims = f"{H} x {W}" + (f" x {plan.bands}" if plan.bands > 1 else "")
-    _memory.check(
-        plan.memory_bytes,
-        what=f"simulating a {dims} {plan.input_dtype.name} image (guard {'on' if plan.guard else 'off'}, "
-        f"{plan.boundary}{'' if plan.restored else ', charge only'})",
-        advice="simulate it out of core (pushbroom.scale.simulate_chunked; the CLI's --chunks N)"
-        + (", without the restored image (restored=False, --charge-only)" if plan.restored else "")
-        + " or on a smaller crop",
-    )
+    shape = plan.frame + ((plan.bands,) if plan.bands > 1 else ())
+    _memory.check_simulate_bytes(plan.memory_bytes, shape, plan.input_dtype, guard=plan.guard,
+                                 boundary=plan.boundary, restored=plan.restored)
 
 
 #: An image whose largest magnitude is below this runs scaled by a power of two: the spectrum's weights
