@@ -32,7 +32,7 @@ from pushbroom._shared import memory as _memory
 from pushbroom._shared.checks import working_dtype
 from pushbroom.sensor import Sensor
 from pushbroom.simulation._engine.folding import AliasFold, _Layout, fold_axis
-from pushbroom.simulation._engine.lattice import BOUNDARIES, LatticeBlock, default_block
+from pushbroom.simulation._engine.lattice import LatticeBlock, _extent, default_block
 from pushbroom.simulation._engine.resources import Resources, current
 from pushbroom.simulation._engine.sampling import aligned_vector
 from pushbroom.simulation._engine.spectrum import _complex_dtype, full_box, period_shape_for, real_kernel
@@ -127,7 +127,7 @@ class Plan:
     guard : bool
         The guard low-pass filter G(w) (eq. (13)).
     boundary : {"reflect", "periodic"}
-        The frame's extension (`BOUNDARIES`).
+        The frame's extension (`pushbroom.simulator.BOUNDARIES`).
     restored : bool
         Whether the restored image is computed.
     guard_cell : {"parallelogram", "voronoi"}
@@ -193,12 +193,10 @@ def block_in_frame(block: LatticeBlock, r1: npt.ArrayLike, r2: npt.ArrayLike, fr
     """Whether every point ``r0 + m r1 + n r2`` of `block` lies in ``[0, frame_x] x [0, frame_y]``
     (frame = (Ly, Lx), length unit)."""
     Ly, Lx = frame
-    r0, r1, r2 = (np.asarray(v, dtype=float) for v in (block.origin, r1, r2))
-    corners = np.array([r0 + m * r1 + n * r2
-                        for m in (0, max(0, block.detectors - 1)) for n in (0, max(0, block.lines - 1))])
+    lo, hi = _extent(r1, r2, max(1, block.detectors), max(1, block.lines))
+    r0 = np.asarray(block.origin, dtype=float)
     slack = 1e-9 * max(Lx, Ly)
-    return bool(np.all(corners >= -slack) and np.all(corners[:, 0] <= Lx + slack)
-                and np.all(corners[:, 1] <= Ly + slack))
+    return bool(np.all(r0 + lo >= -slack) and np.all(r0 + hi <= np.array([Lx, Ly]) + slack))
 
 
 def spread_takes_over(fold: AliasFold, boundary: str) -> bool:

@@ -97,9 +97,6 @@ class _Bound:
         with use(self.resources):
             return self.fn(*args, **kwargs)
 
-    def __reduce__(self):
-        return (_Bound, (self.fn, self.resources))
-
 
 def bound(fn: Callable[..., Any], resources: Resources | None = None) -> Callable[..., Any]:
     """`fn` that runs with `resources` (default: the current ones) wherever it is called.
