@@ -245,7 +245,9 @@ def run(args: argparse.Namespace) -> int:
     window = None if args.window is None else option_number("window", args.window, kind="positive")
     roi = _roi(args.roi)
     csv_path, plot_path, auto_paths = _outputs(args, roi)
-    load("scipy", "images", "measure", "plots")
+    draws = plot_path is not None or (auto_paths is not None and (auto_paths["directions"] is not None
+                                                                  or auto_paths["report"] is not None))
+    load("scipy", "images", "measure", *(("plots",) if draws else ()))   # matplotlib only for a figure
     length_unit(args, positions=args.positions, pixel_size=p)     # --unit checked before the work
     scene = _read(args.image, linear=args.linear, band=args.band)
     data, mask = np.asarray(scene.data), scene.mask
