@@ -247,7 +247,10 @@ def run(args: argparse.Namespace) -> int:
     csv_path, plot_path, auto_paths = _outputs(args, roi)
     draws = plot_path is not None or (auto_paths is not None and (auto_paths["directions"] is not None
                                                                   or auto_paths["report"] is not None))
-    load("scipy", "images", "measure", *(("plots",) if draws else ()))   # matplotlib only for a figure
+    # what every run of this command imports (scipy for the theory of --sensor, matplotlib for a figure);
+    # the rest of scipy only for nodata, lazily: loading it here would add 0.5 s to measuring one edge
+    load("images", "measure", *(("scipy",) if getattr(args, "sensor", None) else ()),
+         *(("plots",) if draws else ()))
     length_unit(args, positions=args.positions, pixel_size=p)     # --unit checked before the work
     scene = _read(args.image, linear=args.linear, band=args.band)
     data, mask = np.asarray(scene.data), scene.mask
