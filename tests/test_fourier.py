@@ -861,14 +861,29 @@ def test_single_threaded_transforms_hold_in_their_thread_only():
     cores = _fft.usable_cores()
     seen = []
     with _fft.single_threaded():
-        assert _fft._threads(big) == 1
-        other = threading.Thread(target=lambda: seen.append(_fft._threads(big)))
+        assert _fft.threads(big) == 1
+        other = threading.Thread(target=lambda: seen.append(_fft.threads(big)))
         other.start()
         other.join()
         with _fft.single_threaded():
-            assert _fft._threads(big) == 1
-        assert _fft._threads(big) == 1
-    assert seen == [cores] and _fft._threads(big) == cores
+            assert _fft.threads(big) == 1
+        assert _fft.threads(big) == 1
+    assert seen == [cores] and _fft.threads(big) == cores
+
+
+def test_transforms_take_the_runs_thread_count():
+    """A run's ``Resources.workers`` sets the threads of every large transform (ducc0 and the NUFFT),
+    as it does those of scipy.fft."""
+    from pushbroom.simulation._engine import fft as _fft
+    from pushbroom.simulation._engine import nufft
+    from pushbroom.simulation._engine.resources import Resources, use
+
+    big, cores = 1 << 20, _fft.usable_cores()
+    with use(Resources(workers=1)):
+        assert _fft.threads(big) == 1 and nufft._threads(big) == 1
+    with use(Resources(workers=cores + 3)):         # never more than the usable cores
+        assert _fft.threads(big) == cores
+    assert _fft.threads(big) == cores and _fft.threads(1 << 10) == 1     # default: every core; small: one
 
 
 def test_on_cores_keeps_order_runs_items_single_threaded_and_stops_at_an_error():
@@ -878,9 +893,9 @@ def test_on_cores_keeps_order_runs_items_single_threaded_and_stops_at_an_error()
 
     big = 1 << 20
     caller = threading.get_ident()
-    assert _fft.on_cores(lambda x: (x * x, _fft._threads(big), threading.get_ident() == caller), [7]) \
+    assert _fft.on_cores(lambda x: (x * x, _fft.threads(big), threading.get_ident() == caller), [7]) \
         == [(49, _fft.usable_cores(), True)]                 # one item: here, every core for its transforms
-    got = _fft.on_cores(lambda x: (x * x, _fft._threads(big)), range(40))
+    got = _fft.on_cores(lambda x: (x * x, _fft.threads(big)), range(40))
     assert got == [(x * x, 1) for x in range(40)]
     started = []
 

@@ -30,7 +30,9 @@ import threading
 
 import numpy as np
 
-__all__ = ["fft", "ifft", "rfft", "dct2", "on_cores", "single_threaded", "usable_cores"]
+from pushbroom.simulation._engine.resources import workers
+
+__all__ = ["fft", "ifft", "rfft", "dct2", "on_cores", "single_threaded", "threads", "usable_cores"]
 
 #: Below this many complex entries one thread is faster (thread start-up dominates).
 _ONE_THREAD = 1 << 16
@@ -87,8 +89,13 @@ def on_cores(fn, items) -> list:
         pool.shutdown(wait=True)
 
 
-def _threads(size: int) -> int:
-    return 1 if size < _ONE_THREAD or getattr(_local, "one", False) else usable_cores()
+def threads(size: int) -> int:
+    """Threads of one transform of `size` entries: one below `_ONE_THREAD` or within `single_threaded`,
+    else the current run's ``workers`` (`pushbroom.simulation._engine.resources`; -1: every usable core)."""
+    if size < _ONE_THREAD or getattr(_local, "one", False):
+        return 1
+    n = workers()
+    return usable_cores() if n == -1 else max(1, min(n, usable_cores()))
 
 
 def _c2c(a, axis, forward, inorm):
@@ -97,7 +104,7 @@ def _c2c(a, axis, forward, inorm):
     a = np.asarray(a)
     if a.dtype not in (np.complex64, np.complex128) or not a.flags.writeable:
         raise TypeError(f"an in-place FFT needs a writable complex64/complex128 array, got {a.dtype}")
-    return ducc0.fft.c2c(a, axes=(axis,), forward=forward, inorm=inorm, out=a, nthreads=_threads(a.size))
+    return ducc0.fft.c2c(a, axes=(axis,), forward=forward, inorm=inorm, out=a, nthreads=threads(a.size))
 
 
 def fft(a, axis: int = -1):
@@ -130,7 +137,7 @@ def rfft(a, axis: int = -1):
     ax = axis % a.ndim
     shape = a.shape[:ax] + (a.shape[ax] // 2 + 1,) + a.shape[ax + 1 :]
     out = np.empty(shape, np.complex64 if a.dtype == np.float32 else np.complex128)
-    return ducc0.fft.r2c(a, axes=(ax,), forward=True, inorm=0, out=out, nthreads=_threads(a.size))
+    return ducc0.fft.r2c(a, axes=(ax,), forward=True, inorm=0, out=out, nthreads=threads(a.size))
 
 
 def dct2(a, axis: int = -1, out=None):
@@ -140,4 +147,4 @@ def dct2(a, axis: int = -1, out=None):
     a = _real_input(a)
     if out is None:
         out = np.empty(a.shape, a.dtype)
-    return ducc0.fft.dct(a, type=2, axes=(axis % a.ndim,), inorm=0, out=out, nthreads=_threads(a.size))
+    return ducc0.fft.dct(a, type=2, axes=(axis % a.ndim,), inorm=0, out=out, nthreads=threads(a.size))

@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pushbroom.simulation._engine.fft import usable_cores
+from pushbroom.simulation._engine.fft import threads
 
 __all__ = ["EPS", "type1", "type2", "type2_at", "mirrored_coords", "Type2Plan", "centred"]
 
@@ -44,7 +44,7 @@ _ONE_THREAD = 1 << 18
 
 
 def _threads(work: int) -> int:
-    return 1 if work < _ONE_THREAD else usable_cores()
+    return 1 if work < _ONE_THREAD else threads(work)
 
 
 def centred(t) -> np.ndarray:
