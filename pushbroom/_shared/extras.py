@@ -51,14 +51,18 @@ def installed(extra: str) -> bool:
     return True
 
 
-def require(extra: str, feature: str) -> None:
+def require(extra: str, feature: str, modules: tuple[str, ...] | None = None) -> None:
     """Raise `MissingExtra` naming `feature` and the install command unless `extra` is installed.
+
+    `modules` (default: all of the extra's) are the ones `feature` imports:
+    only those are loaded here (``distributed``, for one, takes 0.4 s to
+    import and a threaded run does not use it).
 
     Examples
     --------
     >>> require("geo", "GeoTIFF output") if installed("geo") else None
     """
-    for name in EXTRAS[extra]:
+    for name in EXTRAS[extra] if modules is None else modules:
         try:
             importlib.import_module(name)
         except ImportError as exc:

@@ -594,8 +594,11 @@ def _regular_or_folder(path: Path) -> None:
 
 def _require_dask(path) -> None:
     from pushbroom._shared.extras import require
+    from pushbroom.io.chunked import _is_zarr
 
-    require("dask", f"out-of-core reading of {str(path)!r} (a zarr store, .npy or raster path as the image)")
+    zarr = ("zarr",) if _is_zarr(Path(path)) else ()
+    require("dask", f"out-of-core reading of {str(path)!r} (a zarr store, .npy or raster path as the image)",
+            modules=("dask", "dask.array") + zarr)
 
 
 def _from_store(path: Path) -> Scene:

@@ -424,7 +424,8 @@ def _simulate_lazy(scene, sensor, p, options) -> SimulationResult:
     from pushbroom._shared.extras import require
     from pushbroom.simulation.scale import simulate_chunked
 
-    require("dask", "out-of-core simulation (a dask array, a zarr store or a file path as the image)")
+    require("dask", "out-of-core simulation (a dask array, a zarr store or a file path as the image)",
+            modules=("dask", "dask.array"))
     keys = ("guard", "boundary", "detectors", "lines", "origin", "restored")
     return simulate_chunked(scene, sensor, pixel_size=p, **{k: options[k] for k in keys if k in options}).lazy()
 
