@@ -1203,14 +1203,25 @@ def test_format_geotiff_without_the_geo_extra(tmp_path, capsys, monkeypatch):
 
 @pytest.mark.parametrize("blocked", ["dask", "zarr", "distributed"])
 def test_chunks_without_the_dask_extra(tmp_path, capsys, monkeypatch, blocked):
+    import zarr
+
     np.save(tmp_path / "in.npy", np.full((64, 64), 0.5))
+    zarr.save_array(str(tmp_path / "in.zarr"), np.full((64, 64), 0.5))
     _block(monkeypatch, blocked, *(["dask.array"] if blocked == "dask" else []))
     assert main(["simulate", str(tmp_path / "in.npy"), "-o", str(tmp_path / "out"), "--chunks", "32"]) == 2
     line = _one_line_stderr(capsys, "simulate")
     assert "--chunks / --scheduler (out-of-core simulation) needs the optional extra 'dask'" in line
     assert "pip install 'pushbroom-mtf[dask]'" in line and not (tmp_path / "out").exists()
-    with pytest.raises(_extras.MissingExtra, match="pushbroom-mtf\\[dask\\]"):
-        pushbroom.simulate(str(tmp_path / "in.npy"), SENSOR)
+    if blocked == "dask":
+        with pytest.raises(_extras.MissingExtra, match="pushbroom-mtf\\[dask\\]"):
+            pushbroom.simulate(str(tmp_path / "in.npy"), SENSOR)
+        return
+    # the library loads only what a run uses: a .npy file on threads needs neither zarr nor distributed
+    got = pushbroom.simulate(str(tmp_path / "in.npy"), SENSOR).charge.compute()
+    np.testing.assert_allclose(got, pushbroom.simulate(np.full((64, 64), 0.5), SENSOR).charge, rtol=1e-9)
+    if blocked == "zarr":   # a zarr store does
+        with pytest.raises(_extras.MissingExtra, match="zarr is not installed.*pushbroom-mtf\\[dask\\]"):
+            pushbroom.simulate(str(tmp_path / "in.zarr"), SENSOR)
 
 
 def test_geotiff_input_without_the_geo_extra_is_refused_not_flattened(tmp_path, capsys, monkeypatch):

@@ -76,6 +76,8 @@ def test_guard_off_routes_from_the_table(angle, dtype, boundary, restored, cell,
     (dict(guard=True, boundary="periodic", restored=False), "guard-box", "lattice-series"),
     (dict(guard=True, engine="chunked"), "chunked-box", "lattice-series"),
     (dict(guard=False, engine="chunked"), "chunked-fold", "chirp-z"),
+    (dict(guard=False, engine="chunked", dtype=np.float32), "chunked-fold", "fold-buffers"),
+    (dict(guard=False, engine="chunked", dtype=np.float32, restored=False), "chunked-charge", "chirp-z"),
     (dict(guard=False, engine="chunked", restored=False), "chunked-charge", "chirp-z"),
     (dict(guard=False, moved_lines=True), "focal", "focal"),
 ])

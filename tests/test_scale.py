@@ -209,6 +209,110 @@ def test_unguarded_chunked_equals_in_memory(noise_70x83, name, boundary, f32, wa
         assert got.restored is None
 
 
+def _count_calls(monkeypatch, names):
+    """Spies on functions of the chunked guard-off graph: ``{name: calls}`` (threads share the counts)."""
+    import functools
+    import threading
+
+    from pushbroom.simulation import _chunked_off
+
+    counts, lock = dict.fromkeys(names, 0), threading.Lock()
+
+    def spy(name, fn):
+        @functools.wraps(fn)           # dask names the tasks after it
+        def call(*args, **kwargs):
+            with lock:
+                counts[name] += 1
+            return fn(*args, **kwargs)
+        return call
+
+    for name in names:
+        monkeypatch.setattr(_chunked_off, name, spy(name, getattr(_chunked_off, name)))
+    return counts
+
+
+def _graph_tasks(r, prefix):
+    """Distinct tasks of the charge's and restored image's graphs whose key starts with `prefix`."""
+    keys = set(r.charge.__dask_graph__()) | set(r.restored.__dask_graph__())
+    return {k for k in keys if (k[0] if isinstance(k, tuple) else k).startswith(prefix)}
+
+
+@pytest.mark.parametrize("boundary", ["periodic", "reflect"])
+@pytest.mark.parametrize("f32", [False, True], ids=["chirp-z", "fold-buffers"])
+def test_unguarded_slabs_run_once_for_charge_and_restored_image(monkeypatch, noise_70x83, f32, boundary):
+    # the charge and the restored image share the slabs' work: one compute runs each slab once
+    img = noise_70x83.astype(np.float32) if f32 else noise_70x83
+    counts = _count_calls(monkeypatch, ["_off_slab", "_off_charge_rows", "_off_sample_rows"])
+    r = simulate_chunked(img, OFF_SENSORS["aligned"], guard=False, boundary=boundary, chunks=(16, 24))
+    slabs = len(_graph_tasks(r, "_off_slab"))
+    lines = 83 // 2 + 1 if boundary == "periodic" else 83     # kx 0 .. 41 (rfft) or 0 .. 82 (DCT)
+    assert slabs == -(-lines // 24)                            # in slabs of 24 lines
+    dask.compute(r.charge, r.restored, scheduler="threads")
+    assert counts["_off_slab"] == slabs
+    # the plan's charge, and only it: read from the fold's buffers (float32) or a chirp-z
+    assert r.plan.charge == ("fold-buffers" if f32 else "chirp-z")
+    assert (counts["_off_sample_rows"] > 0, counts["_off_charge_rows"] > 0) == (f32, not f32)
+
+
+def _store(tmp_path, values, rows=32):
+    import zarr
+
+    z = zarr.create_array(str(tmp_path / "in.zarr"), shape=values.shape, chunks=(rows, values.shape[1]),
+                          dtype=values.dtype)
+    z[...] = values
+    return tmp_path / "in.zarr"
+
+
+@pytest.mark.parametrize("boundary", ["periodic", "reflect"])
+def test_unguarded_store_is_read_once_for_its_nan_test_and_the_run(monkeypatch, tmp_path, noise_70x83, boundary):
+    # a float store may hold NaN (nodata): the test for it and the run's first stage share one read
+    from pushbroom.io import _zarr
+
+    img = noise_70x83.astype(np.float32)
+    path = _store(tmp_path, img)
+    reads = []
+    get = _zarr.ZarrReader.__getitem__
+
+    def counted(self, key):
+        out = get(self, key)
+        if out.size:
+            reads.append(key)
+        return out
+
+    monkeypatch.setattr(_zarr.ZarrReader, "__getitem__", counted)
+    r = simulate_chunked(path, OFF_SENSORS["aligned"], guard=False, boundary=boundary, chunks=(16, 24))
+    got = r.compute(scheduler="threads")
+    assert len(reads) == 3                                  # rows 0-31, 32-63, 64-69: each once
+    ref = simulate(img, OFF_SENSORS["aligned"], guard=False, boundary=boundary)
+    assert rel_rms(got.charge, ref.charge) <= GUARD_OFF_RTOL
+    assert rel_rms(got.restored, ref.restored) <= GUARD_OFF_RTOL
+
+
+def test_unguarded_store_with_nan_is_masked_as_in_memory(tmp_path, noise_70x83):
+    img = noise_70x83.astype(np.float32)
+    img[30:33, 40:42] = np.nan                              # nodata
+    r = simulate_chunked(_store(tmp_path, img), OFF_SENSORS["aligned"], guard=False, chunks=(16, 24))
+    ref = simulate(img, OFF_SENSORS["aligned"], guard=False)
+    got = r.compute(scheduler="threads")
+    assert r.nodata_pixels == 6
+    np.testing.assert_array_equal(np.isnan(got.charge), np.isnan(ref.charge))
+    np.testing.assert_array_equal(np.isnan(got.restored), np.isnan(ref.restored))
+    ok = ~np.isnan(ref.restored)
+    assert 0 < ok.mean() < 1
+    assert rel_rms(got.restored[ok], ref.restored[ok]) <= GUARD_OFF_RTOL
+    assert rel_rms(got.charge[~np.isnan(ref.charge)], ref.charge[~np.isnan(ref.charge)]) <= GUARD_OFF_RTOL
+
+
+@pytest.mark.parametrize("bad", [np.inf, 1e38])
+def test_unguarded_store_with_inf_or_huge_values_raises_when_computed(tmp_path, noise_70x83, bad):
+    img = noise_70x83.astype(np.float32)
+    img[50, 7] = bad
+    r = simulate_chunked(_store(tmp_path, img), OFF_SENSORS["aligned"], guard=False, chunks=(16, 24))
+    match = r"image must be finite, got inf at row 50, column 7" if np.isinf(bad) else r"image values reach 1e\+38"
+    with pytest.raises(ValueError, match=match):
+        r.charge.compute()
+
+
 @pytest.mark.parametrize("chunks", [8, (32, 16), (70, 83)])
 def test_unguarded_result_does_not_depend_on_the_chunks(noise_70x83, chunks):
     s = OFF_SENSORS["aligned"]

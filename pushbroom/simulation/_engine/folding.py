@@ -536,24 +536,41 @@ class AliasFold:
             raise ValueError(f"fed {self.next_line} of {self.nA} lines")
         if self.buffers is None:
             self._allocate()
+        a_is_r1 = self._sample_plan[0][2]
+        q = self.sample_lines(self.buffers, 0, self._sample_plan[1].size)
+        return np.ascontiguousarray(q if a_is_r1 else q.T)
+
+    def sample_columns(self, l0: int, l1: int) -> tuple[int, int]:
+        """Buffer columns ``c0 .. c1-1`` that the lines ``l0 .. l1-1`` along b of `sample` read."""
+        _, u, _, taps, _, _ = self._sample_plan
+        first = np.floor(u[l0:l1]) - (taps // 2 - 1) + self.margin
+        return int(first.min()), int(first.max()) + taps
+
+    def sample_lines(self, buffers, l0: int, l1: int, *, offset: int = 0) -> np.ndarray:
+        """`sample`'s charge of the lines ``l0 .. l1-1`` along b: ``(l1 - l0, points along a)``.
+
+        `buffers` (one per class) hold the buffer columns from `offset` on, at
+        least `sample_columns` of those lines (a caller may pass just those).
+        """
         (vec_a, vec_b, a_is_r1), u, band, taps, lines, detectors = self._sample_plan
         A, K, p, cdt = self.A, self.K, self.p, self.cdt
         na = detectors if a_is_r1 else lines
+        u = u[l0:l1]
         whole = np.floor(u)
-        first = (whole - (taps // 2 - 1) + self.margin).astype(np.int64)     # buffer column of tap 0
+        first = (whole - (taps // 2 - 1) + self.margin).astype(np.int64) - offset    # buffer column of tap 0
         weights = interpolation_weights(u - whole, band, taps).astype(self.rdt)
         PAp = self.PA * p
         kk = np.arange(2 * K + 1, dtype=np.float64) - K
         ma = np.arange(na)
         q = np.zeros((u.size, na), np.float64)
-        for key, buf in self.buffers.items():
+        for key, buf in buffers.items():
             G = interpolate_columns(buf, first, weights)                     # (lines along b, 2K + 1)
             multiply_line_phases(G, vec_b[A] / PAp, kk - key)
             Z = czt(G, axis=1, k0=-K, t0=self.r0[A], step=vec_a[A], period=PAp, n_out=na)
             if key != 0.0:
                 Z *= _cis(-key * (self.r0[A] + ma * vec_a[A]) / PAp, cdt)[None, :]
             q += Z.real
-        return np.ascontiguousarray(q if a_is_r1 else q.T, dtype=self.rdt)
+        return q.astype(self.rdt)
 
     def result(self):
         """The restored image ``(H, W)`` (float32 for complex64 coefficients, float64 otherwise)."""

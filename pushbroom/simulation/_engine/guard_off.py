@@ -275,6 +275,38 @@ class _Coefficients:
         self.src = _transform(img, self.periodic, transposed=A == 0)
         self._fy_cache = {}        # lines along kx (A = 0) all take every ky: H's factors along ky once
 
+    @classmethod
+    def of_slab(cls, src, *, sensor: Sensor, boundary: str, pixel_size: float, A: int, shape, lo: int, hi: int,
+                dtype):
+        """The coefficients of lines ``lo .. hi-1`` of the full box along A, from their transform `src`.
+
+        `src` holds those lines transformed along both axes, laid out as
+        `_transform`'s: for ``A = 0`` rows of constant ``kx`` by all the
+        transform's rows along y (``ky mod H``, or ``|ky|``, are gathered
+        here); for ``A = 1`` the lines' rows, already at their ``ky``, by
+        ``kx``.  `lines` then takes indices relative to `lo`; `dtype` is the complex dtype of the run.
+        """
+        self = cls.__new__(cls)
+        H, W = shape
+        self.cdt = np.dtype(dtype)
+        self.sensor, self.A = sensor, A
+        self.box = fb = full_box(shape, boundary)
+        self.period = period_shape_for(shape, boundary)
+        self.p = float(pixel_size)
+        self.shape = (H, W)
+        self.periodic = boundary == "periodic"
+        ky = fb.ky0 + np.arange(fb.ny)
+        kx = fb.kx0 + np.arange(fb.nx)
+        if A == 0:
+            self.ky, self.kx = ky, kx[lo:hi]
+            self.rows = np.mod(ky, H) if self.periodic else np.abs(ky)
+        else:
+            self.ky, self.kx = ky[lo:hi], kx
+            self.rows = np.arange(hi - lo)
+        self.src = src
+        self._fy_cache = {}
+        return self
+
     @property
     def row_runs(self):
         """`rows` as slices ``(start, stop, step)`` (a gather by slices beats fancy indexing)."""
@@ -286,14 +318,15 @@ class _Coefficients:
     def n_lines(self) -> int:
         return self.box.nx if self.A == 0 else self.box.ny
 
-    def lines(self, a0: int, a1: int) -> np.ndarray:
+    def lines(self, a0: int, a1: int, out: np.ndarray | None = None) -> np.ndarray:
         """Lines ``a0 .. a1-1`` along A: ``(a1 - a0, n_B)``, contiguous (``(kx, ky)`` for A = 0).
 
         The lines are gathered and weighted in cache-sized sub-blocks
-        (`_WEIGHT_BLOCK`), straight into the result.
+        (`_WEIGHT_BLOCK`), straight into the result (`out` when given: C-contiguous, the dtype).
         """
         nB = self.box.ny if self.A == 0 else self.box.nx
-        out = np.empty((a1 - a0, nB), self.cdt)
+        if out is None:
+            out = np.empty((a1 - a0, nB), self.cdt)
         step = max(1, _WEIGHT_BLOCK // max(1, nB))
 
         for b0 in range(a0, a1, step):

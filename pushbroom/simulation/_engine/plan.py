@@ -252,6 +252,19 @@ def _off_routes(sensor: Sensor, frame, *, boundary, pixel_size, block, restored,
     return "off-fold", streamed
 
 
+def _chunked_off_charge(sensor: Sensor, frame, *, boundary, pixel_size, block, restored, dtype) -> str:
+    """The charge's method of the chunked guard-off run: read from the zone fold's buffers where the
+    in-memory run reads it there (`AliasFold.prepare_sample`), else a chirp-z (aligned) or a NUFFT per slab."""
+    r1, r2 = sensor.lattice_vectors
+    if aligned_vector(r1, r2) is None:
+        return "slab-nufft"
+    if restored:
+        fold = _fold_geometry(sensor, frame, boundary, pixel_size, block.origin, _complex_dtype(dtype), spread=False)
+        if not fold.lowrank and fold.prepare_sample(r1=r1, r2=r2, lines=block.lines, detectors=block.detectors):
+            return "fold-buffers"
+    return "chirp-z"
+
+
 def _cost(engine: str, route: str, boundary: str, guard: bool, aligned: bool, restored: bool,
           arrays: int) -> float:
     """Expected time of one band in FFT pairs (`_COST`)."""
@@ -345,7 +358,9 @@ def make_plan(
         route, charge = "focal", "focal"
     elif engine == "chunked":
         route = "chunked-box" if guard else ("chunked-fold" if restored else "chunked-charge")
-        charge = "lattice-series" if guard else ("chirp-z" if aligned else "slab-nufft")
+        charge = "lattice-series" if guard else _chunked_off_charge(sensor, (H, W), boundary=boundary,
+                                                                    pixel_size=float(pixel_size), block=block,
+                                                                    restored=restored, dtype=dt)
     elif guard:
         route, charge = "guard-box", "lattice-series"
     else:
