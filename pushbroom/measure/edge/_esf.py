@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pushbroom.measure._crossing import first_below, level_crossing
-from pushbroom.measure.edge._numeric import _dtft, _phases, _tukey
+from pushbroom.measure.edge._numeric import _RECORD, _dtft, _exp_tables, _phases, _tukey
 from pushbroom.measure.edge._spline import (
     _PENALTY,
     _ldl_quadratic,
@@ -41,7 +41,7 @@ _KNOT_MAX = 1.0 / 2.5
 _MTF50_SCAN = 129
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, **_RECORD)
 class _ESF:
     """An ESF fitted to the projected samples (`_fit_esf`)."""
 
@@ -63,19 +63,29 @@ class _ESF:
             if not derivative:
                 return np.interp(dd, self.position, self.value)
             return np.interp(dd, self.position, np.gradient(self.value, self.position))
-        n_int = self.position.size - 1
-        u = np.clip((dd - self.position[0]) / self.knot, 0.0, n_int - 1e-9)
-        out = _spline_eval(self.coef, u, derivative=derivative)
+        out = _spline_eval(self.coef, self._knot_units(dd), derivative=derivative)
         return out / self.knot if derivative else out
 
+    def _knot_units(self, dd):
+        n_int = self.position.size - 1
+        return np.clip((dd - self.position[0]) / self.knot, 0.0, n_int - 1e-9)
 
-def _phase_regime(dd, flat, total, spacing, knot_min):
+    def value_and_slope(self, dd):
+        """``(self(dd), self(dd, derivative=True))``, the spline's knot positions found once."""
+        if self.method == "degenerate":
+            return self(dd), self(dd, derivative=True)
+        u = self._knot_units(dd)
+        return _spline_eval(self.coef, u), _spline_eval(self.coef, u, derivative=True) / self.knot
+
+
+def _phase_regime(dd, flat, total, spacing, knot_min, inside=None):
     """Are the projected positions within the window on a uniform 1-D grid?
 
-    Returns (degenerate, h, max_gap): h the smallest distinct gap, max_gap
-    the largest gap inside the flat part.
+    `inside` may give ``_within(dd, total)``. Returns (degenerate, h,
+    max_gap): h the smallest distinct gap, max_gap the largest gap inside
+    the flat part.
     """
-    inw = np.sort(dd[_within(dd, total)])
+    inw = np.sort(dd[_within(dd, total) if inside is None else inside])
     gaps = np.diff(inw)
     tol = _CLUSTER_TOL * spacing
     distinct = gaps[gaps > tol]
@@ -99,8 +109,8 @@ def _fit_esf(S, d, win, knot_min):
     1.5 times the largest gap of the positions, within [`knot_min`,
     `_KNOT_MAX` p].
     """
-    degenerate, hh, maxgap = _phase_regime(d, win.flat, win.total, S.spacing, knot_min)
     sel = _within(d, win.total)
+    degenerate, hh, maxgap = _phase_regime(d, win.flat, win.total, S.spacing, knot_min, sel)
     ds, vs = d[sel], S.v[sel]
     if degenerate:
         ref = ds[np.argmin(np.abs(ds))]
@@ -135,8 +145,8 @@ def _refine_line(S, phi, rho, d, esf, flat):
     system is ill-conditioned. Returns the new (phi, rho).
     """
     inner = _within(d, flat)
-    g = esf(d[inner], derivative=True)
-    r = S.v[inner] - esf(d[inner])
+    e, g = esf.value_and_slope(d[inner])
+    r = S.v[inner] - e
     tt = -math.sin(phi) * S.X[inner] + math.cos(phi) * S.Y[inner]
     j0, j1 = g * tt, -g
     a, b, c = float(j0 @ j0), float(j0 @ j1), float(j1 @ j1)
@@ -151,7 +161,7 @@ def _refine_line(S, phi, rho, d, esf, flat):
     return phi, rho
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, **_RECORD)
 class _Transfer:
     """The windowed LSF and its transform (`_transfer`)."""
 
@@ -193,11 +203,12 @@ class _Transfer:
         else:
             # var z = noise^2 g^H M^-1 g, g the map from coefficients to z(f):
             # g = s3 (w ph shifted down one row - w ph), s3 applied to the quadratic
-            z2 = np.abs(_dtft(diffs, knot, f) * s3) ** 2
+            n = mids.size
+            tables = _exp_tables(n, knot, f)   # one pair of tables for the transform and its noise
+            z2 = np.abs(_dtft(diffs, knot, f, tables=tables) * s3) ** 2
             if plain is not None:
                 plain.append(np.sqrt(z2) / abs(diffs.sum()))
-            n = mids.size
-            ph = _phases(n, knot, f)
+            ph = _phases(n, knot, f, tables=tables)
             ph *= self._wmid[:, None]
             g = np.empty((n + 1, f.size), complex)
             np.negative(ph[0], out=g[0])

@@ -36,7 +36,7 @@ from pushbroom._shared.checks import positive
 from pushbroom.measure.edge._detect import _join, _lattice_segments, _segments
 from pushbroom.measure.edge._esf import _edge_angle
 from pushbroom.measure.edge._inputs import _one_band, scene_values
-from pushbroom.measure.edge._numeric import _affine_fit, _median, _noise_of_differences
+from pushbroom.measure.edge._numeric import _RECORD, _affine_fit, _median, _noise_of_differences
 from pushbroom.measure.edge._straight import (
     _FIRST_WINDOW,
     _MIN_CLEAR,
@@ -159,7 +159,7 @@ class EdgeSearch:
 
 
 # ----------------------------------------------------------------------------- geometry
-@dataclass(frozen=True)
+@dataclass(frozen=True, **_RECORD)
 class _Frame:
     """Image values and the map from (col, row) indices to positions."""
 
@@ -291,20 +291,21 @@ def _band(a, b, others, fr, *, max_half, min_half, clear, end_trim):
     n = np.array([-t[1], t[0]])
     rel = others - a
     pt, pd = rel @ t, rel @ n
+    halves = max_half * np.array([1.0, 0.8, 0.64, 0.5, 0.4, 0.32, 0.25])
+    halves = halves[:np.count_nonzero(halves >= min_half)]   # the widths tried, widest first
+    # a point across the band's axis cuts the band short on its side of the centre: the nearest
+    # such point on either side, for every width at once
+    near = np.abs(pd)[None, :] < (halves + clear)[:, None]
+    low = pt <= 0.5 * L
+    left = np.where(near & low, pt, -np.inf).max(axis=1, initial=-np.inf)
+    right = np.where(near & ~low, pt, np.inf).min(axis=1, initial=np.inf)
     best = None
-    for half in max_half * np.array([1.0, 0.8, 0.64, 0.5, 0.4, 0.32, 0.25]):
-        if half < min_half:
-            break
+    for half, left_end, right_end in zip(halves, left.tolist(), right.tolist()):
         lo, hi = end_trim, L - end_trim
-        near = np.abs(pd) < half + clear
-        # a point across the band's axis cuts the band short on its side of the centre
-        mid = 0.5 * L
-        left = pt[near & (pt <= mid)]
-        right = pt[near & (pt > mid)]
-        if left.size:
-            lo = max(lo, float(left.max()) + clear)
-        if right.size:
-            hi = min(hi, float(right.min()) - clear)
+        if left_end > -math.inf:
+            lo = max(lo, left_end + clear)
+        if right_end < math.inf:
+            hi = min(hi, right_end - clear)
         if hi - lo <= 0:
             continue
         score = (hi - lo) * half
@@ -391,7 +392,7 @@ def _vet(fr, seg_xy, k, others, opts):
     apd = np.abs(pdm)
     outer = apd > 0.5 * half
     side = pdm > 0
-    if (outer & side).sum() < 10 or (outer & ~side).sum() < 10:
+    if np.count_nonzero(outer & side) < 10 or np.count_nonzero(outer & ~side) < 10:
         return fields, "too short: too few samples on its sides"
     lv, rv = _median(v[outer & ~side]), _median(v[outer & side])
     contrast = abs(rv - lv)
@@ -541,6 +542,13 @@ def find_edges(
 
 def _find(fr, *, min_length=None, max_half_width=None, min_cnr=_MIN_CNR):
     """`find_edges` on a `_frame`."""
+    opts = _options(fr, min_length=min_length, max_half_width=max_half_width, min_cnr=min_cnr)
+    cand = _candidates(fr, opts)
+    return _numbered(fr, _vetted(fr, cand, range(cand.count), opts))
+
+
+def _options(fr, *, min_length=None, max_half_width=None, min_cnr=_MIN_CNR):
+    """The search's settings in length units (`find_edges`' defaults where None), checked."""
     sp = fr.spacing
     opts = dict(
         min_length=_MIN_LENGTH * sp if min_length is None else positive("min_length", min_length),
@@ -550,6 +558,27 @@ def _find(fr, *, min_length=None, max_half_width=None, min_cnr=_MIN_CNR):
         min_cnr=positive("min_cnr", min_cnr),
     )
     opts["min_half"] = min(opts["min_half"], opts["max_half"])
+    return opts
+
+
+@dataclass(frozen=True, **_RECORD)
+class _Candidates:
+    """The joined segments of the search (`_candidates`) and what vetting each one needs."""
+
+    xy: np.ndarray          # (K, 4) end points (x0, y0, x1, y1), length units
+    groups: list            # points along each segment (then along the four borders)
+    boxes: np.ndarray       # bounding box (x0, y0, x1, y1) of each group
+    strength: np.ndarray    # step across each segment (`_strengths`)
+    strong: np.ndarray      # the same for every group (the borders: inf)
+
+    @property
+    def count(self):
+        return len(self.xy)
+
+
+def _candidates(fr, opts):
+    """Detect and join the segments, and the points of every obstacle a band keeps clear of."""
+    sp = fr.spacing
     if fr.grid:
         seg = _segments(fr.V)
         xy = np.concatenate([fr.to_xy(seg[:, 0], seg[:, 1]), fr.to_xy(seg[:, 2], seg[:, 3])], axis=1)
@@ -562,38 +591,62 @@ def _find(fr, *, min_length=None, max_half_width=None, min_cnr=_MIN_CNR):
     pts = [_points_along(xy[k:k + 1], 0.5 * sp, opts["clear"]) for k in range(len(xy))]
     border = _border_sides(fr, 0.5 * sp)
     groups = pts + border
-    boxes = np.array([np.concatenate([g.min(axis=0), g.max(axis=0)]) for g in groups]).reshape(-1, 4)
-    found = []
+    # the bounding box of every group: one reduction over the groups' points (none is empty)
+    allp = np.concatenate(groups)
+    starts = np.cumsum([0] + [len(g) for g in groups[:-1]])
+    boxes = np.concatenate([np.minimum.reduceat(allp, starts), np.maximum.reduceat(allp, starts)], axis=1)
     strength = _strengths(fr, xy)
-    strong = np.concatenate([strength, np.full(len(border), np.inf)])
+    return _Candidates(xy=xy, groups=groups, boxes=boxes, strength=strength,
+                       strong=np.concatenate([strength, np.full(len(border), np.inf)]))
+
+
+def _vetted(fr, cand, ks, opts):
+    """``[fields, reason]`` of the candidates `ks` (indices of `cand`): vetted, then tested for straightness."""
+    xy, groups, boxes, strong = cand.xy, cand.groups, cand.boxes, cand.strong
     reach = opts["max_half"] + 2 * opts["clear"]
-    for k in range(len(xy)):
+    found = []
+    for k in ks:
         # other edges' points (and the border's) within reach of this segment's bounding box
         lo = np.minimum(xy[k, :2], xy[k, 2:]) - reach
         hi = np.maximum(xy[k, :2], xy[k, 2:]) + reach
         near = [groups[j] for j in np.nonzero((boxes[:, 0] <= hi[0]) & (boxes[:, 2] >= lo[0]) & (boxes[:, 1] <= hi[1])
-                                              & (boxes[:, 3] >= lo[1]) & (strong >= _WEAK_OBSTACLE * strength[k]))[0]
+                                              & (boxes[:, 3] >= lo[1]) & (strong >= _WEAK_OBSTACLE * cand.strength[k]))[0]
                 if j != k]
         others = np.concatenate(near) if near else np.zeros((0, 2))
         if others.size:
-            others = others[np.all((others >= lo) & (others <= hi), axis=1)]
+            ox, oy = others[:, 0], others[:, 1]
+            others = others[(ox >= lo[0]) & (ox <= hi[0]) & (oy >= lo[1]) & (oy <= hi[1])]
         fields, reason = _vet(fr, xy, k, others, opts)
         found.append([fields, reason])
     # the bands still in the running are tested for straightness together (`_straightness`)
     pending = [f for f in found if isinstance(f[1], tuple)]
     for f, st in zip(pending, _straightness(fr, [f[1][0] for f in pending])):
         f[1] = _conclude(fr, f[0], st, f[1])
-    # ids: the usable edges 1..N in reading order, then the rejected ones
+    return found
+
+
+def _found_edge(new_id, fields, reason):
+    """The `FoundEdge` of a vetted candidate's fields."""
+    return FoundEdge(id=new_id, reason=reason, **{k: (np.asarray(v, float) if k in ("center", "p0", "p1")
+                                                     else float(v)) for k, v in fields.items()})
+
+
+def _reading_order(fr, found):
+    """The indices of `found` (``[fields, reason]``) in id order: the usable edges in reading order, then the rest."""
+    sp = fr.spacing
+
     def reading(i):
         c = found[i][0]["center"]
         return (round(float(c[1]) / (8 * sp)), float(c[0]))
 
     order = sorted((i for i in range(len(found)) if found[i][1] is None), key=reading)
-    order += sorted((i for i in range(len(found)) if found[i][1] is not None), key=reading)
+    return order + sorted((i for i in range(len(found)) if found[i][1] is not None), key=reading)
+
+
+def _numbered(fr, found):
+    """The `EdgeSearch` of the vetted candidates `found`: ids 1..N in `_reading_order`."""
     edges, rejected = [], []
-    for new_id, i in enumerate(order, start=1):
+    for new_id, i in enumerate(_reading_order(fr, found), start=1):
         fields, reason = found[i]
-        e = FoundEdge(id=new_id, reason=reason, **{k: (np.asarray(v, float) if k in ("center", "p0", "p1")
-                                                      else float(v)) for k, v in fields.items()})
-        (edges if reason is None else rejected).append(e)
+        (edges if reason is None else rejected).append(_found_edge(new_id, fields, reason))
     return EdgeSearch(edges=tuple(edges), rejected=tuple(rejected))

@@ -372,9 +372,12 @@ def _quality(S, fit, d, esf, win, *, oversampling, noise, rows):
     at_limits = False
     if S.int_limits is not None:
         lo_i, hi_i = S.int_limits
-        band_sel = _within(d, 2.0 * s + spacing)
-        clip_frac = np.mean((v[band_sel] <= lo_i) | (v[band_sel] >= hi_i)) if band_sel.any() else 0.0
-        at_limits = bool(clip_frac > 0 or np.mean((v <= lo_i) | (v >= hi_i)) > 0.01)
+        if lo_i < float(v.min()) and float(v.max()) < hi_i:   # no sample at the limits (the usual case)
+            at_limits = False
+        else:
+            band_sel = _within(d, 2.0 * s + spacing)
+            clip_frac = np.mean((v[band_sel] <= lo_i) | (v[band_sel] >= hi_i)) if band_sel.any() else 0.0
+            at_limits = bool(clip_frac > 0 or np.mean((v <= lo_i) | (v >= hi_i)) > 0.01)
         if at_limits:
             warnings.append("clipping: samples at the limits of the integer range; the ESF is distorted")
     cut = None if at_limits else _cut_plateau(d, v, s, contrast)
@@ -422,16 +425,23 @@ def _cut_plateau(d, v, s, contrast):
         on = vs == ext
         if a.size < 20 or np.count_nonzero(on) < max(20, _CLIP_PILED * a.size):
             continue
+        # beyond the farthest sample off the plateau every one is on it: those are counted, not sorted
+        off = ~on
+        far = a > (float(a[off].max()) if off.any() else -math.inf)
+        n_far = int(np.count_nonzero(far))
+        mixed = ~far
+        a_far_min = float(a[far].min()) if n_far else math.inf
+        a, vs, on = a[mixed], vs[mixed], on[mixed]
         order = np.argsort(a, kind="stable")
         a, vs, on = a[order], vs[order], on[order]
         # from the far end inwards: the nearest distance beyond which half the samples are on the plateau
-        n_beyond = np.arange(a.size, 0, -1)
-        frac = np.cumsum(on[::-1])[::-1] / n_beyond
+        n_beyond = np.arange(a.size, 0, -1) + n_far
+        frac = (np.cumsum(on[::-1])[::-1] + n_far) / n_beyond
         low = np.nonzero((frac < 0.5) & (n_beyond >= 20))[0]
         k0 = int(low[-1]) + 1 if low.size else 0
-        if np.count_nonzero(on[k0:]) < max(20, _CLIP_PILED * a.size):
+        if np.count_nonzero(on[k0:]) + n_far < max(20, _CLIP_PILED * (a.size + n_far)):
             continue
-        start = float(a[k0:][on[k0:]].min())
+        start = float(a[k0:][on[k0:]].min()) if np.any(on[k0:]) else a_far_min
         inside = (a < start) & (a >= start - 0.5 * s) & ~on
         if not inside.any():
             continue

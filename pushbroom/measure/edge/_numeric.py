@@ -12,6 +12,11 @@ import math
 
 import numpy as np
 
+#: The dataclass options of the package's private records (`_stages._Samples`, `_esf._ESF`, ...):
+#: frozen values that are never compared or shown, so without the generated ``__eq__``, ``__hash__``
+#: and ``__repr__``, whose code costs about a millisecond of start-up per class.
+_RECORD = {"repr": False, "eq": False}
+
 _SQRT_HALF = math.sqrt(0.5)
 _INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
 
@@ -40,18 +45,22 @@ def _phi_table():
 def _norm_cdf(z):
     """Standard normal CDF (absolute error below 2e-11; see `_PHI_STEP`)."""
     val, _, (c0, c1, c2, c3) = _phi_table()
-    u = np.asarray(z, dtype=float) * (1.0 / _PHI_STEP) + _PHI_RANGE / _PHI_STEP
+    u = np.multiply(z, 1.0 / _PHI_STEP, dtype=float)
+    u += _PHI_RANGE / _PHI_STEP
     np.clip(u, 0.0, val.size - 1.0, out=u)
     k = u.astype(np.intp)
     np.minimum(k, val.size - 2, out=k)
     u -= k
     out = c3.take(k)
     out *= u
-    out += c2.take(k)
+    tmp = c2.take(k)
+    out += tmp
     out *= u
-    out += c1.take(k)
+    c1.take(k, out=tmp)
+    out += tmp
     out *= u
-    out += c0.take(k)
+    c0.take(k, out=tmp)
+    out += tmp
     return out
 
 
@@ -153,35 +162,39 @@ def _short_vectors(r1, r2, n=4):
     return out
 
 
-def _phases(n, step, f):
+def _exp_tables(n, step, f):
+    """The two tables of exponentials of `_phases` and `_dtft`: (B, nA, inner (B, F), outer (nA, F))."""
+    f = np.asarray(f, dtype=float)
+    B = max(1, int(math.isqrt(max(n - 1, 0))) + 1)
+    nA = -(-n // B)
+    inner = np.exp(-2j * np.pi * step * np.outer(np.arange(B), f))        # (B, F)
+    outer = np.exp(-2j * np.pi * step * B * np.outer(np.arange(nA), f))   # (nA, F)
+    return B, nA, inner, outer
+
+
+def _phases(n, step, f, *, tables=None):
     """``exp(-2 pi i f k step)`` for k = 0..n-1, as an (n, F) array.
 
     Two small tables of exponentials, ``k = a B + b`` with ``B ~ sqrt(n)``:
     one complex product per entry instead of one exponential (the products'
-    rounding error is a few units of 1e-16).
+    rounding error is a few units of 1e-16). `tables` may give
+    ``_exp_tables(n, step, f)``.
     """
-    f = np.asarray(f, dtype=float)
-    B = max(1, int(math.isqrt(max(n - 1, 0))) + 1)
-    nA = -(-n // B)
-    inner = np.exp(-2j * np.pi * step * np.outer(np.arange(B), f))        # (B, F)
-    outer = np.exp(-2j * np.pi * step * B * np.outer(np.arange(nA), f))   # (nA, F)
-    return (outer[:, None, :] * inner[None, :, :]).reshape(nA * B, f.size)[:n]
+    B, nA, inner, outer = _exp_tables(n, step, f) if tables is None else tables
+    return (outer[:, None, :] * inner[None, :, :]).reshape(nA * B, inner.shape[1])[:n]
 
 
-def _dtft(a, step, f):
+def _dtft(a, step, f, *, tables=None):
     """``sum_k a_k exp(-2 pi i f k step)`` at every frequency `f` (real `a`).
 
     Split ``k = a B + b`` as in `_phases`: a (nA, B) x (B, F) product and a
-    weighted sum over the outer index.
+    weighted sum over the outer index. `tables` may give
+    ``_exp_tables(a.size, step, f)``.
     """
-    f = np.asarray(f, dtype=float)
     n = a.size
-    B = max(1, int(math.isqrt(max(n - 1, 0))) + 1)
-    nA = -(-n // B)
+    B, nA, inner, outer = _exp_tables(n, step, f) if tables is None else tables
     A = np.zeros(nA * B)
     A[:n] = a
-    inner = np.exp(-2j * np.pi * step * np.outer(np.arange(B), f))        # (B, F)
-    outer = np.exp(-2j * np.pi * step * B * np.outer(np.arange(nA), f))   # (nA, F)
     part = A.reshape(nA, B) @ inner.real + 1j * (A.reshape(nA, B) @ inner.imag)
     return np.sum(part * outer, axis=0)
 

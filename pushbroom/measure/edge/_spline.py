@@ -9,6 +9,8 @@ their covariance (`_ldl_quadratic`).
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 #: Third-difference penalty of the spline fit, relative to the mean number
@@ -52,27 +54,32 @@ def _spline_fit(u, y, n_coef, lam):
     w = _bspline_weights(t)
     band = np.zeros((4, n_coef))  # upper banded form: band[3 + i - j, j] = M[i, j]
     rhs = np.zeros(n_coef)
+    m = n_coef - 3   # weight a of a sample in interval k0 belongs to coefficient k0 + a (k0 <= m - 1)
     for a in range(4):
-        ia = k0 + a  # coefficient index of weight a (k0 - 1 + a, shifted by 1)
-        rhs += np.bincount(ia, weights=w[a] * y, minlength=n_coef)
+        rhs[a:a + m] += np.bincount(k0, weights=w[a] * y, minlength=m)
         for b in range(a, 4):
-            acc = np.bincount(ia, weights=w[a] * w[b], minlength=n_coef)
-            # M[ia, ia + (b - a)] lives in column ia + (b - a), row 3 - (b - a)
-            off = b - a
-            band[3 - off, off:] += acc[: n_coef - off]
+            acc = np.bincount(k0, weights=w[a] * w[b], minlength=m)
+            # M[k0 + a, k0 + b] lives in column k0 + b, row 3 - (b - a)
+            band[3 - (b - a), b:b + m] += acc
     per = max(u.size / max(n_coef - 3, 1), 1.0)
-    # third-difference penalty D3^T D3 (stencil -1, 3, -3, 1)
+    band += (_PENALTY * per) * _penalty_band(n_coef)
+    factor = _banded_ldl(band)
+    coef = _ldl_solve(factor, rhs)
+    counts = np.bincount(k0, minlength=n_coef)
+    return coef, counts, factor
+
+
+@functools.lru_cache(maxsize=32)
+def _penalty_band(n_coef):
+    """The third-difference penalty D3^T D3 (stencil -1, 3, -3, 1) in `_spline_fit`'s banded form."""
     d3 = np.array([-1.0, 3.0, -3.0, 1.0])
     pen = np.zeros((4, n_coef))
     nr = n_coef - 3
     for a in range(4):
         for b in range(a, 4):
             pen[3 - (b - a), b:b + nr] += d3[a] * d3[b]
-    band += (_PENALTY * per) * pen
-    factor = _banded_ldl(band)
-    coef = _ldl_solve(factor, rhs)
-    counts = np.bincount(k0, minlength=n_coef)
-    return coef, counts, factor
+    pen.flags.writeable = False   # shared by the fits of one size
+    return pen
 
 
 def _banded_ldl(band):
@@ -90,11 +97,19 @@ def _banded_ldl(band):
     # rows before the first are unit rows (d = 1, L = 0): no cases at the start
     d1 = d2 = d3 = 1.0          # dd[j-1], dd[j-2], dd[j-3]
     p1 = p2 = q1 = 0.0          # l1[j-1], l2[j-1], l1[j-2]
-    for j in range(n):
+    for j in range(min(n, 3)):
         # L[j, j-3], L[j, j-2], L[j, j-1] from M[j-k, j] and the earlier rows
-        a3 = m3[j] / d3 if j >= 3 else 0.0
+        a3 = 0.0
         a2 = ((m2[j] - a3 * d3 * q1) / d2) if j >= 2 else 0.0
         a1 = ((m1[j] - a2 * d2 * p1 - a3 * d3 * p2) / d1) if j >= 1 else 0.0
+        dj = m0[j] - a1 * a1 * d1 - a2 * a2 * d2 - a3 * a3 * d3
+        l1[j], l2[j], l3[j], dd[j] = a1, a2, a3, dj
+        d3, d2, d1 = d2, d1, dj
+        q1, p1, p2 = p1, a1, a2
+    for j in range(3, n):   # the same rows past the start, without its cases
+        a3 = m3[j] / d3
+        a2 = (m2[j] - a3 * d3 * q1) / d2
+        a1 = (m1[j] - a2 * d2 * p1 - a3 * d3 * p2) / d1
         dj = m0[j] - a1 * a1 * d1 - a2 * a2 * d2 - a3 * a3 * d3
         l1[j], l2[j], l3[j], dd[j] = a1, a2, a3, dj
         d3, d2, d1 = d2, d1, dj
@@ -103,25 +118,16 @@ def _banded_ldl(band):
 
 
 def _ldl_forward(factor, rhs, *, overwrite=False):
-    """``y = L^-1 rhs`` for an `_banded_ldl` factor; `rhs` is (n,) or (n, K).
+    """``y = L^-1 rhs`` for an `_banded_ldl` factor; `rhs` is (n, K) (`_ldl_solve` solves a vector).
 
-    With `overwrite`, a float (n, K) `rhs` is solved in place (one pass over
-    it: the rows are read and written once, which is what costs at
-    K ~ 260 columns).
+    With `overwrite`, a float `rhs` is solved in place (one pass over it: the
+    rows are read and written once, which is what costs at K ~ 260 columns).
     """
     (l1, l2, l3), _ = factor
-    if overwrite and isinstance(rhs, np.ndarray) and rhs.dtype == float and rhs.ndim == 2:
+    if overwrite and isinstance(rhs, np.ndarray) and rhs.dtype == float:
         y = rhs
     else:
         y = np.array(rhs, dtype=np.result_type(rhs, float), copy=True)
-    if y.ndim == 1:
-        yl = y.tolist()
-        y1 = y2 = y3 = 0.0   # y[j-1], y[j-2], y[j-3] (zero before the first row)
-        for j in range(len(yl)):
-            yj = yl[j] - l1[j] * y1 - l2[j] * y2 - l3[j] * y3
-            yl[j] = yj
-            y3, y2, y1 = y2, y1, yj
-        return np.array(yl)
     n = y.shape[0]
     if n > 1:
         y[1] -= l1[1] * y[0]
@@ -138,8 +144,13 @@ def _ldl_forward(factor, rhs, *, overwrite=False):
 def _ldl_solve(factor, rhs):
     """``M^-1 rhs`` for a vector `rhs` and an `_banded_ldl` factor of M."""
     (l1, l2, l3), dd = factor
-    y = _ldl_forward(factor, rhs).tolist()
+    y = np.asarray(rhs, dtype=float).tolist()
     n = len(y)
+    y1 = y2 = y3 = 0.0   # y[j-1], y[j-2], y[j-3] (zero before the first row): `_ldl_forward` on a list
+    for j in range(n):
+        yj = y[j] - l1[j] * y1 - l2[j] * y2 - l3[j] * y3
+        y[j] = yj
+        y3, y2, y1 = y2, y1, yj
     x = [0.0] * n
     x1 = x2 = x3 = 0.0   # x[j+1], x[j+2], x[j+3] (zero past the last row)
     r1 = r2 = r3 = 0.0   # l1[j+1], l2[j+2], l3[j+3]
@@ -169,7 +180,12 @@ def _ldl_quadratic(factor, g, *, overwrite=False):
 
 
 def _spline_eval(coef, u, *, derivative=False):
-    k0 = np.clip(np.floor(u).astype(np.intp), 0, coef.size - 4)
+    k0 = np.floor(u).astype(np.intp)
+    np.clip(k0, 0, coef.size - 4, out=k0)
     t = u - k0
     w = _bspline_dweights(t) if derivative else _bspline_weights(t)
-    return sum(w[a] * coef[k0 + a] for a in range(4))
+    out = w[0] * coef.take(k0)
+    for a in range(1, 4):
+        k0 += 1
+        out += w[a] * coef.take(k0)
+    return out

@@ -24,6 +24,7 @@ import numpy as np
 
 from pushbroom.measure.edge._numeric import (
     _INV_SQRT_2PI,
+    _RECORD,
     _affine_fit,
     _line_fit,
     _median,
@@ -85,7 +86,7 @@ _ERF_TOL = 1e-12
 _ERF_TOL_FIRST = 1e-6
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, **_RECORD)
 class _Samples:
     """The ROI's samples: values, positions about their centroid, lattice."""
 
@@ -139,7 +140,7 @@ def _samples(V, P, *, grid, origin=None, pixel_size=1.0, int_limits=None):
                     grid=bool(grid), int_limits=int_limits, XY=XY)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, **_RECORD)
 class _Located:
     """First estimate of the edge (`_locate`)."""
 
@@ -284,7 +285,7 @@ def _within(d, lim):
     return m
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, **_RECORD)
 class _Edge:
     """The edge line and erf model fitted to the samples (`_fit_edge`)."""
 
@@ -378,10 +379,12 @@ def _erf_fit(xy, v, phi, rho, lo, hi, s, *, tol=1e-12):
     cost = float(r @ r)
     lam = 1e-3
     for _ in range(200):
-        dA = np.diag(A).copy()
+        dA = A.diagonal().copy()
         dA[dA <= 0] = 1.0
+        damped = A.copy()
+        damped.flat[::6] += lam * dA   # A + lam diag(dA): the 5 x 5 diagonal, every 6th entry
         try:
-            step = np.linalg.solve(A + lam * np.diag(dA), -g)
+            step = np.linalg.solve(damped, -g)
         except np.linalg.LinAlgError:
             lam *= 10.0
             continue
@@ -436,7 +439,7 @@ def _check_single_edge(S, fit, d):
                 )
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, **_RECORD)
 class _Window:
     """The LSF window (`_choose_window`): flat to `flat`, cosine taper `taper`."""
 

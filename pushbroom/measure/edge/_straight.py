@@ -24,6 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pushbroom.measure.edge._numeric import _RECORD
+
 #: Slices along the edge: one per `_SLICE` sample spacings, within these bounds.
 _SLICE = 4.0
 _MIN_SLICES, _MAX_SLICES = 8, 32
@@ -58,7 +60,7 @@ _MIN_WINDOW = 2.5
 _CURVE_POINTS = 41
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, **_RECORD)
 class _Straightness:
     """What `_straightness` reads from one band (lengths in the band's length unit)."""
 
@@ -82,7 +84,7 @@ class _Straightness:
         return not self.curved and self.sagitta > _MAX_RAGGED_SAGITTA * self.spacing
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, **_RECORD)
 class _Band:
     """The samples of one band that `_straightness` reads.
 

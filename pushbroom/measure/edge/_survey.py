@@ -3,7 +3,8 @@
 Each edge that `pushbroom.edge.find_edges` accepts is measured with the
 stages of `pushbroom.edge.measure` on its band (the first estimate of the
 line is the detected segment), shared with forked worker processes when
-there are many.
+there are many (with the vetting of the detected segments, when the survey
+searches for them itself).
 """
 
 from __future__ import annotations
@@ -24,9 +25,14 @@ from pushbroom.measure.edge._find import (
     EdgeSearch,
     FoundEdge,
     _band_noise,
-    _find,
+    _candidates,
+    _found_edge,
     _frame,
     _in_band,
+    _numbered,
+    _options,
+    _reading_order,
+    _vetted,
 )
 from pushbroom.measure.edge._inputs import scene_values
 from pushbroom.measure.edge._measure import _measure_located
@@ -135,14 +141,37 @@ def _work(i):
         return i, None, str(exc)
 
 
-def _child(chunk, fd):
-    """In a forked worker: measure the edges of `chunk`, send ``("ok", results)`` or ``("error", exception)``
+def _measured(chunk):
+    """`_work` of the edges of `chunk` (indices of ``_WORK["args"]``'s edges)."""
+    return [_work(i) for i in chunk]
+
+
+def _searched(chunk):
+    """The candidates of `chunk` (indices of ``_WORK["search"]``'s), vetted, and those accepted measured.
+
+    Returns ``(k, [fields, reason], EdgeMTF or None, refusal or None)`` for each.
+    """
+    fr, cand, opts, window, frequencies = _WORK["search"]
+    out = []
+    for k, (fields, reason) in zip(chunk, _vetted(fr, cand, chunk, opts)):
+        res = err = None
+        if reason is None:   # measured as `measure_edges` measures a `FoundEdge` (its id comes later)
+            try:
+                res = _measure_one(fr, _found_edge(0, fields, None), window, frequencies)
+            except ValueError as exc:
+                err = str(exc)
+        out.append((k, [fields, reason], res, err))
+    return out
+
+
+def _child(chunk, fd, work):
+    """In a forked worker: `work` the indices of `chunk`, send ``("ok", results)`` or ``("error", exception)``
     through the pipe `fd`, and end the process (never returning into the parent's code)."""
     code = 1
     try:
         _worker_signals()
         try:
-            reply = ("ok", [_work(i) for i in chunk])
+            reply = ("ok", work(chunk))
         except BaseException as exc:  # re-raised in the parent, as one process would raise it
             reply = ("error", exc)
         try:
@@ -156,13 +185,16 @@ def _child(chunk, fd):
         os._exit(code)
 
 
-def _in_workers(n, nw):
-    """`_work` of edges 0..n-1 on `nw` processes: this one and ``nw - 1`` forked workers.
+def _in_workers(n, nw, work=_measured):
+    """`work` of indices 0..n-1 on `nw` processes: this one and ``nw - 1`` forked workers.
 
-    Each process measures every ``nw``-th edge; the workers send their
-    results back through a pipe. A worker that ended without sending them
-    (killed) has its edges measured here; on any exception here (an interrupt),
-    the workers are killed before it propagates.
+    `work` maps a range of indices to a list of results, each a tuple whose
+    first item is its index (`_measured`: the edges' measurements,
+    `_searched`: the candidates' verdicts and measurements). Each process
+    takes every ``nw``-th index; the workers send their results back through
+    a pipe. A worker that ended without sending them (killed) has its indices
+    worked here; on any exception here (an interrupt), the workers are killed
+    before it propagates.
     """
     chunks = [range(k, n, nw) for k in range(nw)]
     children = []
@@ -172,10 +204,10 @@ def _in_workers(n, nw):
             pid = os.fork()
             if pid == 0:  # pragma: no cover - the worker (its coverage is not collected)
                 os.close(r)
-                _child(chunk, w)
+                _child(chunk, w, work)
             os.close(w)
             children.append((pid, r, chunk))
-        out = [_work(i) for i in chunks[0]]
+        out = work(chunks[0])
         while children:
             pid, r, chunk = children[0]
             children[0] = (pid, None, chunk)   # closed by the read below
@@ -186,7 +218,7 @@ def _in_workers(n, nw):
             status, value = pickle.loads(data) if data else ("lost", None)
             if status == "error":
                 raise value
-            out += value if status == "ok" else [_work(i) for i in chunk]
+            out += value if status == "ok" else work(chunk)
     except BaseException:
         for pid, r, _ in children:
             with contextlib.suppress(OSError):
@@ -256,9 +288,10 @@ def measure_edges(
         As `pushbroom.edge.measure`, for every edge.
     workers : int, optional
         Processes that measure the edges: this one and ``workers - 1``
-        forked ones. Default: one per core that other jobs leave free (the
-        tasks running now), at most one per 8 edges (one process for fewer
-        than 16 edges).
+        forked ones (without `found`, they vet the detected segments too,
+        each its share). Default: one per core that other jobs leave free
+        (the tasks running now), at most one per 8 edges (one process for
+        fewer than 16 edges; without `found`, per 8 detected segments).
     mask : (M, N) array_like of bool, optional
         Nodata, as `find_edges`.
     **find_options
@@ -290,17 +323,29 @@ def measure_edges(
     image, mask, pixel_size = scene_values(image, mask, pixel_size)
     fr = _frame(image, positions, pixel_size, mask)
     if found is None:
-        found = _find(fr, **find_options)
+        opts = _options(fr, **find_options)
+        cand = _candidates(fr, opts)
     if window is not None:
         positive("window", window)
+    unit = "px" if positions is None and float(pixel_size) == 1.0 else "length unit"
+    if found is None:
+        nw = _workers(workers, cand.count)
+        if nw > 1 and cand.count > 1:   # the vetting shared as well: each process vets and measures its share
+            return _search_and_measure(fr, cand, opts, nw, window, frequencies, unit)
+        found = _numbered(fr, _vetted(fr, cand, range(cand.count), opts))
     edges = list(found.edges)
     nw = _workers(workers, len(edges))
     _WORK["args"] = (fr, edges, window, frequencies)
     try:
-        out = _in_workers(len(edges), nw) if nw > 1 and len(edges) > 1 else [_work(i) for i in range(len(edges))]
+        out = _in_workers(len(edges), nw) if nw > 1 and len(edges) > 1 else _measured(range(len(edges)))
     finally:
         _WORK.clear()
-    measured, rejected = [], list(found.rejected)
+    return _survey(out, edges, list(found.rejected), unit)
+
+
+def _survey(out, edges, rejected, unit):
+    """The `EdgeSurvey` of the measurements `out` (``(i, EdgeMTF or None, refusal)``) of `edges`."""
+    measured = []
     for i, res, err in out:
         if res is None:
             e = edges[i]
@@ -308,5 +353,24 @@ def measure_edges(
         else:
             measured.append(MeasuredEdge(edge=edges[i], result=res))
     rejected.sort(key=lambda e: e.id)
-    unit = "px" if positions is None and float(pixel_size) == 1.0 else "length unit"
     return EdgeSurvey(edges=tuple(measured), rejected=tuple(rejected), unit=unit)
+
+
+def _search_and_measure(fr, cand, opts, nw, window, frequencies, unit):
+    """`measure_edges` without `found`, on `nw` processes: each vets every ``nw``-th candidate and measures
+    those it accepts (`_searched`); the ids are given here once every verdict is in (`_numbered`'s)."""
+    _WORK["search"] = (fr, cand, opts, window, frequencies)
+    try:
+        out = _in_workers(cand.count, nw, work=_searched)
+    finally:
+        _WORK.clear()
+    verdicts = [f for _, f, _, _ in out]
+    edges, rejected, results = [], [], []
+    for new_id, i in enumerate(_reading_order(fr, verdicts), start=1):
+        (fields, reason), res, err = verdicts[i], out[i][2], out[i][3]
+        if reason is not None:
+            rejected.append(_found_edge(new_id, fields, reason))
+        else:
+            results.append((len(edges), res, err))
+            edges.append(_found_edge(new_id, fields, None))
+    return _survey(results, edges, rejected, unit)
