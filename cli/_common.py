@@ -6,12 +6,15 @@ import argparse
 import json
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
-
-from pushbroom import Sensor, load_sensor
 from pushbroom._shared import atomic as _atomic
-from pushbroom.sensor import SENSOR_FIELDS
+
+if TYPE_CHECKING:
+    from pushbroom import Sensor
+
+# numpy and the sensor package are imported where they are used: the command line's start-up does not
+# load them before the command's own module does (which may set up their libraries first)
 
 #: The default sensor of the subcommands, shipped inside this package: in the
 #: source tree a link to ``samples/sensor.toml``, in a wheel a copy of it.
@@ -42,6 +45,8 @@ _HELP = {
 def add_sensor_arguments(parser: argparse.ArgumentParser, *, required: bool = False) -> None:
     """Add ``--sensor FILE`` and one option per sensor field (overrides the file)."""
     g = parser.add_argument_group("sensor (a TOML file, with options overriding its fields)")
+    from pushbroom.sensor import SENSOR_FIELDS
+
     from ._explain import default_sensor_note
 
     g.add_argument("--sensor", metavar="FILE.toml",
@@ -58,6 +63,9 @@ def add_sensor_arguments(parser: argparse.ArgumentParser, *, required: bool = Fa
 
 def sensor_from_args(args: argparse.Namespace, *, default: Path | None = None) -> Sensor:
     """The sensor named by the options: file (or `default`), then field overrides."""
+    from pushbroom import Sensor, load_sensor
+    from pushbroom.sensor import SENSOR_FIELDS
+
     overrides = {n: getattr(args, n) for n in SENSOR_FIELDS if getattr(args, n, None) is not None}
     path = getattr(args, "sensor", None)
     preset = getattr(args, "preset", None)
@@ -122,17 +130,22 @@ def strict_json_values(obj):
     curve never reaches, a cutoff of a grid image) is written as ``null``.
     Numpy scalars and arrays become plain numbers and lists.
     """
-    if isinstance(obj, dict):
-        return {k: strict_json_values(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [strict_json_values(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return strict_json_values(obj.tolist())
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
+    import numpy as np
+
+    def strict(obj):
+        if isinstance(obj, dict):
+            return {k: strict(v) for k, v in obj.items()}
+        if isinstance(obj, (list, tuple)):
+            return [strict(v) for v in obj]
+        if isinstance(obj, np.ndarray):
+            return strict(obj.tolist())
+        if isinstance(obj, np.generic):
+            obj = obj.item()
+        if isinstance(obj, float) and not math.isfinite(obj):
+            return None
+        return obj
+
+    return strict(obj)
 
 
 def dump_json(obj) -> str:

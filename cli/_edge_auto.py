@@ -310,7 +310,9 @@ def run_auto(args, data, positions, pixel_size, window, *, paths, mask=None, exp
     survey = edge.measure_edges(data, positions=positions, pixel_size=pixel_size, window=window, mask=mask)
     unit = "px" if positions is None and pixel_size == 1.0 else "length unit"
     unit = getattr(args, "unit_name", None) or unit
-    obj = survey_json(survey, unit, sensor=expect)
+    # the JSON record only where it is written or read (the report, --json, the theory's summary)
+    obj = survey_json(survey, unit, sensor=expect) if (args.json or paths.get("report") is not None
+                                                       or expect is not None) else None
     csv_path, plot_path, curves_path, dir_path, report = (paths.get(k) for k in
                                                           ("csv", "plot", "curves", "directions", "report"))
 

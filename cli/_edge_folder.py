@@ -28,7 +28,7 @@ _RECORDED = {"positions": "the sample positions (positions.npy)", "pixel_size": 
              "sensor": "its sensor", "linear": "linear charge"}
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False, eq=False)   # never compared or shown: no generated code to load
 class Expectation:
     """What the samples should show along an edge normal: eq. (21), times the scene's MTF where known.
 
@@ -76,7 +76,7 @@ class Expectation:
         return text if self.scene is None else f"{text}, times the scene's own MTF: {self.scene}"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False, eq=False)   # never compared or shown: no generated code to load
 class Lattice:
     """A simulate folder's samples in the unit they are measured in, and what they should show.
 

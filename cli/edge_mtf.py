@@ -3,11 +3,35 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import gc
 import math
+import os
 import sys
 from pathlib import Path
 
-import numpy as np
+
+@contextlib.contextmanager
+def _one_blas_thread():
+    """OpenBLAS libraries loaded in the block (numpy's, OpenCV's own) start one thread, unless the
+    environment chooses. This command's products are of a few samples or a few hundred, which no
+    thread pool speeds up, while starting one (threads that spin on a busy machine) costs more than
+    measuring one edge: 60 ms of a 0.2 s run. The environment is as it was after the block (child
+    processes see the user's settings)."""
+    ours = "OPENBLAS_NUM_THREADS" not in os.environ
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    try:
+        yield
+    finally:
+        if ours:
+            os.environ.pop("OPENBLAS_NUM_THREADS", None)
+
+
+if "numpy" not in sys.modules:   # the command line running edge-mtf: this module loads numpy first
+    with _one_blas_thread():
+        import numpy  # noqa: F401
+
+import numpy as np  # noqa: E402 - after the BLAS set-up above
 
 from pushbroom._shared.atomic import one_line
 
@@ -264,8 +288,12 @@ def run(args: argparse.Namespace) -> int:
     from ._edge_folder import is_folder
 
     theory = getattr(args, "sensor", None) or is_folder(args.image)
-    load(*reading(args.image), "edge", *(("edge_search",) if args.auto else ()),
-         *(("scipy",) if theory else ()), *(("plots",) if draws else ()))
+    with _one_blas_thread():
+        load(*reading(args.image), "edge", *(("edge_search",) if args.auto else ()),
+             *(("scipy",) if theory else ()), *(("plots",) if draws else ()))
+    # what the imports made lives to the end: out of the collector's sight, no collection during the
+    # run and none at the interpreter's exit walks it (30 ms of a 0.2 s run)
+    gc.freeze()
     length_unit(args, positions=args.positions, pixel_size=p)     # --unit checked before the work
     data, mask, positions, p, expect = _samples(args, p)
     unit = length_unit(args, positions=positions, pixel_size=p, ground=args.unit_name)

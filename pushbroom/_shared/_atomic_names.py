@@ -8,11 +8,8 @@ destination the user named.
 
 from __future__ import annotations
 
-import hashlib
 import os
 import re
-import secrets
-import socket
 from pathlib import Path
 
 _TAG = "pushbroom-tmp"
@@ -59,11 +56,15 @@ def one_line(text: object) -> str:
 
 
 def _host() -> str:
+    import socket   # here, not at the top: importing it costs every command's start-up ~2 ms
+
     return re.sub(r"[^A-Za-z0-9-]", "-", socket.gethostname())[:64] or "host"
 
 
 def _digest(path) -> str:
     """The hash that identifies the destination `path` in its temporaries' names."""
+    import hashlib
+
     return hashlib.sha256(os.fsencode(os.path.abspath(path))).hexdigest()[:_HASH_HEX]
 
 
@@ -110,6 +111,8 @@ def temp_path(path, *, suffix: str | None = None) -> Path:
     >>> t.parent, t.name.startswith(".charge.exr.pushbroom-tmp."), t.suffix
     (PosixPath('/data/out'), True, '.exr')
     """
+    import secrets
+
     p = Path(path)
     suffix = p.suffix if suffix is None else suffix
     if len(os.fsencode(suffix)) > _SUFFIX_KEEP:
