@@ -2,6 +2,7 @@
 
     python benchmarks/bench_edge.py            # speed: in-process and whole-process figures
     python benchmarks/bench_edge.py --table    # accuracy table of docs/edge.md (markdown)
+    python benchmarks/bench_edge.py --whole-process --against TREE   # paired with another source tree
 
 In-process speed is the median of repeated runs of `edge.measure` (targets:
 5 ms on a compact 128 x 128 edge, 10 ms on a guard-on lattice edge),
@@ -11,13 +12,18 @@ time of `pushbroom edge-mtf` runs: one 128^2 ROI (``--roi`` in a 512^2
 image, and a 128^2 single-edge image; target 0.15 s) and ``--auto`` on a
 1024 x 1024 16-bit chart of 16 rotated dark squares (64 edges at 2-43 deg,
 Gaussian sigma 0.7 px; target: at most MTF Mapper's time, aim 0.8 x). They
-are printed in seconds beside the floors of ``python -c pass`` and
-``python -c "import numpy"`` and as ratios to the numpy floor: each command
+are printed in seconds (wall clock, and the CPU time of the run with its
+worker processes) beside the floors of ``python -c pass`` and
+``python -c "import numpy"`` (also with one OpenBLAS thread, as
+``edge-mtf`` loads numpy) and as ratios to the numpy floor: each command
 runs once per round, and a ratio is the median over the rounds, of runs
 that met the same load. Where ``MTF_MAPPER_BIN`` names an MTF Mapper
 executable, its runs on the same chart (``-q``) and on the single-edge
 image (``--single-roi``) join the rounds and the ratios to it are printed
-(paired the same way). The runs use a
+(paired the same way); ``--against TREE`` runs the ``edge-mtf`` commands
+of another source tree (its ``pushbroom/`` and ``cli/``: a ``git worktree``
+of another commit) in the same rounds, and prints the ratios of this
+tree's times to its. The runs use a
 bytecode cache (in a temporary ``PYTHONPYCACHEPREFIX``, after one untimed
 run), as an installed package has: where ``PYTHONDONTWRITEBYTECODE`` is set,
 every run would otherwise compile the package's modules again (~40 ms).
@@ -110,21 +116,38 @@ def _cli():
     return [str(script)] if script.is_file() else [sys.executable, "-m", "pushbroom_cli.main"]
 
 
-def _paired_walls(cmds, repeat, env=None):
-    """Wall times of every command of `cmds` (name -> argv), `repeat` rounds, each round running each once.
+def _children_cpu():
+    """CPU seconds (user + system) of this process's finished children, or None where not known."""
+    try:
+        import resource
+    except ImportError:  # pragma: no cover - not Unix
+        return None
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def _paired_walls(cmds, repeat, env=None, cpu=None):
+    """Wall times of every command of `cmds` (name -> argv, or (argv, its own environment)), `repeat`
+    rounds, each round running each once.
 
     One untimed run of each first. Pairing the commands round by round lets
     a ratio of two be taken within each round, where both met the same load
-    of a shared machine: ``{name: [seconds per round]}``.
+    of a shared machine: ``{name: [seconds per round]}``. A dict `cpu`
+    receives the CPU seconds of each run (its worker processes included)
+    in the same form, where the platform tells them.
     """
-    for cmd in cmds.values():
-        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    runs = {name: cmd if isinstance(cmd, tuple) else (cmd, env) for name, cmd in cmds.items()}
+    for cmd, e in runs.values():
+        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=e)
     times = {name: [] for name in cmds}
     for _ in range(repeat):
-        for name, cmd in cmds.items():
+        for name, (cmd, e) in runs.items():
+            c = _children_cpu()
             t = time.perf_counter()
-            subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+            subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=e)
             times[name].append(time.perf_counter() - t)
+            if cpu is not None and c is not None:
+                cpu.setdefault(name, []).append(_children_cpu() - c)
     return times
 
 
@@ -158,8 +181,26 @@ def _mtf_mapper(chart, one, folder):
             "mtf_mapper_roi": [exe, str(one), str(out), "-q", "--single-roi"]}
 
 
-def whole_process(repeat: int = 11) -> None:
-    """Whole-process wall times of ``pushbroom edge-mtf`` beside the same-run floors (and MTF Mapper)."""
+def _against(tree, folder, env, runs):
+    """The commands of `runs` (name -> the words after ``edge-mtf``) run by the source tree `tree` (its
+    ``pushbroom/`` and ``cli/``, e.g. a ``git worktree`` of an earlier commit), as ``before_NAME``."""
+    if tree is None:
+        return {}
+    tree = Path(tree).resolve()
+    link = Path(folder) / "against"
+    link.mkdir()
+    (link / "pushbroom_cli").symlink_to(tree / "cli", target_is_directory=True)
+    e = dict(env)
+    e["PYTHONPATH"] = os.pathsep.join([str(link), str(tree)])
+    cli = [sys.executable, "-m", "pushbroom_cli.main", "edge-mtf"]
+    return {f"before_{name}": (cli + words, e) for name, words in runs.items()}
+
+
+def whole_process(repeat: int = 11, against: str | None = None) -> None:
+    """Whole-process wall times of ``pushbroom edge-mtf`` beside the same-run floors (and MTF Mapper).
+
+    `against`: a source tree whose ``edge-mtf`` runs the same commands in the same rounds (``before``).
+    """
     from pushbroom.io import write_image
 
     with tempfile.TemporaryDirectory() as d:
@@ -171,12 +212,14 @@ def whole_process(repeat: int = 11) -> None:
         img, rects = reference_chart()
         write_image(chart, img.astype(float) / 65535.0, encoding="linear")
         env = _cached_env(d)
+        one_thread = "import os; os.environ['OPENBLAS_NUM_THREADS'] = '1'; import numpy"   # as edge-mtf loads it
+        runs = {"roi": [str(big), "--roi", "192,192,128,128"], "single": [str(one)], "auto": [str(chart), "--auto"]}
         cmds = {"pass": [sys.executable, "-c", "pass"], "numpy": [sys.executable, "-c", "import numpy"],
-                "roi": _cli() + ["edge-mtf", str(big), "--roi", "192,192,128,128"],
-                "single": _cli() + ["edge-mtf", str(one)],
-                "auto": _cli() + ["edge-mtf", str(chart), "--auto"],
-                **_mtf_mapper(chart, one, d)}
-        times = _paired_walls(cmds, repeat, env)
+                "numpy1": [sys.executable, "-c", one_thread],
+                **{name: _cli() + ["edge-mtf"] + words for name, words in runs.items()},
+                **_mtf_mapper(chart, one, d), **_against(against, d, env, runs)}
+        cpu = {}
+        times = _paired_walls(cmds, repeat, env, cpu)
         out = subprocess.run(_cli() + ["edge-mtf", str(chart), "--auto", "--json"], check=True,
                              capture_output=True, text=True).stdout
     import json
@@ -190,21 +233,28 @@ def whole_process(repeat: int = 11) -> None:
     print(f"\nWhole process ({repeat} paired rounds, wall clock, bytecode cached; {os.cpu_count()} cores, "
           f"load average {os.getloadavg()[0]:.1f}): median, best, median ratio to the numpy floor of the same round")
     rows = [("floor: python -c pass", "pass", None), ("floor: python -c 'import numpy'", "numpy", None),
+            ("floor: the same with one OpenBLAS thread", "numpy1", None),
             ("edge-mtf IMAGE --roi (one 128^2 ROI of 512^2)", "roi", 0.15),
             ("edge-mtf EDGE (a 128^2 single-edge image)", "single", 0.15),
             ("edge-mtf CHART --auto (1024^2, 64 edges)", "auto", None),
             ("MTF Mapper -q on CHART", "mtf_mapper_auto", None),
-            ("MTF Mapper -q --single-roi on EDGE", "mtf_mapper_roi", None)]
+            ("MTF Mapper -q --single-roi on EDGE", "mtf_mapper_roi", None),
+            ("--against tree: --roi", "before_roi", None), ("--against tree: EDGE", "before_single", None),
+            ("--against tree: CHART --auto", "before_auto", None)]
     for label, name, target in rows:
         if name not in times:
             continue
         t = statistics.median(times[name])
         verdict = "" if target is None else f"  ({'meets' if t <= target else 'misses'} the {target:g} s target)"
-        print(f"  {label:48s} {t:6.3f} s (best {min(times[name]):6.3f})  {_ratio(times, name, 'numpy'):5.2f} x "
+        used = f", cpu {statistics.median(cpu[name]):6.3f} s" if name in cpu else ""
+        print(f"  {label:48s} {t:6.3f} s (best {min(times[name]):6.3f}{used})  {_ratio(times, name, 'numpy'):5.2f} x "
               f"numpy{verdict}")
     if "mtf_mapper_auto" in times:
         print(f"  --auto / MTF Mapper on the chart: {_ratio(times, 'auto', 'mtf_mapper_auto'):.2f} (aim 0.8); "
               f"one ROI / MTF Mapper --single-roi: {_ratio(times, 'single', 'mtf_mapper_roi'):.2f}")
+    if "before_auto" in times:
+        print("  this tree / the --against tree: " + ", ".join(
+            f"{name} {_ratio(times, name, 'before_' + name):.2f}" for name in ("roi", "single", "auto")))
     print(f"  --auto found {len(res['edges'])} of 64 edges ({len(res['rejected'])} rejected); "
           f"max |MTF - truth| on [0, 0.5] c/px: {worst:.5f} (target 0.0005)")
 
@@ -317,16 +367,19 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=51, help="timing repetitions (default 51)")
     ap.add_argument("--whole-process", dest="whole", action="store_true",
                     help="only the whole-process figures (paired rounds, and MTF Mapper's with MTF_MAPPER_BIN)")
+    ap.add_argument("--against", metavar="TREE",
+                    help="with the whole-process figures: a source tree (e.g. a git worktree of another commit) "
+                    "whose edge-mtf runs in the same rounds, and the ratios of this tree's times to its")
     a = ap.parse_args()
     if a.whole:
-        whole_process()
+        whole_process(against=a.against)
     elif a.table:
         table(a.size)
         comparison(a.size)
     else:
         speed(a.repeat)
         in_process_chart()
-        whole_process()
+        whole_process(against=a.against)
 
 
 if __name__ == "__main__":
