@@ -109,6 +109,8 @@ def child_in_memory(args):
 def child(args):
     """Run one case (in its own process) and print a JSON line of figures."""
     import dask
+    import dask.array  # noqa: F401 - imported before the timer, as the in-memory child imports zarr
+    import zarr  # noqa: F401
 
     from pushbroom import load_sensor
     from pushbroom.scale import simulate_chunked

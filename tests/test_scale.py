@@ -263,31 +263,6 @@ def _store(tmp_path, values, rows=32):
     return tmp_path / "in.zarr"
 
 
-@pytest.mark.parametrize("boundary", ["periodic", "reflect"])
-def test_unguarded_store_is_read_once_for_its_nan_test_and_the_run(monkeypatch, tmp_path, noise_70x83, boundary):
-    # a float store may hold NaN (nodata): the test for it and the run's first stage share one read
-    from pushbroom.io import _zarr
-
-    img = noise_70x83.astype(np.float32)
-    path = _store(tmp_path, img)
-    reads = []
-    get = _zarr.ZarrReader.__getitem__
-
-    def counted(self, key):
-        out = get(self, key)
-        if out.size:
-            reads.append(key)
-        return out
-
-    monkeypatch.setattr(_zarr.ZarrReader, "__getitem__", counted)
-    r = simulate_chunked(path, OFF_SENSORS["aligned"], guard=False, boundary=boundary, chunks=(16, 24))
-    got = r.compute(scheduler="threads")
-    assert len(reads) == 3                                  # rows 0-31, 32-63, 64-69: each once
-    ref = simulate(img, OFF_SENSORS["aligned"], guard=False, boundary=boundary)
-    assert rel_rms(got.charge, ref.charge) <= GUARD_OFF_RTOL
-    assert rel_rms(got.restored, ref.restored) <= GUARD_OFF_RTOL
-
-
 def test_unguarded_store_with_nan_is_masked_as_in_memory(tmp_path, noise_70x83):
     img = noise_70x83.astype(np.float32)
     img[30:33, 40:42] = np.nan                              # nodata

@@ -44,7 +44,7 @@ if TYPE_CHECKING:
 
     from pushbroom.simulation._engine.plan import Plan
 
-__all__ = ["exact_off", "first_stages", "value_limit"]
+__all__ = ["exact_off"]
 
 #: Target size of a slab of the guard-off spectrum (and of the other blocks
 #: of that graph), bytes.
@@ -93,7 +93,7 @@ def _finite_or_raise(block, row0, col0):
                          "pushbroom.scene.Scene(data=..., mask=...), or a nodata value)")
 
 
-def _off_first(block, *, g: _OffGeometry, start: int, checked: bool = True):
+def _off_first(block, *, g: _OffGeometry, start: int):
     """Stage 1 of one input block: along x for A = 0 (rows ``start ..``), along y for A = 1 (columns ``start ..``).
 
     A = 0: ``rfft`` (periodic, kx = 0 .. W//2) or DCT-II (reflect, 0 .. W-1)
@@ -101,16 +101,14 @@ def _off_first(block, *, g: _OffGeometry, start: int, checked: bool = True):
     layout `pushbroom.simulation._engine.guard_off._Coefficients` keeps, so
     every later pass runs along contiguous rows).  A = 1: ``fft``
     (periodic) or DCT-II (reflect) of each column, its rows taken at the
-    box's ky (``ky mod H``, or ``|ky|``).  Not `checked`: no test of the
-    values (finite, within `_check_value_range`; the caller tests them).
+    box's ky (``ky mod H``, or ``|ky|``).
     """
     import scipy.fft as sfft
 
     block = np.asarray(block)
     rdt = fr._real_dtype(g.cdt)
-    if checked:
-        _finite_or_raise(block, start if g.A == 0 else 0, 0 if g.A == 0 else start)
-        _check_value_range(block, g.period, where=f" in the block from {'row' if g.A == 0 else 'column'} {start}")
+    _finite_or_raise(block, start if g.A == 0 else 0, 0 if g.A == 0 else start)
+    _check_value_range(block, g.period, where=f" in the block from {'row' if g.A == 0 else 'column'} {start}")
     block = block.astype(rdt, copy=False)
     periodic = g.boundary == "periodic"
     if g.A == 0:
@@ -122,13 +120,13 @@ def _off_first(block, *, g: _OffGeometry, start: int, checked: bool = True):
     return sfft.dct(block, type=2, axis=0, workers=workers())[np.abs(ky)]
 
 
-def _off_first_block(block, g, checked=True, block_info=None):
+def _off_first_block(block, g, block_info=None):
     """`_off_first` of one dask block (A = 0: a block of the transposed input, transposed back)."""
     loc = block_info[0]["array-location"] if block_info else ((0, 0), (0, 0))
     with use(g.resources):   # dask passes block_info to this function itself, not to a wrapper
         if g.A == 0:
-            return _off_first(np.asarray(block).T, g=g, start=loc[1][0], checked=checked)
-        return _off_first(block, g=g, start=loc[1][0], checked=checked)
+            return _off_first(np.asarray(block).T, g=g, start=loc[1][0])
+        return _off_first(block, g=g, start=loc[1][0])
 
 
 def _off_coefficients(slab, *, g: _OffGeometry, lo: int, hi: int):
@@ -337,8 +335,7 @@ def _off_lines(g: _OffGeometry) -> int:
     return g.box.nx if g.A == 0 else g.box.ny
 
 
-def _first_stage(band: da.Array, g: _OffGeometry, chunks: tuple[int, int] | None, rdtype: np.dtype, *,
-                 checked: bool = True) -> da.Array:
+def _first_stage(band: da.Array, g: _OffGeometry, chunks: tuple[int, int] | None, rdtype: np.dtype) -> da.Array:
     """Stage 1 of one band: ``(kx, y)`` rows of the transform along x (A = 0) or ``(ky, x)`` (A = 1)."""
     import dask.array as da
 
@@ -351,11 +348,9 @@ def _first_stage(band: da.Array, g: _OffGeometry, chunks: tuple[int, int] | None
     if g.A == 0:   # blocks of rows, transformed along x into rows of constant kx: (kx, y)
         x = band.rechunk((tuple(chunk_sizes(H, first)), (W,))).T
         ncol = W // 2 + 1 if g.boundary == "periodic" else W
-        return da.map_blocks(_off_first_block, x, g=g, checked=checked, dtype=t1dtype,
-                             chunks=((ncol,), x.chunks[1]))
+        return da.map_blocks(_off_first_block, x, g=g, dtype=t1dtype, chunks=((ncol,), x.chunks[1]))
     x = band.rechunk(((H,), tuple(chunk_sizes(W, first))))
-    return da.map_blocks(_off_first_block, x, g=g, checked=checked, dtype=t1dtype,
-                         chunks=((g.box.ny,), x.chunks[1]))
+    return da.map_blocks(_off_first_block, x, g=g, dtype=t1dtype, chunks=((g.box.ny,), x.chunks[1]))
 
 
 def _off_slabs(t1: da.Array, g: _OffGeometry, fold: AliasFold | None,
@@ -507,18 +502,17 @@ def _off_sampled(buffers: list[da.Array], keys: list, fold: AliasFold, g: _OffGe
 
 def exact_off(band: da.Array, *, plan: Plan, sensor: Sensor, p: float, blk: LatticeBlock, frame: tuple[int, int],
               boundary: str, rdtype: np.dtype, chunks: tuple[int, int] | None = None,
-              restored: bool = True, first: da.Array | None = None) -> tuple[da.Array, da.Array | None]:
+              restored: bool = True) -> tuple[da.Array, da.Array | None]:
     """Guard off, exact: the charge and the aliased restored image of one band (dask; image None without `restored`).
 
     The stages of `pushbroom.simulation._engine.guard_off.run` with transposes between them
     (see `pushbroom.scale.simulate_chunked`, Notes); the charge by the plan's method (from the
     fold's buffers, a chirp-z along an aligned vector, or a NUFFT per slab). Every task runs with
-    the plan's resources. `first`: the band's stage 1 already made (`first_stages`).
+    the plan's resources.
     """
     g = _off_geometry(plan, sensor, p, blk, frame, boundary, rdtype)
     fold = _off_fold(g) if restored else None
-    t1 = _first_stage(band, g, chunks, rdtype) if first is None else first
-    outs, bounds, feeds, rc = _off_slabs(t1, g, fold, chunks)
+    outs, bounds, feeds, rc = _off_slabs(_first_stage(band, g, chunks, rdtype), g, fold, chunks)
     if fold is None:
         return _off_charge(outs, bounds, g, rdtype), None
     buffers, keys = _off_buffers(outs, feeds, fold, g, rc)
@@ -528,20 +522,3 @@ def exact_off(band: da.Array, *, plan: Plan, sensor: Sensor, p: float, blk: Latt
         charge = _off_charge(outs, bounds, g, rdtype)
     return charge, _off_restored(buffers, keys, fold, g, rdtype)
 
-
-def first_stages(img: da.Array, *, plan: Plan, sensor: Sensor, p: float, blk: LatticeBlock, frame: tuple[int, int],
-                 boundary: str, rdtype: np.dtype, chunks: tuple[int, int] | None = None) -> list[da.Array]:
-    """Stage 1 of every band of `img` (H, W[, bands]) for `exact_off`'s ``first``, its values unchecked.
-
-    For a caller that tests the values (finite, in range) in the same pass
-    over the input, and builds the graph without these on a failure.
-    """
-    g = _off_geometry(plan, sensor, p, blk, frame, boundary, rdtype)
-    bands = [img] if img.ndim == 2 else [img[:, :, k] for k in range(img.shape[2])]
-    return [_first_stage(band, g, chunks, rdtype, checked=False) for band in bands]
-
-
-def value_limit(rdtype: np.dtype, frame: tuple[int, int], boundary: str) -> float:
-    """The largest ``|value|`` stage 1 accepts (`_check_value_range` on the frame's period)."""
-    Py, Px = period_shape_for(frame, boundary)
-    return float(np.finfo(rdtype).max) / (float(Py) * float(Px) * float(Py + Px))

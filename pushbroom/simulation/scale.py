@@ -44,7 +44,7 @@ import numpy.typing as npt
 
 from pushbroom.io.chunked import linear_values, open_chunked
 from pushbroom.sensor import Sensor
-from pushbroom.simulation._chunked_off import exact_off, first_stages, value_limit
+from pushbroom.simulation._chunked_off import exact_off
 from pushbroom.simulation._chunked_on import band_spectrum, guarded
 from pushbroom.simulation._chunked_result import ChunkedSimulation, compute
 from pushbroom.simulation._chunking import check_chunks, chunk_sizes
@@ -200,7 +200,7 @@ def simulate_chunked(
     if margin is not None:
         raise ValueError(f"margin no longer applies: the guard-off path is exact, not tiled "
                          f"(leave it out), got margin={margin!r}")
-    scene, img, mask, p = _open_input(image, sensor, pixel_size, defer_mask=not guard)
+    scene, img, mask, p = _open_input(image, sensor, pixel_size)
     H, W = (int(n) for n in img.shape[:2])
     blk = default_block(sensor, (H, W), pixel_size=p, lines=opts.lines, detectors=opts.detectors, origin=opts.origin)
     if blk.lines < 2 or blk.detectors < 2:
@@ -216,14 +216,7 @@ def simulate_chunked(
     plan = make_plan(sensor, (H, W), pixel_size=p, dtype=rdtype, guard=opts.guard, boundary=boundary,
                      restored=opts.restored, bands=1 if img.ndim == 2 else int(img.shape[2]), block=blk,
                      engine="chunked")
-    firsts = None
-    if mask is not None and hasattr(mask, "dask"):   # deferred: read with the first stage, in one pass
-        firsts, mask = _first_pass(img, mask, plan=plan, sensor=sensor, p=p, chunks=pair, rdtype=rdtype,
-                                   source=scene.source)
-        if mask is not None:
-            img = _filled(img, mask)
-    charge, rest_image = _graphs(img, plan=plan, sensor=sensor, p=p, box=box, chunks=pair, rdtype=rdtype,
-                                 firsts=firsts)
+    charge, rest_image = _graphs(img, plan=plan, sensor=sensor, p=p, box=box, chunks=pair, rdtype=rdtype)
     positions = _positions(blk, r1, r2, charge.chunks[0][0])
     charge_mask = restored_mask = None
     if mask is not None:   # the outputs a masked pixel reaches: NaN (`pushbroom.nodata`)
@@ -242,14 +235,9 @@ def simulate_chunked(
         nodata_pixels=0 if mask is None else int(np.count_nonzero(mask)), plan=plan)
 
 
-def _open_input(image: object, sensor: Sensor, pixel_size: float | None, *,
-                defer_mask: bool = False) -> tuple[Scene, da.Array, np.ndarray | da.Array | None, float]:
-    """``(scene, values, mask, p)``: the values a dask array in the working dtype, nodata filled, checked.
-
-    `defer_mask`: a lazy nodata mask is returned as it is (a dask array), its
-    pixels neither computed nor filled (`_first_pass` reads them with the
-    first stage).
-    """
+def _open_input(image: object, sensor: Sensor,
+                pixel_size: float | None) -> tuple[Scene, da.Array, np.ndarray | None, float]:
+    """``(scene, values, mask, p)``: the values a dask array in the working dtype, nodata filled, checked."""
     from pushbroom.io.scene import open_scene
     from pushbroom.sensor.units import input_pixel_size
 
@@ -265,8 +253,7 @@ def _open_input(image: object, sensor: Sensor, pixel_size: float | None, *,
         warnings.warn(sized.warning, PixelSizeWarning, stacklevel=3)   # the caller of simulate_chunked
     p = sized.value
     img = open_chunked(scene.data)
-    lazy_mask = scene.mask is not None and hasattr(scene.mask, "dask")
-    mask = scene.mask if defer_mask and lazy_mask else _in_memory_mask(scene)
+    mask = _in_memory_mask(scene)
     if img.shape[0] < 2 or img.shape[1] < 2:
         raise ValueError(f"image must be at least 2 x 2 pixels, got shape {img.shape}")
     if img.dtype.kind == "c" or img.dtype.kind not in "biuf":
@@ -275,43 +262,14 @@ def _open_input(image: object, sensor: Sensor, pixel_size: float | None, *,
     if img.dtype != work:
         img = img.astype(work)
     _check_fine_enough(sensor, p, p)
-    if mask is not None and not hasattr(mask, "dask"):
+    if mask is not None:
         img = _filled(img, mask)
     return scene, img, mask, p
 
 
-def _first_pass(img: da.Array, mask: da.Array, *, plan: Plan, sensor: Sensor, p: float,
-                chunks: tuple[int, int] | None, rdtype: np.dtype,
-                source: str | None) -> tuple[list | None, np.ndarray | None]:
-    """``(first stages or None, mask)``: the lazy nodata mask and the guard-off first stage in one read.
-
-    The mask, the largest ``|value|`` and the unchecked first stage of every
-    band (`pushbroom.simulation._chunked_off.first_stages`) are computed
-    together, so the input is read once, not once for its mask and once
-    for the run. The stages are kept (persisted) when nothing is masked and
-    every value is finite and in range. Otherwise they are dropped: the mask
-    (None when nothing is masked) is returned, and the graph made again on
-    the filled values reports a non-finite or too large value when
-    computed.
-    """
-    import dask
-    import dask.array as da
-
-    frame = plan.frame
-    firsts = first_stages(img, plan=plan, sensor=sensor, p=p, blk=plan.block, frame=frame, boundary=plan.boundary,
-                          rdtype=rdtype, chunks=chunks)
-    amax = da.max(da.fabs(img))                 # NaN or inf: the comparison below fails
-    held, top, *firsts = dask.persist(mask, amax, *firsts)
-    held = _held_mask(held.compute(), source)
-    if held is None and float(top.compute()) <= value_limit(rdtype, frame, plan.boundary):
-        return firsts, None
-    return None, held
-
-
 def _graphs(img: da.Array, *, plan: Plan, sensor: Sensor, p: float, box: fr.IndexBox, chunks: tuple[int, int] | None,
-            rdtype: np.dtype, firsts: list | None = None) -> tuple[da.Array, da.Array | None]:
-    """Charge and restored image of every band by the plan's route (bands stacked along a last axis);
-    `firsts`: each band's guard-off first stage already made (`_first_pass`)."""
+            rdtype: np.dtype) -> tuple[da.Array, da.Array | None]:
+    """Charge and restored image of every band by the plan's route (bands stacked along a last axis)."""
     import dask.array as da
 
     run = dict(plan=plan, sensor=sensor, p=p, blk=plan.block, frame=plan.frame, boundary=plan.boundary,
@@ -320,7 +278,7 @@ def _graphs(img: da.Array, *, plan: Plan, sensor: Sensor, p: float, box: fr.Inde
     if plan.route == "chunked-box":
         parts = [guarded(band, box=box, **run) for band in bands]
     else:
-        parts = [exact_off(band, first=None if firsts is None else firsts[k], **run) for k, band in enumerate(bands)]
+        parts = [exact_off(band, **run) for band in bands]
     if img.ndim == 2:
         return parts[0]
     restored = da.stack([r for _, r in parts], axis=-1) if plan.restored else None
@@ -360,14 +318,9 @@ def _in_memory_mask(scene):
     if scene.mask is None:
         return None
     m = scene.mask
-    return _held_mask(m.compute() if hasattr(m, "dask") else m, scene.source)
-
-
-def _held_mask(values, source: str | None) -> np.ndarray | None:
-    """A computed nodata mask as a bool array, None when nothing is masked; refused when all is."""
-    mask = np.asarray(values, dtype=bool)
+    mask = np.asarray(m.compute() if hasattr(m, "dask") else m, dtype=bool)
     if mask.all():
-        raise ValueError(f"{source or 'image'} is nodata everywhere ({mask.size} pixels): nothing to image")
+        raise ValueError(f"{scene.source or 'image'} is nodata everywhere ({mask.size} pixels): nothing to image")
     return mask if mask.any() else None
 
 
