@@ -110,7 +110,7 @@ def test_cost_is_the_benchmarks_class_and_scales_with_arrays_and_the_chunked_gra
     alone = plan.make_plan(s, LARGE, guard=False, boundary="periodic", restored=False)
     chunked = plan.make_plan(s, LARGE, guard=False, boundary="reflect", engine="chunked")
     assert (on.cost_pairs, off.cost_pairs, alone.cost_pairs) == (1.6, 6.0, 0.4)
-    assert chunked.cost_pairs == pytest.approx(2.3 * off.cost_pairs)
+    assert chunked.cost_pairs == pytest.approx(1.3 * off.cost_pairs)
     two = _sensor(arrays=((0.0, 0.0), (2.0, 1.73)))
     assert plan.make_plan(two, LARGE, guard=True, boundary="periodic").cost_pairs == 2 * on.cost_pairs
 

@@ -104,8 +104,9 @@ _COST = {
     "chunked-box": (6.4, 6.4),
 }
 
-#: The chunked guard-off graph against the in-memory run of the same route (16384^2, threads).
-_CHUNKED_OFF_FACTOR = 2.3
+#: The chunked guard-off graph against the in-memory run (16384^2 float32, threads, the sample sensor:
+#: 1.10-1.41 periodic, 1.26-1.35 reflect in pairs of runs of benchmarks/bench_scale.py --in-memory).
+_CHUNKED_OFF_FACTOR = 1.3
 
 #: Peak memory of the chunked engine on the threaded scheduler, in multiples of the input's bytes
 #: (benchmarks/bench_scale.py, 16384^2 float32): guard on; guard off (periodic, reflect).
