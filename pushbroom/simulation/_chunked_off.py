@@ -195,17 +195,19 @@ def _fold_plan(fold, g: _OffGeometry, lo: int, hi: int, rc: int):
 
 
 def _off_slab(slab, *, g: _OffGeometry, lo: int, hi: int, fold, plan):
-    """Stages 2 and 3 of one slab: the charge's first pass and the fold's pass 1.
+    """Stages 2 and 3 of one slab: the fold's pass 1 and, by the plan's charge, the charge's first pass.
 
     The slab's coefficients are made, and fed to both passes, in sub-blocks
     of lines of about `block_elements` entries, as the in-memory run feeds
     its blocks (`pushbroom.simulation._engine.guard_off._streamed`): each
-    sub-block stays in cache through its three uses.  Returns a dict:
-    ``"g1"`` (aligned lattice: the slab's columns of the first chirp-z pass,
-    ``(nb, hi - lo)``) or ``"q"`` (rotated: the slab's share of the charge, a
-    type-2 NUFFT of its coefficients), and, with `fold`, ``(target, chunk)``
-    -> ``(row0, partial buffer)`` for the buffer rows the slab touched
-    (target: the class key, or None for the low-rank basis buffers).
+    sub-block stays in cache through its uses.  Returns a dict: ``"g1"``
+    (charge ``"chirp-z"``: the slab's columns of the first chirp-z pass,
+    ``(nb, hi - lo)``) or ``"q"`` (``"slab-nufft"``: the slab's share of the
+    charge, a type-2 NUFFT of its coefficients) or neither (``"fold-buffers"``:
+    the charge is read from the fold's buffers), and, with `fold`,
+    ``(target, chunk)`` -> ``(row0, partial buffer)`` for the buffer rows the
+    slab touched (target: the class key, or None for the low-rank basis
+    buffers).
     """
     import copy
 
