@@ -4,11 +4,13 @@ Every frequency reaches the samples, so the whole spectrum matters.  The
 stages of `pushbroom.simulation._engine.guard_off.run` run as dask tasks:
 the transform along the fold axis A of each input block; per slab of lines
 of the fold the transform along the other axis, the weights and H(w) of
-eqs. (18)-(19), the charge's first chirp-z pass (or a type-2 NUFFT) and the
-alias-zone fold's pass 1 (`pushbroom.simulation._engine.folding.AliasFold.contributions`);
-then per block of lattice lines the charge's second pass, and per block of
-output positions the fold's pass 2.  `pushbroom.scale.simulate_chunked`
-documents the method (its Notes).
+eqs. (18)-(19), the alias-zone fold's pass 1
+(`pushbroom.simulation._engine.folding.AliasFold.contributions`) and, unless
+the charge is read from the fold's buffers, its first chirp-z pass (or a
+type-2 NUFFT); then per block of output positions the fold's pass 2, and per
+block of lattice lines the charge (from the buffers, or the chirp-z's
+second pass).  `pushbroom.scale.simulate_chunked` documents the method (its
+Notes).
 """
 
 from __future__ import annotations
