@@ -292,8 +292,10 @@ def run(args: argparse.Namespace) -> int:
         load(*reading(args.image), "edge", *(("edge_search",) if args.auto else ()),
              *(("scipy",) if theory else ()), *(("plots",) if draws else ()))
     # what the imports made lives to the end: out of the collector's sight, no collection during the
-    # run and none at the interpreter's exit walks it (30 ms of a 0.2 s run)
-    gc.freeze()
+    # run and none at the interpreter's exit walks it (30 ms of a 0.2 s run). Only where the process
+    # is the command: a caller's own objects would never be collected again
+    if getattr(args, "whole_process", False):
+        gc.freeze()
     length_unit(args, positions=args.positions, pixel_size=p)     # --unit checked before the work
     data, mask, positions, p, expect = _samples(args, p)
     unit = length_unit(args, positions=positions, pixel_size=p, ground=args.unit_name)

@@ -110,6 +110,7 @@ def main(argv: list[str] | None = None) -> int:
     """
     if not _env.stderr_usable():  # 2>&-: no error could be reported, so nothing is done
         return _env.STREAMS_EXIT
+    whole_process = argv is None          # the process is this command (not a caller's in-process call)
     argv = sys.argv[1:] if argv is None else list(argv)
     only = _requested(argv)
     try:
@@ -129,6 +130,7 @@ def main(argv: list[str] | None = None) -> int:
     if getattr(args, "func", None) is None:
         parser.print_help()
         return 2
+    args.whole_process = whole_process
     stdout, sys.stdout = sys.stdout, _env.Results(sys.stdout)
     try:
         return _run(args)

@@ -134,6 +134,25 @@ def test_edge_mtf_plot_json_and_warnings(tmp_path, capsys):
     assert "exists; pass --overwrite" in _one_line_error(capsys, "edge-mtf")
 
 
+def test_edge_mtf_freezes_the_collector_only_as_its_own_process(tmp_path, capsys):
+    # gc.freeze makes every object then alive permanent: right for the command's process, which ends
+    # with the command, wrong for a caller's own process (its cycles would never be collected again)
+    import gc
+    import subprocess
+    import sys
+
+    img = tmp_path / "e.npy"
+    np.save(img, targets.edge(96, normal=5.0, sigma=1.0))
+    frozen = gc.get_freeze_count()
+    assert main(["edge-mtf", str(img), "-q"]) == 0 and gc.get_freeze_count() == frozen
+    capsys.readouterr()
+    child = ("import gc, sys; from pushbroom_cli.main import main; "
+             f"sys.argv = ['pushbroom', 'edge-mtf', {str(img)!r}, '-q']; code = main(); "
+             "print(code, gc.get_freeze_count() > 0)")
+    out = subprocess.run([sys.executable, "-c", child], capture_output=True, text=True, check=True).stdout
+    assert out.split()[-2:] == ["0", "True"]
+
+
 def test_edge_mtf_roi_and_pixel_size(tmp_path, capsys):
     img = tmp_path / "bars.npy"
     np.save(img, targets.bars(128, frequency=1 / 128, normal=6.0, sigma=2.0, pixel_size=2.0))
