@@ -392,12 +392,13 @@ def _off_slabs(t1: da.Array, g: _OffGeometry, fold: AliasFold | None,
 
 
 def _off_charge(outs: list, bounds: list[tuple[int, int]], g: _OffGeometry, rdtype: np.dtype) -> da.Array:
-    """Stage 4: the charge, from the slabs' first chirp-z passes (aligned) or their NUFFT shares summed."""
+    """Stage 4: the charge, from the slabs' first chirp-z passes or their NUFFT shares summed (plan charge
+    ``"chirp-z"`` or ``"slab-nufft"``)."""
     import dask
     import dask.array as da
 
     cdt = g.cdt
-    if g.aligned is None:
+    if g.charge == "slab-nufft":
         parts = [dask.delayed(_pick, pure=True)(o, "q") for o in outs]
         while len(parts) > 1:   # pairwise tree
             parts = [dask.delayed(_add_all, pure=True)(*parts[i:i + 2]) for i in range(0, len(parts), 2)]

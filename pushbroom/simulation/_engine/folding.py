@@ -540,11 +540,15 @@ class AliasFold:
         q = self.sample_lines(self.buffers, 0, self._sample_plan[1].size)
         return np.ascontiguousarray(q if a_is_r1 else q.T)
 
+    def _first_taps(self, l0: int, l1: int) -> np.ndarray:
+        """The buffer column of tap 0 of each line ``l0 .. l1-1`` along b of `sample` (int64)."""
+        _, u, _, taps, _, _ = self._sample_plan
+        return (np.floor(u[l0:l1]) - (taps // 2 - 1) + self.margin).astype(np.int64)
+
     def sample_columns(self, l0: int, l1: int) -> tuple[int, int]:
         """Buffer columns ``c0 .. c1-1`` that the lines ``l0 .. l1-1`` along b of `sample` read."""
-        _, u, _, taps, _, _ = self._sample_plan
-        first = np.floor(u[l0:l1]) - (taps // 2 - 1) + self.margin
-        return int(first.min()), int(first.max()) + taps
+        first = self._first_taps(l0, l1)
+        return int(first.min()), int(first.max()) + self._sample_plan[3]
 
     def sample_lines(self, buffers, l0: int, l1: int, *, offset: int = 0) -> np.ndarray:
         """`sample`'s charge of the lines ``l0 .. l1-1`` along b: ``(l1 - l0, points along a)``.
@@ -556,9 +560,8 @@ class AliasFold:
         A, K, p, cdt = self.A, self.K, self.p, self.cdt
         na = detectors if a_is_r1 else lines
         u = u[l0:l1]
-        whole = np.floor(u)
-        first = (whole - (taps // 2 - 1) + self.margin).astype(np.int64) - offset    # buffer column of tap 0
-        weights = interpolation_weights(u - whole, band, taps).astype(self.rdt)
+        first = self._first_taps(l0, l1) - offset                               # buffer column of tap 0
+        weights = interpolation_weights(u - np.floor(u), band, taps).astype(self.rdt)
         PAp = self.PA * p
         kk = np.arange(2 * K + 1, dtype=np.float64) - K
         ma = np.arange(na)

@@ -258,21 +258,23 @@ class _Coefficients:
 
     def __init__(self, image, sensor: Sensor, boundary: str, pixel_size: float, A: int):
         img = np.asarray(image)
-        H, W = img.shape
-        self.cdt = _complex_dtype(img.dtype)
+        self._set_up(sensor, boundary, pixel_size, A, img.shape, _complex_dtype(img.dtype))
+        self.src = _transform(img, self.periodic, transposed=A == 0)
+
+    def _set_up(self, sensor: Sensor, boundary: str, pixel_size: float, A: int, shape, cdt) -> None:
+        """The full box's indices, the rows of the transform they take, and the run's constants."""
+        H, W = shape
+        self.cdt = np.dtype(cdt)
         self.sensor = sensor
         self.A = A
-        fb = full_box(img.shape, boundary)
-        self.box = fb
-        self.period = period_shape_for(img.shape, boundary)
+        self.box = fb = full_box(shape, boundary)
+        self.period = period_shape_for(shape, boundary)
         self.p = float(pixel_size)
-        Py, Px = self.period
         self.ky = fb.ky0 + np.arange(fb.ny)
         self.kx = fb.kx0 + np.arange(fb.nx)
         self.shape = (H, W)
         self.periodic = boundary == "periodic"
         self.rows = np.mod(self.ky, H) if self.periodic else np.abs(self.ky)
-        self.src = _transform(img, self.periodic, transposed=A == 0)
         self._fy_cache = {}        # lines along kx (A = 0) all take every ky: H's factors along ky once
 
     @classmethod
@@ -287,24 +289,12 @@ class _Coefficients:
         ``kx``.  `lines` then takes indices relative to `lo`; `dtype` is the complex dtype of the run.
         """
         self = cls.__new__(cls)
-        H, W = shape
-        self.cdt = np.dtype(dtype)
-        self.sensor, self.A = sensor, A
-        self.box = fb = full_box(shape, boundary)
-        self.period = period_shape_for(shape, boundary)
-        self.p = float(pixel_size)
-        self.shape = (H, W)
-        self.periodic = boundary == "periodic"
-        ky = fb.ky0 + np.arange(fb.ny)
-        kx = fb.kx0 + np.arange(fb.nx)
+        self._set_up(sensor, boundary, pixel_size, A, shape, dtype)
         if A == 0:
-            self.ky, self.kx = ky, kx[lo:hi]
-            self.rows = np.mod(ky, H) if self.periodic else np.abs(ky)
+            self.kx = self.kx[lo:hi]
         else:
-            self.ky, self.kx = ky[lo:hi], kx
-            self.rows = np.arange(hi - lo)
+            self.ky, self.rows = self.ky[lo:hi], np.arange(hi - lo)
         self.src = src
-        self._fy_cache = {}
         return self
 
     @property
