@@ -139,6 +139,32 @@ def test_an_address_space_limit_is_one_line_and_leaves_nothing(tmp_path, name, m
         assert set(os.listdir(tmp_path)) == before, err
 
 
+# zarr's I/O thread refused as an address-space limit refuses it (at 730 MiB on one machine, not on another).
+_NO_ZARR_THREAD = r"""
+import sys, threading
+start = threading.Thread.start
+def refused(self):
+    if self.name == "zarr_io":
+        raise RuntimeError("can't start new thread")
+    start(self)
+threading.Thread.start = refused
+from pushbroom_cli.main import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def test_zarr_thread_that_cannot_start_is_one_line_and_nothing_at_exit(tmp_path):
+    """zarr's loop thread fails to start: one line, exit 2, and zarr's exit handler prints no traceback after it."""
+    argv = _COMMANDS["simulate --chunks"](tmp_path)
+    proc = subprocess.Popen([sys.executable, "-c", _NO_ZARR_THREAD, *map(str, argv)], env=child_env(), cwd=tmp_path,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    rc, out, err = _finish(proc)
+    assert (rc, out) == (2, ""), err
+    assert _one_line(err, "simulate") == ("pushbroom simulate: error: cannot start a thread while starting the "
+                                          "worker threads: can't start new thread")
+    assert sorted(os.listdir(tmp_path)) == ["s.npy"]
+
+
 #: An address-space limit the small simulations of `_COMMANDS` fit with a margin (they run within 800 MiB):
 #: only the 64 MB malloc arena each thread could reserve would exceed it (up to eight per core).
 ROOMY_MIB = 1200

@@ -120,7 +120,11 @@ def start_io_threads() -> None:
     if workers is None:
         workers = os.cpu_count() or 1
         zarr.config.set({"threading.max_workers": workers})
-    executor = get_executor()   # starts the I/O thread and makes the pool its loop's executor
+    try:
+        executor = get_executor()   # starts the I/O thread and makes the pool its loop's executor
+    except RuntimeError:
+        _forget_unstarted_loop(sync)
+        raise
     barrier = threading.Barrier(workers + 1, timeout=_START_TIMEOUT)
     for _ in range(workers):   # each task holds its thread until all are running: the pool starts every thread
         executor.submit(barrier.wait)
@@ -129,6 +133,20 @@ def start_io_threads() -> None:
     except threading.BrokenBarrierError:
         raise RuntimeError(f"can't start new thread: zarr's {workers} I/O threads did not all start "
                            f"within {_START_TIMEOUT:g} s") from None
+
+
+def _forget_unstarted_loop(sync) -> None:
+    """Drop zarr's event loop whose thread did not start, so that zarr's exit handler has nothing to join.
+
+    zarr records the loop and its thread before starting the thread; left
+    recorded, its exit handler joins a thread that never started and prints
+    a traceback after the command's one-line error.
+    """
+    thread, loop = sync.iothread[0], sync.loop[0]
+    if thread is not None and thread.ident is None:
+        sync.iothread[0] = sync.loop[0] = None
+        if loop is not None:
+            loop.close()
 
 
 def open_array(path: Path):
