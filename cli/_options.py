@@ -16,7 +16,7 @@ from typing import NoReturn
 
 __all__ = ["EXIT_CODES", "Parser", "add_guard_cell", "command", "exit_codes_text", "note", "say"]
 
-#: The exit statuses of ``pushbroom`` (`pushbroom_cli.main.main`), with what each means.
+#: The exit statuses of ``pushbroom`` (`pushbroom_cli.main.main`, `pushbroom_cli.main.entry`), with what each means.
 EXIT_CODES = (
     (0, "success (verify: every check passed)"),
     (1, "verify: a check failed; any command: an internal error, a bug (Python prints a traceback)"),

@@ -90,7 +90,8 @@ def register(sub) -> None:
     g.add_argument("--report", metavar="DIR",
                    help="with --auto: write edges.csv, edges.json, curves.csv, overview.png and mtf50_direction.png "
                    "into the folder DIR (created if missing; other files of an existing DIR are kept)")
-    p.set_defaults(func=run)
+    # nothing of this command needs the interpreter's exit: its process ends at once (`main.entry`)
+    p.set_defaults(func=run, quick_exit=True)
 
 
 def _roi(text: str | None):

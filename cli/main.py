@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import os
 import signal
 import sys
+from typing import NoReturn
 
 import pushbroom
 from pushbroom._shared import atomic as _atomic
@@ -108,9 +110,33 @@ def main(argv: list[str] | None = None) -> int:
         `_options.EXIT_CODES`: 0 ok, 1 check failed, 2 bad input, 3 stdout or
         stderr unwritable, 128 + the signal's number when a signal stopped it.
     """
+    return _main(argv, whole_process=argv is None)[0]
+
+
+def entry() -> NoReturn:
+    """The ``pushbroom`` console script and ``python -m pushbroom``: `main`, then the process ends with its code.
+
+    A command that holds nothing for the interpreter's exit to release (no
+    library's exit handler, thread or temporary left: ``edge-mtf``) ends the
+    process at once once its streams are flushed, without tearing down the
+    modules it loaded (10-20 ms of a 0.25 s run).
+    """
+    code, quick = _main(None, whole_process=True)
+    if quick:
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(OSError, ValueError):   # already flushed by the command, or closed
+                stream.flush()
+        os._exit(code)
+    sys.exit(code)
+
+
+def _main(argv: list[str] | None, *, whole_process: bool) -> tuple[int, bool]:
+    """`main`'s exit code, and whether the process may end without the interpreter's exit (`entry`).
+
+    `whole_process`: the process is this command (not a caller's in-process call).
+    """
     if not _env.stderr_usable():  # 2>&-: no error could be reported, so nothing is done
-        return _env.STREAMS_EXIT
-    whole_process = argv is None          # the process is this command (not a caller's in-process call)
+        return _env.STREAMS_EXIT, False
     argv = sys.argv[1:] if argv is None else list(argv)
     only = _requested(argv)
     try:
@@ -122,18 +148,18 @@ def main(argv: list[str] | None = None) -> int:
         text = exc if isinstance(exc, _env.EnvironmentLimit) else _env.limit_text(exc, while_="loading the command")
         prog = "pushbroom" if only is None else f"pushbroom {only.replace('_', '-')}"
         print(f"{prog}: error: {text}", file=sys.stderr)
-        return 2
+        return 2, False
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help, --version, usage errors: already printed
-        return exc.code if isinstance(exc.code, int) else 2
+        return (exc.code if isinstance(exc.code, int) else 2), False
     if getattr(args, "func", None) is None:
         parser.print_help()
-        return 2
+        return 2, False
     args.whole_process = whole_process
     stdout, sys.stdout = sys.stdout, _env.Results(sys.stdout)
     try:
-        return _run(args)
+        return _run(args), whole_process and getattr(args, "quick_exit", False)
     finally:
         sys.stdout = stdout
 
@@ -188,4 +214,4 @@ def _run(args: argparse.Namespace) -> int:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    entry()

@@ -1,4 +1,4 @@
-"""``python -m pushbroom``: the ``pushbroom`` command line (`pushbroom_cli.main.main`), its exit code the process's.
+"""``python -m pushbroom``: the ``pushbroom`` command line (`pushbroom_cli.main.entry`), its exit code the process's.
 
 This module is the command line's second entry point, beside the ``pushbroom``
 console script; nothing in the library imports it (it runs only as
@@ -7,11 +7,9 @@ console script; nothing in the library imports it (it runs only as
 
 from __future__ import annotations
 
-import sys
-
 __all__: list[str] = []
 
 if __name__ == "__main__":
-    from pushbroom_cli.main import main
+    from pushbroom_cli.main import entry
 
-    sys.exit(main())
+    entry()

@@ -153,6 +153,29 @@ def test_edge_mtf_freezes_the_collector_only_as_its_own_process(tmp_path, capsys
     assert out.split()[-2:] == ["0", "True"]
 
 
+def test_edge_mtf_as_its_own_process_ends_without_the_interpreters_exit(tmp_path, capsys):
+    # the console script (main.entry) ends edge-mtf's process at once, its results flushed first; a command
+    # that may hold a library's exit handlers (mtf here) goes through the interpreter's exit
+    import subprocess
+    import sys
+
+    img = tmp_path / "e.npy"
+    np.save(img, targets.edge(96, normal=5.0, sigma=1.0))
+    assert main(["edge-mtf", str(img), "--json"]) == 0
+    expected = capsys.readouterr().out
+    child = ("import atexit, sys; from pushbroom_cli.main import entry; "
+             "atexit.register(lambda: print('interpreter exit', file=sys.stderr)); "
+             "sys.argv = ['pushbroom', *sys.argv[1:]]; entry()")
+    run = subprocess.run([sys.executable, "-c", child, "edge-mtf", str(img), "--json"], capture_output=True,
+                         text=True)
+    assert (run.returncode, run.stdout, run.stderr) == (0, expected, "")
+    run = subprocess.run([sys.executable, "-c", child, "edge-mtf", str(tmp_path / "none.npy")], capture_output=True,
+                         text=True)
+    assert run.returncode == 2 and run.stderr.startswith("pushbroom edge-mtf: error: ") and "interpreter exit" not in run.stderr
+    run = subprocess.run([sys.executable, "-c", child, "mtf", "-q"], capture_output=True, text=True)
+    assert (run.returncode, run.stderr) == (0, "interpreter exit\n")
+
+
 def test_edge_mtf_roi_and_pixel_size(tmp_path, capsys):
     img = tmp_path / "bars.npy"
     np.save(img, targets.bars(128, frequency=1 / 128, normal=6.0, sigma=2.0, pixel_size=2.0))

@@ -29,7 +29,7 @@ STEP_TIMEOUT_S = 180
 def test_pyproject_names_the_distribution():
     meta = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["project"]
     assert meta["name"] == DISTRIBUTION == "pushbroom-mtf"
-    assert meta["scripts"] == {"pushbroom": "pushbroom_cli.main:main"}
+    assert meta["scripts"] == {"pushbroom": "pushbroom_cli.main:entry"}
     extras = meta["optional-dependencies"]
     assert {"geo", "dask", "test", "docs", "all"} <= set(extras)
     # `all` installs every other extra of this distribution, by its own name
