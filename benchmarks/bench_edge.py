@@ -15,7 +15,9 @@ Gaussian sigma 0.7 px; target: at most MTF Mapper's time, aim 0.8 x). They
 are printed in seconds (wall clock, and the CPU time of the run with its
 worker processes) beside the floors of ``python -c pass`` and
 ``python -c "import numpy"`` (also with one OpenBLAS thread, as
-``edge-mtf`` loads numpy) and as ratios to the numpy floor: each command
+``edge-mtf`` loads numpy) and of ``--auto``'s imports alone (numpy,
+OpenCV, the command line and the measurement's modules, no work), and as
+ratios to the numpy floor: each command
 runs once per round, and a ratio is the median over the rounds, of runs
 that met the same load. Where ``MTF_MAPPER_BIN`` names an MTF Mapper
 executable, its runs on the same chart (``-q``) and on the single-edge
@@ -213,9 +215,12 @@ def whole_process(repeat: int = 11, against: str | None = None) -> None:
         write_image(chart, img.astype(float) / 65535.0, encoding="linear")
         env = _cached_env(d)
         one_thread = "import os; os.environ['OPENBLAS_NUM_THREADS'] = '1'; import numpy"   # as edge-mtf loads it
+        imports = (one_thread + "; from pushbroom_cli import main, edge_mtf, _edge_auto, _environment as e; "
+                   f"e.load(*e.reading({str(chart)!r}), 'edge', 'edge_search'); "
+                   "import pushbroom.measure.edge._survey, pushbroom.measure.edge._find")   # --auto's, no work
         runs = {"roi": [str(big), "--roi", "192,192,128,128"], "single": [str(one)], "auto": [str(chart), "--auto"]}
         cmds = {"pass": [sys.executable, "-c", "pass"], "numpy": [sys.executable, "-c", "import numpy"],
-                "numpy1": [sys.executable, "-c", one_thread],
+                "numpy1": [sys.executable, "-c", one_thread], "imports": [sys.executable, "-c", imports],
                 **{name: _cli() + ["edge-mtf"] + words for name, words in runs.items()},
                 **_mtf_mapper(chart, one, d), **_against(against, d, env, runs)}
         cpu = {}
@@ -234,6 +239,7 @@ def whole_process(repeat: int = 11, against: str | None = None) -> None:
           f"load average {os.getloadavg()[0]:.1f}): median, best, median ratio to the numpy floor of the same round")
     rows = [("floor: python -c pass", "pass", None), ("floor: python -c 'import numpy'", "numpy", None),
             ("floor: the same with one OpenBLAS thread", "numpy1", None),
+            ("floor: --auto's imports alone (no work)", "imports", None),
             ("edge-mtf IMAGE --roi (one 128^2 ROI of 512^2)", "roi", 0.15),
             ("edge-mtf EDGE (a 128^2 single-edge image)", "single", 0.15),
             ("edge-mtf CHART --auto (1024^2, 64 edges)", "auto", None),
@@ -251,7 +257,8 @@ def whole_process(repeat: int = 11, against: str | None = None) -> None:
               f"numpy{verdict}")
     if "mtf_mapper_auto" in times:
         print(f"  --auto / MTF Mapper on the chart: {_ratio(times, 'auto', 'mtf_mapper_auto'):.2f} (aim 0.8); "
-              f"one ROI / MTF Mapper --single-roi: {_ratio(times, 'single', 'mtf_mapper_roi'):.2f}")
+              f"one ROI / MTF Mapper --single-roi: {_ratio(times, 'single', 'mtf_mapper_roi'):.2f}; "
+              f"--auto's imports alone / MTF Mapper on the chart: {_ratio(times, 'imports', 'mtf_mapper_auto'):.2f}")
     if "before_auto" in times:
         print("  this tree / the --against tree: " + ", ".join(
             f"{name} {_ratio(times, name, 'before_' + name):.2f}" for name in ("roi", "single", "auto")))
