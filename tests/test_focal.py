@@ -531,6 +531,51 @@ def test_a_long_smear_is_still_exact(guard):
     assert r32.charge.dtype == np.float32 and _rel_rms(r32.charge, r.charge) < TOL32_VS_64
 
 
+@pytest.mark.parametrize("guard,boundary,substeps,arrays", [(True, "reflect", 64, ((0.0, 0.0),)),
+                                                             (False, "periodic", 8, QUINCUNX),
+                                                             (True, "periodic", None, ((0.0, 0.0),))])
+def test_the_estimate_counts_the_points_of_the_moved_lines_largest_nufft_call(monkeypatch, guard, boundary,
+                                                                              substeps, arrays):
+    """The plan's memory holds the moved lines' largest NUFFT call: its points counted exactly, and with
+    `POINT_BYTES` each it bounds numpy's traced peak, which the estimate without them does not."""
+    import tracemalloc
+
+    from pushbroom._shared import memory as _memory
+    from pushbroom.simulation._engine import focal
+
+    s = _sensor(60, 20, 4.7, 3.3, arrays)
+    img = np.random.default_rng(31).random((150, 187))
+    lines = 30
+    shape = (lines, 2) if substeps is None else (lines, substeps, 2)
+    smear = np.random.default_rng(32).normal(0.0, 1.5 if substeps != 64 else 4.0, shape)
+    calls = []
+    real = focal.sample_points
+
+    def counted(spec, pts):
+        calls.append(np.asarray(pts).size // 2)
+        return real(spec, pts)
+
+    monkeypatch.setattr(focal, "sample_points", counted)
+    kw = dict(guard=guard, boundary=boundary, lines=lines, line_smear=smear)
+    r = simulate(img, s, **kw)
+    expected = focal.moved_points_bytes(s, r.plan.block, img.shape, 1.0, boundary=boundary, guard=guard,
+                                        line_smear=smear)
+    assert expected == max(calls) * focal.POINT_BYTES
+    tracemalloc.start()
+    try:
+        simulate(img, s, **kw)
+        peak = tracemalloc.get_traced_memory()[1] + img.nbytes
+    finally:
+        tracemalloc.stop()
+    rotated = True   # the lattice of _sensor(60, 20, ...): neither vector along an axis
+    without = _memory.simulate_bytes(img.shape, img.dtype, guard=guard, boundary=boundary, restored=False,
+                                     rotated=rotated)
+    assert r.plan.memory_bytes == pytest.approx(without + expected, rel=1e-12)
+    assert peak <= r.plan.memory_bytes
+    if substeps == 64:   # a long path: its nodes' points outweigh the rest of the run
+        assert peak > without
+
+
 def test_flat_field_with_jitter_and_smear_gives_L():
     s = _sensor(75, 90, 4.7, 3.3, QUINCUNX)
     j = jitter.sinusoidal(s, 5, amplitude=(0.9, 0.4), frequency=0.07)

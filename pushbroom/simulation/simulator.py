@@ -504,7 +504,9 @@ def _prepare(
             )
     plan = make_plan(sensor, (H, W), pixel_size=p, dtype=dtype, guard=guard, boundary=boundary,
                      restored=want_restored, guard_cell=guard_cell, bands=shape[2] if len(shape) == 3 else 1,
-                     block=blk, moved_lines=moved)
+                     block=blk, moved_lines=moved,
+                     moved_bytes=_focal.moved_points_bytes(sensor, blk, (H, W), p, boundary=boundary, guard=guard,
+                                                            line_smear=line_smear) if moved else 0.0)
     return _Run(plan=plan, sensor=sensor, sensors=tuple(sensors), per_band=per_band, offsets=offsets, pixel_size=p,
                 line_offsets=line_offsets, line_smear=line_smear)
 

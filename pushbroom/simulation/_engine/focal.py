@@ -35,7 +35,7 @@ from pushbroom.simulation._engine.lattice import (
     default_block,
     float_array,
 )
-from pushbroom.simulation._engine.spectrum import HalfSpectrum, _cis, _frac, _real_dtype
+from pushbroom.simulation._engine.spectrum import HalfSpectrum, _cis, _frac, _real_dtype, full_box
 
 __all__ = ["focal_block", "sample_points", "simulate_focal", "check_line_vectors"]
 
@@ -219,8 +219,14 @@ def path_displacements(spec: HalfSpectrum, sensor: Sensor, line_smear):
     return disp, np.tile(weights / S, S)
 
 
-#: Points per NUFFT call (bounds its memory: about 40 bytes per point).
+#: Points per NUFFT call (bounds its memory: `POINT_BYTES` per point).
 _POINTS_PER_CALL = 1 << 22
+
+#: Peak bytes per point of a moved lines' NUFFT call: the points (16), their reduced coordinates, the
+#: complex values and their phases, the real samples summed over the path's nodes. Measured at 2^22
+#: points: numpy's allocations (tracemalloc) 97 bytes a point in float64 (68 in float32), the NUFFT
+#: library's own about 5 more (the growth of the resident set).
+POINT_BYTES = 104.0
 
 #: The path quadrature's error bound relative to a mode's amplitude.
 PATH_TOL = 1e-15
@@ -249,7 +255,12 @@ def path_nodes(spec: HalfSpectrum, length: float):
     """
     wy, wx = spec.frequencies()
     wmax = math.hypot(float(np.abs(wx).max(initial=0.0)), float(np.abs(wy).max(initial=0.0)))
-    a = 2 * math.pi * wmax * length
+    x, w = np.polynomial.legendre.leggauss(_path_order(2 * math.pi * wmax * length))
+    return (x + 1) / 2, w / 2
+
+
+def _path_order(a: float) -> int:
+    """The fewest Gauss-Legendre nodes on [0, 1] whose error for ``exp(-i a u)`` is below `PATH_TOL` (`path_nodes`)."""
     Q = 1
     while a > 0 and Q < 200:
         log_err = (4 * math.lgamma(Q + 1) + 2 * Q * math.log(a) - math.log(2 * Q + 1)
@@ -257,5 +268,29 @@ def path_nodes(spec: HalfSpectrum, length: float):
         if log_err < math.log(PATH_TOL):
             break
         Q += 1
-    x, w = np.polynomial.legendre.leggauss(Q)
-    return (x + 1) / 2, w / 2
+    return Q
+
+
+def moved_points_bytes(sensor: Sensor, block: LatticeBlock, frame, pixel_size: float, *, boundary: str, guard: bool,
+                       line_smear=None) -> float:
+    """Peak bytes of the moved lines' sampling beyond the spectrum: its largest NUFFT call.
+
+    The points are every array's samples of a call's lines, and with
+    `line_smear` each sample's path nodes (`path_displacements`, their count
+    from the highest frequency of the spectrum's block: the guard's box, or
+    the whole half plane). One call takes the points of as many lines as
+    `_POINTS_PER_CALL` holds (one line at least), `POINT_BYTES` each.
+    """
+    per_line = len(sensor.arrays) * block.detectors
+    if line_smear is not None:
+        period = _fourier.period_shape_for(frame, boundary)
+        box = _fourier.guard_box(sensor, period, pixel_size) if guard else None
+        box = full_box(frame, boundary) if box is None else box.intersect(full_box(frame, boundary))
+        wy = max(abs(box.ky0), abs(box.ky0 + box.ny - 1)) / (period[0] * pixel_size)
+        wx = max(abs(box.kx0), abs(box.kx0 + box.nx - 1)) / (period[1] * pixel_size)
+        s = line_smear if line_smear.ndim == 3 else line_smear[:, None, :]
+        chords, _ = _path_geometry(s, sensor)
+        length = float(np.hypot(chords[..., 0], chords[..., 1]).max(initial=0.0))
+        per_line *= s.shape[1] * _path_order(2 * math.pi * math.hypot(wx, wy) * length)
+    lines = min(block.lines, max(1, _POINTS_PER_CALL // max(1, per_line)))   # as the calls take them
+    return float(lines) * per_line * POINT_BYTES

@@ -295,6 +295,7 @@ def make_plan(
     origin: npt.ArrayLike | None = None,
     offsets: npt.ArrayLike | None = None,
     moved_lines: bool = False,
+    moved_bytes: float = 0.0,
     block: LatticeBlock | None = None,
     engine: str = "memory",
     resources: Resources | None = None,
@@ -330,6 +331,9 @@ def make_plan(
         The bands' registration offsets (`pushbroom.bands`).
     moved_lines : bool, default False
         Line offsets or a line smear are given (the focal-plane route).
+    moved_bytes : float, default 0.0
+        The moved lines' sampling beyond the spectrum, bytes (its largest NUFFT call,
+        `pushbroom.simulation._engine.focal.moved_points_bytes`); counted in `memory_bytes`.
     block : LatticeBlock, optional
         The block itself, when the caller has fixed it (then `lines`, `detectors`, `origin` and
         `offsets` are not used).
@@ -370,9 +374,10 @@ def make_plan(
     rotated = not aligned
     if engine == "memory":
         mem = _memory.simulate_bytes((H, W, bands) if bands > 1 else (H, W), dtype, guard=guard,
-                                     boundary=boundary, restored=restored, rotated=rotated)
+                                     boundary=boundary, restored=restored and not moved_lines, rotated=rotated)
     else:
         mem = float(H) * W * bands * dt.itemsize * _CHUNKED_PEAK[bool(guard)][0 if boundary == "periodic" else 1]
+    mem += float(moved_bytes) if moved_lines else 0.0
     return Plan(engine=engine, route=route, charge=charge, guard=bool(guard), boundary=boundary,
                 restored=bool(restored), guard_cell=guard_cell, frame=(H, W), bands=int(bands), dtype=dt,
                 input_dtype=np.dtype(dtype), block=block, arrays=arrays, moved_lines=bool(moved_lines), aligned=aligned,
