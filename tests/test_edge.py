@@ -527,3 +527,19 @@ def test_saturated_edge_is_clipping(normal, tmp_path):
     for given in (twelve, twelve.astype(float), cut):
         m = edge.measure(given)
         assert any("clipping: the ESF is cut flat" in w for w in m.warnings), m.warnings
+
+
+def test_a_multiband_file_with_nodata_is_refused_as_several_bands(tmp_path):
+    # the file's nodata mask is one band's: a three-band file gets the one-band error, not numpy's broadcast one
+    rasterio = pytest.importorskip("rasterio")
+    from rasterio.transform import Affine
+
+    band = np.round(targets.edge(64, normal=5.0, sigma=1.0) * 1000).astype(np.uint16)
+    band[:3, :3] = 0   # nodata pixels: the file has a mask
+    path = tmp_path / "rgb.tif"
+    with rasterio.open(path, "w", driver="GTiff", width=64, height=64, count=3, dtype="uint16", nodata=0,
+                       crs="EPSG:32633", transform=Affine(2.0, 0.0, 500000.0, 0.0, -2.0, 4000000.0)) as ds:
+        ds.write(np.stack([band, band, band]))
+    for call in (edge.measure, edge.find_edges, edge.measure_edges):
+        with pytest.raises(ValueError, match=r"^image must be a 2-D array \(one band\), got shape \(64, 64, 3\)$"):
+            call(path)

@@ -172,6 +172,7 @@ def measure(
     """
     image, nodata, pixel_size, stored_limits = scene_input(image, None, pixel_size)
     if nodata is not None:   # a path's nodata: NaN, which the ROI may not hold
+        _one_band(image)   # several bands: that error, before the one-band mask meets them
         image = np.where(nodata, np.nan, np.asarray(image, dtype=float))
     # the entry checks: value range, an edge along the samples, window and memory
     guarded = entry(measure, image, positions=positions, pixel_size=pixel_size, roi=roi, window=window,
