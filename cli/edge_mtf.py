@@ -113,6 +113,12 @@ def _read(path: str, *, linear: bool, band: str | None):
     try:
         scene = open_scene(path, linear=linear, lazy=False)
     except ValueError as exc:
+        folder = Path(path).parent
+        if "pixels are not square" in str(exc) and (folder / "metadata.json").is_file() \
+                and (folder / "positions.npy").is_file():   # a simulate run's GeoTIFF of an oblique lattice
+            raise UserError(f"{path!r} holds the samples of an oblique lattice (its grid is sheared, not an image's "
+                            f"square pixels); measure them at their positions from the simulate folder: pushbroom "
+                            f"edge-mtf {str(folder)!r}") from None
         raise UserError(one_line(exc)) from None
     data = np.asarray(scene.data)
     if data.ndim == 3:

@@ -346,6 +346,17 @@ def test_simulate_folder_of_a_geotiff_in_ground_units(tmp_path, capsys):
     assert err <= LATTICE_TOL
 
 
+def test_a_sheared_charge_geotiff_of_a_simulate_folder_points_to_the_folder(tmp_path, capsys):
+    # the oblique lattice's charge.tif has a sheared grid, no square pixels: the folder is what measures it
+    pytest.importorskip("rasterio")
+    sim = _simulate(tmp_path / "run", "--charge-only", gsd=0.5)
+    charge = sim / "charge.tif"
+    assert charge.is_file()
+    assert main(["edge-mtf", str(charge), "--auto"]) == 2
+    (err,) = capsys.readouterr().err.strip().splitlines()
+    assert err.startswith("pushbroom edge-mtf: error: ") and "holds the samples of an oblique lattice" in err and err.endswith(f"pushbroom edge-mtf {str(sim)!r}")
+
+
 @pytest.mark.parametrize("content,message", [
     ({"notes.txt": "x"}, "has no metadata.json: not a 'pushbroom simulate' output"),
     ({"metadata.json": "{}"}, "not a 'pushbroom simulate' metadata.json"),
