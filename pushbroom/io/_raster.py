@@ -100,7 +100,7 @@ def _check_nodata_value(nodata, dtype, path) -> float | None:
 
 
 def is_georeferenced_raster(path) -> bool:
-    """Whether rasterio is installed and `path` has a CRS, a non-identity transform or GCPs."""
+    """Whether rasterio is installed and `path` has a CRS, a non-identity transform, GCPs or RPCs."""
     try:
         import rasterio  # noqa: F401
     except ImportError:
@@ -110,11 +110,12 @@ def is_georeferenced_raster(path) -> bool:
     except ValueError:
         return False
     with ds:
-        return ds.crs is not None or not ds.transform.is_identity or bool(ds.gcps[0])
+        return ds.crs is not None or not ds.transform.is_identity or bool(ds.gcps[0]) or ds.rpcs is not None
 
 
-#: TIFF tags that georeference an image: ModelPixelScale, ModelTiepoint, ModelTransformation, GeoKeyDirectory.
-_GEOTIFF_TAGS = (33550, 33922, 34264, 34735)
+#: TIFF tags that georeference an image: ModelPixelScale, ModelTiepoint, ModelTransformation, GeoKeyDirectory,
+#: and GDAL's RPCCoefficientTag.
+_GEOTIFF_TAGS = (33550, 33922, 34264, 34735, 50844)
 
 
 def may_be_georeferenced(path) -> bool:
@@ -148,9 +149,9 @@ def _tiff_needs_gdal(path: Path) -> bool:
             predictor = int(getattr(page, "predictor", 1))
     except Exception:
         compression, predictor = 1, 1
-    # none, deflate/zlib (1, 8, 32946) and packbits (32773), with no floating-point predictor, are decoded by
-    # tifffile alone
-    if compression not in (1, 8, 32946, 32773) or predictor == 3:
+    from pushbroom.io._readers import TIFFFILE_CODECS
+
+    if compression not in TIFFFILE_CODECS or predictor == 3:   # tifffile alone decodes the others
         return _gdal_installed() or _no_codec(path)
     return may_be_georeferenced(path) and is_georeferenced_raster(path)
 

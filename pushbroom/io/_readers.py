@@ -320,6 +320,31 @@ def quiet_tifffile():
         log.setLevel(level)
 
 
+#: TIFF compressions tifffile decodes without imagecodecs: none, deflate/zlib (8, 32946) and packbits
+#: (with no floating-point predictor).
+TIFFFILE_CODECS = (1, 8, 32946, 32773)
+
+
+class _NoCodec(ValueError):
+    pass
+
+
+def _refuse_missing_codec(p: Path, page) -> None:
+    """Refuse a TIFF whose compression tifffile decodes only with imagecodecs, naming the codec and the fixes."""
+    compression, predictor = int(page.compression), int(getattr(page, "predictor", 1) or 1)
+    if compression in TIFFFILE_CODECS and predictor != 3:
+        return
+    try:
+        import imagecodecs  # noqa: F401
+    except ImportError:
+        what = getattr(page.compression, "name", str(compression))
+        if compression in TIFFFILE_CODECS:
+            what = f"{what} with the floating-point predictor"
+        raise _NoCodec(f"path {str(p)!r} is a TIFF compressed with {what}, which read_image decodes only with "
+                       "imagecodecs (pip install imagecodecs); pushbroom.scene.open_scene reads it through GDAL "
+                       "(the 'geo' extra)") from None
+
+
 def _read_tiff(p: Path):
     import tifffile
 
@@ -328,6 +353,7 @@ def _read_tiff(p: Path):
             series = tf.series[0]
             axes = series.axes
             _check_declared(p, series.shape, series.dtype)
+            _refuse_missing_codec(p, tf.pages[0])
             arr = series.asarray()
             page = tf.pages[0]
             photometric = getattr(page.photometric, "name", str(page.photometric))
@@ -340,7 +366,7 @@ def _read_tiff(p: Path):
             crs, point = _geokeys(tf)
             shaped = tf.shaped_metadata or ({},)
             hint = shaped[0].get("encoding") if isinstance(shaped[0], dict) else None
-    except MemoryError:  # NotEnoughMemory included: not a decoding failure
+    except (MemoryError, _NoCodec):  # NotEnoughMemory included: not a decoding failure
         raise
     except Exception as exc:  # tifffile raises TiffFileError, struct.error, KeyError...
         raise ValueError(f"path {str(p)!r} is not a readable TIFF file: {exc}") from None

@@ -191,11 +191,8 @@ class Scene:
 
 
 # ---------------------------------------------------------------------------- selection
-def _select(scene: Scene, bands) -> Scene:
-    """`scene` restricted to `bands` (names or 0-based indices), in that order."""
-    if bands is None:
-        return scene
-    names = list(scene.band_names) or [f"band{k + 1}" for k in range(_band_count(scene.data))]
+def _band_index(names: Sequence[str], bands, source: str | None) -> tuple[list, list[int]]:
+    """The bands asked for (names or 0-based indices) and their 0-based indices among `names`, in that order."""
     wanted = [bands] if isinstance(bands, (str, int, np.integer)) else list(bands)
     if not wanted:
         raise ValueError("bands must name at least one band")
@@ -204,16 +201,25 @@ def _select(scene: Scene, bands) -> Scene:
         if isinstance(b, (int, np.integer)) and not isinstance(b, bool):
             k = int(b)
             if not 0 <= k < len(names):
-                raise ValueError(f"band {b!r} is out of range: {scene.source or 'the scene'} has {len(names)} "
+                raise ValueError(f"band {b!r} is out of range: {source or 'the scene'} has {len(names)} "
                                  f"band(s), 0..{len(names) - 1} ({', '.join(names)})")
         elif isinstance(b, str) and b in names:
-            k = names.index(b)
+            k = list(names).index(b)
         elif isinstance(b, str) and b.strip().lstrip("-").isdigit():
-            return _select(scene, [int(x) if x.strip().lstrip("-").isdigit() else x for x in wanted])
+            return _band_index(names, [int(x) if x.strip().lstrip("-").isdigit() else x for x in wanted], source)
         else:
-            raise ValueError(f"band {b!r} is not a band of {scene.source or 'the scene'}; its bands are "
+            raise ValueError(f"band {b!r} is not a band of {source or 'the scene'}; its bands are "
                              f"{', '.join(names)} (names, or 0-based indices)")
         index.append(k)
+    return wanted, index
+
+
+def _select(scene: Scene, bands) -> Scene:
+    """`scene` restricted to `bands` (names or 0-based indices), in that order."""
+    if bands is None:
+        return scene
+    names = list(scene.band_names) or [f"band{k + 1}" for k in range(_band_count(scene.data))]
+    wanted, index = _band_index(names, bands, scene.source)
     data = scene.data
     if data.ndim == 2:
         if index != [0]:
@@ -229,7 +235,7 @@ def _band_count(data) -> int:
     return 1 if data.ndim == 2 else int(data.shape[2])
 
 
-def _read_gdal(path: Path, *, linear: bool, lazy: bool, reproject=None) -> Scene:
+def _read_gdal(path: Path, *, linear: bool, lazy: bool, reproject=None, bands=None) -> Scene:
     """A raster through rasterio: DN x scale + offset, nodata mask, band names, georeference."""
     ds = _rasterio_open(path)
     if reproject is not None:
@@ -241,12 +247,13 @@ def _read_gdal(path: Path, *, linear: bool, lazy: bool, reproject=None) -> Scene
             ds.close()
             raise ValueError(f"path {str(path)!r} has no CRS to reproject from")
         with ds:   # the source stays open while its warped view is read
-            return _read_dataset(_warped(ds, reproject), path, linear=linear, lazy=False, reprojected=reproject)
-    return _read_dataset(ds, path, linear=linear, lazy=lazy)
+            return _read_dataset(_warped(ds, reproject), path, linear=linear, lazy=False, reprojected=reproject,
+                                 bands=bands)
+    return _read_dataset(ds, path, linear=linear, lazy=lazy, bands=bands)
 
 
-def _read_dataset(ds, path: Path, *, linear: bool, lazy: bool, reprojected=None) -> Scene:
-    """`_read_gdal` of an open dataset (closed on return)."""
+def _read_dataset(ds, path: Path, *, linear: bool, lazy: bool, reprojected=None, bands=None) -> Scene:
+    """`_read_gdal` of an open dataset (closed on return); the nodata mask of the `bands` to be selected only."""
     with ds:
         count, dtypes = ds.count, ds.dtypes
         if count < 1:
@@ -265,6 +272,8 @@ def _read_dataset(ds, path: Path, *, linear: bool, lazy: bool, reprojected=None)
         # a band's description, else its colour interpretation (red, green, blue, ...), else band<k>
         names = tuple(ds.descriptions[k] or (interp[k] if interp[k] not in ("undefined", "gray", "grey") else
                                              f"band{k + 1}") for k in keep)
+        # the nodata of the bands that will be imaged (`_select` picks their values): positions in `keep`
+        masked = list(range(len(keep))) if bands is None else sorted(set(_band_index(names, bands, str(path))[1]))
         scales = tuple(float(ds.scales[k]) for k in keep)
         offsets = tuple(float(ds.offsets[k]) for k in keep)
         units = {u for u in (ds.units[k] for k in keep) if u}
@@ -276,12 +285,13 @@ def _read_dataset(ds, path: Path, *, linear: bool, lazy: bool, reprojected=None)
         t = ds.transform
         crs = ds.crs
         georef = crs is not None or not t.is_identity
+        control = None if georef else _control_points(ds)
         hint = None if georef else _tiff_encoding_hint(ds)
         height, width = ds.height, ds.width
         # the mask: GDAL's per-band masks (nodata value, internal mask, alpha), 0 = no data
         from rasterio.enums import MaskFlags
 
-        flags = [ds.mask_flag_enums[k] for k in keep]
+        flags = [ds.mask_flag_enums[keep[i]] for i in masked]
         has_mask = any(MaskFlags.all_valid not in f for f in flags)
         if not lazy:
             from pushbroom._shared import memory as _memory
@@ -290,7 +300,7 @@ def _read_dataset(ds, path: Path, *, linear: bool, lazy: bool, reprojected=None)
                           what=f"reading {str(path)!r} ({height} x {width} x {len(keep)} {dtype.name})",
                           advice="simulate it out of core (pushbroom simulate --chunks N)")
             raw = ds.read([k + 1 for k in keep])
-            valid = ds.read_masks([k + 1 for k in keep]) if has_mask else None
+            valid = ds.read_masks([keep[i] + 1 for i in masked]) if has_mask else None
     try:
         geometry = _geometry(t, crs) if georef else {}
         tagged = None if georef or reprojected is not None else _tiff_tag_transform(path)
@@ -298,6 +308,11 @@ def _read_dataset(ds, path: Path, *, linear: bool, lazy: bool, reprojected=None)
             _geometry(tagged, None)
     except ValueError as exc:
         raise ValueError(f"path {str(path)!r}: {exc}") from None
+    if control is not None:   # after the tags' own refusal: GDAL makes a GCP of a degenerate tie point
+        raise ValueError(f"path {str(path)!r} is georeferenced by {control}, not by a geotransform: its ground "
+                         "scale and positions cannot be carried to the outputs; warp it to a grid first "
+                         "(gdalwarp -t_srs EPSG:<code> -r cubic IN OUT), or, to image its pixels alone, strip them "
+                         "(gdal_translate -co PROFILE=BASELINE --config GDAL_PAM_ENABLED NO IN OUT)")
     photo = not georef and dtype.kind == "u" and dtype.itemsize == 1 and not linear and hint != "linear"
     if not georef:   # a plain TIFF read through GDAL for its codec: the photo policy of read_image
         if photo or (dtype.kind in "ui" and not linear and hint is None and dtype.itemsize <= 2):
@@ -312,16 +327,24 @@ def _read_dataset(ds, path: Path, *, linear: bool, lazy: bool, reprojected=None)
                   sample_format={"u": "uint", "i": "int", "f": "float"}[dtype.kind], crs=_crs_wkt(crs),
                   **geometry)
     if lazy:
-        return _lazy_gdal(path, keep, scales, offsets, out_dt, has_mask, common)
+        return _lazy_gdal(path, keep, scales, offsets, out_dt, has_mask, common, masked=masked)
     values = np.moveaxis(raw, 0, -1).astype(out_dt)
     if scaled:
         values = values * np.asarray(scales, out_dt) + np.asarray(offsets, out_dt)
     mask = None if valid is None else ~np.all(valid != 0, axis=0)
     if dtype.kind == "f":
-        nan = np.isnan(raw).any(axis=0)
+        nan = np.isnan(raw[masked]).any(axis=0)
         mask = nan if mask is None else (mask | nan)
     data = values[..., 0] if values.shape[2] == 1 else np.ascontiguousarray(values)
-    return _checked(Scene(data=data, mask=_none_if_empty(mask), **common))
+    return Scene(data=data, mask=_none_if_empty(mask), **common)   # checked once its bands are selected
+
+
+def _control_points(ds) -> str | None:
+    """What georeferences a raster without a geotransform: its ground control points or RPCs, else None."""
+    gcps = ds.gcps[0]
+    if gcps:
+        return f"{len(gcps)} ground control points"
+    return "rational polynomial coefficients (RPCs)" if ds.rpcs is not None else None
 
 
 def _photo_from_gdal(path, raw, names, dropped, dtype, *, srgb: bool) -> Scene:
@@ -348,7 +371,7 @@ def _photo_from_gdal(path, raw, names, dropped, dtype, *, srgb: bool) -> Scene:
                  sample_format="uint" if dtype.kind == "u" else "int")
 
 
-def _lazy_gdal(path, keep, scales, offsets, out_dt, has_mask, common) -> Scene:
+def _lazy_gdal(path, keep, scales, offsets, out_dt, has_mask, common, *, masked) -> Scene:
     _require_dask(path)
     import dask.array as da
 
@@ -364,10 +387,11 @@ def _lazy_gdal(path, keep, scales, offsets, out_dt, has_mask, common) -> Scene:
         data = data * s + o
     mask = None
     if has_mask:
-        reader = _RasterMaskReader(path, keep, raw.shape)
+        reader = _RasterMaskReader(path, [keep[i] for i in masked], raw.shape)
         mask = da.from_array(reader, chunks=raw.chunks[:2], asarray=True, fancy=False,
-                             name=f"mask-{Path(path).name}-{data.name}")
-    return _check_held_mask(Scene(data=data, mask=_or_nan(mask, raw), **common), stored=np.dtype(raw.dtype))
+                             name=f"mask-{Path(path).name}-{data.name}-{'.'.join(map(str, masked))}")
+    held = raw if raw.ndim == 2 or len(masked) == raw.shape[2] else raw[..., masked]
+    return _check_held_mask(Scene(data=data, mask=_or_nan(mask, held), **common), stored=np.dtype(raw.dtype))
 
 
 # ---------------------------------------------------------------------------- other sources
@@ -391,6 +415,8 @@ def _checked(scene: Scene) -> Scene:
         return scene
     data = scene.data
     mask = scene.mask
+    if 0 in data.shape[:2]:
+        raise ValueError(f"{scene.source or 'image'} holds no pixels (shape {data.shape}): nothing to image")
     if data.dtype.kind == "f":
         H = data.shape[0]
         per = max(1, _SCAN_ELEMENTS // max(1, data[0].size))
@@ -522,8 +548,12 @@ def _nodata_mask(scene: Scene) -> Scene:
 
 
 def _from_image_file(path: Path, *, linear: bool) -> Scene:
-    from pushbroom.io import read_image
+    from pushbroom.io import READ_FORMATS, read_image
 
+    if path.suffix.lower() not in READ_FORMATS:   # the extensions every entry point reads, not read_image's alone
+        known = ", ".join(sorted(set(READ_FORMATS) | set(GDAL_SUFFIXES)))
+        raise ValueError(f"path {str(path)!r} has an unknown image extension {path.suffix!r}; known: {known}, "
+                         "or a zarr store")
     im = read_image(path, linear=linear)
     data, names, dropped = im.data, tuple(im.channels), ()
     if im.alpha is not None:  # coverage, not radiance: its zeros are nodata, the band is not imaged
@@ -693,7 +723,8 @@ def open_scene(source: Scene | str | os.PathLike[str] | npt.ArrayLike, *,
         of mixed types, its geotransform is zero, NaN or not square, its
         nodata value cannot be represented in its samples, it is nodata
         everywhere or holds infinite values, or `bands` names no band of it;
-        if an array is not ``(H, W[, bands])`` of real numbers.
+        if an array is not ``(H, W[, bands])`` of real numbers; if
+        `reproject` is given for a source that is not a GDAL raster.
     pushbroom._shared.extras.MissingExtra
         If a GDAL raster is given and rasterio is not installed.
 
@@ -703,6 +734,11 @@ def open_scene(source: Scene | str | os.PathLike[str] | npt.ArrayLike, *,
     >>> s.mask.tolist(), s.units
     ([[False, True], [False, False]], None)
     """
+    if reproject is not None and not (isinstance(source, (str, os.PathLike))
+                                      and Path(os.fspath(source)).suffix.lower() in GDAL_SUFFIXES):
+        what = f"path {os.fspath(source)!r}" if isinstance(source, (str, os.PathLike)) else "an in-memory source"
+        raise ValueError(f"reproject={reproject!r}: {what} is no GDAL raster (a CRS to reproject from): "
+                         "reprojection applies to GDAL rasters (GeoTIFF, JPEG 2000, ...)")
     if isinstance(source, Scene):
         return _select(source, bands)
     xr = sys.modules.get("xarray")   # as `pushbroom.io.xarray_io.is_dataarray`, without importing that module
@@ -730,9 +766,10 @@ def open_scene(source: Scene | str | os.PathLike[str] | npt.ArrayLike, *,
             if lazy is not False:
                 return _select(_from_store(path), bands)
             return _select(_from_npy(path), bands)
-        if suffix in GDAL_SUFFIXES and (suffix not in (".tif", ".tiff") or _tiff_needs_gdal(path)):
-            return _select(_read_gdal(path, linear=linear, lazy=(reproject is None) if lazy is None else lazy,
-                                      reproject=reproject), bands)
+        if suffix in GDAL_SUFFIXES and (suffix not in (".tif", ".tiff") or reproject is not None
+                                        or _tiff_needs_gdal(path)):
+            return _checked(_select(_read_gdal(path, linear=linear, lazy=(reproject is None) if lazy is None
+                                               else lazy, reproject=reproject, bands=bands), bands))
         if suffix in (".tif", ".tiff") and lazy is not False:   # a plain TIFF out of core: the photo policy
             _require_dask(path)
             from pushbroom.io.chunked import linear_values, open_chunked

@@ -190,8 +190,10 @@ class ChunkedSimulation(ResultBase):
         -------
         dict
             The sensor (`Sensor.to_dict`), pixel size, guard, boundary, block,
-            lattice vectors, period, input shape and the package version: the
-            attributes of the group `to_zarr` writes.
+            lattice vectors, period, input shape, the sensor's length unit, the
+            values' unit (``value_units``), the band names, the count of nodata
+            input pixels and the package version: the attributes of the group
+            `to_zarr` writes.
         """
         from pushbroom import __version__
 
@@ -210,6 +212,10 @@ class ChunkedSimulation(ResultBase):
             "input_shape": list(self.input_shape if self.input_shape is not None else self.restored.shape),
             "restored": self.restored is not None,
             "units": "lengths in the sensor's unit; pixel (row, col) centred at (col p, row p)",
+            "length_unit": self.length_unit,
+            "value_units": self.units,
+            "band_names": None if self.band_names is None else list(self.band_names),
+            "nodata_pixels": int(self.nodata_pixels),
             "method": "guard on: exact band of the frame's DFT" if self.guard
             else "guard off: exact, the in-memory stages with transposes (docs/scale.md)",
         }

@@ -319,7 +319,7 @@ def _in_memory_mask(scene):
         return None
     m = scene.mask
     mask = np.asarray(m.compute() if hasattr(m, "dask") else m, dtype=bool)
-    if mask.all():
+    if mask.size and mask.all():   # an empty scene: refused by its size
         raise ValueError(f"{scene.source or 'image'} is nodata everywhere ({mask.size} pixels): nothing to image")
     return mask if mask.any() else None
 

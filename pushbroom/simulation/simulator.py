@@ -327,7 +327,7 @@ def check_declared(path: object, sensor: object, *, guard: bool = True, boundary
     from pushbroom.io import declared_shape
 
     declared = declared_shape(path)
-    if declared is not None:
+    if declared is not None and len(declared[0]) in (2, 3):   # another shape: the reader names it
         _memory.check_simulate(declared[0], declared[1], sensor, guard=bool(guard), boundary=boundary,
                                restored=bool(restored))
 
