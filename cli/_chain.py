@@ -63,6 +63,7 @@ def radiometry_from_args(args: argparse.Namespace):
     overrides = {dest: _number(opt, text, kind) for dest, (opt, kind, text) in given.items() if text is not None}
     path = getattr(args, "radiometry", None)
     if not (getattr(args, "noise", False) or path is not None or overrides):
+        seed_from_args(args), integration_seconds(args)   # a bad value is refused even where none is used
         return None
     base = {}
     if path is not None:

@@ -115,20 +115,40 @@ def write_geotiffs(path_of, files, result, restored, dn, *, fmt: str) -> dict:
     geo.write_charge_geotiff(path_of(files["charge"]), result, input_transform=transform, crs=crs, **extra)
     if restored is not None:
         geo.write_restored_geotiff(path_of(files["restored"]), restored, input_transform=transform, crs=crs, **extra)
-    charge_t = geo.charge_transform(result.positions, input_transform=transform, pixel_size=result.pixel_size)
+    meta = georeference(result, transform)
     if dn is not None:
         from ._chain import nodata_dn
 
-        geo.write_geotiff(path_of(files["charge_dn"]), dn.dn, crs=crs, transform=charge_t,
+        geo.write_geotiff(path_of(files["charge_dn"]), dn.dn, crs=crs, transform=Affine(*meta["charge_transform"]),
                           band_names=field(result, "band_names"), units="DN", cog=fmt == "cog",
                           nodata=None if nodata is None else nodata_dn(dn.dn.dtype))
+    return meta
+
+
+def georeference(result, transform=None) -> dict | None:
+    """What ``metadata.json`` records of the run's CRS and transforms: the scene's, else `transform`; None: neither."""
+    try:
+        from affine import Affine
+    except ImportError:   # without the 'geo' extra: metadata.json's "input" holds the file's transform alone
+        return None
+    from pushbroom import geo
+
+    if field(result, "transform") is not None:
+        transform = Affine(*field(result, "transform"))
+    if transform is None:
+        return None
+    positions = np.asarray(result.positions)
+    each = [geo.charge_transform(p, input_transform=transform, pixel_size=result.pixel_size)
+            for p in (positions if positions.ndim == 4 else [positions])]
+    charge = {"charge_transform": list(each[0])[:6]} if positions.ndim == 3 else {
+        "charge_transforms": [list(t)[:6] for t in each]}   # several arrays: one each, in the charge's order
     return {
-        "crs": crs,
+        "crs": field(result, "crs"),
         "input_transform": list(transform)[:6],
-        "charge_transform": list(charge_t)[:6],
+        **charge,
         "convention": "GDAL corner convention: the centre of charge cell (line n, detector m) "
         "is at (m + 1/2, n + 1/2) and maps to the ground position of r_mn",
-        "nodata": "NaN" if nodata is not None else None,
+        "nodata": "NaN" if field(result, "charge_mask") is not None else None,
     }
 
 
