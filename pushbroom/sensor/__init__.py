@@ -44,6 +44,22 @@ SENSOR_FIELDS = (
 _UNIT_FIELDS = ("length_unit", "ground_sample_distance")
 
 
+def _cos_sin(degrees: float) -> tuple[float, float]:
+    """``(cos, sin)`` of an angle in degrees, exact at multiples of 90 deg.
+
+    ``math.cos(math.radians(90))`` is 6e-17, not 0: a lattice along the image
+    axes would get components of that size, and a frequency exactly on an
+    edge of the open guard cell (``w.r = 1/2``, common when the pitch divides
+    the frame) would then fall inside or outside it by rounding, depending on
+    how the angle is written (0 or 360, 90 or -270; docs/theory.md sec. 3).
+    """
+    turns = degrees / 90.0
+    if turns == math.floor(turns):
+        return ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))[int(turns % 4)]
+    a = math.radians(degrees)
+    return math.cos(a), math.sin(a)
+
+
 def _check_scales(pitch: float, scan_speed: float, line_period: float, scan_angle: float) -> None:
     """Refuse lengths whose lattice float64 cannot hold: a line step |v| T or a cell area c |v| T sin(theta)
     (or its reciprocal) beyond the float64 range, or steps more than `_MAX_STEP_RATIO` apart."""
@@ -356,20 +372,21 @@ class Sensor:
     @property
     def array_direction(self) -> np.ndarray:
         """Unit vector **i** in image (x, y)."""
-        al = math.radians(self.array_angle)
-        return np.array([math.cos(al), math.sin(al)])
+        cos_a, sin_a = _cos_sin(self.array_angle)
+        return np.array([cos_a, sin_a])
 
     @property
     def cross_direction(self) -> np.ndarray:
         """Unit vector **j**: **i** turned by +90 deg."""
-        al = math.radians(self.array_angle)
-        return np.array([-math.sin(al), math.cos(al)])
+        cos_a, sin_a = _cos_sin(self.array_angle)
+        return np.array([-sin_a, cos_a])
 
     @property
     def velocity(self) -> np.ndarray:
         """Scan velocity **v** in image (x, y), length per time."""
-        th = math.radians(self.scan_angle)
-        return self.scan_speed * (math.cos(th) * self.array_direction + math.sin(th) * self.cross_direction)
+        # cos(theta) i + sin(theta) j is the direction alpha + theta: exact for a scan along an image axis
+        cos_v, sin_v = _cos_sin(self.array_angle + self.scan_angle)
+        return self.scan_speed * np.array([cos_v, sin_v])
 
     @property
     def smear_vector(self) -> np.ndarray:

@@ -17,7 +17,7 @@ import numpy.typing as npt
 
 from pushbroom.sensor import Sensor
 from pushbroom.theory import _bandwidth, _docstrings
-from pushbroom.theory._cells import GUARD_CELLS, check_guard_cell
+from pushbroom.theory._cells import EDGE_TOL, GUARD_CELLS, check_guard_cell
 from pushbroom.theory._cells import cutoff as _cell_cutoff
 from pushbroom.theory._cells import inside as _inside
 from pushbroom.theory._cells import nearest as _nearest
@@ -45,6 +45,11 @@ __all__ = [
 def _rect_open(x: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """1 where |x| < 1/2, else 0: the open guard cell (docs/theory.md sec. 3)."""
     return (np.abs(x) < 0.5).astype(float)
+
+
+def _in_parallelogram(w1, w2):
+    """``|w.r1|, |w.r2| < 1/2``, a frequency within `EDGE_TOL` of an edge counting as on it."""
+    return (np.abs(w1) < 0.5 - EDGE_TOL) & (np.abs(w2) < 0.5 - EDGE_TOL)
 
 
 def _dots(s: Sensor, wx, wy):
@@ -91,8 +96,10 @@ def in_guard_cell(s: Sensor, wx: npt.ArrayLike, wy: npt.ArrayLike, *,
     -----
     The support of the guard filter, eqs. (13) and (A-5), taken open
     (docs/theory.md sec. 3): frequencies on an edge alias onto their mirror
-    image.  The Voronoi cell's boundary is where two lattice points are
-    equally near (to a relative ``1e-9`` of the cell's size).
+    image.  A frequency within ``1e-12`` of an edge of the parallelogram
+    (``|w.r| = 1/2``) is on it, so that rounding keeps the edge frequencies of
+    a commensurate lattice out.  The Voronoi cell's boundary is where two
+    lattice points are equally near (to a relative ``1e-9`` of the cell's size).
 
     Examples
     --------
@@ -108,7 +115,7 @@ def in_guard_cell(s: Sensor, wx: npt.ArrayLike, wy: npt.ArrayLike, *,
     if check_guard_cell(guard_cell) == "voronoi":
         return _inside(_voronoi(s), wx, wy)
     _, _, _, w1, w2 = _dots(s, wx, wy)
-    return (np.abs(w1) < 0.5) & (np.abs(w2) < 0.5)
+    return _in_parallelogram(w1, w2)
 
 
 @_docstrings.fill
@@ -166,9 +173,10 @@ def fold(s: Sensor, wx: npt.ArrayLike, wy: npt.ArrayLike, *,
     Notes
     -----
     Parallelogram: ``p, q`` are the integers nearest to ``w.r1, w.r2``
-    (eq. (10), (11)); a frequency on a cell edge (``w.r = k + 1/2``) goes to
-    the edge at ``-1/2``.  Voronoi: ``p w1 + q w2`` is the reciprocal-lattice
-    point nearest to ``w``; on the boundary (two or more equally near) the
+    (eq. (10), (11)); a frequency on a cell edge (``w.r = k + 1/2``, to
+    ``1e-12``, as in `in_guard_cell`) goes to the edge at ``-1/2``.
+    Voronoi: ``p w1 + q w2`` is the reciprocal-lattice point nearest to
+    ``w``; on the boundary (two or more equally near) the
     alias with the smallest ``w'.r1``, then the smallest ``w'.r2``, is taken
     (docs/theory.md sec. 9).  Either rule depends on the alias only, so every
     frequency has exactly one alias in the half-open cell it defines.
@@ -187,8 +195,8 @@ def fold(s: Sensor, wx: npt.ArrayLike, wy: npt.ArrayLike, *,
         p, q, _ = _nearest(_voronoi(s), wx, wy)
     else:
         _, _, _, u1, u2 = _dots(s, wx, wy)
-        p = np.floor(u1 + 0.5)
-        q = np.floor(u2 + 0.5)
+        p = np.floor(u1 + (0.5 + EDGE_TOL))   # within EDGE_TOL of an edge: on it, sent to -1/2
+        q = np.floor(u2 + (0.5 + EDGE_TOL))
     w1, w2 = s.sampling_reciprocal_vectors
     return wx - p * w1[0] - q * w2[0], wy - p * w1[1] - q * w2[1]
 
@@ -235,7 +243,7 @@ def transfer(s: Sensor, wx: npt.ArrayLike, wy: npt.ArrayLike, *, guard: bool = T
         if guard and voronoi:
             h = h * in_guard_cell(s, wx, wy, guard_cell="voronoi")
         elif guard:
-            h = h * (_rect_open(w1) * _rect_open(w2))
+            h = h * _in_parallelogram(w1, w2)
         for f in s.factors:
             h = h * f.transfer(wx, wy)
     return _zero_at_infinity(h, np.isinf(wx) | np.isinf(wy), np.isnan(wx) | np.isnan(wy))

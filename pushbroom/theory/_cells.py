@@ -39,6 +39,13 @@ _CHUNK = 1 << 15
 #: Voronoi cell's boundary): well above the rounding of a squared distance,
 #: ~1e-16 |w| |b1|, for any frequency within 1e6 cells of the origin.
 TIE_TOL = 1e-9
+#: A frequency whose ``w.r`` is within this of a half-integer is on an edge
+#: of the parallelogram cell (``|w.r| = 1/2``, outside the open cell; the
+#: fold sends it to -1/2): the rounding of ``w.r`` (~1e-16 per unit of
+#: ``|w| |r|``) must not move an edge frequency of a commensurate lattice (a
+#: pitch that divides the frame) to one side of the edge or the other
+#: (docs/theory.md secs. 3, 6).
+EDGE_TOL = 1e-12
 
 
 def check_guard_cell(value) -> str:

@@ -66,6 +66,7 @@ from pushbroom import theory
 from pushbroom.sensor import Sensor
 from pushbroom.simulation._engine import fft as _fft
 from pushbroom.simulation._engine import nufft as _nufft
+from pushbroom.theory import _cells
 from pushbroom.simulation._engine.interpolation import interpolate_columns, interpolation_taps, interpolation_weights
 from pushbroom.simulation._engine.sampling import aligned_vector, czt, multiply_line_phases
 from pushbroom.simulation._engine.spectrum import (
@@ -118,13 +119,13 @@ def _share_of(ky, kx, Py, Px):
 
 
 def _p_own(u):
-    """theory.fold's order of w: floor(w.r + 1/2)."""
-    return np.floor(u + 0.5).astype(np.int64)
+    """theory.fold's order of w: floor(w.r + 1/2), within `_cells.EDGE_TOL` of an edge counting as on it."""
+    return np.floor(u + (0.5 + _cells.EDGE_TOL)).astype(np.int64)
 
 
 def _p_mirror(u):
     """Minus the order of -w: differs from `_p_own` only on a cell edge."""
-    return -np.floor(-u + 0.5).astype(np.int64)
+    return -np.floor(-u + (0.5 + _cells.EDGE_TOL)).astype(np.int64)
 
 
 @dataclass(frozen=True)

@@ -442,7 +442,8 @@ def _transfer_factors(sensor: Sensor, wy, wx, *, guard: bool, dtype, guard_cell:
         out.append(_cells.inside(cell, gx, gy).astype(rdt))
     elif guard:
         r1, r2 = sensor.sampling_vectors
-        inside = (np.abs(gx * r1[0] + gy * r1[1]) < 0.5) & (np.abs(gx * r2[0] + gy * r2[1]) < 0.5)
+        edge = 0.5 - _cells.EDGE_TOL   # as theory.in_guard_cell: within EDGE_TOL of an edge is on it
+        inside = (np.abs(gx * r1[0] + gy * r1[1]) < edge) & (np.abs(gx * r2[0] + gy * r2[1]) < edge)
         out.append(inside.astype(rdt))
     for f in sensor.factors:
         g = np.broadcast_arrays(gx, gy)
