@@ -491,7 +491,7 @@ def _prepare(
     moved = line_offsets is not None or line_smear is not None
     if moved or len(sensor.arrays) > 1:
         if per_band or band_offsets is not None or guard_cell != "parallelogram":
-            raise ValueError("line_offsets, line_smear and sensors of several arrays do not combine yet with "
+            raise ValueError("line_offsets, line_smear and sensors of several arrays do not combine with "
                              "one sensor per band, band_offsets or guard_cell='voronoi'")
         blk = _focal_block(sensor, (H, W), p, lines, detectors, r0, line_offsets, line_smear)
     else:
