@@ -359,7 +359,7 @@ def _reconstruct_periodic(q, r0, r1, r2, H, W, p, guard_cell="parallelogram", ce
         w1, w2 = np.linalg.inv(np.column_stack([g1, g2]))
         inside = np.broadcast_to(_cells.inside(_cells.voronoi(w1, w2), wx, wy), u1.shape)
     else:
-        inside = (np.abs(u1) < 0.5 - 1e-12) & (np.abs(u2) < 0.5 - 1e-12)
+        inside = _cells.in_parallelogram(u1, u2)
     iy, ix = np.nonzero(inside)
     w1 = (wx * r1[0] + wy * r1[1])[iy, ix]
     w2 = (wx * r2[0] + wy * r2[1])[iy, ix]

@@ -17,7 +17,7 @@ import numpy.typing as npt
 
 from pushbroom.sensor import Sensor
 from pushbroom.theory import _bandwidth, _docstrings
-from pushbroom.theory._cells import EDGE_TOL, GUARD_CELLS, check_guard_cell
+from pushbroom.theory._cells import GUARD_CELLS, check_guard_cell, fold_order, in_parallelogram
 from pushbroom.theory._cells import cutoff as _cell_cutoff
 from pushbroom.theory._cells import inside as _inside
 from pushbroom.theory._cells import nearest as _nearest
@@ -45,11 +45,6 @@ __all__ = [
 def _rect_open(x: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """1 where |x| < 1/2, else 0: the open guard cell (docs/theory.md sec. 3)."""
     return (np.abs(x) < 0.5).astype(float)
-
-
-def _in_parallelogram(w1, w2):
-    """``|w.r1|, |w.r2| < 1/2``, a frequency within `EDGE_TOL` of an edge counting as on it."""
-    return (np.abs(w1) < 0.5 - EDGE_TOL) & (np.abs(w2) < 0.5 - EDGE_TOL)
 
 
 def _dots(s: Sensor, wx, wy):
@@ -115,7 +110,7 @@ def in_guard_cell(s: Sensor, wx: npt.ArrayLike, wy: npt.ArrayLike, *,
     if check_guard_cell(guard_cell) == "voronoi":
         return _inside(_voronoi(s), wx, wy)
     _, _, _, w1, w2 = _dots(s, wx, wy)
-    return _in_parallelogram(w1, w2)
+    return in_parallelogram(w1, w2)
 
 
 @_docstrings.fill
@@ -195,8 +190,8 @@ def fold(s: Sensor, wx: npt.ArrayLike, wy: npt.ArrayLike, *,
         p, q, _ = _nearest(_voronoi(s), wx, wy)
     else:
         _, _, _, u1, u2 = _dots(s, wx, wy)
-        p = np.floor(u1 + (0.5 + EDGE_TOL))   # within EDGE_TOL of an edge: on it, sent to -1/2
-        q = np.floor(u2 + (0.5 + EDGE_TOL))
+        p = fold_order(u1)   # within EDGE_TOL of an edge: on it, sent to -1/2
+        q = fold_order(u2)
     w1, w2 = s.sampling_reciprocal_vectors
     return wx - p * w1[0] - q * w2[0], wy - p * w1[1] - q * w2[1]
 
@@ -243,7 +238,7 @@ def transfer(s: Sensor, wx: npt.ArrayLike, wy: npt.ArrayLike, *, guard: bool = T
         if guard and voronoi:
             h = h * in_guard_cell(s, wx, wy, guard_cell="voronoi")
         elif guard:
-            h = h * _in_parallelogram(w1, w2)
+            h = h * in_parallelogram(w1, w2)
         for f in s.factors:
             h = h * f.transfer(wx, wy)
     return _zero_at_infinity(h, np.isinf(wx) | np.isinf(wy), np.isnan(wx) | np.isnan(wy))

@@ -26,7 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["GUARD_CELLS", "check_guard_cell", "voronoi", "nearest", "inside", "cutoff", "extent", "kernel"]
+__all__ = ["GUARD_CELLS", "check_guard_cell", "voronoi", "nearest", "inside", "cutoff", "extent", "kernel",
+           "in_parallelogram", "fold_order"]
 
 #: The shapes of guard cell offered.
 GUARD_CELLS = ("parallelogram", "voronoi")
@@ -46,6 +47,17 @@ TIE_TOL = 1e-9
 #: pitch that divides the frame) to one side of the edge or the other
 #: (docs/theory.md secs. 3, 6).
 EDGE_TOL = 1e-12
+
+
+def in_parallelogram(u1, u2) -> np.ndarray:
+    """The open parallelogram cell ``|w.r1|, |w.r2| < 1/2`` from ``u = w.r``, within `EDGE_TOL` of an edge outside."""
+    return (np.abs(u1) < 0.5 - EDGE_TOL) & (np.abs(u2) < 0.5 - EDGE_TOL)
+
+
+def fold_order(u) -> np.ndarray:
+    """The parallelogram fold's order of ``u = w.r``: ``floor(u + 1/2)``, within `EDGE_TOL` of an edge on it
+    (sent to -1/2, eqs. (10), (11))."""
+    return np.floor(u + (0.5 + EDGE_TOL))
 
 
 def check_guard_cell(value) -> str:

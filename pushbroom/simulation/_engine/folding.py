@@ -120,12 +120,12 @@ def _share_of(ky, kx, Py, Px):
 
 def _p_own(u):
     """theory.fold's order of w: floor(w.r + 1/2), within `_cells.EDGE_TOL` of an edge counting as on it."""
-    return np.floor(u + (0.5 + _cells.EDGE_TOL)).astype(np.int64)
+    return _cells.fold_order(u).astype(np.int64)
 
 
 def _p_mirror(u):
     """Minus the order of -w: differs from `_p_own` only on a cell edge."""
-    return -np.floor(-u + (0.5 + _cells.EDGE_TOL)).astype(np.int64)
+    return -_cells.fold_order(-u).astype(np.int64)
 
 
 @dataclass(frozen=True)

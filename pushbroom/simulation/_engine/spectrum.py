@@ -442,8 +442,7 @@ def _transfer_factors(sensor: Sensor, wy, wx, *, guard: bool, dtype, guard_cell:
         out.append(_cells.inside(cell, gx, gy).astype(rdt))
     elif guard:
         r1, r2 = sensor.sampling_vectors
-        edge = 0.5 - _cells.EDGE_TOL   # as theory.in_guard_cell: within EDGE_TOL of an edge is on it
-        inside = (np.abs(gx * r1[0] + gy * r1[1]) < edge) & (np.abs(gx * r2[0] + gy * r2[1]) < edge)
+        inside = _cells.in_parallelogram(gx * r1[0] + gy * r1[1], gx * r2[0] + gy * r2[1])   # as theory's
         out.append(inside.astype(rdt))
     for f in sensor.factors:
         g = np.broadcast_arrays(gx, gy)
