@@ -149,9 +149,9 @@ def _tiff_needs_gdal(path: Path) -> bool:
             predictor = int(getattr(page, "predictor", 1))
     except Exception:
         compression, predictor = 1, 1
-    from pushbroom.io._readers import TIFFFILE_CODECS
+    from pushbroom.io._readers import tifffile_decodes
 
-    if compression not in TIFFFILE_CODECS or predictor == 3:   # tifffile alone decodes the others
+    if not tifffile_decodes(compression, predictor):
         return _gdal_installed() or _no_codec(path)
     return may_be_georeferenced(path) and is_georeferenced_raster(path)
 

@@ -325,6 +325,11 @@ def quiet_tifffile():
 TIFFFILE_CODECS = (1, 8, 32946, 32773)
 
 
+def tifffile_decodes(compression: int, predictor: int) -> bool:
+    """Whether tifffile decodes a TIFF page of this compression and predictor without imagecodecs."""
+    return compression in TIFFFILE_CODECS and predictor != 3
+
+
 class _NoCodec(ValueError):
     pass
 
@@ -332,7 +337,7 @@ class _NoCodec(ValueError):
 def _refuse_missing_codec(p: Path, page) -> None:
     """Refuse a TIFF whose compression tifffile decodes only with imagecodecs, naming the codec and the fixes."""
     compression, predictor = int(page.compression), int(getattr(page, "predictor", 1) or 1)
-    if compression in TIFFFILE_CODECS and predictor != 3:
+    if tifffile_decodes(compression, predictor):
         return
     try:
         import imagecodecs  # noqa: F401
