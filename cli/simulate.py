@@ -463,10 +463,10 @@ def _read_scene(args: argparse.Namespace, plan: _Plan):
     nbands = 1 if data.ndim == 2 else data.shape[2]
     if fmt == "png16" and nbands not in (1, 3, 4):
         raise UserError(f"--format png16 holds 1, 3 or 4 bands; INPUT has {nbands}: use exr, tiff or npy")
-    if fmt == "png16" and data.size and (float(np.min(data)) < 0 or float(np.max(data)) > 1):
-        raise UserError(f"INPUT {str(input_path)!r} holds values in [{float(np.min(data)):.6g}, "
-                        f"{float(np.max(data)):.6g}] and --format png16 stores [0, 1] (value = code / 65535), "
-                        "so it would clip them: use exr, tiff, geotiff or npy")
+    lo, hi = (float(np.min(data)), float(np.max(data))) if fmt == "png16" and data.size else (0.0, 1.0)
+    if lo < 0 or hi > 1:
+        raise UserError(f"INPUT {str(input_path)!r} holds values in [{lo:.6g}, {hi:.6g}] and --format png16 "
+                        "stores [0, 1] (value = code / 65535), so it would clip them: use exr, tiff, geotiff or npy")
     return scene, sized
 
 
@@ -519,8 +519,7 @@ def _write_outputs(args, plan: _Plan, staging, result, *, scene, sized, checksum
             write_image(staging.file(files["restored"]), restored, format=fmt, encoding="linear")
         if dn is not None:
             _atomic.save_npy(staging.file(files["charge_dn"]), dn.dn)
-        if _out.field(result, "transform") is not None:   # the files hold none: metadata.json keeps it
-            georeference = _out.georeference(result)
+        georeference = _out.georeference(result)   # the files hold none: metadata.json keeps it
     _atomic.save_npy(staging.file(files["positions"]), positions)
     looks, quicklook_meta = _out.write_quicklooks(staging.file, charge=charge if arrays == 1 else charge[0],
                                                   restored=restored)
