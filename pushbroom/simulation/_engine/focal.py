@@ -210,13 +210,19 @@ def path_displacements(spec: HalfSpectrum, sensor: Sensor, line_smear):
     chord, so the sum is exact to `PATH_TOL`; K = 1 is the single chord
     ``P_n = v tau + s_n``, node for node.
     """
-    s = line_smear if line_smear.ndim == 3 else line_smear[:, None, :]
-    N, S = s.shape[:2]
-    chords, behind = _path_geometry(s, sensor)                              # (lines, K, 2) each
-    u, weights = path_nodes(spec, float(np.hypot(chords[..., 0], chords[..., 1]).max()))
+    chords, behind, longest = _sub_steps(line_smear, sensor)                # (lines, K, 2) each
+    N, S = chords.shape[:2]
+    u, weights = path_nodes(spec, longest)
     disp = u[None, None, :, None] * chords[:, :, None, :] + behind[:, :, None, :]   # (lines, K, Q, 2)
     disp = np.moveaxis(disp.reshape(N, S * u.size, 2), 1, 0)
     return disp, np.tile(weights / S, S)
+
+
+def _sub_steps(line_smear, sensor: Sensor):
+    """``(chords, ends, longest chord)`` of `line_smear`'s sub-steps (``(lines, 2)``: one each), `_path_geometry`."""
+    s = line_smear if line_smear.ndim == 3 else line_smear[:, None, :]
+    chords, behind = _path_geometry(s, sensor)
+    return chords, behind, float(np.hypot(chords[..., 0], chords[..., 1]).max(initial=0.0))
 
 
 #: Points per NUFFT call (bounds its memory: `POINT_BYTES` per point).
@@ -288,9 +294,7 @@ def moved_points_bytes(sensor: Sensor, block: LatticeBlock, frame, pixel_size: f
         box = full_box(frame, boundary) if box is None else box.intersect(full_box(frame, boundary))
         wy = max(abs(box.ky0), abs(box.ky0 + box.ny - 1)) / (period[0] * pixel_size)
         wx = max(abs(box.kx0), abs(box.kx0 + box.nx - 1)) / (period[1] * pixel_size)
-        s = line_smear if line_smear.ndim == 3 else line_smear[:, None, :]
-        chords, _ = _path_geometry(s, sensor)
-        length = float(np.hypot(chords[..., 0], chords[..., 1]).max(initial=0.0))
-        per_line *= s.shape[1] * _path_order(2 * math.pi * math.hypot(wx, wy) * length)
+        chords, _, longest = _sub_steps(line_smear, sensor)
+        per_line *= chords.shape[1] * _path_order(2 * math.pi * math.hypot(wx, wy) * longest)
     lines = min(block.lines, max(1, _POINTS_PER_CALL // max(1, per_line)))   # as the calls take them
     return float(lines) * per_line * POINT_BYTES
