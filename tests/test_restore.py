@@ -567,3 +567,22 @@ def test_the_default_grid_does_not_depend_on_the_block_nor_on_the_basis(scan, pi
         for _ in range(4):
             jitter = 1 + ROUNDING * rng.standard_normal((2, 2))
             assert R.default_spacing(np.array([a, b]) * jitter) == pytest.approx(want, rel=1e-9)
+
+
+#: How far (relative) from the samples' cell edge a frequency is put by rounding of ``w.r'`` alone.
+ROUNDING = 1e-15
+
+
+def test_frequencies_on_the_cell_edge_are_outside_the_filter_however_they_round():
+    """``w.r1' = 1/2 +- rounding`` is the edge: the filter passes none of them (D = 0), as the guard filter;
+    a frequency clearly inside passes."""
+    p = R.restore(_cosine_samples(_block(GENERIC, 24, 24), np.array([0.05, 0.02])), _block(GENERIC, 24, 24),
+                  GENERIC, target=R.target_nyquist(0.3), noise=0.01)
+    chain = p._chain
+    w1, w2 = np.linalg.inv(np.asarray(chain.vectors, float).T)     # rows: reciprocal vectors, w_i.r_j' = delta_ij
+    for u1 in (0.5 * (1 - ROUNDING), 0.5, 0.5 * (1 + ROUNDING), -0.5 * (1 - ROUNDING)):
+        wx, wy = u1 * w1 + 0.1 * w2
+        assert not bool(chain.in_cell(wx, wy)), u1
+        assert chain.filter(np.array([wx]), np.array([wy]))[0] == 0
+    wx, wy = 0.49 * w1 + 0.1 * w2
+    assert bool(chain.in_cell(wx, wy)) and abs(chain.filter(np.array([wx]), np.array([wy]))[0]) > 0

@@ -25,6 +25,7 @@ from pushbroom.restoration._lattice import (
     _reciprocal,
 )
 from pushbroom.sensor import Sensor
+from pushbroom.theory import _cells
 
 #: Midpoint grid (per axis) of the noise-gain integral over the cell
 #: (exact resampling): the rule's error falls as 1/_GAIN_GRID^2 for a
@@ -128,9 +129,14 @@ class _Chain:
         return np.where((den > 0) & self.in_cell(wx, wy), d, 0.0)
 
     def in_cell(self, wx, wy):
-        """The open cell ``|w.r1'|, |w.r2'| < 1/2`` of the samples' lattice."""
-        u1, u2 = self.lattice_coordinates(wx, wy)
-        return (np.abs(u1) < 0.5) & (np.abs(u2) < 0.5)
+        """The open cell ``|w.r1'|, |w.r2'| < 1/2`` of the samples' lattice.
+
+        A frequency within `theory._cells.EDGE_TOL` of an edge is outside, as
+        in the guard filter (docs/theory.md sec. 3): rounding of ``w.r'`` does
+        not decide whether a frequency on the edge (a periodogram's Nyquist
+        bin, a commensurate grid's) passes.
+        """
+        return _cells.in_parallelogram(*self.lattice_coordinates(wx, wy))
 
     def coincident(self):
         """Reciprocal vectors ``g != 0`` of the samples' lattice that are also the grid's, with their phases.
