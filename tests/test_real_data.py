@@ -308,6 +308,36 @@ def test_nodata_through_the_command_line_in_memory_and_chunked(tmp_path, capsys)
     assert_allclose(stored[~np.isnan(q)], q[~np.isnan(q)], rtol=1e-5)
 
 
+def test_a_declared_nodata_value_that_no_pixel_holds_is_still_declared(tmp_path, capsys):
+    """A scene cut from a product with nodata=0 whose pixels all hold data: the outputs declare nodata as the
+    product's other scenes do (NaN in the charge, the top code in the DN), and mark no sample."""
+    truth, _ = _collar_scene(192)
+    path = _write(tmp_path / "s.tif", np.round(truth).astype(np.uint16) + 1, nodata=0)
+    r = pushbroom.simulate(str(path), Sensor(2.7, 2.4, 2.2, 1.0, 2.1, 2.3, scan_angle=80.0, array_angle=15.0))
+    assert r.nodata_pixels == 0 and r.charge_mask.shape == r.charge.shape and not r.charge_mask.any()
+    assert r.restored_mask.shape == r.restored.shape and not r.restored_mask.any()
+    assert np.isfinite(r.charge).all()
+    out = tmp_path / "out"
+    assert main(["simulate", str(path), "-o", str(out), "--sensor", str(_toml(tmp_path)), "--noise", "--seed", "3",
+                 "--quiet"]) == 0
+    capsys.readouterr()
+    with rasterio.open(out / "charge.tif") as ds:
+        assert math.isnan(ds.nodata) and np.isfinite(ds.read(1)).all()
+    with rasterio.open(out / "restored.tif") as ds:
+        assert math.isnan(ds.nodata)
+    with rasterio.open(out / "charge_dn.tif") as ds:
+        assert ds.nodata == np.iinfo(ds.dtypes[0]).max
+    meta = json.loads((out / "metadata.json").read_text())
+    assert meta["nodata"]["input_pixels"] == 0 and meta["nodata"]["charge_samples"] == 0
+    assert meta["georeference"]["nodata"] == "NaN"
+    assert main(["simulate", str(path), "-o", str(tmp_path / "chunked"), "--sensor", str(_toml(tmp_path)),
+                 "--chunks", "64", "--quiet"]) == 0
+    import zarr
+
+    attrs = zarr.open_group(str(tmp_path / "chunked" / "simulation.zarr"), mode="r").attrs
+    assert attrs["nodata"] == "NaN" and attrs["nodata_pixels"] == 0
+
+
 def _toml(tmp_path) -> Path:
     p = tmp_path / "generic.toml"
     if not p.exists():

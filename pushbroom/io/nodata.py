@@ -38,7 +38,7 @@ import numpy.typing as npt
 if TYPE_CHECKING:
     from pushbroom.sensor import Sensor
 
-__all__ = ["FILL_REACH", "FOOTPRINT_THRESHOLD", "fill", "footprint", "output_masks", "Footprint", "recovery_footprint",
+__all__ = ["FILL_REACH", "FOOTPRINT_THRESHOLD", "fill", "footprint", "output_masks", "declared_masks", "Footprint", "recovery_footprint",
            "sample_lookup", "masked_fraction_note"]
 
 #: Pixels: a masked pixel this close to valid data takes the nearest valid value; farther, the band's mean.
@@ -318,6 +318,28 @@ def output_masks(mask: npt.ArrayLike, sensor: Sensor, pixel_size: float, *, guar
         else:
             restored_mask = recovery_footprint(sensor, pixel_size, guard_cell=guard_cell).spread(grown, boundary)
     return charge_mask, restored_mask
+
+
+def declared_masks(charge_shape: tuple[int, ...],
+                   restored_shape: tuple[int, int] | None) -> tuple[np.ndarray, np.ndarray | None]:
+    """The output masks of a scene that declares a nodata value no pixel holds: no sample set.
+
+    Parameters
+    ----------
+    charge_shape : tuple of int
+        The charge's sample axes (``(lines, detectors)``, or with a leading
+        axis of arrays), the positions' shape without its last axis.
+    restored_shape : (H, W) or None
+        The restored image's, None without one.
+
+    Returns
+    -------
+    (charge_mask, restored_mask) : ndarray of bool
+        All False. A result with them declares nodata in its outputs (files,
+        metadata), as the same source's scenes that hold nodata pixels do.
+    """
+    charge = np.zeros(tuple(int(n) for n in charge_shape), dtype=bool)
+    return charge, None if restored_shape is None else np.zeros(tuple(int(n) for n in restored_shape), dtype=bool)
 
 
 def masked_fraction_note(n: int, total: int) -> str:

@@ -192,7 +192,8 @@ class ChunkedSimulation(ResultBase):
             The sensor (`Sensor.to_dict`), pixel size, guard, boundary, block,
             lattice vectors, period, input shape, the sensor's length unit, the
             values' unit (``value_units``), the band names, the count of nodata
-            input pixels and the package version: the attributes of the group
+            input pixels and, where the input declares nodata, ``"nodata":
+            "NaN"`` (the value of the outputs it reaches), and the package version: the attributes of the group
             `to_zarr` writes.
         """
         from pushbroom import __version__
@@ -216,6 +217,8 @@ class ChunkedSimulation(ResultBase):
             "value_units": self.units,
             "band_names": None if self.band_names is None else list(self.band_names),
             "nodata_pixels": int(self.nodata_pixels),
+            # the input's nodata (masked pixels, or a declared value): the charge and restored samples it reaches
+            "nodata": None if self.charge_mask is None else "NaN",
             "method": "guard on: exact band of the frame's DFT" if self.guard
             else "guard off: exact, the in-memory stages with transposes (docs/scale.md)",
         }

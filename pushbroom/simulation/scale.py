@@ -221,6 +221,10 @@ def simulate_chunked(
     charge_mask = restored_mask = None
     if mask is not None:   # the outputs a masked pixel reaches: NaN (`pushbroom.nodata`)
         charge, rest_image, charge_mask, restored_mask = _mask_outputs(charge, rest_image, mask, plan, sensor, p)
+    elif scene.nodata is not None:   # declared, and no pixel holds it: the outputs declare it too
+        from pushbroom.io.nodata import declared_masks
+
+        charge_mask, restored_mask = declared_masks((blk.lines, blk.detectors), plan.frame if plan.restored else None)
     unit = getattr(sensor, "length_unit", None)
     return ChunkedSimulation(
         charge=charge, positions=positions, restored=rest_image, sensor=sensor, pixel_size=p,

@@ -372,12 +372,25 @@ def _simulate_scene(scene: Scene, sensor: Sensor | Sequence[Sensor], *, pixel_si
         out = _execute(data, run)
         if mask is not None:
             out = _apply_masks(out, mask, sensor, options)
+    if out.charge_mask is None and scene.nodata is not None:
+        out = _declared_masks(out)
     unit = getattr(ref, "length_unit", None)
     return dataclasses.replace(
         out, crs=scene.crs, transform=scene.transform, units=scene.units,
         length_unit=None if unit is None else unit.symbol,
         band_names=tuple(scene.band_names) or None,
         nodata_pixels=0 if scene.mask is None else int(np.count_nonzero(np.asarray(scene.mask))))
+
+
+def _declared_masks(result):
+    """The result of a scene that declares a nodata value no pixel holds (`pushbroom.nodata.declared_masks`)."""
+    import dataclasses
+
+    from pushbroom.io import nodata
+
+    charge_mask, restored_mask = nodata.declared_masks(
+        np.shape(result.positions)[:-1], None if result.restored is None else np.shape(result.restored)[:2])
+    return dataclasses.replace(result, charge_mask=charge_mask, restored_mask=restored_mask)
 
 
 def _apply_masks(result, mask, sensor, options) -> SimulationResult:

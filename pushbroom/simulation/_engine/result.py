@@ -74,7 +74,8 @@ _SHARED_FIELDS = """\
     charge_mask : (lines, detectors) ndarray of bool or None
         True where a sample's footprint reaches a nodata pixel of the input
         (`pushbroom.scene`); those samples of `charge` are NaN. None when the
-        input had no nodata.
+        input had no nodata; all False when it declared a nodata value that
+        no pixel holds (its outputs still declare nodata).
     restored_mask : (H, W) ndarray of bool or None
         The same for the restored image.
     nodata_pixels : int
