@@ -246,7 +246,8 @@ def reading(path: str | os.PathLike[str]) -> tuple[str, ...]:
     """The groups of `load` that reading the image file `path` needs: its format's codec.
 
     The format is the one `pushbroom.io.read_image` reads from the file's
-    suffix (``.png``: OpenCV, ``.tif``: tifffile, ``.npy``: none); a folder
+    suffix (``.png``: OpenCV, none for a small file that pushbroom decodes
+    itself, ``.tif``: tifffile, ``.npy``: none); a folder
     (a zarr store, a simulation's output) or another suffix needs every
     codec (``"images"``). Loading one codec instead of three keeps the
     start of a command that reads one file short (docs/edge.md, "Speed").
@@ -261,11 +262,13 @@ def reading(path: str | os.PathLike[str]) -> tuple[str, ...]:
     tuple of str
         Keys of `GROUPS`.
     """
-    from pushbroom.io import READ_FORMATS
+    from pushbroom.io import READ_FORMATS, _png
 
     fmt = READ_FORMATS.get(os.path.splitext(os.fspath(path))[1].lower())
     if fmt is None or os.path.isdir(path):
         return ("images",)
+    if fmt == "png" and os.path.isfile(path) and os.path.getsize(path) <= _png.MAX_BYTES:
+        return ()   # a small PNG: decoded without OpenCV (`pushbroom.io._png`), else OpenCV loads then
     return (fmt,)
 
 

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from pushbroom._shared import memory as _memory
+from pushbroom.io import _png
 
 #: A PNG gAMA value this close to 1/2.2 is read as sRGB (encoders that
 #: write sRGB files store gAMA = 45455 alongside, or alone).
@@ -255,7 +256,11 @@ def declared_samples(p: Path, fmt: str) -> tuple | None:
 def _read_png(p: Path):
     info = _png_info(p)
     _check_declared(p, *_png_samples(info))
-    arr = _cv2_decode(p, "png")
+    arr = None
+    if "cv2" not in sys.modules and p.stat().st_size <= _png.MAX_BYTES:   # a small file: OpenCV not loaded for it
+        arr = _png.decode(p.read_bytes())
+    if arr is None:
+        arr = _cv2_decode(p, "png")
     if info["colour_type"] == 4 and arr.ndim == 3 and arr.shape[2] == 4:  # grey + alpha, expanded
         arr = np.ascontiguousarray(arr[..., [0, 3]])
     names = _rgb_names(1 if arr.ndim == 2 else arr.shape[2])
