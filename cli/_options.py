@@ -7,7 +7,6 @@ conventions for users.
 from __future__ import annotations
 
 import argparse
-import difflib
 import re
 import sys
 from collections.abc import Mapping, Sequence
@@ -142,6 +141,9 @@ argument_default, conflict_handler, add_help, allow_abbrev, exit_on_error : obje
         return None
 
     def _refuse_option(self, option: str) -> NoReturn:
+        # difflib for the suggestion of a mistyped option alone (3 ms of every start)
+        import difflib
+
         near = difflib.get_close_matches(option, [o for o in self._options() if o.startswith("--")] if
                                          option.startswith("--") else self._options(), n=1)
         hint = f"; did you mean {near[0]}?" if near else f" (see '{self.prog} --help')"
@@ -156,6 +158,8 @@ argument_default, conflict_handler, add_help, allow_abbrev, exit_on_error : obje
             if option is not None:
                 self._refuse_option(option)
             if word not in self.commands:
+                import difflib
+
                 names = list(self.commands)
                 near = difflib.get_close_matches(word, names, n=1)
                 hint = f"did you mean {near[0]}?" if near else f"the commands are {', '.join(names)}"
