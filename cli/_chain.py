@@ -64,6 +64,12 @@ def radiometry_from_args(args: argparse.Namespace):
     path = getattr(args, "radiometry", None)
     if not (getattr(args, "noise", False) or path is not None or overrides):
         seed_from_args(args), integration_seconds(args)   # a bad value is refused even where none is used
+        unused = [f"--{opt}" for opt, dest in (("seed", "seed"), ("integration-seconds", "integration_seconds"))
+                  if getattr(args, dest, None) is not None]
+        if unused:   # a run the user may think noisy: say it is not
+            print(f"pushbroom {args.command}: warning: {' and '.join(unused)} {'has' if len(unused) == 1 else 'have'} "
+                  "no effect without --noise (or another radiometry option): the run is noise-free, with no "
+                  "charge_dn", file=sys.stderr)
         return None
     base = {}
     if path is not None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 from pathlib import Path
 
 from pushbroom._shared import atomic as _atomic
@@ -49,11 +50,11 @@ def register(sub) -> None:
                    help="restore each edge (guard off) and check the product's measured MTF against the predicted "
                    "product MTF on [0, Nyquist] in eight directions, and a noisy flat field's noise against the "
                    "predicted gain (within 5 %%)")
-    g.add_argument("--kernel", default="exact", metavar="NAME", help="with --restore: exact, keys, spline, linear")
+    g.add_argument("--kernel", metavar="NAME", help="with --restore: exact (default), keys, spline, linear")
     g.add_argument("--spacing", metavar="X", help="with --restore: product pixel size (default: holds the cell)")
-    g.add_argument("--target-nyquist", dest="target_nyquist", default="0.2", metavar="M",
+    g.add_argument("--target-nyquist", dest="target_nyquist", metavar="M",
                    help="with --restore: target MTF at the product's Nyquist (default 0.2)")
-    g.add_argument("--method", default="wiener", metavar="NAME",
+    g.add_argument("--method", metavar="NAME",
                    help="with --restore: deconvolution, wiener (default) or cls (constrained least squares)")
     g.add_argument("--cls-gamma", dest="cls_gamma", metavar="G",
                    help="with --restore --method cls: the CLS filter's gamma (default: matched to the Wiener "
@@ -73,9 +74,25 @@ def _directions(text):
     return vals
 
 
+#: The options of --restore alone, and their defaults (None: chosen by the run).
+RESTORE_OPTIONS = {"kernel": "exact", "spacing": None, "target_nyquist": "0.2", "method": "wiener", "cls_gamma": None}
+
+
+def _restore_options(args: argparse.Namespace) -> None:
+    """A warning for options of --restore given without it (a check of the charge ignores them); the defaults set."""
+    given = [f"--{name.replace('_', '-')}" for name in RESTORE_OPTIONS if getattr(args, name) is not None]
+    if given and not args.restore:
+        print(f"pushbroom verify: warning: {', '.join(given)} {'has' if len(given) == 1 else 'have'} no effect "
+              "without --restore: the run checks the charge", file=sys.stderr)
+    for name, default in RESTORE_OPTIONS.items():
+        if getattr(args, name) is None:
+            setattr(args, name, default)
+
+
 def run(args: argparse.Namespace) -> int:
     from pushbroom import verify
 
+    _restore_options(args)
     directions = _directions(args.directions)
     size = None
     if args.size is not None:

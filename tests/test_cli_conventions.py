@@ -259,3 +259,20 @@ def test_quiet_keeps_the_results_and_drops_the_wrote_lines(scene, tmp_path, caps
 def test_quiet_with_json_prints_only_the_document(scene, tmp_path, capsys):
     rc, out, err = run(["simulate", str(scene / "s.npy"), "-o", str(tmp_path / "s"), "-q", "--json"], capsys)
     assert rc == 0 and err == "" and strict(out)["outdir"] == str(tmp_path / "s")
+
+
+def test_options_that_would_have_no_effect_are_named_in_a_warning(scene, tmp_path, capsys):
+    """The run is what it would be without them (exit 0, the same files); stderr says so, stdout is unchanged."""
+    rc, out, err = run(["simulate", str(scene / "s.npy"), "-o", str(tmp_path / "a"), "--format", "npy", "--seed", "3",
+                        "--integration-seconds", "0.01", "--json"], capsys)
+    assert rc == 0 and strict(out)["files"].get("charge_dn") is None
+    assert err == ("pushbroom simulate: warning: --seed and --integration-seconds have no effect without --noise "
+                   "(or another radiometry option): the run is noise-free, with no charge_dn\n")
+    rc, _, err = run(["simulate", str(scene / "s.npy"), "-o", str(tmp_path / "b"), "--format", "npy", "--noise",
+                      "--seed", "3", "--quiet"], capsys)
+    assert rc == 0 and err == ""
+    argv = ["verify", "--sensor", str(SAMPLE), "--directions", "45", "--size", "128", "--json"]
+    rc, out, err = run([*argv, "--kernel", "keys", "--method", "cls"], capsys)
+    rc_plain, out_plain, err_plain = run(argv, capsys)
+    assert err == "pushbroom verify: warning: --kernel, --method have no effect without --restore: the run checks the charge\n"
+    assert (rc, strict(out)["rows"]) == (rc_plain, strict(out_plain)["rows"]) and err_plain == ""
