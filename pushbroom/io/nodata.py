@@ -38,8 +38,8 @@ import numpy.typing as npt
 if TYPE_CHECKING:
     from pushbroom.sensor import Sensor
 
-__all__ = ["FILL_REACH", "FOOTPRINT_THRESHOLD", "fill", "footprint", "output_masks", "declared_masks", "Footprint", "recovery_footprint",
-           "sample_lookup", "masked_fraction_note"]
+__all__ = ["FILL_REACH", "FOOTPRINT_THRESHOLD", "fill", "footprint", "output_masks", "declared_masks", "Footprint",
+           "recovery_footprint", "sample_lookup", "masked_fraction_note"]
 
 #: Pixels: a masked pixel this close to valid data takes the nearest valid value; farther, the band's mean.
 FILL_REACH = 64

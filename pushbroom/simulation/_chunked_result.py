@@ -193,8 +193,8 @@ class ChunkedSimulation(ResultBase):
             lattice vectors, period, input shape, the sensor's length unit, the
             values' unit (``value_units``), the band names, the count of nodata
             input pixels and, where the input declares nodata, ``"nodata":
-            "NaN"`` (the value of the outputs it reaches), and the package version: the attributes of the group
-            `to_zarr` writes.
+            "NaN"`` (the value of the outputs it reaches), and the package
+            version: the attributes of the group `to_zarr` writes.
         """
         from pushbroom import __version__
 
