@@ -186,24 +186,34 @@ def _extra_cells(r: dict) -> list[tuple[str, object]]:
     return cells
 
 
-def _empty_columns() -> list[str]:
-    """The extra columns of a table without edges, from the fields of `FoundEdge`."""
+def _empty_columns(sensor=None) -> list[str]:
+    """The extra columns of a table without edges: those `edge_record` gives a measured edge.
+
+    The measurement's own ``cnr`` and ``half_width``, then every other field
+    of `FoundEdge` (a point as two columns), then, with `sensor`, the
+    theory's figures (`theory_record`).
+    """
     import dataclasses
 
     from pushbroom.edge import FoundEdge
 
-    cols = []
+    cols = ["cnr", "half_width"]
     for f in dataclasses.fields(FoundEdge):
-        if f.name not in TABLE_COLUMNS and f.name not in _NOT_IN_TABLE and f.name != "cnr":
-            vector = "ndarray" in str(f.type) or "tuple[float, float]" in str(f.type)
+        if f.name not in TABLE_COLUMNS and f.name not in _NOT_IN_TABLE and f.name not in cols:
+            # the annotations are strings (postponed evaluation): "npt.NDArray[np.float64]" for a point
+            vector = "ndarray" in str(f.type).lower() or "tuple[float, float]" in str(f.type)
             cols += [f.name + "_x", f.name + "_y"] if vector else [f.name]
-    return ["cnr", "half_width"] + cols
+    expect = expectation_of(sensor)
+    if expect is not None:
+        cols += ["theory_mtf50"] + (["expected_mtf50"] if expect.scene_mtf is not None else [])
+        cols += ["expected_at_nyquist", "error_at_nyquist"]
+    return cols
 
 
 def table_csv(survey, unit: str, *, sensor=None) -> str:
     """The per-edge table: `TABLE_COLUMNS`, then every other field of the edge record (`edge_record`)."""
     records = [edge_record(e, curves=False, sensor=sensor) for e in survey.edges]
-    extra = [k for k, _ in _extra_cells(records[0])] if records else _empty_columns()
+    extra = [k for k, _ in _extra_cells(records[0])] if records else _empty_columns(sensor)
     lines = [
         "# edges found and measured by pushbroom edge-mtf --auto",
         f"# positions and lengths in {unit}; frequencies in cycles per {unit}; angles in degrees",

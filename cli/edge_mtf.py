@@ -123,8 +123,10 @@ def _read(path: str, *, linear: bool, band: str | None):
     data = np.asarray(scene.data)
     if data.ndim == 3:
         if band is None:
-            raise UserError(f"{path!r} has {data.shape[2]} bands ({', '.join(scene.band_names)}); "
-                            "choose one with --band K")
+            names = list(scene.band_names)
+            listed = ", ".join(names if len(names) <= 8 else names[:3] + ["...", names[-1]])
+            raise UserError(f"{path!r} has {data.shape[2]} bands ({listed}; rows x columns x bands "
+                            f"{' x '.join(str(n) for n in data.shape)}); choose one with --band K")
         from ._edge_folder import band_index
 
         scene = open_scene(scene, bands=[band_index(band, data.shape[2])])

@@ -77,6 +77,16 @@ def _one_band(image):
     return V, int_limits
 
 
+def _whole(v):
+    """`v` as an int when it is a whole number (not a string, a bool or a fraction, which `int` would cut)."""
+    if isinstance(v, (str, bytes, bool, np.bool_)):
+        raise TypeError(v)
+    i = int(v)
+    if i != v:
+        raise ValueError(v)
+    return i
+
+
 def _parse_roi(roi, shape):
     """``(x, y, width, height)`` of `roi` inside an image of `shape` (the whole image for None).
 
@@ -89,7 +99,7 @@ def _parse_roi(roi, shape):
     if roi is None:
         return 0, 0, shape[1], shape[0]
     try:
-        x, y, w, h = (int(v) for v in roi)
+        x, y, w, h = (_whole(v) for v in roi)
     except (TypeError, ValueError):
         raise ValueError(f"roi must be four integers (x, y, width, height), got {roi!r}") from None
     if w <= 0 or h <= 0 or x < 0 or y < 0 or x + w > shape[1] or y + h > shape[0]:
