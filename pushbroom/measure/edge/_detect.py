@@ -93,8 +93,33 @@ def _lattice_segments(fr):
     grid = cv2.warpAffine(fr.V.astype(np.float32), warp, (int(size[0]), int(size[1])),
                           flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
     seg = _segments(np.asarray(grid, dtype=float))
-    return np.column_stack([lo[0] + seg[:, 0] * fr.spacing, lo[1] + seg[:, 1] * fr.spacing,
-                            lo[0] + seg[:, 2] * fr.spacing, lo[1] + seg[:, 3] * fr.spacing])
+    xy = np.column_stack([lo[0] + seg[:, 0] * fr.spacing, lo[1] + seg[:, 1] * fr.spacing,
+                          lo[0] + seg[:, 2] * fr.spacing, lo[1] + seg[:, 3] * fr.spacing])
+    # the grid's corners beyond the lattice hold its border samples replicated, whose streaks are no edges
+    return _within_lattice(xy, Minv, fr.origin, (cols - 1, rows - 1), _MIN_SEGMENT * fr.spacing)
+
+
+def _within_lattice(xy, Minv, origin, top, shortest):
+    """Segments (physical end points, (N, 4)) cut to the lattice's samples; those left under `shortest` dropped.
+
+    The samples span the box ``0 <= col <= top[0], 0 <= row <= top[1]`` in
+    index space (``(col, row) = Minv (x - origin)``): each segment is cut to
+    its stretch inside that box.
+    """
+    a, b = xy[:, :2], xy[:, 2:]
+    ia, ib = (a - origin) @ Minv.T, (b - origin) @ Minv.T
+    d = ib - ia
+    t0, t1 = np.zeros(len(xy)), np.ones(len(xy))
+    for k in range(2):
+        moving = d[:, k] != 0.0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ta, tb = -ia[:, k] / d[:, k], (top[k] - ia[:, k]) / d[:, k]
+        inside = (ia[:, k] >= 0.0) & (ia[:, k] <= top[k])
+        t0 = np.maximum(t0, np.where(moving, np.minimum(ta, tb), np.where(inside, 0.0, np.inf)))
+        t1 = np.minimum(t1, np.where(moving, np.maximum(ta, tb), np.where(inside, 1.0, -np.inf)))
+    out = np.concatenate([a + t0[:, None] * (b - a), a + t1[:, None] * (b - a)], axis=1)
+    keep = (t1 > t0) & (np.hypot(*(out[:, 2:] - out[:, :2]).T) >= shortest)
+    return out[keep]
 
 
 def _join(seg, spacing):
