@@ -40,6 +40,7 @@ from pushbroom.measure.edge._numeric import _RECORD, _affine_fit, _median, _nois
 from pushbroom.measure.edge._straight import (
     _FIRST_WINDOW,
     _MIN_CLEAR,
+    _WINDOW_SIGMAS,
     _Band,
     _straightness,
 )
@@ -65,6 +66,16 @@ _LATTICE_WIDER = 2.0
 #: in sample spacings (a few sigma of the blur), and as a fraction of its length.
 _CLEARANCE = 4.0
 _END_FRACTION = 0.06
+#: A wide edge (a blur of a few sample spacings) is given a band of at least this many widths
+#: (sigma of its ESF) to either side, where the image allows, and keeps this many widths clear of
+#: other edges and corners: the measurement's window spans about 4.5 widths plus its growth, and a
+#: neighbour's blurred step reaches 1 - Phi(4) = 3e-5 of its contrast at 4 widths.
+_WIDE_SIGMAS = 7.0
+_WIDE_CLEAR = 4.0
+#: ...at most this many times the default band (`_MAX_HALF_WIDTH`).
+_WIDE_MOST = 4.0
+#: The ESF's rise from 25 % to 75 % of the contrast, in widths (sigma) of a Gaussian edge.
+_QUARTILE_RISE = 1.349
 #: Another segment cuts an edge's band only when its step is at least this fraction of the edge's own
 #: (steps read `_STRENGTH_OFFSET` spacings to either side): the weak segments of a textured ground
 #: within the band add texture, not a second edge, and the measurement reads through them (a bar of
@@ -353,7 +364,8 @@ def _vet(fr, seg_xy, k, others, opts):
     """Choose the band of segment `k` and vet it.
 
     Returns the edge's fields and either the reason it is rejected or, for a band still in the running,
-    what `_conclude` needs once its straightness is known: (`_Band`, direction, normal, sign, length).
+    what `_conclude` needs once its straightness is known: (`_Band`, direction, normal, sign, length,
+    width of the rise).
     """
     sp = fr.spacing
     a, b = seg_xy[k, :2], seg_xy[k, 2:]
@@ -406,12 +418,26 @@ def _vet(fr, seg_xy, k, others, opts):
     if not cnr >= opts["min_cnr"]:
         return fields, f"low contrast: contrast-to-noise ratio {cnr:.1f} (< {opts['min_cnr']:g})"
     sgn = 1.0 if rv >= lv else -1.0
-    near = apd <= min(half, _FIRST_WINDOW * sp)
+    # the straightness test's samples: `_FIRST_WINDOW` spacings about the segment, or the window its
+    # second pass takes about a wide edge (`_WINDOW_SIGMAS` widths), so that it is not cut there
+    width = _rise_width(v, lv, rv, half)
+    near = apd <= min(half, max(_FIRST_WINDOW * sp, _WINDOW_SIGMAS * width))
     bcols = V.shape[1]   # the box's flat indices to the image's
     band = _Band(flat=(flat[near] // bcols + r0) * fr.V.shape[1] + flat[near] % bcols + c0,
                  tq=ptm[near], dq=sgn * pdm[near], nrm=n, noise=noise, contrast=contrast,
                  plateau=_every_other(ptm[outer], (side[outer] == (sgn > 0)).astype(np.intp), v[outer]))
-    return fields, (band, t, n, sgn, t1 - t0)
+    return fields, (band, t, n, sgn, t1 - t0, width)
+
+
+def _rise_width(v, lv, rv, half):
+    """The edge's width (sigma of a Gaussian ESF) from the share of a band's samples `v` on its rise.
+
+    The band's samples are spread evenly across its full width ``2 half``: the share of them between
+    25 % and 75 % of the way from level `lv` to `rv` is the rise's extent over that width.
+    """
+    u = (v - lv) / (rv - lv)
+    share = np.count_nonzero((u > 0.25) & (u < 0.75)) / max(v.size, 1)
+    return share * 2.0 * half / _QUARTILE_RISE
 
 
 def _every_other(*arrays):
@@ -422,7 +448,7 @@ def _every_other(*arrays):
 def _conclude(fr, fields, st, pending):
     """The verdict on a band `_vet` left pending, given its straightness `st` (`_straightness`)."""
     sp = fr.spacing
-    _, t, n, sgn, length = pending
+    _, t, n, sgn, length, _ = pending
     fields.update(bend=st.sagitta, bend_sigma=st.significance, texture=st.texture, scatter=st.scatter)
     # the fitted line's slope along the segment corrects its direction
     tt = t + sgn * st.slope * n
@@ -600,28 +626,58 @@ def _candidates(fr, opts):
                        strong=np.concatenate([strength, np.full(len(border), np.inf)]))
 
 
-def _vetted(fr, cand, ks, opts):
-    """``[fields, reason]`` of the candidates `ks` (indices of `cand`): vetted, then tested for straightness."""
+def _obstacles(cand, k, opts):
+    """Other edges' points (and the border's) within reach of segment `k`'s band, as `_band` takes them."""
     xy, groups, boxes, strong = cand.xy, cand.groups, cand.boxes, cand.strong
     reach = opts["max_half"] + 2 * opts["clear"]
-    found = []
+    lo = np.minimum(xy[k, :2], xy[k, 2:]) - reach
+    hi = np.maximum(xy[k, :2], xy[k, 2:]) + reach
+    near = [groups[j] for j in np.nonzero((boxes[:, 0] <= hi[0]) & (boxes[:, 2] >= lo[0]) & (boxes[:, 1] <= hi[1])
+                                          & (boxes[:, 3] >= lo[1]) & (strong >= _WEAK_OBSTACLE * cand.strength[k]))[0]
+            if j != k]
+    others = np.concatenate(near) if near else np.zeros((0, 2))
+    if others.size:
+        ox, oy = others[:, 0], others[:, 1]
+        others = others[(ox >= lo[0]) & (ox <= hi[0]) & (oy >= lo[1]) & (oy <= hi[1])]
+    return others
+
+
+def _wide_options(fields, verdict, opts):
+    """The search's settings for a second look at an edge too wide for its band, or None.
+
+    An edge still in the running whose rise (`_rise_width`) needs a band wider than the one it got
+    (`_WIDE_SIGMAS` widths to either side) is given the bands of at least 0.8 of that width (the
+    next narrower one `_band` tries), and a clearance of `_WIDE_CLEAR` widths from other edges and
+    its ends.
+    """
+    if not isinstance(verdict, tuple):
+        return None
+    width = verdict[-1]
+    need = min(_WIDE_SIGMAS * width, _WIDE_MOST * opts["max_half"])
+    if not need > 1.25 * fields["half_width"]:
+        return None
+    return dict(opts, max_half=max(need, opts["max_half"]), min_half=0.8 * need,
+                clear=max(opts["clear"], _WIDE_CLEAR * width))
+
+
+def _vetted(fr, cand, ks, opts):
+    """``[fields, reason]`` of the candidates `ks` (indices of `cand`): vetted, then tested for straightness."""
+    found, wider = [], []
     for k in ks:
-        # other edges' points (and the border's) within reach of this segment's bounding box
-        lo = np.minimum(xy[k, :2], xy[k, 2:]) - reach
-        hi = np.maximum(xy[k, :2], xy[k, 2:]) + reach
-        near = [groups[j] for j in np.nonzero((boxes[:, 0] <= hi[0]) & (boxes[:, 2] >= lo[0]) & (boxes[:, 1] <= hi[1])
-                                              & (boxes[:, 3] >= lo[1]) & (strong >= _WEAK_OBSTACLE * cand.strength[k]))[0]
-                if j != k]
-        others = np.concatenate(near) if near else np.zeros((0, 2))
-        if others.size:
-            ox, oy = others[:, 0], others[:, 1]
-            others = others[(ox >= lo[0]) & (ox <= hi[0]) & (oy >= lo[1]) & (oy <= hi[1])]
-        fields, reason = _vet(fr, xy, k, others, opts)
+        fields, reason = _vet(fr, cand.xy, k, _obstacles(cand, k, opts), opts)
         found.append([fields, reason])
+        wide = _wide_options(fields, reason, opts)
+        if wide is not None:   # a wide edge: vetted again on a band sized from its width
+            again = list(_vet(fr, cand.xy, k, _obstacles(cand, k, wide), wide))
+            if isinstance(again[1], tuple):
+                wider.append((len(found) - 1, again))
     # the bands still in the running are tested for straightness together (`_straightness`)
-    pending = [f for f in found if isinstance(f[1], tuple)]
+    pending = [f for f in found if isinstance(f[1], tuple)] + [f for _, f in wider]
     for f, st in zip(pending, _straightness(fr, [f[1][0] for f in pending])):
         f[1] = _conclude(fr, f[0], st, f[1])
+    for i, f in wider:   # the wider band where it passes; else the verdict on the first band stands
+        if f[1] is None:
+            found[i] = f
     return found
 
 

@@ -1,0 +1,123 @@
+"""The edge finder and its command line on charts of exact truth beyond the usual ones.
+
+Wide blurs, tight arcs under a wide blur, a rotated lattice, a table without edges, fractional ROIs
+and many-band files. The charts are generated (`pushbroom.targets`), so the truth is exact.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pushbroom_cli import _edge_auto
+
+from pushbroom import edge, targets
+from pushbroom.sensor import load_sensor
+
+SENSOR = Path(__file__).resolve().parents[1] / "samples" / "sensor.toml"
+
+
+def _header(text):
+    return next(line for line in text.splitlines() if not line.startswith("#")).split(",")
+
+
+def test_the_table_of_no_edges_has_the_columns_of_a_table_of_edges():
+    # a flat image has no edge: its --csv table must still carry the columns a measured edge fills
+    # (a point as two columns, every column once), with and without a sensor's theory beside it
+    img, _ = targets.square_chart(256, count=1, angles=[11.0], sigma=0.9)
+    measured = edge.measure_edges(img, workers=1)
+    none = edge.measure_edges(np.full((64, 64), 0.5), workers=1)
+    assert measured.edges and not none.edges
+    for sensor in (None, load_sensor(SENSOR)):
+        full = _header(_edge_auto.table_csv(measured, "px", sensor=sensor))
+        empty = _header(_edge_auto.table_csv(none, "px", sensor=sensor))
+        assert len(set(empty)) == len(empty)
+        assert empty == full
+
+
+#: Clean charts: the e-SFR floor of generic angles (as tests/test_edge_find.py).
+CHART_TOL = 1e-3
+
+
+def test_a_wide_blur_gets_a_band_wide_enough_for_its_window():
+    # sigma 4 px: the default band (16 px to either side, 4 sigma) cuts the LSF window; each side's band
+    # is sized from its own width instead (7 sigma where the chart allows), and no window is cut
+    sigma = 4.0
+    img, rects = targets.square_chart(768, count=2, angles=[7.0, 17.0, 31.0, 38.0], sigma=sigma, dark=0.2,
+                                      background=0.75)
+    survey = edge.measure_edges(img, workers=1)
+    assert len(survey.edges) == len(targets.rectangle_edges(rects))
+    for e in survey.edges:
+        f = e.result.frequency
+        assert np.max(np.abs(e.result.mtf - targets.edge_mtf(f, sigma=sigma))[f <= 0.5]) <= CHART_TOL
+        assert not any("ROI" in w for w in e.result.warnings), e.result.warnings
+        assert e.edge.half_width >= 6.0 * sigma
+
+
+def _generic_lattice_chart():
+    """A chart of four quadrilaterals (sigma 1.2 px, 768 px) through a generic sensor, its array rotated by 13 deg."""
+    import pushbroom
+    from pushbroom.sensor import Sensor
+
+    quads = [([(140.0, 40.0), (230.0, 150.0), (120.0, 240.0), (30.0, 130.0)], 0.15),
+             ([(400.0, 30.0), (480.0, 140.0), (375.0, 225.0), (290.0, 115.0)], 0.15),
+             ([(120.0, 290.0), (235.0, 370.0), (150.0, 480.0), (40.0, 395.0)], 0.15),
+             ([(380.0, 285.0), (485.0, 390.0), (385.0, 485.0), (280.0, 385.0)], 0.15)]
+    quads = [([(1.5 * x, 1.5 * y) for x, y in verts], level) for verts, level in quads]
+    img = targets.polygons((768, 768), quads, sigma=1.2, background=0.6)
+    sensor = Sensor(pitch=2.6, aperture_length=2.3, aperture_width=2.0, scan_speed=1.0, integration_time=1.7,
+                    line_period=2.2, scan_angle=71.0, array_angle=13.0)
+    return pushbroom.simulate(img, sensor, restored=False)
+
+
+def test_no_segment_is_found_beyond_a_rotated_lattice():
+    # the detection grid covers the lattice's bounding box; its corners beyond the samples replicate the
+    # border samples, whose streaks are no edges of the scene: every segment lies over the samples
+    res = _generic_lattice_chart()
+    P = res.positions
+    rows, cols = res.charge.shape
+    Minv = np.linalg.inv(np.column_stack([P[0, 1] - P[0, 0], P[1, 0] - P[0, 0]]))
+    search = edge.find_edges(res.charge, positions=P)
+    assert len(search.edges) >= 8
+    for e in search.edges + search.rejected:
+        for p in (e.p0, e.p1):
+            col, row = Minv @ (p - P[0, 0])
+            assert -0.5 <= col <= cols - 0.5 and -0.5 <= row <= rows - 0.5, (e.reason, p)
+        assert "no samples" not in (e.reason or "")
+
+
+def test_a_fractional_roi_is_refused_not_cut():
+    # int() would cut 80.5 to 80 and measure another ROI than the one asked for
+    img = targets.edge(200, normal=11.0, sigma=0.8)
+    with pytest.raises(ValueError, match=r"roi must be four integers \(x, y, width, height\), got \(80\.5, 80"):
+        edge.measure(img, roi=(80.5, 80, 40, 40))
+    whole = edge.measure(img, roi=(80, 80, 40, 40))
+    assert edge.measure(img, roi=(np.int64(80), 80.0, 40, 40)).samples == whole.samples
+
+
+def test_pieces_of_a_tight_arc_under_a_wide_blur_are_not_taken_for_straight():
+    # arcs of radius 500 px under a blur of 2 px (16-bit, noise-free): a 50 px piece has a sagitta of
+    # 0.6 px, whose smear biases its MTF by up to 0.005; the straightness test must see the whole rise
+    # (3 widths to either side), not the 3.5 px the test takes about a sharp edge
+    R, sigma = 500.0, 2.0
+    shapes = [{"kind": "disk", "params": (450.0, 300.0 + R - 80.0, R), "level": 0.2},
+              {"kind": "disk", "params": (150.0 - R, 300.0, R), "level": 0.9}]
+    img = np.round(targets.curved_shapes((600, 900), shapes, sigma=sigma, background=0.55) * 65535).astype(np.uint16)
+    survey = edge.measure_edges(img, workers=1)
+    assert any(e.reason.startswith("curved") for e in survey.rejected)
+    for e in survey.edges:   # a piece taken for straight must measure as one
+        f = e.result.frequency
+        assert np.max(np.abs(e.result.mtf - targets.edge_mtf(f, sigma=sigma))[f <= 0.5]) <= CHART_TOL
+
+
+def test_a_many_band_file_without_band_is_refused_in_one_short_line(tmp_path, capsys):
+    # an array stored bands first, (3, 128, 128), reads as 128 bands of 3 x 128: the refusal names a few
+    # of them and the shape, not all 128 names
+    from pushbroom_cli.main import main
+
+    path = tmp_path / "stack.npy"
+    np.save(path, np.stack([targets.edge(128, normal=11.0, sigma=0.8)] * 3))
+    assert main(["edge-mtf", str(path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and len(err) < 300, err
+    assert "has 128 bands (band0, band1, band2, ..., band127; rows x columns x bands 3 x 128 x 128)" in err
+    assert "choose one with --band K" in err
