@@ -121,3 +121,53 @@ def test_a_many_band_file_without_band_is_refused_in_one_short_line(tmp_path, ca
     assert "\n" not in err and len(err) < 300, err
     assert "has 128 bands (band0, band1, band2, ..., band127; rows x columns x bands 3 x 128 x 128)" in err
     assert "choose one with --band K" in err
+
+
+#: A window cut to a band of 16 px about a sigma-5 edge (flat 2 sigma, taper 1 sigma): the truncation's
+#: bias, measured 0.025; what matters is that the curve is an MTF (1 at f = 0) and the warning says why.
+CUT_WINDOW_TOL = 0.04
+
+
+def test_a_band_narrower_than_the_short_window_cuts_the_window_not_the_curve():
+    # sigma 5 px on a band of 16 px to either side: the short window (flat 15.5, taper 8) runs past the
+    # samples on both sides, where the spline rises without bound (MTF 0 at f = 0 before the cut)
+    import dataclasses
+
+    quad = [(171.59, 445.98), (33.85, 459.45), (25.8, 315.98), (160.96, 310.95)]
+    img = targets.polygons((512, 768), [(quad, 0.25)], sigma=5.0, background=0.7)
+    found = edge.find_edges(img)
+    p0, p1 = np.array([150.0, 313.38]), np.array([42.0, 315.45])
+    e = dataclasses.replace((found.edges + found.rejected)[0], p0=p0, p1=p1, center=0.5 * (p0 + p1),
+                            length=float(np.hypot(*(p1 - p0))), half_width=16.0, normal_angle=-88.9, reason=None)
+    m = edge.measure_edges(img, edge.EdgeSearch(edges=(e,), rejected=()), workers=1).edges[0].result
+    assert m.window + m.taper < 16.0
+    assert m.mtf[0] == pytest.approx(1.0, abs=1e-6)
+    f = m.frequency
+    assert np.max(np.abs(m.mtf - targets.edge_mtf(f, sigma=5.0))[f <= 0.5]) < CUT_WINDOW_TOL
+    assert any("the LSF's tails are cut" in w for w in m.warnings)
+
+
+@pytest.mark.parametrize("scale,dtype", [(2.0 ** 62, np.int64), (2.0 ** 63, np.uint64), (2.0 ** 63.5, float)])
+def test_an_edge_of_huge_levels_raises_no_numpy_warning(scale, dtype):
+    import warnings
+
+    base = targets.edge(64, normal=10.0, sigma=1.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        m = edge.measure((base * scale).astype(dtype))
+    f = m.frequency
+    assert np.max(np.abs(m.mtf - targets.edge_mtf(f, sigma=1.0))[f <= 0.5]) < CHART_TOL
+
+
+@pytest.mark.parametrize("noise,top,warned", [(0.0, 255, True), (0.3, 255, True), (1.0, 255, False),
+                                             (0.0, 4095, False), (0.0, 65535, False)])
+def test_noise_free_few_codes_are_flagged_as_quantised(noise, top, warned):
+    # 8-bit codes without noise leave a staircase in the ESF (0.005-0.014 off the truth); a code of noise
+    # dithers it, and 12 or 16 bits hold the error within the floor
+    x = targets.edge(128, normal=8.0, sigma=0.8) * 0.6 + 0.2
+    x = np.round(x * top + np.random.default_rng(5).normal(0.0, noise, x.shape))
+    m = edge.measure(x.astype(np.uint8 if top == 255 else np.uint16))
+    assert any(w.startswith("quantised") for w in m.warnings) == warned
+    if not warned and top > 255:
+        f = m.frequency
+        assert np.max(np.abs(m.mtf - targets.edge_mtf(f, sigma=0.8))[f <= 0.5]) < CHART_TOL

@@ -61,6 +61,13 @@ _LOW_CNR = 50.0
 #: cutoff (fractions of it), where the window resolves the guard's drop.
 _NYQ_INSIDE = (0.8, 0.98)
 
+#: Integer samples with a contrast under this many codes and noise under this many codes
+#: (standard deviation) are flagged: noise-free edges of 120 codes (8 bits) measure 0.005-0.014
+#: off the truth (the staircase of the codes, which averaging along the edge does not remove),
+#: of 2000 codes 0.0006, within the 1e-3 floor; the error falls about as 1 / contrast.
+_QUANTISED_CODES = 1000.0
+_QUANTISED_NOISE = 0.5
+
 #: Frequencies in the default output grid.
 _N_FREQ = 129
 
@@ -381,6 +388,12 @@ def _quality(S, fit, d, esf, win, *, oversampling, noise, rows):
             at_limits = bool(clip_frac > 0 or np.mean((v <= lo_i) | (v >= hi_i)) > 0.01)
         if at_limits:
             warnings.append("clipping: samples at the limits of the integer range; the ESF is distorted")
+        if contrast < _QUANTISED_CODES and noise < _QUANTISED_NOISE:
+            warnings.append(
+                f"quantised: a contrast of {contrast:.0f} integer codes with noise of {noise:.2f} codes: the ESF "
+                "keeps the codes' staircase, which no noise dithers away (an MTF error up to about 1e-2 at 8 "
+                "bits); data with more codes or some noise measure it"
+            )
     cut = None if at_limits else _cut_plateau(d, v, s, contrast)
     if cut is not None:
         warnings.append(

@@ -482,6 +482,12 @@ def _choose_window(S, fit, d, noise0, *, window=None, taper=None):
             if W + tp > reach_roi:
                 tails, reach = ext, reach_roi
                 W, tp = _ROI_FLAT * reach_roi, (1.0 - _ROI_FLAT) * reach_roi
+        if W + tp > reach_roi:
+            # the ROI does not hold even the short window of the edge's width: beyond the samples the spline
+            # runs on as a polynomial (it may rise without bound), so the window shrinks, flat and taper
+            # alike, to the longest the ROI holds
+            tails, reach = W + tp, reach_roi
+            W, tp = W * reach_roi / (W + tp), tp * reach_roi / (W + tp)
     else:
         W = float(window)
         tp = max(0.25 * W, 1.5 * s + 0.5 * spacing)
@@ -571,7 +577,7 @@ def _side_tail(a, va, w0, spacing, level, noise):
     within = np.maximum(within, 0.0)
     pooled = float(within.sum() / dof.sum()) if dof.sum() >= _TAIL_DOF else noise * noise
     var = np.where(dof >= _TAIL_DOF, within / np.maximum(dof, 1.0), pooled)
-    var = np.maximum(var, 1e-300)
+    var = np.maximum(var, max((1e-12 * level) ** 2, 1e-300))   # a floor relative to the data: no overflow at 2^62
     # a slow approach shows in the bin's mean; a ringing tail (which the
     # mean averages out) in its fine bins' means beyond the noise's
     dev = np.abs(tot / nb)
