@@ -171,3 +171,40 @@ def test_noise_free_few_codes_are_flagged_as_quantised(noise, top, warned):
     if not warned and top > 255:
         f = m.frequency
         assert np.max(np.abs(m.mtf - targets.edge_mtf(f, sigma=0.8))[f <= 0.5]) < CHART_TOL
+
+
+#: A restored product's edges against its predicted MTF (`Product.mtf_polar`) times the scene's, away from
+#: the cutoff's kink (0.85-1.15 w_cut): a window that holds the ringing tails reads them within this
+#: (measured 1e-4 to 9e-4); on the default band of 16 px they read 0.003-0.011 off.
+PRODUCT_TOL = 1e-3
+
+
+def test_a_restored_products_ringing_tails_get_a_band_that_holds_them():
+    import pushbroom
+    from pushbroom import restore
+    from pushbroom.sensor import Sensor
+
+    sigma = 1.5
+    img, _ = targets.square_chart(512, count=2, angles=[7.0, 19.0, 33.0, 41.0], sigma=sigma, dark=0.2,
+                                  background=0.45)
+    sensor = Sensor(pitch=2.6, aperture_length=2.3, aperture_width=2.0, scan_speed=1.0, integration_time=1.7,
+                    line_period=2.2, scan_angle=71.0, array_angle=13.0)
+    sim = pushbroom.simulate(img, sensor, restored=False)
+    product = restore.restore(sim.charge, sim.positions, sensor, spacing=1.0)
+    survey = edge.measure_edges(np.asarray(product.image), workers=1)
+    within = 0
+    for e in survey.edges:
+        m = e.result
+        phi = m.normal_angle - sensor.array_angle
+        f, cut = m.frequency, float(product.cutoff(phi))
+        sel = (f <= 0.5) & ((f < 0.85 * cut) | (f > 1.15 * cut))
+        truth = product.mtf_polar(f, phi) * targets.edge_mtf(f, sigma=sigma)
+        if np.max(np.abs(m.mtf - truth)[sel]) < PRODUCT_TOL:
+            within += 1
+        else:   # a band its neighbours keep narrow: the measurement says its tails are cut
+            assert any("the LSF's tails are cut" in w for w in m.warnings)
+    assert len(survey.edges) == 9 and within >= 7
+    assert max(e.edge.half_width for e in survey.edges) > 16.0
+    again = edge.measure_edges(np.asarray(product.image), workers=2)
+    assert [e.edge.half_width for e in again.edges] == [e.edge.half_width for e in survey.edges]
+    assert all(np.array_equal(a.result.mtf, b.result.mtf) for a, b in zip(again.edges, survey.edges))

@@ -74,6 +74,14 @@ _WIDE_SIGMAS = 7.0
 _WIDE_CLEAR = 4.0
 #: ...at most this many times the default band (`_MAX_HALF_WIDTH`).
 _WIDE_MOST = 4.0
+#: An edge whose LSF tails reach past its band (a restored product's ringing, diffraction) is looked
+#: at again on a band of this many times their extent to either side (the grown window's flat part
+#: and taper each span up to the extent; the window ends within 0.95 of the band).
+_TAILS_BAND = 2.1
+#: ...unless its plateaus vary along it by this fraction of its contrast or more (`FoundEdge.texture`):
+#: on a textured ground the "tails" are the texture, whose error (1.4-1.75 times its level) a wider band
+#: only adds to (a restored product's edges: texture below 1e-4; a ground of 2 % texture: 0.02).
+_TAILS_TEXTURE = 0.005
 #: The ESF's rise from 25 % to 75 % of the contrast, in widths (sigma) of a Gaussian edge.
 _QUARTILE_RISE = 1.349
 #: Another segment cuts an edge's band only when its step is at least this fraction of the edge's own
@@ -658,6 +666,24 @@ def _wide_options(fields, verdict, opts):
         return None
     return dict(opts, max_half=max(need, opts["max_half"]), min_half=0.8 * need,
                 clear=max(opts["clear"], _WIDE_CLEAR * width))
+
+
+def _tails_options(fields, tails, opts):
+    """The search's settings for a second look at a measured edge whose LSF tails reach past its band, or None.
+
+    `tails` holds what the measurement reported (`_measure_located`): how far
+    from the edge its ESF still approaches the plateaus. The window that holds
+    them spans up to twice that (flat part and taper), within `_TAILS_BAND`
+    of it for the band's half-width, at most `_WIDE_MOST` times the default;
+    None when that is not 1.25 times the band the edge had, or when the edge
+    lies on a textured ground (`_TAILS_TEXTURE`).
+    """
+    if not tails or not fields["texture"] < _TAILS_TEXTURE:
+        return None
+    need = min(_TAILS_BAND * tails[0], _WIDE_MOST * opts["max_half"])
+    if not need > 1.25 * fields["half_width"]:
+        return None
+    return dict(opts, max_half=max(need, opts["max_half"]), min_half=0.8 * need)
 
 
 def _vetted(fr, cand, ks, opts):

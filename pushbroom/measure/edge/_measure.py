@@ -228,16 +228,21 @@ def measure(
     return _measure_located(S, _locate(S), window=window, taper=taper, freq_req=freq_req)
 
 
-def _measure_located(S, loc, *, window=None, taper=None, freq_req=None):
+def _measure_located(S, loc, *, window=None, taper=None, freq_req=None, tails=None):
     """Stages 2-6 of `measure` on the samples `S`, from the first estimate `loc`.
 
     Also serves `find_edges`' measurements, whose samples are an oriented
     band about a detected segment and whose first estimate is the segment.
+    A list `tails` receives how far from the edge the ESF still approaches
+    its plateaus when that is beyond what the samples hold (`_Window.tails`;
+    nothing otherwise): `measure_edges` then looks for a wider band.
     """
     spacing = S.spacing
     fit = _fit_edge(S, loc)
     d = _distance(S, fit.phi, fit.rho)
     win = _choose_window(S, fit, d, loc.noise, window=window, taper=taper)
+    if tails is not None and win.tails is not None:
+        tails.append(float(win.tails))
     _check_single_edge(S, fit, d)
     fmax_default, knot_min = _frequency_range(S, fit, freq_req)
 

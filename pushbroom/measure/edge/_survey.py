@@ -29,7 +29,7 @@ from pushbroom.measure.edge._find import (
     _found_edge,
     _frame,
     _in_band,
-    _numbered,
+    _tails_options,
     _options,
     _reading_order,
     _vetted,
@@ -47,6 +47,9 @@ __all__ = ["MeasuredEdge", "EdgeSurvey", "measure_edges"]
 
 #: Edges per worker process below which the measurement stays in-process.
 _PARALLEL_MIN = 8
+
+#: Wider bands tried for an edge whose LSF tails reach past its band (`_measured_with_room`).
+_MORE_LOOKS = 3
 
 
 @dataclass(frozen=True)
@@ -90,8 +93,8 @@ class EdgeSurvey:
     unit: str
 
 
-def _measure_one(fr, e, window, frequencies):
-    """Measure edge `e` on its band with the stages of `edge.measure`."""
+def _measure_one(fr, e, window, frequencies, tails=None):
+    """Measure edge `e` on its band with the stages of `edge.measure` (`tails`: as `_measure_located`'s)."""
     a, b = e.p0, e.p1
     L = float(np.hypot(*(b - a)))
     t = (b - a) / L
@@ -120,7 +123,7 @@ def _measure_one(fr, e, window, frequencies):
     lo0, hi0 = _percentiles(S.v, (2.0, 98.0))
     loc = _Located(phi=phi, rho=rho, rows=int(L / fr.spacing), low=float(lo0), high=float(hi0), noise=noise0)
     freq = None if frequencies is None else np.asarray(frequencies, dtype=float).ravel()
-    return _measure_located(S, loc, window=window, freq_req=freq)
+    return _measure_located(S, loc, window=window, freq_req=freq, tails=tails)
 
 
 _WORK = {}
@@ -156,12 +159,42 @@ def _searched(chunk):
     for k, (fields, reason) in zip(chunk, _vetted(fr, cand, chunk, opts)):
         res = err = None
         if reason is None:   # measured as `measure_edges` measures a `FoundEdge` (its id comes later)
-            try:
-                res = _measure_one(fr, _found_edge(0, fields, None), window, frequencies)
-            except ValueError as exc:
-                err = str(exc)
+            fields, res, err = _measured_with_room(fr, cand, k, fields, opts, window, frequencies)
         out.append((k, [fields, reason], res, err))
     return out
+
+
+def _measured_with_room(fr, cand, k, fields, opts, window, frequencies):
+    """The measurement of the vetted candidate `k`, on a wider band where its LSF tails need one.
+
+    While the measurement reports tails beyond its band (a restored
+    product's ringing) and no `window` is given, the candidate is vetted
+    again on the band that holds them (`_tails_options`, which a band's own
+    report bounds: up to `_MORE_LOOKS` times); where that passes, the edge
+    is measured on it, and kept when its window is the longer. Returns
+    ``(fields, EdgeMTF or None, refusal or None)``.
+    """
+    tails = []
+    try:
+        res = _measure_one(fr, _found_edge(0, fields, None), window, frequencies, tails=tails)
+    except ValueError as exc:
+        return fields, None, str(exc)
+    for _ in range(_MORE_LOOKS if window is None else 0):
+        wide = _tails_options(fields, tails, opts)
+        if wide is None:
+            break
+        ((wider, reason),) = _vetted(fr, cand, [k], wide)
+        if reason is not None:
+            break
+        tails = []
+        try:
+            again = _measure_one(fr, _found_edge(0, wider, None), window, frequencies, tails=tails)
+        except ValueError:
+            break
+        if not again.window + again.taper > res.window + res.taper:
+            break
+        fields, res = wider, again
+    return fields, res, None
 
 
 def _child(chunk, fd, work):
@@ -280,8 +313,11 @@ def measure_edges(
     image : (M, N) array_like, path or Scene
         One band (as `find_edges`; NaN and `mask` are nodata).
     found : EdgeSearch, optional
-        Edges from `find_edges`; default: ``find_edges(image, positions=...,
-        pixel_size=..., **find_options)``.
+        Edges from `find_edges`, measured on their bands; default:
+        ``find_edges(image, positions=..., pixel_size=..., **find_options)``,
+        and an edge whose LSF tails reach past its band (a restored
+        product's ringing) measured again on a wider band where the image
+        holds one (docs/edge.md, "Vetting").
     positions, pixel_size
         As `pushbroom.edge.measure` (lattice samples, or the pixel pitch).
     window, frequencies
@@ -328,11 +364,9 @@ def measure_edges(
     if window is not None:
         positive("window", window)
     unit = "px" if positions is None and float(pixel_size) == 1.0 else "length unit"
-    if found is None:
+    if found is None:   # each process vets and measures its share of the candidates (one: all of them)
         nw = _workers(workers, cand.count)
-        if nw > 1 and cand.count > 1:   # the vetting shared as well: each process vets and measures its share
-            return _search_and_measure(fr, cand, opts, nw, window, frequencies, unit)
-        found = _numbered(fr, _vetted(fr, cand, range(cand.count), opts))
+        return _search_and_measure(fr, cand, opts, nw if cand.count > 1 else 1, window, frequencies, unit)
     edges = list(found.edges)
     nw = _workers(workers, len(edges))
     _WORK["args"] = (fr, edges, window, frequencies)
