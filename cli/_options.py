@@ -42,6 +42,11 @@ def exit_codes_text() -> str:
     return "exit status:\n" + "\n".join(rows)
 
 
+_NUMBER = r"(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?"
+#: A negative number, or a comma-separated list of numbers that starts with one.
+_NEGATIVE_VALUE = re.compile(rf"^-{_NUMBER}(,[-+]?{_NUMBER})*$")
+
+
 class Parser(argparse.ArgumentParser):
     """An argument parser whose usage errors are one line on stderr, exit 2.
 
@@ -58,6 +63,12 @@ argument_default, conflict_handler, add_help, allow_abbrev, exit_on_error : obje
 
     #: The subcommands' parsers by name (set on the top-level parser by `pushbroom_cli.main.build_parser`).
     commands: Mapping[str, argparse.ArgumentParser] = MappingProxyType({})
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        super().__init__(*args, **kwargs)
+        # a word such as "-5,0,50,50" (a ROI) or "-1e-3" is an option's value, which its check then names:
+        # argparse's own test takes only a plain negative number for one, and the rest for an option
+        self._negative_number_matcher = _NEGATIVE_VALUE
 
     def parse_known_args(self, args: Sequence[str] | None = None, namespace: argparse.Namespace | None = None
                          ) -> tuple[argparse.Namespace, list[str]]:

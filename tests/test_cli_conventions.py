@@ -276,3 +276,15 @@ def test_options_that_would_have_no_effect_are_named_in_a_warning(scene, tmp_pat
     rc_plain, out_plain, err_plain = run(argv, capsys)
     assert err == "pushbroom verify: warning: --kernel, --method have no effect without --restore: the run checks the charge\n"
     assert (rc, strict(out)["rows"]) == (rc_plain, strict(out_plain)["rows"]) and err_plain == ""
+
+
+def test_an_option_value_that_starts_with_a_minus_sign_is_a_value(tmp_path, capsys):
+    """'-5,0,50,50' and '-1e-1' are values (checked and named by their option), not unknown options."""
+    img = tmp_path / "e.png"
+    assert main(["target", "--normal", "-1e-1", "--size", "64", "-o", str(img), "--truth", str(tmp_path / "t.csv"),
+                 "--quiet"]) == 0
+    capsys.readouterr()
+    rc, out, err = run(["edge-mtf", str(img), "--roi", "-5,0,50,50"], capsys)
+    assert rc == 2 and out == "" and "got (-5, 0, 50, 50)" in err and err.count("\n") == 1
+    rc, _, err = run(["edge-mtf", str(img), "--roi", "--csv"], capsys)
+    assert rc == 2 and "argument --roi: expected one argument" in err
