@@ -12,6 +12,7 @@ from pushbroom import theory
 
 from ._environment import load
 from ._common import (
+    OVERWRITE_HINT,
     UserError,
     add_sensor_arguments,
     check_output_files,
@@ -111,8 +112,12 @@ def run(args: argparse.Namespace) -> int:
     rows = summary(sensor, phi, guard=guard, guard_cell=cell)
     if args.plot is not None:   # before the results: stdout never claims a figure that failed
         from pushbroom import plot
+        from pushbroom._shared.atomic import OutputExists
 
-        plot.save_overview(sensor, args.plot, overwrite=args.overwrite)
+        try:
+            plot.save_overview(sensor, args.plot, overwrite=args.overwrite)
+        except OutputExists:   # a run beside this one committed it first: named as the check before the work names it
+            raise UserError(f"--plot {args.plot!r} exists; {OVERWRITE_HINT}") from None
     if args.json:
         nyq = {"across_track": float(theory.nyquist_mtf(sensor, sensor.across_track_direction, guard_cell=cell)),
                "along_track": float(theory.nyquist_mtf(sensor, sensor.along_track_direction, guard_cell=cell)),

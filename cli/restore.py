@@ -217,6 +217,11 @@ def _check_outdir(outdir: Path, simulation: Path, overwrite: bool) -> None:
         ours = [n for n in OUTPUTS if (outdir / n).exists()]
         if ours and not overwrite:
             raise UserError(f"PRODUCT_DIR {str(outdir)!r} already holds {', '.join(ours)}; pass --overwrite to replace")
+    from pushbroom._shared.atomic import check_folder, manifest_names
+
+    # before the work, as the commit will: a read-only place, a FIFO at an output's name, a dangling link
+    check_folder(outdir, what="PRODUCT_DIR", overwrite=overwrite, names=OUTPUTS, previous=manifest_names,
+                 hint="pass --overwrite to replace")
 
 
 def _quicklook(image) -> np.ndarray:

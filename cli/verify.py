@@ -109,9 +109,10 @@ def run(args: argparse.Namespace) -> int:
         from pushbroom.verify import report_files
 
         report_dir = Path(args.report)
-        _atomic.check_folder(report_dir, what="--report", overwrite=args.overwrite,
-                             names=["verify.md", "verify.csv"], previous=report_files,
-                             hint="pass --overwrite to replace the report")
+        if not args.restore:   # --restore writes its own report's files, checked by restore.run_verify first
+            _atomic.check_folder(report_dir, what="--report", overwrite=args.overwrite,
+                                 names=["verify.md", "verify.csv"], previous=report_files,
+                                 hint="pass --overwrite to replace the report")
     sensor = sensor_from_args(args, default=default_sensor_path())
     load("fft", "scipy", "images", "simulation", "measure", *(("restoration",) if args.restore else ()),
          *(("plots",) if report_dir is not None and not args.no_plots else ()))
@@ -132,8 +133,12 @@ def run(args: argparse.Namespace) -> int:
                           report_dir=report_dir)
     rep = verify.run(sensor, directions=directions, size=size, sigma=sigma, pixel_size=pixel_size,
                      guard_cell=args.guard_cell)
-    files = [] if report_dir is None else verify.write_report(rep, report_dir, plots=not args.no_plots,
-                                                              overwrite=args.overwrite)
+    try:
+        files = [] if report_dir is None else verify.write_report(rep, report_dir, plots=not args.no_plots,
+                                                                  overwrite=args.overwrite)
+    except _atomic.OutputExists:   # a run beside this one committed its report first
+        raise UserError(f"--report {str(report_dir)!r} already holds a report (another run's, written during this "
+                        "one); pass --overwrite to replace the report") from None
     if args.json:
         print(dump_json({"sensor": sensor.to_dict(), "passed": rep.passed, "size": rep.size,
                          "tail_fraction": rep.tail_fraction, "skipped": list(rep.skipped),
