@@ -139,14 +139,20 @@ def _main(argv: list[str] | None, *, whole_process: bool) -> tuple[int, bool]:
         return _env.STREAMS_EXIT, False
     argv = sys.argv[1:] if argv is None else list(argv)
     only = _requested(argv)
+    prog = "pushbroom" if only is None else f"pushbroom {only.replace('_', '-')}"
     try:
         with _env.own_sigint_held("loading the command"):
             parser = build_parser(only=only)
+    except KeyboardInterrupt:  # Ctrl-C while the command loads: nothing is written yet, one line as later
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return 128 + int(signal.SIGINT), False
     except Exception as exc:  # the command's modules (numpy, scipy) met a limit of memory or threads
+        if _signal_behind(exc) is not None:   # an extension's import that Ctrl-C cut short
+            print(f"{prog}: interrupted", file=sys.stderr)
+            return 128 + int(signal.SIGINT), False
         if not _env.is_limit(exc):
             raise
         text = exc if isinstance(exc, _env.EnvironmentLimit) else _env.limit_text(exc, while_="loading the command")
-        prog = "pushbroom" if only is None else f"pushbroom {only.replace('_', '-')}"
         print(f"{prog}: error: {text}", file=sys.stderr)
         return 2, False
     try:
@@ -202,15 +208,35 @@ def _run(args: argparse.Namespace) -> int:
                "and the input")
         return 2
     except (KeyboardInterrupt, _atomic.Terminated) as exc:
-        signum = getattr(exc, "signum", signal.SIGINT)
-        what = "interrupted" if signum == signal.SIGINT else f"terminated by {signal.Signals(signum).name}"
-        _error(args, what)
-        return 128 + int(signum)
+        return _stopped(args, getattr(exc, "signum", signal.SIGINT))
     except Exception as exc:  # an import, a thread or a library's allocation that a limit made fail
+        signum = _signal_behind(exc)
+        if signum is not None:
+            return _stopped(args, signum)
         if not _env.is_limit(exc):
             raise
         _error(args, f"error: {_env.limit_text(exc)}")
         return 2
+
+
+def _stopped(args: argparse.Namespace, signum: int) -> int:
+    """One line for a run a signal stopped; its exit status, 128 + the signal's number."""
+    _error(args, "interrupted" if signum == signal.SIGINT else f"terminated by {signal.Signals(signum).name}")
+    return 128 + int(signum)
+
+
+def _signal_behind(exc: BaseException) -> int | None:
+    """The signal that caused `exc`, if one did: an extension module whose import a signal cut short
+    reports "ImportError: initialization failed", the signal's exception as its cause."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        seen.add(id(exc))
+        if isinstance(exc, _atomic.Terminated):
+            return int(exc.signum)
+        if isinstance(exc, KeyboardInterrupt):
+            return int(signal.SIGINT)
+        exc = exc.__cause__ or exc.__context__
+    return None
 
 
 if __name__ == "__main__":  # pragma: no cover
