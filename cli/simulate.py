@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -344,6 +345,28 @@ def _check_block_memory(lines: int | None, detectors: int | None) -> None:
         raise UserError(str(exc)) from None
 
 
+def _check_inputs_kept(args: argparse.Namespace, outdir: Path, planned) -> None:
+    """Refuse an input (INPUT, --line-offsets, --line-smear) that is, or lies inside, an output this run replaces.
+
+    ``--overwrite`` of a folder that holds the run's own input (its ``charge.exr`` simulated again, its
+    ``simulation.zarr`` store) would lose the input at the commit.
+    """
+    if not outdir.is_dir():
+        return
+    replaced = set(planned) | _out.previous_outputs(outdir)
+    real = Path(os.path.realpath(outdir))
+    for option, given in (("INPUT", args.input), ("--line-offsets", getattr(args, "line_offsets", None)),
+                          ("--line-smear", getattr(args, "line_smear", None))):
+        if given is None:
+            continue
+        source = Path(os.path.realpath(given))
+        hit = next((n for n in sorted(replaced) if source == real / n or real / n in source.parents), None)
+        if hit is not None:
+            raise UserError(f"{option} {str(given)!r} is {'' if source == real / hit else 'inside '}{hit!r} "
+                            f"of OUTDIR {str(outdir)!r}, which this run replaces: write into another OUTDIR "
+                            "(or copy the input out first)")
+
+
 def _plan(args: argparse.Namespace) -> _Plan:
     """Every option checked, OUTDIR too, before the work (a mistake costs no simulation)."""
     from pushbroom.scene import check_input_path
@@ -366,6 +389,7 @@ def _plan(args: argparse.Namespace) -> _Plan:
     planned = _out.planned_outputs(fmt, args)
     _atomic.check_folder(outdir, what="OUTDIR", overwrite=args.overwrite, names=planned,
                          previous=_out.previous_outputs, hint="pass --overwrite to replace")
+    _check_inputs_kept(args, outdir, planned)
     try:
         sensor = sensor_from_args(args, default=default_sensor_path())
     except ValueError as exc:
