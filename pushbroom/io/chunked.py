@@ -98,12 +98,31 @@ class _NpyReader:
         view = np.broadcast_to(np.empty((), self.dtype), self.shape)[key]
         if view.size == 0:
             return np.empty(view.shape, self.dtype)
-        mm = np.memmap(self.path, dtype=self.dtype, mode="r", offset=self.offset, shape=self.shape,
+        offset, shape, key = self._rows(key)
+        mm = np.memmap(self.path, dtype=self.dtype, mode="r", offset=offset, shape=shape,
                        order="F" if self.fortran_order else "C")
         try:
             return np.array(mm[key])
         finally:
             del mm
+
+    def _rows(self, key):
+        """``(offset, shape, key)`` of the map a slice needs: its rows alone for a C-order file.
+
+        A slice of a block of rows maps those rows, not the whole file: an
+        address-space limit (``ulimit -v``) then bounds the blocks read at
+        once, not the file's size times the threads reading it.
+        """
+        whole = (self.offset, self.shape, key)
+        first = key[0] if isinstance(key, tuple) and key else key
+        if self.fortran_order or not isinstance(first, slice):
+            return whole
+        start, stop, step = first.indices(self.shape[0])
+        if step != 1 or stop <= start:
+            return whole
+        row = int(np.prod(self.shape[1:], dtype=np.int64)) * self.dtype.itemsize
+        rest = tuple(key[1:]) if isinstance(key, tuple) else ()
+        return self.offset + start * row, (stop - start, *self.shape[1:]), (slice(None), *rest)
 
 
 def _is_zarr(path: Path) -> bool:
