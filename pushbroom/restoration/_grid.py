@@ -7,6 +7,7 @@ import math
 import numpy as np
 
 from pushbroom import theory
+from pushbroom._shared import memory as _memory
 from pushbroom.restoration._filter import _Chain
 from pushbroom.restoration._kernels import _keys
 from pushbroom.restoration._lattice import UnionLattice
@@ -16,6 +17,13 @@ from pushbroom.simulation._reconstruct import _sinc_on_grid
 #: Smallest scene power relative to the noise power (a flat field gives no
 #: scene power; the filter then keeps only the mean).
 _MIN_SCENE_RATIO = 1e-12
+#: Most pixels of a product grid: 2^27 (1 GB a float64 band), whatever the memory.
+_MAX_PRODUCT_PIXELS = 1 << 27
+#: Peak bytes per product pixel of `restore`: (the first band, each further band). The first band's is
+#: the largest peak of numpy's allocations (tracemalloc) measured over every kernel, with and without a
+#: target, Wiener and CLS, with and without denoising, at 0.5 and 2 M pixels: 56-169 B, plus about 15 %;
+#: each further band adds its finished image and its slice of the stacked product (two float64).
+_PRODUCT_BYTES = (192.0, 16.0)
 #: Product pixels within this many product pixels of a kernel's support (keys, spline: 2; linear: 1) around a
 #: nodata sample are nodata; the exact kernel and the deconvolution use the recovery filter's footprint.
 _NODATA_REACH = {"keys": 2, "spline": 2, "linear": 1}
@@ -42,18 +50,30 @@ def _inner_rectangle(points, margin):
     return c[0] - hx, c[1] - hy, c[0] + hx, c[1] + hy
 
 
-def _product_grid(points, margin, X, spacing):
+def _product_grid(points, margin, X, spacing, bands: int = 1):
     """``(xs, ys)``: the product pixels' x and y, spacing `X`, centred in `_inner_rectangle` of `points`.
 
     `spacing` is the user's value (None for the default), for the messages.
+    A grid beyond `_MAX_PRODUCT_PIXELS`, or whose `bands` bands the memory
+    cannot hold while they are computed (`_PRODUCT_BYTES`), is refused
+    before anything is allocated.
     """
     x0, y0, x1, y1 = _inner_rectangle(points, margin)
-    cols = int(math.floor((x1 - x0) / X + 1e-9)) + 1
-    rows = int(math.floor((y1 - y0) / X + 1e-9)) + 1
-    if rows < 2 or cols < 2:
+    # in float first: a tiny spacing gives more pixels than an int of the message should spell (or inf)
+    across, down = float(x1 - x0) / float(X), float(y1 - y0) / float(X)   # Python floats: inf, no warning
+    cols_f = math.floor(across + 1e-9) + 1.0 if across < 2.0 ** 62 else math.inf
+    rows_f = math.floor(down + 1e-9) + 1.0 if down < 2.0 ** 62 else math.inf
+    if rows_f < 2 or cols_f < 2:
         raise ValueError(f"spacing {spacing!r} is too coarse: fewer than 2 x 2 product pixels fit in the samples' area")
-    if rows * cols > 1 << 27:
-        raise ValueError(f"spacing {X!r} gives a {rows} x {cols} product, too large; use a coarser spacing")
+    if rows_f * cols_f > _MAX_PRODUCT_PIXELS:
+        dims = f" ({rows_f:.4g} x {cols_f:.4g})" if math.isfinite(rows_f * cols_f) else ""
+        raise ValueError(f"spacing {X!r} gives a product of more than {_MAX_PRODUCT_PIXELS} pixels{dims}, too "
+                         "large; use a coarser spacing")
+    rows, cols = int(rows_f), int(cols_f)
+    per_pixel = _PRODUCT_BYTES[0] + _PRODUCT_BYTES[1] * max(int(bands) - 1, 0)
+    _memory.check(float(rows) * float(cols) * per_pixel,
+                  what=f"a {rows} x {cols} product of {int(bands)} band(s) at spacing {X!r}",
+                  advice="use a coarser spacing")
     gx0 = 0.5 * (x0 + x1) - 0.5 * (cols - 1) * X
     gy0 = 0.5 * (y0 + y1) - 0.5 * (rows - 1) * X
     return gx0 + np.arange(cols) * X, gy0 + np.arange(rows) * X

@@ -467,7 +467,7 @@ def restore(charge: npt.ArrayLike, positions: npt.ArrayLike, sensor: Sensor, *, 
         P = _scene_power(lat0, sensor, beta, X, sigma_n) if target is not None and method == "wiener" else math.nan
     else:
         P = positive("scene_power", scene_power)
-    xs, ys = _product_grid(pos.reshape(-1, 2), mg * math.sqrt(A), X, spacing)
+    xs, ys = _product_grid(pos.reshape(-1, 2), mg * math.sqrt(A), X, spacing, bands=bands)
     gx0, gy0 = xs[0], ys[0]
     chain = _Chain(sensor=sensor, vectors=lat0.vectors, kernel=kernel, spacing=X, target=target,
                    noise=sigma_n, scene_power=P, scene_exponent=beta,
@@ -660,6 +660,9 @@ def verify(sensor: Sensor, *, directions: Sequence[float] | None = None, size: i
             raise ValueError(f"directions must be finite degrees, got {directions!r}")
         skipped = ()
     n = int(size)
+    from pushbroom.measure._chart_grid import _shape
+
+    _shape(n)   # the edges' rendering, the run's largest arrays: refused before the flat field is made
     M, N = _square_block(sensor, n, p)
     if M < 16 or N < 16:
         raise ValueError(f"size {size!r} holds only {N} lines x {M} detectors of this sensor; use a larger size")
