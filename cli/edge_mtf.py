@@ -246,21 +246,40 @@ def _outputs(args, roi) -> tuple[Path | None, Path | None, dict | None]:
     """The checked --csv and --plot paths, and with --auto every output it writes (before the work)."""
     csv_path = _check_out(args.csv, (".csv",), "--csv", args.overwrite)
     plot_path = _check_out(args.plot, (".png", ".pdf", ".svg"), "--plot", args.overwrite)
+    _check_not_inputs(args, {"--csv": csv_path, "--plot": plot_path})
     if not args.auto:
         for name in ("curves", "direction_plot", "report", "sensor"):
             if getattr(args, name) is not None:
                 raise UserError(f"--{name.replace('_', '-')} needs --auto")
         return csv_path, plot_path, None
-    from ._edge_auto import check_report_dir
+    from ._edge_auto import REPORT_FILES, check_report_dir
 
     if roi is not None:
         raise UserError("--roi and --auto exclude each other (--auto searches the whole image)")
-    return csv_path, plot_path, {
+    auto = {
         "csv": csv_path, "plot": plot_path,
         "curves": _check_out(args.curves, (".csv",), "--curves", args.overwrite),
         "directions": _check_out(args.direction_plot, (".png", ".pdf", ".svg"), "--direction-plot", args.overwrite),
         "report": check_report_dir(args.report, args.overwrite),
     }
+    _check_not_inputs(args, {"--curves": auto["curves"], "--direction-plot": auto["directions"], **(
+        {} if auto["report"] is None else {"--report": [auto["report"] / name for name in REPORT_FILES]})})
+    return csv_path, plot_path, auto
+
+
+def _check_not_inputs(args, outputs: dict) -> None:
+    """Refuse an output (a path, or a list of them) that is IMAGE or --positions: the data the run measures.
+
+    With --overwrite it would be replaced by a figure or a table (and the next run would read that).
+    """
+    inputs = {os.path.realpath(p): (name, p) for name, p in (("IMAGE", args.image), ("--positions", args.positions))
+              if p is not None}
+    for what, paths in outputs.items():
+        for path in (paths if isinstance(paths, list) else [paths]):
+            if path is not None and os.path.realpath(path) in inputs:
+                name, given = inputs[os.path.realpath(path)]
+                raise UserError(f"{what} {str(path)!r} is {name} {given!r}, the data this run measures: write it "
+                                "elsewhere")
 
 
 def _read_positions(path: str):

@@ -213,3 +213,22 @@ def test_a_verify_report_another_run_committed_first_is_named_as_the_option(tmp_
     assert main(["verify", "--directions", "45", "--report", str(tmp_path / "rep")]) == 2
     line = _one_line(capsys, "verify")
     assert f"--report {str(tmp_path / 'rep')!r} already holds a report" in line and "--overwrite" in line
+
+
+@pytest.mark.parametrize("output", ["--plot", "--report"])
+def test_edge_mtf_refuses_an_output_that_is_its_own_input(tmp_path, capsys, output):
+    """With --overwrite a figure at IMAGE's path (through a link too) would replace the data measured."""
+    from pushbroom import targets
+    from pushbroom.io import write_image
+
+    img = tmp_path / ("overview.png" if output == "--report" else "e.png")
+    write_image(img, targets.edge(128, normal=7.0, sigma=0.8), encoding="linear")
+    before = img.read_bytes()
+    (tmp_path / "link.png").symlink_to(img)
+    if output == "--plot":
+        argv = ["edge-mtf", str(img), "--plot", str(tmp_path / "link.png"), "--overwrite"]
+    else:   # the report's overview.png in IMAGE's folder
+        argv = ["edge-mtf", str(img), "--auto", "--report", str(tmp_path), "--overwrite"]
+    assert main(argv) == 2
+    assert "the data this run measures" in _one_line(capsys, "edge-mtf")
+    assert img.read_bytes() == before
