@@ -74,7 +74,7 @@ def register(sub) -> None:
     p.add_argument("--method", default="wiener", choices=("wiener", "cls"),
                    help="deconvolution: wiener (a power-law scene spectrum, default) or cls (constrained least "
                    "squares: a Laplacian smoothness prior, its gamma set by the noise)")
-    p.add_argument("--cls-gamma", dest="cls_gamma", metavar="G", type=float,
+    p.add_argument("--cls-gamma", dest="cls_gamma", metavar="G",
                    help="the CLS parameter gamma, > 0 (default: the residual at the samples equals their noise)")
     p.add_argument("--denoise", action="store_true",
                    help="wavelet denoising after the deconvolution (skimage.restoration.denoise_wavelet)")
@@ -202,6 +202,14 @@ def _target(args, spacing):
     return None
 
 
+def _cls_gamma(args: argparse.Namespace) -> float | None:
+    """``--cls-gamma`` as a positive number, or None; refused without ``--method cls``."""
+    gamma = None if args.cls_gamma is None else option_number("cls-gamma", args.cls_gamma, kind="positive")
+    if gamma is not None and args.method != "cls":
+        raise UserError(f"--cls-gamma {args.cls_gamma} needs --method cls (got --method {args.method})")
+    return gamma
+
+
 def _check_outdir(outdir: Path, simulation: Path, overwrite: bool) -> None:
     if outdir.exists() and not outdir.is_dir():
         raise UserError(f"PRODUCT_DIR {str(outdir)!r} exists and is not a folder")
@@ -274,6 +282,7 @@ def run(args: argparse.Namespace) -> int:
     spacing = None if args.spacing is None else option_number("spacing", args.spacing, kind="positive")
     noise_opt = None if args.noise_sigma is None else option_number("noise", args.noise_sigma, kind="positive")
     power = None if args.scene_power is None else option_number("scene-power", args.scene_power, kind="positive")
+    gamma = _cls_gamma(args)
     _check_outdir(outdir, simulation, args.overwrite)
     geo = (args.format or "").lower() in GEOTIFFS or (simulation / "charge.tif").is_file()
     load("fft", "scipy", "images", "restoration", *(("geo",) if geo else ()))
@@ -309,7 +318,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         product = restore.restore(charge, positions, sensor, spacing=spacing, kernel=args.kernel, target=target,
                                   noise=sigma, scene_power=power, denoise="wavelet" if args.denoise else None,
-                                  method=args.method, cls_gamma=args.cls_gamma)
+                                  method=args.method, cls_gamma=gamma)
     except ValueError as exc:
         raise UserError(one_line(exc)) from None
     except MemoryError:
@@ -526,9 +535,7 @@ def run_verify(args, sensor, *, directions, size, sigma, pixel_size, report_dir)
     spacing = None if args.spacing is None else option_number("spacing", args.spacing, kind="positive")
     if args.method not in restore.METHODS:
         raise UserError(f"--method must be one of {', '.join(restore.METHODS)}, got {args.method!r}")
-    gamma = None if args.cls_gamma is None else option_number("cls-gamma", args.cls_gamma, kind="positive")
-    if gamma is not None and args.method != "cls":
-        raise UserError(f"--cls-gamma {args.cls_gamma} needs --method cls (got --method {args.method})")
+    gamma = _cls_gamma(args)
     m = option_number("target-nyquist", args.target_nyquist, kind="positive")
     if not m < 1:
         raise UserError(f"--target-nyquist must be in (0, 1), got {args.target_nyquist!r}")

@@ -217,8 +217,8 @@ def test_cli_method(tmp_path, capsys):
     capsys.readouterr()
     for extra, words in ((["--method", "lsq"], ["--method", "'lsq'"]),
                          (["--method", "cls", "--cls-gamma", "abc"], ["--cls-gamma", "'abc'"]),
-                         (["--method", "cls", "--cls-gamma", "-2"], ["cls_gamma", "-2"]),
-                         (["--cls-gamma", "0.1"], ["cls_gamma", "method='wiener'"])):
+                         (["--method", "cls", "--cls-gamma", "-2"], ["--cls-gamma must be a positive", "'-2'"]),
+                         (["--cls-gamma", "0.1"], ["--cls-gamma 0.1 needs --method cls", "--method wiener"])):
         with pytest.raises(SystemExit) as exc:
             code = main([*base, "-o", str(tmp_path / "x"), *extra])
             raise SystemExit(code)
