@@ -201,7 +201,9 @@ def _run(args: argparse.Namespace) -> int:
         return 2
     except MemoryError as exc:  # an allocation the memory estimates did not foresee: still one line
         detail = f" ({exc})" if str(exc) else ""
-        _error(args, f"error: out of memory{detail}{_env.address_space_note()}; use a smaller input or --chunks N")
+        chunks = getattr(args, "chunks", None)
+        way = f"a smaller --chunks than {chunks}" if chunks is not None else "--chunks N"
+        _error(args, f"error: out of memory{detail}{_env.address_space_note()}; use a smaller input or {way}")
         return 2
     except ArithmeticError as exc:  # a magnitude no check foresaw (1e308 and the like): still one line
         _error(args, f"error: a value is out of range ({one_line(exc)}); check the magnitudes of the options "

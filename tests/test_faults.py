@@ -1413,6 +1413,19 @@ def test_an_unforeseen_memory_error_is_one_line(tmp_path, capsys, monkeypatch):
     assert "out of memory (Unable to allocate 80.0 GiB)" in line
 
 
+def test_an_unforeseen_memory_error_of_a_chunked_run_advises_smaller_chunks(tmp_path, capsys, monkeypatch):
+    from pushbroom_cli import simulate
+
+    def exhausted(*args, **kwargs):
+        raise MemoryError("Unable to allocate 330 MiB")
+
+    monkeypatch.setattr(simulate, "_run_chunked", exhausted)
+    np.save(tmp_path / "in.npy", np.zeros((64, 64)))
+    assert main(["simulate", str(tmp_path / "in.npy"), "-o", str(tmp_path / "out"), "--chunks", "32"]) == 2
+    line = _one_line_stderr(capsys, "simulate")
+    assert "out of memory (Unable to allocate 330 MiB)" in line and "a smaller --chunks than 32" in line
+
+
 # ---------------------------------------------------------------------- edge-mtf --auto writes
 def _edge_chart(path: Path) -> Path:
     img, _ = targets.square_chart(192, count=1, angles=[7.0], sigma=0.8)
