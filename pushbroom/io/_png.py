@@ -24,9 +24,10 @@ __all__ = ["decode"]
 #: 0.4 us each) above which OpenCV decodes faster, its import included.
 _LOOP_BYTES = 1 << 15
 
-#: Largest decompressed image data decoded here (and file read whole to try) (the other rows cost about
-#: 4 us each, and a large image is decoded faster by OpenCV).
-MAX_BYTES = 1 << 20
+#: Largest image data (decompressed, as IHDR declares it) and file decoded here: a 256 x 256
+#: 16-bit grey image, a 128 x 128 16-bit RGBA one. Beyond, the rows that Average or Paeth filter
+#: are too many for the byte loop in most files (`_LOOP_BYTES`), and OpenCV decodes them.
+MAX_BYTES = 1 << 18
 
 #: Chunks that do not change the samples OpenCV decodes (``IMREAD_UNCHANGED``):
 #: colour space, physical size, text and time. Any other chunk (a palette, a
@@ -55,13 +56,9 @@ def decode(data: bytes) -> np.ndarray | None:
         docstring), is damaged in any way, or holds many Average or Paeth
         rows: OpenCV decodes it then, and reports the damage.
     """
-    parts = _chunks(data)
-    if parts is None:
+    if len(data) < 33 or data[8:16] != b"\x00\x00\x00\rIHDR":   # IHDR first, 13 bytes: its size before all else
         return None
-    ihdr, idat = parts
-    if len(ihdr) != 13:
-        return None
-    width, height, depth, colour, method, filtering, interlace = struct.unpack(">IIBBBBB", ihdr)
+    width, height, depth, colour, method, filtering, interlace = struct.unpack(">IIBBBBB", data[16:29])
     spp = _SAMPLES.get(colour)
     if spp is None or depth not in (8, 16) or method or filtering or interlace or not width or not height:
         return None
@@ -69,6 +66,10 @@ def decode(data: bytes) -> np.ndarray | None:
     stride = width * bpp
     if height * (stride + 1) > MAX_BYTES:
         return None
+    parts = _chunks(data)
+    if parts is None:
+        return None
+    _, idat = parts
     try:
         raw = zlib.decompress(idat)
     except zlib.error:
