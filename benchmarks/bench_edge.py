@@ -15,8 +15,9 @@ Gaussian sigma 0.7 px; target: at most MTF Mapper's time, aim 0.8 x). They
 are printed in seconds (wall clock, and the CPU time of the run with its
 worker processes) beside the floors of ``python -c pass`` and
 ``python -c "import numpy"`` (also with one OpenBLAS thread, as
-``edge-mtf`` loads numpy) and of ``--auto``'s imports alone (numpy,
-OpenCV, the command line and the measurement's modules, no work), and as
+``edge-mtf`` loads numpy), of ``--auto``'s imports alone (numpy,
+OpenCV, the command line and the measurement's modules, no work) and of
+one ROI's (the same without OpenCV, which a small PNG does not need), and as
 ratios to the numpy floor: each command
 runs once per round, and a ratio is the median over the rounds, of runs
 that met the same load. Where ``MTF_MAPPER_BIN`` names an MTF Mapper
@@ -218,9 +219,12 @@ def whole_process(repeat: int = 11, against: str | None = None) -> None:
         imports = (one_thread + "; from pushbroom_cli import main, edge_mtf, _edge_auto, _environment as e; "
                    f"e.load(*e.reading({str(chart)!r}), 'edge', 'edge_search'); "
                    "import pushbroom.measure.edge._survey, pushbroom.measure.edge._find")   # --auto's, no work
+        one_roi = (one_thread + "; from pushbroom_cli import main, edge_mtf, _environment as e; "
+                   f"e.load(*e.reading({str(one)!r}), 'edge'); import pushbroom.io, pushbroom.measure.edge._measure")
         runs = {"roi": [str(big), "--roi", "192,192,128,128"], "single": [str(one)], "auto": [str(chart), "--auto"]}
         cmds = {"pass": [sys.executable, "-c", "pass"], "numpy": [sys.executable, "-c", "import numpy"],
                 "numpy1": [sys.executable, "-c", one_thread], "imports": [sys.executable, "-c", imports],
+                "imports_one": [sys.executable, "-c", one_roi],
                 **{name: _cli() + ["edge-mtf"] + words for name, words in runs.items()},
                 **_mtf_mapper(chart, one, d), **_against(against, d, env, runs)}
         cpu = {}
@@ -240,6 +244,7 @@ def whole_process(repeat: int = 11, against: str | None = None) -> None:
     rows = [("floor: python -c pass", "pass", None), ("floor: python -c 'import numpy'", "numpy", None),
             ("floor: the same with one OpenBLAS thread", "numpy1", None),
             ("floor: --auto's imports alone (no work)", "imports", None),
+            ("floor: one ROI's imports alone (no work)", "imports_one", None),
             ("edge-mtf IMAGE --roi (one 128^2 ROI of 512^2)", "roi", 0.15),
             ("edge-mtf EDGE (a 128^2 single-edge image)", "single", 0.15),
             ("edge-mtf CHART --auto (1024^2, 64 edges)", "auto", None),
