@@ -208,3 +208,24 @@ def test_a_restored_products_ringing_tails_get_a_band_that_holds_them():
     again = edge.measure_edges(np.asarray(product.image), workers=2)
     assert [e.edge.half_width for e in again.edges] == [e.edge.half_width for e in survey.edges]
     assert all(np.array_equal(a.result.mtf, b.result.mtf) for a, b in zip(again.edges, survey.edges))
+
+
+def test_a_files_integer_codes_are_counted_in_its_values_units(tmp_path):
+    """A PNG path is read as codes / 65535 (or / 255): its codes' limits and size are in those units, so a
+    16-bit file is not 'quantised', an 8-bit one read as linear is (as its array is), and a 16-bit edge
+    clipped at the top code alone is clipping."""
+    import cv2
+    from pushbroom.scene import open_scene
+
+    x = targets.edge(128, normal=8.0, sigma=0.8) * 0.6 + 0.2
+    cv2.imwrite(str(tmp_path / "e16.png"), np.round(x * 65535).astype(np.uint16))
+    codes8 = np.round(x * 255).astype(np.uint8)
+    cv2.imwrite(str(tmp_path / "e8.png"), codes8)
+    assert not edge.measure(tmp_path / "e16.png").warnings
+    linear8 = edge.measure(open_scene(tmp_path / "e8.png", linear=True))
+    assert [w[:40] for w in linear8.warnings] == [w[:40] for w in edge.measure(codes8).warnings]
+    assert linear8.warnings and linear8.warnings[0].startswith("quantised: a contrast of 12")
+    top = np.clip(np.round((targets.edge(128, normal=8.0, sigma=0.8) * 0.7 + 0.45) * 65535), 0, 65535)
+    cv2.imwrite(str(tmp_path / "top.png"), top.astype(np.uint16))
+    assert float(top.min()) > 0 and float(top.max()) == 65535
+    assert any(w.startswith("clipping: samples at the limits") for w in edge.measure(tmp_path / "top.png").warnings)

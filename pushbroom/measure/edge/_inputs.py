@@ -21,11 +21,12 @@ def scene_values(image, mask=None, pixel_size=None):
 
 
 def scene_input(image, mask=None, pixel_size=None):
-    """`scene_values` and the range of the integer codes a file stored (None for floats and arrays).
+    """`scene_values` and the integer codes a file stored (`_stored_limits`; None for floats and arrays).
 
     A file of integer samples (``Scene.sample_format`` "uint" or "int",
     linear, no scale or offset) is read as floats; the codes' range, from
-    its bit depth, lets the clipping check see samples at its limits.
+    its bit depth, lets the clipping check see samples at its limits, and
+    the size of one code the quantisation check count codes.
     """
     import os
     import sys
@@ -48,19 +49,33 @@ def scene_input(image, mask=None, pixel_size=None):
 
 
 def _stored_limits(scene):
-    """(lowest, highest) integer code of the file `scene` was read from, when its values are those codes."""
+    """``(lowest, highest, code)`` of the integer codes of the file `scene` was read from, in its values' units.
+
+    A GDAL raster's values are its codes (``units="DN"``: one code is 1);
+    `pushbroom.io.read_image` divides a file's codes by its stored type's
+    largest (255 for 8 bits, 65535 for 16: one code is its inverse). None
+    for floats, scaled or decoded (sRGB) values, and values outside the codes.
+    """
     bits, kind = scene.bit_depth, scene.sample_format
     if kind not in ("uint", "int") or not bits or scene.scale is not None or scene.offset is not None:
         return None
     if scene.encoding != "linear":
         return None
     lo, hi = (0.0, 2.0 ** bits - 1.0) if kind == "uint" else (-(2.0 ** (bits - 1)), 2.0 ** (bits - 1) - 1.0)
+    if "image" in scene.extra:   # normalised by the stored type's top code
+        stored_bits = 8 * max(1, -(-int(bits) // 8))
+        top = 2.0 ** stored_bits - 1.0 if kind == "uint" else 2.0 ** (stored_bits - 1) - 1.0
+        lo, hi, code = lo / top, hi / top, 1.0 / top
+    elif scene.units == "DN":
+        code = 1.0
+    else:
+        return None
     data = np.asarray(scene.data)
     if data.size == 0 or data.dtype.kind not in "uif":
         return None
     with np.errstate(invalid="ignore"):
         inside = bool(np.nanmin(data) >= lo and np.nanmax(data) <= hi)
-    return (lo, hi) if inside else None
+    return (lo, hi, code) if inside else None
 
 
 def _one_band(image):

@@ -187,7 +187,9 @@ def measure(
     if guarded is not None:
         return guarded
     V_all, int_limits = _one_band(image)
-    int_limits = int_limits or stored_limits   # a file's integer codes, read as floats
+    code = None if int_limits is None else 1.0
+    if int_limits is None and stored_limits is not None:   # a file's integer codes, read as floats
+        int_limits, code = stored_limits[:2], stored_limits[2]
     x0, y0, w, h = _parse_roi(roi, V_all.shape)
     if w < 8 or h < 8:
         raise ValueError(f"the ROI must hold at least 8 x 8 samples, got {w} x {h}")
@@ -222,9 +224,9 @@ def measure(
 
     # ---- the stages: locate, fit the edge, window, ESF (and the line against it), MTF, quality
     if grid:
-        S = _samples(V, P, grid=True, origin=(x0 * p, y0 * p), pixel_size=p, int_limits=int_limits)
+        S = _samples(V, P, grid=True, origin=(x0 * p, y0 * p), pixel_size=p, int_limits=int_limits, code=code)
     else:
-        S = _samples(V, P, grid=False, int_limits=int_limits)
+        S = _samples(V, P, grid=False, int_limits=int_limits, code=code)
     return _measure_located(S, _locate(S), window=window, taper=taper, freq_req=freq_req)
 
 
@@ -393,9 +395,11 @@ def _quality(S, fit, d, esf, win, *, oversampling, noise, rows):
             at_limits = bool(clip_frac > 0 or np.mean((v <= lo_i) | (v >= hi_i)) > 0.01)
         if at_limits:
             warnings.append("clipping: samples at the limits of the integer range; the ESF is distorted")
-        if contrast < _QUANTISED_CODES and noise < _QUANTISED_NOISE:
+        code = S.code or 1.0
+        if contrast < _QUANTISED_CODES * code and noise < _QUANTISED_NOISE * code:
             warnings.append(
-                f"quantised: a contrast of {contrast:.0f} integer codes with noise of {noise:.2f} codes: the ESF "
+                f"quantised: a contrast of {contrast / code:.0f} integer codes with noise of {noise / code:.2f} "
+                "codes: the ESF "
                 "keeps the codes' staircase, which no noise dithers away (an MTF error up to about 1e-2 at 8 "
                 "bits); data with more codes or some noise measure it"
             )

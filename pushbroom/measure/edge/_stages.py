@@ -103,9 +103,10 @@ class _Samples:
     grid: bool             # the pixel grid of an ordinary image
     int_limits: tuple | None
     XY: np.ndarray | None = None   # (2, h*w): X and Y as the rows of one array (one product per distance)
+    code: float | None = None      # one integer code in the values' units (None: not integer codes)
 
 
-def _samples(V, P, *, grid, origin=None, pixel_size=1.0, int_limits=None):
+def _samples(V, P, *, grid, origin=None, pixel_size=1.0, int_limits=None, code=None):
     """Gather the ROI's samples and the lattice they sit on.
 
     `P` holds (h, w, 2) positions; on a pixel grid `origin` and `pixel_size`
@@ -137,7 +138,8 @@ def _samples(V, P, *, grid, origin=None, pixel_size=1.0, int_limits=None):
         np.subtract(Pf[:, 1], cen[1], out=XY[1])
     return _Samples(V=V, X=XY[0], Y=XY[1], v=V.ravel(),
                     centroid=cen, origin=o, r1=r1, r2=r2, spacing=spacing, lattice=bool(lattice),
-                    grid=bool(grid), int_limits=int_limits, XY=XY)
+                    grid=bool(grid), int_limits=int_limits, XY=XY,
+                    code=code if code is not None or int_limits is None else 1.0)
 
 
 @dataclass(frozen=True, **_RECORD)

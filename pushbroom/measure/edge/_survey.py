@@ -115,6 +115,7 @@ def _measure_one(fr, e, window, frequencies, tails=None):
     XY -= cen[:, None]
     S = _Samples(V=V, X=XY[0], Y=XY[1], v=V[mask], centroid=cen, origin=origin,
                  r1=r1v, r2=r2v, spacing=fr.spacing, lattice=lattice, grid=fr.grid, int_limits=fr.int_limits,
+                 code=None if fr.int_limits is None else 1.0,
                  XY=XY)
     phi = math.radians(e.normal_angle)
     nrm = np.array([math.cos(phi), math.sin(phi)])
