@@ -333,8 +333,10 @@ def run(args: argparse.Namespace) -> int:
         return run_auto(args, data, positions, p, window, paths=auto_paths, mask=mask, expect=expect)
     if mask is not None:   # nodata is NaN, which the ROI may not hold (edge.measure says so)
         data = np.where(mask, np.nan, data.astype(float))
+    # a file's scene is measured as such: its integer codes' limits and size are known (clipping, quantisation)
+    measured = data if args.scene is None else args.scene
     try:
-        m = edge.measure(data, positions=positions, pixel_size=p, roi=roi, window=window)
+        m = edge.measure(measured, positions=positions, pixel_size=p, roi=roi, window=window)
     except ValueError as exc:  # name the option the library's parameter comes from
         raise UserError(f"--{exc}" if str(exc).startswith("window ") else str(exc)) from None
     beside = None
@@ -377,16 +379,17 @@ def _samples(args, p: float):
     """(values, nodata mask, positions, pixel size, expectation) of IMAGE, a file or a simulate folder.
 
     Sets ``args.unit_name``: the ground unit of a GeoTIFF or the folder's
-    length unit, else None.
+    length unit, else None; and ``args.scene``: the file's scene (None for a
+    folder), which one ROI is measured from (its integer codes known).
     """
     from ._edge_folder import is_folder, read_lattice
 
-    args.unit_name = None
+    args.unit_name = args.scene = None
     if is_folder(args.image):
         lattice = read_lattice(args)
         args.unit_name = lattice.unit
         return lattice.data, None, lattice.positions, 1.0, lattice.expectation
-    scene = _read(args.image, linear=args.linear, band=args.band)
+    scene = args.scene = _read(args.image, linear=args.linear, band=args.band)
     data, mask = np.asarray(scene.data), scene.mask
     positions = None
     if args.positions is None and args.pixel_size is None:

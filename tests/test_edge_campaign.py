@@ -229,3 +229,20 @@ def test_a_files_integer_codes_are_counted_in_its_values_units(tmp_path):
     cv2.imwrite(str(tmp_path / "top.png"), top.astype(np.uint16))
     assert float(top.min()) > 0 and float(top.max()) == 65535
     assert any(w.startswith("clipping: samples at the limits") for w in edge.measure(tmp_path / "top.png").warnings)
+
+
+def test_the_command_line_measures_a_file_with_its_codes_known(tmp_path, capsys):
+    """edge-mtf IMAGE sees what edge.measure(path) sees: a 16-bit edge clipped at its top code is clipping,
+    an 8-bit one read as linear is quantised, a clean 16-bit one gets no warning."""
+    import cv2
+    from pushbroom_cli.main import main
+
+    x = targets.edge(128, normal=8.0, sigma=0.8)
+    cv2.imwrite(str(tmp_path / "top.png"), np.clip(np.round((x * 0.7 + 0.45) * 65535), 0, 65535).astype(np.uint16))
+    cv2.imwrite(str(tmp_path / "e8.png"), np.round((x * 0.6 + 0.2) * 255).astype(np.uint8))
+    cv2.imwrite(str(tmp_path / "e16.png"), np.round((x * 0.6 + 0.2) * 65535).astype(np.uint16))
+    for name, extra, expected in (("top.png", [], "clipping: samples at the limits"),
+                                  ("e8.png", ["--linear"], "quantised: a contrast of 12"), ("e16.png", [], None)):
+        assert main(["edge-mtf", str(tmp_path / name), *extra]) == 0
+        err = capsys.readouterr().err
+        assert (expected in err) if expected else err == "", (name, err)
