@@ -317,7 +317,9 @@ def run_auto(args, data, positions, pixel_size, window, *, paths, mask=None, exp
     from pushbroom import edge
 
     expect = _expectation(args, expect)
-    survey = edge.measure_edges(data, positions=positions, pixel_size=pixel_size, window=window, mask=mask)
+    scene = getattr(args, "scene", None)   # a file's scene: its integer codes known (as one ROI's)
+    survey = edge.measure_edges(data if scene is None else scene, positions=positions, pixel_size=pixel_size,
+                                window=window, mask=mask)
     unit = "px" if positions is None and pixel_size == 1.0 else "length unit"
     unit = getattr(args, "unit_name", None) or unit
     # the JSON record only where it is written or read (the report, --json, the theory's summary)

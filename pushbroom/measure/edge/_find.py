@@ -35,7 +35,7 @@ import numpy.typing as npt
 from pushbroom._shared.checks import positive
 from pushbroom.measure.edge._detect import _join, _lattice_segments, _segments
 from pushbroom.measure.edge._esf import _edge_angle
-from pushbroom.measure.edge._inputs import _one_band, scene_values
+from pushbroom.measure.edge._inputs import _one_band, scene_input
 from pushbroom.measure.edge._numeric import _RECORD, _affine_fit, _median, _noise_of_differences
 from pushbroom.measure.edge._straight import (
     _FIRST_WINDOW,
@@ -193,6 +193,7 @@ class _Frame:
     int_limits: tuple | None
     lattice: bool = True   # positions within 1e-6 spacing of a lattice (as edge.measure's test)
     nodata: np.ndarray | None = None   # samples with no data, grown by the clearance; None: all valid
+    code: float | None = None          # one integer code in the values' units (None: not integer codes)
 
     def to_xy(self, col, row):
         col, row = np.asarray(col, float), np.asarray(row, float)
@@ -218,8 +219,12 @@ def _nodata_of(V, mask):
     return bad
 
 
-def _frame(image, positions, pixel_size, mask=None):
+def _frame(image, positions, pixel_size, mask=None, stored=None):
+    """The `_Frame` of a band; `stored`: a file's integer codes (`scene_input`'s), when its values are floats."""
     V, int_limits = _one_band(image)
+    code = None if int_limits is None else 1.0
+    if int_limits is None and stored is not None:   # a file's integer codes, read as floats
+        int_limits, code = stored[:2], stored[2]
     # kept in its own dtype (a float64 copy of a whole chart is what costs): each band is
     # converted on its own, and the detector's 8-bit copy is made without one
     if V.shape[0] < 16 or V.shape[1] < 16:
@@ -238,7 +243,7 @@ def _frame(image, positions, pixel_size, mask=None):
     if positions is None:
         p = positive("pixel_size", pixel_size if np.isscalar(pixel_size) else math.nan)
         return _Frame(V, np.zeros(2), np.array([p, 0.0]), np.array([0.0, p]), p, True, p, None, int_limits,
-                      nodata=nodata)
+                      nodata=nodata, code=code)
     P = np.asarray(positions, dtype=float)
     if P.shape != V.shape + (2,):
         raise ValueError(f"positions must have shape {V.shape + (2,)} (image shape + (2,)), got {P.shape}")
@@ -255,7 +260,7 @@ def _frame(image, positions, pixel_size, mask=None):
             f"got deviations up to {resid:.3g}"
         )
     lattice = resid <= 1e-6 * spacing * max(1.0, math.sqrt(V.size))
-    return _Frame(V, o, r1, r2, spacing, False, 1.0, P, int_limits, bool(lattice), nodata=nodata)
+    return _Frame(V, o, r1, r2, spacing, False, 1.0, P, int_limits, bool(lattice), nodata=nodata, code=code)
 
 
 def _points_along(seg, step, extend):
@@ -418,7 +423,7 @@ def _vet(fr, seg_xy, k, others, opts):
     contrast = abs(rv - lv)
     noise = _band_noise(V, mask)
     # quantisation of integer data sets a floor to the noise figure
-    noise = max(noise, 1.0 / math.sqrt(12.0) if fr.int_limits is not None else 0.0)
+    noise = max(noise, fr.code / math.sqrt(12.0) if fr.int_limits is not None else 0.0)
     cnr = contrast / noise if noise > 0 else math.inf
     if rv < lv:  # the normal points to the bright side
         n = -n
@@ -569,8 +574,8 @@ def find_edges(
     >>> len(found.edges), sorted(round(e.normal_angle) for e in found.edges)
     (4, [-172, -82, 8, 98])
     """
-    image, mask, pixel_size = scene_values(image, mask, pixel_size)
-    return _find(_frame(image, positions, pixel_size, mask), min_length=min_length, max_half_width=max_half_width,
+    image, mask, pixel_size, stored = scene_input(image, mask, pixel_size)
+    return _find(_frame(image, positions, pixel_size, mask, stored), min_length=min_length, max_half_width=max_half_width,
                  min_cnr=min_cnr)
 
 

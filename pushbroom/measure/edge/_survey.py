@@ -34,7 +34,7 @@ from pushbroom.measure.edge._find import (
     _reading_order,
     _vetted,
 )
-from pushbroom.measure.edge._inputs import scene_values
+from pushbroom.measure.edge._inputs import scene_input
 from pushbroom.measure.edge._measure import _measure_located
 from pushbroom.measure.edge._numeric import _percentiles
 from pushbroom.measure.edge._result import EdgeMTF
@@ -115,7 +115,7 @@ def _measure_one(fr, e, window, frequencies, tails=None):
     XY -= cen[:, None]
     S = _Samples(V=V, X=XY[0], Y=XY[1], v=V[mask], centroid=cen, origin=origin,
                  r1=r1v, r2=r2v, spacing=fr.spacing, lattice=lattice, grid=fr.grid, int_limits=fr.int_limits,
-                 code=None if fr.int_limits is None else 1.0,
+                 code=fr.code,
                  XY=XY)
     phi = math.radians(e.normal_angle)
     nrm = np.array([math.cos(phi), math.sin(phi)])
@@ -357,8 +357,8 @@ def measure_edges(
     >>> len(s.edges), err < 1e-3
     (4, True)
     """
-    image, mask, pixel_size = scene_values(image, mask, pixel_size)
-    fr = _frame(image, positions, pixel_size, mask)
+    image, mask, pixel_size, stored = scene_input(image, mask, pixel_size)
+    fr = _frame(image, positions, pixel_size, mask, stored)
     if found is None:
         opts = _options(fr, **find_options)
         cand = _candidates(fr, opts)
