@@ -246,3 +246,24 @@ def test_the_command_line_measures_a_file_with_its_codes_known(tmp_path, capsys)
         assert main(["edge-mtf", str(tmp_path / name), *extra]) == 0
         err = capsys.readouterr().err
         assert (expected in err) if expected else err == "", (name, err)
+
+
+def test_the_survey_of_a_file_knows_its_codes(tmp_path):
+    """measure_edges(path): a 16-bit chart is not quantised, an 8-bit one read as linear is, as their arrays."""
+    import cv2
+    from pushbroom.scene import open_scene
+
+    img, _ = targets.square_chart(256, count=1, angles=[11.0], sigma=0.9)
+    cv2.imwrite(str(tmp_path / "c16.png"), np.round(img * 65535).astype(np.uint16))
+    codes8 = np.round(img * 255).astype(np.uint8)
+    cv2.imwrite(str(tmp_path / "c8.png"), codes8)
+    quantised = [any(w.startswith("quantised") for w in e.result.warnings)
+                 for e in edge.measure_edges(tmp_path / "c16.png", workers=1).edges]
+    assert len(quantised) == 4 and not any(quantised)
+    from_file = edge.measure_edges(open_scene(tmp_path / "c8.png", linear=True), workers=1).edges
+    from_array = edge.measure_edges(codes8, workers=1).edges
+    assert len(from_file) == len(from_array) == 4
+    for a, b in zip(from_file, from_array):
+        assert [w[:40] for w in a.result.warnings] == [w[:40] for w in b.result.warnings]
+        assert any(w.startswith("quantised") for w in a.result.warnings)
+        assert a.edge.cnr == pytest.approx(b.edge.cnr, rel=1e-6)
