@@ -35,7 +35,7 @@ import numpy.typing as npt
 from pushbroom._shared.checks import positive
 from pushbroom.measure.edge._detect import _join, _lattice_segments, _segments
 from pushbroom.measure.edge._esf import _edge_angle
-from pushbroom.measure.edge._inputs import _one_band, scene_input
+from pushbroom.measure.edge._inputs import _integer_codes, _one_band, scene_input
 from pushbroom.measure.edge._numeric import _RECORD, _affine_fit, _median, _noise_of_differences
 from pushbroom.measure.edge._straight import (
     _FIRST_WINDOW,
@@ -222,9 +222,7 @@ def _nodata_of(V, mask):
 def _frame(image, positions, pixel_size, mask=None, stored=None):
     """The `_Frame` of a band; `stored`: a file's integer codes (`scene_input`'s), when its values are floats."""
     V, int_limits = _one_band(image)
-    code = None if int_limits is None else 1.0
-    if int_limits is None and stored is not None:   # a file's integer codes, read as floats
-        int_limits, code = stored[:2], stored[2]
+    int_limits, code = _integer_codes(int_limits, stored)
     # kept in its own dtype (a float64 copy of a whole chart is what costs): each band is
     # converted on its own, and the detector's 8-bit copy is made without one
     if V.shape[0] < 16 or V.shape[1] < 16:
@@ -666,11 +664,7 @@ def _wide_options(fields, verdict, opts):
     if not isinstance(verdict, tuple):
         return None
     width = verdict[-1]
-    need = min(_WIDE_SIGMAS * width, _WIDE_MOST * opts["max_half"])
-    if not need > 1.25 * fields["half_width"]:
-        return None
-    return dict(opts, max_half=max(need, opts["max_half"]), min_half=0.8 * need,
-                clear=max(opts["clear"], _WIDE_CLEAR * width))
+    return _wider_band(fields, _WIDE_SIGMAS * width, opts, clear=max(opts["clear"], _WIDE_CLEAR * width))
 
 
 def _tails_options(fields, tails, opts):
@@ -685,10 +679,16 @@ def _tails_options(fields, tails, opts):
     """
     if not tails or not fields["texture"] < _TAILS_TEXTURE:
         return None
-    need = min(_TAILS_BAND * tails[0], _WIDE_MOST * opts["max_half"])
+    return _wider_band(fields, _TAILS_BAND * tails[0], opts)
+
+
+def _wider_band(fields, need, opts, **extra):
+    """The search's settings for bands of 0.8-1 times the half-width `need` (at most `_WIDE_MOST` times the
+    default), with `extra` settings; None unless that is 1.25 times the band the edge had."""
+    need = min(need, _WIDE_MOST * opts["max_half"])
     if not need > 1.25 * fields["half_width"]:
         return None
-    return dict(opts, max_half=max(need, opts["max_half"]), min_half=0.8 * need)
+    return dict(opts, max_half=max(need, opts["max_half"]), min_half=0.8 * need, **extra)
 
 
 def _vetted(fr, cand, ks, opts):

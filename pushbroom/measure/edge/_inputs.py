@@ -78,6 +78,16 @@ def _stored_limits(scene):
     return (lo, hi, code) if inside else None
 
 
+def _integer_codes(int_limits, stored):
+    """``(limits, code)`` of a band: its dtype's integer `int_limits` (one code is 1), else a file's `stored`
+    codes (`_stored_limits`, read as floats), else ``(None, None)``."""
+    if int_limits is not None:
+        return int_limits, 1.0
+    if stored is not None:
+        return stored[:2], stored[2]
+    return None, None
+
+
 def _one_band(image):
     """`image` as an array of one band, checked, and its integer codes' range (None for floats)."""
     V = np.asarray(image)

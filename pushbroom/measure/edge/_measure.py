@@ -29,7 +29,7 @@ from pushbroom.measure.edge._esf import (
     _transfer,
 )
 from pushbroom.measure.edge._guard import entry
-from pushbroom.measure.edge._inputs import _one_band, _parse_roi, scene_input
+from pushbroom.measure.edge._inputs import _integer_codes, _one_band, _parse_roi, scene_input
 from pushbroom.measure.edge._numeric import _median, _short_vectors
 from pushbroom.measure.edge._result import EdgeMTF
 from pushbroom.measure.edge._stages import (
@@ -187,9 +187,7 @@ def measure(
     if guarded is not None:
         return guarded
     V_all, int_limits = _one_band(image)
-    code = None if int_limits is None else 1.0
-    if int_limits is None and stored_limits is not None:   # a file's integer codes, read as floats
-        int_limits, code = stored_limits[:2], stored_limits[2]
+    int_limits, code = _integer_codes(int_limits, stored_limits)
     x0, y0, w, h = _parse_roi(roi, V_all.shape)
     if w < 8 or h < 8:
         raise ValueError(f"the ROI must hold at least 8 x 8 samples, got {w} x {h}")
@@ -395,7 +393,7 @@ def _quality(S, fit, d, esf, win, *, oversampling, noise, rows):
             at_limits = bool(clip_frac > 0 or np.mean((v <= lo_i) | (v >= hi_i)) > 0.01)
         if at_limits:
             warnings.append("clipping: samples at the limits of the integer range; the ESF is distorted")
-        code = S.code or 1.0
+        code = S.code
         if contrast < _QUANTISED_CODES * code and noise < _QUANTISED_NOISE * code:
             warnings.append(
                 f"quantised: a contrast of {contrast / code:.0f} integer codes with noise of {noise / code:.2f} "

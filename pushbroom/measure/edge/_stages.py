@@ -107,7 +107,7 @@ class _Samples:
 
 
 def _samples(V, P, *, grid, origin=None, pixel_size=1.0, int_limits=None, code=None):
-    """Gather the ROI's samples and the lattice they sit on.
+    """Gather the ROI's samples and the lattice they sit on (`int_limits`, `code`: as `_integer_codes` gives them).
 
     `P` holds (h, w, 2) positions; on a pixel grid `origin` and `pixel_size`
     give the lattice directly (and `P` may be None: the positions are
@@ -138,8 +138,7 @@ def _samples(V, P, *, grid, origin=None, pixel_size=1.0, int_limits=None, code=N
         np.subtract(Pf[:, 1], cen[1], out=XY[1])
     return _Samples(V=V, X=XY[0], Y=XY[1], v=V.ravel(),
                     centroid=cen, origin=o, r1=r1, r2=r2, spacing=spacing, lattice=bool(lattice),
-                    grid=bool(grid), int_limits=int_limits, XY=XY,
-                    code=code if code is not None or int_limits is None else 1.0)
+                    grid=bool(grid), int_limits=int_limits, XY=XY, code=code)
 
 
 @dataclass(frozen=True, **_RECORD)
