@@ -143,13 +143,11 @@ def _main(argv: list[str] | None, *, whole_process: bool) -> tuple[int, bool]:
     try:
         with _env.own_sigint_held("loading the command"):
             parser = build_parser(only=only)
-    except KeyboardInterrupt:  # Ctrl-C while the command loads: nothing is written yet, one line as later
-        print(f"{prog}: interrupted", file=sys.stderr)
-        return 128 + int(signal.SIGINT), False
-    except Exception as exc:  # the command's modules (numpy, scipy) met a limit of memory or threads
-        if _signal_behind(exc) is not None:   # an extension's import that Ctrl-C cut short
-            print(f"{prog}: interrupted", file=sys.stderr)
-            return 128 + int(signal.SIGINT), False
+    except (KeyboardInterrupt, Exception) as exc:  # a signal, or the modules (numpy, scipy) met a limit
+        signum = _signal_behind(exc)   # Ctrl-C while the command loads, or an extension's import it cut short
+        if signum is not None:   # nothing is written yet: one line, as later
+            print(f"{prog}: {_stop_text(signum)}", file=sys.stderr)
+            return 128 + signum, False
         if not _env.is_limit(exc):
             raise
         text = exc if isinstance(exc, _env.EnvironmentLimit) else _env.limit_text(exc, while_="loading the command")
@@ -221,9 +219,14 @@ def _run(args: argparse.Namespace) -> int:
         return 2
 
 
+def _stop_text(signum: int) -> str:
+    """What stopped the command: ``interrupted`` (SIGINT) or ``terminated by SIGTERM`` (and the like)."""
+    return "interrupted" if signum == signal.SIGINT else f"terminated by {signal.Signals(signum).name}"
+
+
 def _stopped(args: argparse.Namespace, signum: int) -> int:
     """One line for a run a signal stopped; its exit status, 128 + the signal's number."""
-    _error(args, "interrupted" if signum == signal.SIGINT else f"terminated by {signal.Signals(signum).name}")
+    _error(args, _stop_text(signum))
     return 128 + int(signum)
 
 
