@@ -267,7 +267,7 @@ def reading(path: str | os.PathLike[str]) -> tuple[str, ...]:
     fmt = READ_FORMATS.get(os.path.splitext(os.fspath(path))[1].lower())
     if fmt is None or os.path.isdir(path):
         return ("images",)
-    if fmt == "png" and os.path.isfile(path) and os.path.getsize(path) <= _png.MAX_BYTES:
+    if fmt == "png" and _png.small_enough(path):
         return ()   # a small PNG: decoded without OpenCV (`pushbroom.io._png`), else OpenCV loads then
     return (fmt,)
 

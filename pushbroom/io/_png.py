@@ -13,12 +13,13 @@ OpenCV too (`_LOOP_BYTES`).
 
 from __future__ import annotations
 
+import os
 import struct
 import zlib
 
 import numpy as np
 
-__all__ = ["decode"]
+__all__ = ["decode", "small_enough"]
 
 #: Bytes of rows filtered with Average or Paeth (decoded byte by byte, about
 #: 0.4 us each) above which OpenCV decodes faster, its import included.
@@ -39,6 +40,22 @@ _PLAIN_CHUNKS = frozenset({b"IHDR", b"IDAT", b"IEND", b"gAMA", b"sRGB", b"cHRM",
 _SAMPLES = {0: 1, 2: 3, 4: 2, 6: 4}
 
 _SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def small_enough(path: str | os.PathLike) -> bool:
+    """Whether the file `path` is small enough for `decode` to be tried on it (`MAX_BYTES`), not OpenCV first.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A PNG file.
+
+    Returns
+    -------
+    bool
+        True for an existing file of at most `MAX_BYTES`.
+    """
+    return os.path.isfile(path) and os.path.getsize(path) <= MAX_BYTES
 
 
 def decode(data: bytes) -> np.ndarray | None:

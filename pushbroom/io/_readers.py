@@ -257,7 +257,7 @@ def _read_png(p: Path):
     info = _png_info(p)
     _check_declared(p, *_png_samples(info))
     arr = None
-    if "cv2" not in sys.modules and p.stat().st_size <= _png.MAX_BYTES:   # a small file: OpenCV not loaded for it
+    if "cv2" not in sys.modules and _png.small_enough(p):   # a small file: OpenCV not loaded for it
         arr = _png.decode(p.read_bytes())
     if arr is None:
         arr = _cv2_decode(p, "png")
